@@ -8,7 +8,7 @@ export PYOPENGL_PLATFORM ?= egl
 
 .PHONY: demo test setup lint bench clean
 
-$(STAMP): pyproject.toml requirements.lock scripts/setup-system.sh CMakeLists.txt kernel/kernel.cpp
+$(STAMP): pyproject.toml requirements.lock scripts/setup-system.sh CMakeLists.txt $(wildcard kernel/*.cpp kernel/*.hpp)
 	bash scripts/setup-system.sh
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
