@@ -32,14 +32,29 @@ class RunConfig:
     options: dict = field(default_factory=dict)  # scenario-specific switches (e.g. bus="zenoh")
 
 
+class LoopTime(float):
+    """The wall time (s) of a servo loop, with ``cpu_s``: the CPU time of the thread that ran it.
+
+    ``sim time / cpu_s`` is the real-time factor on one core, which a shared, loaded machine does
+    not distort (the wall-clock factor it does). A float, so it goes wherever a wall time went.
+    """
+
+    cpu_s: float
+
+    def __new__(cls, wall_s: float, cpu_s: float):
+        t = super().__new__(cls, wall_s)
+        t.cpu_s = float(cpu_s)
+        return t
+
+
 def servo_loop(plant: Plant, steps: int, cycle: Callable[[int], None], *, progress: bool = True,
-               label: str = "") -> float:
-    """Call ``cycle(i)`` then step the plant, ``steps`` times; returns the wall time (s).
+               label: str = "") -> LoopTime:
+    """Call ``cycle(i)`` then step the plant, ``steps`` times; returns the wall (and CPU) time.
 
     ``cycle`` reads sensors, computes and applies torques and records; the plant steps once per
     cycle at its timestep (1 kHz). A progress bar appears for loops lasting more than a second.
     """
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     bar = tqdm(total=steps, desc=label, unit="step", delay=1.0, disable=not progress,
                mininterval=0.5, leave=False)
     chunk = max(1, steps // 200)
@@ -49,7 +64,7 @@ def servo_loop(plant: Plant, steps: int, cycle: Callable[[int], None], *, progre
         if (i + 1) % chunk == 0:
             bar.update(chunk)
     bar.close()
-    return time.perf_counter() - t0
+    return LoopTime(time.perf_counter() - t0, time.thread_time() - c0)
 
 
 def finish_run(cfg: RunConfig, *, plant: Plant, recorder: Recorder, metrics: dict, name: str,
@@ -63,6 +78,9 @@ def finish_run(cfg: RunConfig, *, plant: Plant, recorder: Recorder, metrics: dic
     metrics = {k: _plain(v) for k, v in metrics.items()}
     metrics.setdefault("duration_s", sim_time)
     metrics.setdefault("realtime_factor", sim_time / wall_time if wall_time > 0 else float("inf"))
+    cpu = getattr(wall_time, "cpu_s", 0.0)
+    if cpu > 0:  # on one core, undistorted by the machine's load (see LoopTime)
+        metrics.setdefault("realtime_factor_cpu", sim_time / cpu)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
     meta = {"scenario": name, "description": description,
             "parameters": {"seed": cfg.seed, "duration_s": sim_time, **params}, "plots": plots}

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from opspace._validate import finite_array, finite_vector
+from opspace._validate import finite_vector, rotation_matrix
 from opspace.model import RobotData
 from opspace.tasks.base import Task, gains
 
@@ -62,11 +62,7 @@ class OrientationTask(Task):
         self._fid: int | None = None
 
     def set_target(self, R_d, w_d=None, wd_d=None) -> None:
-        R = finite_array(R_d, (3, 3), f"{self.name}.R_d")
-        if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
-            from opspace.errors import StateError
-            raise StateError(f"{self.name}.R_d is not a rotation matrix")
-        self.R_d = R
+        self.R_d = rotation_matrix(R_d, f"{self.name}.R_d")
         self.w_d = np.zeros(3) if w_d is None else finite_vector(w_d, 3, f"{self.name}.w_d")
         self.wd_d = np.zeros(3) if wd_d is None else finite_vector(wd_d, 3, f"{self.name}.wd_d")
 
