@@ -103,6 +103,34 @@ def test_additivity_matches_closed_chain(request, which, n):
         np.testing.assert_allclose(ad.acceleration(ad.force(F_star)), F_star, atol=1e-9)
 
 
+def test_from_tasks_reuses_the_robots_own_cycles(platform):
+    """Λ_⊕ and μ_⊕ + p_⊕ taken from the robots' carrying controllers (what their own servo
+    cycles computed at O) equal the direct computation of :meth:`AugmentedObject.effector`."""
+    from opspace.cooperation.grasp import GraspFrame
+    from opspace.cooperation.mission import CarryGains, make_robot_controller
+
+    rng = np.random.default_rng(21)
+    load = RigidLoad.box(8.0, (0.4, 0.2, 0.02))
+    aug = AugmentedObject(load, 2)
+    p_obj = np.array([0.3, 0.1, 0.9])
+    datas, fid, V = _random_team(platform, 2, rng, p_obj)
+    R_obj = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    R_obj *= np.sign(np.linalg.det(R_obj))
+    tasks = []
+    for d in datas:
+        ctl, task = make_robot_controller(platform, CarryGains())
+        p_f, R_f = d.frame_pose(fid)
+        task.set_grasp(GraspFrame.from_poses(p_f, R_f, p_obj, R_obj))
+        task.set_target(p_obj + rng.normal(size=3) * 0.01, R_obj, rng.normal(size=6) * 0.1)
+        ctl.compute(d.q, d.v)
+        tasks.append(task)
+    Lam, h = aug.from_tasks(R_obj, V[3:], tasks)
+    ad = aug.combine(R_obj, V[3:], [aug.effector(d, fid, p_obj - d.frame_pose(fid)[0])
+                                    for d in datas])
+    np.testing.assert_allclose(Lam, ad.Lambda, rtol=1e-8, atol=1e-8 * np.abs(ad.Lambda).max())
+    np.testing.assert_allclose(h, ad.mu + ad.p, rtol=1e-8, atol=1e-8 * np.abs(ad.p).max())
+
+
 def test_non_redundant_lambda_is_kinetic_energy(puma):
     """Fixed PUMAs (6 × 6 J_o): Λ_⊕ = Λ_L + Σ J_o,i⁻ᵀ A_i J_o,i⁻¹ (kinetic energy of the chain)."""
     rng = np.random.default_rng(3)

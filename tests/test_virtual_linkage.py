@@ -285,3 +285,33 @@ def test_matrices_are_read_only():
     vl = VirtualLinkage(random_points(3, 0))
     with pytest.raises(ValueError):
         vl.G[0, 0] = 1.0
+
+
+@pytest.mark.parametrize("n", [2, 3, 4])
+def test_load_share_split_and_internal_in_world_axes(n):
+    """LoadShare (the servo loop's precomputed G⁻¹ with the moment taken about the centre of
+    mass, rotated by the load's orientation): the split's wrenches have the asked resultant at
+    the centre of mass (summed grasp by grasp in world axes) and internal forces, and
+    ``internal`` reads those back; both agree with VirtualLinkage built in world axes."""
+    from opspace.cooperation import LoadShare, RigidLoad
+
+    rng = np.random.default_rng(n)
+    pts = random_points(n, 40 + n, offset=(0.0, 0.0, 0.0)) * 0.5
+    share = LoadShare(RigidLoad.box(5.0, (0.4, 0.3, 0.1)), pts)
+    R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    R *= np.sign(np.linalg.det(R))
+    x = rng.normal(size=3)  # the load's centre of mass in the world
+    W = rng.normal(size=6) * 20
+    t, mi = rng.normal(size=share.n_members) * 10, rng.normal(size=share.n_moments)
+    w = share.split(R, W, t, mi)
+    world = x + pts @ R.T
+    F = w[:, :3].sum(axis=0)
+    M = sum(np.cross(p - x, f) for p, f in zip(world, w[:, :3], strict=True)) + w[:, 3:].sum(0)
+    np.testing.assert_allclose(np.concatenate([F, M]), W, atol=1e-9)
+    t2, m2 = share.internal(R, w)
+    np.testing.assert_allclose(t2, t, atol=1e-9)
+    np.testing.assert_allclose(m2, mi, atol=1e-9)
+    # tensions: the same as the world-frame linkage's (rotation invariant); the internal
+    # moments are in load axes there, world axes here (N ≥ 3: the grasp moments themselves)
+    ref = VirtualLinkage(world, "surface").internal_forces(w[:, :3], w[:, 3:])
+    np.testing.assert_allclose(ref.tensions, t, atol=1e-9)

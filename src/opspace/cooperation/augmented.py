@@ -125,7 +125,13 @@ def object_point_jacobian(J, Jdot_v, r, omega) -> tuple[np.ndarray, np.ndarray]:
     Jo = J.copy()
     Jo[:3] -= skew(r) @ J[3:]
     a = Jdot_v.copy()
-    a[:3] += cross3(Jdot_v[3:], r) + cross3(omega, cross3(omega, r))
+    r0, r1, r2 = float(r[0]), float(r[1]), float(r[2])
+    w0, w1, w2 = float(omega[0]), float(omega[1]), float(omega[2])
+    c0, c1, c2 = w1 * r2 - w2 * r1, w2 * r0 - w0 * r2, w0 * r1 - w1 * r0  # ω × r
+    d0, d1, d2 = float(Jdot_v[3]), float(Jdot_v[4]), float(Jdot_v[5])
+    a[0] += d1 * r2 - d2 * r1 + w1 * c2 - w2 * c1
+    a[1] += d2 * r0 - d0 * r2 + w2 * c0 - w0 * c2
+    a[2] += d0 * r1 - d1 * r0 + w0 * c1 - w1 * c0
     return Jo, a
 
 
@@ -176,6 +182,29 @@ class AugmentedObject:
         omega = J[3:] @ data.v
         Jo, a = object_point_jacobian(J, data.frame_Jdot_v(fid), finite_vector(r, 3, "r"), omega)
         return task_space(data, Jo, a, rcond)
+
+    def from_tasks(self, R, omega, tasks) -> tuple[np.ndarray, np.ndarray]:
+        """``Λ_⊕`` (6 × 6) and ``μ_⊕ + p_⊕`` (6,) from the robots' own servo cycles, nothing
+        recomputed: each robot's :class:`~opspace.cooperation.grasp.ObjectTask` keeps the
+        ``Λ_i`` its whole-body controller computed at O and its level-1 force
+        ``F_i = Λ_i F*_i + μ_i + p_i`` (before its grasp wrench), so ``μ_i + p_i = F_i − Λ_i F*_i``;
+        the load's terms at ``R``, ``omega`` are added.  Equal to :meth:`combine` of
+        :meth:`effector` at the same states (``tests/test_augmented.py``)."""
+        tasks = tuple(tasks)
+        if len(tasks) != self.n_effectors:
+            raise StateError(f"expected {self.n_effectors} robots' tasks, got {len(tasks)}")
+        w = np.asarray(omega, float)
+        I_w = R @ self.load.inertia @ R.T
+        Lam = np.zeros((6, 6))
+        Lam[:3, :3] = self.load.mass * np.eye(3)
+        Lam[3:, 3:] = I_w
+        h = np.zeros(6)
+        h[:3] = -self.load.mass * self.load.gravity
+        h[3:] = cross3(w, I_w @ w)
+        for t in tasks:
+            Lam += t.Lambda
+            h += t.force - t.Lambda @ t.F_star
+        return Lam, h
 
     def combine(self, R, omega, effectors) -> AugmentedDynamics:
         """Sum the load's terms (orientation ``R``, angular velocity ``omega``) and the effectors'.

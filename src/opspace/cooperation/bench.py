@@ -1,25 +1,41 @@
 """Benchmarks of cooperation: the team's control cycle against the robots' own, and the Zenoh
 bus round trip between two processes at 1 kHz.
 
+What is compared (the issue's target: team cycle ≤ 2 × Σ the robots' own cycles):
+
+- a robot's **own cycle** is what that robot computes alone, per servo step, for the same kind
+  of task at its grasp: its whole-body controller (:func:`~opspace.cooperation.mission.
+  make_robot_controller`: the 6-D operational point O of the load reached through its grasp as
+  level 1, base/arm coordination and joint limits as the posture) at a fixed target, with no
+  load share, no messages and no object level;
+- the **team's cycle** is everything the team computes per servo step, object level included:
+  centralized — one :meth:`CentralizedController.compute` (the load's estimate from every
+  grasp, the object servo ``F*``, the virtual-linkage split of ``Λ_L F* + μ_L + p_L`` and of the
+  internal forces, the internal-force loop, the N whole-body controllers); decentralized — Σ of
+  the N :meth:`RobotAgent.step` (each robot's own estimate, playout of the leader's command,
+  its share through ``G⁻¹``, its messages: validation, encoding, the in-process bus).
+  The augmented object's ``Λ_⊕`` itself is not part of either cycle (no controller inverts it:
+  each robot carries its own ``Λ_i F* + μ_i + p_i``); it is timed alone.
+
 :func:`suite` returns (times in µs unless noted):
 
-- ``own_cycle_us[N]``: Σ over N robots of one robot's whole-body controller cycle alone (the
-  same platform, a 6-D effector task + the same posture, no load, no team) — the baseline;
-  ``own_carry_cycle_us[N]``: Σ of the robots' carrying servo loops alone (their whole-body
-  controller with the load's point as level 1, no team logic) — a second baseline
-  (``*_ratio_to_carry_loops``);
-- ``centralized_cycle_us[N]``: one :class:`CentralizedController` cycle for N robots (estimation,
-  object servo, virtual-linkage split, internal-force loop, N whole-body controllers);
-- ``decentralized_cycle_us[N]``: Σ of the N :class:`RobotAgent` cycles with the in-process bus
-  at 1 kHz (a message every cycle: the worst case); ``decentralized_100hz_cycle_us[N]`` with
-  the bus at 100 Hz (the carry headline);
-- ``augmented_us[N]``: ``Λ_⊕, μ_⊕, p_⊕`` from N robots' states (:class:`AugmentedObject`);
-- ``*_ratio[N]``: team cycle / Σ own cycles (target ≤ 2);
+- ``own_cycle_us[N]``: Σ over N robots of the own cycle above (the baseline);
+  ``own_pose_cycle_us[N]``: Σ of a plain 6-D pose task at the flange (the kernel's fastest
+  path, no grasp offset) — a reference only;
+- ``centralized_cycle_us[N]``, ``decentralized_cycle_us[N]`` (bus at 1 kHz: a message from
+  every robot every cycle, the worst case), ``decentralized_100hz_cycle_us[N]`` (the carry
+  headline's rate);
+- ``*_ratio[N]``: team cycle / Σ own cycles (target ≤ 2), ``*_ratio_to_pose``: / Σ pose cycles;
+- ``augmented_us[N]``: ``Λ_⊕``, ``μ_⊕ + p_⊕`` from the robots' own cycles
+  (:meth:`AugmentedObject.from_tasks`: each ``Λ_i`` reused), ``augmented_direct_us[N]``: the
+  same recomputed from the robots' states (:meth:`AugmentedObject.effector` + ``combine``);
 - ``zenoh_rtt_ms``: p50 / p99 / max round trip of a 0.5 kB message between two processes on
-  loopback at 1 kHz (target p99 ≤ 1 ms), and the same for the in-process queue as a floor.
+  loopback at 1 kHz (target p99 ≤ 1 ms), and ``inprocess_rtt_ms`` the in-process bus's
+  publish → receive of one message, as a floor.
 
 Cycle figures are the median over repeats of the mean CPU time of the calling thread per call
-(``time.thread_time``: robust to other processes sharing the cores); round trips are wall clock.
+(``time.thread_time``: robust to other processes sharing the cores), all functions interleaved
+repeat by repeat; ratios are medians of per-repeat ratios.  Round trips are wall clock.
 """
 
 from __future__ import annotations
@@ -100,15 +116,15 @@ def cycle_suite(n: int, number: int = 300, repeat: int = 5) -> dict:
     from opspace.behaviors import BaseArmCoordination, JointLimitAvoidance
     from opspace.cooperation.augmented import AugmentedObject
     from opspace.cooperation.centralized import CentralizedController
-    from opspace.cooperation.mission import ARM
+    from opspace.cooperation.mission import ARM, make_robot_controller
     from opspace.robots import PUMA_POSTURES
     from opspace.tasks import PoseTask, PostureTask
 
     sc, mission, model, team, obs, step0, t0 = _team(n, 1000.0)
     *_, team100, obs100, step100, t100 = _team(n, 100.0)
     g = mission.gains
-    own_ctls = []
-    for o in obs:  # each robot alone: same platform, same posture, a plain 6-D effector task
+    pose_ctls = []
+    for o in obs:  # reference: a plain 6-D pose task at the flange, same posture
         task = PoseTask("flange", g.kp_pos, g.kp_rot)
         post = PostureTask([BaseArmCoordination(model, ARM, PUMA_POSTURES["qn"], k_base=g.k_base,
                                                 k_arm=g.k_arm), JointLimitAvoidance(model)],
@@ -116,26 +132,24 @@ def cycle_suite(n: int, number: int = 300, repeat: int = 5) -> dict:
         ctl = WholeBodyController(model, [task, post], posture_mode="projected")
         p, R = model.frame_pose(o.q, "flange")
         task.set_target(p + 0.01, R)
-        own_ctls.append((ctl, o))
+        pose_ctls.append((ctl, o))
 
-    def own():
-        for c, o in own_ctls:
+    def pose():
+        for c, o in pose_ctls:
             c.compute(o.q, o.v)
 
-    # the robots' own servo loops as they run in the team: each carrying controller (the load's
-    # point through its grasp as level 1) alone, at a fixed target, without the team's logic
-    local = []
+    # each robot's own cycle: its carrying controller (the load's point through its grasp as
+    # level 1) alone, at a fixed target, without the team's logic
+    own_ctls = []
     for a, o in zip(team.agents, obs, strict=True):
-        from opspace.cooperation.mission import make_robot_controller
-
         ctl, task = make_robot_controller(model, g)
         task.set_grasp(a.task.grasp)
         task.set_target(a.task.x_d, a.task.R_d)
         task.set_wrench(np.zeros(6))
-        local.append((ctl, o))
+        own_ctls.append((ctl, o))
 
-    def own_local():
-        for c, o in local:
+    def own():
+        for c, o in own_ctls:
             c.compute(o.q, o.v)
 
     central = CentralizedController([model] * n, mission)
@@ -157,9 +171,14 @@ def cycle_suite(n: int, number: int = 300, repeat: int = 5) -> dict:
         state["s2"] = s + 1
 
     aug = AugmentedObject(mission.load, n)
-    datas = [model.create_data() for _ in range(n)]
+    central.compute(qs, vs, wrist)  # its robots' tasks hold this cycle's Λ_i, F_i
 
     def augmented():
+        return aug.from_tasks(central.R, central.twist[3:], central.tasks)
+
+    datas = [model.create_data() for _ in range(n)]
+
+    def augmented_direct():
         effs = []
         for d, o in zip(datas, obs, strict=False):
             d.update(o.q, o.v)
@@ -167,21 +186,22 @@ def cycle_suite(n: int, number: int = 300, repeat: int = 5) -> dict:
             effs.append(aug.effector(d, "flange", mission.object_pos - p_f))
         return aug.combine(mission.object_R, np.zeros(3), effs)
 
-    r = _paired({"own": own, "local": own_local,
+    r = _paired({"own": own, "pose": pose,
                  "central": lambda: central.compute(qs, vs, wrist),
-                 "dec1000": dec1000, "dec100": dec100, "aug": augmented}, number, repeat)
+                 "dec1000": dec1000, "dec100": dec100, "aug": augmented,
+                 "aug_direct": augmented_direct}, number, repeat)
     med = {k: float(np.median(v)) for k, v in r.items()}
     ratio = lambda k, b="own": float(np.median(r[k] / r[b]))  # noqa: E731 - per-repeat pairs
-    return {"own_cycle_us": med["own"] * 1e6, "own_carry_cycle_us": med["local"] * 1e6,
+    return {"own_cycle_us": med["own"] * 1e6, "own_pose_cycle_us": med["pose"] * 1e6,
             "centralized_cycle_us": med["central"] * 1e6,
             "decentralized_cycle_us": med["dec1000"] * 1e6,
             "decentralized_100hz_cycle_us": med["dec100"] * 1e6,
-            "augmented_us": med["aug"] * 1e6,
+            "augmented_us": med["aug"] * 1e6, "augmented_direct_us": med["aug_direct"] * 1e6,
             "centralized_ratio": ratio("central"), "decentralized_ratio": ratio("dec1000"),
             "decentralized_100hz_ratio": ratio("dec100"),
-            "centralized_ratio_to_carry_loops": ratio("central", "local"),
-            "decentralized_ratio_to_carry_loops": ratio("dec1000", "local"),
-            "decentralized_100hz_ratio_to_carry_loops": ratio("dec100", "local")}
+            "centralized_ratio_to_pose": ratio("central", "pose"),
+            "decentralized_ratio_to_pose": ratio("dec1000", "pose"),
+            "decentralized_100hz_ratio_to_pose": ratio("dec100", "pose")}
 
 
 # -- Zenoh round trip -------------------------------------------------------------------------------
@@ -268,7 +288,8 @@ def inprocess_rtt(samples: int = 3000) -> dict:
         bus.endpoint(1).receive(i + 1)
         ts.append((time.perf_counter() - t0) * 1e3)
     r = np.array(ts)
-    return {"p50": float(np.percentile(r, 50)), "p99": float(np.percentile(r, 99))}
+    return {"p50": float(np.percentile(r, 50)), "p99": float(np.percentile(r, 99)),
+            "max": float(r.max()), "samples": len(r)}
 
 
 def suite(quick: bool = False, zenoh: bool = True) -> dict:
@@ -291,17 +312,18 @@ def main(argv=None) -> int:
         return _echo_main(argv[1:])
     quick = "--quick" in argv
     res = suite(quick=quick)
-    print("Cooperation: team control cycle vs the robots' own (µs, one process)")
-    print(f"{'N':>3}{'Σ own':>8}{'Σ carry':>9}{'central':>9}{'ratio':>7}{'dec 1kHz':>10}"
-          f"{'ratio':>7}{'dec 100Hz':>11}{'ratio':>7}{'Λ⊕ only':>9}   (ratios to Σ own; to Σ carry)")
+    print("Cooperation: team control cycle vs the robots' own (µs of thread CPU, one process)")
+    print(f"{'N':>3}{'Σ own':>8}{'central':>9}{'ratio':>7}{'dec 1kHz':>10}{'ratio':>7}"
+          f"{'dec 100Hz':>11}{'ratio':>7}{'Λ⊕ reuse':>10}{'Λ⊕ recomp':>11}{'Σ pose':>8}")
     for n, c in res["cycles"].items():
-        print(f"{n:>3}{c['own_cycle_us']:>8.0f}{c['own_carry_cycle_us']:>9.0f}"
-              f"{c['centralized_cycle_us']:>9.0f}{c['centralized_ratio']:>7.2f}"
-              f"{c['decentralized_cycle_us']:>10.0f}{c['decentralized_ratio']:>7.2f}"
-              f"{c['decentralized_100hz_cycle_us']:>11.0f}{c['decentralized_100hz_ratio']:>7.2f}"
-              f"{c['augmented_us']:>9.0f}   ({c['centralized_ratio_to_carry_loops']:.2f}, "
-              f"{c['decentralized_ratio_to_carry_loops']:.2f}, "
-              f"{c['decentralized_100hz_ratio_to_carry_loops']:.2f})")
+        print(f"{n:>3}{c['own_cycle_us']:>8.0f}{c['centralized_cycle_us']:>9.0f}"
+              f"{c['centralized_ratio']:>7.2f}{c['decentralized_cycle_us']:>10.0f}"
+              f"{c['decentralized_ratio']:>7.2f}{c['decentralized_100hz_cycle_us']:>11.0f}"
+              f"{c['decentralized_100hz_ratio']:>7.2f}{c['augmented_us']:>10.1f}"
+              f"{c['augmented_direct_us']:>11.0f}{c['own_pose_cycle_us']:>8.0f}")
+    ip = res["inprocess_rtt_ms"]
+    print(f"In-process bus, one message: p50 {ip['p50']:.3f} ms, p99 {ip['p99']:.3f} ms, "
+          f"max {ip['max']:.3f} ms")
     z = res.get("zenoh_rtt_ms", {})
     if "p50" in z:
         print(f"Zenoh round trip at {z['rate_hz']:g} Hz, {z['size_bytes']} B, two processes: "

@@ -28,6 +28,7 @@ import struct
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -98,9 +99,10 @@ def object_fields(n_members: int, n_moments: int) -> int:
     return 3 + 3 + 4 + 6 + 6 + 6 + 3 + 4 + 6 + 6 + 6 + n_members + n_moments
 
 
-def _check_quat(q: np.ndarray, name: str) -> None:
-    if abs(float(q @ q) - 1.0) > 1e-3:
-        raise MalformedMessage(f"{name} is not a unit quaternion (|q|² = {float(q @ q):.4g})")
+def _check_quat(qq: float, name: str) -> None:
+    """``qq`` = |q|² of a quaternion that must be a unit one."""
+    if abs(qq - 1.0) > 1e-3:
+        raise MalformedMessage(f"{name} is not a unit quaternion (|q|² = {qq:.4g})")
 
 
 def _check_bound(a: np.ndarray, bound: float, name: str) -> None:
@@ -146,40 +148,56 @@ def _payload(data: bytes, n: int) -> np.ndarray:
     return a
 
 
+@lru_cache(maxsize=16)
+def _object_bounds(n_members: int, n_moments: int, command: bool) -> np.ndarray:
+    """Per-field plausible magnitude of an object message's payload (the largest finite float
+    where a field has no bound, so that the one test ``|a| ≤ bound`` also rejects NaN and ±∞)."""
+    free = np.finfo(np.float64).max
+    b = np.full(object_fields(n_members, n_moments), free)
+    b[3:6], b[6:10], b[10:16], b[16:28] = MAX_POSITION, 2.0, MAX_VELOCITY, MAX_WRENCH
+    if command:
+        b[28:31], b[31:35], b[35:41] = MAX_POSITION, 2.0, MAX_VELOCITY
+        b[41:47], b[47:53], b[53:] = MAX_ACCEL, 1e2 * MAX_ACCEL, MAX_WRENCH
+    b.flags.writeable = False
+    return b
+
+
 def decode_object(data: bytes, n_robots: int, n_members: int, n_moments: int) -> ObjectMsg:
     """Validated :class:`ObjectMsg` from bytes (team of ``n_robots``, virtual linkage of
-    ``n_members`` members and ``n_moments`` internal moments); MalformedMessage else."""
+    ``n_members`` members and ``n_moments`` internal moments); MalformedMessage else.
+
+    Checks: size, header, kind, sender, every value finite and within its field's plausible
+    range (one vectorised test), known mode, time stamps in [0, 10⁷) s, unit quaternions."""
     kind, sender, flags, seq, step, wall_ns = parse_header(data)
     if kind != KIND_OBJECT:
         raise MalformedMessage(f"kind {kind} is not an object message")
     if sender >= n_robots:
         raise MalformedMessage(f"sender {sender} not in a team of {n_robots}")
-    a = _payload(data, object_fields(n_members, n_moments))
+    n = object_fields(n_members, n_moments)
+    if len(data) != HEADER.size + 8 * n:
+        raise MalformedMessage(f"payload of {len(data) - HEADER.size} bytes, expected {8 * n}")
+    a = np.frombuffer(data, dtype="<f8", offset=HEADER.size).astype(np.float64)
+    command = bool(flags & FLAG_COMMAND)
+    if not (np.abs(a) <= _object_bounds(n_members, n_moments, command)).all():
+        if not np.all(np.isfinite(a)):
+            raise MalformedMessage("payload has non-finite values")
+        raise MalformedMessage("a field is out of its plausible range")
     t, mode, t_exec = float(a[0]), float(a[1]), float(a[2])
     if mode not in (MODE_APPROACH, MODE_CARRY, MODE_STOPPING, MODE_STOPPED):
         raise MalformedMessage(f"unknown mode {mode}")
     if not (0.0 <= t < 1e7 and 0.0 <= t_exec < 1e7):
         raise MalformedMessage(f"implausible time stamp {t} / {t_exec}")
-    x, quat, twist, wrench, dist = a[3:6], a[6:10], a[10:16], a[16:22], a[22:28]
-    x_d, quat_d, v_d, a_d, j_d = a[28:31], a[31:35], a[35:41], a[41:47], a[47:53]
-    tens, moms = a[53:53 + n_members], a[53 + n_members:]
-    _check_quat(quat, "quat")
-    command = bool(flags & FLAG_COMMAND)
-    if command:
-        _check_quat(quat_d, "quat_d")
-    mag = np.abs(a)  # plausible magnitudes, every field at once
-    if (mag[3:6].max() > MAX_POSITION or mag[10:16].max() > MAX_VELOCITY
-            or mag[16:28].max() > MAX_WRENCH
-            or (command and (mag[28:31].max() > MAX_POSITION or mag[35:41].max() > MAX_VELOCITY
-                             or mag[41:47].max() > MAX_ACCEL or mag[47:53].max() > 1e2 * MAX_ACCEL
-                             or mag[53:].max(initial=0.0) > MAX_WRENCH))):
-        raise MalformedMessage("a field is out of its plausible range")
-    return ObjectMsg(sender=sender, seq=seq, step=step, t=t, mode=int(mode), x=x,
-                     quat=quat / np.linalg.norm(quat), twist=twist, wrench=wrench,
-                     disturbance=dist,
-                     command=command, x_d=x_d, quat_d=quat_d / np.linalg.norm(quat_d), v_d=v_d,
-                     a_d=a_d, j_d=j_d, tensions=tens, moments=moms, t_exec=float(t_exec),
-                     wall_ns=wall_ns)
+    quat, quat_d = a[6:10], a[31:35]
+    qq = float(quat @ quat)
+    _check_quat(qq, "quat")
+    qd = float(quat_d @ quat_d) if command else 1.0
+    _check_quat(qd, "quat_d")
+    return ObjectMsg(sender=sender, seq=seq, step=step, t=t, mode=int(mode), x=a[3:6],
+                     quat=quat / np.sqrt(qq), twist=a[10:16], wrench=a[16:22],
+                     disturbance=a[22:28], command=command, x_d=a[28:31],
+                     quat_d=quat_d / np.sqrt(qd) if command else quat_d, v_d=a[35:41],
+                     a_d=a[41:47], j_d=a[47:53], tensions=a[53:53 + n_members],
+                     moments=a[53 + n_members:], t_exec=t_exec, wall_ns=wall_ns)
 
 
 # -- plant ↔ robot process (lockstep simulation over Zenoh) --------------------------------------
@@ -262,7 +280,7 @@ class ChannelModel:
         if not (0.0 <= self.loss < 1.0):
             raise ConfigError(f"bus loss must be in [0, 1), got {self.loss}")
 
-    @property
+    @cached_property
     def period_steps(self) -> int:
         """Steps between two messages of one robot."""
         return max(1, int(round(1.0 / (self.rate_hz * self.dt))))

@@ -32,32 +32,47 @@ class InternalForceLoop:
     def __init__(self, n_members: int, n_moments: int, kf: float, ki: float, dt: float,
                  limit: float = 200.0):
         self.kf, self.ki, self.dt, self.limit = float(kf), float(ki), float(dt), float(limit)
-        self.int_t = np.zeros(n_members)
-        self.int_m = np.zeros(n_moments)
+        self.n_members = int(n_members)
+        self.integral = np.zeros(n_members + n_moments)  # [tensions (N); moments (N·m)]
+        self._err = np.zeros(n_members + n_moments)
+
+    @property
+    def int_t(self) -> np.ndarray:
+        return self.integral[:self.n_members]
+
+    @property
+    def int_m(self) -> np.ndarray:
+        return self.integral[self.n_members:]
 
     def reset(self) -> None:
-        self.int_t[:] = 0.0
-        self.int_m[:] = 0.0
+        self.integral[:] = 0.0
 
     def command(self, t_d, t_meas, m_meas, gain: float = 1.0, dt: float | None = None):
         """(t_cmd, m_cmd).  ``gain`` ∈ [0, 1] scales the proportional term while the load is
         taken up (ramp); the integrator runs only once ``gain`` = 1 (no wind-up in the ramp).
-        ``dt``: time since the last call (default the servo period)."""
-        et = t_d - t_meas
-        em = -m_meas
-        h = self.dt if dt is None else float(dt)
+        ``dt``: time since the last call (default the servo period).
+
+        ``t_cmd = t_d + gain k_f (t_d − t) + k_i ∫ (t_d − t)``, ``m_cmd = −gain k_f m + k_i ∫ −m``
+        (integrals clipped to ±``limit``)."""
+        nt, e, z = self.n_members, self._err, self.integral
+        e[:nt] = t_d - t_meas
+        e[nt:] = -m_meas
         if gain >= 1.0:
-            self.int_t = np.clip(self.int_t + self.ki * et * h, -self.limit, self.limit)
-            self.int_m = np.clip(self.int_m + self.ki * em * h, -self.limit, self.limit)
-        return t_d + gain * self.kf * et + self.int_t, gain * self.kf * em + self.int_m
+            z += (self.ki * (self.dt if dt is None else float(dt))) * e
+            np.clip(z, -self.limit, self.limit, out=z)
+        cmd = (gain * self.kf) * e + z
+        cmd[:nt] += t_d
+        return cmd[:nt], cmd[nt:]
 
 
 def mean_pose(xs, Rs) -> tuple[np.ndarray, np.ndarray]:
     """Mean position and rotation (``R_0 exp(mean log(R_0ᵀ R_k))``) of nearby poses."""
-    x = np.mean(xs, axis=0)
+    x = np.sum(xs, axis=0) / len(xs)
     R0 = Rs[0]
-    w = np.mean([pin.log3(R0.T @ R) for R in Rs], axis=0)
-    return x, R0 @ pin.exp3(w)
+    w = np.zeros(3)
+    for R in Rs[1:]:
+        w += pin.log3(R0.T @ R)
+    return x, R0 @ pin.exp3(w / len(Rs))
 
 
 class CentralizedController:
@@ -119,17 +134,25 @@ class CentralizedController:
         self.a_d = np.zeros(6) if a_d is None else np.asarray(a_d, float)
 
     def estimate(self, qs, vs):
-        """The load's pose and twist from all robots' kinematics: (x, R, twist, flange poses)."""
-        xs, Rs, tws, flanges = [], [], [], []
-        for k, (q, v) in enumerate(zip(qs, vs, strict=False)):
-            p_f, R_f, tw = self._flange(k, q, v)
-            x, R = self.tasks[k].grasp.object_pose(p_f, R_f)
-            xs.append(x)
-            Rs.append(R)
-            tws.append(np.concatenate([tw[:3] + cross3(tw[3:], x - p_f), tw[3:]]))
+        """The load's pose and twist from all robots' kinematics: (x, R, twist, flange poses).
+
+        Each robot k sees the load through its grasp: ``x_k = p_f + R_f p_fO``, ``R_k = R_f R_fO``,
+        ``v_k = v_f + ω_f × (x_k − p_f)``; the estimate is their mean (:func:`mean_pose`: the
+        rotations averaged in the tangent space at ``R_0``)."""
+        n = self.n
+        xs, Rs, flanges = np.empty((n, 3)), [], []
+        tw = np.zeros(6)
+        for k in range(n):
+            p_f, R_f, tw_f = self._flange(k, qs[k], vs[k])
+            g = self.tasks[k].grasp
+            r = R_f @ g.p
+            xs[k] = p_f + r
+            Rs.append(R_f @ g.R)
+            tw += tw_f
+            tw[:3] += cross3(tw_f[3:], r)
             flanges.append((p_f, R_f))
         x, R = mean_pose(xs, Rs)
-        return x, R, np.mean(tws, axis=0), flanges
+        return x, R, tw / n, flanges
 
     def compute(self, qs, vs, wrist) -> list[np.ndarray]:
         """Torques (one (nv,) per robot). ``wrist``: per robot (ft_force, ft_torque) readings
@@ -145,23 +168,26 @@ class CentralizedController:
                 out.append(self.ctls[k].compute(q, v))
             return out
         x, R, tw, flanges = self.estimate(qs, vs)
-        e = np.concatenate([x - self.x_d, pin.log3(R @ self.R_d.T)])
+        e = np.empty(6)
+        e[:3] = x - self.x_d
+        e[3:] = pin.log3(R @ self.R_d.T)
         F_star = self.a_d - self.kp * e - self.kv * (tw - self.v_d)
-        meas = np.array([np.concatenate([Rf @ f, Rf @ m])
-                         for (_, Rf), (f, m) in zip(flanges, wrist, strict=True)])
+        meas = self.measured = np.empty((self.n, 6))
+        for k, ((_, Rf), (f, m)) in enumerate(zip(flanges, wrist, strict=True)):
+            meas[k, :3] = Rf @ f
+            meas[k, 3:] = Rf @ m
         t_meas, m_meas = self.share.internal(R, meas)
         g = self.load_gain
         t_cmd, m_cmd = self.loop.command(g * self.tensions_d, t_meas, m_meas, gain=g)
-        W_L = g * self.share.load_wrench(R, tw, F_star)
-        W = self.share.split(R, W_L, t_cmd, m_cmd)
+        W = self.share.split_rhs(R, self.share.rhs(R, tw, F_star, g, t_cmd, m_cmd))
         self.x, self.R, self.twist, self.F_star = x, R, tw, F_star
-        self.tensions, self.internal_moments, self.measured = t_meas, m_meas, meas
+        self.tensions, self.internal_moments = t_meas, m_meas
         out = []
-        for k, (q, v) in enumerate(zip(qs, vs, strict=False)):
+        for k in range(self.n):
             task = self.tasks[k]
-            task.set_command(F_star)
-            p_f = flanges[k][0]
-            x_k, _ = task.grasp.object_pose(*flanges[k])
-            task.set_wrench(wrench_to_point(W[k], p_f, x_k))
-            out.append(self.ctls[k].compute(q, v))
+            p_f, R_f = flanges[k]
+            # trusted values made here (set_command / set_wrench validate: ~5 µs each)
+            task._command = F_star
+            task.wrench = wrench_to_point(W[k], p_f, p_f + R_f @ task.grasp.p)
+            out.append(self.ctls[k].compute(qs[k], vs[k]))
         return out

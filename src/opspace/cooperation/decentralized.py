@@ -124,16 +124,18 @@ class Command:
 
 def _quintic(p0, v0, a0, p1, v1, a1, h: float):
     """Coefficients (6, dim) of the quintic on [0, h] matching position, velocity and
-    acceleration at both ends."""
-    c = np.zeros((6,) + np.shape(p0))
+    acceleration at both ends: ``c_0..2 = p_0, v_0, a_0/2`` and ``c_3..5 = H(h) [d_0; d_1; d_2]``
+    with the end mismatches ``d_0 = p_1 − (p_0 + v_0 h + a_0 h²/2)``, ``d_1 = v_1 − (v_0 + a_0 h)``,
+    ``d_2 = a_1 − a_0``."""
+    c = np.empty((6,) + np.shape(p0))
     c[0], c[1], c[2] = p0, v0, 0.5 * a0
+    d = np.empty((3,) + np.shape(p0))
+    d[0] = p1 - p0 - v0 * h - c[2] * (h * h)
+    d[1] = v1 - v0 - a0 * h
+    d[2] = a1 - a0
     h2, h3 = h * h, h * h * h
-    d0 = p1 - (p0 + v0 * h + 0.5 * a0 * h2)
-    d1 = v1 - (v0 + a0 * h)
-    d2 = a1 - a0
-    c[3] = (10 * d0 - 4 * d1 * h + 0.5 * d2 * h2) / h3
-    c[4] = (-15 * d0 + 7 * d1 * h - d2 * h2) / (h3 * h)
-    c[5] = (6 * d0 - 3 * d1 * h + 0.5 * d2 * h2) / (h3 * h2)
+    H = np.array([[10.0, -4.0 * h, 0.5 * h2], [-15.0 / h, 7.0, -h], [6.0 / h2, -3.0 / h, 0.5]]) / h3
+    c[3:] = H @ d
     return c
 
 
@@ -178,12 +180,11 @@ class CommandBuffer:
             p0 = np.concatenate([c0.x, np.zeros(3)])
             p1 = np.concatenate([c1.x, phi1])
             seg = self._seg = (c0, c1, _quintic(p0, c0.v, c0.a, p1, c1.v, c1.a, c1.t - c0.t))
-        k = seg[2]
         tau = t - c0.t
         t2, t3 = tau * tau, tau * tau * tau
-        p = k.T @ np.array([1.0, tau, t2, t3, t3 * tau, t3 * t2])
-        v = k.T @ np.array([0.0, 1.0, 2 * tau, 3 * t2, 4 * t3, 5 * t3 * tau])
-        a = k.T @ np.array([0.0, 0.0, 2.0, 6 * tau, 12 * t2, 20 * t3])
+        p, v, a = np.array([[1.0, tau, t2, t3, t3 * tau, t3 * t2],  # position, velocity,
+                            [0.0, 1.0, 2 * tau, 3 * t2, 4 * t3, 5 * t3 * tau],  # acceleration
+                            [0.0, 0.0, 2.0, 6 * tau, 12 * t2, 20 * t3]]) @ seg[2]
         return p[:3], pin.exp3(p[3:]) @ c0.R, v, a, c0
 
 
@@ -241,9 +242,13 @@ class RobotAgent:
         self.load_gain = 0.0
         self._t_cmd = np.zeros(self.share.n_members)
         self._m_cmd = np.zeros(self.share.n_moments)
-        self._split = np.zeros((self.n, 6))  # last grasp wrenches commanded to every robot
-        self.disturbance = np.zeros(6)
+        self._rhs = None  # (R, b) of the last split (LoadShare.rhs): every robot's grasp wrench
+        self._own = None  # LoadShare.own_map of this robot's grasp (set at the grasp)
         self.task.wrench_fn = self._grasp_wrench
+        self._msg = ObjectMsg(sender=self.index, seq=0, step=0, t=0.0, mode=self.mode,
+                              x=np.zeros(3), quat=np.array([1.0, 0, 0, 0]), twist=np.zeros(6),
+                              wrench=np.zeros(6), tensions=np.zeros(self.share.n_members),
+                              moments=np.zeros(self.share.n_moments))
         self._t = 0.0
         self._x_d = mission.object_pos.copy()
 
@@ -254,8 +259,9 @@ class RobotAgent:
             self.peers[m.sender] = m
             self.heard[m.sender] = t
             if m.command and m.sender == self.mission.leader and not self.leader:
-                c = Command(m.t_exec, m.x_d.copy(), matrix_of(m.quat_d), m.v_d.copy(),
-                            m.a_d.copy(), m.j_d.copy(), m.tensions.copy(), m.moments.copy())
+                # (the decoded fields are views of the message's own payload copy)
+                c = Command(m.t_exec, m.x_d, matrix_of(m.quat_d), m.v_d, m.a_d, m.j_d,
+                            m.tensions, m.moments)
                 self.buffer.push(c)
                 if m.t >= self.cmd_t:
                     self.cmd, self.cmd_t = c, m.t
@@ -290,11 +296,11 @@ class RobotAgent:
     def _publish(self, step: int, t: float) -> None:
         if not self.bus.channel.publishes(step):
             return
-        msg = ObjectMsg(sender=self.index, seq=self.seq, step=step, t=t, mode=self.mode,
-                        x=self.task.x, quat=quat_of(self.task.R), twist=self.task.twist,
-                        wrench=self.wrench_meas, disturbance=self.disturbance,
-                        tensions=np.zeros(self.share.n_members),
-                        moments=np.zeros(self.share.n_moments))
+        msg = self._msg  # one message object, refilled (endpoints encode it at once)
+        task = self.task
+        msg.seq, msg.step, msg.t, msg.mode = self.seq, step, t, self.mode
+        msg.x, msg.quat, msg.twist = task.x, quat_of(task.R), task.twist
+        msg.wrench, msg.disturbance = self.wrench_meas, self.disturbance
         if self.leader and self.cmd is not None:
             c = self.cmd
             self.buffer.push(c)
@@ -310,7 +316,7 @@ class RobotAgent:
     def _grasp_wrenches_now(self) -> np.ndarray:
         """(N, 6) best estimate of every grasp wrench now: own measured; the others' commanded
         (same split, computed here) plus their last reported disturbance."""
-        w_all = self._split.copy()
+        w_all = self._commanded()
         w_all[self.index] = self.wrench_meas
         for k, m in self.peers.items():
             w_all[k] += m.disturbance
@@ -377,14 +383,27 @@ class RobotAgent:
 
     def _grasp_wrench(self, task) -> np.ndarray:
         """This robot's grasp wrench at O (the ObjectTask hook, after F* is known):
-        its rows of ``G⁻¹ [Λ_L F* + μ_L + p_L; t_cmd; m_cmd]``."""
-        if self.mode == MODE_APPROACH:
+        its rows of ``G⁻¹ [Λ_L F* + μ_L + p_L; t_cmd; m_cmd]``, expressed at O (world axes)."""
+        if self._own is None:  # not grasped yet
             return np.zeros(6)
-        W_L = self.load_gain * self.share.load_wrench(task.R, task.twist, task.F_star)
-        W = self.share.split(task.R, W_L, self._t_cmd, self._m_cmd)
-        self._split = W
-        self.disturbance = self.wrench_meas - W[self.index]
-        return wrench_to_point(W[self.index], task.p_flange, task.x)
+        b = self.share.rhs(task.R, task.twist, task.F_star, self.load_gain, self._t_cmd,
+                           self._m_cmd)
+        self._rhs = (task.R, b)  # every robot's split, if needed (bus rate): _commanded()
+        return ((self._own @ b).reshape(2, 3) @ task.R.T).ravel()
+
+    @property
+    def disturbance(self) -> np.ndarray:
+        """(6,) the grasp wrench this robot measures minus the one it commands (what it feels
+        beyond its share; zero before the grasp)."""
+        if self._rhs is None:
+            return np.zeros(6)
+        return self.wrench_meas - self._commanded()[self.index]
+
+    def _commanded(self) -> np.ndarray:
+        """(N, 6) the grasp wrenches of the last cycle's split (world axes, about the grasps)."""
+        if self._rhs is None:
+            return np.zeros((self.n, 6))
+        return self.share.split_rhs(*self._rhs)
 
     def step(self, step: int, t: float, q, v, ft_force, ft_torque, grasped: bool) -> np.ndarray:
         """Torques (nv,) for this servo cycle."""
@@ -396,7 +415,8 @@ class RobotAgent:
         task = self.task
         # own wrist sensor: the grasp wrench on the load, world axes (flange = sensor frame)
         R_f = task.R_flange
-        self.wrench_meas = np.concatenate([R_f @ ft_force, R_f @ ft_torque])
+        w = self.wrench_meas = np.empty(6)
+        w[:3], w[3:] = R_f @ ft_force, R_f @ ft_torque
         if self.t_grasp is None:
             if self.hold is None:
                 self.hold = self.model.frame_pose(q, "flange")
@@ -442,7 +462,9 @@ class RobotAgent:
     def _on_grasp(self, q, t: float) -> None:
         p_f, R_f = self.model.frame_pose(q, "flange")
         m = self.mission
-        self.task.set_grasp(GraspFrame.from_poses(p_f, R_f, m.object_pos, m.object_R))
+        grasp = GraspFrame.from_poses(p_f, R_f, m.object_pos, m.object_R)
+        self.task.set_grasp(grasp)
+        self._own = self.share.own_map(self.index, -grasp.R.T @ grasp.p)  # flange − O, load axes
         self.t_grasp = t
         self.mode = MODE_CARRY if self.fault is None else MODE_STOPPED
         self.stop_ref = (t, m.object_pos.copy(), m.object_R.copy(), np.zeros(6),

@@ -24,6 +24,7 @@ from collections.abc import Callable
 import numpy as np
 import pinocchio as pin
 
+from opspace._math import skew
 from opspace._validate import finite_array, finite_vector
 from opspace.cooperation.augmented import RigidLoad, cross3, object_point_jacobian
 from opspace.cooperation.virtual_linkage import VirtualLinkage
@@ -78,6 +79,8 @@ class ObjectTask(Task):
         # the robot's estimate of the load at the last compute
         self.x, self.R, self.twist = np.zeros(3), np.eye(3), np.zeros(6)
         self.p_flange, self.R_flange = np.zeros(3), np.eye(3)
+        # the robot's operational space at O at the last compute (blend_force): Λ_i, F
+        self.Lambda, self.force = np.zeros((6, 6)), np.zeros(6)
 
     def set_grasp(self, grasp: GraspFrame) -> None:
         self.grasp = grasp
@@ -110,28 +113,33 @@ class ObjectTask(Task):
     def compute(self, data: RobotData):
         if self._fid is None:
             self._fid = data.model.frame_id(self.frame)
-        J = data.jacobian(self._fid)
-        p_f, R_f = data.frame_pose(self._fid)
+        fid, v = self._fid, data.v
+        J = data.jacobian(fid)
+        p_f, R_f = data.frame_pose(fid)
         self.p_flange, self.R_flange = p_f.copy(), R_f.copy()
-        x, R = self.grasp.object_pose(p_f, R_f)
-        r = x - p_f
-        omega = J[3:] @ data.v
-        Jo, a = object_point_jacobian(J, data.frame_Jdot_v(self._fid), r, omega)
-        twist = Jo @ data.v
+        r = R_f @ self.grasp.p  # flange → O, world axes (m)
+        x, R = p_f + r, R_f @ self.grasp.R
+        omega = J[3:] @ v
+        Jo, a = object_point_jacobian(J, data.frame_Jdot_v(fid), r, omega)
+        twist = Jo @ v
         self.x, self.R, self.twist = x, R, twist
-        e_p = x - self.x_d
-        e_o = pin.log3(R @ self.R_d.T)
-        self.error = np.concatenate([e_p, e_o])
+        e = self.error = np.empty(6)
+        e[:3] = x - self.x_d
+        e[3:] = pin.log3(R @ self.R_d.T)
         if self._command is not None:
             F = self._command
-        else:
-            F = np.empty(6)
-            F[:3] = self.a_d[:3] - self.kp_pos * e_p - self.kv_pos * (twist[:3] - self.v_d[:3])
-            F[3:] = self.a_d[3:] - self.kp_rot * e_o - self.kv_rot * (twist[3:] - self.v_d[3:])
+        else:  # F* = a_d − k_p e − k_v (ẋ − ẋ_d), per block
+            kp, kr, kvp, kvr = self.kp_pos, self.kp_rot, self.kv_pos, self.kv_rot
+            F = self.a_d - np.array([kp, kp, kp, kr, kr, kr]) * e \
+                - np.array([kvp, kvp, kvp, kvr, kvr, kvr]) * (twist - self.v_d)
         self.F_star = F
         return Jo, a, F
 
     def blend_force(self, F, Lambda, sensors):  # noqa: ARG002 - controller hook
+        """Level-1 force ``F = Λ_i F* + μ_i + p_i`` plus the grasp wrench.  Keeps ``Λ_i``
+        (``Lambda``, at O) and ``F`` (``force``) of this cycle: the robot's share of the
+        augmented object, ``μ_i + p_i = F − Λ_i F*`` (:meth:`AugmentedObject.from_tasks`)."""
+        self.Lambda, self.force = Lambda, F
         if self.wrench_fn is not None:
             self.wrench = self.wrench_fn(self)
         return F + self.wrench
@@ -161,21 +169,44 @@ class LoadShare:
         self.n_moments = self.linkage.n_internal_moments
         self.centroid = self.linkage.centroid  # load frame
         # the linkage's maps, used directly in the servo loop (G, G⁻¹ are constant in the load
-        # frame; VirtualLinkage.grasp_forces / internal_forces check their inputs each call)
-        self._G_inv = np.array(self.linkage.G_inv)
-        self._G_int = np.array(self.linkage.G[6:])  # internal rows (surface: 6 resultant rows)
+        # frame; VirtualLinkage.grasp_forces / internal_forces check their inputs each call):
+        # G⁻¹ taking the resultant moment about the centre of mass (M_c = M_O − c × F), and the
+        # internal rows of G taking the wrenches grasp by grasp ([f_1; m_1; f_2; …])
+        n, nt, nm = self.n, self.n_members, self.n_moments
+        shift = np.eye(6 + nt + nm)
+        shift[3:6, 0:3] = -skew(self.centroid)
+        self._G_inv = self.linkage.G_inv @ shift
+        order = np.concatenate([np.r_[3 * i:3 * i + 3, 3 * n + 3 * i:3 * n + 3 * i + 3]
+                                for i in range(n)])
+        self._G_int = np.array(self.linkage.G[6:])[:, order]
         self._I_c = load.inertia
         self._m = load.mass
         self._weight = -load.mass * load.gravity  # p_L, linear part (N)
 
-    def load_wrench(self, R, twist, F_star) -> np.ndarray:
-        """``Λ_L F* + μ_L + p_L`` (6,) at the centre of mass, world axes:
-        ``[m (a* − g); I_w α* + ω × I_w ω]`` with ``I_w = R I_c Rᵀ``."""
-        w = twist[3:]
-        I_w = R @ self._I_c @ R.T
-        out = np.empty(6)
-        out[:3] = self._m * F_star[:3] + self._weight
-        out[3:] = I_w @ F_star[3:] + cross3(w, I_w @ w)
+    def rhs(self, R, twist, F_star, gain, tensions, internal_moments=None) -> np.ndarray:
+        """The right-hand side ``b = [F; M; t; m_int]`` (load axes) of the split, for the load's
+        own wrench ``W_L = gain (Λ_L F* + μ_L + p_L)`` at its centre of mass and the internal
+        forces ``tensions`` (N), ``internal_moments`` (N·m, load axes; None = 0).
+
+        In load axes (``a_b = Rᵀ a*``, ``α_b = Rᵀ α*``, ``ω_b = Rᵀ ω``, ``g_b = Rᵀ g``):
+        ``F = gain m (a_b − g_b)``, ``M = gain (I_c α_b + ω_b × I_c ω_b)`` (N, N·m)."""
+        nt = self.n_members
+        ab = F_star.reshape(2, 3) @ R  # rows Rᵀ a*, Rᵀ α*
+        w_b = twist[3:] @ R
+        b = np.empty(6 + nt + self.n_moments)
+        b[:3] = (gain * self._m) * ab[0] + gain * (self._weight @ R)
+        b[3:6] = gain * (self._I_c @ ab[1] + cross3(w_b, self._I_c @ w_b))
+        b[6:6 + nt] = tensions
+        b[6 + nt:] = 0.0 if internal_moments is None else internal_moments
+        return b
+
+    def split_rhs(self, R, b) -> np.ndarray:
+        """(N, 6) grasp wrenches ``[f_i; m_i]`` (world axes, moment about grasp i) of the
+        load-frame right-hand side ``b`` (:meth:`rhs`): ``[f; m] = G⁻¹ b`` rotated by ``R``."""
+        n = self.n
+        x = (self._G_inv @ b).reshape(2 * n, 3) @ R.T  # rows f_1 … f_N, m_1 … m_N (world)
+        out = np.empty((n, 6))
+        out[:, :3], out[:, 3:] = x[:n], x[n:]
         return out
 
     def split(self, R, W, tensions, internal_moments=None) -> np.ndarray:
@@ -183,21 +214,29 @@ class LoadShare:
         whose resultant at the centre of mass is ``W`` (6,) and whose internal forces are
         ``tensions`` (n_members,) N and ``internal_moments`` (N·m, load axes; None = 0):
         ``[f; m] = G⁻¹ [F; M_c; t; m_int]`` in the load frame (M_c about the grasps' centroid)."""
+        nt = self.n_members
+        b = np.empty(6 + nt + self.n_moments)
+        b[:3] = W[:3] @ R  # = Rᵀ W: load axes
+        b[3:6] = W[3:] @ R
+        b[6:6 + nt] = tensions
+        b[6 + nt:] = 0.0 if internal_moments is None else internal_moments
+        return self.split_rhs(R, b)
+
+    def own_map(self, i: int, s) -> np.ndarray:
+        """(6 × len(b)) map from :meth:`rhs` to grasp i's wrench expressed at the centre of mass,
+        load axes: ``[f_i; m_i + s × f_i]`` with ``s`` (3,) = grasp point − centre of mass in
+        load axes (m): constant for a rigid grasp, so one product per servo cycle."""
         n = self.n
-        F = R.T @ W[:3]
-        M = R.T @ W[3:] - cross3(self.centroid, F)  # about the centroid of the grasps
-        mi = np.zeros(self.n_moments) if internal_moments is None else internal_moments
-        x = self._G_inv @ np.concatenate([F, M, tensions, mi])
-        out = np.empty((n, 6))
-        out[:, :3] = x[:3 * n].reshape(n, 3) @ R.T
-        out[:, 3:] = x[3 * n:].reshape(n, 3) @ R.T
-        return out
+        rows = self._G_inv[np.r_[3 * i:3 * i + 3, 3 * n + 3 * i:3 * n + 3 * i + 3]]
+        T = np.eye(6)
+        T[3:, :3] = skew(np.asarray(s, float))
+        return T @ rows
 
     def internal(self, R, wrenches) -> tuple[np.ndarray, np.ndarray]:
         """Internal forces (tensions N, internal moments N·m in load axes) of grasp wrenches
         (N, 6) [f; m about each grasp] in world axes: the internal rows of ``G [f; m]``."""
         w = np.asarray(wrenches, float)
-        x = self._G_int @ np.concatenate([(w[:, :3] @ R).ravel(), (w[:, 3:] @ R).ravel()])
+        x = self._G_int @ (w.reshape(2 * self.n, 3) @ R).ravel()
         return x[:self.n_members], x[self.n_members:]
 
     def resultant(self, R, x, wrenches, grasp_world) -> np.ndarray:
