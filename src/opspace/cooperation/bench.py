@@ -30,8 +30,10 @@ What is compared (the issue's target: team cycle ≤ 2 × Σ the robots' own cyc
   (:meth:`AugmentedObject.from_tasks`: each ``Λ_i`` reused), ``augmented_direct_us[N]``: the
   same recomputed from the robots' states (:meth:`AugmentedObject.effector` + ``combine``);
 - ``zenoh_rtt_ms``: p50 / p99 / max round trip of a 0.5 kB message between two processes on
-  loopback at 1 kHz (target p99 ≤ 1 ms), and ``inprocess_rtt_ms`` the in-process bus's
-  publish → receive of one message, as a floor.
+  loopback at 1 kHz (target p99 ≤ 1 ms), with each round trip's CPU wait (the tail's cause on a
+  shared machine: a process runnable but not running); ``zenoh_rtt_realtime_ms``: the same with
+  both processes under ``SCHED_FIFO`` 1 (a controller's usual scheduling); ``inprocess_rtt_ms``:
+  the in-process bus's publish → receive of one message, as a floor.
 
 Cycle figures are the median over repeats of the mean CPU time of the calling thread per call
 (``time.thread_time``: robust to other processes sharing the cores), all functions interleaved
@@ -41,6 +43,8 @@ repeat by repeat; ratios are medians of per-repeat ratios.  Round trips are wall
 from __future__ import annotations
 
 import json
+import os
+import struct
 import subprocess
 import sys
 import time
@@ -206,27 +210,60 @@ def cycle_suite(n: int, number: int = 300, repeat: int = 5) -> dict:
 
 # -- Zenoh round trip -------------------------------------------------------------------------------
 
+CPU_WAIT_MS = 0.2
+"""A round trip during which one of the two processes waited this long (ms) for a CPU (runnable,
+not running) is counted as delayed by the machine, not by the bus."""
+
+
+def runqueue_ns() -> int:
+    """Σ over this process's threads of the time spent runnable but waiting for a CPU (ns), from
+    ``/proc/self/task/*/schedstat`` (Linux; 0 elsewhere)."""
+    total = 0
+    try:
+        tasks = os.listdir("/proc/self/task")
+    except OSError:
+        return 0
+    for t in tasks:
+        try:
+            with open(f"/proc/self/task/{t}/schedstat") as f:
+                total += int(f.read().split()[1])
+        except (OSError, IndexError, ValueError):
+            pass
+    return total
+
+
 def _echo_main(argv) -> int:
-    """Child process: echo every message of ``P/in/echo/**`` back to ``P/in/bench/pong``."""
+    """Child process: echo every message of ``P/in/echo/**`` back to ``P/in/bench/pong``, its
+    first 8 bytes replaced by this process's run-queue total (ns, :func:`runqueue_ns`) read
+    just after the previous reply (outside the round trip being timed)."""
     from opspace.cooperation.zenoh_bus import Node
 
     prefix, listen, connect = argv
     node = Node(prefix, "echo", listen, [connect])
     node.wait_routes(["in/bench/pong"])
     node.announce()
+    waited = runqueue_ns()
     while True:
         key, data, _ = node.pull(block=True)
         if key == "wake":
             continue
         if data == b"quit":
             break
-        node.put("in/bench/pong", data)
+        node.put("in/bench/pong", struct.pack("<q", waited) + data[8:])
+        waited = runqueue_ns()
     node.close()
     return 0
 
 
 def zenoh_rtt(samples: int = 3000, size: int = 512, rate_hz: float = 1000.0) -> dict:
-    """Round trips (ms) of ``size``-byte messages at ``rate_hz`` to an echo process."""
+    """Round trips (ms) of ``size``-byte messages at ``rate_hz`` to an echo process, both sides
+    on :class:`~opspace.cooperation.zenoh_bus.Node` (the bus's own code path: publish, the
+    inbox's FIFO handler, a blocking ``recv`` on the main thread).
+
+    Also where the tail comes from: each round trip's CPU wait of both processes (time their
+    threads were runnable but not running; the echo's since its previous reply, an upper
+    bound): ``slow`` = round trips > 1 ms, ``slow_with_cpu_wait`` = those with ≥
+    :data:`CPU_WAIT_MS` of it, ``p99_without_cpu_wait`` = p99 of the round trips without."""
     import uuid
 
     from opspace.cooperation.zenoh_bus import Node, free_ports
@@ -247,17 +284,19 @@ def zenoh_rtt(samples: int = 3000, size: int = 512, rate_hz: float = 1000.0) -> 
         node.wait_routes(["in/echo/ping"])
         payload = bytes(size)
         period = 1.0 / rate_hz
-        rtts = []
-        for i in range(samples + 100):
+        rows = []  # (rtt s, own CPU wait ns, echo's run-queue total ns)
+        for i in range(samples + 101):
+            w0 = runqueue_ns()
             t_send = time.perf_counter()
             node.put("in/echo/ping", payload)
             while True:
-                key, _, _ = node.pull(block=True)
+                key, data, _ = node.pull(block=True)
                 if key == "pong":
                     break
             rtt = time.perf_counter() - t_send
+            w1 = runqueue_ns()
             if i >= 100:  # warm-up
-                rtts.append(rtt * 1e3)
+                rows.append((rtt, w1 - w0, struct.unpack_from("<q", data)[0]))
             rest = period - (time.perf_counter() - t_send)
             if rest > 0:
                 time.sleep(rest)
@@ -268,9 +307,15 @@ def zenoh_rtt(samples: int = 3000, size: int = 512, rate_hz: float = 1000.0) -> 
             child.kill()
             child.wait()
         node.close()
-    r = np.array(rtts)
+    a_ = np.array(rows, dtype=float)
+    r = a_[:-1, 0] * 1e3  # the last one has no following echo total
+    wait = (a_[:-1, 1] + np.diff(a_[:, 2])) * 1e-6  # ms, own + echo's
+    slow, waited = r > 1.0, wait >= CPU_WAIT_MS
     return {"p50": float(np.percentile(r, 50)), "p99": float(np.percentile(r, 99)),
-            "max": float(r.max()), "samples": len(r), "size_bytes": size, "rate_hz": rate_hz}
+            "max": float(r.max()), "samples": len(r), "size_bytes": size, "rate_hz": rate_hz,
+            "slow": int(slow.sum()), "slow_with_cpu_wait": int((slow & waited).sum()),
+            "p99_without_cpu_wait": float(np.percentile(r[~waited], 99)) if (~waited).any()
+            else None, "cpu_wait_share": float(waited.mean())}
 
 
 def inprocess_rtt(samples: int = 3000) -> dict:
@@ -292,17 +337,30 @@ def inprocess_rtt(samples: int = 3000) -> dict:
             "max": float(r.max()), "samples": len(r)}
 
 
+def zenoh_rtt_realtime(samples: int) -> dict:
+    """:func:`zenoh_rtt` in a child process whose two processes run under ``SCHED_FIFO``
+    priority 1 (as a robot computer would run its controller): the same bus, without the waits
+    for a CPU that other processes on the machine cause.  ``{"error": …}`` where not permitted."""
+    r = subprocess.run([sys.executable, "-m", "opspace.cooperation.bench", "rtt-realtime",
+                        str(samples)], capture_output=True, text=True, timeout=300)
+    if r.returncode != 0:
+        return {"error": (r.stderr.strip().splitlines() or ["failed"])[-1]}
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
 def suite(quick: bool = False, zenoh: bool = True) -> dict:
     """All cooperation timings (module docstring) as a JSON-able dict."""
     number, repeat = (80, 3) if quick else (300, 5)
     out = {"cycles": {str(n): cycle_suite(n, number, repeat) for n in (2, 3)},
            "targets": {"team_cycle_ratio_max": 2.0, "zenoh_rtt_p99_ms_max": 1.0}}
-    out["inprocess_rtt_ms"] = inprocess_rtt(500 if quick else 3000)
+    samples = 500 if quick else 3000
+    out["inprocess_rtt_ms"] = inprocess_rtt(samples)
     if zenoh:
         try:
-            out["zenoh_rtt_ms"] = zenoh_rtt(500 if quick else 3000)
+            out["zenoh_rtt_ms"] = zenoh_rtt(samples)
         except Exception as e:  # noqa: BLE001 - zenoh missing or blocked: report, do not fail
             out["zenoh_rtt_ms"] = {"error": f"{type(e).__name__}: {e}"}
+        out["zenoh_rtt_realtime_ms"] = zenoh_rtt_realtime(samples)
     return out
 
 
@@ -310,6 +368,10 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "echo":
         return _echo_main(argv[1:])
+    if argv and argv[0] == "rtt-realtime":  # inherited by the echo process
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        print(json.dumps(zenoh_rtt(int(argv[1])) | {"scheduling": "SCHED_FIFO 1"}))
+        return 0
     quick = "--quick" in argv
     res = suite(quick=quick)
     print("Cooperation: team control cycle vs the robots' own (µs of thread CPU, one process)")
@@ -328,8 +390,19 @@ def main(argv=None) -> int:
     if "p50" in z:
         print(f"Zenoh round trip at {z['rate_hz']:g} Hz, {z['size_bytes']} B, two processes: "
               f"p50 {z['p50']:.3f} ms, p99 {z['p99']:.3f} ms, max {z['max']:.3f} ms")
+        nw = z["p99_without_cpu_wait"]
+        print(f"  {z['slow']} of {z['samples']} round trips > 1 ms, {z['slow_with_cpu_wait']} of "
+              f"them with ≥ {CPU_WAIT_MS} ms of CPU wait (a process runnable, not running); "
+              f"{100 * z['cpu_wait_share']:.1f} % of all had such a wait; p99 without them "
+              + ("n/a" if nw is None else f"{nw:.3f} ms"))
     else:
         print(f"Zenoh round trip: {z}")
+    zr = res.get("zenoh_rtt_realtime_ms", {})
+    if "p50" in zr:
+        print(f"  the same under SCHED_FIFO 1: p50 {zr['p50']:.3f} ms, p99 {zr['p99']:.3f} ms, "
+              f"max {zr['max']:.3f} ms ({zr['slow']} > 1 ms)")
+    elif zr:
+        print(f"  under SCHED_FIFO: {zr}")
     if "--json" in argv:
         print(json.dumps(res, indent=2))
     return 0

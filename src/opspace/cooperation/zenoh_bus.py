@@ -97,7 +97,8 @@ def free_ports(n: int) -> list[int]:
 
 def zenoh_config(listen: str, connect: list[str], *, multicast: bool = False):
     """A peer-mode Zenoh config: listen on ``listen``, connect to ``connect`` (explicit
-    endpoints, e.g. ``tcp/127.0.0.1:7447``), scouting off unless ``multicast``."""
+    endpoints, e.g. ``tcp/127.0.0.1:7447``), scouting off unless ``multicast``, the low-latency
+    unicast transport."""
     zenoh = _zenoh()
     c = zenoh.Config()
     c.insert_json5("mode", '"peer"')
@@ -107,6 +108,11 @@ def zenoh_config(listen: str, connect: list[str], *, multicast: bool = False):
     c.insert_json5("scouting/gossip/enabled", "false")
     c.insert_json5("connect/retry",
                    '{"period_init_ms": 20, "period_max_ms": 200, "period_increase_factor": 1.5}')
+    # the low-latency unicast transport (no batching, no per-priority queues; messages must fit
+    # one batch, ours are < 4 kB): p50 round trip ~10–15 % lower than the default transport in
+    # interleaved runs (benchmarks/bench_cooperation.py); every process of a team uses it
+    c.insert_json5("transport/unicast/lowlatency", "true")
+    c.insert_json5("transport/unicast/qos/enabled", "false")
     return c
 
 
