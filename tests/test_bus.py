@@ -201,3 +201,24 @@ def test_zenoh_robot_process_killed_mid_carry(carry_setup):
     assert "liveliness" in (m["faults"][0] or "")
     assert not m["load_dropped"] and m["final_object_speed_mps"] < 0.02
     assert m["stopped_safely"]
+
+
+def test_cli_run_carry_bus_zenoh(tmp_path, capsys):
+    """The issue's command, ``opspace run carry --bus zenoh``: each robot controller in its own
+    process (the run's metrics say so and carry the measured transport latency); ``--bus`` is
+    ``-o bus=…`` and a contradiction between the two is a clear error."""
+    import json
+
+    from opspace.cli import main
+
+    out = tmp_path / "carry"
+    assert main(["run", "carry", "--bus", "zenoh", "--duration", "0.8", "--no-video", "--quiet",
+                 "--out", str(out)]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["bus"] == "zenoh" and m["bus_latency_kind"].startswith("measured")
+    assert m["messages_sent"] > 0 and m["bus_latency_ms_p50"] is not None
+    assert not m["load_dropped"]
+    capsys.readouterr()
+    assert main(["run", "carry", "--bus", "zenoh", "-o", "bus=inprocess", "--out",
+                 str(tmp_path / "x")]) == 2
+    assert "contradicts" in capsys.readouterr().err

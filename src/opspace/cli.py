@@ -8,7 +8,7 @@ import re
 import sys
 from pathlib import Path
 
-from opspace.errors import OpspaceError
+from opspace.errors import ConfigError, OpspaceError
 
 
 def _cmd_list(args) -> int:
@@ -26,6 +26,10 @@ def _cmd_run(args) -> int:
 
     out = Path(args.out) if args.out else Path("runs") / args.scenario
     options = dict(kv.split("=", 1) for kv in args.option or [])
+    if args.bus is not None:  # --bus X is -o bus=X (the cooperation scenarios' option)
+        if options.get("bus", args.bus) != args.bus:
+            raise ConfigError(f"--bus {args.bus} contradicts -o bus={options['bus']}")
+        options["bus"] = args.bus
     cfg = scenarios.RunConfig(out=out, seed=args.seed, duration=args.duration,
                               progress=not args.quiet, video=not args.no_video, options=options)
     metrics = scenarios.run(args.scenario, cfg)
@@ -89,6 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
     r.add_argument("--option", "-o", action="append", metavar="KEY=VALUE",
                    help="scenario option, e.g. -o bus=zenoh")
+    r.add_argument("--bus", choices=["inprocess", "zenoh"],
+                   help="cooperation scenarios: the robots' bus (= -o bus=…); zenoh runs each "
+                        "robot controller in its own process")
     r.add_argument("--no-video", action="store_true", help="skip the MP4")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(fn=_cmd_run)
