@@ -315,3 +315,16 @@ def test_load_share_split_and_internal_in_world_axes(n):
     # moments are in load axes there, world axes here (N ≥ 3: the grasp moments themselves)
     ref = VirtualLinkage(world, "surface").internal_forces(w[:, :3], w[:, 3:])
     np.testing.assert_allclose(ref.tensions, t, atol=1e-9)
+    # the servo loop's right-hand side: the load's own Newton–Euler wrench, in load axes
+    F_star, twist, gain = rng.normal(size=6), rng.normal(size=6), 0.7
+    ld = share.load.dynamics(R, twist[3:])
+    W_L = gain * (ld.Lambda @ F_star + ld.mu + ld.p)
+    b = share.rhs(R, twist, F_star, gain, t, mi)
+    np.testing.assert_allclose(b, np.concatenate([R.T @ W_L[:3], R.T @ W_L[3:], t, mi]),
+                               atol=1e-9)
+    np.testing.assert_allclose(share.split_rhs(R, b), share.split(R, W_L, t, mi), atol=1e-9)
+    # one robot's row of it, moved to the centre of mass (s: its grasp point − O, load axes)
+    w_b = share.split_rhs(np.eye(3), b)
+    for i, s in enumerate(pts):
+        np.testing.assert_allclose(share.own_map(i, s) @ b, np.concatenate(
+            [w_b[i, :3], w_b[i, 3:] + np.cross(s, w_b[i, :3])]), atol=1e-9)

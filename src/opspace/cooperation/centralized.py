@@ -20,7 +20,7 @@ import numpy as np
 import pinocchio as pin
 
 from opspace.cooperation.augmented import AugmentedObject, cross3
-from opspace.cooperation.grasp import GraspFrame, LoadShare, wrench_to_point
+from opspace.cooperation.grasp import GraspFrame, LoadShare
 from opspace.cooperation.mission import Mission, make_robot_controller
 from opspace.errors import StateError
 from opspace.model import RobotModel
@@ -121,10 +121,14 @@ class CentralizedController:
     def grasp(self, qs) -> None:
         """The grippers closed: fix each robot's grasp frame from its own flange pose and the
         load's nominal pose (mission)."""
+        maps = []
         for k, q in enumerate(qs):
             p_f, R_f, _ = self._flange(k, q, np.zeros(len(q)))
-            self.tasks[k].set_grasp(GraspFrame.from_poses(p_f, R_f, self.mission.object_pos,
-                                                          self.mission.object_R))
+            g = GraspFrame.from_poses(p_f, R_f, self.mission.object_pos, self.mission.object_R)
+            self.tasks[k].set_grasp(g)
+            maps.append(self.share.own_map(k, -g.R.T @ g.p))  # flange − O in load axes
+        # split → every robot's grasp wrench expressed at O (load axes), one product per cycle
+        self._split_at_O = np.vstack(maps)
         self.grasped = True
         self.loop.reset()
 
@@ -179,15 +183,15 @@ class CentralizedController:
         t_meas, m_meas = self.share.internal(R, meas)
         g = self.load_gain
         t_cmd, m_cmd = self.loop.command(g * self.tensions_d, t_meas, m_meas, gain=g)
-        W = self.share.split_rhs(R, self.share.rhs(R, tw, F_star, g, t_cmd, m_cmd))
+        b = self.share.rhs(R, tw, F_star, g, t_cmd, m_cmd)
+        W_O = (self._split_at_O @ b).reshape(2 * self.n, 3) @ R.T  # rows f_k, m_k at O (world)
         self.x, self.R, self.twist, self.F_star = x, R, tw, F_star
         self.tensions, self.internal_moments = t_meas, m_meas
         out = []
         for k in range(self.n):
             task = self.tasks[k]
-            p_f, R_f = flanges[k]
             # trusted values made here (set_command / set_wrench validate: ~5 µs each)
             task._command = F_star
-            task.wrench = wrench_to_point(W[k], p_f, p_f + R_f @ task.grasp.p)
+            task.wrench = W_O[2 * k:2 * k + 2].ravel()
             out.append(self.ctls[k].compute(qs[k], vs[k]))
         return out

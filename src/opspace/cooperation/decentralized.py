@@ -139,6 +139,10 @@ def _quintic(p0, v0, a0, p1, v1, a1, h: float):
     return c
 
 
+_D1 = np.arange(1.0, 6.0)[:, None]  # d/dτ of Σ c_k τ^k: coefficient k+1 times (k+1)
+_D2 = (np.arange(2.0, 6.0) * np.arange(1.0, 5.0))[:, None]  # d²/dτ²: c_{k+2} (k+2)(k+1)
+
+
 class CommandBuffer:
     """The object-level commands a robot holds, by execution time; the reference at time t is
     the quintic (position, velocity, acceleration at both samples) between the two samples that
@@ -168,7 +172,8 @@ class CommandBuffer:
         if t <= ss[0].t:
             c = ss[0]
             return c.x, c.R, c.v, c.a, c
-        for c0, c1 in zip(reversed(ss[:-1]), reversed(ss[1:]), strict=False):
+        for k in range(len(ss) - 1, 0, -1):  # newest pair first
+            c0, c1 = ss[k - 1], ss[k]
             if c0.t <= t <= c1.t:
                 break
         else:
@@ -179,13 +184,17 @@ class CommandBuffer:
             phi1 = pin.log3(c1.R @ c0.R.T)
             p0 = np.concatenate([c0.x, np.zeros(3)])
             p1 = np.concatenate([c1.x, phi1])
-            seg = self._seg = (c0, c1, _quintic(p0, c0.v, c0.a, p1, c1.v, c1.a, c1.t - c0.t))
+            k = _quintic(p0, c0.v, c0.a, p1, c1.v, c1.a, c1.t - c0.t)
+            # [position | velocity | acceleration] coefficients side by side, in powers of τ
+            K = np.zeros((6, 18))
+            K[:, :6] = k
+            K[:5, 6:12] = k[1:] * _D1
+            K[:4, 12:] = k[2:] * _D2
+            seg = self._seg = (c0, c1, K)
         tau = t - c0.t
-        t2, t3 = tau * tau, tau * tau * tau
-        p, v, a = np.array([[1.0, tau, t2, t3, t3 * tau, t3 * t2],  # position, velocity,
-                            [0.0, 1.0, 2 * tau, 3 * t2, 4 * t3, 5 * t3 * tau],  # acceleration
-                            [0.0, 0.0, 2.0, 6 * tau, 12 * t2, 20 * t3]]) @ seg[2]
-        return p[:3], pin.exp3(p[3:]) @ c0.R, v, a, c0
+        t2 = tau * tau
+        pva = np.array([1.0, tau, t2, t2 * tau, t2 * t2, t2 * t2 * tau]) @ seg[2]
+        return pva[:3], pin.exp3(pva[3:6]) @ c0.R, pva[6:12], pva[12:], c0
 
 
 class RobotAgent:
@@ -235,10 +244,12 @@ class RobotAgent:
         self.t_fault: float | None = None
         self.stop_ref = None
         self.wrench_meas = np.zeros(6)
-        self.tensions = np.zeros(self.share.n_members)  # measured (own + reported wrenches)
+        # internal forces measured by the leader (own + reported wrenches) for its loop
+        self.tensions = np.zeros(self.share.n_members)
         self.internal_moments = np.zeros(self.share.n_moments)
         self.admittance_force = np.zeros(6)
-        self.accel = AccelFilter(dt)
+        # the load's acceleration: only the guided leader's estimate of the person needs it
+        self.accel = AccelFilter(dt) if self.admittance is not None else None
         self.load_gain = 0.0
         self._t_cmd = np.zeros(self.share.n_members)
         self._m_cmd = np.zeros(self.share.n_moments)
@@ -435,8 +446,6 @@ class RobotAgent:
                     # bus rate; the admittance integrates every cycle
                     self._leader_command(t, loop=ch.publishes(step),
                                          loop_dt=ch.period_steps * ch.dt)
-            elif self.bus.channel.publishes(step):  # (for logs) at the bus rate
-                self._measure_internal()
             ref = self.buffer.at(t)
             if ref is None:  # no command yet: hold the load where it is
                 m = self.mission
@@ -455,7 +464,8 @@ class RobotAgent:
         task.x_d, task.R_d, task.v_d, task.a_d = x_d, R_d, v_d, a_d
         task._command = None
         tau = self.ctl.compute(q, v)
-        self.accel.update(task.twist)
+        if self.accel is not None:
+            self.accel.update(task.twist)
         self._publish(step, t)
         return tau
 

@@ -181,7 +181,8 @@ class LoadShare:
         self._G_int = np.array(self.linkage.G[6:])[:, order]
         self._I_c = load.inertia
         self._m = load.mass
-        self._weight = -load.mass * load.gravity  # p_L, linear part (N)
+        self._V = np.zeros((4, 3))  # rhs: the vectors rotated into load axes, last p_L (N)
+        self._V[3] = -load.mass * load.gravity
 
     def rhs(self, R, twist, F_star, gain, tensions, internal_moments=None) -> np.ndarray:
         """The right-hand side ``b = [F; M; t; m_int]`` (load axes) of the split, for the load's
@@ -190,12 +191,14 @@ class LoadShare:
 
         In load axes (``a_b = Rᵀ a*``, ``α_b = Rᵀ α*``, ``ω_b = Rᵀ ω``, ``g_b = Rᵀ g``):
         ``F = gain m (a_b − g_b)``, ``M = gain (I_c α_b + ω_b × I_c ω_b)`` (N, N·m)."""
-        nt = self.n_members
-        ab = F_star.reshape(2, 3) @ R  # rows Rᵀ a*, Rᵀ α*
-        w_b = twist[3:] @ R
+        nt, V = self.n_members, self._V
+        V[:2] = F_star.reshape(2, 3)
+        V[2] = twist[3:]
+        a_b, al_b, w_b, p_b = V @ R  # rows Rᵀ a*, Rᵀ α*, Rᵀ ω, Rᵀ p_L (load axes)
+        Ia, Iw = np.stack([al_b, w_b]) @ self._I_c  # I_c α_b, I_c ω_b (I_c symmetric)
         b = np.empty(6 + nt + self.n_moments)
-        b[:3] = (gain * self._m) * ab[0] + gain * (self._weight @ R)
-        b[3:6] = gain * (self._I_c @ ab[1] + cross3(w_b, self._I_c @ w_b))
+        b[:3] = gain * (self._m * a_b + p_b)
+        b[3:6] = gain * (Ia + cross3(w_b, Iw))
         b[6:6 + nt] = tensions
         b[6 + nt:] = 0.0 if internal_moments is None else internal_moments
         return b
