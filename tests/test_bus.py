@@ -159,7 +159,8 @@ def carry_setup():
 
 def test_zenoh_processes_match_in_process_run(carry_setup):
     """Two robot processes over Zenoh (peer mode, tcp/127.0.0.1) in lockstep with the plant give
-    the in-process run's log bit for bit; junk injected on the bus is counted, not obeyed."""
+    the in-process run's log bit for bit; junk injected on the bus is counted, not obeyed, and
+    so is a valid but stale message (a replay of one robot 1 sent long ago)."""
     from opspace.cooperation.runner import Variant, run_variant
     from opspace.cooperation.zenoh_bus import ZenohTeam
 
@@ -167,11 +168,14 @@ def test_zenoh_processes_match_in_process_run(carry_setup):
     ch = ChannelModel(100, 0.010, jitter=0.004, loss=0.1, seed=5)
     team = ZenohTeam(mission, 0.001, Variant("z", channel=ch, bus="zenoh"))
     inner = team.step
+    old = next(s for s in range(5, 30) if not ch.dropped(1, 0, s))  # not lost on the channel
 
     def step(i, t, obs):
         if i in (100, 400):
             team.inject(1, b"\x00garbage")
             team.inject(0, encode_object(_msg(sender=1, seq=10**6))[:-16])
+        if i == 400:
+            team.inject(0, encode_object(_msg(sender=1, seq=old, step=old * ch.period_steps)))
         return inner(i, t, obs)
 
     team.step = step
@@ -184,6 +188,7 @@ def test_zenoh_processes_match_in_process_run(carry_setup):
     assert mz["messages_sent"] == mi["messages_sent"] > 0
     assert mz["messages_lost"] == mi["messages_lost"] > 0
     assert mz["messages_malformed"] == 4 and mi["messages_malformed"] == 0
+    assert mz["messages_out_of_order"] == 1 and mi["messages_out_of_order"] == 0
     assert mz["bus_latency_ms_p50"] is not None and mz["bus_latency_ms_p50"] < 50
     assert not mz["load_dropped"]
 

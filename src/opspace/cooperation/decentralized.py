@@ -254,7 +254,7 @@ class RobotAgent:
         self._t_cmd = np.zeros(self.share.n_members)
         self._m_cmd = np.zeros(self.share.n_moments)
         self._rhs = None  # (R, b) of the last split (LoadShare.rhs): every robot's grasp wrench
-        self._own = None  # LoadShare.own_map of this robot's grasp (set at the grasp)
+        self._own = self._own_grasp = None  # LoadShare.own_map at O / at the grasp (grasp time)
         self.task.wrench_fn = self._grasp_wrench
         self._msg = ObjectMsg(sender=self.index, seq=0, step=0, t=0.0, mode=self.mode,
                               x=np.zeros(3), quat=np.array([1.0, 0, 0, 0]), twist=np.zeros(6),
@@ -408,7 +408,8 @@ class RobotAgent:
         beyond its share; zero before the grasp)."""
         if self._rhs is None:
             return np.zeros(6)
-        return self.wrench_meas - self._commanded()[self.index]
+        R, b = self._rhs
+        return self.wrench_meas - ((self._own_grasp @ b).reshape(2, 3) @ R.T).ravel()
 
     def _commanded(self) -> np.ndarray:
         """(N, 6) the grasp wrenches of the last cycle's split (world axes, about the grasps)."""
@@ -475,6 +476,7 @@ class RobotAgent:
         grasp = GraspFrame.from_poses(p_f, R_f, m.object_pos, m.object_R)
         self.task.set_grasp(grasp)
         self._own = self.share.own_map(self.index, -grasp.R.T @ grasp.p)  # flange − O, load axes
+        self._own_grasp = self.share.own_map(self.index, np.zeros(3))  # about the grasp
         self.t_grasp = t
         self.mode = MODE_CARRY if self.fault is None else MODE_STOPPED
         self.stop_ref = (t, m.object_pos.copy(), m.object_R.copy(), np.zeros(6),
