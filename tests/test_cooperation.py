@@ -245,3 +245,23 @@ def test_admittance_force_limit_on_the_persons_side():
             assert peak < lim
         else:
             assert peak > 45.0
+
+
+def test_waypoint_path_derivatives_by_finite_differences():
+    """The path's twist, acceleration and jerk are the derivatives of its pose (central
+    differences; rotation through log(R(t+h) R(t−h)ᵀ))."""
+    import pinocchio as pin
+
+    from opspace.cooperation.reference import WaypointPath
+
+    path = WaypointPath([(0.0, (0, 0, 1), 0.0), (2.0, (0.5, 0.2, 1.1), 0.4),
+                         (3.0, (0.6, 0.2, 1.1), 0.1)])
+    h = 1e-5
+    for t in (0.3, 1.7, 2.4):
+        x, R, v, a, j = path.sample_jerk(t)
+        xp, Rp, vp, ap, _ = path.sample_jerk(t + h)
+        xm, Rm, vm, am, _ = path.sample_jerk(t - h)
+        np.testing.assert_allclose((xp - xm) / (2 * h), v[:3], atol=1e-8)
+        np.testing.assert_allclose(pin.log3(Rp @ Rm.T) / (2 * h), v[3:], atol=1e-8)
+        np.testing.assert_allclose((vp - vm) / (2 * h), a, atol=1e-7)
+        np.testing.assert_allclose((ap - am) / (2 * h), j, atol=1e-6)

@@ -139,6 +139,7 @@ def _quintic(p0, v0, a0, p1, v1, a1, h: float):
     return c
 
 
+AT_SAMPLE = 1e-9  # s: a time this close to a sample's is that sample's (rounding of sums of dt)
 _D1 = np.arange(1.0, 6.0)[:, None]  # d/dτ of Σ c_k τ^k: coefficient k+1 times (k+1)
 _D2 = (np.arange(2.0, 6.0) * np.arange(1.0, 5.0))[:, None]  # d²/dτ²: c_{k+2} (k+2)(k+1)
 
@@ -179,6 +180,10 @@ class CommandBuffer:
         else:
             c = ss[-1]
             return (*c.at(t), c)
+        if t - c0.t <= AT_SAMPLE:  # "now" is a sample's time (e.g. a 1 kHz bus): no interpolation
+            return c0.x, c0.R, c0.v, c0.a, c0
+        if c1.t - t <= AT_SAMPLE:
+            return c1.x, c1.R, c1.v, c1.a, c0
         seg = self._seg
         if seg is None or seg[0] is not c0 or seg[1] is not c1:
             phi1 = pin.log3(c1.R @ c0.R.T)

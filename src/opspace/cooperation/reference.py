@@ -61,12 +61,10 @@ class WaypointPath:
         for (t0, p0, y0), (t1, p1, y1) in zip(wps, wps[1:], strict=False):
             if t < t1:
                 s, ds, dds, ddds = _min_jerk_scalar(t - t0, t1 - t0)
-                x = p0 + s * (p1 - p0)
-                yaw = y0 + s * (y1 - y0)
-                v = np.concatenate([ds * (p1 - p0), [0.0, 0.0, ds * (y1 - y0)]])
-                a = np.concatenate([dds * (p1 - p0), [0.0, 0.0, dds * (y1 - y0)]])
-                j = np.concatenate([ddds * (p1 - p0), [0.0, 0.0, ddds * (y1 - y0)]])
-                return x, yaw_matrix(yaw) @ self.R0, v, a, j
+                d = np.empty(6)  # the segment's displacement [Δp; 0, 0, Δyaw]
+                d[:3], d[3:5], d[5] = p1 - p0, 0.0, y1 - y0
+                v, a, j = np.outer([ds, dds, ddds], d)  # its derivatives scale it
+                return p0 + s * d[:3], yaw_matrix(y0 + s * d[5]) @ self.R0, v, a, j
         p, yaw = wps[-1][1], wps[-1][2]
         return p.copy(), yaw_matrix(yaw) @ self.R0, np.zeros(6), np.zeros(6), np.zeros(6)
 
