@@ -67,7 +67,7 @@ class InternalForceLoop:
 
 def mean_pose(xs, Rs) -> tuple[np.ndarray, np.ndarray]:
     """Mean position and rotation (``R_0 exp(mean log(R_0ᵀ R_k))``) of nearby poses."""
-    x = np.sum(xs, axis=0) / len(xs)
+    x = np.asarray(xs).sum(axis=0) / len(xs)
     R0 = Rs[0]
     w = np.zeros(3)
     for R in Rs[1:]:

@@ -194,8 +194,9 @@ class LoadShare:
         nt, V = self.n_members, self._V
         V[:2] = F_star.reshape(2, 3)
         V[2] = twist[3:]
-        a_b, al_b, w_b, p_b = V @ R  # rows Rᵀ a*, Rᵀ α*, Rᵀ ω, Rᵀ p_L (load axes)
-        Ia, Iw = np.stack([al_b, w_b]) @ self._I_c  # I_c α_b, I_c ω_b (I_c symmetric)
+        VB = V @ R  # rows Rᵀ a*, Rᵀ α*, Rᵀ ω, Rᵀ p_L (load axes)
+        a_b, w_b, p_b = VB[0], VB[2], VB[3]
+        Ia, Iw = VB[1:3] @ self._I_c  # I_c α_b, I_c ω_b (I_c symmetric)
         b = np.empty(6 + nt + self.n_moments)
         b[:3] = gain * (self._m * a_b + p_b)
         b[3:6] = gain * (Ia + cross3(w_b, Iw))
