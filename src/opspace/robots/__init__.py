@@ -15,6 +15,7 @@ Every robot has the sites ``ee`` (operational point, at the PUMA flange frame F_
 """
 
 from opspace.robots._assets import ASSETS_DIR, asset_path, cache_dir
+from opspace.robots.humanoid import humanoid24, humanoid24_path, humanoid_scene  # noqa: F401
 from opspace.robots.platform import (
     BASE_JOINT_NAMES,
     stanford_platform,
@@ -32,16 +33,15 @@ from opspace.robots.puma import (
     puma560,
     puma560_path,
 )
-from opspace.robots.humanoid import humanoid24, humanoid24_path, humanoid_scene  # noqa: F401
 from opspace.robots.puma import JOINT_NAMES as PUMA_JOINT_NAMES
 from opspace.robots.puma import POSTURES as PUMA_POSTURES
 from opspace.robots.scenes import (
     Obstacle,
     add_obstacle,
     add_person,
-    two_platform_room,
     platform_room,
     platform_room_spec,
+    two_platform_room,
     write_spec,
 )
 
