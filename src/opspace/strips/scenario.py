@@ -2,8 +2,10 @@
 obstacles (another platform, people, mocap bodies) move; the elastic strip modifies the plan.
 
 One :class:`AvoidSpec` describes a scenario (start and goal of ``platform1``, the other platform's
-crossing, moving obstacles and people as trajectories); :func:`run_avoidance` simulates it with one
-of three methods and writes the standard run folder:
+crossing, moving obstacles and people as trajectories); an :class:`AvoidanceSession` simulates it,
+one servo period at a time, with one of three methods — :func:`run_avoidance` runs it to the end
+and writes the standard run folder, ``opspace view avoid`` runs it live (a person may drag the
+obstacles, people and the other platform):
 
 - ``"strip"``: the elastic strip (task-consistent: the arm's posture is the task that is kept, the
   base path is modified), tracked by the whole-body controller — the base follows the strip's base
@@ -20,7 +22,6 @@ The controller sees its robot only through its :class:`RobotPort`; obstacles onl
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -30,6 +31,7 @@ import numpy as np
 from opspace import WholeBodyController, robots
 from opspace.behaviors import JointLimitAvoidance, NominalPosture
 from opspace.behaviors.obstacles import ObstacleAvoidance
+from opspace.errors import ConfigError, FrameNotFoundError, StateError
 from opspace.scenarios._run import RunConfig, finish_run, servo_loop
 from opspace.sim import Plant, Recorder
 from opspace.strips.clearance import strip_clearance
@@ -41,7 +43,8 @@ from opspace.strips.planner import RRTConnect, straight_line
 from opspace.strips.strip import ElasticStrip, FrameTask, JointTask, StripParams
 from opspace.tasks import PoseTask, PostureTask
 
-__all__ = ["Mover", "AvoidSpec", "run_avoidance", "METHODS", "platform_strip"]
+__all__ = ["Mover", "AvoidSpec", "AvoidanceSession", "Follower", "run_avoidance", "METHODS",
+           "platform_strip"]
 
 METHODS = ("strip", "plan", "potential")
 ARM = [f"joint{i}" for i in range(1, 7)]
@@ -114,194 +117,344 @@ def _planner(room, seed):
                       max_iterations=1500)
 
 
-def run_avoidance(cfg: RunConfig, spec: AvoidSpec, method: str = "strip", *,
-                  report: bool = True) -> dict:
-    """Simulate ``spec`` with ``method`` and write the run folder at ``cfg.out``; return metrics."""
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    model = robots.stanford_platform()
-    poses = [spec.start] + ([tuple(spec.platform2.at(0.0))] if spec.platform2 else [])
-    obst = [o for o, _ in spec.obstacles]
-    people = [(p.name, tuple(p.at(0.0))) for p in spec.people]
-    plant = Plant(robots.platform_room(poses=poses, obstacles=obst, people=people,
-                                       room_size=spec.room_size))
-    port = plant.port(model, "platform1/")
-    plant.reset("home")
-    m, d = plant.model, plant.data
-    params = spec.params
-    # the hull from the scene's own model (loading another MJCF would break mj_saveLastXML)
-    kin = BatchKinematics(model, protective_hull_from_mujoco(m, prefix="platform1/"),
-                          prefix="platform1/")
-    if spec.task == "manipulation":
-        q0, q1 = np.r_[spec.start, Q_ARM], np.r_[spec.goal, Q_ARM]
-        if params.k_posture <= 0:  # the arm returns to its posture in the task's null space
-            params = replace(params, k_posture=3.0)
-        strip = ElasticStrip(kin, straight_line(q0, q1), params, task=FrameTask(model, "ee"),
-                             q_posture=np.r_[np.nan, np.nan, np.nan, Q_ARM])
-    else:
-        kin, strip = platform_strip(model, spec.start, spec.goal, params, kin=kin)
-    others = ["platform2/"] if spec.platform2 else []
-    perception = Perception(m, other_robots=others,
-                            obstacle_prefixes=("obstacle", "person", "walls"))
-    monitor = ClearanceMonitor(m, "platform1/", others + ["obstacle", "person"])
-    p2 = None
-    if spec.platform2:
-        port2 = plant.port(model, "platform2/")
-        p2 = JointPD(model, np.r_[spec.platform2.at(0.0), Q_ARM], kp=49.0)
+DRAG_BANDWIDTH = 4.0  # rad/s: a dragged thing follows the dragged point, critically damped
+DRAG_SPEED_MAX = 2.5  # m/s: the fastest a dragged thing moves (a person running)
 
-    # movers: the scene's mocap bodies follow their trajectories (the world, not the robot)
-    mocap = [(plant.mocap_id(o.name), mv, float(o.pos[2])) for o, mv in spec.obstacles if mv]
-    mocap += [(plant.mocap_id(p.name), p, float(d.mocap_pos[plant.mocap_id(p.name)][2]))
-              for p in spec.people]
 
-    def move_world(t):
-        for mid, mv, z in mocap:
-            xy = mv.at(t)
-            d.mocap_pos[mid] = (xy[0], xy[1], z if xy.shape[0] < 3 else xy[2])
+class Follower:
+    """How a dragged thing moves: towards the point a person put it, as a critically damped
+    second-order system ``ẍ = ω² (x_goal − x) − 2ω ẋ`` (ω = ``DRAG_BANDWIDTH`` rad/s, speed capped
+    at ``DRAG_SPEED_MAX`` m/s), integrated once per servo period (semi-implicit Euler).  Position
+    (m) and velocity (m/s) stay continuous: nothing teleports into the robot's hull, and the
+    velocity is known (for the other platform's servo and for speed & separation monitoring)."""
 
-    move_world(0.0)
-    mujoco.mj_forward(m, d)
+    def __init__(self, x, v, goal):
+        self.x = np.asarray(x, float).copy()
+        self.v = np.asarray(v, float).copy()
+        self.goal = np.asarray(goal, float).copy()
 
-    def perceive():
-        return perception(d)
+    def advance(self, dt: float) -> None:
+        w = DRAG_BANDWIDTH
+        self.v += dt * (w * w * (self.goal - self.x) - 2.0 * w * self.v)
+        s = float(np.linalg.norm(self.v))
+        if s > DRAG_SPEED_MAX:
+            self.v *= DRAG_SPEED_MAX / s
+        self.x += dt * self.v
 
-    seed = int(cfg.seed)
-    executor = StripExecutor(strip, perceive, planner=_planner(spec.room_size, seed),
-                             speed=spec.speed, accel=0.5, decel=1.0, update_every=5,
-                             dt=plant.dt, ssm=SpeedSeparation() if spec.ssm else None,
-                             start_delay=0.5)
-    modify = method == "strip"
-    if not modify:  # baselines never modify the plan nor stop on its failures
-        executor.planner = None
-    manip = spec.task == "manipulation"
-    q_nom = np.r_[spec.start, Q_ARM]
-    k_post = np.zeros(model.nv)
-    k_post[3:] = 25.0
-    if manip:  # effector task first; the posture tracks the strip's configuration
-        k_post[:3] = 25.0
-        base_task = PoseTask("ee", kp_pos=100.0, kp_rot=100.0, name="effector")
-        avoid = ObstacleAvoidance(kin, k_r=400.0, d0=0.25)
-    else:  # transport: the base follows the strip, the arm holds its posture
-        base_task = ConfigurationTask(model, BASE, kp=100.0, name="base")
-        avoid = ObstacleAvoidance(kin, k_r=400.0, d0=0.25, dofs=np.arange(3, 9))
-    nominal = NominalPosture(model, q_nom, k_post)
-    posture = PostureTask([nominal, avoid, JointLimitAvoidance(model)], kv=14.0)
-    ctl = WholeBodyController(model, [base_task, posture], posture_mode="projected")
 
-    duration = cfg.duration or spec.duration
-    steps = int(round(duration / plant.dt))
-    rec = Recorder(plant, steps)
-    for name, shape in [("base_xy", (2,)), ("ref_xy", (2,)), ("clearance", ()),
-                        ("strip_clearance", ()), ("speed", ()), ("speed_scale", ()),
-                        ("state", ()), ("strip_n", ()), ("human_distance", ()),
-                        ("arm_dev", ()), ("contact", ()), ("tau", (model.nv,)),
-                        ("base_err", ()), ("ee_line_dev", ())]:
-        rec.channel(name, shape)
-    arm_idx = np.arange(3, 9)
-    snapshots: list[np.ndarray] = []
-    snap_every = max(1, int(round(duration / 6 / plant.dt)))
-    pf_offset = np.zeros(3)
-    clear_now = monitor.distance(d)
-    update_ms: list[float] = []
-    reached_t = None
-    plan_xy = np.array([spec.start[:2], spec.goal[:2]], float)
-    ee_line = (model.frame_pose(np.r_[spec.start, Q_ARM], "ee")[0],
-               model.frame_pose(np.r_[spec.goal, Q_ARM], "ee")[0])
+class AvoidanceSession:
+    """One avoidance run as a steppable object (the batch run and the live viewer share it).
 
-    # the potential-field baseline: base displaced to the balance of attraction and repulsion
-    K_att = 2.0 * params.k_r / max(kin.P, 1)
+    :meth:`cycle` is one servo period before ``plant.step()``: move the world (scripted movers, or
+    what a person drags), advance the strip executor (which perceives the obstacles and updates
+    the strip every ``update_every`` cycles), set the whole-body controller's targets, apply its
+    torques and record.  :meth:`step` is ``cycle`` + ``plant.step()``.  :func:`run_avoidance`
+    drives it through :func:`~opspace.scenarios._run.servo_loop` and writes the run folder;
+    ``opspace view avoid`` drives it paced to real time.
 
-    def potential_field(q_ref):
-        nonlocal pf_offset
-        obs = perceive()
+    A person may take over any obstacle, person or the other platform with :meth:`drag`: from
+    then on the scripted :class:`Mover` is ignored and the thing follows the dragged point
+    (:class:`Follower`).  The robot still senses the world only through :class:`Perception` (the
+    mocap bodies' poses, the other platform's links): what it perceives is the dragged pose.  For
+    speed & separation monitoring, the person's speed counted is ``max(v_human of ISO/TS 15066,
+    the dragged person's speed)``.
+
+    Args:
+        spec: the scenario. method: one of :data:`METHODS`. seed: planner seed.
+        duration: simulated seconds (None: the spec's). record: keep the per-step log (the batch
+            run); without it only the latest sample is kept (:attr:`last`).
+    """
+
+    def __init__(self, spec: AvoidSpec, method: str = "strip", *, seed: int = 0,
+                 duration: float | None = None, record: bool = True):
+        if method not in METHODS:
+            raise ConfigError(f"method must be one of {METHODS}, got {method!r}")
+        self.spec, self.method = spec, method
+        self.model = model = robots.stanford_platform()
+        poses = [spec.start] + ([tuple(spec.platform2.at(0.0))] if spec.platform2 else [])
+        obst = [o for o, _ in spec.obstacles]
+        people = [(p.name, tuple(p.at(0.0))) for p in spec.people]
+        self.plant = plant = Plant(robots.platform_room(poses=poses, obstacles=obst, people=people,
+                                                        room_size=spec.room_size))
+        self.port = plant.port(model, "platform1/")
+        plant.reset("home")
+        m, d = plant.model, plant.data
+        self.params = params = spec.params
+        # the hull from the scene's own model (loading another MJCF would break mj_saveLastXML)
+        kin = BatchKinematics(model, protective_hull_from_mujoco(m, prefix="platform1/"),
+                              prefix="platform1/")
+        if spec.task == "manipulation":
+            q0, q1 = np.r_[spec.start, Q_ARM], np.r_[spec.goal, Q_ARM]
+            if params.k_posture <= 0:  # the arm returns to its posture in the task's null space
+                self.params = params = replace(params, k_posture=3.0)
+            strip = ElasticStrip(kin, straight_line(q0, q1), params, task=FrameTask(model, "ee"),
+                                 q_posture=np.r_[np.nan, np.nan, np.nan, Q_ARM])
+        else:
+            kin, strip = platform_strip(model, spec.start, spec.goal, params, kin=kin)
+        self.kin, self.strip = kin, strip
+        others = ["platform2/"] if spec.platform2 else []
+        self.perception = Perception(m, other_robots=others,
+                                     obstacle_prefixes=("obstacle", "person", "walls"))
+        self.monitor = ClearanceMonitor(m, "platform1/", others + ["obstacle", "person"])
+        self.p2 = None
+        if spec.platform2:
+            self.port2 = plant.port(model, "platform2/")
+            self.p2 = JointPD(model, np.r_[spec.platform2.at(0.0), Q_ARM], kp=49.0)
+
+        # movers: the scene's mocap bodies follow their trajectories (the world, not the robot)
+        self.movers = {o.name: (plant.mocap_id(o.name), mv, float(o.pos[2]), "obstacle")
+                       for o, mv in spec.obstacles}
+        self.movers.update({p.name: (plant.mocap_id(p.name), p,
+                                     float(d.mocap_pos[plant.mocap_id(p.name)][2]), "person")
+                            for p in spec.people})
+        self.drags: dict[str, Follower] = {}
+        self._move_world(0.0)
+        mujoco.mj_forward(m, d)
+
+        self.executor = executor = StripExecutor(
+            strip, self._perceive, planner=_planner(spec.room_size, int(seed)), speed=spec.speed,
+            accel=0.5, decel=1.0, update_every=5, dt=plant.dt,
+            ssm=SpeedSeparation() if spec.ssm else None, start_delay=0.5)
+        self._ssm0 = executor.ssm
+        self.modify = method == "strip"
+        if not self.modify:  # baselines never modify the plan nor stop on its failures
+            executor.planner = None
+        self.manip = spec.task == "manipulation"
+        q_nom = np.r_[spec.start, Q_ARM]
+        k_post = np.zeros(model.nv)
+        k_post[3:] = 25.0
+        if self.manip:  # effector task first; the posture tracks the strip's configuration
+            k_post[:3] = 25.0
+            self.base_task = PoseTask("ee", kp_pos=100.0, kp_rot=100.0, name="effector")
+            self.avoid = ObstacleAvoidance(kin, k_r=400.0, d0=0.25)
+        else:  # transport: the base follows the strip, the arm holds its posture
+            self.base_task = ConfigurationTask(model, BASE, kp=100.0, name="base")
+            self.avoid = ObstacleAvoidance(kin, k_r=400.0, d0=0.25, dofs=np.arange(3, 9))
+        self.nominal = NominalPosture(model, q_nom, k_post)
+        posture = PostureTask([self.nominal, self.avoid, JointLimitAvoidance(model)], kv=14.0)
+        self.ctl = WholeBodyController(model, [self.base_task, posture], posture_mode="projected")
+
+        self.duration = float(duration or spec.duration)
+        self.steps = int(round(self.duration / plant.dt))
+        self.rec = Recorder(plant, self.steps) if record else None
+        if self.rec is not None:
+            for name, shape in CHANNELS:
+                self.rec.channel(name, (model.nv,) if shape == "nv" else shape)
+        self.i = 0
+        self.arm_idx = np.arange(3, 9)
+        self.snapshots: list[np.ndarray] = []
+        self.snap_every = max(1, int(round(self.duration / 6 / plant.dt)))
+        self.pf_offset = np.zeros(3)
+        self.clear_now = self.monitor.distance(d)
+        self.update_ms: list[float] = []
+        self.reached_t = None
+        self.plan_xy = np.array([spec.start[:2], spec.goal[:2]], float)
+        self.ee_line = (model.frame_pose(np.r_[spec.start, Q_ARM], "ee")[0],
+                        model.frame_pose(np.r_[spec.goal, Q_ARM], "ee")[0])
+        # the potential-field baseline: base displaced to the balance of attraction and repulsion
+        self.K_att = 2.0 * params.k_r / max(kin.P, 1)
+        self.last: dict = {}
+
+    # ---------------------------------------------------------------- the world
+    def _perceive(self):
+        return self.perception(self.plant.data)
+
+    def _move_world(self, t: float) -> None:
+        d, dt = self.plant.data, self.plant.dt
+        for name, (mid, mv, z, _) in self.movers.items():
+            f = self.drags.get(name)
+            if f is not None:
+                f.advance(dt)
+                d.mocap_pos[mid] = f.x
+            elif mv is not None:
+                xy = mv.at(t)
+                d.mocap_pos[mid] = (xy[0], xy[1], z if xy.shape[0] < 3 else xy[2])
+
+    def movable(self) -> dict[str, tuple[str, np.ndarray]]:
+        """What a person may drag: name → (kind ``"obstacle"``/``"person"``/``"robot"``,
+        position (3,) m; the other platform's at its base, 0.6 m up)."""
+        d = self.plant.data
+        out = {name: (kind, d.mocap_pos[mid].copy())
+               for name, (mid, _, _, kind) in self.movers.items()}
+        if self.p2 is not None:
+            out["platform2"] = ("robot", np.r_[self.port2.q()[:2], 0.6])
+        return out
+
+    def drag(self, name: str, position) -> None:
+        """A person put ``name`` (see :meth:`movable`) at ``position`` (3,) m: it leaves its
+        scripted motion and follows that point (clipped to the room; a person stays on the floor,
+        the other platform on its wheels)."""
+        p = np.asarray(position, dtype=float).reshape(-1)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ConfigError(f"a dragged position must be 3 finite numbers (m), got {position!r}")
+        lx, ly = self.spec.room_size
+        t = self.plant.time
+        if name == "platform2" and self.p2 is not None:
+            lim = np.array([lx / 2 - 0.6, ly / 2 - 0.6])
+            goal = np.clip(p[:2], -lim, lim)
+            if name not in self.drags:  # from the scripted reference, continuously
+                mv = self.spec.platform2
+                self._yaw2 = float(mv.at(t)[2])
+                self.drags[name] = Follower(mv.at(t)[:2], mv.velocity(t)[:2], goal)
+            self.drags[name].goal = goal
+            return
+        if name not in self.movers:
+            raise FrameNotFoundError(f"nothing named {name!r} to drag; there is "
+                                     f"{', '.join(self.movable()) or 'nothing'}")
+        mid, mv, z, kind = self.movers[name]
+        lim = np.array([lx / 2 - 0.3, ly / 2 - 0.3])
+        goal = np.r_[np.clip(p[:2], -lim, lim), z if kind == "person" else np.clip(p[2], 0.1, 2.0)]
+        if name not in self.drags:
+            x0 = self.plant.data.mocap_pos[mid].copy()
+            v0 = np.zeros(3)
+            if mv is not None:
+                v = mv.velocity(t)
+                v0[:v.shape[0]] = v[:3]
+            self.drags[name] = Follower(x0, v0, goal)
+        self.drags[name].goal = goal
+
+    def _ssm_speed(self) -> None:
+        """SSM counts the fastest dragged person at her speed when above the ISO value."""
+        v = max((float(np.linalg.norm(self.drags[n].v)) for n in self.drags
+                 if self.movers.get(n, (0, 0, 0, ""))[3] == "person"), default=0.0)
+        v_h = max(self._ssm0.v_human, v)
+        if v_h != self.executor.ssm.v_human:
+            self.executor.ssm = replace(self._ssm0, v_human=v_h)
+
+    # ---------------------------------------------------------------- one servo period
+    def cycle(self, i: int) -> None:
+        """Servo period ``i`` (before ``plant.step()``): world, strip, controller, record."""
+        plant, ex, kin, model = self.plant, self.executor, self.kin, self.model
+        t = plant.time
+        self._move_world(t)
+        if self.p2 is not None:
+            f = self.drags.get("platform2")
+            if f is None:
+                qd2 = np.r_[self.spec.platform2.at(t), Q_ARM]
+                vd2 = np.r_[self.spec.platform2.velocity(t), np.zeros(6)]
+            else:
+                f.advance(plant.dt)
+                qd2 = np.r_[f.x, self._yaw2, Q_ARM]
+                vd2 = np.r_[f.v, np.zeros(7)]
+            self.port2.apply(self.p2.compute(self.port2.q(), self.port2.v(), qd2, vd2))
+        if self._ssm0 is not None and self.drags:
+            self._ssm_speed()
+        q, v = self.port.q(), self.port.v()
+        if self.modify:
+            q_ref, qd_ref = ex.step(q)
+            if ex.tick % ex.update_every == 1 and ex.log.update_s:
+                self.update_ms.append(ex.log.update_s[-1] * 1e3)
+        else:
+            q_ref, qd_ref = _drive_plan(ex, q)
+            if self.method == "potential" and ex.tick % ex.update_every == 1:
+                self._potential_field(q_ref)
+            if self.method == "potential":
+                q_ref = q_ref.copy()
+                q_ref[:3] += self.pf_offset
+        if ex.tick % 10 == 1:
+            self.avoid.set_obstacles(self._perceive())
+        if self.manip:
+            stq = kin.forward(q_ref)
+            x_d, R_d = kin.frame_poses(stq, "ee")
+            Jd = kin.frame_jacobians(stq, "ee")[0]
+            tw = Jd @ qd_ref
+            self.base_task.set_target(x_d[0], R_d[0], tw[:3], tw[3:])
+            self.nominal.q_nominal = q_ref.copy()  # V_posture = ½ Σ k m (q − q_strip)²
+        else:
+            self.base_task.set_target(q_ref[:3], qd_ref[:3])
+        tau = self.ctl.compute(q, v)
+        self.port.apply(tau)
+        d = plant.data
+        if i % 5 == 0:
+            self.clear_now = self.monitor.distance(d)
+        if self.rec is not None and i % self.snap_every == 0 and self.modify:
+            self.snapshots.append(self.strip.Q[:, :2].copy())
+        st = ex.status
+        if self.reached_t is None and ex.state == "done":
+            self.reached_t = t
+        self.last = dict(
+            base_xy=q[:2], ref_xy=q_ref[:2], clearance=self.clear_now,
+            strip_clearance=st.min_clearance if self.modify else np.nan,
+            speed=ex.v, speed_scale=ex.scale, state=STATES[ex.state], strip_n=self.strip.n,
+            human_distance=min(ex.human_distance, 5.0),
+            arm_dev=float(np.abs(q[self.arm_idx] - Q_ARM).max()),
+            contact=self.monitor.contacts(d), tau=tau,
+            base_err=float(np.linalg.norm(q[:2] - q_ref[:2])),
+            ee_line_dev=_line_dev(model, q, self.ee_line) if self.manip else 0.0)
+        if self.rec is not None:
+            self.rec.record(**self.last)
+
+    def step(self) -> None:
+        """One servo period and one plant step (the live viewer's unit)."""
+        self.cycle(self.i)
+        self.plant.step()
+        self.i += 1
+
+    def _potential_field(self, q_ref) -> None:
+        obs = self._perceive()
+        kin, params = self.kin, self.params
         q = q_ref.copy()
-        q[:3] += pf_offset
+        q[:3] += self.pf_offset
         st = kin.forward(q)
         cl = strip_clearance(st.points, st.group_centres, kin.group_lo, kin.group_hi,
                              kin.group_radius, kin.radii, obs, d_cap=params.d0_human,
                              d0=params.d0, k_r=params.k_r,
                              d0_human=params.d0_human if np.any(obs.human) else None)
         Qg = kin.generalized_force(st, cl.force)[0][:3]
-        target = Qg / (K_att * strip.metric[:3])
-        pf_offset += 0.2 * (np.clip(target, -1.0, 1.0) - pf_offset)
+        target = Qg / (self.K_att * self.strip.metric[:3])
+        self.pf_offset += 0.2 * (np.clip(target, -1.0, 1.0) - self.pf_offset)
 
-    def cycle(i: int) -> None:
-        nonlocal clear_now, reached_t
-        t = plant.time
-        move_world(t)
-        if p2 is not None:
-            qd2 = np.r_[spec.platform2.at(t), Q_ARM]
-            vd2 = np.r_[spec.platform2.velocity(t), np.zeros(6)]
-            port2.apply(p2.compute(port2.q(), port2.v(), qd2, vd2))
-        q, v = port.q(), port.v()
-        if modify:
-            q_ref, qd_ref = executor.step(q)
-            if executor.tick % executor.update_every == 1 and executor.log.update_s:
-                update_ms.append(executor.log.update_s[-1] * 1e3)
-        else:
-            q_ref, qd_ref = _drive_plan(executor, q)
-            if method == "potential" and executor.tick % executor.update_every == 1:
-                potential_field(q_ref)
-            if method == "potential":
-                q_ref = q_ref.copy()
-                q_ref[:3] += pf_offset
-        if executor.tick % 10 == 1:
-            avoid.set_obstacles(perceive())
-        if manip:
-            stq = kin.forward(q_ref)
-            x_d, R_d = kin.frame_poses(stq, "ee")
-            Jd = kin.frame_jacobians(stq, "ee")[0]
-            tw = Jd @ qd_ref
-            base_task.set_target(x_d[0], R_d[0], tw[:3], tw[3:])
-            nominal.q_nominal = q_ref.copy()  # V_posture = ½ Σ k m (q − q_strip)²
-        else:
-            base_task.set_target(q_ref[:3], qd_ref[:3])
-        tau = ctl.compute(q, v)
-        port.apply(tau)
-        if i % 5 == 0:
-            clear_now = monitor.distance(d)
-        if i % snap_every == 0 and modify:
-            snapshots.append(strip.Q[:, :2].copy())
-        st = executor.status
-        if reached_t is None and executor.state == "done":
-            reached_t = t
-        rec.record(base_xy=q[:2], ref_xy=q_ref[:2], clearance=clear_now,
-                   strip_clearance=st.min_clearance if modify else np.nan,
-                   speed=executor.v, speed_scale=executor.scale, state=STATES[executor.state],
-                   strip_n=strip.n, human_distance=min(executor.human_distance, 5.0),
-                   arm_dev=float(np.abs(q[arm_idx] - Q_ARM).max()),
-                   contact=monitor.contacts(d), tau=tau,
-                   base_err=float(np.linalg.norm(q[:2] - q_ref[:2])),
-                   ee_line_dev=_line_dev(model, q, ee_line) if manip else 0.0)
+    # ---------------------------------------------------------------- the run's results
+    def metrics(self) -> dict:
+        if self.rec is None:
+            raise StateError("metrics need the per-step log: build the session with record=True")
+        return _metrics(self.rec.log(), self.spec, self.executor, self.update_ms, self.reached_t,
+                        self.params, self.monitor, self.plant.data)
 
-    wall = servo_loop(plant, steps, cycle, progress=cfg.progress, label=f"{spec.name}:{method}")
-    log = rec.log()
-    metrics = _metrics(log, spec, executor, update_ms, reached_t, params, monitor, d)
-    if not report:
+    def write(self, cfg: RunConfig, metrics: dict, wall: float) -> dict:
+        """Write the run folder at ``cfg.out`` (with the hull's tightness in ``metrics``)."""
+        kin, spec, params, rec = self.kin, self.spec, self.params, self.rec
+        tight = kin.hull.tightness(n_samples=4000, seed=0)
+        metrics["hull_spheres"] = int(kin.P)
+        metrics["hull_volume_ratio"] = float(tight.ratio)  # volume(hull ∪ links) / volume(links)
+        out = Path(cfg.out)
+        out.mkdir(parents=True, exist_ok=True)
+        rec.arrays["plan_xy"] = self.plan_xy
+        snaps = self.snapshots[:6]
+        for k, s in enumerate(snaps):
+            rec.arrays[f"strip_xy_{k}"] = s
+        plots = _plots(rec.log(), spec, snaps, self.plan_xy, params, self.modify)
+        if self.update_ms:
+            _timing_plot(out, np.asarray(self.update_ms))
+        events = [{"time_s": round(e.time, 4), "kind": e.kind, "message": e.message}
+                  for e in self.executor.log.events]
+        (out / "events.json").write_text(json.dumps(events, indent=2) + "\n")
+        finish_run(cfg, plant=self.plant, recorder=rec, metrics=metrics, name=spec.name,
+                   description=spec.description,
+                   params={"method": self.method, "speed_m_s": spec.speed, "k_c": params.k_c,
+                           "k_r": params.k_r, "d0_m": params.d0, "d0_human_m": params.d0_human,
+                           "d_min_m": params.d_min, "spacing_m": params.spacing,
+                           "strip_rate_hz": 1.0 / (self.executor.update_every * self.plant.dt),
+                           "hull_spheres": kin.P, "ssm": spec.ssm},
+                   plots=plots, wall_time=wall)
         return metrics
-    tight = kin.hull.tightness(n_samples=4000, seed=0)
-    metrics["hull_spheres"] = int(kin.P)
-    metrics["hull_volume_ratio"] = float(tight.ratio)  # volume(hull ∪ links) / volume(links)
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    rec.arrays["plan_xy"] = plan_xy
-    for k, s in enumerate(snapshots[:6]):
-        rec.arrays[f"strip_xy_{k}"] = s
-    plots = _plots(log, spec, snapshots[:6], plan_xy, params, modify)
-    if update_ms:
-        _timing_plot(out, np.asarray(update_ms))
-    events = [{"time_s": round(e.time, 4), "kind": e.kind, "message": e.message}
-              for e in executor.log.events]
-    (out / "events.json").write_text(json.dumps(events, indent=2) + "\n")
-    finish_run(cfg, plant=plant, recorder=rec, metrics=metrics, name=spec.name,
-               description=spec.description,
-               params={"method": method, "speed_m_s": spec.speed, "k_c": params.k_c,
-                       "k_r": params.k_r, "d0_m": params.d0, "d0_human_m": params.d0_human,
-                       "d_min_m": params.d_min, "spacing_m": params.spacing,
-                       "strip_rate_hz": 1.0 / (executor.update_every * plant.dt),
-                       "hull_spheres": kin.P, "ssm": spec.ssm},
-               plots=plots, wall_time=wall)
-    return metrics
+
+
+CHANNELS = [("base_xy", (2,)), ("ref_xy", (2,)), ("clearance", ()), ("strip_clearance", ()),
+            ("speed", ()), ("speed_scale", ()), ("state", ()), ("strip_n", ()),
+            ("human_distance", ()), ("arm_dev", ()), ("contact", ()), ("tau", "nv"),
+            ("base_err", ()), ("ee_line_dev", ())]
+
+
+def run_avoidance(cfg: RunConfig, spec: AvoidSpec, method: str = "strip", *,
+                  report: bool = True) -> dict:
+    """Simulate ``spec`` with ``method`` and write the run folder at ``cfg.out``; return metrics."""
+    s = AvoidanceSession(spec, method, seed=int(cfg.seed), duration=cfg.duration)
+    wall = servo_loop(s.plant, s.steps, s.cycle, progress=cfg.progress,
+                      label=f"{spec.name}:{method}")
+    metrics = s.metrics()
+    return s.write(cfg, metrics, wall) if report else metrics
+
 
 
 def _time_to_goal(log, goal, tol: float = 0.05) -> float:
@@ -439,5 +592,3 @@ def _timing_plot(out: Path, ms: np.ndarray) -> None:
         "series": [{"key": "ms", "label": "update time"}],
         "hline": [{"y": 1.0, "label": "1 kHz budget"}]}, out / "strip_update_time.png")
 
-
-_ = Callable
