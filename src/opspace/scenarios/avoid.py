@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from opspace.errors import ConfigError
 from opspace.scenarios._run import RunConfig
 from opspace.strips.scenario import AvoidSpec, Mover, run_avoidance
 
@@ -22,29 +23,60 @@ DESCRIPTION = (
 DURATION = 18.0
 
 
+ROOM = (8.0, 6.0)  # the room (m): platform_room's default, AvoidSpec.room_size
+WALL_MARGIN = 0.55  # m from a wall to platform 2's centre (its chassis is 0.35 m long each way)
+
+
 def spec(seed: int = 0, *, crossing_x: float = 0.6, speed2: float = 0.3, t_cross: float = 9.5,
          angle: float = np.pi / 2, duration: float = DURATION) -> AvoidSpec:
     """The scenario: platform 2 crosses the line y = 0 at x = ``crossing_x`` (m) at ``t_cross``
     (s), at ``speed2`` (m/s), heading ``angle`` (rad; π/2 = straight across towards +y, π =
-    head-on towards platform 1)."""
+    head-on towards platform 1); it waits at the room's edge (``WALL_MARGIN`` from the wall)
+    until its crossing starts and stops at the opposite edge."""
     u = np.array([np.cos(angle), np.sin(angle)])
     c = np.array([crossing_x, 0.0])
-    # from the room's edge to the other edge through c
-    s0, s1 = -3.0, 3.0
+    s0, s1 = _span(c, u, ROOM, WALL_MARGIN)  # from the room's edge to the other edge through c
     p0, p1 = c + s0 * u, c + s1 * u
     t0, t1 = t_cross + s0 / speed2, t_cross + s1 / speed2
     mover = Mover("platform2", [t0, t1], [[*p0, angle], [*p1, angle]])
     return AvoidSpec(NAME, DESCRIPTION, start=(-2.6, 0.0, 0.0), goal=(2.6, 0.0, 0.0),
-                     duration=duration, platform2=mover)
+                     duration=duration, platform2=mover, room_size=ROOM)
+
+
+def _span(c, u, room, margin) -> tuple[float, float]:
+    """[s0, s1] (m): the part of the line c + s u (|u| = 1) that stays ``margin`` inside the
+    room [−lx/2, lx/2] × [−ly/2, ly/2]."""
+    lo, hi = -np.inf, np.inf
+    for k in range(2):
+        half = room[k] / 2 - margin
+        if abs(u[k]) > 1e-9:
+            a, b = (-half - c[k]) / u[k], (half - c[k]) / u[k]
+            lo, hi = max(lo, min(a, b)), min(hi, max(a, b))
+        elif abs(c[k]) > half:
+            raise ConfigError(f"platform 2's crossing at {c} leaves the room {room}")
+    if not lo < hi:
+        raise ConfigError(f"platform 2's crossing through {c} along {u} leaves the room {room}")
+    return float(lo), float(hi)
 
 
 def run(cfg: RunConfig) -> dict:
-    method = cfg.options.get("method", "strip")
+    return run_avoidance(cfg, _spec_of(cfg), cfg.options.get("method", "strip"))
+
+
+def live(cfg: RunConfig):
+    """``opspace view avoid``: the same session live; drag platform 2 (or, with ``-o
+    task=manipulation``, the obstacle) and the strip deforms (:mod:`opspace.viewer.sessions`)."""
+    from opspace.viewer.sessions import AvoidanceLive
+
+    return AvoidanceLive(_spec_of(cfg), cfg)
+
+
+def _spec_of(cfg: RunConfig) -> AvoidSpec:
+    if cfg.options.get("task") == "manipulation":
+        return manipulation_spec(cfg.seed)
     kw = {k: float(cfg.options[k]) for k in ("crossing_x", "speed2", "t_cross", "angle")
           if k in cfg.options}
-    if cfg.options.get("task") == "manipulation":
-        return run_avoidance(cfg, manipulation_spec(cfg.seed), method)
-    return run_avoidance(cfg, spec(cfg.seed, **kw), method)
+    return spec(cfg.seed, **kw)
 
 
 def manipulation_spec(seed: int = 0, duration: float = 14.0) -> AvoidSpec:
