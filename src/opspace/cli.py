@@ -117,6 +117,8 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--port", type=int, default=8080)
     w.add_argument("--seed", type=int, default=0)
     w.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    w.add_argument("--option", "-o", action="append", metavar="KEY=VALUE",
+                   help="scenario option, e.g. -o task=manipulation")
     w.set_defaults(fn=_cmd_view)
 
     b = sub.add_parser("bench", help="benchmarks, as ratios to baselines measured in the same run")

@@ -50,10 +50,11 @@ __all__ = [
 
 
 def start(target: str, *, host: str = "127.0.0.1", port: int = 8080, seed: int = 0,
-          duration: float | None = None, out: str | Path | None = None, log=print):
+          duration: float | None = None, out: str | Path | None = None,
+          options: dict | None = None, log=print):
     """Build the viewer for ``target`` (scenario name, importable module, or run folder) and
     return it, serving but not yet running its loop (call ``.run()``; ``.stop()`` from another
-    thread ends it)."""
+    thread ends it).  ``options``: the scenario's ``-o KEY=VALUE`` switches."""
     from opspace.scenarios import RunConfig
     from opspace.viewer.app import LiveViewer, ReplayViewer
     from opspace.viewer.sessions import live_factory, scenario_module
@@ -66,12 +67,14 @@ def start(target: str, *, host: str = "127.0.0.1", port: int = 8080, seed: int =
     name = getattr(module, "NAME", target)
     out_dir = Path(out) if out else Path("runs") / f"view-{name}"
     if factory is None:
-        cfg = RunConfig(out=out_dir, seed=seed, duration=duration, progress=True, video=False)
+        cfg = RunConfig(out=out_dir, seed=seed, duration=duration, progress=True, video=False,
+                        options=dict(options or {}))
         log(f"opspace view: {name} has no live mode yet; simulating it first "
             f"({duration or getattr(module, 'DURATION', '?')} s) into {out_dir}, then replaying it")
         module.run(cfg)
         return ReplayViewer(out_dir, host=host, port=port)
-    cfg = RunConfig(out=out_dir, seed=seed, duration=duration, progress=False, video=False)
+    cfg = RunConfig(out=out_dir, seed=seed, duration=duration, progress=False, video=False,
+                    options=dict(options or {}))
     return LiveViewer(factory, cfg, host=host, port=port, duration=duration, out_dir=out_dir)
 
 
@@ -90,9 +93,10 @@ def serve(target: str, **kwargs) -> int:
 
 
 def main(args) -> int:
-    """Entry point of ``opspace view`` (args: target, host, port, seed, duration)."""
+    """Entry point of ``opspace view`` (args: target, host, port, seed, duration, option)."""
+    options = dict(kv.split("=", 1) for kv in getattr(args, "option", None) or [])
     return serve(args.target, host=args.host, port=args.port, seed=args.seed,
-                 duration=args.duration, out=getattr(args, "out", None))
+                 duration=args.duration, out=getattr(args, "out", None), options=options)
 
 
 if __name__ == "__main__":  # python -m opspace.viewer TARGET [PORT]

@@ -27,6 +27,7 @@ import numpy as np
 
 from opspace.viewer.live import Draggable, LiveSession, PlotGroup, Spheres, StripVisual, Visuals
 from opspace.viewer.scene import (
+    CAMERA_FOV,
     OBSTACLE_COLOR,
     PERSON_COLOR,
     TARGET_COLOR,
@@ -222,6 +223,8 @@ class _ViewerBase:
         viser = _viser()
         self.server = viser.ViserServer(host=host, port=port, label=title, verbose=False)
         self.server.scene.set_up_direction("+z")
+        # the side panel beside the canvas (not over it), so the camera frames the room
+        self.server.gui.configure_theme(control_layout="fixed", show_share_button=False)
         self.title = title
         self.out_dir = Path(out_dir)
         self.commands: queue.SimpleQueue = queue.SimpleQueue()
@@ -251,7 +254,7 @@ class _ViewerBase:
         self.server.initial_camera.position = tuple(pos)
         self.server.initial_camera.look_at = tuple(look)
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
-        self.server.initial_camera.fov = math.radians(60.0)
+        self.server.initial_camera.fov = math.radians(CAMERA_FOV)
         self._camera = (pos, look)
 
         @self.server.on_client_connect
@@ -436,6 +439,8 @@ class LiveViewer(_ViewerBase):
         self.lost = 0.0  # part of it given up (not made up by running faster)
         self.rate = 1.0  # achieved sim seconds per wall second (EMA)
         self.steps = 0
+        # while playing, in total: simulated s, wall s, and CPU s of the loop's thread
+        self.played_sim = self.played_wall = self.played_cpu = 0.0
         self._anchor()
         self._dragging: dict[str, float] = {}
         self._strip_start: dict[str, np.ndarray] = {}
@@ -533,6 +538,7 @@ class LiveViewer(_ViewerBase):
         elif kind == "reset":
             self.session.close()
             self.session = self.factory(self.cfg)
+            self.played_sim = self.played_wall = self.played_cpu = 0.0
             self.plots.clear()
             self._strip_start.clear()
             self.layer.clear()
@@ -604,11 +610,15 @@ class LiveViewer(_ViewerBase):
                                                 else "paused")
         if s.done:
             state = "finished"
+        overall = self.played_sim / self.played_wall if self.played_wall > 0 else math.nan
+        cpu = self.played_cpu / self.played_wall if self.played_wall > 0 else math.nan
         self.clock_md.content = (
             f"**t = {s.time:.3f} s** · {state} · speed {self.speed:.2f}×  \n"
             f"running at {self.rate:.2f}× real time · behind real time by {self.behind:.3f} s"
             + (" (the computer is too slow for real time)"
-               if self.playing and self.rate < 0.95 * self.speed and self.behind > 0.05 else ""))
+               if self.playing and self.rate < 0.95 * self.speed and self.behind > 0.05 else "")
+            + f"  \nplayed: {self.played_sim:.2f} s simulated in {self.played_wall:.2f} s "
+            f"({overall:.2f}× real time; simulation thread busy {100 * cpu:.0f} %)")
         lines = []
         if s.status():
             lines.append(s.status())
@@ -622,19 +632,28 @@ class LiveViewer(_ViewerBase):
         next_frame = time.perf_counter()
         last_wall, last_sim = time.perf_counter(), self.session.time
         last_status = 0.0
+        playing, w0, c0 = False, 0.0, 0.0
         self._anchor()
         try:
             while not self.stop_event.is_set():
                 # draw less often while behind real time: the simulation gets the time
                 period = 1.0 / (FPS if self.behind < 0.05 else FPS / 2)
                 frame_end = next_frame + period
+                w1, c1 = time.perf_counter(), time.thread_time()
+                if playing:  # the last frame's wall and CPU time: simulating, drawing, waiting
+                    self.played_wall += w1 - w0
+                    self.played_cpu += c1 - c0
+                w0, c0 = w1, c1
                 self._drain()
                 sim_before = self.session.time
+                playing = self.playing and not self.session.done
                 self._advance(frame_end)
                 vis = self.session.visuals()
                 self.draw(self.session.plant.data, vis)
                 self._sync_gizmos()
                 now = time.perf_counter()
+                if playing:
+                    self.played_sim += self.session.time - sim_before
                 if now - last_wall >= 0.5:
                     inst = (self.session.time - last_sim) / (now - last_wall)
                     self.rate = inst if self.playing else 0.0

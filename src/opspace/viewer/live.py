@@ -104,6 +104,8 @@ class StripVisual:
     bubbles of one configuration are its protective hull, all of them the elastic tunnel.
     ``robot``: the name prefix of the robot the strip belongs to (``"platform1/"``), for its
     colour.  ``current``: index of the configuration the robot is at (drawn bold), or None.
+    ``spine``: indices of the control points whose paths through the configurations are drawn as
+    the tunnel's spine (None: every control point).
     NaN entries are skipped (configurations may be inserted/removed: pad to a fixed K if the
     log needs fixed shapes).
     """
@@ -113,6 +115,7 @@ class StripVisual:
     radii: np.ndarray | None = None
     robot: str = ""
     current: int | None = 0
+    spine: tuple[int, ...] | None = None
 
 
 @dataclass

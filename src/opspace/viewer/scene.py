@@ -132,18 +132,18 @@ def _geom_color(model, g: int, role: BodyRole) -> tuple[tuple[int, int, int], fl
     return tuple(int(255 * x) for x in rgba[:3]), (None if rgba[3] >= 0.99 else float(rgba[3]))
 
 
-_ICO = None
+_ICO: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
 
-def unit_icosphere() -> tuple[np.ndarray, np.ndarray]:
-    """(vertices, faces) of a unit icosphere (for batched spheres)."""
-    global _ICO
-    if _ICO is None:
+def unit_icosphere(subdivisions: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices, faces) of a unit icosphere (for batched spheres): 20 · 4^subdivisions faces
+    (0: 20 for small markers, 1: 80 for translucent hulls; software WebGL draws every one)."""
+    if subdivisions not in _ICO:
         import trimesh
 
-        s = trimesh.creation.icosphere(subdivisions=2)
-        _ICO = (np.asarray(s.vertices, np.float32), np.asarray(s.faces, np.uint32))
-    return _ICO
+        s = trimesh.creation.icosphere(subdivisions=subdivisions)
+        _ICO[subdivisions] = (np.asarray(s.vertices, np.float32), np.asarray(s.faces, np.uint32))
+    return _ICO[subdivisions]
 
 
 class MjScene:
@@ -275,19 +275,31 @@ class MjScene:
         return 0.5 * (lo + hi), float(0.5 * np.linalg.norm(hi - lo))
 
 
+CAMERA_FOV = 60.0  # deg, vertical field of view of the browser's camera
+CAMERA_ASPECT = 1.25  # width/height of the canvas assumed when framing (the side panel is fixed)
+
+
 def default_camera(scene: MjScene, data: mujoco.MjData, model: mujoco.MjModel):
-    """(position, look_at) of a camera that sees the floor (the room) and every moving body,
-    from the scene's ``<visual><global azimuth elevation>`` (elevation at least 30° down)."""
+    """(position, look_at) of a camera that sees the whole floor (the room) and every moving
+    body, from the scene's ``<visual><global azimuth elevation>`` (elevation at least 30° down).
+
+    The distance fits the floor rectangle in a ``CAMERA_FOV`` × ``CAMERA_ASPECT`` view: its
+    half-width across the line of sight over tan(horizontal half-angle), its half-depth along it
+    (foreshortened by the elevation) over tan(vertical half-angle), 10 % margin."""
     centre, radius = scene.extent(data)
-    if scene.floor is not None:
-        lx, ly, fpos = scene.floor
-        centre = np.array([fpos[0], fpos[1], centre[2]])
-        radius = max(radius, 0.3 * math.hypot(lx, ly))
-    radius = max(radius, 1.5)
     az = math.radians(float(model.vis.global_.azimuth))
     el = math.radians(min(-30.0, float(model.vis.global_.elevation)))
     fwd = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
-    dist = radius / math.tan(math.radians(25.0)) * 0.8
+    half_v = math.radians(CAMERA_FOV) / 2
+    half_h = math.atan(CAMERA_ASPECT * math.tan(half_v))
+    if scene.floor is not None:
+        lx, ly, fpos = scene.floor
+        centre = np.array([fpos[0], fpos[1], centre[2]])
+        across = abs(lx / 2 * math.sin(az)) + abs(ly / 2 * math.cos(az))
+        along = abs(lx / 2 * math.cos(az)) + abs(ly / 2 * math.sin(az))
+        dist = 1.1 * max(across / math.tan(half_h), along * abs(math.sin(el)) / math.tan(half_v))
+    else:
+        dist = max(radius, 1.5) / math.tan(half_v)
     look = np.array([centre[0], centre[1], 0.4])
     return look - dist * fwd, look
 
@@ -327,12 +339,12 @@ class VisualsLayer:
             h.remove()
         self._nodes.clear()
 
-    def _spheres(self, name, centres, radii, color, opacity):
+    def _spheres(self, name, centres, radii, color, opacity, detail: int = 1):
         ok = np.isfinite(radii) & np.all(np.isfinite(centres), axis=1) & (radii > 0)
         centres, radii = centres[ok], radii[ok]
         if len(centres) == 0:
             return None
-        v, f = unit_icosphere()
+        v, f = unit_icosphere(detail)
         n = len(centres)
         quats = np.tile([1.0, 0, 0, 0], (n, 1))
 
@@ -405,16 +417,17 @@ class VisualsLayer:
         base = f"/visuals/strip/{s.name}"
         # control points of every configuration
         name = f"{base}/points"
-        keep(self._spheres(name, P.reshape(-1, 3), np.full(K * N, 0.018), darker(col, 0.2), None),
-             name)
+        keep(self._spheres(name, P.reshape(-1, 3), np.full(K * N, 0.018), darker(col, 0.2), None,
+                           detail=0), name)
         # each configuration: its control points joined in order (a ghost of the robot)
         if N >= 2:
             seg = np.stack([P[:, :-1], P[:, 1:]], axis=2).reshape(-1, 2, 3)
             name = f"{base}/configurations"
             keep(self._segments(name, seg, lighter(col, 0.35), 0.006), name)
-        # the tunnel's spine: each control point through consecutive configurations
+        # the tunnel's spine: each (spine) control point through consecutive configurations
         if K >= 2:
-            seg = np.stack([P[:-1], P[1:]], axis=2).reshape(-1, 2, 3)
+            S = P if s.spine is None else P[:, list(s.spine)]
+            seg = np.stack([S[:-1], S[1:]], axis=2).reshape(-1, 2, 3)
             name = f"{base}/tunnel"
             keep(self._segments(name, seg, darker(col, 0.1), 0.01), name)
         if s.current is not None and 0 <= s.current < K and N >= 2:

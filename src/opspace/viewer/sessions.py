@@ -2,9 +2,10 @@
 
 :func:`live_factory` finds, for a target name, a callable ``cfg -> LiveSession``:
 
-1. ``opspace.scenarios.<name>.live`` if the scenario module defines one (the elastic-strip
-   scenarios are meant to);
-2. else an adapter of this module (:class:`ReachSession` for ``reach``), built from the
+1. ``opspace.scenarios.<name>.live`` if the scenario module defines one (``avoid``: an
+   :class:`AvoidanceLive`);
+2. else an adapter of this module (:class:`ReachSession` for ``reach``; :class:`AvoidanceLive`
+   on the scenario's own spec for ``avoid-person`` and ``avoid-many``), built from the
    scenario's own pieces (its controller, trajectory and constants), not a copy of them;
 3. else ``None``: the viewer then simulates the scenario headless and replays the run folder.
 
@@ -28,6 +29,7 @@ from opspace.viewer.live import (
     LiveSession,
     PlotGroup,
     Polyline,
+    StripVisual,
     Visuals,
 )
 
@@ -210,4 +212,168 @@ class ReachSession(LiveSession):
                 f"base at ({base[0]:.3f}, {base[1]:.3f}) m")
 
 
-ADAPTERS: dict[str, LiveFactory] = {"reach": ReachSession}
+
+# --------------------------------------------------------------------------------------------
+# the elastic-strip scenarios (avoid, avoid-person, avoid-many)
+# --------------------------------------------------------------------------------------------
+
+
+class AvoidanceLive(LiveSession):
+    """An elastic-strip scenario live: the :class:`~opspace.strips.scenario.AvoidanceSession`
+    that ``opspace run`` drives (same world, strip, executor and controller), paced by the viewer.
+
+    Drawn beyond the MJCF: the strip — ``SHOWN_CONFIGURATIONS`` of its configurations, evenly
+    spaced from the robot's (bold) to the goal, each as its protective hull's control points
+    joined in order, with the hull spheres translucent (``kin.radii``, m), and the tunnel's
+    spine through them (the paths of the first base sphere and of the last, the flange's); the
+    base path of *every* configuration (blue line) and the plan (grey); the strip's repulsion
+    on the robot's configuration at its last update (cyan, N) and the base's commanded force
+    ``Γ_xy`` (green, N).  Dragging platform 2, an obstacle or a person calls
+    :meth:`~opspace.strips.scenario.AvoidanceSession.drag`: the thing leaves its script and the
+    robot perceives it where it was dragged.
+    """
+
+    SHOWN_CONFIGURATIONS = 10
+
+    def __init__(self, spec, cfg=None):
+        from opspace.strips.scenario import AvoidanceSession
+
+        opts = getattr(cfg, "options", None) or {}
+        self.s = AvoidanceSession(spec, opts.get("method", "strip"),
+                                  seed=int(getattr(cfg, "seed", 0) or 0), record=False)
+        super().__init__(self.s.plant, name=spec.name, description=spec.description,
+                         control_dt=self.s.plant.dt)
+        a, b = (np.asarray(p[:2], float) for p in (spec.start, spec.goal))
+        self._a, self._u = a, (b - a) / max(float(np.linalg.norm(b - a)), 1e-9)
+        task = "effector" if self.s.manip else "base"
+        self.plots = [
+            PlotGroup("Task error", "mm · mrad", ["task_err_mm", "arm_dev_mrad"],
+                      [f"{task} tracking (mm)", "arm posture, max |Δq| (mrad)"]),
+            PlotGroup("Clearance", "m", ["clearance_m", "strip_clearance_m"]
+                      + (["human_distance_m"] if spec.people else []),
+                      ["robot ↔ obstacles (MuJoCo geoms)", "strip hulls (min over strip)"]
+                      + (["hull ↔ person"] if spec.people else [])),
+            PlotGroup("Forces", "N", ["base_force_n", "repulsion_n"],
+                      ["‖Γ_base,xy‖ commanded", "strip repulsion, max over control points"]),
+            PlotGroup("Speed", "m/s · ratio", ["speed_m_s", "speed_scale"],
+                      ["reference speed (m/s)", "SSM scale"]),
+        ]
+
+    # ---- stepping and dragging
+    def step(self) -> None:
+        self.s.step()
+
+    def obstacles(self) -> list[Draggable]:
+        out = []
+        for name, (kind, pos) in self.s.movable().items():
+            if kind == "robot":
+                out.append(Draggable(name, pos, kind="obstacle", label=f"{name} (drag me)",
+                                     size=0.8))
+            else:
+                out.append(Draggable(name, pos, kind=kind, label=f"{name} (drag me)",
+                                     size=0.6 if kind == "person" else 0.5))
+        return out
+
+    def move_obstacle(self, name: str, position) -> None:
+        self.s.drag(name, position)
+
+    # ---- what to draw
+    def _shown(self) -> np.ndarray:
+        n = self.s.strip.n
+        return np.unique(np.linspace(0, n - 1, min(n, self.SHOWN_CONFIGURATIONS)).round()
+                         .astype(int))
+
+    def _repulsion(self) -> np.ndarray | None:
+        """(P, 3) the strip's external force on the robot's configuration (N), last update."""
+        cl = self.s.strip.last_clearance()
+        if cl is None or cl.force.shape[0] < 1:
+            return None
+        return cl.force[0]
+
+    def deviation(self) -> float:
+        """Largest distance (m) of a configuration's base from the planned line."""
+        xy = self.s.strip.Q[:, :2] - self._a
+        return float(np.abs(xy @ np.array([-self._u[1], self._u[0]])).max())
+
+    def visuals(self) -> Visuals:
+        s = self.s
+        kin, Q = s.kin, s.strip.Q
+        idx = self._shown()
+        pts = kin.points(Q[idx])
+        radii = np.broadcast_to(kin.radii, pts.shape[:2])
+        base = np.c_[Q[:, :2], np.full(len(Q), 0.03)]
+        plan = np.c_[s.plan_xy, np.full(2, 0.02)]
+        arrows = []
+        F = self._repulsion()
+        here = kin.points(Q[:1])[0]
+        if F is not None and F.shape == here.shape:
+            arrows.append(Arrows("strip_repulsion", here, F, kind="strip", scale=0.004))
+        tau = s.last.get("tau")
+        if tau is not None:
+            q = s.port.q()
+            arrows.append(Arrows("base_force", np.array([[q[0], q[1], 0.55]]),
+                                 np.array([[tau[0], tau[1], 0.0]]), kind="force", scale=0.002))
+        frames = []
+        if s.manip:
+            x, R = s.model.frame_pose(s.port.q(), "ee")
+            frames.append(FrameVisual("effector", np.asarray(x), np.asarray(R), label="effector"))
+        return Visuals(
+            strips=[StripVisual("platform1", pts, radii, robot="platform1/", current=0,
+                                spine=(0, kin.P - 1))],
+            arrows=arrows, frames=frames,
+            lines=[Polyline("strip_base_path", base, color=(0, 114, 178), thickness=0.008),
+                   Polyline("plan", plan, color=(120, 120, 120), thickness=0.004)])
+
+    def signals(self) -> dict[str, float]:
+        s, last = self.s, self.s.last
+        if not last:
+            return {}
+        if s.manip:
+            err = 1e3 * float(np.linalg.norm(s.base_task.position.error))
+        else:
+            err = 1e3 * float(last["base_err"])
+        F = self._repulsion()
+        tau = last["tau"]
+        out = {
+            "task_err_mm": err,
+            "arm_dev_mrad": 1e3 * float(last["arm_dev"]),
+            "clearance_m": float(last["clearance"]),
+            "strip_clearance_m": float(min(last["strip_clearance"], 2.0)),
+            "base_force_n": float(np.hypot(tau[0], tau[1])),
+            "repulsion_n": float(np.linalg.norm(F, axis=1).max()) if F is not None else 0.0,
+            "speed_m_s": float(last["speed"]),
+            "speed_scale": float(last["speed_scale"]),
+        }
+        if s.spec.people:
+            out["human_distance_m"] = float(last["human_distance"])
+        return out
+
+    def status(self) -> str:
+        s = self.s
+        q = s.port.q()
+        ex = s.executor
+        lines = [f"platform1 at ({q[0]:.3f}, {q[1]:.3f}) m · {ex.state} at {ex.v:.2f} m/s"
+                 + (f" (SSM ×{ex.scale:.2f})" if s.spec.ssm else ""),
+                 f"elastic strip: {s.strip.n} configurations · base path up to "
+                 f"{self.deviation():.4f} m from the plan · {ex.failures} failures, "
+                 f"{ex.replans} replans"]
+        for name, f in s.drags.items():
+            lines.append(f"`{name}` dragged: going to ({f.goal[0]:.3f}, {f.goal[1]:.3f}) m at "
+                         f"{float(np.linalg.norm(f.v)):.2f} m/s")
+        return "  \n".join(lines)
+
+
+def _avoid_person(cfg):
+    from opspace.scenarios import avoid_person
+
+    return AvoidanceLive(avoid_person.spec(getattr(cfg, "seed", 0)), cfg)
+
+
+def _avoid_many(cfg):
+    from opspace.scenarios import avoid_many
+
+    return AvoidanceLive(avoid_many.spec(getattr(cfg, "seed", 0)), cfg)
+
+
+ADAPTERS: dict[str, LiveFactory] = {"reach": ReachSession, "avoid-person": _avoid_person,
+                                    "avoid-many": _avoid_many}
