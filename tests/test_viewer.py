@@ -107,13 +107,82 @@ def test_reach_session_tracks_the_scenario_line_then_the_dragged_goal():
 
 
 def test_live_factory_finds_module_live_and_rejects_unknown_targets():
-    import test_viewer_toystrip as toy
+    from opspace.scenarios import avoid
+    from opspace.viewer.sessions import ADAPTERS, live_factory
 
-    from opspace.viewer.sessions import live_factory
-
-    assert live_factory("x", toy) is toy.live
+    assert live_factory("avoid") is avoid.live  # the scenario module's own live()
+    assert live_factory("avoid-person") is ADAPTERS["avoid-person"]
     with pytest.raises(ConfigError):
         live_factory("no-such-scenario")
+
+
+# --------------------------------------------------------------------------------------------
+# avoid live: the batch run's session, with a person dragging things
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def avoid_pair():
+    """Two ``avoid`` sessions 3 s in: one left to its script, one with platform 2 dragged at
+    t = 0 to (0, −0.7), beside platform 1's path."""
+    from opspace.scenarios import RunConfig, avoid
+
+    left, dragged = (avoid.live(RunConfig(out="unused")) for _ in range(2))
+    dragged.move_obstacle("platform2", [0.0, -0.7, 0.6])
+    for s in (left, dragged):
+        for _ in range(3000):
+            s.step()
+    return left, dragged
+
+
+def test_avoid_session_drag_bends_the_strip_where_the_script_does_not(avoid_pair):
+    left, dragged = avoid_pair
+    assert left.deviation() < 1e-6  # platform 2 still > 1.9 m from the path: a straight strip
+    assert dragged.deviation() > 0.3
+    # the strip's configurations are what the status reports and what is drawn
+    vis = dragged.visuals()
+    pts = dragged.s.kin.points(dragged.s.strip.Q)
+    assert vis.strips[0].points.shape[1:] == pts.shape[1:]
+    np.testing.assert_allclose(vis.strips[0].points[0], pts[0])
+    np.testing.assert_allclose(vis.strips[0].points[-1], pts[-1])
+    assert f"{dragged.s.strip.n} configurations" in dragged.status()
+
+
+def test_avoid_session_perceives_platform2_where_it_was_dragged(avoid_pair):
+    _, dragged = avoid_pair
+    s = dragged.s
+    m, d = s.plant.model, s.plant.data
+    base = d.xpos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "platform2/base")]
+    assert np.linalg.norm(base[:2] - [0.0, -0.7]) < 0.05  # MuJoCo: it went there
+    obs = s._perceive()  # the robot's sensing: platform 2's hull spheres first
+    n2 = s.perception.hulls[0].n_spheres
+    c = obs.sphere_centres[:n2]
+    assert np.linalg.norm(c[:, :2].mean(axis=0) - base[:2]) < 0.35
+    f = s.drags["platform2"]  # a follower: continuous pose, known velocity
+    np.testing.assert_allclose(s.port2.q()[:2], f.x, atol=0.03)
+    with pytest.raises(ConfigError):
+        dragged.move_obstacle("platform2", [np.nan, 0.0, 0.0])
+    with pytest.raises(FrameNotFoundError):
+        dragged.move_obstacle("obstacle7", [0.0, 0.0, 0.5])
+
+
+def test_dragged_person_speed_counts_in_speed_and_separation_monitoring():
+    from opspace.scenarios import avoid_person
+    from opspace.strips.scenario import DRAG_LIMITS, AvoidanceSession
+
+    s = AvoidanceSession(avoid_person.spec(0), record=False)
+    iso = s.executor.ssm.v_human
+    s.drag("person1", [-1.0, 2.0, 0.0])  # far: the follower runs at its speed cap
+    v_h, v_f = [], []
+    for _ in range(900):
+        s.step()
+        v_h.append(s.executor.ssm.v_human)
+        v_f.append(float(np.linalg.norm(s.drags["person1"].v)))
+    v_h, v_f = np.array(v_h), np.array(v_f)
+    assert v_f.max() == pytest.approx(DRAG_LIMITS["person"][0], rel=1e-6) and v_f.max() > iso
+    np.testing.assert_allclose(v_h, np.maximum(iso, v_f), rtol=1e-12)  # max(ISO, measured)
+    pid = s.plant.mocap_id("person1")
+    assert s.plant.data.mocap_pos[pid][2] == pytest.approx(s.movers["person1"][2])  # on the floor
 
 
 # --------------------------------------------------------------------------------------------

@@ -4,11 +4,13 @@ Needs Debian's ``chromium`` (``apt-get install chromium``) and the ``playwright`
 (its own browser is never downloaded: ``executable_path=/usr/bin/chromium``).  Without them the
 tests skip, naming what to install — unless ``CI`` is set, where they fail.
 
-Each test starts ``opspace view …`` in a subprocess on a free port, loads the page and checks it
-as a person would: the canvas renders the robot (non-blank screenshot with the robot's colour),
-the status panel runs, and moving an obstacle (or the reach goal) through the server API that the
-transform gizmo uses — the ``TransformControlsUpdateMessage`` the browser sends while a gizmo is
-dragged — changes the strip (or moves the effector).
+``opspace view avoid`` is started once in a subprocess on a free port (and ``opspace view DIR``
+once for the replay); the page is checked as a person would: the canvas renders both platforms
+(non-blank screenshot with each robot's colour), the clock runs, pause / step work, and dragging
+platform 2 through the server API that the transform gizmo uses — the
+``TransformControlsUpdateMessage`` the browser sends while a gizmo is dragged — bends the elastic
+strip (its configurations, as the session reports them in the status panel).  A recording is
+saved and its static HTML embed renders offline.  Report and index pages load with every image.
 """
 
 from __future__ import annotations
@@ -33,6 +35,8 @@ CHROME_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking
                "--disable-dev-shm-usage"]
 VIEWPORT = {"width": 800, "height": 560}
 ROBOT1_RGB = np.array([0, 114, 178])  # opspace.viewer.scene.ROBOT_COLORS[0]
+ROBOT2_RGB = np.array([230, 159, 0])  # opspace.viewer.scene.ROBOT_COLORS[1]
+CANVAS = "canvas[data-engine^=three]"  # the 3D view (the plots are canvases too)
 
 
 def _missing() -> str | None:
@@ -133,6 +137,7 @@ class ViewServer:
 # --------------------------------------------------------------------------------------------
 
 _VEC = r"\((-?\d+\.\d+), (-?\d+\.\d+), (-?\d+\.\d+)\)"
+_VEC2 = r"\((-?\d+\.\d+), (-?\d+\.\d+)\)"
 
 
 def _text(page) -> str:
@@ -170,23 +175,25 @@ def _canvas_pixels(page) -> np.ndarray:
 
     from PIL import Image
 
-    box = page.locator("canvas").first.bounding_box(timeout=60_000)
+    box = page.locator(CANVAS).first.bounding_box(timeout=60_000)
     # a page screenshot clipped to the canvas: no "element stable" wait (the scene animates)
     png = page.screenshot(clip=box, timeout=90_000, animations="allow")
     return np.asarray(Image.open(BytesIO(png)).convert("RGB"), dtype=int)
 
 
-def _assert_renders(page, color=ROBOT1_RGB, what="robot platform1", timeout=60.0) -> np.ndarray:
-    """Screenshots of the canvas until it is non-blank and shows ``color``; returns the last."""
+def _assert_renders(page, colors=None, timeout=60.0) -> np.ndarray:
+    """Screenshots of the canvas until it is non-blank and shows each of ``colors`` (name → RGB;
+    default platform 1's); returns the last."""
+    colors = colors or {"robot platform1": ROBOT1_RGB}
     end = time.time() + timeout
     info = ""
     while True:
         img = _canvas_pixels(page)
         flat = img.reshape(-1, 3)
         distinct = len(np.unique(flat[:: max(1, len(flat) // 20000)], axis=0))
-        near = np.linalg.norm(flat - color, axis=1) < 60
-        info = f"std {flat.std():.1f}, {distinct} colours, {near.sum()} {what} pixels"
-        if flat.std() > 8 and distinct > 50 and near.sum() > 150:
+        near = {k: int((np.linalg.norm(flat - c, axis=1) < 60).sum()) for k, c in colors.items()}
+        info = f"std {flat.std():.1f}, {distinct} colours, pixels near {near}"
+        if flat.std() > 8 and distinct > 50 and min(near.values()) > 150:
             return img
         if time.time() > end:
             raise AssertionError(f"the canvas does not show the scene: {info}")
@@ -196,170 +203,134 @@ def _assert_renders(page, color=ROBOT1_RGB, what="robot platform1", timeout=60.0
 def _open(browser, url: str):
     page = browser.new_page()
     page.goto(url, timeout=60_000)
-    page.wait_for_selector("canvas", timeout=60_000)
+    page.wait_for_selector(CANVAS, timeout=60_000)
     return page
 
 
+def _click(page, name: str) -> None:
+    page.get_by_role("button", name=name).click(timeout=90_000, no_wait_after=True)
+
+
+def _sim_time(page) -> float:
+    return float(_wait_text(page, r"t = (\d+\.\d+) s").group(1))
+
+
+def _pause(page) -> None:
+    if re.search(r"· playing", _text(page)):
+        _click(page, "Pause")
+    _wait_text(page, r"· paused")
+
+
 # --------------------------------------------------------------------------------------------
-# live: reach
+# live: avoid (one server and one page for the module)
 # --------------------------------------------------------------------------------------------
+
+#: the status line AvoidanceLive writes from its strip (opspace.viewer.sessions)
+_PAT_STRIP = (r"elastic strip: (\d+) configurations · base path up to (\d+\.\d+) m from the "
+              r"plan")
 
 
 @pytest.fixture(scope="module")
-def reach_server(tmp_path_factory):
-    if _missing() and not os.environ.get("CI"):
-        pytest.skip(f"browser tests need {_missing()}")
-    cwd = tmp_path_factory.mktemp("view-reach")
-    srv = ViewServer("reach", cwd)
+def avoid_server(browser, tmp_path_factory):
+    cwd = tmp_path_factory.mktemp("view-avoid")
+    srv = ViewServer("avoid", cwd)
     srv.cwd = cwd
     yield srv
     srv.close()
 
 
 @pytest.fixture(scope="module")
-def reach_page(browser, reach_server):
-    page = _open(browser, reach_server.url)
+def avoid_page(browser, avoid_server):
+    page = _open(browser, avoid_server.url)
     yield page
     page.close()
 
 
-def test_live_reach_renders_and_follows_the_dragged_goal(reach_page, reach_server):
-    page = reach_page
-    m = _wait_text(page, r"t = (\d+\.\d+) s")
+def _strip(page) -> tuple[int, float]:
+    """(configurations, largest base deviation from the plan (m)) of the live strip."""
+    m = _wait_text(page, _PAT_STRIP)
+    return int(m.group(1)), float(m.group(2))
+
+
+def test_live_avoid_renders_both_platforms_and_runs(avoid_page):
+    page = avoid_page
+    t0 = _sim_time(page)
     _wait_text(page, r"behind real time by (\d+\.\d+) s")
-    _assert_renders(page)
-    # the simulation runs
-    t0 = float(m.group(1))
-    t1 = float(_wait_text(page, r"t = (\d+\.\d+) s").group(1))
-    end = time.time() + 20
-    while t1 <= t0 + 0.2 and time.time() < end:
-        time.sleep(0.5)
-        t1 = float(_wait_text(page, r"t = (\d+\.\d+) s").group(1))
-    assert t1 > t0 + 0.2, "simulated time does not advance"
-    # drag the goal through the gizmo's server API: the effector (and base) follow
-    ee0 = _vec(_wait_text(page, r"effector at " + _VEC))
-    goal = ee0 + np.array([-0.5, -0.6, -0.25])
-    reach_server.move_gizmo("goal", goal)
-    _wait_vec(page, r"goal " + _VEC, lambda g: np.linalg.norm(g - goal) < 0.01,
-              f"the page never showed the goal sent, {goal}", timeout=30)
-    _wait_vec(page, r"effector at " + _VEC,
-              lambda ee: np.linalg.norm(ee - goal) < 0.5 * np.linalg.norm(ee0 - goal),
-              f"the effector did not follow the goal {goal} (from {ee0})", timeout=60)
-    # pause / step controls
-    page.get_by_role("button", name="Pause").click(timeout=90_000, no_wait_after=True)
-    _wait_text(page, r"· paused")
-    ta = float(_wait_text(page, r"t = (\d+\.\d+) s").group(1))
-    page.get_by_role("button", name="100 ms").click(timeout=90_000, no_wait_after=True)
+    _strip(page)
+    _assert_renders(page, {"robot platform1": ROBOT1_RGB, "robot platform2": ROBOT2_RGB})
     end = time.time() + 30
+    while _sim_time(page) <= t0 + 0.2:
+        assert time.time() < end, "simulated time does not advance"
+        time.sleep(0.5)
+    # translucent bubbles are costly for a software renderer: hide them (display only; the
+    # strip and its status are unchanged) so the page stays responsive for the next tests
+    page.get_by_text("Show", exact=True).click(timeout=90_000, no_wait_after=True)
+    page.get_by_role("checkbox", name="Bubbles (tunnel)").uncheck(timeout=90_000)
+
+
+def test_dragging_platform2_deforms_the_strip(avoid_page, avoid_server):
+    page = avoid_page
+    _pause(page)
+    _click(page, "Reset scenario")
+    _wait_text(page, r"t = 0\.000 s")
+    n0, dev0 = _strip(page)
+    assert n0 > 10 and dev0 < 1e-3, (n0, dev0)  # the plan: a straight line
+    # platform 2 dragged beside platform 1's path, 2.6 m ahead of it: through the gizmo's API
+    goal = np.array([0.0, -0.7, 0.6])
+    avoid_server.move_gizmo("platform2", goal)
+    m = _wait_text(page, r"platform2 dragged: going to " + _VEC2, timeout=30)
+    assert np.allclose([float(m.group(1)), float(m.group(2))], goal[:2], atol=1e-3)
+    _click(page, "Play")
+    # left to its script, platform 2 stays > 1.9 m from the path until t = 3 s and the strip
+    # straight (tests/test_viewer.py::test_avoid_session_drag_*); dragged, the strip bends
+    end = time.time() + 90
     while True:
-        tb = float(_wait_text(page, r"t = (\d+\.\d+) s").group(1))
-        if abs(tb - ta - 0.1) < 0.0015:
+        t, dev = _sim_time(page), _strip(page)[1]
+        if dev > 0.1:
             break
-        assert time.time() < end, f"step did not advance 0.1 s: {ta} → {tb}"
-        time.sleep(0.3)
-    page.get_by_role("button", name="Play").click(timeout=90_000, no_wait_after=True)
+        assert time.time() < end and t < 3.0, f"the strip did not bend: {dev:.4f} m at t = {t} s"
+        time.sleep(0.4)
+    assert t < 3.0, t
+    p2 = _vec(_wait_text(page, r"platform2 \(obstacle\) at " + _VEC))
+    assert np.linalg.norm(p2[:2] - goal[:2]) < 0.8, p2  # on its way to where it was dragged
+    _pause(page)
+
+
+def test_pause_and_step_controls(avoid_page):
+    page = avoid_page
+    _pause(page)
+    for label, span in (("100 ms", 0.1), ("10 ms", 0.01)):
+        ta = _sim_time(page)
+        _click(page, label)
+        end = time.time() + 30
+        while abs(_sim_time(page) - ta - span) > 0.0015:
+            assert time.time() < end, f"{label} did not advance {span} s from {ta}"
+            time.sleep(0.3)
+    _click(page, "Play")
     _wait_text(page, r"· playing")
 
 
-def test_live_recording_saves_viser_and_a_playable_html(browser, reach_page, reach_server):
-    page = reach_page
-    _wait_text(page, r"t = (\d+\.\d+) s")
+def test_live_recording_saves_viser_and_a_playable_html(browser, avoid_page, avoid_server):
+    page = avoid_page
+    _sim_time(page)
     page.get_by_text("Record / export").click(timeout=90_000, no_wait_after=True)
-    page.get_by_role("button", name="Start recording (.viser)").click(timeout=90_000, no_wait_after=True)
+    _click(page, "Start recording (.viser)")
     _wait_text(page, r"Recording…")
     time.sleep(2.0)
-    page.get_by_role("button", name="Stop recording and save").click(timeout=90_000, no_wait_after=True)
+    _click(page, "Stop recording and save")
     _wait_text(page, r"Saved .*\.viser", timeout=60)
-    out = reach_server.cwd / "runs" / "view-reach"
-    vis = sorted(out.glob("reach-*.viser"))
-    htmls = sorted(out.glob("reach-*.html"))
+    out = avoid_server.cwd / "runs" / "view-avoid"
+    vis = sorted(out.glob("avoid-*.viser"))
+    htmls = sorted(out.glob("avoid-*.html"))
     assert vis and htmls, f"nothing saved in {out}"
     assert vis[-1].stat().st_size > 1000
     page = browser.new_page()
     try:  # the static HTML embed plays offline, from a file:// URL
         page.goto(htmls[-1].resolve().as_uri(), timeout=60_000)
-        page.wait_for_selector("canvas", timeout=60_000)
+        page.wait_for_selector(CANVAS, timeout=60_000)
         _assert_renders(page)
     finally:
         page.close()
-
-
-# --------------------------------------------------------------------------------------------
-# live: the elastic strip reacts to a dragged obstacle
-# --------------------------------------------------------------------------------------------
-
-
-def _strip_targets() -> list[str]:
-    targets = ["tests.test_viewer_toystrip"]
-    try:
-        import importlib
-
-        avoid = importlib.import_module("opspace.scenarios.avoid")
-        if callable(getattr(avoid, "live", None)):
-            targets.insert(0, "avoid")
-    except ImportError:
-        pass
-    return targets
-
-
-_PAT_STRIP = r"strip \S+: \d+ configurations × \d+ control points · centroid " + _VEC
-_PAT_OBST = r"((?:obstacle|person)\S*) \((?:obstacle|person)\) at " + _VEC
-
-
-def _strip_state(page, timeout: float = 60.0):
-    """(strip centroid (3,), obstacle name, obstacle position (3,)), once two reads agree."""
-    last = None
-    end = time.time() + timeout
-    while time.time() < end:
-        text = _text(page)
-        ms, mo = re.search(_PAT_STRIP, text), re.search(_PAT_OBST, text)
-        if ms and mo:
-            cur = (_vec(ms), mo.group(1), _vec(mo, 2))
-            if last is not None and np.allclose(cur[0], last[0]) and np.allclose(cur[2], last[2]):
-                return cur
-            last = cur
-        time.sleep(0.4)
-    raise AssertionError(f"no settled strip/obstacle status; last {last}; page:\n{_text(page)[:1500]}")
-
-
-@pytest.mark.parametrize("target", _strip_targets())
-def test_strip_changes_when_an_obstacle_is_moved(browser, tmp_path, target):
-    srv = ViewServer(target, tmp_path)
-    page = None
-    try:
-        page = _open(browser, srv.url)
-        _wait_text(page, r"t = (\d+\.\d+) s")
-        _wait_text(page, r"strip \S+: \d+ configurations")
-        _assert_renders(page)
-        # translucent bubbles are costly for a software renderer: hide them (display only; the
-        # strip and its status are unchanged) so the page stays responsive
-        page.get_by_text("Show", exact=True).click(timeout=90_000, no_wait_after=True)
-        page.get_by_role("checkbox", name="Bubbles (tunnel)").uncheck(timeout=90_000)
-        page.get_by_role("button", name="Pause").click(timeout=90_000, no_wait_after=True)
-        _wait_text(page, r"· paused")
-        c0, name, p_obst = _strip_state(page)
-        for _ in range(3):  # baseline: how much the strip moves by itself in 0.3 s
-            page.get_by_role("button", name="100 ms").click(timeout=90_000, no_wait_after=True)
-            time.sleep(0.3)
-        c1, _, _ = _strip_state(page)
-        baseline = float(np.linalg.norm(c1 - c0))
-        goal = c1 + np.array([0.0, 0.3, 0.0])
-        srv.move_gizmo(name, goal)
-        pat = re.escape(name) + r" \((?:obstacle|person)\) at " + _VEC
-        _wait_vec(page, pat, lambda p: np.linalg.norm(p - goal) < 0.02,
-                  f"{name} never shown where it was sent, {goal}", timeout=30)
-        for _ in range(3):
-            page.get_by_role("button", name="100 ms").click(timeout=90_000, no_wait_after=True)
-            time.sleep(0.3)
-        c2, _, _ = _strip_state(page)
-        moved = float(np.linalg.norm(c2 - c1))
-        assert moved > baseline + 0.005, (
-            f"strip centroid moved {moved:.4f} m after {name} was dragged next to it "
-            f"(by itself: {baseline:.4f} m)")
-    finally:
-        if page is not None:
-            page.close()
-        srv.close()
 
 
 # --------------------------------------------------------------------------------------------

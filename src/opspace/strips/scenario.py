@@ -118,27 +118,35 @@ def _planner(room, seed):
 
 
 DRAG_BANDWIDTH = 4.0  # rad/s: a dragged thing follows the dragged point, critically damped
-DRAG_SPEED_MAX = 2.5  # m/s: the fastest a dragged thing moves (a person running)
+#: (speed m/s, acceleration m/s²) limits of a dragged obstacle or person (a person running) and of
+#: the dragged platform 2 (its base servo brakes at 400 N / 211 kg ≈ 1.9 m/s²)
+DRAG_LIMITS = {"obstacle": (2.5, 4.0), "person": (2.5, 4.0), "robot": (0.8, 1.0)}
 
 
 class Follower:
     """How a dragged thing moves: towards the point a person put it, as a critically damped
-    second-order system ``ẍ = ω² (x_goal − x) − 2ω ẋ`` (ω = ``DRAG_BANDWIDTH`` rad/s, speed capped
-    at ``DRAG_SPEED_MAX`` m/s), integrated once per servo period (semi-implicit Euler).  Position
-    (m) and velocity (m/s) stay continuous: nothing teleports into the robot's hull, and the
-    velocity is known (for the other platform's servo and for speed & separation monitoring)."""
+    second-order system ``ẍ = ω² (x_goal − x) − 2ω ẋ`` (ω = ``DRAG_BANDWIDTH`` rad/s) with
+    ``|ẍ| ≤ a_max`` (m/s²) and ``|ẋ| ≤ v_max`` (m/s), integrated once per servo period
+    (semi-implicit Euler).  Position (m) and velocity (m/s) stay continuous: nothing teleports
+    into the robot's hull, and the velocity is known (for the other platform's servo and for
+    speed & separation monitoring)."""
 
-    def __init__(self, x, v, goal):
+    def __init__(self, x, v, goal, v_max: float, a_max: float):
         self.x = np.asarray(x, float).copy()
         self.v = np.asarray(v, float).copy()
         self.goal = np.asarray(goal, float).copy()
+        self.v_max, self.a_max = float(v_max), float(a_max)
 
     def advance(self, dt: float) -> None:
         w = DRAG_BANDWIDTH
-        self.v += dt * (w * w * (self.goal - self.x) - 2.0 * w * self.v)
+        a = w * w * (self.goal - self.x) - 2.0 * w * self.v
+        na = float(np.linalg.norm(a))
+        if na > self.a_max:
+            a *= self.a_max / na
+        self.v += dt * a
         s = float(np.linalg.norm(self.v))
-        if s > DRAG_SPEED_MAX:
-            self.v *= DRAG_SPEED_MAX / s
+        if s > self.v_max:
+            self.v *= self.v_max / s
         self.x += dt * self.v
 
 
@@ -295,7 +303,8 @@ class AvoidanceSession:
             if name not in self.drags:  # from the scripted reference, continuously
                 mv = self.spec.platform2
                 self._yaw2 = float(mv.at(t)[2])
-                self.drags[name] = Follower(mv.at(t)[:2], mv.velocity(t)[:2], goal)
+                self.drags[name] = Follower(mv.at(t)[:2], mv.velocity(t)[:2], goal,
+                                            *DRAG_LIMITS["robot"])
             self.drags[name].goal = goal
             return
         if name not in self.movers:
@@ -310,7 +319,7 @@ class AvoidanceSession:
             if mv is not None:
                 v = mv.velocity(t)
                 v0[:v.shape[0]] = v[:3]
-            self.drags[name] = Follower(x0, v0, goal)
+            self.drags[name] = Follower(x0, v0, goal, *DRAG_LIMITS[kind])
         self.drags[name].goal = goal
 
     def _ssm_speed(self) -> None:

@@ -224,7 +224,8 @@ class _ViewerBase:
         self.server = viser.ViserServer(host=host, port=port, label=title, verbose=False)
         self.server.scene.set_up_direction("+z")
         # the side panel beside the canvas (not over it), so the camera frames the room
-        self.server.gui.configure_theme(control_layout="fixed", show_share_button=False)
+        self.server.gui.configure_theme(show_share_button=False)
+        self.server.gui.main_panel.dock_right()
         self.title = title
         self.out_dir = Path(out_dir)
         self.commands: queue.SimpleQueue = queue.SimpleQueue()
