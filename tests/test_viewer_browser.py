@@ -37,6 +37,7 @@ VIEWPORT = {"width": 800, "height": 560}
 ROBOT1_RGB = np.array([0, 114, 178])  # opspace.viewer.scene.ROBOT_COLORS[0]
 ROBOT2_RGB = np.array([230, 159, 0])  # opspace.viewer.scene.ROBOT_COLORS[1]
 CANVAS = "canvas[data-engine^=three]"  # the 3D view (the plots are canvases too)
+REPORTED = ("reach", "avoid")  # short runs whose report pages and index are loaded
 
 
 def _missing() -> str | None:
@@ -344,8 +345,9 @@ def small_run(tmp_path_factory):
     from opspace.report import write_index
 
     root = tmp_path_factory.mktemp("runs")
-    scenarios.run("reach", scenarios.RunConfig(out=root / "reach", duration=0.3, video=False,
-                                               progress=False))
+    for name in REPORTED:  # as `make demo` (opspace demo) lays them out: runs/<scenario>/
+        scenarios.run(name, scenarios.RunConfig(out=root / name, duration=0.3, video=False,
+                                                progress=False))
     write_index(root)
     return root
 
@@ -372,13 +374,19 @@ def _check_images(page) -> None:
 def test_report_and_index_pages_load_with_all_images(browser, small_run):
     page = browser.new_page()
     try:
-        page.goto((small_run / "reach" / "report.html").resolve().as_uri())
-        _check_images(page)
-        assert "reach" in page.title().lower() or "reach" in _text(page).lower()
+        for name in REPORTED:
+            page.goto((small_run / name / "report.html").resolve().as_uri())
+            _check_images(page)
+            assert name in page.title().lower() or name in _text(page).lower()
+            if name == "avoid":  # the scenario's own plots (inline images)
+                alts = page.eval_on_selector_all("img", "els => els.map(e => e.alt.toLowerCase())")
+                assert any("paths" in x for x in alts) and any("clearance" in x for x in alts), alts
         page.goto((small_run / "index.html").resolve().as_uri())
         _check_images(page)
-        links = page.eval_on_selector_all("a", "els => els.map(e => e.getAttribute('href'))")
-        assert any(h and h.endswith("report.html") for h in links), links
+        links = page.eval_on_selector_all("a", "els => els.map(e => e.href)")
+        reports = {Path(h.removeprefix("file://")).resolve() for h in links
+                   if h.endswith("report.html")}
+        assert reports == {(small_run / n / "report.html").resolve() for n in REPORTED}, links
     finally:
         page.close()
 
