@@ -1,11 +1,15 @@
 """Live browser viewer: ``opspace view SCENARIO`` (live) and ``opspace view DIR`` (replay).
 
-``opspace view reach`` starts a viser server on 127.0.0.1 (``--port``, default 8080; the URL is
+``opspace view avoid`` starts a viser server on 127.0.0.1 (``--port``, default 8080; the URL is
 printed) and runs the scenario live in the browser: the robots and obstacles of the MJCF, the
-elastic strip's configurations, bubbles and tunnel, task frames and force arrows, gizmos to drag
-obstacles (or the effector goal), play / pause / step / speed, live plots, and buttons that save
-a ``.viser`` recording and a self-contained HTML page.  The simulation is paced to real time and
-the side panel says how far behind real time it is when the computer cannot keep up.
+elastic strip's configurations with their translucent hull spheres and the tunnel, task frames
+and force arrows, gizmos to drag platform 2, obstacles and people (or, in ``reach``, the effector
+goal), play / pause / step / speed, live plots (task error, clearance, forces), and buttons that
+save a ``.viser`` recording and a self-contained HTML page.  The simulation is paced to real time;
+the side panel says how far behind real time it is when the computer cannot keep up, and what it
+achieved since play started (simulated / wall seconds, and how busy the simulation thread was).
+Live: ``reach``, ``avoid`` (``-o task=manipulation``: the obstacle variant), ``avoid-person``,
+``avoid-many``.
 
 ``opspace view runs/reach`` replays a finished run folder (``scene.xml`` + ``log.npz``) with a
 time slider; a scenario that has no live mode yet is simulated headless first, then replayed.

@@ -17,6 +17,7 @@ from __future__ import annotations
 import base64
 import math
 import queue
+import re
 import threading
 import time
 from collections import deque
@@ -34,6 +35,7 @@ from opspace.viewer.scene import (
     MjScene,
     VisualsLayer,
     default_camera,
+    lighter,
     robot_color,
 )
 
@@ -70,8 +72,11 @@ def embed_html(recording: bytes, *, dark_mode: bool = False) -> str:
     return page[:head] + inject + page[head:]
 
 
-def legend_html(scene: MjScene, extras: bool) -> str:
-    """HTML of the colour legend for the scene's robots, people, obstacles and visuals."""
+def legend_html(scene: MjScene, extras: bool, *, frames: bool = True,
+                internal: bool = True) -> str:
+    """HTML of the colour legend for the scene's robots, people, obstacles and visuals
+    (``extras``: strips and hulls drawn; ``frames``: task frames/targets; ``internal``: internal
+    force arrows)."""
 
     def sw(c, text, style="border-radius:2px"):
         css = f"rgb({c[0]},{c[1]},{c[2]})"
@@ -88,15 +93,21 @@ def legend_html(scene: MjScene, extras: bool) -> str:
     if "obstacle" in kinds:
         rows.append(sw(OBSTACLE_COLOR, "obstacle"))
     rows.append(sw((0, 170, 70), "arrows: forces (N)"))
-    if extras:
+    if internal:
         rows.append(sw((200, 0, 160), "arrows: internal forces"))
-        rows.append(sw((150, 200, 230), "translucent spheres: protective hulls / bubbles",
+    if extras:
+        own = robot_color(scene.roles, (scene.prefixes or [""])[0])
+        rows.append(sw((0, 170, 200), "arrows: the strip's repulsion (N)"))
+        rows.append(sw(lighter(own, 0.35), "translucent spheres: protective hulls / bubbles",
                        "border-radius:50%;opacity:0.6"))
-        rows.append(sw((60, 60, 60), "strip: configurations (thin), tunnel (thick), current"))
-    rows.append(sw(TARGET_COLOR, "red dot + thin axes: task target; thick axes: task frame",
-                   "border-radius:50%"))
+        rows.append(sw(own, "strip: configurations (thin), tunnel (thick), current (bold), "
+                            "base paths (line on the floor)"))
+    if frames:
+        rows.append(sw(TARGET_COLOR, "red dot + thin axes: task target; thick axes: task frame",
+                       "border-radius:50%"))
     rows.append("<div style='color:#666;margin-top:4px'>Drag the arrows of a gizmo to move an "
-                "obstacle or goal. Mouse: left-drag orbit, right-drag pan, wheel zoom.</div>")
+                "obstacle, a person, platform 2 or a goal. Mouse: left-drag orbit, right-drag "
+                "pan, wheel zoom.</div>")
     return "<div style='font-size:0.85em'>" + "".join(rows) + "</div>"
 
 
@@ -274,12 +285,14 @@ class _ViewerBase:
             client.camera.look_at = tuple(look)
 
     # ---- gui
-    def add_about(self, name: str, description: str, extras: bool) -> None:
+    def add_about(self, name: str, description: str, extras: bool, **legend) -> None:
         gui = self.server.gui
-        first = description.strip().split(". ")[0].rstrip(".") if description else ""
+        # the first sentence (not cut at "Fig. 6" or "e.g. x": the next one starts uppercase)
+        first = re.split(r"\.\s+(?=[A-Z])", description.strip(), maxsplit=1)[0].rstrip(".") \
+            if description else ""
         gui.add_markdown(f"### {name}\n{first}.")
         with gui.add_folder("What you see", expand_by_default=True):
-            gui.add_html(legend_html(self.scene, extras))
+            gui.add_html(legend_html(self.scene, extras, **legend))
         with gui.add_folder("About this scenario", expand_by_default=False):
             gui.add_markdown(description or "(no description)")
 
@@ -457,8 +470,9 @@ class LiveViewer(_ViewerBase):
         s = self.session
         self.build_scene(s.plant.model, s.plant.data)
         vis = s.visuals()
-        extras = bool(vis.strips or vis.spheres)
-        self.add_about(s.name, s.description, extras=True if extras else False)
+        self.add_about(s.name, s.description, extras=bool(vis.strips or vis.spheres),
+                       frames=bool(vis.frames), internal=any(a.kind == "internal"
+                                                             for a in vis.arrows))
         gui = self.server.gui
         with gui.add_folder("Simulation", expand_by_default=True):
             self.play_button = gui.add_button("Pause")
