@@ -279,8 +279,13 @@ def test_dragging_platform2_deforms_the_strip(avoid_page, avoid_server):
     # platform 2 dragged beside platform 1's path, 2.6 m ahead of it: through the gizmo's API
     goal = np.array([0.0, -0.7, 0.6])
     avoid_server.move_gizmo("platform2", goal)
-    m = _wait_text(page, r"platform2 dragged: going to " + _VEC2, timeout=30)
-    assert np.allclose([float(m.group(1)), float(m.group(2))], goal[:2], atol=1e-3)
+    end = time.time() + 30
+    while True:  # the session reports the dragged goal it follows
+        m = _wait_text(page, r"platform2 dragged: going to " + _VEC2, timeout=30)
+        if np.allclose([float(m.group(1)), float(m.group(2))], goal[:2], atol=1e-3):
+            break
+        assert time.time() < end, f"platform 2 not sent to {goal}: {m.group(0)}"
+        time.sleep(0.3)
     _click(page, "Play")
     # left to its script, platform 2 stays > 1.9 m from the path until t = 3 s and the strip
     # straight (tests/test_viewer.py::test_avoid_session_drag_*); dragged, the strip bends
@@ -318,8 +323,10 @@ def test_live_recording_saves_viser_and_a_playable_html(browser, avoid_page, avo
     _click(page, "Start recording (.viser)")
     _wait_text(page, r"Recording…")
     time.sleep(2.0)
+    _pause(page)  # paused, the server and this page idle: the CPU goes to the embed below
     _click(page, "Stop recording and save")
     _wait_text(page, r"Saved .*\.viser", timeout=60)
+    page.goto("about:blank")  # the live page's last use: stop its rendering
     out = avoid_server.cwd / "runs" / "view-avoid"
     vis = sorted(out.glob("avoid-*.viser"))
     htmls = sorted(out.glob("avoid-*.html"))

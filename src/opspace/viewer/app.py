@@ -521,9 +521,10 @@ class LiveViewer(_ViewerBase):
 
         @h.on_update
         def _(ev, key=d.name) -> None:
-            if ev.phase == "start":
+            if ev.phase == "start":  # nothing moved yet
                 self._dragging[key] = time.perf_counter()
-            elif ev.phase == "end":
+                return
+            if ev.phase == "end":
                 self._dragging.pop(key, None)
             self.commands.put(("move", key, np.asarray(ev.target.position, float).copy()))
 
@@ -569,12 +570,15 @@ class LiveViewer(_ViewerBase):
         elif kind == "snapshot":
             self.save_snapshot(cmd[1])
 
-    def _drain(self) -> None:
+    def _drain(self) -> int:
+        """Apply the queued commands; returns how many."""
+        n = 0
         while True:
             try:
                 cmd = self.commands.get_nowait()
             except queue.Empty:
-                return
+                return n
+            n += 1
             try:
                 self._apply(cmd)
             except Exception as exc:  # a bad command must not kill the viewer
@@ -627,20 +631,24 @@ class LiveViewer(_ViewerBase):
             state = "finished"
         overall = self.played_sim / self.played_wall if self.played_wall > 0 else math.nan
         cpu = self.played_cpu / self.played_wall if self.played_wall > 0 else math.nan
-        self.clock_md.content = (
+        clock = (
             f"**t = {s.time:.3f} s** · {state} · speed {self.speed:.2f}×  \n"
             f"running at {self.rate:.2f}× real time · behind real time by {self.behind:.3f} s"
             + (" (the computer is too slow for real time)"
                if self.playing and self.rate < 0.95 * self.speed and self.behind > 0.05 else "")
             + f"  \nplayed: {self.played_sim:.2f} s simulated in {self.played_wall:.2f} s "
             f"({overall:.2f}× real time; simulation thread busy {100 * cpu:.0f} %)")
+        if clock != self.clock_md.content:  # send only what changed
+            self.clock_md.content = clock
         lines = []
         if s.status():
             lines.append(s.status())
         lines += strip_summary(vis.strips, self._strip_start)
         for d in s.obstacles():
             lines.append(f"`{d.name}` ({d.kind}) at {_fmt_vec(d.position)} m")
-        self.status_md.content = "  \n".join(lines)
+        text = "  \n".join(lines)
+        if text != self.status_md.content:
+            self.status_md.content = text
 
     def run(self) -> None:
         """Serve until :meth:`stop` (or Ctrl-C)."""
@@ -648,6 +656,7 @@ class LiveViewer(_ViewerBase):
         last_wall, last_sim = time.perf_counter(), self.session.time
         last_status = 0.0
         playing, w0, c0 = False, 0.0, 0.0
+        vis = None
         self._anchor()
         try:
             while not self.stop_event.is_set():
@@ -659,13 +668,14 @@ class LiveViewer(_ViewerBase):
                     self.played_wall += w1 - w0
                     self.played_cpu += c1 - c0
                 w0, c0 = w1, c1
-                self._drain()
+                changed = self._drain() > 0 or vis is None
                 sim_before = self.session.time
                 playing = self.playing and not self.session.done
                 self._advance(frame_end)
-                vis = self.session.visuals()
-                self.draw(self.session.plant.data, vis)
-                self._sync_gizmos()
+                if changed or self.session.time != sim_before:  # else nothing to redraw
+                    vis = self.session.visuals()
+                    self.draw(self.session.plant.data, vis)
+                    self._sync_gizmos()
                 now = time.perf_counter()
                 if playing:
                     self.played_sim += self.session.time - sim_before
