@@ -64,10 +64,10 @@ class Mover:
     def __post_init__(self):
         self.times = np.asarray(self.times, float)
         self.points = np.asarray(self.points, float)
+        self._cols = [np.ascontiguousarray(self.points[:, k]) for k in range(self.points.shape[1])]
 
     def at(self, t: float) -> np.ndarray:
-        return np.array([np.interp(t, self.times, self.points[:, k])
-                         for k in range(self.points.shape[1])])
+        return np.array([np.interp(t, self.times, c) for c in self._cols])
 
     def velocity(self, t: float, h: float = 1e-3) -> np.ndarray:
         return (self.at(t + h) - self.at(t - h)) / (2 * h)
@@ -208,6 +208,7 @@ class AvoidanceSession:
         if spec.platform2:
             self.port2 = plant.port(model, "platform2/")
             self.p2 = JointPD(model, np.r_[spec.platform2.at(0.0), Q_ARM], kp=49.0)
+            self._qd2, self._vd2 = np.r_[np.zeros(3), Q_ARM], np.zeros(model.nv)
 
         # movers: the scene's mocap bodies follow their trajectories (the world, not the robot)
         self.movers = {o.name: (plant.mocap_id(o.name), mv, float(o.pos[2]), "obstacle")
@@ -338,13 +339,14 @@ class AvoidanceSession:
         self._move_world(t)
         if self.p2 is not None:
             f = self.drags.get("platform2")
+            qd2, vd2 = self._qd2, self._vd2  # (x, y, yaw, arm posture), (ẋ, ẏ, 0, 0…)
             if f is None:
-                qd2 = np.r_[self.spec.platform2.at(t), Q_ARM]
-                vd2 = np.r_[self.spec.platform2.velocity(t), np.zeros(6)]
+                qd2[:3] = self.spec.platform2.at(t)
+                vd2[:3] = self.spec.platform2.velocity(t)
             else:
                 f.advance(plant.dt)
-                qd2 = np.r_[f.x, self._yaw2, Q_ARM]
-                vd2 = np.r_[f.v, np.zeros(7)]
+                qd2[:3] = (f.x[0], f.x[1], self._yaw2)
+                vd2[:3] = (f.v[0], f.v[1], 0.0)
             self.port2.apply(self.p2.compute(self.port2.q(), self.port2.v(), qd2, vd2))
         if self._ssm0 is not None and self.drags:
             self._ssm_speed()
