@@ -1,11 +1,15 @@
 """Live browser viewer: ``opspace view SCENARIO`` (live) and ``opspace view DIR`` (replay).
 
-``opspace view reach`` starts a viser server on 127.0.0.1 (``--port``, default 8080; the URL is
+``opspace view avoid`` starts a viser server on 127.0.0.1 (``--port``, default 8080; the URL is
 printed) and runs the scenario live in the browser: the robots and obstacles of the MJCF, the
-elastic strip's configurations, bubbles and tunnel, task frames and force arrows, gizmos to drag
-obstacles (or the effector goal), play / pause / step / speed, live plots, and buttons that save
-a ``.viser`` recording and a self-contained HTML page.  The simulation is paced to real time and
-the side panel says how far behind real time it is when the computer cannot keep up.
+elastic strip's configurations with their translucent hull spheres and the tunnel, task frames
+and force arrows, gizmos to drag platform 2, obstacles and people (or, in ``reach``, the effector
+goal), play / pause / step / speed, live plots (task error, clearance, forces), and buttons that
+save a ``.viser`` recording and a self-contained HTML page.  The simulation is paced to real time;
+the side panel says how far behind real time it is when the computer cannot keep up, and what it
+achieved since play started (simulated / wall seconds, and how busy the simulation thread was).
+Live: ``reach``, ``avoid`` (``-o task=manipulation``: the obstacle variant), ``avoid-person``,
+``avoid-many``.
 
 ``opspace view runs/reach`` replays a finished run folder (``scene.xml`` + ``log.npz``) with a
 time slider; a scenario that has no live mode yet is simulated headless first, then replayed.
@@ -50,10 +54,11 @@ __all__ = [
 
 
 def start(target: str, *, host: str = "127.0.0.1", port: int = 8080, seed: int = 0,
-          duration: float | None = None, out: str | Path | None = None, log=print):
+          duration: float | None = None, out: str | Path | None = None,
+          options: dict | None = None, log=print):
     """Build the viewer for ``target`` (scenario name, importable module, or run folder) and
     return it, serving but not yet running its loop (call ``.run()``; ``.stop()`` from another
-    thread ends it)."""
+    thread ends it).  ``options``: the scenario's ``-o KEY=VALUE`` switches."""
     from opspace.scenarios import RunConfig
     from opspace.viewer.app import LiveViewer, ReplayViewer
     from opspace.viewer.sessions import live_factory, scenario_module
@@ -66,12 +71,14 @@ def start(target: str, *, host: str = "127.0.0.1", port: int = 8080, seed: int =
     name = getattr(module, "NAME", target)
     out_dir = Path(out) if out else Path("runs") / f"view-{name}"
     if factory is None:
-        cfg = RunConfig(out=out_dir, seed=seed, duration=duration, progress=True, video=False)
+        cfg = RunConfig(out=out_dir, seed=seed, duration=duration, progress=True, video=False,
+                        options=dict(options or {}))
         log(f"opspace view: {name} has no live mode yet; simulating it first "
             f"({duration or getattr(module, 'DURATION', '?')} s) into {out_dir}, then replaying it")
         module.run(cfg)
         return ReplayViewer(out_dir, host=host, port=port)
-    cfg = RunConfig(out=out_dir, seed=seed, duration=duration, progress=False, video=False)
+    cfg = RunConfig(out=out_dir, seed=seed, duration=duration, progress=False, video=False,
+                    options=dict(options or {}))
     return LiveViewer(factory, cfg, host=host, port=port, duration=duration, out_dir=out_dir)
 
 
@@ -90,9 +97,10 @@ def serve(target: str, **kwargs) -> int:
 
 
 def main(args) -> int:
-    """Entry point of ``opspace view`` (args: target, host, port, seed, duration)."""
+    """Entry point of ``opspace view`` (args: target, host, port, seed, duration, option)."""
+    options = dict(kv.split("=", 1) for kv in getattr(args, "option", None) or [])
     return serve(args.target, host=args.host, port=args.port, seed=args.seed,
-                 duration=args.duration, out=getattr(args, "out", None))
+                 duration=args.duration, out=getattr(args, "out", None), options=options)
 
 
 if __name__ == "__main__":  # python -m opspace.viewer TARGET [PORT]

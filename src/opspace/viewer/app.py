@@ -17,6 +17,7 @@ from __future__ import annotations
 import base64
 import math
 import queue
+import re
 import threading
 import time
 from collections import deque
@@ -27,12 +28,14 @@ import numpy as np
 
 from opspace.viewer.live import Draggable, LiveSession, PlotGroup, Spheres, StripVisual, Visuals
 from opspace.viewer.scene import (
+    CAMERA_FOV,
     OBSTACLE_COLOR,
     PERSON_COLOR,
     TARGET_COLOR,
     MjScene,
     VisualsLayer,
     default_camera,
+    lighter,
     robot_color,
 )
 
@@ -69,8 +72,11 @@ def embed_html(recording: bytes, *, dark_mode: bool = False) -> str:
     return page[:head] + inject + page[head:]
 
 
-def legend_html(scene: MjScene, extras: bool) -> str:
-    """HTML of the colour legend for the scene's robots, people, obstacles and visuals."""
+def legend_html(scene: MjScene, extras: bool, *, frames: bool = True,
+                internal: bool = True) -> str:
+    """HTML of the colour legend for the scene's robots, people, obstacles and visuals
+    (``extras``: strips and hulls drawn; ``frames``: task frames/targets; ``internal``: internal
+    force arrows)."""
 
     def sw(c, text, style="border-radius:2px"):
         css = f"rgb({c[0]},{c[1]},{c[2]})"
@@ -87,15 +93,21 @@ def legend_html(scene: MjScene, extras: bool) -> str:
     if "obstacle" in kinds:
         rows.append(sw(OBSTACLE_COLOR, "obstacle"))
     rows.append(sw((0, 170, 70), "arrows: forces (N)"))
-    if extras:
+    if internal:
         rows.append(sw((200, 0, 160), "arrows: internal forces"))
-        rows.append(sw((150, 200, 230), "translucent spheres: protective hulls / bubbles",
+    if extras:
+        own = robot_color(scene.roles, (scene.prefixes or [""])[0])
+        rows.append(sw((0, 170, 200), "arrows: the strip's repulsion (N)"))
+        rows.append(sw(lighter(own, 0.35), "translucent spheres: protective hulls / bubbles",
                        "border-radius:50%;opacity:0.6"))
-        rows.append(sw((60, 60, 60), "strip: configurations (thin), tunnel (thick), current"))
-    rows.append(sw(TARGET_COLOR, "red dot + thin axes: task target; thick axes: task frame",
-                   "border-radius:50%"))
+        rows.append(sw(own, "strip: configurations (thin), tunnel (thick), current (bold), "
+                            "base paths (line on the floor)"))
+    if frames:
+        rows.append(sw(TARGET_COLOR, "red dot + thin axes: task target; thick axes: task frame",
+                       "border-radius:50%"))
     rows.append("<div style='color:#666;margin-top:4px'>Drag the arrows of a gizmo to move an "
-                "obstacle or goal. Mouse: left-drag orbit, right-drag pan, wheel zoom.</div>")
+                "obstacle, a person, platform 2 or a goal. Mouse: left-drag orbit, right-drag "
+                "pan, wheel zoom.</div>")
     return "<div style='font-size:0.85em'>" + "".join(rows) + "</div>"
 
 
@@ -222,6 +234,9 @@ class _ViewerBase:
         viser = _viser()
         self.server = viser.ViserServer(host=host, port=port, label=title, verbose=False)
         self.server.scene.set_up_direction("+z")
+        # the side panel beside the canvas (not over it), so the camera frames the room
+        self.server.gui.configure_theme(show_share_button=False)
+        self.server.gui.main_panel.dock_right()
         self.title = title
         self.out_dir = Path(out_dir)
         self.commands: queue.SimpleQueue = queue.SimpleQueue()
@@ -251,7 +266,7 @@ class _ViewerBase:
         self.server.initial_camera.position = tuple(pos)
         self.server.initial_camera.look_at = tuple(look)
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
-        self.server.initial_camera.fov = math.radians(60.0)
+        self.server.initial_camera.fov = math.radians(CAMERA_FOV)
         self._camera = (pos, look)
 
         @self.server.on_client_connect
@@ -270,12 +285,14 @@ class _ViewerBase:
             client.camera.look_at = tuple(look)
 
     # ---- gui
-    def add_about(self, name: str, description: str, extras: bool) -> None:
+    def add_about(self, name: str, description: str, extras: bool, **legend) -> None:
         gui = self.server.gui
-        first = description.strip().split(". ")[0].rstrip(".") if description else ""
+        # the first sentence (not cut at "Fig. 6" or "e.g. x": the next one starts uppercase)
+        first = re.split(r"\.\s+(?=[A-Z])", description.strip(), maxsplit=1)[0].rstrip(".") \
+            if description else ""
         gui.add_markdown(f"### {name}\n{first}.")
         with gui.add_folder("What you see", expand_by_default=True):
-            gui.add_html(legend_html(self.scene, extras))
+            gui.add_html(legend_html(self.scene, extras, **legend))
         with gui.add_folder("About this scenario", expand_by_default=False):
             gui.add_markdown(description or "(no description)")
 
@@ -436,6 +453,8 @@ class LiveViewer(_ViewerBase):
         self.lost = 0.0  # part of it given up (not made up by running faster)
         self.rate = 1.0  # achieved sim seconds per wall second (EMA)
         self.steps = 0
+        # while playing, in total: simulated s, wall s, and CPU s of the loop's thread
+        self.played_sim = self.played_wall = self.played_cpu = 0.0
         self._anchor()
         self._dragging: dict[str, float] = {}
         self._strip_start: dict[str, np.ndarray] = {}
@@ -451,8 +470,9 @@ class LiveViewer(_ViewerBase):
         s = self.session
         self.build_scene(s.plant.model, s.plant.data)
         vis = s.visuals()
-        extras = bool(vis.strips or vis.spheres)
-        self.add_about(s.name, s.description, extras=True if extras else False)
+        self.add_about(s.name, s.description, extras=bool(vis.strips or vis.spheres),
+                       frames=bool(vis.frames), internal=any(a.kind == "internal"
+                                                             for a in vis.arrows))
         gui = self.server.gui
         with gui.add_folder("Simulation", expand_by_default=True):
             self.play_button = gui.add_button("Pause")
@@ -501,9 +521,10 @@ class LiveViewer(_ViewerBase):
 
         @h.on_update
         def _(ev, key=d.name) -> None:
-            if ev.phase == "start":
+            if ev.phase == "start":  # nothing moved yet
                 self._dragging[key] = time.perf_counter()
-            elif ev.phase == "end":
+                return
+            if ev.phase == "end":
                 self._dragging.pop(key, None)
             self.commands.put(("move", key, np.asarray(ev.target.position, float).copy()))
 
@@ -533,6 +554,7 @@ class LiveViewer(_ViewerBase):
         elif kind == "reset":
             self.session.close()
             self.session = self.factory(self.cfg)
+            self.played_sim = self.played_wall = self.played_cpu = 0.0
             self.plots.clear()
             self._strip_start.clear()
             self.layer.clear()
@@ -548,12 +570,15 @@ class LiveViewer(_ViewerBase):
         elif kind == "snapshot":
             self.save_snapshot(cmd[1])
 
-    def _drain(self) -> None:
+    def _drain(self) -> int:
+        """Apply the queued commands; returns how many."""
+        n = 0
         while True:
             try:
                 cmd = self.commands.get_nowait()
             except queue.Empty:
-                return
+                return n
+            n += 1
             try:
                 self._apply(cmd)
             except Exception as exc:  # a bad command must not kill the viewer
@@ -604,37 +629,56 @@ class LiveViewer(_ViewerBase):
                                                 else "paused")
         if s.done:
             state = "finished"
-        self.clock_md.content = (
+        overall = self.played_sim / self.played_wall if self.played_wall > 0 else math.nan
+        cpu = self.played_cpu / self.played_wall if self.played_wall > 0 else math.nan
+        clock = (
             f"**t = {s.time:.3f} s** · {state} · speed {self.speed:.2f}×  \n"
             f"running at {self.rate:.2f}× real time · behind real time by {self.behind:.3f} s"
             + (" (the computer is too slow for real time)"
-               if self.playing and self.rate < 0.95 * self.speed and self.behind > 0.05 else ""))
+               if self.playing and self.rate < 0.95 * self.speed and self.behind > 0.05 else "")
+            + f"  \nplayed: {self.played_sim:.2f} s simulated in {self.played_wall:.2f} s "
+            f"({overall:.2f}× real time; simulation thread busy {100 * cpu:.0f} %)")
+        if clock != self.clock_md.content:  # send only what changed
+            self.clock_md.content = clock
         lines = []
         if s.status():
             lines.append(s.status())
         lines += strip_summary(vis.strips, self._strip_start)
         for d in s.obstacles():
             lines.append(f"`{d.name}` ({d.kind}) at {_fmt_vec(d.position)} m")
-        self.status_md.content = "  \n".join(lines)
+        text = "  \n".join(lines)
+        if text != self.status_md.content:
+            self.status_md.content = text
 
     def run(self) -> None:
         """Serve until :meth:`stop` (or Ctrl-C)."""
         next_frame = time.perf_counter()
         last_wall, last_sim = time.perf_counter(), self.session.time
         last_status = 0.0
+        playing, w0, c0 = False, 0.0, 0.0
+        vis = None
         self._anchor()
         try:
             while not self.stop_event.is_set():
                 # draw less often while behind real time: the simulation gets the time
                 period = 1.0 / (FPS if self.behind < 0.05 else FPS / 2)
                 frame_end = next_frame + period
-                self._drain()
+                w1, c1 = time.perf_counter(), time.thread_time()
+                if playing:  # the last frame's wall and CPU time: simulating, drawing, waiting
+                    self.played_wall += w1 - w0
+                    self.played_cpu += c1 - c0
+                w0, c0 = w1, c1
+                changed = self._drain() > 0 or vis is None
                 sim_before = self.session.time
+                playing = self.playing and not self.session.done
                 self._advance(frame_end)
-                vis = self.session.visuals()
-                self.draw(self.session.plant.data, vis)
-                self._sync_gizmos()
+                if changed or self.session.time != sim_before:  # else nothing to redraw
+                    vis = self.session.visuals()
+                    self.draw(self.session.plant.data, vis)
+                    self._sync_gizmos()
                 now = time.perf_counter()
+                if playing:
+                    self.played_sim += self.session.time - sim_before
                 if now - last_wall >= 0.5:
                     inst = (self.session.time - last_sim) / (now - last_wall)
                     self.rate = inst if self.playing else 0.0
