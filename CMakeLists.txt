@@ -45,3 +45,9 @@ set_target_properties(_kernel PROPERTIES
   BUILD_WITH_INSTALL_RPATH OFF)
 
 install(TARGETS _kernel LIBRARY DESTINATION opspace)
+
+# opspace._strips: the compiled elastic-strip update (kernel/strips.cpp). It takes the kinematic
+# tree as arrays and needs neither Pinocchio nor Eigen: nanobind and the NumPy C API only.
+nanobind_add_module(_strips NOMINSIZE kernel/strips.cpp)
+target_include_directories(_strips PRIVATE "${OPSPACE_NUMPY_INCLUDE}")
+install(TARGETS _strips LIBRARY DESTINATION opspace)

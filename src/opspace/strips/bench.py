@@ -8,8 +8,10 @@ batched kinematics of all control points, broad-phase clearance and repulsion, i
 
 Robots: the 9-DOF Stanford platform (transport task), and a generated 27-DOF humanoid-like tree
 (torso, head, two 7-DOF arms, two 6-DOF legs) of capsules. Obstacles: spheres spread around the
-strip (a fixed random layout per count). Times are this process's CPU time per update
-(``time.process_time``), immune to other processes on a shared machine.
+strip (a fixed random layout per count). Times are this thread's CPU time per update
+(``time.thread_time``), immune to other processes on a shared machine. Each row times the update
+twice on the same strip and obstacles: with the compiled kernel (``opspace._strips``, when built)
+and with the numpy reference (``OPSPACE_KERNEL=0``).
 """
 
 from __future__ import annotations
@@ -19,7 +21,9 @@ import time
 import mujoco
 import numpy as np
 
+from opspace import _fast
 from opspace.model import RobotModel
+from opspace.strips import compiled
 from opspace.strips.geometry import Obstacles
 from opspace.strips.hull import protective_hull_from_mujoco
 from opspace.strips.kinematics import BatchKinematics
@@ -27,9 +31,9 @@ from opspace.strips.strip import ElasticStrip, StripParams
 
 __all__ = ["suite", "humanoid_mjcf", "time_update"]
 
-#: the clock of the timings: this process's CPU time (on a shared machine the wall clock also
+#: the clock of the timings: this thread's CPU time (on a shared machine the wall clock also
 #: counts other processes' time slices; on an idle core the two agree)
-_clock = time.process_time
+_clock = time.thread_time
 
 
 def humanoid_mjcf() -> str:
@@ -99,7 +103,7 @@ def _obstacles(n: int, centre, spread, seed: int = 0, strip: ElasticStrip | None
 
 def time_update(strip: ElasticStrip, obstacles: Obstacles, number: int = 50,
                 repeat: int = 5) -> float:
-    """Median over ``repeat`` of the mean wall time (s) of one update (state restored each time)."""
+    """Median over ``repeat`` of the mean CPU time (s) of one update (state restored each time)."""
     Q, rest, tg = strip.Q.copy(), strip.rest.copy(), strip.targets
     times = []
     for _ in range(repeat):
@@ -126,6 +130,24 @@ def _floor(model: RobotModel, Q: np.ndarray, number: int, repeat: int) -> float:
     return float(np.median(times))
 
 
+def _both(make):
+    """(strip with the compiled kernel or None if not built, the same strip on the numpy
+    reference)."""
+    fast = make() if compiled.enabled() else None
+    with _fast.disabled():
+        ref = make()
+    return fast, ref
+
+
+def _row(strip, ref, obs, fl, number, repeat, P) -> dict:
+    """One table row: kernel and reference update times (ms), ratios to the floor, rates (Hz)."""
+    t_ref = time_update(ref, obs, number, repeat)
+    t = time_update(strip, obs, number, repeat) if strip is not None else t_ref
+    return {"K": ref.n, "obstacles": obs.n, "control_points": P, "kernel": strip is not None,
+            "update_ms": t * 1e3, "update_ref_ms": t_ref * 1e3, "floor_ms": fl * 1e3,
+            "ratio": t / fl, "ratio_ref": t_ref / fl, "speedup": t_ref / t, "rate_hz": 1.0 / t}
+
+
 def _platform():
     from opspace import robots
     from opspace.strips.scenario import platform_strip
@@ -140,7 +162,8 @@ def suite(quick: bool = False) -> dict:
     """Timings (ms) and ratios to the floor for K configurations × obstacle counts, both robots.
 
     Returns ``{"platform": [rows], "humanoid27": [rows], "target": {...}}``; each row has K,
-    obstacles, control points, update_ms, floor_ms, ratio, rate_hz.
+    obstacles, control points, update_ms (the kernel; the reference if it is not built),
+    update_ref_ms (numpy reference), floor_ms, ratio, ratio_ref, speedup, rate_hz.
     """
     number, repeat = (10, 3) if quick else (40, 5)
     Ks = (10, 30, 60) if quick else (10, 20, 30, 45, 60)
@@ -151,14 +174,15 @@ def suite(quick: bool = False) -> dict:
     for K in Ks:
         L = 0.15 * (K - 1)
         params = StripParams(spacing=0.15, max_configs=max(80, 2 * K))
-        _, strip = platform_strip(model, (-L / 2, 0.0, 0.0), (L / 2, 0.0, 0.0), params, kin=kin)
+
+        def make(params=params, L=L):
+            return platform_strip(model, (-L / 2, 0.0, 0.0), (L / 2, 0.0, 0.0), params, kin=kin)[1]
+
+        strip, ref = _both(make)
         fl = _floor(model, strip.Q, number, repeat)
         for N in Ns:
             obs = _obstacles(N, (0.0, 0.0, 0.6), (L / 2 + 0.5, 1.5, 0.6), seed=N, strip=strip)
-            t = time_update(strip, obs, number, repeat)
-            rows.append({"K": strip.n, "obstacles": N, "control_points": kin.P,
-                         "update_ms": t * 1e3, "floor_ms": fl * 1e3, "ratio": t / fl,
-                         "rate_hz": 1.0 / t})
+            rows.append(_row(strip, ref, obs, fl, number, repeat, kin.P))
     out["platform"] = rows
     hm = _model_from_xml(humanoid_mjcf())
     mj = mujoco.MjModel.from_xml_path(str(hm.mjcf_path))
@@ -168,14 +192,15 @@ def suite(quick: bool = False) -> dict:
         q0 = np.zeros(hm.nq)
         q1 = np.full(hm.nq, 0.3)
         params = StripParams(spacing=10.0, max_configs=max(80, 2 * K))
-        strip = ElasticStrip(hkin, np.linspace(q0, q1, K), params)
+
+        def make(params=params, q0=q0, q1=q1, K=K):
+            return ElasticStrip(hkin, np.linspace(q0, q1, K), params)
+
+        strip, ref = _both(make)
         fl = _floor(hm, strip.Q, number, repeat)
         for N in Ns:
             obs = _obstacles(N, (0.0, 0.0, 1.0), (1.5, 1.5, 1.0), seed=N, strip=strip)
-            t = time_update(strip, obs, number, repeat)
-            rows.append({"K": strip.n, "obstacles": N, "control_points": hkin.P, "dof": hm.nv,
-                         "update_ms": t * 1e3, "floor_ms": fl * 1e3, "ratio": t / fl,
-                         "rate_hz": 1.0 / t})
+            rows.append({**_row(strip, ref, obs, fl, number, repeat, hkin.P), "dof": hm.nv})
     out["humanoid27"] = rows
     tgt = [r for r in out["platform"] if r["K"] == 30 and r["obstacles"] == 20]
     if tgt:

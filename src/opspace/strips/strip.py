@@ -35,17 +35,19 @@ moving, or its detour exceeds ``max_length_ratio``). Units: m, rad, N, N·m, s.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
 from opspace.errors import ConfigError, StateError
 from opspace.model import RobotModel
+from opspace.strips import compiled
 from opspace.strips.clearance import StripClearance, strip_clearance
 from opspace.strips.geometry import Obstacles
 from opspace.strips.kinematics import BatchKinematics, KinematicState
-from opspace.strips.tunnel import check_tunnel
+from opspace.strips.tunnel import Tunnel, check_tunnel
 
 __all__ = ["StripParams", "StripStatus", "ElasticStrip", "JointTask", "FrameTask",
            "internal_forces", "internal_potential", "point_metric", "resample_path"]
@@ -178,6 +180,10 @@ class JointTask:
     def __init__(self, model: RobotModel, joints: list[str]):
         self.index = np.array([model.dof_index(j) for j in joints], dtype=np.intp)
         self.nv = model.nv
+        i = self.index
+        # consecutive joints (an arm): a slice, which numpy indexes without a copy
+        self._cols = slice(int(i[0]), int(i[-1]) + 1) if i.size and np.all(np.diff(i) == 1) \
+            else i
 
     def init_targets(self, kin: BatchKinematics, Q: np.ndarray) -> np.ndarray:
         return Q[:, self.index].copy()
@@ -190,7 +196,7 @@ class JointTask:
         return a + f * (b - a)
 
     def project(self, kin, st, Q, dq, targets, Winv):  # noqa: ARG002
-        dq[:, self.index] = targets - Q[:, self.index]
+        dq[:, self._cols] = targets - Q[:, self._cols]
         return dq
 
     def error(self, kin, st, targets) -> np.ndarray:  # noqa: ARG002
@@ -304,6 +310,34 @@ class _Last:
     gaps: np.ndarray | None = None
 
 
+class StripEvaluation(NamedTuple):
+    """What one update computes before its decisions (the numpy reference and the compiled kernel
+    return the same): st kinematics; cl clearance and repulsion; tun the tunnel; steps (n−1, P)
+    control-point displacements per segment (m); seg (n−1,) their maximum; dq (n, nv) the clamped
+    ``α W⁻¹ Σ Jᵀ(F_int + F_ext)`` (+ posture), before the task projection; min_clearance,
+    min_clearance_human (m; +inf without people); length (m) of the fastest control point;
+    need (n−1,) segments to split (a gap, or longer than 1.5 spacing); crowded (n−2,)
+    ``crowded[j]``: configuration j + 1 may go (its two segments < 0.75 spacing together; never
+    j = 0, next to the robot); collision, any_need, any_crowded: their any(); broken: the number
+    of broken segments."""
+
+    st: KinematicState
+    cl: StripClearance
+    tun: Tunnel
+    steps: np.ndarray
+    seg: np.ndarray
+    dq: np.ndarray
+    min_clearance: float
+    min_clearance_human: float
+    length: float
+    need: np.ndarray
+    crowded: np.ndarray
+    collision: bool
+    any_need: bool
+    any_crowded: bool
+    broken: int
+
+
 class ElasticStrip:
     """An elastic strip over a plan (see the module doc).
 
@@ -336,7 +370,12 @@ class ElasticStrip:
         self.active = np.ones(nv, bool) if active is None else np.asarray(active, bool).reshape(nv)
         self.Winv = np.where(self.active, 1.0 / self.metric, 0.0)
         self.max_step = np.broadcast_to(np.asarray(self.params.max_step, float), (nv,)).copy()
+        self._max_task_step = 4 * self.max_step  # the clamp after the task projection
         self.q_posture = None if q_posture is None else np.asarray(q_posture, float).reshape(nv)
+        mask = None if self.q_posture is None else self.active & ~np.isnan(self.q_posture)
+        self._kernel = compiled.strip_kernel(
+            kin, self.params, self.Winv, self.max_step, self.params.step * self.params.k_posture,
+            None if mask is None else np.where(mask, self.q_posture, 0.0), mask)
         self.reset(plan)
 
     # ------------------------------------------------------------------ state
@@ -422,14 +461,25 @@ class ElasticStrip:
         return ok
 
     # ------------------------------------------------------------------ the update
-    def update(self, obstacles: Obstacles) -> StripStatus:
-        """One strip update against the obstacles as perceived now (see the module doc)."""
-        t0 = (time.perf_counter(), time.process_time())
+    def evaluate(self, obstacles: Obstacles) -> StripEvaluation:
+        """Kinematics, clearance, tunnel, forces and ``Δq`` of the current strip (the compiled
+        kernel when it is on, else :meth:`_evaluate_numpy`, the reference). Sets ``rest[0]`` to
+        the first segment's current lengths (the executor moves q^0 along it)."""
+        if self._kernel is None:
+            return self._evaluate_numpy(obstacles)
+        (x, R, o, ax, d, hd, hu, f, pot, steps, gaps, ic, br, seg, dq, pairs, mc, mch, length,
+         connected, *rest) = compiled.evaluate(self._kernel, self.Q, self.rest, obstacles)
+        return StripEvaluation(KinematicState(self.Q, R, o, ax, x),
+                               StripClearance(d, f, pot, hu, hd, pairs),
+                               Tunnel(gaps, br, ic, connected), steps, seg, dq, mc, mch, length,
+                               *rest)
+
+    def _evaluate_numpy(self, obstacles: Obstacles) -> StripEvaluation:
+        """The reference of :meth:`evaluate`, in whole-array numpy (see the module doc)."""
         p = self.params
         kin = self.kin
         st = kin.forward(self.Q)
         cl = self._clearance(st, obstacles)
-        n = self.n
         pts = st.points
         # tunnel check with d_min (d_min_human from people)
         dmin = np.where(cl.human, p.d_min_human, p.d_min) if cl.human.any() else p.d_min
@@ -437,18 +487,6 @@ class ElasticStrip:
         # the executor moves q^0 along the first segment: its rest length is its current length
         self.rest[0] = np.maximum(steps[0], 1e-9)
         tun = check_tunnel(pts, np.minimum(cl.distance, cl.human_distance), dmin, steps=steps)
-        status = StripStatus(n=n, pairs=cl.pairs)
-        status.min_clearance = float(cl.distance.min()) if cl.distance.size else np.inf
-        status.min_clearance_human = float(cl.human_distance.min()) if cl.human.any() or \
-            (obstacles.n and np.any(obstacles.human)) else np.inf
-        if not self.initial_checked:
-            self.initial_checked = True
-            if tun.in_collision.any():
-                j = int(np.flatnonzero(tun.in_collision)[0])
-                status.failure = "initial_collision"
-                status.message = (f"the plan is in collision at configuration {j} of {n} "
-                                  f"(clearance {cl.distance[j].min():.3f} m < d_min)")
-                return self._finish(status, t0, st, cl, tun)
         # forces on control points
         F = internal_forces(pts, self.rest, p.k_c)
         F += cl.force
@@ -462,20 +500,50 @@ class ElasticStrip:
             dq[0] = 0.0
         # (the start only yields to obstacles: F_int is zero on the end configurations)
         np.clip(dq, -self.max_step, self.max_step, out=dq)
+        mc = float(cl.distance.min()) if cl.distance.size else np.inf
+        mch = float(cl.human_distance.min()) if obstacles.n and np.any(obstacles.human) \
+            else np.inf
+        seg = steps.max(axis=1)
+        need = tun.broken | (seg > 1.5 * p.spacing)
+        crowded = seg[:-1] + seg[1:] < 0.75 * p.spacing
+        crowded[:1] = False  # keep the configuration next to the robot
+        return StripEvaluation(st, cl, tun, steps, seg, dq, mc, mch,
+                               float(steps.sum(axis=0).max()), need, crowded,
+                               bool(tun.in_collision.any()), bool(need.any()),
+                               bool(crowded.any()), int(tun.broken.sum()))
+
+    def update(self, obstacles: Obstacles) -> StripStatus:
+        """One strip update against the obstacles as perceived now (see the module doc)."""
+        t0 = (time.perf_counter(), time.process_time())
+        p = self.params
+        n = self.n
+        ev = self.evaluate(obstacles)
+        st, cl, tun, seg, dq = ev.st, ev.cl, ev.tun, ev.seg, ev.dq
+        status = StripStatus(n=n, pairs=cl.pairs, min_clearance=ev.min_clearance,
+                             min_clearance_human=ev.min_clearance_human, length=ev.length,
+                             gaps=ev.broken)
+        if not self.initial_checked:
+            self.initial_checked = True
+            if ev.collision:
+                j = int(np.flatnonzero(tun.in_collision)[0])
+                status.failure = "initial_collision"
+                status.message = (f"the plan is in collision at configuration {j} of {n} "
+                                  f"(clearance {cl.distance[j].min():.3f} m < d_min)")
+                return self._finish(status, t0, st, cl, tun)
         if self.task is not None:
-            dq = self.task.project(kin, st, self.Q, dq, self.targets, self.Winv)
+            dq = self.task.project(self.kin, st, self.Q, dq, self.targets, self.Winv)
             dq[-1] = 0.0
-            np.clip(dq, -4 * self.max_step, 4 * self.max_step, out=dq)
+            np.minimum(dq, self._max_task_step, out=dq)
+            np.maximum(dq, -self._max_task_step, out=dq)
         self.Q = self.Q + dq
         status.moved = float(np.abs(dq).max())
         # failures: a configuration too close (ahead of the robot), a gap insertion cannot close
-        seg = steps.max(axis=1)
         self._seg = seg
-        status.length = float(steps.sum(axis=0).max())
         # distance along the strip of each configuration from the robot (fastest control point)
-        along = np.concatenate([[0.0], np.cumsum(seg)])
-        near = along <= p.horizon
-        if tun.in_collision.any():
+        along = near = None
+        if ev.collision:
+            along = np.concatenate([[0.0], np.cumsum(seg)])
+            near = along <= p.horizon
             j = int(np.flatnonzero(tun.in_collision)[0])
             msg = (f"configuration {j} of {n} ({along[j]:.2f} m ahead) is "
                    f"{cl.distance[j].min():.3f} m from an obstacle (< d_min): the tunnel is closed")
@@ -485,11 +553,11 @@ class ElasticStrip:
                 return self._finish(status, t0, st, cl, tun)
             status.ahead = msg
         # structure: insert where a gap opens or the spacing grows; remove where crowded
-        need = tun.broken | (seg > 1.5 * p.spacing)
-        status.gaps = int(tun.broken.sum())
-        if need.any():
+        if ev.any_need:
+            if near is None:
+                near = np.concatenate([[0.0], np.cumsum(seg)]) <= p.horizon
             room = p.max_configs - n
-            idx = np.flatnonzero(need)
+            idx = np.flatnonzero(ev.need)
             if room < idx.size:
                 if np.any(tun.broken & near[:-1]) and room <= 0:
                     j = int(np.flatnonzero(tun.broken)[0])
@@ -502,20 +570,17 @@ class ElasticStrip:
                 self._seg = None
                 self._insert(idx)
                 status.inserted = int(idx.size)
-        elif n > 3:
-            pair = seg[:-1] + seg[1:]
-            can = pair < 0.75 * p.spacing
-            can[0] = False  # keep the configuration next to the robot
-            if can.any():  # only then: does skipping j keep j−1 and j+1 connected?
-                c = np.flatnonzero(can)
-                dd = np.maximum(cl.distance, 0.0)
-                gap_skip = np.linalg.norm(pts[c + 2] - pts[c], axis=2) - (dd[c + 2] + dd[c])
-                ok = np.all(gap_skip <= 0.0, axis=1)
-                if ok.any():
-                    j = int(c[np.flatnonzero(ok)[0]]) + 1
-                    self._seg = None
-                    self._remove(j)
-                    status.removed = 1
+        elif n > 3 and ev.any_crowded:  # does skipping j keep j−1 and j+1 connected?
+            c = np.flatnonzero(ev.crowded)
+            dd = np.maximum(cl.distance, 0.0)
+            pts = st.points
+            gap_skip = np.linalg.norm(pts[c + 2] - pts[c], axis=2) - (dd[c + 2] + dd[c])
+            ok = np.all(gap_skip <= 0.0, axis=1)
+            if ok.any():
+                j = int(c[np.flatnonzero(ok)[0]]) + 1
+                self._seg = None
+                self._remove(j)
+                status.removed = 1
         # local minimum: held against an obstacle without moving, or an over-long detour
         if status.length > p.max_length_ratio * max(self.straight, 1e-6) and self.straight > 0.05:
             status.failure = "local_minimum"
@@ -581,5 +646,3 @@ class ElasticStrip:
         s._last = _Last()
         return s
 
-
-_ = (field, replace)

@@ -1,0 +1,717 @@
+// opspace._strips — the compiled elastic-strip update (one translation unit, no Pinocchio).
+//
+// A C++ transcription of the numpy reference of one ElasticStrip.update evaluation
+// (src/opspace/strips/strip.py `_evaluate_numpy`): batched forward kinematics of the K
+// configurations (BatchKinematics.forward), control points, broad-phase clearance and repulsion
+// against spheres, capsules and boxes (strip_clearance, opspace.strips.geometry kernels), the
+// tunnel check (check_tunnel), internal contraction forces (internal_forces), Jᵀ F by wrench
+// accumulation (BatchKinematics.generalized_force) and the configuration change
+// Δq = clip(α W⁻¹ Σ Jᵀ F − α k_posture (q − q_posture)). Same formulas in the same order; the numpy
+// code stays the reference (tests/test_strips_kernel.py compares the two). Python side:
+// src/opspace/strips/compiled.py.
+//
+// The kinematic tree is passed as arrays (the constants of BatchKinematics, read from the
+// controller's Pinocchio model), so both agree exactly and no Pinocchio object crosses.
+// Units: m, rad, N, N·m.
+
+#include <nanobind/nanobind.h>
+
+#define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
+#include <numpy/arrayobject.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace nb = nanobind;
+
+namespace {
+
+constexpr double kTiny = 1e-12;  // geometry.py _TINY: below this a length is zero (m)
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+// ------------------------------------------------------------------------------ numpy arrays
+// A C-contiguous view of an array argument of numpy type `type` (converted by numpy if needed),
+// with its shape checked against `shape` (-1: any length).
+struct In
+{
+  nb::object ref;
+  const void * p = nullptr;
+  std::vector<npy_intp> dims;
+
+  In(nb::handle h, const char * name, int type, std::initializer_list<npy_intp> shape)
+  {
+    const int nd = (int)shape.size();
+    PyObject * o = h.ptr();
+    auto * a = reinterpret_cast<PyArrayObject *>(o);
+    if (PyArray_Check(o) && PyArray_TYPE(a) == type && PyArray_IS_C_CONTIGUOUS(a)
+        && PyArray_NDIM(a) == nd)
+      ref = nb::borrow(h);
+    else
+    {
+      PyObject * c = PyArray_FromAny(o, PyArray_DescrFromType(type), nd, nd,
+                                     NPY_ARRAY_C_CONTIGUOUS | NPY_ARRAY_ALIGNED, nullptr);
+      if (!c)
+      {
+        PyErr_Clear();
+        throw std::invalid_argument(std::string(name) + " must be an array with "
+                                    + std::to_string(nd) + " dimensions");
+      }
+      ref = nb::steal(c);
+      a = reinterpret_cast<PyArrayObject *>(c);
+    }
+    p = PyArray_DATA(a);
+    int k = 0;
+    for (npy_intp want : shape)
+    {
+      const npy_intp got = PyArray_DIM(a, k);
+      if (want >= 0 && got != want)
+        throw std::invalid_argument(std::string(name) + ": dimension " + std::to_string(k)
+                                    + " must be " + std::to_string(want) + ", got "
+                                    + std::to_string(got));
+      dims.push_back(got);
+      ++k;
+    }
+  }
+  const double * d() const { return static_cast<const double *>(p); }
+  const int64_t * i() const { return static_cast<const int64_t *>(p); }
+  const npy_bool * b() const { return static_cast<const npy_bool *>(p); }
+  npy_intp n(int k = 0) const { return dims[k]; }
+};
+
+// A fresh C-ordered numpy array of `type` with the given shape.
+template<class T>
+nb::object out(std::initializer_list<npy_intp> shape, int type, T *& data)
+{
+  std::vector<npy_intp> dims(shape);
+  PyObject * a = PyArray_SimpleNew((int)dims.size(), dims.data(), type);
+  if (!a)
+    throw nb::python_error();
+  data = static_cast<T *>(PyArray_DATA(reinterpret_cast<PyArrayObject *>(a)));
+  return nb::steal(a);
+}
+
+std::vector<double> copy_d(const In & a)
+{
+  size_t n = 1;
+  for (npy_intp k : a.dims)
+    n *= (size_t)k;
+  return std::vector<double>(a.d(), a.d() + n);
+}
+
+// ------------------------------------------------------------------------------ small algebra
+inline void matmul3(const double * A, const double * B, double * C)  // C = A B (row-major 3×3)
+{
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j)
+      C[3 * i + j] = A[3 * i] * B[j] + A[3 * i + 1] * B[3 + j] + A[3 * i + 2] * B[6 + j];
+}
+
+inline void matvec3(const double * A, const double * x, double * y)  // y = A x
+{
+  for (int i = 0; i < 3; ++i)
+    y[i] = A[3 * i] * x[0] + A[3 * i + 1] * x[1] + A[3 * i + 2] * x[2];
+}
+
+// ------------------------------------------------------------------------------ obstacles
+// The obstacle arrays of one Obstacles (spheres, then capsules, then boxes; geometry.py).
+struct Obs
+{
+  In sc, sr, ca, cab, cinv, cr, cperp, bc, bR, bh, hu;
+  npy_intp S, C, B, N;
+
+  Obs(nb::handle sc_, nb::handle sr_, nb::handle ca_, nb::handle cab_, nb::handle cinv_,
+      nb::handle cr_, nb::handle cperp_, nb::handle bc_, nb::handle bR_, nb::handle bh_,
+      nb::handle hu_)
+    : sc(sc_, "sphere_centres", NPY_DOUBLE, {-1, 3}),
+      sr(sr_, "sphere_radii", NPY_DOUBLE, {sc.n()}),
+      ca(ca_, "capsule_a", NPY_DOUBLE, {-1, 3}),
+      cab(cab_, "capsule_axis", NPY_DOUBLE, {ca.n(), 3}),
+      cinv(cinv_, "capsule_inv_l2", NPY_DOUBLE, {ca.n()}),
+      cr(cr_, "capsule_radii", NPY_DOUBLE, {ca.n()}),
+      cperp(cperp_, "capsule_perp", NPY_DOUBLE, {ca.n(), 3}),
+      bc(bc_, "box_centres", NPY_DOUBLE, {-1, 3}),
+      bR(bR_, "box_rotations", NPY_DOUBLE, {bc.n(), 3, 3}),
+      bh(bh_, "box_half_sizes", NPY_DOUBLE, {bc.n(), 3}),
+      hu(hu_, "human", NPY_BOOL, {sc.n() + ca.n() + bc.n()}),
+      S(sc.n()), C(ca.n()), B(bc.n()), N(sc.n() + ca.n() + bc.n())
+  {
+  }
+
+  // Signed distance of the point x to obstacle o's solid (m); with g, its unit gradient ∂d/∂x
+  // (geometry.py _sphere_eval, _capsule_eval, _box_eval, same operations in the same order).
+  double distance(const double * x, npy_intp o, double * g) const
+  {
+    if (o < S)
+    {
+      const double * c = sc.d() + 3 * o;
+      const double e0 = x[0] - c[0], e1 = x[1] - c[1], e2 = x[2] - c[2];
+      const double n = std::sqrt(e0 * e0 + e1 * e1 + e2 * e2);
+      if (g)
+      {
+        if (n > kTiny)
+        {
+          const double inv = 1.0 / n;
+          g[0] = e0 * inv, g[1] = e1 * inv, g[2] = e2 * inv;
+        }
+        else
+          g[0] = 0.0, g[1] = 0.0, g[2] = 1.0;
+      }
+      return n - sr.d()[o];
+    }
+    o -= S;
+    if (o < C)
+    {
+      const double * a = ca.d() + 3 * o;
+      const double * ab = cab.d() + 3 * o;
+      double e[3] = {x[0] - a[0], x[1] - a[1], x[2] - a[2]};
+      double t = e[0] * ab[0] + e[1] * ab[1] + e[2] * ab[2];
+      t *= cinv.d()[o];
+      t = std::min(std::max(t, 0.0), 1.0);
+      for (int k = 0; k < 3; ++k)
+        e[k] -= t * ab[k];
+      const double n = std::sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]);
+      if (g)
+      {
+        if (n > kTiny)
+        {
+          const double inv = 1.0 / n;
+          g[0] = e[0] * inv, g[1] = e[1] * inv, g[2] = e[2] * inv;
+        }
+        else
+        {
+          const double * pp = cperp.d() + 3 * o;
+          g[0] = pp[0], g[1] = pp[1], g[2] = pp[2];
+        }
+      }
+      return n - cr.d()[o];
+    }
+    o -= C;
+    const double * c = bc.d() + 3 * o;
+    const double * R = bR.d() + 9 * o;  // R[3 j + i]: (j, i) entry, column i = box axis i
+    const double * h = bh.d() + 3 * o;
+    const double dx[3] = {x[0] - c[0], x[1] - c[1], x[2] - c[2]};
+    double loc[3], q[3], qp[3];
+    for (int i = 0; i < 3; ++i)
+    {
+      loc[i] = R[i] * dx[0] + R[3 + i] * dx[1] + R[6 + i] * dx[2];
+      q[i] = std::abs(loc[i]) - h[i];
+      qp[i] = std::max(q[i], 0.0);
+    }
+    const double qmax = std::max(std::max(q[0], q[1]), q[2]);
+    const bool outside = qmax > 0.0;
+    const double nout = std::sqrt(qp[0] * qp[0] + qp[1] * qp[1] + qp[2] * qp[2]);
+    if (g)
+    {
+      const double inv = 1.0 / (outside ? nout : 1.0);
+      const bool k0 = (q[0] >= q[1]) && (q[0] >= q[2]);
+      const bool k1 = !k0 && (q[1] >= q[2]);
+      const double face[3] = {k0 ? 1.0 : 0.0, k1 ? 1.0 : 0.0, (k0 || k1) ? 0.0 : 1.0};
+      double gl[3];
+      for (int i = 0; i < 3; ++i)
+        gl[i] = (loc[i] >= 0.0 ? 1.0 : -1.0) * (outside ? qp[i] * inv : face[i]);
+      for (int j = 0; j < 3; ++j)
+        g[j] = R[3 * j] * gl[0] + R[3 * j + 1] * gl[1] + R[3 * j + 2] * gl[2];
+    }
+    return outside ? nout : qmax;
+  }
+};
+
+// ------------------------------------------------------------------------------ the strip kernel
+struct Strip
+{
+  // tree (BatchKinematics): elementary joint e (0-based) has parent frame parent[e] (0 = world,
+  // f = frame of elementary joint f − 1), placement (Rp, tp), local axis, q index
+  int nj = 0, nq = 0, P = 0, G = 0;
+  std::vector<int> parent, iq;
+  std::vector<char> revolute;
+  std::vector<double> Rp, tp, RpK1, RpK2, Rpa, axis;
+  std::vector<int> pelem;           // (P,) frame of each control point
+  std::vector<double> plocal, rho;  // (P, 3) in that frame, radii (P,)
+  std::vector<int> glo, ghi, gelem;  // groups of points on one frame
+  std::vector<double> gmid, grad;    // bounding sphere centre (local) and radius
+  // strip parameters
+  double k_c = 0, k_r = 0, d0 = 0, d0_human = 0, d_min = 0, d_min_human = 0, spacing = 0;
+  double step = 0, c_posture = 0;
+  bool move_start = true, posture = false;
+  std::vector<double> Winv, max_step, q_posture;
+  std::vector<char> posture_on;
+  // work buffers
+  std::vector<double> gc, F, W, bsph;
+
+  Strip(nb::handle parent_, nb::handle R_place, nb::handle t_place, nb::handle revolute_,
+        nb::handle axis_local, nb::handle idx_q, int nq_, nb::handle point_elem,
+        nb::handle point_local, nb::handle radii, nb::handle group_lo, nb::handle group_hi,
+        nb::handle group_mid, nb::handle group_radius)
+  {
+    In par(parent_, "parent", NPY_INT64, {-1});
+    nj = (int)par.n();
+    nq = nq_;
+    In R(R_place, "R_place", NPY_DOUBLE, {nj, 3, 3}), t(t_place, "t_place", NPY_DOUBLE, {nj, 3});
+    In rv(revolute_, "revolute", NPY_BOOL, {nj}), ax(axis_local, "axis_local", NPY_DOUBLE, {nj, 3});
+    In q(idx_q, "idx_q", NPY_INT64, {nj});
+    In pe(point_elem, "point_elem", NPY_INT64, {-1});
+    P = (int)pe.n();
+    In pl(point_local, "point_local", NPY_DOUBLE, {P, 3}), rr(radii, "radii", NPY_DOUBLE, {P});
+    In lo(group_lo, "group_lo", NPY_INT64, {-1});
+    G = (int)lo.n();
+    In hi(group_hi, "group_hi", NPY_INT64, {G}), gm(group_mid, "group_mid", NPY_DOUBLE, {G, 3});
+    In gr(group_radius, "group_radius", NPY_DOUBLE, {G});
+    for (int e = 0; e < nj; ++e)
+    {
+      const int p = (int)par.i()[e];
+      const int k = (int)q.i()[e];
+      if (p < 0 || p > e || k < 0 || k >= nq)
+        throw std::invalid_argument("parent/idx_q out of range (parents must precede children)");
+      parent.push_back(p);
+      iq.push_back(k);
+      revolute.push_back(rv.b()[e] ? 1 : 0);
+    }
+    Rp = copy_d(R), tp = copy_d(t), axis = copy_d(ax);
+    RpK1.assign(9 * nj, 0.0), RpK2.assign(9 * nj, 0.0), Rpa.assign(3 * nj, 0.0);
+    for (int e = 0; e < nj; ++e)
+    {
+      const double * a = &axis[3 * e];
+      const double K1[9] = {0, -a[2], a[1], a[2], 0, -a[0], -a[1], a[0], 0};  // [a]×
+      double K2[9];
+      matmul3(K1, K1, K2);
+      matmul3(&Rp[9 * e], K1, &RpK1[9 * e]);
+      matmul3(&Rp[9 * e], K2, &RpK2[9 * e]);
+      matvec3(&Rp[9 * e], a, &Rpa[3 * e]);
+    }
+    for (int i = 0; i < P; ++i)
+    {
+      const int f = (int)pe.i()[i];
+      if (f < 0 || f > nj)
+        throw std::invalid_argument("point_elem out of range");
+      pelem.push_back(f);
+    }
+    plocal = copy_d(pl), rho = copy_d(rr);
+    for (int g = 0; g < G; ++g)
+    {
+      const int a = (int)lo.i()[g], b = (int)hi.i()[g];
+      if (a < 0 || b > P || a >= b)
+        throw std::invalid_argument("group ranges out of range");
+      for (int i = a; i < b; ++i)
+        if (pelem[i] != pelem[a])
+          throw std::invalid_argument("a group's points must ride on one joint");
+      glo.push_back(a), ghi.push_back(b), gelem.push_back(pelem[a]);
+    }
+    gmid = copy_d(gm), grad = copy_d(gr);
+    Winv.assign(nq, 0.0), max_step.assign(nq, 0.0), q_posture.assign(nq, 0.0);
+    posture_on.assign(nq, 0);
+  }
+
+  // The strip's constant parameters (StripParams, the metric's W⁻¹ with inactive coordinates 0,
+  // the per-coordinate clamp; posture: c = α k_posture, q_posture, mask; None: no posture).
+  void configure(double k_c_, double k_r_, double d0_, double d0_human_, double d_min_,
+                 double d_min_human_, double spacing_, double step_, bool move_start_,
+                 nb::handle Winv_, nb::handle max_step_, double c_posture_, nb::handle q_posture_,
+                 nb::handle posture_mask)
+  {
+    k_c = k_c_, k_r = k_r_, d0 = d0_, d0_human = d0_human_, d_min = d_min_;
+    d_min_human = d_min_human_, spacing = spacing_, step = step_, move_start = move_start_;
+    Winv = copy_d(In(Winv_, "Winv", NPY_DOUBLE, {nq}));
+    max_step = copy_d(In(max_step_, "max_step", NPY_DOUBLE, {nq}));
+    posture = !q_posture_.is_none() && c_posture_ > 0.0;
+    c_posture = c_posture_;
+    if (posture)
+    {
+      q_posture = copy_d(In(q_posture_, "q_posture", NPY_DOUBLE, {nq}));
+      In m(posture_mask, "posture_mask", NPY_BOOL, {nq});
+      for (int k = 0; k < nq; ++k)
+        posture_on[k] = m.b()[k] ? 1 : 0;
+    }
+  }
+
+  // Forward kinematics of configuration q into frames R (nj+1, 3, 3), o (nj+1, 3), world axes
+  // ax (nj, 3), points x (P, 3), group centres c (G, 3).
+  void forward(const double * q, double * R, double * o, double * ax, double * x, double * c) const
+  {
+    static const double I3[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+    std::copy(I3, I3 + 9, R);
+    o[0] = o[1] = o[2] = 0.0;
+    for (int e = 0; e < nj; ++e)
+    {
+      const double qe = q[iq[e]];
+      const int f = parent[e];
+      double Rl[9], tl[3];
+      if (revolute[e])
+      {
+        const double s = std::sin(qe), cc = 1.0 - std::cos(qe);
+        for (int k = 0; k < 9; ++k)
+          Rl[k] = s * RpK1[9 * e + k] + cc * RpK2[9 * e + k] + Rp[9 * e + k];
+        for (int k = 0; k < 3; ++k)
+          tl[k] = tp[3 * e + k];
+      }
+      else
+      {
+        for (int k = 0; k < 9; ++k)
+          Rl[k] = Rp[9 * e + k];
+        for (int k = 0; k < 3; ++k)
+          tl[k] = qe * Rpa[3 * e + k] + tp[3 * e + k];
+      }
+      double * Re = R + 9 * (e + 1);
+      double * oe = o + 3 * (e + 1);
+      matmul3(R + 9 * f, Rl, Re);
+      matvec3(R + 9 * f, tl, oe);
+      for (int k = 0; k < 3; ++k)
+        oe[k] += o[3 * f + k];
+      matvec3(Re, &axis[3 * e], ax + 3 * e);
+    }
+    for (int i = 0; i < P; ++i)
+    {
+      const int f = pelem[i];
+      matvec3(R + 9 * f, &plocal[3 * i], x + 3 * i);
+      for (int k = 0; k < 3; ++k)
+        x[3 * i + k] += o[3 * f + k];
+    }
+    for (int g = 0; g < G; ++g)
+    {
+      const int f = gelem[g];
+      matvec3(R + 9 * f, &gmid[3 * g], c + 3 * g);
+      for (int k = 0; k < 3; ++k)
+        c[3 * g + k] += o[3 * f + k];
+    }
+  }
+
+  // Q = Σ_i J_iᵀ F_i (nq,) of one configuration: wrenches [F; p × F] at the world origin summed
+  // up the tree, Q_e = S_e · W_e with S_e = [o_e × ω_e; ω_e] (revolute) or [ω_e; 0] (prismatic).
+  void generalized_force(const double * o, const double * ax, const double * x, const double * Fp,
+                         double * Q)
+  {
+    W.assign(6 * (nj + 1), 0.0);
+    for (int i = 0; i < P; ++i)
+    {
+      const int f = pelem[i];
+      if (f == 0)
+        continue;
+      const double * p = x + 3 * i;
+      const double * Fi = Fp + 3 * i;
+      double * w = &W[6 * f];
+      w[0] += Fi[0], w[1] += Fi[1], w[2] += Fi[2];
+      w[3] += p[1] * Fi[2] - p[2] * Fi[1];
+      w[4] += p[2] * Fi[0] - p[0] * Fi[2];
+      w[5] += p[0] * Fi[1] - p[1] * Fi[0];
+    }
+    for (int e = nj - 1; e >= 0; --e)
+    {
+      const double * w = &W[6 * (e + 1)];
+      const double * a = ax + 3 * e;
+      double tau;
+      if (revolute[e])
+      {
+        const double * oe = o + 3 * (e + 1);
+        const double v0 = oe[1] * a[2] - oe[2] * a[1], v1 = oe[2] * a[0] - oe[0] * a[2],
+                     v2 = oe[0] * a[1] - oe[1] * a[0];
+        tau = v0 * w[0] + v1 * w[1] + v2 * w[2] + a[0] * w[3] + a[1] * w[4] + a[2] * w[5];
+      }
+      else
+        tau = a[0] * w[0] + a[1] * w[1] + a[2] * w[2];
+      Q[iq[e]] = tau;
+      const int f = parent[e];
+      if (f > 0)
+        for (int k = 0; k < 6; ++k)
+          W[6 * f + k] += w[k];
+    }
+  }
+
+  // One evaluation of the strip (see the module comment). Q (n, nq) configurations, rest (n−1, P)
+  // rest distances (rest[0] is set to the first segment's current lengths, as the reference).
+  nb::tuple update(nb::handle Q_, nb::handle rest_, nb::handle sc, nb::handle sr, nb::handle ca,
+                   nb::handle cab, nb::handle cinv, nb::handle cr, nb::handle cperp, nb::handle bc,
+                   nb::handle bR, nb::handle bh, nb::handle hu)
+  {
+    In Qa(Q_, "Q", NPY_DOUBLE, {-1, nq});
+    const npy_intp n = Qa.n();
+    if (n < 2)
+      throw std::invalid_argument("a strip needs at least 2 configurations");
+    const double * Q = Qa.d();
+    for (npy_intp k = 0; k < n * nq; ++k)
+      if (!std::isfinite(Q[k]))
+        throw std::invalid_argument("q has non-finite entries");
+    PyObject * ro = rest_.ptr();
+    auto * ra = reinterpret_cast<PyArrayObject *>(ro);
+    if (!PyArray_Check(ro) || PyArray_TYPE(ra) != NPY_DOUBLE || !PyArray_IS_C_CONTIGUOUS(ra)
+        || !PyArray_ISWRITEABLE(ra) || PyArray_NDIM(ra) != 2 || PyArray_DIM(ra, 0) != n - 1
+        || PyArray_DIM(ra, 1) != P)
+      throw std::invalid_argument("rest must be a writeable C-contiguous float64 (n-1, P) array");
+    double * rest = static_cast<double *>(PyArray_DATA(ra));
+    Obs ob(sc, sr, ca, cab, cinv, cr, cperp, bc, bR, bh, hu);
+    const npy_intp N = ob.N;
+    bool has_h = false;
+    for (npy_intp k = 0; k < N; ++k)
+      has_h = has_h || ob.hu.b()[k];
+    const double d_cap = std::max(has_h ? d0_human : d0, 2.0 * spacing);
+
+    double *x, *Ro, *oo, *axo, *dist, *hdist, *fext, *pot, *steps, *gaps, *seg, *dq;
+    npy_bool *human, *incol, *broken;
+    nb::object a_x = out({n, P, 3}, NPY_DOUBLE, x);
+    nb::object a_R = out({n, nj + 1, 3, 3}, NPY_DOUBLE, Ro);
+    nb::object a_o = out({n, nj + 1, 3}, NPY_DOUBLE, oo);
+    nb::object a_ax = out({n, nj, 3}, NPY_DOUBLE, axo);
+    nb::object a_d = out({n, P}, NPY_DOUBLE, dist);
+    nb::object a_hd = out({n, P}, NPY_DOUBLE, hdist);
+    nb::object a_h = out({n, P}, NPY_BOOL, human);
+    nb::object a_f = out({n, P, 3}, NPY_DOUBLE, fext);
+    nb::object a_p = out({n, P}, NPY_DOUBLE, pot);
+    nb::object a_s = out({n - 1, P}, NPY_DOUBLE, steps);
+    nb::object a_g = out({n - 1, P}, NPY_DOUBLE, gaps);
+    nb::object a_ic = out({n}, NPY_BOOL, incol);
+    nb::object a_b = out({n - 1}, NPY_BOOL, broken);
+    nb::object a_seg = out({n - 1}, NPY_DOUBLE, seg);
+    nb::object a_dq = out({n, nq}, NPY_DOUBLE, dq);
+
+    // kinematics of every configuration
+    gc.resize((size_t)(n * G * 3));
+    for (npy_intp j = 0; j < n; ++j)
+      forward(Q + j * nq, Ro + j * 9 * (nj + 1), oo + j * 3 * (nj + 1), axo + j * 3 * nj,
+              x + j * 3 * P, &gc[j * 3 * G]);
+
+    // clearance and repulsion (strip_clearance): broad phase on the groups' bounding spheres
+    long pairs = 0;
+    for (npy_intp k = 0; k < n * P; ++k)
+      dist[k] = hdist[k] = d_cap, human[k] = 0, pot[k] = 0.0;
+    std::fill(fext, fext + n * P * 3, 0.0);
+    std::vector<double> kbest((size_t)(n * P), 0.0);
+    std::vector<npy_intp> act((size_t)(n * P), -1);
+    std::vector<double> d0v((size_t)N, d0);
+    if (has_h)
+      for (npy_intp k = 0; k < N; ++k)
+        if (ob.hu.b()[k])
+          d0v[k] = d0_human;
+    // bounding spheres of the obstacles (clearance.obstacle_bounds): a point x farther than
+    // d_cap + ρ + r_k from centre c_k is farther than d_cap from obstacle k, so its exact
+    // distance is skipped where it can change nothing (1e-9 m of margin against round-off)
+    bsph.resize((size_t)(4 * N));
+    for (npy_intp k = 0; k < N; ++k)
+    {
+      double * b = &bsph[4 * k];
+      if (k < ob.S)
+        b[0] = ob.sc.d()[3 * k], b[1] = ob.sc.d()[3 * k + 1], b[2] = ob.sc.d()[3 * k + 2],
+        b[3] = ob.sr.d()[k];
+      else if (k < ob.S + ob.C)
+      {
+        const npy_intp c = k - ob.S;
+        const double * a = ob.ca.d() + 3 * c;
+        const double * ab = ob.cab.d() + 3 * c;
+        for (int u = 0; u < 3; ++u)
+          b[u] = a[u] + 0.5 * ab[u];
+        b[3] = ob.cr.d()[c] + 0.5 * std::sqrt(ab[0] * ab[0] + ab[1] * ab[1] + ab[2] * ab[2]);
+      }
+      else
+      {
+        const npy_intp c = k - ob.S - ob.C;
+        const double * h = ob.bh.d() + 3 * c;
+        for (int u = 0; u < 3; ++u)
+          b[u] = ob.bc.d()[3 * c + u];
+        b[3] = std::sqrt(h[0] * h[0] + h[1] * h[1] + h[2] * h[2]);
+      }
+    }
+    auto far = [&](const double * p, npy_intp k, double reach) {
+      const double * b = &bsph[4 * k];
+      const double e0 = p[0] - b[0], e1 = p[1] - b[1], e2 = p[2] - b[2];
+      const double r = d_cap + reach + b[3] + 1e-9;
+      return e0 * e0 + e1 * e1 + e2 * e2 > r * r;
+    };
+    for (npy_intp j = 0; j < n && N > 0; ++j)
+    {
+      // a sphere (cj, rj) around the whole configuration: obstacles far from it are skipped
+      const double * gj = &gc[j * G * 3];
+      double lo[3] = {kInf, kInf, kInf}, hi[3] = {-kInf, -kInf, -kInf}, cj[3], rj = 0.0;
+      for (int g = 0; g < G; ++g)
+        for (int u = 0; u < 3; ++u)
+          lo[u] = std::min(lo[u], gj[3 * g + u]), hi[u] = std::max(hi[u], gj[3 * g + u]);
+      for (int u = 0; u < 3; ++u)
+        cj[u] = 0.5 * (lo[u] + hi[u]);
+      for (int g = 0; g < G; ++g)
+      {
+        const double e0 = gj[3 * g] - cj[0], e1 = gj[3 * g + 1] - cj[1], e2 = gj[3 * g + 2] - cj[2];
+        rj = std::max(rj, std::sqrt(e0 * e0 + e1 * e1 + e2 * e2) + grad[g]);
+      }
+      for (npy_intp k = 0; k < N; ++k)
+      {
+        if (far(cj, k, rj + 1e-9))
+          continue;
+        for (int g = 0; g < G; ++g)
+        {
+          // broad phase: the group's bounding sphere comes within d_cap of the obstacle
+          const double * cg = gj + 3 * g;
+          if (far(cg, k, grad[g]) || !(ob.distance(cg, k, nullptr) - grad[g] < d_cap))
+            continue;
+          const bool hk = ob.hu.b()[k];
+          pairs += ghi[g] - glo[g];
+          for (int i = glo[g]; i < ghi[g]; ++i)
+          {
+            const npy_intp pi = j * P + i;
+            if (far(x + 3 * pi, k, rho[i]))
+              continue;
+            const double d = ob.distance(x + 3 * pi, k, nullptr) - rho[i];
+            if (d < dist[pi])
+              dist[pi] = d, human[pi] = hk;
+            else if (d == dist[pi] && hk)
+              human[pi] = 1;
+            if (hk && d < hdist[pi])
+              hdist[pi] = d;
+            const double key = d - d0v[k];
+            if (key < 0.0 && key < kbest[pi])
+              kbest[pi] = key, act[pi] = k;
+          }
+        }
+      }
+    }
+    for (npy_intp pi = 0; pi < n * P; ++pi)
+      if (act[pi] >= 0)
+      {
+        double gr[3];
+        ob.distance(x + 3 * pi, act[pi], gr);
+        const double pen = -kbest[pi];
+        pot[pi] = 0.5 * k_r * pen * pen;
+        const double s = k_r * pen;
+        for (int c = 0; c < 3; ++c)
+          fext[3 * pi + c] = s * gr[c];
+      }
+
+    // tunnel (check_tunnel with d_min_human near people) and segment lengths
+    bool any_h = false;
+    for (npy_intp k = 0; k < n * P; ++k)
+      any_h = any_h || human[k];
+    double min_clear = kInf, min_clear_h = kInf;
+    for (npy_intp j = 0; j < n; ++j)
+    {
+      bool col = false;
+      for (int i = 0; i < P; ++i)
+      {
+        const npy_intp pi = j * P + i;
+        const double c = std::min(dist[pi], hdist[pi]);
+        const double dm = (any_h && human[pi]) ? d_min_human : d_min;
+        col = col || (c < dm);
+        min_clear = std::min(min_clear, dist[pi]);
+        min_clear_h = std::min(min_clear_h, hdist[pi]);
+      }
+      incol[j] = col;
+    }
+    if (!has_h)
+      min_clear_h = kInf;
+    std::vector<double> total((size_t)P, 0.0);
+    for (npy_intp j = 0; j + 1 < n; ++j)
+    {
+      bool br = false;
+      double sm = -kInf;
+      for (int i = 0; i < P; ++i)
+      {
+        const double * a = x + 3 * (j * P + i);
+        const double * b = a + 3 * P;
+        const double e0 = b[0] - a[0], e1 = b[1] - a[1], e2 = b[2] - a[2];
+        const double s = std::sqrt(e0 * e0 + e1 * e1 + e2 * e2);
+        steps[j * P + i] = s;
+        const double ca_ = std::max(std::min(dist[j * P + i], hdist[j * P + i]), 0.0);
+        const double cb_ = std::max(std::min(dist[(j + 1) * P + i], hdist[(j + 1) * P + i]), 0.0);
+        const double gp = s - (ca_ + cb_);
+        gaps[j * P + i] = gp;
+        br = br || (gp > 0.0);
+        sm = std::max(sm, s);
+        total[i] += s;
+      }
+      broken[j] = br;
+      seg[j] = sm;
+    }
+    // structure (ElasticStrip.update): segments that need a configuration inserted (a gap, or
+    // longer than 1.5 spacing); interior configurations j + 1 whose two segments are together
+    // shorter than 0.75 spacing (removal candidates; never the one next to the robot)
+    npy_bool *need, *crowded;
+    nb::object a_need = out({n - 1}, NPY_BOOL, need);
+    nb::object a_crowd = out({n - 2}, NPY_BOOL, crowded);
+    bool any_need = false, any_crowded = false, any_col = false;
+    long n_broken = 0;
+    for (npy_intp j = 0; j + 1 < n; ++j)
+    {
+      need[j] = broken[j] || seg[j] > 1.5 * spacing;
+      any_need = any_need || need[j];
+      n_broken += broken[j] ? 1 : 0;
+    }
+    for (npy_intp j = 0; j + 2 < n; ++j)
+    {
+      crowded[j] = j > 0 && seg[j] + seg[j + 1] < 0.75 * spacing;
+      any_crowded = any_crowded || crowded[j];
+    }
+    for (npy_intp j = 0; j < n; ++j)
+      any_col = any_col || incol[j];
+    double length = 0.0;
+    for (int i = 0; i < P; ++i)
+      length = std::max(length, total[i]);
+    for (int i = 0; i < P; ++i)  // the executor moves q^0 along the first segment
+      rest[i] = std::max(steps[i], 1e-9);
+
+    // forces: internal contraction (interior configurations) + repulsion → Jᵀ F → Δq
+    F.assign((size_t)(P * 3), 0.0);
+    for (npy_intp j = 0; j < n; ++j)
+    {
+      const double * xj = x + 3 * j * P;
+      for (int i = 0; i < P; ++i)
+      {
+        double * Fi = &F[3 * i];
+        const double * fe = fext + 3 * (j * P + i);
+        if (j > 0 && j + 1 < n)
+        {
+          const double da = rest[(j - 1) * P + i], db = rest[j * P + i];
+          const double s = da + db;
+          const double r = s > 1e-12 ? da / s : 0.5;
+          for (int c = 0; c < 3; ++c)
+            Fi[c] = k_c * ((1.0 - r) * xj[3 * (i - P) + c] + r * xj[3 * (i + P) + c]
+                           - xj[3 * i + c]) + fe[c];
+        }
+        else
+          Fi[0] = fe[0], Fi[1] = fe[1], Fi[2] = fe[2];
+      }
+      double * dqj = dq + j * nq;
+      for (int k = 0; k < nq; ++k)
+        dqj[k] = 0.0;
+      generalized_force(oo + j * 3 * (nj + 1), axo + j * 3 * nj, x + j * 3 * P, F.data(), dqj);
+      const double * qj = Q + j * nq;
+      for (int k = 0; k < nq; ++k)
+      {
+        double v = step * dqj[k] * Winv[k];
+        if (posture && posture_on[k])
+          v -= c_posture * (qj[k] - q_posture[k]);
+        if (j == n - 1 || (j == 0 && !move_start))
+          v = 0.0;
+        dqj[k] = std::min(std::max(v, -max_step[k]), max_step[k]);
+      }
+    }
+    return nb::make_tuple(a_x, a_R, a_o, a_ax, a_d, a_hd, a_h, a_f, a_p, a_s, a_g, a_ic, a_b,
+                          a_seg, a_dq, pairs, min_clear, min_clear_h, length,
+                          !any_col && n_broken == 0, a_need, a_crowd, any_col, any_need,
+                          any_crowded, n_broken);
+  }
+};
+
+}  // namespace
+
+NB_MODULE(_strips, m)
+{
+  if (PyArray_ImportNumPyAPI() < 0)
+    throw nb::python_error();
+  m.doc() = "opspace compiled elastic-strip update (see opspace.strips.compiled)";
+  nb::class_<Strip>(m, "Strip", "the constant tree and parameters of one elastic strip")
+    .def(nb::init<nb::handle, nb::handle, nb::handle, nb::handle, nb::handle, nb::handle, int,
+                  nb::handle, nb::handle, nb::handle, nb::handle, nb::handle, nb::handle,
+                  nb::handle>(),
+         nb::arg("parent"), nb::arg("R_place"), nb::arg("t_place"), nb::arg("revolute"),
+         nb::arg("axis_local"), nb::arg("idx_q"), nb::arg("nq"), nb::arg("point_elem"),
+         nb::arg("point_local"), nb::arg("radii"), nb::arg("group_lo"), nb::arg("group_hi"),
+         nb::arg("group_mid"), nb::arg("group_radius"))
+    .def("configure", &Strip::configure, nb::arg("k_c"), nb::arg("k_r"), nb::arg("d0"),
+         nb::arg("d0_human"), nb::arg("d_min"), nb::arg("d_min_human"), nb::arg("spacing"),
+         nb::arg("step"), nb::arg("move_start"), nb::arg("Winv"), nb::arg("max_step"),
+         nb::arg("c_posture"), nb::arg("q_posture").none(), nb::arg("posture_mask").none())
+    .def("update", &Strip::update, nb::arg("Q"), nb::arg("rest"), nb::arg("sphere_centres"),
+         nb::arg("sphere_radii"), nb::arg("capsule_a"), nb::arg("capsule_axis"),
+         nb::arg("capsule_inv_l2"), nb::arg("capsule_radii"), nb::arg("capsule_perp"),
+         nb::arg("box_centres"), nb::arg("box_rotations"), nb::arg("box_half_sizes"),
+         nb::arg("human"));
+}

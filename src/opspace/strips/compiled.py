@@ -1,0 +1,75 @@
+"""The compiled strip update ``opspace._strips`` (``kernel/strips.cpp``) behind the numpy reference.
+
+One call evaluates a whole strip: batched forward kinematics of the K configurations and their
+control points, broad-phase clearance and repulsion against every obstacle (spheres — other
+robots' hulls among them —, capsules, boxes), the tunnel check, the internal contraction forces,
+``Σ_i J_iᵀ F_i`` and the clamped configuration change ``Δq`` — the numpy reference
+:meth:`ElasticStrip._evaluate_numpy <opspace.strips.strip.ElasticStrip>` transcribed, same formulas
+in the same order (``tests/test_strips_kernel.py`` compares the two to ~1e-12).
+
+The kernel gets the kinematic tree as the constant arrays of :class:`BatchKinematics` (read from
+the controller's Pinocchio model): no Pinocchio object crosses to nanobind, and both agree exactly.
+
+On/off: the same switch as the operational-space kernel, :func:`opspace._fast.enabled`
+(``OPSPACE_KERNEL=0``, ``_fast.set_enabled``, ``with _fast.disabled():``), read when a strip is
+made.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from opspace import _fast
+from opspace.errors import StateError
+
+try:
+    from opspace import _strips
+except ImportError:  # not built: the numpy reference is used
+    _strips = None
+
+if TYPE_CHECKING:
+    from opspace.strips.geometry import Obstacles
+    from opspace.strips.kinematics import BatchKinematics
+
+__all__ = ["enabled", "strip_kernel", "evaluate"]
+
+
+def enabled() -> bool:
+    """True when ``opspace._strips`` is built and the kernels are switched on."""
+    return _strips is not None and _fast.enabled()
+
+
+def strip_kernel(kin: BatchKinematics, params, Winv, max_step, c_posture: float, q_posture,
+                 posture_mask):
+    """A ``_strips.Strip`` for the kinematics ``kin`` and one strip's constants, or None when the
+    kernel is off. ``c_posture = α k_posture``; ``q_posture`` (nq,) with NaN entries replaced (the
+    ``posture_mask`` (nq,) bool says which coordinates are attracted); None: no posture term."""
+    if not enabled():
+        return None
+    groups = kin._point_groups
+    k = _strips.Strip(kin.parent.astype(np.int64), kin.R_place, kin.t_place, kin.revolute,
+                      kin.axis_local, kin.idx_q.astype(np.int64), kin.nq,
+                      kin.point_elem.astype(np.int64), kin.point_local, kin.radii,
+                      kin.group_lo.astype(np.int64), kin.group_hi.astype(np.int64),
+                      np.array([g[3][:3, -1] for g in groups]).reshape(-1, 3), kin.group_radius)
+    k.configure(params.k_c, params.k_r, params.d0, params.d0_human, params.d_min,
+                params.d_min_human, params.spacing, params.step, params.move_start,
+                np.asarray(Winv, float), np.asarray(max_step, float), float(c_posture),
+                q_posture, posture_mask)
+    return k
+
+
+def evaluate(k, Q: np.ndarray, rest: np.ndarray, o: Obstacles) -> tuple:
+    """``k.update``: (points, R, o, axis, distance, human_distance, human, force, potential,
+    steps, gaps, in_collision, broken, seg, dq, pairs, min_clearance, min_clearance_human,
+    length, connected, need, crowded, any in_collision, any need, any crowded, number broken)
+    (see :class:`opspace.strips.strip.StripEvaluation`); sets ``rest[0]`` to the first
+    segment's lengths as the reference does."""
+    try:
+        return k.update(Q, rest, o.sphere_centres, o.sphere_radii, o.capsule_a, o._capsule_axis,
+                        o._capsule_inv_l2, o.capsule_radii, o._capsule_perp, o.box_centres,
+                        o.box_rotations, o.box_half_sizes, o.human)
+    except ValueError as e:  # shapes or non-finite configurations: the reference's error type
+        raise StateError(str(e)) from None

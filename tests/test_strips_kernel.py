@@ -1,0 +1,166 @@
+"""The compiled strip update (``opspace._strips``) against the numpy reference: kinematics, point
+Jacobians (through ``Σ Jᵀ F``), distances, forces, tunnel, ``Δq`` and whole update sequences, on
+random configurations and obstacles of every kind (spheres, capsules, boxes, people)."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from opspace import _fast, robots
+from opspace.errors import StateError
+from opspace.strips import Obstacles, compiled, protective_hull_from_mujoco
+from opspace.strips.bench import _model_from_xml, humanoid_mjcf
+from opspace.strips.kinematics import BatchKinematics
+from opspace.strips.strip import ElasticStrip, JointTask, StripParams, internal_forces
+
+pytestmark = pytest.mark.skipif(not compiled.enabled(), reason="opspace._strips not built / off")
+
+TOL = dict(rtol=1e-12, atol=1e-12)
+
+
+def _kin(which):
+    if which == "platform":
+        model = robots.stanford_platform()
+        mj = mujoco.MjModel.from_xml_path(str(model.mjcf_path))
+        return model, BatchKinematics(model, protective_hull_from_mujoco(mj))
+    model = _model_from_xml(humanoid_mjcf())  # composite joints (several hinges in one body)
+    mj = mujoco.MjModel.from_xml_path(str(model.mjcf_path))
+    return model, BatchKinematics(model, protective_hull_from_mujoco(mj, max_overshoot=0.03))
+
+
+@pytest.fixture(scope="module", params=["platform", "humanoid27"])
+def robot(request):
+    return _kin(request.param)
+
+
+def _obstacles(rng, pts, n_each=6, human=True):
+    """Obstacles of every kind placed near random control points (many within d0, some
+    penetrating), a third of them tagged human."""
+    def near(k):
+        return pts[rng.integers(0, pts.shape[0], k)] + rng.normal(0.0, 0.25, (k, 3))
+
+    rot = np.array([np.linalg.qr(rng.normal(size=(3, 3)))[0] for _ in range(n_each)])
+    rot *= np.sign(np.linalg.det(rot))[:, None, None]
+    ca = near(n_each)
+    N = 3 * n_each
+    return Obstacles(sphere_centres=near(n_each), sphere_radii=rng.uniform(0.02, 0.2, n_each),
+                     capsule_a=ca, capsule_b=ca + rng.normal(0.0, 0.3, (n_each, 3)),
+                     capsule_radii=rng.uniform(0.02, 0.15, n_each),
+                     box_centres=near(n_each), box_rotations=rot,
+                     box_half_sizes=rng.uniform(0.02, 0.3, (n_each, 3)),
+                     human=(rng.random(N) < 0.33) if human else np.zeros(N, bool))
+
+
+def _pair(model, kin, Q, params, **kw):
+    """The same strip with the kernel and with the numpy reference."""
+    fast = ElasticStrip(kin, Q, params, **kw)
+    with _fast.disabled():
+        ref = ElasticStrip(kin, Q, params, **kw)
+    assert fast._kernel is not None and ref._kernel is None
+    return fast, ref
+
+
+@pytest.mark.parametrize("human", [False, True])
+def test_kernel_evaluation_equals_numpy_reference(robot, human):
+    model, kin = robot
+    rng = np.random.default_rng(7 + human)
+    nq = model.nq
+    q_posture = rng.uniform(-1, 1, nq)
+    q_posture[0] = np.nan
+    params = StripParams(spacing=50.0, k_posture=3.0, move_start=False)
+    checked = 0
+    for _ in range(4):
+        K = int(rng.integers(3, 25))
+        Q = rng.uniform(-1.5, 1.5, (K, nq))
+        fast, ref = _pair(model, kin, Q, params, q_posture=q_posture)
+        fast.Q = ref.Q = Q
+        rest = rng.uniform(0.0, 0.4, (K - 1, kin.P))
+        rest[1, :3] = 0.0  # degenerate rest pair: r = 1/2
+        fast.rest, ref.rest = rest.copy(), rest.copy()
+        obs = _obstacles(rng, kin.points(Q).reshape(-1, 3), human=human)
+        a, b = fast.evaluate(obs), ref._evaluate_numpy(obs)
+        for x, y in [(a.st.points, b.st.points), (a.st.R, b.st.R), (a.st.o, b.st.o),
+                     (a.st.axis, b.st.axis), (a.cl.distance, b.cl.distance),
+                     (a.cl.human_distance, b.cl.human_distance), (a.cl.force, b.cl.force),
+                     (a.cl.potential, b.cl.potential), (a.steps, b.steps), (a.seg, b.seg),
+                     (a.tun.gaps, b.tun.gaps), (fast.rest, ref.rest)]:
+            np.testing.assert_allclose(x, y, **TOL)
+        # Δq = α W⁻¹ Σ Jᵀ F sums terms much larger than the result: its round-off is bounded by
+        # ε Σ |terms|, with Σ |terms| ≤ α max W⁻¹ Σ_i |F_i| (1 + |p_i|) (|J_i| ≤ 1 + |p_i|)
+        F = internal_forces(b.st.points, ref.rest, params.k_c) + b.cl.force
+        terms = (np.linalg.norm(F, axis=2) * (1 + np.linalg.norm(b.st.points, axis=2))).sum(1)
+        bound = params.step * fast.Winv.max() * terms.max()
+        np.testing.assert_allclose(a.dq, b.dq, rtol=0, atol=1e-13 * bound)
+        np.testing.assert_array_equal(a.cl.human, b.cl.human)
+        np.testing.assert_array_equal(a.tun.in_collision, b.tun.in_collision)
+        np.testing.assert_array_equal(a.tun.broken, b.tun.broken)
+        assert a.tun.connected == b.tun.connected
+        assert a.cl.pairs == b.cl.pairs > 0
+        for x, y in [(a.min_clearance, b.min_clearance), (a.length, b.length),
+                     (a.min_clearance_human, b.min_clearance_human)]:
+            assert x == pytest.approx(y, rel=1e-12, abs=1e-12)
+        # the test exercises repulsion, penetration and (with people) the human flags
+        assert np.count_nonzero(b.cl.potential) > 10 and b.cl.distance.min() < 0.0
+        assert not human or b.cl.human.any()
+        checked += np.count_nonzero(b.cl.force.any(axis=-1))
+    assert checked > 100
+
+
+def test_kernel_generalized_force_is_the_jacobian_transpose(robot):
+    """``Δq`` of the kernel with only repulsion on one configuration equals α W⁻¹ Jᵀ F from the
+    explicit point Jacobians (an independent computation of Σ Jᵀ F)."""
+    model, kin = robot
+    rng = np.random.default_rng(3)
+    Q = rng.uniform(-1.0, 1.0, (3, model.nq))
+    params = StripParams(spacing=50.0, k_c=1e-9, max_step=1e9)
+    fast, _ = _pair(model, kin, Q, params)
+    fast.Q = Q
+    obs = _obstacles(rng, kin.points(Q).reshape(-1, 3), human=False)
+    ev = fast.evaluate(obs)
+    J = kin.point_jacobians(kin.forward(Q))  # (K, P, 3, nv)
+    F = ev.cl.force.copy()
+    F[1] += params.k_c * 0.0  # (k_c ≈ 0: the internal force is negligible at 1e-9)
+    want = params.step * np.einsum("kpcv,kpc->kv", J, F) * fast.Winv
+    want[-1] = 0.0
+    scale = np.abs(want).max()
+    assert scale > 1e-3
+    np.testing.assert_allclose(ev.dq, want, rtol=0, atol=1e-7 * scale)
+
+
+def test_kernel_and_reference_updates_agree_over_a_run():
+    """Whole updates (task projection, insertion, removal) on a transport strip with a moving
+    obstacle: both strips stay the same configurations."""
+    model, kin = _kin("platform")
+    arm = [f"joint{i}" for i in range(1, 7)]
+    q0 = np.r_[-2.0, 0.0, 0.0, robots.PUMA_POSTURES["qn"]]
+    q1 = np.r_[2.0, 0.0, 0.0, robots.PUMA_POSTURES["qn"]]
+    active = np.zeros(model.nv, bool)
+    active[:3] = True
+    fast, ref = _pair(model, kin, np.array([q0, q1]), StripParams(),
+                      task=JointTask(model, arm), active=active)
+    events = 0
+    for t in range(120):
+        obs = Obstacles(sphere_centres=[[0.0, 1.2 - 0.01 * t, 0.6]], sphere_radii=[0.3],
+                        capsule_a=[[0.5, -1.0, 0.0]], capsule_b=[[0.5, -1.0, 1.5]],
+                        capsule_radii=[0.2], human=[False, True])
+        sa, sb = fast.update(obs), ref.update(obs)
+        assert (sa.failure, sa.n, sa.inserted, sa.removed) == (sb.failure, sb.n, sb.inserted,
+                                                              sb.removed)
+        events += sa.inserted + sa.removed
+        np.testing.assert_allclose(fast.Q, ref.Q, rtol=0, atol=1e-9)
+    assert events > 0 and np.abs(fast.Q[:, 1]).max() > 0.05  # the strip did deform
+
+
+def test_kernel_rejects_bad_configurations(robot):
+    model, kin = robot
+    Q = np.zeros((3, model.nq))
+    fast, _ = _pair(model, kin, Q, StripParams(spacing=50.0))
+    fast.Q = Q.copy()
+    fast.Q[1, 2] = np.nan
+    with pytest.raises(StateError):
+        fast.evaluate(Obstacles())
+    fast.Q = np.zeros((3, model.nq + 1))
+    with pytest.raises(StateError):
+        fast.evaluate(Obstacles())
