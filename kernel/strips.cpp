@@ -422,9 +422,15 @@ struct Strip
 
   // One evaluation of the strip (see the module comment). Q (n, nq) configurations, rest (n−1, P)
   // rest distances (rest[0] is set to the first segment's current lengths, as the reference).
+  // With task_cols (m,) and targets (n, m), the JointTask projection is applied to Δq
+  // (Δq[:, cols] = targets − Q[:, cols], Δq[-1] = 0, clamped to 4 max_step). With velocity
+  // (N, 3) and speed > 0, obstacle k is met by configuration j where it will be when the robot
+  // gets there: translated by velocity_k t_j, t_j = min(along_j / speed, horizon), along_j the
+  // path length of the fastest control point from the robot (strip_clearance's ``t``).
   nb::tuple update(nb::handle Q_, nb::handle rest_, nb::handle sc, nb::handle sr, nb::handle ca,
                    nb::handle cab, nb::handle cinv, nb::handle cr, nb::handle cperp, nb::handle bc,
-                   nb::handle bR, nb::handle bh, nb::handle hu)
+                   nb::handle bR, nb::handle bh, nb::handle hu, nb::handle task_cols,
+                   nb::handle targets, nb::handle velocity, double speed, double horizon)
   {
     In Qa(Q_, "Q", NPY_DOUBLE, {-1, nq});
     const npy_intp n = Qa.n();
@@ -471,6 +477,43 @@ struct Strip
     for (npy_intp j = 0; j < n; ++j)
       forward(Q + j * nq, Ro + j * 9 * (nj + 1), oo + j * 3 * (nj + 1), axo + j * 3 * nj,
               x + j * 3 * P, &gc[j * 3 * G]);
+
+    // segment lengths, the fastest control point's path length, arrival times
+    std::vector<double> total((size_t)P, 0.0), tj((size_t)n, 0.0);
+    for (npy_intp j = 0; j + 1 < n; ++j)
+    {
+      double sm = -kInf;
+      for (int i = 0; i < P; ++i)
+      {
+        const double * a = x + 3 * (j * P + i);
+        const double * b = a + 3 * P;
+        const double e0 = b[0] - a[0], e1 = b[1] - a[1], e2 = b[2] - a[2];
+        const double s = std::sqrt(e0 * e0 + e1 * e1 + e2 * e2);
+        steps[j * P + i] = s;
+        sm = std::max(sm, s);
+        total[i] += s;
+      }
+      seg[j] = sm;
+    }
+    const double * vel = nullptr;
+    nb::object vel_ref;
+    if (!velocity.is_none() && speed > 0.0 && N > 0)
+    {
+      In v(velocity, "velocity", NPY_DOUBLE, {N, 3});
+      vel_ref = v.ref;
+      vel = v.d();
+      double along = 0.0;
+      for (npy_intp j = 1; j < n; ++j)
+        along += seg[j - 1], tj[j] = std::min(along / speed, horizon);
+    }
+    // the query point p of configuration j against obstacle k: p − velocity_k t_j
+    auto query = [&](const double * p, npy_intp j, npy_intp k, double * q) -> const double * {
+      if (!vel || tj[j] == 0.0)
+        return p;
+      for (int u = 0; u < 3; ++u)
+        q[u] = p[u] - vel[3 * k + u] * tj[j];
+      return q;
+    };
 
     // clearance and repulsion (strip_clearance): broad phase on the groups' bounding spheres
     long pairs = 0;
@@ -535,12 +578,13 @@ struct Strip
       }
       for (npy_intp k = 0; k < N; ++k)
       {
-        if (far(cj, k, rj + 1e-9))
+        double qb[3];
+        if (far(query(cj, j, k, qb), k, rj + 1e-9))
           continue;
         for (int g = 0; g < G; ++g)
         {
           // broad phase: the group's bounding sphere comes within d_cap of the obstacle
-          const double * cg = gj + 3 * g;
+          const double * cg = query(gj + 3 * g, j, k, qb);
           if (far(cg, k, grad[g]) || !(ob.distance(cg, k, nullptr) - grad[g] < d_cap))
             continue;
           const bool hk = ob.hu.b()[k];
@@ -548,9 +592,10 @@ struct Strip
           for (int i = glo[g]; i < ghi[g]; ++i)
           {
             const npy_intp pi = j * P + i;
-            if (far(x + 3 * pi, k, rho[i]))
+            const double * xq = query(x + 3 * pi, j, k, qb);
+            if (far(xq, k, rho[i]))
               continue;
-            const double d = ob.distance(x + 3 * pi, k, nullptr) - rho[i];
+            const double d = ob.distance(xq, k, nullptr) - rho[i];
             if (d < dist[pi])
               dist[pi] = d, human[pi] = hk;
             else if (d == dist[pi] && hk)
@@ -567,8 +612,8 @@ struct Strip
     for (npy_intp pi = 0; pi < n * P; ++pi)
       if (act[pi] >= 0)
       {
-        double gr[3];
-        ob.distance(x + 3 * pi, act[pi], gr);
+        double gr[3], qb[3];
+        ob.distance(query(x + 3 * pi, pi / P, act[pi], qb), act[pi], gr);
         const double pen = -kbest[pi];
         pot[pi] = 0.5 * k_r * pen * pen;
         const double s = k_r * pen;
@@ -597,28 +642,18 @@ struct Strip
     }
     if (!has_h)
       min_clear_h = kInf;
-    std::vector<double> total((size_t)P, 0.0);
     for (npy_intp j = 0; j + 1 < n; ++j)
     {
       bool br = false;
-      double sm = -kInf;
       for (int i = 0; i < P; ++i)
       {
-        const double * a = x + 3 * (j * P + i);
-        const double * b = a + 3 * P;
-        const double e0 = b[0] - a[0], e1 = b[1] - a[1], e2 = b[2] - a[2];
-        const double s = std::sqrt(e0 * e0 + e1 * e1 + e2 * e2);
-        steps[j * P + i] = s;
         const double ca_ = std::max(std::min(dist[j * P + i], hdist[j * P + i]), 0.0);
         const double cb_ = std::max(std::min(dist[(j + 1) * P + i], hdist[(j + 1) * P + i]), 0.0);
-        const double gp = s - (ca_ + cb_);
+        const double gp = steps[j * P + i] - (ca_ + cb_);
         gaps[j * P + i] = gp;
         br = br || (gp > 0.0);
-        sm = std::max(sm, s);
-        total[i] += s;
       }
       broken[j] = br;
-      seg[j] = sm;
     }
     // structure (ElasticStrip.update): segments that need a configuration inserted (a gap, or
     // longer than 1.5 spacing); interior configurations j + 1 whose two segments are together
@@ -683,10 +718,39 @@ struct Strip
         dqj[k] = std::min(std::max(v, -max_step[k]), max_step[k]);
       }
     }
+    // the joint task's projection, then the next configurations Q + Δq and max |Δq|
+    if (!task_cols.is_none())
+    {
+      In cols(task_cols, "task_cols", NPY_INT64, {-1});
+      const npy_intp m = cols.n();
+      In tg(targets, "targets", NPY_DOUBLE, {n, m});
+      for (npy_intp c = 0; c < m; ++c)
+        if (cols.i()[c] < 0 || cols.i()[c] >= nq)
+          throw std::invalid_argument("task_cols out of range");
+      for (npy_intp j = 0; j < n; ++j)
+        for (npy_intp c = 0; c < m; ++c)
+        {
+          const int64_t k = cols.i()[c];
+          dq[j * nq + k] = tg.d()[j * m + c] - Q[j * nq + k];
+        }
+      for (int k = 0; k < nq; ++k)
+        dq[(n - 1) * nq + k] = 0.0;
+      for (npy_intp j = 0; j < n; ++j)
+        for (int k = 0; k < nq; ++k)
+          dq[j * nq + k] = std::min(std::max(dq[j * nq + k], -4.0 * max_step[k]),
+                                    4.0 * max_step[k]);
+    }
+    double *Qn, moved = 0.0;
+    nb::object a_Qn = out({n, nq}, NPY_DOUBLE, Qn);
+    for (npy_intp k = 0; k < n * nq; ++k)
+    {
+      Qn[k] = Q[k] + dq[k];
+      moved = std::max(moved, std::abs(dq[k]));
+    }
     return nb::make_tuple(a_x, a_R, a_o, a_ax, a_d, a_hd, a_h, a_f, a_p, a_s, a_g, a_ic, a_b,
                           a_seg, a_dq, pairs, min_clear, min_clear_h, length,
                           !any_col && n_broken == 0, a_need, a_crowd, any_col, any_need,
-                          any_crowded, n_broken);
+                          any_crowded, n_broken, a_Qn, moved);
   }
 };
 
@@ -713,5 +777,6 @@ NB_MODULE(_strips, m)
          nb::arg("sphere_radii"), nb::arg("capsule_a"), nb::arg("capsule_axis"),
          nb::arg("capsule_inv_l2"), nb::arg("capsule_radii"), nb::arg("capsule_perp"),
          nb::arg("box_centres"), nb::arg("box_rotations"), nb::arg("box_half_sizes"),
-         nb::arg("human"));
+         nb::arg("human"), nb::arg("task_cols").none(), nb::arg("targets").none(),
+         nb::arg("velocity").none(), nb::arg("speed"), nb::arg("horizon"));
 }

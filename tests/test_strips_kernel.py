@@ -35,9 +35,9 @@ def robot(request):
     return _kin(request.param)
 
 
-def _obstacles(rng, pts, n_each=6, human=True):
+def _obstacles(rng, pts, n_each=6, human=True, moving=False):
     """Obstacles of every kind placed near random control points (many within d0, some
-    penetrating), a third of them tagged human."""
+    penetrating), a third of them tagged human; with ``moving`` random velocities (m/s)."""
     def near(k):
         return pts[rng.integers(0, pts.shape[0], k)] + rng.normal(0.0, 0.25, (k, 3))
 
@@ -50,7 +50,8 @@ def _obstacles(rng, pts, n_each=6, human=True):
                      capsule_radii=rng.uniform(0.02, 0.15, n_each),
                      box_centres=near(n_each), box_rotations=rot,
                      box_half_sizes=rng.uniform(0.02, 0.3, (n_each, 3)),
-                     human=(rng.random(N) < 0.33) if human else np.zeros(N, bool))
+                     human=(rng.random(N) < 0.33) if human else np.zeros(N, bool),
+                     velocity=rng.normal(0.0, 0.3, (N, 3)) if moving else None)
 
 
 def _pair(model, kin, Q, params, **kw):
@@ -64,6 +65,7 @@ def _pair(model, kin, Q, params, **kw):
 
 @pytest.mark.parametrize("human", [False, True])
 def test_kernel_evaluation_equals_numpy_reference(robot, human):
+    """(With people, the obstacles also move and the strip meets them where they will be.)"""
     model, kin = robot
     rng = np.random.default_rng(7 + human)
     nq = model.nq
@@ -76,10 +78,12 @@ def test_kernel_evaluation_equals_numpy_reference(robot, human):
         Q = rng.uniform(-1.5, 1.5, (K, nq))
         fast, ref = _pair(model, kin, Q, params, q_posture=q_posture)
         fast.Q = ref.Q = Q
+        if human:
+            fast.speed = ref.speed = 0.4
         rest = rng.uniform(0.0, 0.4, (K - 1, kin.P))
         rest[1, :3] = 0.0  # degenerate rest pair: r = 1/2
         fast.rest, ref.rest = rest.copy(), rest.copy()
-        obs = _obstacles(rng, kin.points(Q).reshape(-1, 3), human=human)
+        obs = _obstacles(rng, kin.points(Q).reshape(-1, 3), human=human, moving=human)
         a, b = fast.evaluate(obs), ref._evaluate_numpy(obs)
         for x, y in [(a.st.points, b.st.points), (a.st.R, b.st.R), (a.st.o, b.st.o),
                      (a.st.axis, b.st.axis), (a.cl.distance, b.cl.distance),

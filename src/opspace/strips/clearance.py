@@ -12,6 +12,12 @@ its true clearance: the tunnel check stays conservative) and no force when ``d_c
 Repulsion as :func:`opspace.strips.geometry.repulsion`: for each point the active obstacle is the
 one that intrudes deepest into its influence zone (``argmin_j d_j − d0_j``, ``d0_j = d0_human``
 for obstacles tagged human); ``V = ½ k_r (d0_j − d_j)²``, ``F = k_r (d0_j − d_j) ∂d_j/∂x``.
+
+Moving obstacles (``t`` given, ``Obstacles.velocity`` non-zero): configuration j meets obstacle k
+where it will be when the robot gets there, translated by ``v_k t_j`` (``t_j`` the arrival time
+of the robot at configuration j, s) — evaluated as the distance of the query point
+``x − v_k t_j`` to the obstacle as sensed (same distance and gradient, translation invariance).
+So a strip bends behind a crossing obstacle instead of being pushed along ahead of it.
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from opspace.strips.geometry import Obstacles, _distance_matrix, _eval_kind, _kinds
+from opspace.strips.geometry import Obstacles, _distance_matrix, _eval_kind, _kinds, _rows
 
 __all__ = ["StripClearance", "obstacle_bounds", "strip_clearance"]
 
@@ -49,11 +55,12 @@ def obstacle_bounds(o: Obstacles) -> tuple[np.ndarray, np.ndarray]:
 
 def strip_clearance(points, group_centres, group_lo, group_hi, group_radius, radii,
                     obstacles: Obstacles, *, d_cap: float, d0: float, k_r: float,
-                    d0_human: float | None = None) -> StripClearance:
+                    d0_human: float | None = None, t=None) -> StripClearance:
     """Clearance and repulsion of control points (n, P, 3) of radii (P,) (see the module doc).
 
     group_centres (n, G, 3), group_lo/hi (G,) point index ranges, group_radius (G,) (m).
-    ``d_cap ≥ max(d0, d0_human)`` is required for the forces to be exact.
+    ``d_cap ≥ max(d0, d0_human)`` is required for the forces to be exact. t: None or (n,)
+    arrival times (s) at which configuration j meets the moving obstacles.
     """
     n, P, _ = points.shape
     dist = np.full((n, P), float(d_cap))
@@ -70,7 +77,12 @@ def strip_clearance(points, group_centres, group_lo, group_hi, group_radius, rad
     # broad phase: (config, group, obstacle) triples whose group bounding sphere comes within
     # d_cap of the obstacle (exact distance of the group centre to the obstacle solid)
     G = group_centres.shape[1]
-    Dg = _distance_matrix(group_centres.reshape(-1, 3), obstacles)  # (N, n·G)
+    shift = t is not None and obstacles.moving
+    if shift:  # (N, n·G): group centre of configuration j against obstacle k at v_k t_j
+        tq = np.repeat(np.asarray(t, dtype=float), G)
+        Dg = _moving_distance_matrix(group_centres.reshape(-1, 3), tq, obstacles)
+    else:
+        Dg = _distance_matrix(group_centres.reshape(-1, 3), obstacles)  # (N, n·G)
     gap = Dg.T.reshape(n, G, N) - group_radius[None, :, None]
     jj, gg, oo = np.nonzero(gap < d_cap)
     if jj.size == 0:
@@ -82,7 +94,11 @@ def strip_clearance(points, group_centres, group_lo, group_hi, group_radius, rad
     flat = np.repeat(starts, counts) + (np.arange(total) - np.repeat(first, counts))
     obs = np.repeat(oo, counts)
     pf = points.reshape(-1, 3)
-    X = (pf[flat, 0], pf[flat, 1], pf[flat, 2])
+    if shift:
+        pf = pf[flat] - obstacles.velocity[obs] * np.asarray(t, dtype=float)[flat // P, None]
+        X = (pf[:, 0], pf[:, 1], pf[:, 2])
+    else:
+        X = (pf[flat, 0], pf[flat, 1], pf[flat, 2])
     rho = radii[flat % P]
     kinds = [(kind, lo, hi) for kind, lo, hi in _kinds(obstacles) if hi > lo]
 
@@ -132,3 +148,16 @@ def strip_clearance(points, group_centres, group_lo, group_hi, group_radius, rad
         pot.reshape(-1)[fa] = 0.5 * k_r * pen * pen
         force.reshape(-1, 3)[fa] = (k_r * pen)[:, None] * g
     return StripClearance(dist, force, pot, human, hdist, total)
+
+
+def _moving_distance_matrix(x: np.ndarray, t: np.ndarray, o: Obstacles) -> np.ndarray:
+    """(N, M) distances of the points x (M, 3) at times t (M,) to the obstacles translated by
+    ``velocity · t``: of ``x − v_k t`` to obstacle k as sensed."""
+    D = np.empty((o.n, x.shape[0]))
+    X = _rows(x)
+    for kind, lo, hi in _kinds(o):
+        if hi > lo:
+            v = o.velocity[lo:hi]
+            Xk = tuple(X[c] - v[:, c, None] * t[None, :] for c in range(3))
+            D[lo:hi] = _eval_kind(kind, o, Xk, None, False)[0]
+    return D

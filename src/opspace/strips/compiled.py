@@ -61,15 +61,19 @@ def strip_kernel(kin: BatchKinematics, params, Winv, max_step, c_posture: float,
     return k
 
 
-def evaluate(k, Q: np.ndarray, rest: np.ndarray, o: Obstacles) -> tuple:
+def evaluate(k, Q: np.ndarray, rest: np.ndarray, o: Obstacles, task_cols=None,
+             targets=None, velocity=None, speed: float = 0.0, horizon: float = 0.0) -> tuple:
     """``k.update``: (points, R, o, axis, distance, human_distance, human, force, potential,
     steps, gaps, in_collision, broken, seg, dq, pairs, min_clearance, min_clearance_human,
-    length, connected, need, crowded, any in_collision, any need, any crowded, number broken)
-    (see :class:`opspace.strips.strip.StripEvaluation`); sets ``rest[0]`` to the first
-    segment's lengths as the reference does."""
+    length, connected, need, crowded, any in_collision, any need, any crowded, number broken,
+    Q + Δq, max |Δq|) (see :class:`opspace.strips.strip.StripEvaluation`); with ``task_cols``
+    (int64) and ``targets`` Δq has the :class:`JointTask` projection; with ``velocity`` (N, 3)
+    and ``speed`` > 0 the obstacles are met where they will be (``horizon`` s at most). Sets
+    ``rest[0]`` to the first segment's lengths as the reference does."""
     try:
         return k.update(Q, rest, o.sphere_centres, o.sphere_radii, o.capsule_a, o._capsule_axis,
                         o._capsule_inv_l2, o.capsule_radii, o._capsule_perp, o.box_centres,
-                        o.box_rotations, o.box_half_sizes, o.human)
+                        o.box_rotations, o.box_half_sizes, o.human, task_cols, targets,
+                        velocity, speed, horizon)
     except ValueError as e:  # shapes or non-finite configurations: the reference's error type
         raise StateError(str(e)) from None

@@ -20,6 +20,7 @@ strip on it; if none is found it stays stopped and asks again every ``replan_per
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -153,19 +154,24 @@ class StripExecutor:
         dt: servo period (s).
         ssm: :class:`SpeedSeparation` used near obstacles tagged human (None: off).
         replan_period: seconds between planner requests while stopped.
+        rejoin_every: strip updates between attempts to rejoin the plan once obstacles have
+            left (:meth:`ElasticStrip.rejoin`); 0: never.
     """
 
     def __init__(self, strip: ElasticStrip, perceive: Callable[[], Obstacles], *, planner=None,
                  speed: float = 0.5, accel: float = 0.5, decel: float = 1.0,
                  update_every: int = 5, dt: float = 0.001, ssm: SpeedSeparation | None = None,
-                 replan_period: float = 1.0, start_delay: float = 0.0):
+                 replan_period: float = 1.0, start_delay: float = 0.0, rejoin_every: int = 10):
         if not (speed > 0 and accel > 0 and decel > 0 and update_every >= 1 and dt > 0):
             raise ConfigError("speed, accel, decel, dt must be > 0 and update_every >= 1")
         self.strip, self.perceive, self.planner = strip, perceive, planner
         self.v_nom, self.accel, self.decel = float(speed), float(accel), float(decel)
+        strip.speed = self.v_nom  # the strip meets moving obstacles where they will be
         self.update_every, self.dt = int(update_every), float(dt)
         self.ssm = ssm
         self.replan_period = float(replan_period)
+        self.rejoin_every = int(rejoin_every)
+        self.rejoins = 0
         self.start_delay = float(start_delay)
         self.state = "drive"
         self.v = 0.0
@@ -240,7 +246,9 @@ class StripExecutor:
     def _update(self, q_measured) -> None:
         strip = self.strip
         obs = self.perceive()
+        c0 = time.thread_time()
         st = strip.update(obs)
+        st.update_cpu_s = time.thread_time() - c0
         self.status = st
         self.log.update_s.append(st.update_s)
         self.log.update_cpu_s.append(st.update_cpu_s)
@@ -261,6 +269,10 @@ class StripExecutor:
             self.state = "stopping"
             self.failures += 1
             self.log.events.append(ExecutionEvent(self.time, st.failure, st.message))
+        elif (self.rejoin_every and self.state == "drive"
+              and strip.updates % self.rejoin_every == 0 and strip.rejoin(obs)):
+            self.rejoins += 1
+            self.seg = strip.segment_lengths()
 
     def _replan(self) -> None:
         strip = self.strip

@@ -131,6 +131,9 @@ class Obstacles:
         box_half_sizes: (B, 3) half extents along the box's own axes.
         human: (S + C + B,) bool, True where the obstacle is (part of) a person; indexed like the
             obstacle index (spheres, then capsules, then boxes). Defaults to all False.
+        velocity: (S + C + B, 3) translational velocity of each obstacle (m/s; as sensed, e.g.
+            :class:`opspace.strips.perception.Perception`), indexed like ``human``. Defaults to
+            zero. The elastic strip meets a moving obstacle where it will be (strip_clearance).
 
     Any group may be omitted (``None`` → empty).
     """
@@ -144,6 +147,7 @@ class Obstacles:
     box_rotations: np.ndarray = field(default=None)
     box_half_sizes: np.ndarray = field(default=None)
     human: np.ndarray = field(default=None)
+    velocity: np.ndarray = field(default=None)
     # derived, for the kernels: capsule axis b − a, 1/|b − a|² (0 if degenerate), a unit normal
     _capsule_axis: np.ndarray = field(init=False, repr=False)
     _capsule_inv_l2: np.ndarray = field(init=False, repr=False)
@@ -192,9 +196,15 @@ class Obstacles:
         if hu.shape != (n,):
             raise StateError(f"human must have shape ({n},) (spheres, capsules, boxes), got {hu.shape}")
         hu = hu.astype(bool)
+        ve = np.zeros((n, 3)) if self.velocity is None else np.asarray(self.velocity, np.float64)
+        if ve.shape != (n, 3):
+            raise StateError(f"velocity must have shape ({n}, 3), got {ve.shape}")
+        if not np.all(np.isfinite(ve)):
+            raise StateError("velocity has non-finite entries")
         for name, v in (("sphere_centres", sc), ("sphere_radii", sr), ("capsule_a", ca),
                         ("capsule_b", cb), ("capsule_radii", cr), ("box_centres", bc),
-                        ("box_rotations", br), ("box_half_sizes", bh), ("human", hu)):
+                        ("box_rotations", br), ("box_half_sizes", bh), ("human", hu),
+                        ("velocity", ve)):
             object.__setattr__(self, name, _frozen(v))
         ab = cb - ca
         l2 = np.einsum("cj,cj->c", ab, ab)
@@ -204,6 +214,11 @@ class Obstacles:
         object.__setattr__(self, "_capsule_perp", _frozen(_perpendicular(ab)))
 
     # sizes -------------------------------------------------------------------------------
+    @property
+    def moving(self) -> bool:
+        """True when some obstacle has a non-zero velocity."""
+        return bool(self.velocity.any())
+
     @property
     def n_spheres(self) -> int:
         return self.sphere_centres.shape[0]
@@ -251,16 +266,20 @@ class Obstacles:
             parts = [getattr(g, attr) for g in groups]
             return np.concatenate(parts, axis=0) if parts else np.zeros(shape)
 
-        human = np.concatenate(
-            [np.concatenate([g.human[: g.n_spheres] for g in groups]),
-             np.concatenate([g.human[g.n_spheres: g.n_spheres + g.n_capsules] for g in groups]),
-             np.concatenate([g.human[g.n_spheres + g.n_capsules:] for g in groups])])
+        def by_kind(attr):
+            return np.concatenate(
+                [np.concatenate([getattr(g, attr)[: g.n_spheres] for g in groups]),
+                 np.concatenate([getattr(g, attr)[g.n_spheres: g.n_spheres + g.n_capsules]
+                                 for g in groups]),
+                 np.concatenate([getattr(g, attr)[g.n_spheres + g.n_capsules:] for g in groups])])
+
         return cls(
             sphere_centres=cat("sphere_centres", (0, 3)), sphere_radii=cat("sphere_radii", (0,)),
             capsule_a=cat("capsule_a", (0, 3)), capsule_b=cat("capsule_b", (0, 3)),
             capsule_radii=cat("capsule_radii", (0,)), box_centres=cat("box_centres", (0, 3)),
             box_rotations=cat("box_rotations", (0, 3, 3)),
-            box_half_sizes=cat("box_half_sizes", (0, 3)), human=human)
+            box_half_sizes=cat("box_half_sizes", (0, 3)), human=by_kind("human"),
+            velocity=by_kind("velocity"))
 
 
 class Clearance(NamedTuple):

@@ -4,7 +4,9 @@
 and person bodies (MuJoCo mocap geoms: spheres, capsules, boxes, cylinders as capsules-with-flat-
 ends approximated by their bounding capsule) and the protective hulls of *other* robots from their
 link poses, and returns :class:`Obstacles` (people tagged ``human``). It never reads the state of
-the robot it serves — that comes only through the robot's port.
+the robot it serves — that comes only through the robot's port. Obstacle velocities are estimated
+as a tracker would, by differencing each obstacle's reference point (sphere centre, capsule
+midpoint, box centre) over at least ``window`` s of simulated time.
 
 :class:`ClearanceMonitor` measures, for the metrics, the true distance between the robot's MuJoCo
 collision geoms and the obstacles' geoms (``mj_geomDistance``, with a bounding-sphere broad phase),
@@ -50,13 +52,17 @@ class Perception:
         other_robots: prefixes of the other robots (their hulls are built from the scene).
         obstacle_prefixes: body-name prefixes of obstacles ("obstacle", "person").
         max_overshoot: hull resolution of the other robots (m).
+        window: velocity estimation baseline (s of simulated time); 0: no velocities.
     """
 
     def __init__(self, mj_model, *, other_robots: Sequence[str] = (),
                  obstacle_prefixes: Sequence[str] = ("obstacle", "person"),
-                 max_overshoot: float = 0.05):
+                 max_overshoot: float = 0.05, window: float = 0.05):
         m = mj_model
         self.m = m
+        self.window = float(window)
+        self._ref: tuple[float, np.ndarray] | None = None  # (time, reference points) last sample
+        self._vel: np.ndarray | None = None
         self.hulls: list[ProtectiveHull] = [
             protective_hull_from_mujoco(m, prefix=p, max_overshoot=max_overshoot)
             for p in other_robots]
@@ -105,7 +111,25 @@ class Perception:
             kw.update(box_centres=d.geom_xpos[self._bg],
                       box_rotations=d.geom_xmat[self._bg].reshape(-1, 3, 3),
                       box_half_sizes=m.geom_size[self._bg])
-        return Obstacles(sphere_centres=sc, sphere_radii=sr, human=self.human, **kw)
+        return Obstacles(sphere_centres=sc, sphere_radii=sr, human=self.human,
+                         velocity=self._velocity(d.time, sc, kw), **kw)
+
+    def _velocity(self, t: float, sc, kw) -> np.ndarray | None:
+        """Finite-difference velocity (N, 3) of the obstacles' reference points (m/s)."""
+        if self.window <= 0:
+            return None
+        parts = [np.zeros((0, 3)) if sc is None else sc]
+        if "capsule_a" in kw:
+            parts.append(0.5 * (kw["capsule_a"] + kw["capsule_b"]))
+        if "box_centres" in kw:
+            parts.append(kw["box_centres"])
+        x = np.concatenate(parts)
+        if self._ref is None or self._ref[1].shape != x.shape or t < self._ref[0]:
+            self._ref, self._vel = (t, x.copy()), np.zeros_like(x)
+        elif t - self._ref[0] >= self.window:
+            self._vel = (x - self._ref[1]) / (t - self._ref[0])
+            self._ref = (t, x.copy())
+        return self._vel
 
 
 class ClearanceMonitor:

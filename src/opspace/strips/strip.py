@@ -72,6 +72,10 @@ class StripParams:
     horizon: a collision or gap farther ahead along the strip than this (m, fastest control
     point) is reported in the status (``ahead``) but is not yet a failure: the strip keeps pushing
     it out while the robot approaches; within the horizon (≥ the stopping distance) it is one.
+    predict: horizon (s) of the obstacle prediction: with the strip's ``speed`` set (the
+    executor sets its nominal speed) and sensed obstacle velocities, configuration j meets each
+    obstacle where it will be when the robot arrives, ``t_j = min(along_j / speed, predict)``
+    (along_j the fastest control point's path length from the robot); 0: off.
     """
 
     k_c: float = 40.0
@@ -90,6 +94,7 @@ class StripParams:
     d_stall: float = 0.06
     move_start: bool = True
     horizon: float = 1.0
+    predict: float = 2.0
 
     def __post_init__(self):
         for name in ("k_c", "k_r", "d0", "d0_human", "d_min", "step", "spacing"):
@@ -107,7 +112,9 @@ class StripStatus:
     """Result of one update. failure: None or "initial_collision" | "collision" |
     "tunnel_broken" | "local_minimum"; message names where. min_clearance (m) over all control
     spheres; min_clearance_human (m, +inf if none); n: configurations; inserted/removed this
-    update; update_s: wall time of the update (s); update_cpu_s: its CPU time (s); length: path
+    update; update_s: wall time of the update (s); update_cpu_s: its thread CPU time (s), when
+    measured by the caller (:class:`StripExecutor`; a CPU-time clock read is a system call of
+    several µs, more than a tenth of the update itself); length: path
     length of the fastest control point (m); moved: largest |Δq| this update."""
 
     failure: str | None = None
@@ -180,6 +187,7 @@ class JointTask:
     def __init__(self, model: RobotModel, joints: list[str]):
         self.index = np.array([model.dof_index(j) for j in joints], dtype=np.intp)
         self.nv = model.nv
+        self.index64 = self.index.astype(np.int64)  # for the compiled kernel
         i = self.index
         # consecutive joints (an arm): a slice, which numpy indexes without a copy
         self._cols = slice(int(i[0]), int(i[-1]) + 1) if i.size and np.all(np.diff(i) == 1) \
@@ -314,7 +322,8 @@ class StripEvaluation(NamedTuple):
     """What one update computes before its decisions (the numpy reference and the compiled kernel
     return the same): st kinematics; cl clearance and repulsion; tun the tunnel; steps (n−1, P)
     control-point displacements per segment (m); seg (n−1,) their maximum; dq (n, nv) the clamped
-    ``α W⁻¹ Σ Jᵀ(F_int + F_ext)`` (+ posture), before the task projection; min_clearance,
+    ``α W⁻¹ Σ Jᵀ(F_int + F_ext)`` (+ posture), projected by the task (then clamped to 4
+    max_step); Q the next configurations ``Q + dq``; moved ``max |dq|``; min_clearance,
     min_clearance_human (m; +inf without people); length (m) of the fastest control point;
     need (n−1,) segments to split (a gap, or longer than 1.5 spacing); crowded (n−2,)
     ``crowded[j]``: configuration j + 1 may go (its two segments < 0.75 spacing together; never
@@ -336,6 +345,8 @@ class StripEvaluation(NamedTuple):
     any_need: bool
     any_crowded: bool
     broken: int
+    Q: np.ndarray
+    moved: float
 
 
 class ElasticStrip:
@@ -372,6 +383,9 @@ class ElasticStrip:
         self.max_step = np.broadcast_to(np.asarray(self.params.max_step, float), (nv,)).copy()
         self._max_task_step = 4 * self.max_step  # the clamp after the task projection
         self.q_posture = None if q_posture is None else np.asarray(q_posture, float).reshape(nv)
+        #: speed of the fastest control point along the strip (m/s) for the obstacle prediction
+        #: (None: obstacles are met where they are now)
+        self.speed: float | None = None
         mask = None if self.q_posture is None else self.active & ~np.isnan(self.q_posture)
         self._kernel = compiled.strip_kernel(
             kin, self.params, self.Winv, self.max_step, self.params.step * self.params.k_posture,
@@ -387,6 +401,9 @@ class ElasticStrip:
         self.rest = np.linalg.norm(np.diff(pts, axis=0), axis=2)  # (n−1, P)
         self.targets = None if self.task is None else self.task.init_targets(self.kin, Q)
         self.straight = float(np.linalg.norm(pts[-1] - pts[0], axis=1).max())
+        #: the plan (resampled) and the arc length of its fastest control point (m), for rejoin
+        self.plan = Q.copy()
+        self._plan_s = np.concatenate([[0.0], np.cumsum(_segment_lengths(pts))])
         self._stall = 0
         self._last = _Last()
         self._seg = None
@@ -441,13 +458,68 @@ class ElasticStrip:
         st = self.kin.forward(Q)
         return self._clearance(st, obstacles)
 
-    def _clearance(self, st, obstacles):
+    def _clearance(self, st, obstacles, t=None):
         p = self.params
         has_h = bool(np.any(obstacles.human)) if obstacles.n else False
         return strip_clearance(st.points, st.group_centres, self.kin.group_lo, self.kin.group_hi,
                                self.kin.group_radius, self.kin.radii, obstacles,
                                d_cap=max(p.d0_human if has_h else p.d0, 2.0 * p.spacing),
-                               d0=p.d0, k_r=p.k_r, d0_human=p.d0_human if has_h else None)
+                               d0=p.d0, k_r=p.k_r, d0_human=p.d0_human if has_h else None, t=t)
+
+    def _predicting(self, obstacles: Obstacles) -> bool:
+        return bool(self.speed) and self.params.predict > 0 and obstacles.n > 0 \
+            and obstacles.moving
+
+    def rejoin(self, obstacles: Obstacles, lookahead: float = 0.3, every: float = 0.5) -> bool:
+        """Convergence back to the plan once the obstacles have left.
+
+        The contraction forces straighten a deformed strip only diffusively (the slowest mode of
+        n configurations decays like ``(π/n)² α k_c`` per update), and they straighten it towards
+        the chord from the robot, not back to the plan. So: candidates ``c`` are plan
+        configurations from ``lookahead`` ahead of the robot's nearest plan configuration, every
+        ``every`` (m, fastest control point), and the goal; the first whose strip
+        ``[q^0 → plan[c] (straight, resampled)] + plan[c+1:]`` is shorter than the current one and
+        lies outside every obstacle's influence (clearance ≥ d0, ≥ d0_human from people: no
+        repulsion would bend it) replaces the strip. Returns True when it did.
+        """
+        p = self.params
+        plan, s = self.plan, self._plan_s
+        q0 = self.Q[0]
+        i0 = int(np.argmin(((plan - q0) ** 2 * self.metric).sum(axis=1)))
+        if i0 >= plan.shape[0] - 1:
+            return False
+        current = float(self.segment_lengths().sum())
+        wanted = s[i0] + lookahead + every * np.arange(int((s[-1] - s[i0]) / every) + 1)
+        cands = np.unique(np.append(np.searchsorted(s, wanted), plan.shape[0] - 1))
+        for c in cands[(cands > i0) & (cands < plan.shape[0])]:
+            new = np.concatenate([resample_path(self.kin, [q0, plan[c]], p.spacing), plan[c + 1:]])
+            d, hd, seg = self._distances(new, obstacles)
+            if seg.sum() >= 0.99 * current:
+                continue
+            if d.min() >= p.d0 and (not obstacles.n or not np.any(obstacles.human)
+                                    or hd.min() >= p.d0_human):
+                self._replace(new)
+                return True
+        return False
+
+    def _distances(self, Q, obstacles: Obstacles):
+        """Clearance (n, P), clearance from people (n, P) and segment lengths (n−1,) of Q."""
+        if self._kernel is None:
+            st = self.kin.forward(Q)
+            cl = self._clearance(st, obstacles)
+            return cl.distance, cl.human_distance, _segment_lengths(st.points)
+        rest = np.ones((Q.shape[0] - 1, self.kin.P))
+        out = compiled.evaluate(self._kernel, Q, rest, obstacles)
+        return out[4], out[5], out[13]
+
+    def _replace(self, Q) -> None:
+        """New configurations Q (the first one kept); rest lengths and task targets from Q."""
+        pts = self.kin.points(Q)
+        self.Q = Q
+        self.rest = np.maximum(np.linalg.norm(np.diff(pts, axis=0), axis=2), 1e-9)
+        self.targets = None if self.task is None else self.task.init_targets(self.kin, Q)
+        self._stall = 0
+        self._seg = None
 
     def is_free(self, Q, obstacles: Obstacles, margin: float | None = None) -> np.ndarray:
         """(K,) bool: configurations whose every control sphere is at least ``margin`` (default
@@ -467,23 +539,41 @@ class ElasticStrip:
         the first segment's current lengths (the executor moves q^0 along it)."""
         if self._kernel is None:
             return self._evaluate_numpy(obstacles)
+        joint = type(self.task) is JointTask  # the kernel projects; other tasks: _project
+        pred = self._predicting(obstacles)
         (x, R, o, ax, d, hd, hu, f, pot, steps, gaps, ic, br, seg, dq, pairs, mc, mch, length,
-         connected, *rest) = compiled.evaluate(self._kernel, self.Q, self.rest, obstacles)
-        return StripEvaluation(KinematicState(self.Q, R, o, ax, x),
-                               StripClearance(d, f, pot, hu, hd, pairs),
-                               Tunnel(gaps, br, ic, connected), steps, seg, dq, mc, mch, length,
-                               *rest)
+         connected, *rest) = compiled.evaluate(
+            self._kernel, self.Q, self.rest, obstacles, self.task.index64 if joint else None,
+            self.targets if joint else None, obstacles.velocity if pred else None,
+            self.speed if pred else 0.0, self.params.predict)
+        ev = StripEvaluation(KinematicState(self.Q, R, o, ax, x),
+                             StripClearance(d, f, pot, hu, hd, pairs),
+                             Tunnel(gaps, br, ic, connected), steps, seg, dq, mc, mch, length,
+                             *rest)
+        return ev if self.task is None or joint else self._project(ev)
+
+    def _project(self, ev: StripEvaluation) -> StripEvaluation:
+        """The task-consistent modification: Δq projected by the task, clamped to 4 max_step."""
+        dq = self.task.project(self.kin, ev.st, self.Q, ev.dq, self.targets, self.Winv)
+        dq[-1] = 0.0
+        np.minimum(dq, self._max_task_step, out=dq)
+        np.maximum(dq, -self._max_task_step, out=dq)
+        return ev._replace(dq=dq, Q=self.Q + dq, moved=float(np.abs(dq).max()))
 
     def _evaluate_numpy(self, obstacles: Obstacles) -> StripEvaluation:
         """The reference of :meth:`evaluate`, in whole-array numpy (see the module doc)."""
         p = self.params
         kin = self.kin
         st = kin.forward(self.Q)
-        cl = self._clearance(st, obstacles)
         pts = st.points
+        steps = np.sqrt(np.einsum("jpc,jpc->jp", *(2 * (np.diff(pts, axis=0),))))  # (n−1, P)
+        seg = steps.max(axis=1)
+        t = None
+        if self._predicting(obstacles):  # arrival time of the robot at each configuration
+            t = np.minimum(np.concatenate([[0.0], np.cumsum(seg)]) / self.speed, p.predict)
+        cl = self._clearance(st, obstacles, t)
         # tunnel check with d_min (d_min_human from people)
         dmin = np.where(cl.human, p.d_min_human, p.d_min) if cl.human.any() else p.d_min
-        steps = np.sqrt(np.einsum("jpc,jpc->jp", *(2 * (np.diff(pts, axis=0),))))  # (n−1, P)
         # the executor moves q^0 along the first segment: its rest length is its current length
         self.rest[0] = np.maximum(steps[0], 1e-9)
         tun = check_tunnel(pts, np.minimum(cl.distance, cl.human_distance), dmin, steps=steps)
@@ -503,22 +593,22 @@ class ElasticStrip:
         mc = float(cl.distance.min()) if cl.distance.size else np.inf
         mch = float(cl.human_distance.min()) if obstacles.n and np.any(obstacles.human) \
             else np.inf
-        seg = steps.max(axis=1)
         need = tun.broken | (seg > 1.5 * p.spacing)
         crowded = seg[:-1] + seg[1:] < 0.75 * p.spacing
         crowded[:1] = False  # keep the configuration next to the robot
-        return StripEvaluation(st, cl, tun, steps, seg, dq, mc, mch,
-                               float(steps.sum(axis=0).max()), need, crowded,
-                               bool(tun.in_collision.any()), bool(need.any()),
-                               bool(crowded.any()), int(tun.broken.sum()))
+        ev = StripEvaluation(st, cl, tun, steps, seg, dq, mc, mch,
+                             float(steps.sum(axis=0).max()), need, crowded,
+                             bool(tun.in_collision.any()), bool(need.any()), bool(crowded.any()),
+                             int(tun.broken.sum()), self.Q + dq, float(np.abs(dq).max()))
+        return ev if self.task is None else self._project(ev)
 
     def update(self, obstacles: Obstacles) -> StripStatus:
         """One strip update against the obstacles as perceived now (see the module doc)."""
-        t0 = (time.perf_counter(), time.process_time())
+        t0 = time.perf_counter()
         p = self.params
         n = self.n
         ev = self.evaluate(obstacles)
-        st, cl, tun, seg, dq = ev.st, ev.cl, ev.tun, ev.seg, ev.dq
+        st, cl, tun, seg = ev.st, ev.cl, ev.tun, ev.seg
         status = StripStatus(n=n, pairs=cl.pairs, min_clearance=ev.min_clearance,
                              min_clearance_human=ev.min_clearance_human, length=ev.length,
                              gaps=ev.broken)
@@ -530,13 +620,8 @@ class ElasticStrip:
                 status.message = (f"the plan is in collision at configuration {j} of {n} "
                                   f"(clearance {cl.distance[j].min():.3f} m < d_min)")
                 return self._finish(status, t0, st, cl, tun)
-        if self.task is not None:
-            dq = self.task.project(self.kin, st, self.Q, dq, self.targets, self.Winv)
-            dq[-1] = 0.0
-            np.minimum(dq, self._max_task_step, out=dq)
-            np.maximum(dq, -self._max_task_step, out=dq)
-        self.Q = self.Q + dq
-        status.moved = float(np.abs(dq).max())
+        self.Q = ev.Q
+        status.moved = ev.moved
         # failures: a configuration too close (ahead of the robot), a gap insertion cannot close
         self._seg = seg
         # distance along the strip of each configuration from the robot (fastest control point)
@@ -600,8 +685,7 @@ class ElasticStrip:
         self._last = _Last(None, cl, tun.gaps)
         self.updates += 1
         status.n = self.n
-        status.update_s = time.perf_counter() - t0[0]
-        status.update_cpu_s = time.process_time() - t0[1]
+        status.update_s = time.perf_counter() - t0
         return status
 
     def _insert(self, idx: np.ndarray) -> None:
