@@ -366,6 +366,43 @@ def test_speed_separation_monitoring():
         1.6 * (0.1 + 0.5) + 0.05 + 0.125 + 0.1 + 0.05)
 
 
+def test_moving_obstacles_are_met_where_they_will_be(model, kin):
+    """With arrival times t, configuration j sees each obstacle translated by v t_j: the same
+    distances and forces as a static obstacle set moved there (checked per configuration)."""
+    strip = transport_strip(model, kin)
+    rng = np.random.default_rng(5)
+    v = rng.normal(0.0, 0.5, (3, 3))
+    kw = dict(sphere_radii=[0.2], capsule_radii=[0.15], box_half_sizes=[[0.2, 0.2, 0.4]])
+    pos = dict(sphere_centres=np.array([[0.0, 0.6, 0.5]]), capsule_a=np.array([[1.0, -0.5, 0.0]]),
+               capsule_b=np.array([[1.0, -0.5, 1.2]]), box_centres=np.array([[-1.0, 0.5, 0.4]]))
+    obs = Obstacles(**pos, **kw, velocity=v)
+    t = np.linspace(0.0, 2.0, strip.n)
+    st = kin.forward(strip.Q)
+    cl = strip._clearance(st, obs, t)
+    row = {"sphere_centres": 0, "capsule_a": 1, "capsule_b": 1, "box_centres": 2}
+    for j in range(strip.n):
+        moved = Obstacles(**{k: x + v[row[k]] * t[j] for k, x in pos.items()}, **kw)
+        cj = strip._clearance(kin.forward(strip.Q[j]), moved)
+        np.testing.assert_allclose(cl.distance[j], cj.distance[0], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(cl.force[j], cj.force[0], rtol=0, atol=1e-9)
+    assert np.count_nonzero(cl.potential) > 0
+
+
+def test_a_crossing_obstacle_is_passed_behind(model, kin):
+    """A sphere below the line moving across it (+y): met where it is, it pushes the strip ahead
+    of it (+y); met where it will be when the robot arrives, the strip bends behind it (−y)."""
+    obs = Obstacles(sphere_centres=[[0.5, -0.9, 0.5]], sphere_radii=[0.3],
+                    velocity=[[0.0, 0.9, 0.0]])
+    side = {}
+    for speed in (None, 0.5):
+        strip = transport_strip(model, kin)
+        strip.speed = speed
+        for _ in range(150):
+            assert strip.update(obs).ok
+        side[speed] = float(strip.Q[1:-1, 1].mean())
+    assert side[None] > 0.02 and side[0.5] < -0.02, side
+
+
 def test_people_get_a_larger_clearance(model, kin):
     def bend(human):
         strip = transport_strip(model, kin)

@@ -7,9 +7,10 @@ batched kinematics of all control points, broad-phase clearance and repulsion, i
 ``Jᵀ F``, task projection, tunnel check, insertion/removal) is timed on the same K.
 
 Robots: the 9-DOF Stanford platform (transport task), and a generated 27-DOF humanoid-like tree
-(torso, head, two 7-DOF arms, two 6-DOF legs) of capsules. Obstacles: spheres spread around the
-strip (a fixed random layout per count). Times are this thread's CPU time per update
-(``time.thread_time``), immune to other processes on a shared machine. Each row times the update
+(3-DOF waist, 2-DOF neck, two 7-DOF arms, two 4-DOF legs) of capsules, spacing = its plan's
+longest step. Obstacles: spheres spread around the strip (a fixed random layout per count).
+Times are this thread's CPU time per update (``time.thread_time``), immune to other processes on
+a shared machine. Each row times the update
 twice on the same strip and obstacles: with the compiled kernel (``opspace._strips``, when built)
 and with the numpy reference (``OPSPACE_KERNEL=0``).
 """
@@ -191,10 +192,14 @@ def suite(quick: bool = False) -> dict:
     for K in Ks:
         q0 = np.zeros(hm.nq)
         q1 = np.full(hm.nq, 0.3)
-        params = StripParams(spacing=10.0, max_configs=max(80, 2 * K))
+        # spacing = the plan's longest step: nothing inserted or removed, and the clearance cap
+        # max(d0, 2 spacing) stays d0 (a huge spacing would make every pair "near")
+        plan = np.linspace(q0, q1, K)
+        step = float(np.linalg.norm(np.diff(hkin.points(plan), axis=0), axis=2).max())
+        params = StripParams(spacing=1.01 * step, max_configs=max(80, 2 * K))
 
-        def make(params=params, q0=q0, q1=q1, K=K):
-            return ElasticStrip(hkin, np.linspace(q0, q1, K), params)
+        def make(params=params, plan=plan):
+            return ElasticStrip(hkin, plan, params)
 
         strip, ref = _both(make)
         fl = _floor(hm, strip.Q, number, repeat)

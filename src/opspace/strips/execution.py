@@ -281,7 +281,7 @@ class StripExecutor:
             return
         obs = self.perceive()
         start, goal = strip.Q[0].copy(), strip.Q[-1].copy()
-        path = self.planner.plan(start, goal, lambda Q: strip.is_free(Q, obs))
+        path = self.planner.plan(start, goal, lambda Q: strip.is_free(Q, obs, start=start))
         self.replans += 1
         if path is None:
             self.log.events.append(ExecutionEvent(self.time, "replan_failed",

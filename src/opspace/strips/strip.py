@@ -470,32 +470,32 @@ class ElasticStrip:
         return bool(self.speed) and self.params.predict > 0 and obstacles.n > 0 \
             and obstacles.moving
 
-    def rejoin(self, obstacles: Obstacles, lookahead: float = 0.3, every: float = 0.5) -> bool:
+    def rejoin(self, obstacles: Obstacles, lookahead: float = 0.5, every: float = 0.5,
+               tolerance: float = 0.05) -> bool:
         """Convergence back to the plan once the obstacles have left.
 
         The contraction forces straighten a deformed strip only diffusively (the slowest mode of
-        n configurations decays like ``(π/n)² α k_c`` per update), and they straighten it towards
-        the chord from the robot, not back to the plan. So: candidates ``c`` are plan
+        n configurations decays like ``(π/n)² α k_c`` per update), and towards the chord from
+        the robot, not back to the plan. So, when some configuration is farther than
+        ``tolerance`` (W-norm, ≈ m) from every plan configuration: candidates ``c`` are plan
         configurations from ``lookahead`` ahead of the robot's nearest plan configuration, every
         ``every`` (m, fastest control point), and the goal; the first whose strip
-        ``[q^0 → plan[c] (straight, resampled)] + plan[c+1:]`` is shorter than the current one and
-        lies outside every obstacle's influence (clearance ≥ d0, ≥ d0_human from people: no
-        repulsion would bend it) replaces the strip. Returns True when it did.
+        ``[q^0 → plan[c] (straight, resampled)] + plan[c+1:]`` lies outside every obstacle's
+        influence (clearance ≥ d0, ≥ d0_human from people: no repulsion would bend it, so it is
+        not undone) replaces the strip. Returns True when it did.
         """
         p = self.params
         plan, s = self.plan, self._plan_s
-        q0 = self.Q[0]
-        i0 = int(np.argmin(((plan - q0) ** 2 * self.metric).sum(axis=1)))
-        if i0 >= plan.shape[0] - 1:
+        d2 = (((self.Q[:, None, :] - plan[None]) ** 2) * self.metric).sum(axis=2)  # (n, m)
+        if np.sqrt(d2.min(axis=1).max()) <= tolerance:
             return False
-        current = float(self.segment_lengths().sum())
+        i0 = int(np.argmin(d2[0]))
         wanted = s[i0] + lookahead + every * np.arange(int((s[-1] - s[i0]) / every) + 1)
         cands = np.unique(np.append(np.searchsorted(s, wanted), plan.shape[0] - 1))
         for c in cands[(cands > i0) & (cands < plan.shape[0])]:
-            new = np.concatenate([resample_path(self.kin, [q0, plan[c]], p.spacing), plan[c + 1:]])
-            d, hd, seg = self._distances(new, obstacles)
-            if seg.sum() >= 0.99 * current:
-                continue
+            new = np.concatenate([resample_path(self.kin, [self.Q[0], plan[c]], p.spacing),
+                                  plan[c + 1:]])
+            d, hd = self._distances(new, obstacles)
             if d.min() >= p.d0 and (not obstacles.n or not np.any(obstacles.human)
                                     or hd.min() >= p.d0_human):
                 self._replace(new)
@@ -503,14 +503,13 @@ class ElasticStrip:
         return False
 
     def _distances(self, Q, obstacles: Obstacles):
-        """Clearance (n, P), clearance from people (n, P) and segment lengths (n−1,) of Q."""
+        """Clearance (n, P) and clearance from people (n, P) of Q, obstacles where they are."""
         if self._kernel is None:
-            st = self.kin.forward(Q)
-            cl = self._clearance(st, obstacles)
-            return cl.distance, cl.human_distance, _segment_lengths(st.points)
+            cl = self.clearance(Q, obstacles)
+            return cl.distance, cl.human_distance
         rest = np.ones((Q.shape[0] - 1, self.kin.P))
         out = compiled.evaluate(self._kernel, Q, rest, obstacles)
-        return out[4], out[5], out[13]
+        return out[4], out[5]
 
     def _replace(self, Q) -> None:
         """New configurations Q (the first one kept); rest lengths and task targets from Q."""
@@ -521,12 +520,24 @@ class ElasticStrip:
         self._stall = 0
         self._seg = None
 
-    def is_free(self, Q, obstacles: Obstacles, margin: float | None = None) -> np.ndarray:
+    def is_free(self, Q, obstacles: Obstacles, margin: float | None = None,
+                start=None) -> np.ndarray:
         """(K,) bool: configurations whose every control sphere is at least ``margin`` (default
-        d_min; d_min_human from people) from every obstacle."""
+        d_min; d_min_human from people) from every obstacle. With ``start`` (nq,) and the
+        prediction on (see StripParams.predict), configuration q meets the moving obstacles
+        where they will be when the robot, leaving ``start`` now, gets there at the earliest:
+        ``t = min(max_i |p_i(q) − p_i(start)| / speed, predict)`` (as the strip will see it)."""
         Q = np.atleast_2d(Q)
-        cl = self.clearance(Q, obstacles)
-        m = self.params.d_min if margin is None else margin
+        st = self.kin.forward(Q)
+        t = None
+        if start is not None and self._predicting(obstacles):
+            p0 = self.kin.points(np.asarray(start, dtype=float))[0]
+            far = np.linalg.norm(st.points - p0, axis=2).max(axis=1)
+            t = np.minimum(far / self.speed, self.params.predict)
+        cl = self._clearance(st, obstacles, t)
+        return self._free(cl, obstacles, self.params.d_min if margin is None else margin)
+
+    def _free(self, cl: StripClearance, obstacles: Obstacles, m: float) -> np.ndarray:
         ok = cl.distance.min(axis=1) >= m
         if obstacles.n and np.any(obstacles.human):
             ok &= cl.human_distance.min(axis=1) >= max(m, self.params.d_min_human)
@@ -612,13 +623,14 @@ class ElasticStrip:
         status = StripStatus(n=n, pairs=cl.pairs, min_clearance=ev.min_clearance,
                              min_clearance_human=ev.min_clearance_human, length=ev.length,
                              gaps=ev.broken)
-        if not self.initial_checked:
+        if not self.initial_checked:  # the plan as given, checked as the planner checks it
             self.initial_checked = True
-            if ev.collision:
-                j = int(np.flatnonzero(tun.in_collision)[0])
+            bad = ev.tun.in_collision if not self._predicting(obstacles) else \
+                ~self.is_free(self.Q, obstacles, start=self.Q[0])
+            if bad.any():
+                j = int(np.flatnonzero(bad)[0])
                 status.failure = "initial_collision"
-                status.message = (f"the plan is in collision at configuration {j} of {n} "
-                                  f"(clearance {cl.distance[j].min():.3f} m < d_min)")
+                status.message = f"the plan is in collision at configuration {j} of {n}"
                 return self._finish(status, t0, st, cl, tun)
         self.Q = ev.Q
         status.moved = ev.moved
