@@ -2,7 +2,8 @@
 two baselines on the same trials.
 
 Each trial draws the crossing platform's speed (0.25–0.5 m/s), crossing point (x ∈ [−0.4, 1.2]
-m), crossing time (7.5–10.5 s) and heading (π/2 ± 0.3 rad) from ``(seed, trial)``, and runs
+m), crossing time (7.5–10.5 s) and heading (π/2 ± 0.3 rad) from ``(seed, trial)`` (the crossing
+cut to the room, :func:`_inside_room`), and runs
 the ``avoid`` scenario (30 s simulated) three times: with the elastic strip, executing the plan
 unmodified, and with a purely reactive potential field (no strip). Per method: success rate
 (goal reached with no contact), minimum clearance (MuJoCo geometry), path-length ratio to the
@@ -19,7 +20,7 @@ import numpy as np
 
 from opspace.errors import ConfigError
 from opspace.scenarios._run import RunConfig
-from opspace.strips.scenario import METHODS, run_avoidance
+from opspace.strips.scenario import METHODS, Mover, run_avoidance
 
 __all__ = ["main", "trial_spec", "evaluate", "summarise"]
 
@@ -37,6 +38,7 @@ def trial_spec(scenario: str, seed: int, trial: int, duration: float | None = No
                   t_cross=float(rng.uniform(7.5, 10.5)),
                   angle=float(np.pi / 2 + rng.uniform(-0.3, 0.3)))
         sp = avoid.spec(seed, **kw, duration=duration or avoid.DURATION)
+        sp.platform2 = _inside_room(sp.platform2, sp.room_size)
     elif scenario == "avoid-person":
         from opspace.scenarios import avoid_person
 
@@ -51,6 +53,24 @@ def trial_spec(scenario: str, seed: int, trial: int, duration: float | None = No
     else:
         raise ConfigError(f"eval supports avoid, avoid-person, avoid-many; got {scenario!r}")
     return sp, kw
+
+
+def _inside_room(mv: Mover, room, margin: float = 0.6) -> Mover:
+    """The straight crossing ``mv`` (two poses) cut to the room less ``margin`` (m, the
+    platform's footprint and some): ``avoid.spec`` starts it at the wall line, where MuJoCo ejects
+    it from the wall at ~3 m/s across the other platform's path. Same speed and timing inside."""
+    (t0, t1), (p0, p1) = mv.times, mv.points
+    half = np.asarray(room, float) / 2 - margin
+    d = p1[:2] - p0[:2]
+    lo, hi = 0.0, 1.0
+    for k in range(2):  # clip the segment p0 + s d, s ∈ [0, 1], to |x_k| ≤ half_k
+        if abs(d[k]) > 1e-12:
+            a, b = sorted(((-half[k] - p0[k]) / d[k], (half[k] - p0[k]) / d[k]))
+            lo, hi = max(lo, a), min(hi, b)
+    if hi <= lo:
+        return mv
+    pts = np.array([p0 + lo * (p1 - p0), p0 + hi * (p1 - p0)])
+    return Mover(mv.name, [t0 + lo * (t1 - t0), t0 + hi * (t1 - t0)], pts)
 
 
 def evaluate(scenario: str, trials: int, seed: int, out: Path, duration: float | None = None,
