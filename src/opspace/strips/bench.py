@@ -104,7 +104,8 @@ def _obstacles(n: int, centre, spread, seed: int = 0, strip: ElasticStrip | None
 
 def time_update(strip: ElasticStrip, obstacles: Obstacles, number: int = 50,
                 repeat: int = 5) -> float:
-    """Median over ``repeat`` of the mean CPU time (s) of one update (state restored each time)."""
+    """Least over ``repeat`` of the mean CPU time (s) of one update (state restored each time):
+    the least disturbed estimate on a shared machine, as ``timeit`` recommends."""
     Q, rest, tg = strip.Q.copy(), strip.rest.copy(), strip.targets
     times = []
     for _ in range(repeat):
@@ -113,7 +114,7 @@ def time_update(strip: ElasticStrip, obstacles: Obstacles, number: int = 50,
             strip.update(obstacles)
             strip.Q, strip.rest, strip.targets = Q.copy(), rest.copy(), tg
         times.append((_clock() - t0) / number)
-    return float(np.median(times))
+    return float(np.min(times))
 
 
 def _floor(model: RobotModel, Q: np.ndarray, number: int, repeat: int) -> float:
@@ -128,7 +129,7 @@ def _floor(model: RobotModel, Q: np.ndarray, number: int, repeat: int) -> float:
             for q in Q:
                 pin.computeJointJacobians(pm, pd, q)
         times.append((_clock() - t0) / number)
-    return float(np.median(times))
+    return float(np.min(times))
 
 
 def _both(make):
@@ -140,9 +141,11 @@ def _both(make):
     return fast, ref
 
 
-def _row(strip, ref, obs, fl, number, repeat, P) -> dict:
-    """One table row: kernel and reference update times (ms), ratios to the floor, rates (Hz)."""
+def _row(strip, ref, obs, model, number, repeat, P) -> dict:
+    """One table row: kernel and reference update times (ms), ratios to the floor (measured
+    just before, on the same configurations), rates (Hz)."""
     t_ref = time_update(ref, obs, number, repeat)
+    fl = _floor(model, ref.Q, number, repeat)
     t = time_update(strip, obs, number, repeat) if strip is not None else t_ref
     return {"K": ref.n, "obstacles": obs.n, "control_points": P, "kernel": strip is not None,
             "update_ms": t * 1e3, "update_ref_ms": t_ref * 1e3, "floor_ms": fl * 1e3,
@@ -166,7 +169,7 @@ def suite(quick: bool = False) -> dict:
     obstacles, control points, update_ms (the kernel; the reference if it is not built),
     update_ref_ms (numpy reference), floor_ms, ratio, ratio_ref, speedup, rate_hz.
     """
-    number, repeat = (10, 3) if quick else (40, 5)
+    number, repeat = (20, 5) if quick else (40, 7)
     Ks = (10, 30, 60) if quick else (10, 20, 30, 45, 60)
     Ns = (1, 20, 100) if quick else (1, 5, 20, 50, 100)
     out: dict = {}
@@ -180,10 +183,9 @@ def suite(quick: bool = False) -> dict:
             return platform_strip(model, (-L / 2, 0.0, 0.0), (L / 2, 0.0, 0.0), params, kin=kin)[1]
 
         strip, ref = _both(make)
-        fl = _floor(model, strip.Q, number, repeat)
         for N in Ns:
             obs = _obstacles(N, (0.0, 0.0, 0.6), (L / 2 + 0.5, 1.5, 0.6), seed=N, strip=strip)
-            rows.append(_row(strip, ref, obs, fl, number, repeat, kin.P))
+            rows.append(_row(strip, ref, obs, model, number, repeat, kin.P))
     out["platform"] = rows
     hm = _model_from_xml(humanoid_mjcf())
     mj = mujoco.MjModel.from_xml_path(str(hm.mjcf_path))
@@ -202,10 +204,9 @@ def suite(quick: bool = False) -> dict:
             return ElasticStrip(hkin, plan, params)
 
         strip, ref = _both(make)
-        fl = _floor(hm, strip.Q, number, repeat)
         for N in Ns:
             obs = _obstacles(N, (0.0, 0.0, 1.0), (1.5, 1.5, 1.0), seed=N, strip=strip)
-            rows.append({**_row(strip, ref, obs, fl, number, repeat, hkin.P), "dof": hm.nv})
+            rows.append({**_row(strip, ref, obs, hm, number, repeat, hkin.P), "dof": hm.nv})
     out["humanoid27"] = rows
     tgt = [r for r in out["platform"] if r["K"] == 30 and r["obstacles"] == 20]
     if tgt:
