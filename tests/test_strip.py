@@ -395,7 +395,7 @@ def test_a_crossing_obstacle_is_passed_behind(model, kin):
                     velocity=[[0.0, 0.9, 0.0]])
     side = {}
     for speed in (None, 0.5):
-        strip = transport_strip(model, kin)
+        strip = transport_strip(model, kin, StripParams(predict=2.0))
         strip.speed = speed
         for _ in range(150):
             assert strip.update(obs).ok

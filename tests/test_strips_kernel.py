@@ -71,7 +71,7 @@ def test_kernel_evaluation_equals_numpy_reference(robot, human):
     nq = model.nq
     q_posture = rng.uniform(-1, 1, nq)
     q_posture[0] = np.nan
-    params = StripParams(spacing=50.0, k_posture=3.0, move_start=False)
+    params = StripParams(spacing=50.0, k_posture=3.0, move_start=False, predict=2.0)
     checked = 0
     for _ in range(4):
         K = int(rng.integers(3, 25))

@@ -154,14 +154,12 @@ class StripExecutor:
         dt: servo period (s).
         ssm: :class:`SpeedSeparation` used near obstacles tagged human (None: off).
         replan_period: seconds between planner requests while stopped.
-        rejoin_every: strip updates between attempts to rejoin the plan once obstacles have
-            left (:meth:`ElasticStrip.rejoin`); 0: never.
     """
 
     def __init__(self, strip: ElasticStrip, perceive: Callable[[], Obstacles], *, planner=None,
                  speed: float = 0.5, accel: float = 0.5, decel: float = 1.0,
                  update_every: int = 5, dt: float = 0.001, ssm: SpeedSeparation | None = None,
-                 replan_period: float = 1.0, start_delay: float = 0.0, rejoin_every: int = 10):
+                 replan_period: float = 1.0, start_delay: float = 0.0):
         if not (speed > 0 and accel > 0 and decel > 0 and update_every >= 1 and dt > 0):
             raise ConfigError("speed, accel, decel, dt must be > 0 and update_every >= 1")
         self.strip, self.perceive, self.planner = strip, perceive, planner
@@ -170,8 +168,6 @@ class StripExecutor:
         self.update_every, self.dt = int(update_every), float(dt)
         self.ssm = ssm
         self.replan_period = float(replan_period)
-        self.rejoin_every = int(rejoin_every)
-        self.rejoins = 0
         self.start_delay = float(start_delay)
         self.state = "drive"
         self.v = 0.0
@@ -269,10 +265,6 @@ class StripExecutor:
             self.state = "stopping"
             self.failures += 1
             self.log.events.append(ExecutionEvent(self.time, st.failure, st.message))
-        elif (self.rejoin_every and self.state == "drive"
-              and strip.updates % self.rejoin_every == 0 and strip.rejoin(obs)):
-            self.rejoins += 1
-            self.seg = strip.segment_lengths()
 
     def _replan(self) -> None:
         strip = self.strip

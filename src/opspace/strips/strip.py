@@ -75,7 +75,9 @@ class StripParams:
     predict: horizon (s) of the obstacle prediction: with the strip's ``speed`` set (the
     executor sets its nominal speed) and sensed obstacle velocities, configuration j meets each
     obstacle where it will be when the robot arrives, ``t_j = min(along_j / speed, predict)``
-    (along_j the fastest control point's path length from the robot); 0: off.
+    (along_j the fastest control point's path length from the robot); 0: off (the default: in
+    ``avoid`` it made the strip wait for, or plan in front of, the crossing platform — see the
+    issue notes).
     """
 
     k_c: float = 40.0
@@ -94,7 +96,7 @@ class StripParams:
     d_stall: float = 0.06
     move_start: bool = True
     horizon: float = 1.0
-    predict: float = 2.0
+    predict: float = 0.0
 
     def __post_init__(self):
         for name in ("k_c", "k_r", "d0", "d0_human", "d_min", "step", "spacing"):
@@ -401,9 +403,6 @@ class ElasticStrip:
         self.rest = np.linalg.norm(np.diff(pts, axis=0), axis=2)  # (n−1, P)
         self.targets = None if self.task is None else self.task.init_targets(self.kin, Q)
         self.straight = float(np.linalg.norm(pts[-1] - pts[0], axis=1).max())
-        #: the plan (resampled) and the arc length of its fastest control point (m), for rejoin
-        self.plan = Q.copy()
-        self._plan_s = np.concatenate([[0.0], np.cumsum(_segment_lengths(pts))])
         self._stall = 0
         self._last = _Last()
         self._seg = None
@@ -469,56 +468,6 @@ class ElasticStrip:
     def _predicting(self, obstacles: Obstacles) -> bool:
         return bool(self.speed) and self.params.predict > 0 and obstacles.n > 0 \
             and obstacles.moving
-
-    def rejoin(self, obstacles: Obstacles, lookahead: float = 0.5, every: float = 0.5,
-               tolerance: float = 0.05) -> bool:
-        """Convergence back to the plan once the obstacles have left.
-
-        The contraction forces straighten a deformed strip only diffusively (the slowest mode of
-        n configurations decays like ``(π/n)² α k_c`` per update), and towards the chord from
-        the robot, not back to the plan. So, when some configuration is farther than
-        ``tolerance`` (W-norm, ≈ m) from every plan configuration: candidates ``c`` are plan
-        configurations from ``lookahead`` ahead of the robot's nearest plan configuration, every
-        ``every`` (m, fastest control point), and the goal; the first whose strip
-        ``[q^0 → plan[c] (straight, resampled)] + plan[c+1:]`` lies outside every obstacle's
-        influence (clearance ≥ d0, ≥ d0_human from people: no repulsion would bend it, so it is
-        not undone) replaces the strip. Returns True when it did.
-        """
-        p = self.params
-        plan, s = self.plan, self._plan_s
-        d2 = (((self.Q[:, None, :] - plan[None]) ** 2) * self.metric).sum(axis=2)  # (n, m)
-        if np.sqrt(d2.min(axis=1).max()) <= tolerance:
-            return False
-        i0 = int(np.argmin(d2[0]))
-        wanted = s[i0] + lookahead + every * np.arange(int((s[-1] - s[i0]) / every) + 1)
-        cands = np.unique(np.append(np.searchsorted(s, wanted), plan.shape[0] - 1))
-        for c in cands[(cands > i0) & (cands < plan.shape[0])]:
-            new = np.concatenate([resample_path(self.kin, [self.Q[0], plan[c]], p.spacing),
-                                  plan[c + 1:]])
-            d, hd = self._distances(new, obstacles)
-            if d.min() >= p.d0 and (not obstacles.n or not np.any(obstacles.human)
-                                    or hd.min() >= p.d0_human):
-                self._replace(new)
-                return True
-        return False
-
-    def _distances(self, Q, obstacles: Obstacles):
-        """Clearance (n, P) and clearance from people (n, P) of Q, obstacles where they are."""
-        if self._kernel is None:
-            cl = self.clearance(Q, obstacles)
-            return cl.distance, cl.human_distance
-        rest = np.ones((Q.shape[0] - 1, self.kin.P))
-        out = compiled.evaluate(self._kernel, Q, rest, obstacles)
-        return out[4], out[5]
-
-    def _replace(self, Q) -> None:
-        """New configurations Q (the first one kept); rest lengths and task targets from Q."""
-        pts = self.kin.points(Q)
-        self.Q = Q
-        self.rest = np.maximum(np.linalg.norm(np.diff(pts, axis=0), axis=2), 1e-9)
-        self.targets = None if self.task is None else self.task.init_targets(self.kin, Q)
-        self._stall = 0
-        self._seg = None
 
     def is_free(self, Q, obstacles: Obstacles, margin: float | None = None,
                 start=None) -> np.ndarray:
