@@ -22,7 +22,7 @@ from opspace.errors import ConfigError
 from opspace.scenarios._run import RunConfig
 from opspace.strips.scenario import METHODS, Mover, run_avoidance
 
-__all__ = ["main", "trial_spec", "evaluate", "summarise"]
+__all__ = ["main", "trial_spec", "evaluate", "summarise", "write_summary"]
 
 LABELS = {"strip": "elastic strip", "plan": "plan unmodified", "potential": "potential field"}
 #: simulated seconds per trial (long enough for detours, stops and replanning)
@@ -149,10 +149,17 @@ def main(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     duration = getattr(args, "duration", None) or EVAL_DURATION.get(args.scenario)
     rows = evaluate(args.scenario, trials, int(args.seed), out, duration)
+    print(write_summary(rows, out, f"{args.scenario}: {trials} trials, seed {args.seed}"))
+    return 0
+
+
+def write_summary(rows: list[dict], out: Path, title: str) -> str:
+    """trials.json, summary.json, summary.md and comparison.png of ``rows`` in ``out``; returns
+    the markdown table."""
     summary = summarise(rows)
     (out / "trials.json").write_text(json.dumps(rows, indent=1, default=float) + "\n")
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    lines = [f"# eval {args.scenario}: {trials} trials, seed {args.seed}", "",
+    lines = [f"# eval {title}", "",
              "| method | success | contact trials | min clearance (m) | path ratio | time to goal (s) |",
              "|---|---|---|---|---|---|"]
 
@@ -165,5 +172,4 @@ def main(args) -> int:
                      f"{f(s['path_length_ratio']['mean'])} | {f(s['time_to_goal_s']['mean'])} |")
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     _plot(summary, out / "comparison.png")
-    print("\n".join(lines))
-    return 0
+    return "\n".join(lines)
