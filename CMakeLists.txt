@@ -48,6 +48,9 @@ install(TARGETS _kernel LIBRARY DESTINATION opspace)
 
 # opspace._strips: the compiled elastic-strip update (kernel/strips.cpp). It takes the kinematic
 # tree as arrays and needs neither Pinocchio nor Eigen: nanobind and the NumPy C API only.
+# -O3 here (not -O2): this unit has no Eigen, so no alignment to match, and -O3 vectorises its
+# loops (measured: the update at K = 30 / 20 obstacles 7-10 % faster).
 nanobind_add_module(_strips NOMINSIZE kernel/strips.cpp)
 target_include_directories(_strips PRIVATE "${OPSPACE_NUMPY_INCLUDE}")
+target_compile_options(_strips PRIVATE -O3)
 install(TARGETS _strips LIBRARY DESTINATION opspace)
