@@ -20,6 +20,7 @@ strip on it; if none is found it stays stopped and asks again every ``replan_per
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -163,6 +164,7 @@ class StripExecutor:
             raise ConfigError("speed, accel, decel, dt must be > 0 and update_every >= 1")
         self.strip, self.perceive, self.planner = strip, perceive, planner
         self.v_nom, self.accel, self.decel = float(speed), float(accel), float(decel)
+        strip.speed = self.v_nom  # the strip meets moving obstacles where they will be
         self.update_every, self.dt = int(update_every), float(dt)
         self.ssm = ssm
         self.replan_period = float(replan_period)
@@ -240,7 +242,9 @@ class StripExecutor:
     def _update(self, q_measured) -> None:
         strip = self.strip
         obs = self.perceive()
+        c0 = time.thread_time()
         st = strip.update(obs)
+        st.update_cpu_s = time.thread_time() - c0
         self.status = st
         self.log.update_s.append(st.update_s)
         self.log.update_cpu_s.append(st.update_cpu_s)
@@ -269,7 +273,7 @@ class StripExecutor:
             return
         obs = self.perceive()
         start, goal = strip.Q[0].copy(), strip.Q[-1].copy()
-        path = self.planner.plan(start, goal, lambda Q: strip.is_free(Q, obs))
+        path = self.planner.plan(start, goal, lambda Q: strip.is_free(Q, obs, start=start))
         self.replans += 1
         if path is None:
             self.log.events.append(ExecutionEvent(self.time, "replan_failed",

@@ -35,17 +35,19 @@ moving, or its detour exceeds ``max_length_ratio``). Units: m, rad, N, N·m, s.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
 from opspace.errors import ConfigError, StateError
 from opspace.model import RobotModel
+from opspace.strips import compiled
 from opspace.strips.clearance import StripClearance, strip_clearance
 from opspace.strips.geometry import Obstacles
 from opspace.strips.kinematics import BatchKinematics, KinematicState
-from opspace.strips.tunnel import check_tunnel
+from opspace.strips.tunnel import Tunnel, check_tunnel
 
 __all__ = ["StripParams", "StripStatus", "ElasticStrip", "JointTask", "FrameTask",
            "internal_forces", "internal_potential", "point_metric", "resample_path"]
@@ -70,6 +72,12 @@ class StripParams:
     horizon: a collision or gap farther ahead along the strip than this (m, fastest control
     point) is reported in the status (``ahead``) but is not yet a failure: the strip keeps pushing
     it out while the robot approaches; within the horizon (≥ the stopping distance) it is one.
+    predict: horizon (s) of the obstacle prediction: with the strip's ``speed`` set (the
+    executor sets its nominal speed) and sensed obstacle velocities, configuration j meets each
+    obstacle where it will be when the robot arrives, ``t_j = min(along_j / speed, predict)``
+    (along_j the fastest control point's path length from the robot); 0: off (the default: in
+    ``avoid`` it made the strip wait for, or plan in front of, the crossing platform — see the
+    issue notes).
     """
 
     k_c: float = 40.0
@@ -88,6 +96,7 @@ class StripParams:
     d_stall: float = 0.06
     move_start: bool = True
     horizon: float = 1.0
+    predict: float = 0.0
 
     def __post_init__(self):
         for name in ("k_c", "k_r", "d0", "d0_human", "d_min", "step", "spacing"):
@@ -105,7 +114,9 @@ class StripStatus:
     """Result of one update. failure: None or "initial_collision" | "collision" |
     "tunnel_broken" | "local_minimum"; message names where. min_clearance (m) over all control
     spheres; min_clearance_human (m, +inf if none); n: configurations; inserted/removed this
-    update; update_s: wall time of the update (s); update_cpu_s: its CPU time (s); length: path
+    update; update_s: wall time of the update (s); update_cpu_s: its thread CPU time (s), when
+    measured by the caller (:class:`StripExecutor`; a CPU-time clock read is a system call of
+    several µs, more than a tenth of the update itself); length: path
     length of the fastest control point (m); moved: largest |Δq| this update."""
 
     failure: str | None = None
@@ -178,6 +189,11 @@ class JointTask:
     def __init__(self, model: RobotModel, joints: list[str]):
         self.index = np.array([model.dof_index(j) for j in joints], dtype=np.intp)
         self.nv = model.nv
+        self.index64 = self.index.astype(np.int64)  # for the compiled kernel
+        i = self.index
+        # consecutive joints (an arm): a slice, which numpy indexes without a copy
+        self._cols = slice(int(i[0]), int(i[-1]) + 1) if i.size and np.all(np.diff(i) == 1) \
+            else i
 
     def init_targets(self, kin: BatchKinematics, Q: np.ndarray) -> np.ndarray:
         return Q[:, self.index].copy()
@@ -190,7 +206,7 @@ class JointTask:
         return a + f * (b - a)
 
     def project(self, kin, st, Q, dq, targets, Winv):  # noqa: ARG002
-        dq[:, self.index] = targets - Q[:, self.index]
+        dq[:, self._cols] = targets - Q[:, self._cols]
         return dq
 
     def error(self, kin, st, targets) -> np.ndarray:  # noqa: ARG002
@@ -304,6 +320,37 @@ class _Last:
     gaps: np.ndarray | None = None
 
 
+class StripEvaluation(NamedTuple):
+    """What one update computes before its decisions (the numpy reference and the compiled kernel
+    return the same): st kinematics; cl clearance and repulsion; tun the tunnel; steps (n−1, P)
+    control-point displacements per segment (m); seg (n−1,) their maximum; dq (n, nv) the clamped
+    ``α W⁻¹ Σ Jᵀ(F_int + F_ext)`` (+ posture), projected by the task (then clamped to 4
+    max_step); Q the next configurations ``Q + dq``; moved ``max |dq|``; min_clearance,
+    min_clearance_human (m; +inf without people); length (m) of the fastest control point;
+    need (n−1,) segments to split (a gap, or longer than 1.5 spacing); crowded (n−2,)
+    ``crowded[j]``: configuration j + 1 may go (its two segments < 0.75 spacing together; never
+    j = 0, next to the robot); collision, any_need, any_crowded: their any(); broken: the number
+    of broken segments."""
+
+    st: KinematicState
+    cl: StripClearance
+    tun: Tunnel
+    steps: np.ndarray
+    seg: np.ndarray
+    dq: np.ndarray
+    min_clearance: float
+    min_clearance_human: float
+    length: float
+    need: np.ndarray
+    crowded: np.ndarray
+    collision: bool
+    any_need: bool
+    any_crowded: bool
+    broken: int
+    Q: np.ndarray
+    moved: float
+
+
 class ElasticStrip:
     """An elastic strip over a plan (see the module doc).
 
@@ -336,7 +383,15 @@ class ElasticStrip:
         self.active = np.ones(nv, bool) if active is None else np.asarray(active, bool).reshape(nv)
         self.Winv = np.where(self.active, 1.0 / self.metric, 0.0)
         self.max_step = np.broadcast_to(np.asarray(self.params.max_step, float), (nv,)).copy()
+        self._max_task_step = 4 * self.max_step  # the clamp after the task projection
         self.q_posture = None if q_posture is None else np.asarray(q_posture, float).reshape(nv)
+        #: speed of the fastest control point along the strip (m/s) for the obstacle prediction
+        #: (None: obstacles are met where they are now)
+        self.speed: float | None = None
+        mask = None if self.q_posture is None else self.active & ~np.isnan(self.q_posture)
+        self._kernel = compiled.strip_kernel(
+            kin, self.params, self.Winv, self.max_step, self.params.step * self.params.k_posture,
+            None if mask is None else np.where(mask, self.q_posture, 0.0), mask)
         self.reset(plan)
 
     # ------------------------------------------------------------------ state
@@ -402,53 +457,86 @@ class ElasticStrip:
         st = self.kin.forward(Q)
         return self._clearance(st, obstacles)
 
-    def _clearance(self, st, obstacles):
+    def _clearance(self, st, obstacles, t=None):
         p = self.params
         has_h = bool(np.any(obstacles.human)) if obstacles.n else False
         return strip_clearance(st.points, st.group_centres, self.kin.group_lo, self.kin.group_hi,
                                self.kin.group_radius, self.kin.radii, obstacles,
                                d_cap=max(p.d0_human if has_h else p.d0, 2.0 * p.spacing),
-                               d0=p.d0, k_r=p.k_r, d0_human=p.d0_human if has_h else None)
+                               d0=p.d0, k_r=p.k_r, d0_human=p.d0_human if has_h else None, t=t)
 
-    def is_free(self, Q, obstacles: Obstacles, margin: float | None = None) -> np.ndarray:
+    def _predicting(self, obstacles: Obstacles) -> bool:
+        return bool(self.speed) and self.params.predict > 0 and obstacles.n > 0 \
+            and obstacles.moving
+
+    def is_free(self, Q, obstacles: Obstacles, margin: float | None = None,
+                start=None) -> np.ndarray:
         """(K,) bool: configurations whose every control sphere is at least ``margin`` (default
-        d_min; d_min_human from people) from every obstacle."""
+        d_min; d_min_human from people) from every obstacle. With ``start`` (nq,) and the
+        prediction on (see StripParams.predict), configuration q meets the moving obstacles
+        where they will be when the robot, leaving ``start`` now, gets there at the earliest:
+        ``t = min(max_i |p_i(q) − p_i(start)| / speed, predict)`` (as the strip will see it)."""
         Q = np.atleast_2d(Q)
-        cl = self.clearance(Q, obstacles)
-        m = self.params.d_min if margin is None else margin
+        st = self.kin.forward(Q)
+        t = None
+        if start is not None and self._predicting(obstacles):
+            p0 = self.kin.points(np.asarray(start, dtype=float))[0]
+            far = np.linalg.norm(st.points - p0, axis=2).max(axis=1)
+            t = np.minimum(far / self.speed, self.params.predict)
+        cl = self._clearance(st, obstacles, t)
+        return self._free(cl, obstacles, self.params.d_min if margin is None else margin)
+
+    def _free(self, cl: StripClearance, obstacles: Obstacles, m: float) -> np.ndarray:
         ok = cl.distance.min(axis=1) >= m
         if obstacles.n and np.any(obstacles.human):
             ok &= cl.human_distance.min(axis=1) >= max(m, self.params.d_min_human)
         return ok
 
     # ------------------------------------------------------------------ the update
-    def update(self, obstacles: Obstacles) -> StripStatus:
-        """One strip update against the obstacles as perceived now (see the module doc)."""
-        t0 = (time.perf_counter(), time.process_time())
+    def evaluate(self, obstacles: Obstacles) -> StripEvaluation:
+        """Kinematics, clearance, tunnel, forces and ``Δq`` of the current strip (the compiled
+        kernel when it is on, else :meth:`_evaluate_numpy`, the reference). Sets ``rest[0]`` to
+        the first segment's current lengths (the executor moves q^0 along it)."""
+        if self._kernel is None:
+            return self._evaluate_numpy(obstacles)
+        joint = type(self.task) is JointTask  # the kernel projects; other tasks: _project
+        pred = self._predicting(obstacles)
+        (x, R, o, ax, d, hd, hu, f, pot, steps, gaps, ic, br, seg, dq, pairs, mc, mch, length,
+         connected, *rest) = compiled.evaluate(
+            self._kernel, self.Q, self.rest, obstacles, self.task.index64 if joint else None,
+            self.targets if joint else None, obstacles.velocity if pred else None,
+            self.speed if pred else 0.0, self.params.predict)
+        ev = StripEvaluation(KinematicState(self.Q, R, o, ax, x),
+                             StripClearance(d, f, pot, hu, hd, pairs),
+                             Tunnel(gaps, br, ic, connected), steps, seg, dq, mc, mch, length,
+                             *rest)
+        return ev if self.task is None or joint else self._project(ev)
+
+    def _project(self, ev: StripEvaluation) -> StripEvaluation:
+        """The task-consistent modification: Δq projected by the task, clamped to 4 max_step."""
+        dq = self.task.project(self.kin, ev.st, self.Q, ev.dq, self.targets, self.Winv)
+        dq[-1] = 0.0
+        np.minimum(dq, self._max_task_step, out=dq)
+        np.maximum(dq, -self._max_task_step, out=dq)
+        return ev._replace(dq=dq, Q=self.Q + dq, moved=float(np.abs(dq).max()))
+
+    def _evaluate_numpy(self, obstacles: Obstacles) -> StripEvaluation:
+        """The reference of :meth:`evaluate`, in whole-array numpy (see the module doc)."""
         p = self.params
         kin = self.kin
         st = kin.forward(self.Q)
-        cl = self._clearance(st, obstacles)
-        n = self.n
         pts = st.points
+        steps = np.sqrt(np.einsum("jpc,jpc->jp", *(2 * (np.diff(pts, axis=0),))))  # (n−1, P)
+        seg = steps.max(axis=1)
+        t = None
+        if self._predicting(obstacles):  # arrival time of the robot at each configuration
+            t = np.minimum(np.concatenate([[0.0], np.cumsum(seg)]) / self.speed, p.predict)
+        cl = self._clearance(st, obstacles, t)
         # tunnel check with d_min (d_min_human from people)
         dmin = np.where(cl.human, p.d_min_human, p.d_min) if cl.human.any() else p.d_min
-        steps = np.sqrt(np.einsum("jpc,jpc->jp", *(2 * (np.diff(pts, axis=0),))))  # (n−1, P)
         # the executor moves q^0 along the first segment: its rest length is its current length
         self.rest[0] = np.maximum(steps[0], 1e-9)
         tun = check_tunnel(pts, np.minimum(cl.distance, cl.human_distance), dmin, steps=steps)
-        status = StripStatus(n=n, pairs=cl.pairs)
-        status.min_clearance = float(cl.distance.min()) if cl.distance.size else np.inf
-        status.min_clearance_human = float(cl.human_distance.min()) if cl.human.any() or \
-            (obstacles.n and np.any(obstacles.human)) else np.inf
-        if not self.initial_checked:
-            self.initial_checked = True
-            if tun.in_collision.any():
-                j = int(np.flatnonzero(tun.in_collision)[0])
-                status.failure = "initial_collision"
-                status.message = (f"the plan is in collision at configuration {j} of {n} "
-                                  f"(clearance {cl.distance[j].min():.3f} m < d_min)")
-                return self._finish(status, t0, st, cl, tun)
         # forces on control points
         F = internal_forces(pts, self.rest, p.k_c)
         F += cl.force
@@ -462,20 +550,46 @@ class ElasticStrip:
             dq[0] = 0.0
         # (the start only yields to obstacles: F_int is zero on the end configurations)
         np.clip(dq, -self.max_step, self.max_step, out=dq)
-        if self.task is not None:
-            dq = self.task.project(kin, st, self.Q, dq, self.targets, self.Winv)
-            dq[-1] = 0.0
-            np.clip(dq, -4 * self.max_step, 4 * self.max_step, out=dq)
-        self.Q = self.Q + dq
-        status.moved = float(np.abs(dq).max())
+        mc = float(cl.distance.min()) if cl.distance.size else np.inf
+        mch = float(cl.human_distance.min()) if obstacles.n and np.any(obstacles.human) \
+            else np.inf
+        need = tun.broken | (seg > 1.5 * p.spacing)
+        crowded = seg[:-1] + seg[1:] < 0.75 * p.spacing
+        crowded[:1] = False  # keep the configuration next to the robot
+        ev = StripEvaluation(st, cl, tun, steps, seg, dq, mc, mch,
+                             float(steps.sum(axis=0).max()), need, crowded,
+                             bool(tun.in_collision.any()), bool(need.any()), bool(crowded.any()),
+                             int(tun.broken.sum()), self.Q + dq, float(np.abs(dq).max()))
+        return ev if self.task is None else self._project(ev)
+
+    def update(self, obstacles: Obstacles) -> StripStatus:
+        """One strip update against the obstacles as perceived now (see the module doc)."""
+        t0 = time.perf_counter()
+        p = self.params
+        n = self.n
+        ev = self.evaluate(obstacles)
+        st, cl, tun, seg = ev.st, ev.cl, ev.tun, ev.seg
+        status = StripStatus(n=n, pairs=cl.pairs, min_clearance=ev.min_clearance,
+                             min_clearance_human=ev.min_clearance_human, length=ev.length,
+                             gaps=ev.broken)
+        if not self.initial_checked:  # the plan as given, checked as the planner checks it
+            self.initial_checked = True
+            bad = ev.tun.in_collision if not self._predicting(obstacles) else \
+                ~self.is_free(self.Q, obstacles, start=self.Q[0])
+            if bad.any():
+                j = int(np.flatnonzero(bad)[0])
+                status.failure = "initial_collision"
+                status.message = f"the plan is in collision at configuration {j} of {n}"
+                return self._finish(status, t0, st, cl, tun)
+        self.Q = ev.Q
+        status.moved = ev.moved
         # failures: a configuration too close (ahead of the robot), a gap insertion cannot close
-        seg = steps.max(axis=1)
         self._seg = seg
-        status.length = float(steps.sum(axis=0).max())
         # distance along the strip of each configuration from the robot (fastest control point)
-        along = np.concatenate([[0.0], np.cumsum(seg)])
-        near = along <= p.horizon
-        if tun.in_collision.any():
+        along = near = None
+        if ev.collision:
+            along = np.concatenate([[0.0], np.cumsum(seg)])
+            near = along <= p.horizon
             j = int(np.flatnonzero(tun.in_collision)[0])
             msg = (f"configuration {j} of {n} ({along[j]:.2f} m ahead) is "
                    f"{cl.distance[j].min():.3f} m from an obstacle (< d_min): the tunnel is closed")
@@ -485,11 +599,11 @@ class ElasticStrip:
                 return self._finish(status, t0, st, cl, tun)
             status.ahead = msg
         # structure: insert where a gap opens or the spacing grows; remove where crowded
-        need = tun.broken | (seg > 1.5 * p.spacing)
-        status.gaps = int(tun.broken.sum())
-        if need.any():
+        if ev.any_need:
+            if near is None:
+                near = np.concatenate([[0.0], np.cumsum(seg)]) <= p.horizon
             room = p.max_configs - n
-            idx = np.flatnonzero(need)
+            idx = np.flatnonzero(ev.need)
             if room < idx.size:
                 if np.any(tun.broken & near[:-1]) and room <= 0:
                     j = int(np.flatnonzero(tun.broken)[0])
@@ -502,20 +616,17 @@ class ElasticStrip:
                 self._seg = None
                 self._insert(idx)
                 status.inserted = int(idx.size)
-        elif n > 3:
-            pair = seg[:-1] + seg[1:]
-            can = pair < 0.75 * p.spacing
-            can[0] = False  # keep the configuration next to the robot
-            if can.any():  # only then: does skipping j keep j−1 and j+1 connected?
-                c = np.flatnonzero(can)
-                dd = np.maximum(cl.distance, 0.0)
-                gap_skip = np.linalg.norm(pts[c + 2] - pts[c], axis=2) - (dd[c + 2] + dd[c])
-                ok = np.all(gap_skip <= 0.0, axis=1)
-                if ok.any():
-                    j = int(c[np.flatnonzero(ok)[0]]) + 1
-                    self._seg = None
-                    self._remove(j)
-                    status.removed = 1
+        elif n > 3 and ev.any_crowded:  # does skipping j keep j−1 and j+1 connected?
+            c = np.flatnonzero(ev.crowded)
+            dd = np.maximum(cl.distance, 0.0)
+            pts = st.points
+            gap_skip = np.linalg.norm(pts[c + 2] - pts[c], axis=2) - (dd[c + 2] + dd[c])
+            ok = np.all(gap_skip <= 0.0, axis=1)
+            if ok.any():
+                j = int(c[np.flatnonzero(ok)[0]]) + 1
+                self._seg = None
+                self._remove(j)
+                status.removed = 1
         # local minimum: held against an obstacle without moving, or an over-long detour
         if status.length > p.max_length_ratio * max(self.straight, 1e-6) and self.straight > 0.05:
             status.failure = "local_minimum"
@@ -535,8 +646,7 @@ class ElasticStrip:
         self._last = _Last(None, cl, tun.gaps)
         self.updates += 1
         status.n = self.n
-        status.update_s = time.perf_counter() - t0[0]
-        status.update_cpu_s = time.process_time() - t0[1]
+        status.update_s = time.perf_counter() - t0
         return status
 
     def _insert(self, idx: np.ndarray) -> None:
@@ -581,5 +691,3 @@ class ElasticStrip:
         s._last = _Last()
         return s
 
-
-_ = (field, replace)
