@@ -150,7 +150,8 @@ def main(quick: bool = False, out: str | None = None, suites: tuple[str, ...] = 
             if robot in res:
                 _print_rows(f"\nElastic strip update, {robot} (ratio to K × (FK + Jacobians))",
                             res[robot], ["K", "obstacles", "control_points", "update_ms",
-                                         "floor_ms", "ratio", "rate_hz"])
+                                         "update_ref_ms", "floor_ms", "ratio", "ratio_ref",
+                                         "speedup", "rate_hz"])
         payload["strips"] = res
     if "cooperation" in suites:
         from opspace.cooperation.bench import suite as coop_suite
