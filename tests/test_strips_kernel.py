@@ -168,3 +168,30 @@ def test_kernel_rejects_bad_configurations(robot):
     fast.Q = np.zeros((3, model.nq + 1))
     with pytest.raises(StateError):
         fast.evaluate(Obstacles())
+
+
+@pytest.mark.parametrize("d0_human", [None, 0.5])
+def test_obstacle_avoidance_behaviour_kernel_equals_reference(robot, d0_human):
+    """The posture potential V_obstacle, its gradient (N·m) and the clearance through the strip
+    kernel equal the numpy reference, with and without people, with a coordinate mask."""
+    from opspace.behaviors.obstacles import ObstacleAvoidance
+
+    model, kin = robot
+    rng = np.random.default_rng(3)
+    mask = np.arange(3, kin.nv) if kin.nv > 3 else None
+    fast = ObstacleAvoidance(kin, k_r=400.0, d0=0.3, d0_human=d0_human, dofs=mask)
+    with _fast.disabled():
+        ref = ObstacleAvoidance(kin, k_r=400.0, d0=0.3, d0_human=d0_human, dofs=mask)
+    assert fast._kernel is not None and ref._kernel is None
+    active = 0
+    for _ in range(20):
+        q = model.neutral() + rng.normal(0.0, 0.3, model.nq)
+        o = _obstacles(rng, kin.points(q[None])[0])
+        fast.set_obstacles(o)
+        ref.set_obstacles(o)
+        (Vf, gf, df), (Vr, gr, dr) = fast._eval(q), ref._eval(q)
+        scale = 1.0 + np.abs(gr).max()
+        np.testing.assert_allclose(gf, gr, rtol=1e-11, atol=1e-11 * scale)
+        np.testing.assert_allclose([Vf, df], [Vr, dr], rtol=1e-11, atol=1e-12)
+        active += bool(np.any(gr))
+    assert active >= 15  # the obstacles really act

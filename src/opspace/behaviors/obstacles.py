@@ -44,6 +44,22 @@ class ObstacleAvoidance(Behavior):
             self.mask[np.asarray(dofs, dtype=np.intp)] = True
         self._q = None
         self._cache = (0.0, np.zeros(kin.nv), np.inf)
+        self._kernel = self._strip_kernel()
+
+    def _strip_kernel(self):
+        """The compiled strip update (``opspace._strips``) set up so that, on the two-configuration
+        strip ``[q, q]``, its Δq of the first configuration is exactly ``Σ_i J_iᵀ F_i = −∇V``: no
+        internal forces (k_c = 0), unit step and metric, no step limit, no posture; the second
+        configuration is the strip's fixed end. None when the kernel is off (numpy reference)."""
+        from types import SimpleNamespace
+
+        from opspace.strips.compiled import strip_kernel
+
+        nv = self.kin.nv
+        d0h = self.d0 if self.d0_human is None else self.d0_human
+        p = SimpleNamespace(k_c=0.0, k_r=self.k_r, d0=self.d0, d0_human=d0h, d_min=0.0,
+                            d_min_human=0.0, spacing=0.0, step=1.0, move_start=True)
+        return strip_kernel(self.kin, p, np.ones(nv), np.full(nv, np.inf), 0.0, None, None)
 
     def set_obstacles(self, obstacles) -> None:
         self.obstacles = obstacles
@@ -52,6 +68,8 @@ class ObstacleAvoidance(Behavior):
     def _eval(self, q):
         if self._q is not None and np.array_equal(q, self._q):
             return self._cache
+        if self._kernel is not None:
+            return self._eval_kernel(q)
         from opspace.strips.clearance import strip_clearance
 
         kin = self.kin
@@ -67,6 +85,23 @@ class ObstacleAvoidance(Behavior):
             g[~self.mask] = 0.0
         self._q = np.array(q, copy=True)
         self._cache = (float(cl.potential.sum()), g, float(cl.distance.min()))
+        return self._cache
+
+    def _eval_kernel(self, q):
+        from opspace.strips.compiled import evaluate
+
+        q = np.asarray(q, float)
+        Q = np.stack([q, q])
+        rest = np.zeros((1, self.kin.radii.size))
+        r = evaluate(self._kernel, Q, rest, self.obstacles)
+        distance, human_distance, potential, dq = r[4], r[5], r[8], r[14]
+        if self.d0_human is not None and self.obstacles.n and bool(np.any(self.obstacles.human)):
+            distance = np.minimum(distance, human_distance)
+        g = -dq[0]
+        if self.mask is not None:
+            g[~self.mask] = 0.0
+        self._q = q.copy()
+        self._cache = (float(potential[0].sum()), g, float(distance[0].min()))
         return self._cache
 
     def potential(self, data: RobotData) -> float:
