@@ -10,11 +10,12 @@ import pytest
 
 from opspace import robots
 from opspace.behaviors import Gaze, SelfCollisionAvoidance, UprightTorso
-from opspace.behaviors.humanoid import PointingTask, TaskStack, segment_closest_points
+from opspace.behaviors.humanoid import segment_closest_points
 from opspace.errors import ConfigError, FrameNotFoundError
 from opspace.robots import humanoid as hm
 from opspace.scenarios import humanoid as scen
 from opspace.sim import Plant
+from opspace.tasks import PointingTask, TaskStack
 
 HOME = np.array(hm.POSTURES["home"])
 

@@ -1,4 +1,4 @@
-"""Humanoid posture behaviours and the two small tasks the humanoid's hierarchy needs.
+"""Humanoid posture behaviours.
 
 Behaviours (potentials ``V(q)`` in J with gradients ``∇V`` in N·m, like :mod:`.posture`):
 
@@ -13,20 +13,11 @@ Gains are bandwidths² (1/s²) scaled by inertia, as everywhere: ``K = k A_jj`` 
 inertia of the coordinate that mainly moves the axis (waist pitch, neck pitch) at the neutral
 configuration, and ``K_p = k m_p`` with ``m_p`` the lighter of the two bodies' subtree masses.
 
-Tasks (each one priority level of :class:`~opspace.control.WholeBodyController`):
-
-- :class:`PointingTask` — a 2-D task that turns an axis of a frame towards a point (gaze) or a
-  direction (upright torso), controlled on the frame's angular motion about the two axes
-  perpendicular to the pointing axis;
-- :class:`TaskStack` — several tasks as one level (both hands at level 1).
-
-(The two tasks would belong in :mod:`opspace.tasks`; they live here because that package is
-another engineer's.)
+The humanoid's tasks are :class:`opspace.tasks.PointingTask` (gaze, upright torso as levels) and
+:class:`opspace.tasks.TaskStack` (both hands as one level).
 """
 
 from __future__ import annotations
-
-import math
 
 import mujoco
 import numpy as np
@@ -36,23 +27,9 @@ from opspace._validate import finite_vector
 from opspace.behaviors.base import Behavior, joint_inertia
 from opspace.errors import ConfigError, FrameNotFoundError, ModelLoadError
 from opspace.model import RobotData, RobotModel
-from opspace.tasks.base import Task, gains
+from opspace.tasks.pointing import axis_index, cross
 
-_AXES = {"x": 0, "y": 1, "z": 2}
 _TINY = 1e-12
-
-
-def _cross(a, b) -> np.ndarray:
-    """``a × b`` of two 3-vectors (``np.cross`` costs ~40 µs per call on small arrays)."""
-    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
-    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
-
-
-def _axis_index(axis: str, name: str) -> int:
-    if axis not in _AXES:
-        raise ConfigError(f"{name}: axis must be 'x', 'y' or 'z', got {axis!r}")
-    return _AXES[axis]
 
 
 def _gain(model: RobotModel, k: float, joint: str, name: str) -> float:
@@ -77,7 +54,7 @@ class UprightTorso(Behavior):
     def __init__(self, model: RobotModel, frame: str = "chest", axis: str = "z", k: float = 25.0,
                  joint: str = "waist_pitch", up=(0.0, 0.0, 1.0)):
         self.frame = model.frame_id(frame)
-        self.axis = _axis_index(axis, self.name)
+        self.axis = axis_index(axis, self.name)
         up = finite_vector(up, 3, "up")
         if np.linalg.norm(up) < _TINY:
             raise ConfigError(f"{self.name}: 'up' must be a non-zero vector")
@@ -87,7 +64,7 @@ class UprightTorso(Behavior):
     def tilt(self, data: RobotData) -> float:
         """Angle between the axis and the vertical (rad)."""
         u = data.frame_pose(self.frame)[1][:, self.axis]
-        return float(np.arctan2(np.linalg.norm(_cross(u, self.up)), u @ self.up))
+        return float(np.arctan2(np.linalg.norm(cross(u, self.up)), u @ self.up))
 
     def potential(self, data: RobotData) -> float:
         u = data.frame_pose(self.frame)[1][:, self.axis]
@@ -96,7 +73,7 @@ class UprightTorso(Behavior):
     def gradient(self, data: RobotData) -> np.ndarray:
         u = data.frame_pose(self.frame)[1][:, self.axis]
         Jw = data.jacobian(self.frame)[3:]
-        return -self.K * (_cross(u, self.up) @ Jw)
+        return -self.K * (cross(u, self.up) @ Jw)
 
 
 class Gaze(Behavior):
@@ -114,7 +91,7 @@ class Gaze(Behavior):
     def __init__(self, model: RobotModel, frame: str = "head", axis: str = "x", k: float = 25.0,
                  joint: str = "neck_pitch", target=(1.0, 0.0, 1.5)):
         self.frame = model.frame_id(frame)
-        self.axis = _axis_index(axis, self.name)
+        self.axis = axis_index(axis, self.name)
         self.K = _gain(model, k, joint, self.name)
         self.set_target(target)
 
@@ -132,7 +109,7 @@ class Gaze(Behavior):
     def angle(self, data: RobotData) -> float:
         """Angle between the gaze axis and the line of sight (rad)."""
         u, d, _ = self._geometry(data)
-        return float(np.arctan2(np.linalg.norm(_cross(u, d)), u @ d))
+        return float(np.arctan2(np.linalg.norm(cross(u, d)), u @ d))
 
     def potential(self, data: RobotData) -> float:
         u, d, _ = self._geometry(data)
@@ -142,7 +119,7 @@ class Gaze(Behavior):
         u, d, rho = self._geometry(data)
         J = data.jacobian(self.frame)
         w_lin = (u - d * (d @ u)) / rho
-        return -self.K * (_cross(u, d) @ J[3:] - w_lin @ J[:3])
+        return -self.K * (cross(u, d) @ J[3:] - w_lin @ J[:3])
 
 
 # ----------------------------------------------------------------------------- self-collision
@@ -322,98 +299,3 @@ def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise ``a × b`` of (K, 3) arrays (cheaper than ``np.cross`` for small K)."""
     return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
                      a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
-
-
-# ----------------------------------------------------------------------------- tasks
-class PointingTask(Task):
-    """Turn the ``axis`` of ``frame`` towards a target point or direction (2-D, rad).
-
-    Task coordinates: the frame's rotation about its two axes perpendicular to ``axis``
-    (``Y = R [e_a, e_b]``), so ``J = Yᵀ J_ω`` (2 × nv) and ``J̇ q̇ = Yᵀ (J̇ q̇)_ω``
-    (``Ẏᵀ ω = 0``). With ``u = R e_axis``, the target line ``d̂`` (unit: to the point from the
-    frame origin, or the given direction) and ``φ`` the rotation vector that takes ``u`` to ``d̂``
-    (``|φ| = ∠(u, d̂)``, ``φ ⊥ u``): error ``e = −Yᵀ φ`` and
-    ``F* = −k_p e − k_v Yᵀ (ω − ω_d)`` with ``ω_d = d̂ × (ṗ_t − ṗ) / ρ`` the angular velocity of the
-    line of sight (zero for a fixed direction).
-
-    ``set_target(point=…, velocity=…)`` (m, m/s) or ``set_target(direction=…)`` (world).
-    """
-
-    dim = 2
-
-    def __init__(self, frame: str, axis: str = "x", kp: float = 100.0, kv: float | None = None,
-                 name: str = "pointing"):
-        self.frame, self.name = frame, name
-        ax = _axis_index(axis, name)
-        self.axis = ax
-        self.perp = [i for i in range(3) if i != ax]
-        self.kp, self.kv = gains(kp, kv, name)
-        self.point: np.ndarray | None = None
-        self.velocity = np.zeros(3)
-        self.direction = np.array([1.0, 0.0, 0.0])
-        self.error = np.zeros(2)
-        self.angle = 0.0
-        self._fid: int | None = None
-
-    def set_target(self, point=None, velocity=None, direction=None) -> None:
-        if (point is None) == (direction is None):
-            raise ConfigError(f"{self.name}: give exactly one of point= or direction=")
-        if point is not None:
-            self.point = finite_vector(point, 3, f"{self.name}.point")
-            self.velocity = (np.zeros(3) if velocity is None
-                             else finite_vector(velocity, 3, f"{self.name}.velocity"))
-        else:
-            d = finite_vector(direction, 3, f"{self.name}.direction")
-            nd = np.linalg.norm(d)
-            if nd < _TINY:
-                raise ConfigError(f"{self.name}: direction must be non-zero")
-            self.point, self.direction, self.velocity = None, d / nd, np.zeros(3)
-
-    def compute(self, data: RobotData):
-        if self._fid is None:
-            self._fid = data.model.frame_id(self.frame)
-        J6 = data.jacobian(self._fid)
-        p, R = data.frame_pose(self._fid)
-        u = R[:, self.axis]
-        Y = R[:, self.perp]
-        twist = J6 @ data.v
-        w = twist[3:]
-        if self.point is None:
-            d = self.direction
-        else:
-            r = self.point - p
-            rho = math.sqrt(float(r @ r))
-            if rho < 1e-6:
-                raise ConfigError(f"{self.name}: target point is at the frame origin")
-            d = r / rho
-            w = w - _cross(d, self.velocity - twist[:3]) / rho  # relative to the line of sight
-        cr = _cross(u, d)
-        s, c = math.sqrt(float(cr @ cr)), float(u @ d)
-        self.angle = math.atan2(s, c)
-        if s > _TINY:
-            phi = cr * (self.angle / s)
-        elif c > 0:
-            phi = np.zeros(3)
-        else:  # opposite: turn about the first perpendicular axis
-            phi = Y[:, 0] * np.pi
-        self.error = -(phi @ Y)
-        F = -self.kp * self.error - self.kv * (w @ Y)
-        return Y.T @ J6[3:], data.frame_Jdot_v(self._fid)[3:] @ Y, F
-
-
-class TaskStack(Task):
-    """Several tasks controlled as ONE priority level: ``J``, ``J̇ q̇`` and ``F*`` stacked."""
-
-    def __init__(self, tasks: list[Task], name: str = "stack"):
-        if not tasks:
-            raise ConfigError("TaskStack needs at least one task")
-        self.tasks = list(tasks)
-        self.name = name
-        self.dim = int(sum(t.dim for t in self.tasks))
-        self.error = np.zeros(self.dim)
-
-    def compute(self, data: RobotData):
-        parts = [t.compute(data) for t in self.tasks]
-        self.error = np.concatenate([np.atleast_1d(t.error) for t in self.tasks])
-        return (np.vstack([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
-                np.concatenate([p[2] for p in parts]))

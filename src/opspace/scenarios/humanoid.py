@@ -34,19 +34,13 @@ import pinocchio as pin
 
 from opspace import WholeBodyController
 from opspace.behaviors import JointLimitAvoidance, NominalPosture
-from opspace.behaviors.humanoid import (
-    Gaze,
-    PointingTask,
-    SelfCollisionAvoidance,
-    TaskStack,
-    UprightTorso,
-)
+from opspace.behaviors.humanoid import Gaze, SelfCollisionAvoidance, UprightTorso
 from opspace.errors import ConfigError
 from opspace.model import RobotModel
 from opspace.robots import humanoid as hm
 from opspace.scenarios._run import RunConfig, finish_run, servo_loop
 from opspace.sim import Plant, Recorder
-from opspace.tasks import PoseTask, PostureTask
+from opspace.tasks import PointingTask, PoseTask, PostureTask, TaskStack
 from opspace.trajectory import min_jerk
 
 NAME = "humanoid"

@@ -3,6 +3,9 @@
 from opspace.tasks.base import Task
 from opspace.tasks.force import ContactDetector, ForceTask, HybridTask, WristForceSensor  # noqa: F401
 from opspace.tasks.frame import OrientationTask, PoseTask, PositionTask
+from opspace.tasks.pointing import PointingTask
 from opspace.tasks.posture import PostureTask
+from opspace.tasks.stack import TaskStack
 
-__all__ = ["Task", "PositionTask", "OrientationTask", "PoseTask", "PostureTask"]
+__all__ = ["Task", "PositionTask", "OrientationTask", "PoseTask", "PointingTask", "TaskStack",
+           "PostureTask"]
