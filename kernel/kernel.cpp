@@ -269,9 +269,11 @@ struct RobustInverse
 // Buffers of one priority level, kept across cycles (sizes settle after the first one).
 struct LevelWork
 {
-  RowMat Jp, JpMinv, JMinv, JbarT;
+  RowMat J, Jp, JpMinv, JMinv, JbarT;
   Mat Li;
-  Vec scale, rhs, F, tau;
+  Vec jdv, Fs, torque, scale, rhs, F, tau; // J̇ q̇, F*, Γ_posture (a posture level), …
+  Index m = 0;
+  bool identity = false; // J = I: a joint-space level
   RobustInverse inv;
 };
 
@@ -297,6 +299,344 @@ struct KernelModel
     for (const auto & f : model.frames)
       names.push_back(f.name);
     return names;
+  }
+};
+
+// ------------------------------------------------------------------------------ the plan
+// A controller's task hierarchy, described once by opspace._fast (Plan) and evaluated every cycle
+// by Kernel::cycle: the tasks' and behaviours' targets and gains are read from their Python
+// objects each cycle (attributes, as set_target leaves them), their constant geometry (frame ids,
+// capsules, joint indices) once. Tasks the kernel does not know run their own compute().
+namespace {
+
+PyObject * intern(const char * s) { return PyUnicode_InternFromString(s); } // never released
+PyObject * const S_x_d = intern("x_d"), * const S_xd_d = intern("xd_d"),
+                 * const S_xdd_d = intern("xdd_d"), * const S_kp = intern("kp"),
+                 * const S_kv = intern("kv"), * const S_R_d = intern("R_d"),
+                 * const S_w_d = intern("w_d"), * const S_wd_d = intern("wd_d"),
+                 * const S_error = intern("error"), * const S_point = intern("point"),
+                 * const S_velocity = intern("velocity"), * const S_direction = intern("direction"),
+                 * const S_angle = intern("angle"), * const S_torque = intern("torque"),
+                 * const S_q_nominal = intern("q_nominal"), * const S_stiffness = intern("stiffness"),
+                 * const S_upper_on = intern("upper_on"), * const S_lower_on = intern("lower_on"),
+                 * const S_u = intern("u"), * const S_r_nominal = intern("r_nominal"),
+                 * const S_h_nominal = intern("h_nominal"), * const S_K_base = intern("K_base"),
+                 * const S_K_heading = intern("K_heading"), * const S_K = intern("K"),
+                 * const S_target = intern("target"), * const S_up = intern("up"),
+                 * const S_d0 = intern("d0"), * const S_name = intern("name");
+
+nb::object get(nb::handle o, PyObject * name)
+{
+  PyObject * r = PyObject_GetAttr(o.ptr(), name);
+  if (!r)
+    throw nb::python_error();
+  return nb::steal(r);
+}
+
+void set(nb::handle o, PyObject * name, const nb::object & value)
+{
+  if (PyObject_SetAttr(o.ptr(), name, value.ptr()) < 0)
+    throw nb::python_error();
+}
+
+double get_double(nb::handle o, PyObject * name)
+{
+  nb::object r = get(o, name);
+  const double x = PyFloat_AsDouble(r.ptr());
+  if (x == -1.0 && PyErr_Occurred())
+    throw nb::python_error();
+  return x;
+}
+
+Eigen::Vector3d get_vec3(nb::handle o, PyObject * name, const char * what)
+{
+  const Arr a(get(o, name), what);
+  check_size(a.size, 3, what);
+  return Eigen::Vector3d(a.p[0], a.p[1], a.p[2]);
+}
+
+// A task part of a level: a frame task (position 0, orientation 1, pose 2), a pointing task, or a
+// task the kernel does not know (its compute()).
+struct Part
+{
+  enum Kind { Frame, Pointing, Python } kind = Python;
+  nb::object task, pos, ori, compute;
+  int fid = -1, which = 0, axis = 0, p0 = 1, p1 = 2;
+  RowMat J;
+  Vec jdv, F, e;
+};
+
+// A posture behaviour: its gradient ∇V (N·m) computed here, or by its own gradient(data).
+struct Behaviour
+{
+  enum Kind { Nominal, Limits, Coordination, SelfCollision, Upright, Gaze, Python } kind = Python;
+  nb::object obj, arm, gradient;
+  int f0 = -1, f1 = -1, axis = 0;
+  std::vector<int64_t> iq, iv;
+  // SelfCollision: per capsule its frame and end points (frame coordinates, m); per pair the two
+  // capsules, r_1 + r_2 and the bounding-sphere radii sum (m)
+  std::vector<int> frames, pi, pj;
+  std::vector<Eigen::Vector3d> a_local, b_local;
+  Vec radius_sum, bound_sum;
+};
+
+struct Level
+{
+  bool posture = false, stack = false;
+  nb::object task, hook; // hook: None or hook(F, Λ, sensors) -> F (unified motion/force)
+  std::vector<Part> parts;
+  std::vector<Behaviour> behaviours;
+};
+
+std::vector<int> int_list(nb::handle h, const char * what)
+{
+  const IdxArr a(h, what);
+  return std::vector<int>(a.p, a.p + a.size);
+}
+
+std::vector<Eigen::Vector3d> points(nb::handle h, const char * what)
+{
+  const Arr a(h, what, 2, 2);
+  if (a.cols != 3)
+    throw std::invalid_argument(std::string(what) + " must be (G, 3)");
+  std::vector<Eigen::Vector3d> out((size_t)a.rows);
+  for (Index i = 0; i < a.rows; ++i)
+    out[(size_t)i] = Eigen::Vector3d(a.p + 3 * i);
+  return out;
+}
+
+Part make_part(nb::handle d)
+{
+  nb::sequence t = nb::borrow<nb::sequence>(d);
+  const std::string kind = nb::cast<std::string>(t[0]);
+  Part p;
+  p.task = nb::borrow(t[1]);
+  if (kind == "frame")
+  {
+    p.kind = Part::Frame;
+    p.pos = nb::borrow(t[2]);
+    p.ori = nb::borrow(t[3]);
+    p.fid = nb::cast<int>(t[4]);
+    p.which = nb::cast<int>(t[5]);
+    if (p.which < 0 || p.which > 2)
+      throw std::invalid_argument("frame part: which must be 0, 1 or 2");
+  }
+  else if (kind == "pointing")
+  {
+    p.kind = Part::Pointing;
+    p.fid = nb::cast<int>(t[2]);
+    p.axis = nb::cast<int>(t[3]);
+    if (p.axis < 0 || p.axis > 2)
+      throw std::invalid_argument("pointing part: axis must be 0, 1 or 2");
+    p.p0 = p.axis == 0 ? 1 : 0;
+    p.p1 = p.axis == 2 ? 1 : 2;
+  }
+  else if (kind == "python")
+    p.compute = nb::borrow(t[2]);
+  else
+    throw std::invalid_argument("unknown part kind " + kind);
+  return p;
+}
+
+Behaviour make_behaviour(nb::handle d)
+{
+  nb::sequence t = nb::borrow<nb::sequence>(d);
+  const std::string kind = nb::cast<std::string>(t[0]);
+  Behaviour b;
+  b.obj = nb::borrow(t[1]);
+  if (kind == "nominal")
+    b.kind = Behaviour::Nominal;
+  else if (kind == "limits")
+  {
+    b.kind = Behaviour::Limits;
+    const IdxArr iq(t[2], "iq"), iv(t[3], "iv");
+    if (iq.size != iv.size)
+      throw std::invalid_argument("joint limits: iq and iv must have equal lengths");
+    b.iq.assign(iq.p, iq.p + iq.size);
+    b.iv.assign(iv.p, iv.p + iv.size);
+  }
+  else if (kind == "coordination")
+  {
+    b.kind = Behaviour::Coordination;
+    b.arm = nb::borrow(t[2]);
+    b.f0 = nb::cast<int>(t[3]);
+    b.f1 = nb::cast<int>(t[4]);
+  }
+  else if (kind == "self_collision")
+  {
+    b.kind = Behaviour::SelfCollision;
+    b.frames = int_list(t[2], "frames");
+    b.a_local = points(t[3], "a_local");
+    b.b_local = points(t[4], "b_local");
+    b.pi = int_list(t[5], "i");
+    b.pj = int_list(t[6], "j");
+    const Arr rs(t[7], "radius_sum"), bs(t[8], "bound_sum");
+    b.radius_sum = rs.vec();
+    b.bound_sum = bs.vec();
+    const size_t G = b.frames.size(), P = b.pi.size();
+    if (b.a_local.size() != G || b.b_local.size() != G || b.pj.size() != P
+        || (size_t)rs.size != P || (size_t)bs.size != P)
+      throw std::invalid_argument("self-collision: inconsistent capsule/pair arrays");
+    for (size_t p = 0; p < P; ++p)
+      if (b.pi[p] < 0 || (size_t)b.pi[p] >= G || b.pj[p] < 0 || (size_t)b.pj[p] >= G)
+        throw std::out_of_range("self-collision: capsule index out of range");
+  }
+  else if (kind == "upright" || kind == "gaze")
+  {
+    b.kind = kind == "upright" ? Behaviour::Upright : Behaviour::Gaze;
+    b.f0 = nb::cast<int>(t[2]);
+    b.axis = nb::cast<int>(t[3]);
+    if (b.axis < 0 || b.axis > 2)
+      throw std::invalid_argument("axis must be 0, 1 or 2");
+  }
+  else if (kind == "python")
+    b.gradient = nb::borrow(t[2]);
+  else
+    throw std::invalid_argument("unknown behaviour kind " + kind);
+  return b;
+}
+
+// Closest points of the segments [p1, q1], [p2, q2]: behaviors/humanoid.py
+// segment_closest_points (Ericson 2005, §5.1.9) for one pair, branch for branch.
+void segment_closest(const Eigen::Vector3d & p1, const Eigen::Vector3d & q1,
+                     const Eigen::Vector3d & p2, const Eigen::Vector3d & q2, Eigen::Vector3d & c1,
+                     Eigen::Vector3d & c2)
+{
+  constexpr double tiny = 1e-12;
+  const Eigen::Vector3d d1 = q1 - p1, d2 = q2 - p2, r = p1 - p2;
+  const double a = d1.dot(d1), e = d2.dot(d2), f = d2.dot(r), c = d1.dot(r), b = d1.dot(d2);
+  const bool a_ok = a > tiny, e_ok = e > tiny;
+  const double a_safe = a_ok ? a : 1.0, e_safe = e_ok ? e : 1.0;
+  const double denom = a * e - b * b;
+  auto clip = [](double x) { return std::min(1.0, std::max(0.0, x)); };
+  double s = denom > tiny * std::max(a * e, tiny) ? clip((b * f - c * e) / (denom > 0 ? denom : 1.0))
+                                                  : 0.0;
+  double t = (b * s + f) / e_safe;
+  if (t < 0.0)
+    s = clip(-c / a_safe);
+  else if (t > 1.0)
+    s = clip((b - c) / a_safe);
+  t = clip(t);
+  if (!a_ok)
+    s = 0.0;
+  else if (!e_ok)
+    s = clip(-c / a_safe);
+  if (!e_ok)
+    t = 0.0;
+  else if (!a_ok)
+    t = clip(f / e_safe);
+  c1 = p1 + d1 * s;
+  c2 = p2 + d2 * t;
+}
+
+} // namespace
+
+// The hierarchy: levels in priority order; `watched` (owner, attribute, items) are the lists the
+// plan was built from (controller.tasks, a stack's tasks, a posture's behaviours): when one
+// changes the plan is stale and Kernel::cycle returns None (opspace._fast then rebuilds it).
+struct Plan
+{
+  std::vector<Level> levels;
+  bool last_posture = false;
+  nb::object config_error;
+  struct Watch
+  {
+    nb::object owner;
+    PyObject * name;
+    std::vector<PyObject *> items;
+  };
+  std::vector<Watch> watched;
+
+  Plan(nb::sequence levels_desc, nb::sequence watch, bool last_is_posture, nb::handle error_type)
+  : last_posture(last_is_posture)
+  , config_error(nb::borrow(error_type))
+  {
+    for (nb::handle ld : levels_desc)
+    {
+      nb::sequence t = nb::borrow<nb::sequence>(ld);
+      Level L;
+      const std::string kind = nb::cast<std::string>(t[0]);
+      L.task = nb::borrow(t[1]);
+      L.hook = nb::borrow(t[2]);
+      L.stack = nb::cast<bool>(t[4]);
+      if (kind == "posture")
+      {
+        L.posture = true;
+        for (nb::handle b : nb::borrow<nb::sequence>(t[3]))
+          L.behaviours.push_back(make_behaviour(b));
+      }
+      else if (kind == "tasks")
+      {
+        for (nb::handle p : nb::borrow<nb::sequence>(t[3]))
+          L.parts.push_back(make_part(p));
+        if (L.parts.empty())
+          throw std::invalid_argument("a level needs at least one task");
+      }
+      else
+        throw std::invalid_argument("unknown level kind " + kind);
+      levels.push_back(std::move(L));
+    }
+    for (nb::handle wd : watch)
+    {
+      nb::sequence t = nb::borrow<nb::sequence>(wd);
+      Watch w{nb::borrow(t[0]), intern(nb::cast<std::string>(t[1]).c_str()), {}};
+      for (nb::handle item : nb::borrow<nb::sequence>(t[2]))
+        w.items.push_back(item.ptr());
+      watched.push_back(std::move(w));
+    }
+  }
+
+  // True while every watched list holds the same objects as when the plan was built.
+  bool current() const
+  {
+    for (const Watch & w : watched)
+    {
+      if (!w.owner.is_valid())
+        return false; // cleared by the garbage collector
+      nb::object list = get(w.owner, w.name);
+      PyObject * l = list.ptr();
+      if (!PyList_Check(l) || (size_t)PyList_GET_SIZE(l) != w.items.size())
+        return false;
+      for (size_t i = 0; i < w.items.size(); ++i)
+        if (PyList_GET_ITEM(l, (Py_ssize_t)i) != w.items[i])
+          return false;
+    }
+    return true;
+  }
+
+  // Every Python object the plan holds (for the garbage collector: a plan refers to the
+  // controller, whose attribute holds the plan).
+  template<class F>
+  void for_each_object(F && f)
+  {
+    f(config_error);
+    for (Level & L : levels)
+    {
+      f(L.task);
+      f(L.hook);
+      for (Part & p : L.parts)
+      {
+        f(p.task);
+        f(p.pos);
+        f(p.ori);
+        f(p.compute);
+      }
+      for (Behaviour & b : L.behaviours)
+      {
+        f(b.obj);
+        f(b.arm);
+        f(b.gradient);
+      }
+    }
+    for (Watch & w : watched)
+      f(w.owner);
+  }
+
+  [[noreturn]] void fail(nb::handle task, const std::string & what) const
+  {
+    const std::string name = nb::cast<std::string>(nb::str(get(task, S_name)));
+    PyErr_SetString(config_error.ptr(), (name + ": " + what).c_str());
+    throw nb::python_error();
   }
 };
 
@@ -397,66 +737,85 @@ public:
     return task_space_impl(rcond);
   }
 
-  // WholeBodyController.compute. levels: (J, J̇ q̇, F*) or (J, J̇ q̇, F*, hook) per priority
-  // level, hook(F, Λ) -> F for force tasks (WholeBodyController._force_command).
-  // project_torque: None, or Γ_posture of a last posture level applied as
-  // Γ += N_{K−1}ᵀ (Γ_posture + b + g) (posture_mode="projected").
-  // Returns (τ clipped to ±tau_limit, Γ unclipped, ranks, saturated).
-  nb::tuple prioritized(nb::sequence levels, double rcond, nb::handle project_torque,
-                        nb::handle tau_limit)
+  // WholeBodyController.compute on a Plan, at the kernel's state: every level's (J, J̇ q̇, F*)
+  // (evaluated here, or by the task's own compute()), then the recursion of control.py:
+  // - an operational-space level: J_{k|p} = J_k N_{k−1}, Λ_{k|p} robust,
+  //   F_k = Λ_{k|p} (F*_k − J_k a_{k−1} − J̇_k q̇) (then hook(F, Λ, sensors) if any),
+  //   Γ += J_{k|p}ᵀ F_k, a_k = a_{k−1} + A⁻¹ J_{k|p}ᵀ F_k, N_k = N_{k−1} − J̄_{k|p} J_{k|p};
+  // - a joint-space level (J = I: a posture): Γ += N_{k−1}ᵀ A N_{k−1} (F*_k − a_{k−1} − J̇_k q̇),
+  //   a_k = a_{k−1} + N_{k−1} (F*_k − a_{k−1} − J̇_k q̇), N_k = 0;
+  // - projected (posture_mode="projected", the last level a PostureTask):
+  //   Γ += N_{K−1}ᵀ (Γ_posture + b + g);
+  // and finally Γ += N_Kᵀ (b + g). Returns None when the plan is stale, else
+  // (τ clipped to ±tau_limit, Γ unclipped, ranks, dims, saturated).
+  nb::object cycle(Plan & plan, nb::handle sensors, double rcond, nb::handle tau_limit,
+                   bool projected)
   {
+    if (!plan.current())
+      return nb::none();
     const Index nv = model_.nv;
     const Arr lim(tau_limit, "tau_limit");
     check_size(lim.size, nv, "tau_limit");
-    const size_t K = nb::len(levels);
+    const size_t K = plan.levels.size();
     if (work_.size() < K)
       work_.resize(K);
-    const bool project_last = !project_torque.is_none() && K > 1;
-    std::vector<int> ranks;
-    ranks.reserve(K);
+    const bool project_last = projected && plan.last_posture && K > 1;
+    nb::tuple ranks = nb::steal<nb::tuple>(PyTuple_New((Py_ssize_t)K));
+    nb::tuple dims = nb::steal<nb::tuple>(PyTuple_New((Py_ssize_t)K));
+    auto put = [](nb::tuple & t, size_t i, Index x) {
+      PyTuple_SET_ITEM(t.ptr(), (Py_ssize_t)i, PyLong_FromSsize_t((Py_ssize_t)x));
+    };
     Gamma_.setZero();
     N_ = I_;                                    // N_{k−1}
     acc_.noalias() = -(data_.Minv * data_.nle); // a_{k−1} = A⁻¹ (Γ_{<k} − b − g)
+    Index free = nv;                            // rank of N_{k−1}
+    bool nullspace_left = true;                 // N_K ≠ 0 may remain
     for (size_t k = 0; k < K; ++k)
     {
+      Level & L = plan.levels[k];
+      LevelWork & w = work_[k];
+      evaluate_level(plan, L, w);
       if (project_last && k == K - 1)
       {
-        const Arr tp(project_torque, "project_torque");
-        check_size(tp.size, nv, "project_torque");
-        tmp_ = tp.vec() + data_.nle;
+        tmp_ = w.torque + data_.nle;
         Gamma_.noalias() += N_.transpose() * tmp_;
-        ranks.push_back((int)nv);
+        put(ranks, k, nv);
+        put(dims, k, nv);
+        nullspace_left = false;
         break;
       }
-      nb::sequence lev = nb::borrow<nb::sequence>(levels[k]);
-      const size_t items = nb::len(lev);
-      if (items != 3 && items != 4)
-        throw std::invalid_argument("a level is (J, Jdot_v, F_star[, hook])");
-      const Arr Ja(lev[0], "J", 2, 2), ja(lev[1], "Jdot_v"), fa(lev[2], "F_star");
-      const Index m = Ja.rows;
-      if (Ja.cols != nv || ja.size != m || fa.size != m)
-        throw std::invalid_argument(
-          "level " + std::to_string(k) + ": J must be (m, nv), Jdot_v and F_star (m,)");
-      const auto J = Ja.mat();
-      LevelWork & w = work_[k];
-      // J = I (a posture task) is common enough to skip its products: J_{k|p} = N_{k−1}.
-      const bool identity = m == nv && (J.array() == I_.array()).all();
+      const Index m = w.m;
+      put(dims, k, m);
+      w.rhs = w.Fs - w.jdv;
+      if (w.identity)
+      { // a joint-space level: N_{k−1}ᵀ A N_{k−1} x = N_{k−1}ᵀ Λ_{k|p} N_{k−1} x exactly
+        w.rhs -= acc_;
+        if (k > 0)
+          w.F.noalias() = N_ * w.rhs; // N_{k−1} x: the acceleration this level realises
+        else
+          w.F = w.rhs;
+        tmp_.noalias() = data_.M * w.F;
+        if (k > 0)
+          w.tau.noalias() = N_.transpose() * tmp_;
+        else
+          w.tau = tmp_;
+        Gamma_ += w.tau;
+        acc_ += w.F;
+        N_.setZero();
+        put(ranks, k, free);
+        free = 0;
+        nullspace_left = false;
+        continue;
+      }
+      const auto & J = w.J;
       const Vec * scale = nullptr;
       if (k == 0)
         w.Jp = J;
       else
       { // J_{k|p} = J_k N_{k−1}; singularity test in the task's own (unprojected) units
-        if (identity)
-        {
-          w.Jp = N_;
-          w.scale = data_.Minv.diagonal();
-        }
-        else
-        {
-          w.Jp.noalias() = J * N_;
-          w.JMinv.noalias() = J * data_.Minv;
-          w.scale = J.cwiseProduct(w.JMinv).rowwise().sum();
-        }
+        w.Jp.noalias() = J * N_;
+        w.JMinv.noalias() = J * data_.Minv;
+        w.scale = J.cwiseProduct(w.JMinv).rowwise().sum();
         scale = &w.scale;
       }
       w.JpMinv.noalias() = w.Jp * data_.Minv;
@@ -464,157 +823,390 @@ public:
       symmetrize(w.Li);
       w.inv.compute(w.Li, rcond, scale, false);
       const Mat & Lambda = w.inv.Lambda;
-      w.rhs = fa.vec() - ja.vec(); // F_k = Λ_{k|p} (F*_k − J_k a_{k−1} − J̇_k q̇)
-      if (identity)
-      { // a joint-space (posture) level: only what its null space can realise, N_{k−1}(F* − a)
-        w.rhs -= acc_;
-        if (k > 0)
-        {
-          tmp_ = w.rhs;
-          w.rhs.noalias() = N_ * tmp_;
-        }
-      }
-      else
-        w.rhs.noalias() -= J * acc_;
+      w.rhs.noalias() -= J * acc_; // F_k = Λ_{k|p} (F*_k − J_k a_{k−1} − J̇_k q̇)
       w.F.noalias() = Lambda * w.rhs;
-      if (items == 4 && !lev[3].is_none())
+      if (!L.hook.is_none())
       {
-        const Arr f2(lev[3](np_vector(w.F), np_matrix(Lambda)), "force hook result");
+        const Arr f2(L.hook(np_vector(w.F), np_matrix(Lambda), sensors), "force hook result");
         check_size(f2.size, m, "force hook result");
         w.F = f2.vec();
       }
       w.tau.noalias() = w.Jp.transpose() * w.F; // Γ += J_{k|p}ᵀ F_k
       Gamma_ += w.tau;
-      ranks.push_back(w.inv.rank);
+      put(ranks, k, w.inv.rank);
+      free -= w.inv.rank;
       if (k + 1 == K)
       { // the last level: N_Kᵀ (b + g) = N_{K−1}ᵀ (b + g) − J_{K|p}ᵀ J̄_{K|p}ᵀ (b + g)
         tmp_.noalias() = w.JpMinv * data_.nle;
         w.rhs.noalias() = Lambda * tmp_;
         Gamma_.noalias() += N_.transpose() * data_.nle;
         Gamma_.noalias() -= w.Jp.transpose() * w.rhs;
+        nullspace_left = false;
         break;
       }
       acc_.noalias() += data_.Minv * w.tau;   // a_k = a_{k−1} + A⁻¹ J_{k|p}ᵀ F_k
       w.JbarT.noalias() = Lambda * w.JpMinv;  // N_k = N_{k−1} − J̄_{k|p} J_{k|p}
       N_.noalias() -= w.JbarT.transpose() * w.Jp;
     }
-    if (K == 0)
-      Gamma_ = data_.nle; // N_0ᵀ (b + g)
+    if (nullspace_left)
+      Gamma_.noalias() += N_.transpose() * data_.nle; // K == 0, or a joint-space level's N_K = 0
     // Γ is finite for finite inputs; never pass a non-finite one on (control.py)
     const Vec & safe = Gamma_.allFinite() ? Gamma_ : data_.nle;
     tmp_ = safe.cwiseMax(-lim.vec()).cwiseMin(lim.vec());
     const bool saturated = (tmp_.array() != safe.array()).any();
-    return nb::make_tuple(np_vector(tmp_), np_vector(Gamma_), ranks, saturated);
+    return nb::make_tuple(np_vector(tmp_), np_vector(Gamma_), ranks, dims, saturated);
   }
 
-  // Frame task (tasks/frame.py): F* = ẍ_d − k_p e − k_v (ẋ − ẋ_d), e = [x − x_d; log3(R R_dᵀ)].
-  // which: 0 position (3 rows), 1 orientation (3 rows), 2 pose (6 rows; the unused targets of
-  // 0 and 1 are ignored). Returns (J, J̇ q̇, F*, e).
-  nb::tuple frame_task(int fid, int which, nb::handle x_d, nb::handle xd_d, nb::handle xdd_d,
-                       double kp, double kv, nb::handle R_d, nb::handle w_d, nb::handle wd_d,
-                       double kp_rot, double kv_rot)
+  // (J, J̇ q̇, F*) of level i of the plan at the kernel's state, as task.compute(data) returns
+  // them, with the same attributes left on the tasks (error, torque, angle).
+  nb::tuple evaluate(Plan & plan, size_t i)
   {
-    if (which < 0 || which > 2)
-      throw std::invalid_argument("which must be 0 (position), 1 (orientation) or 2 (pose)");
-    jacobian6(fid);
-    const pin::SE3 oMf = pose(fid);
-    const Vec6 jdv6 = jdot_v(fid);
-    const Vec6 twist = J6_ * v_;
-    Vec6 e, F;
-    if (which != 1)
-    {
-      const Arr x(x_d, "x_d"), xd(xd_d, "xd_d"), xdd(xdd_d, "xdd_d");
-      check_size(x.size, 3, "x_d");
-      check_size(xd.size, 3, "xd_d");
-      check_size(xdd.size, 3, "xdd_d");
-      e.head<3>() = oMf.translation() - x.vec();
-      F.head<3>() = xdd.vec() - kp * e.head<3>() - kv * (twist.head<3>() - xd.vec());
-    }
-    if (which != 0)
-    {
-      const Arr R(R_d, "R_d", 2, 2), w(w_d, "w_d"), wd(wd_d, "wd_d");
-      if (R.rows != 3 || R.cols != 3)
-        throw std::invalid_argument("R_d must be 3 × 3");
-      check_size(w.size, 3, "w_d");
-      check_size(wd.size, 3, "wd_d");
-      const Eigen::Matrix3d Rerr = oMf.rotation() * R.mat().transpose();
-      e.tail<3>() = pin::log3(Rerr);
-      F.tail<3>() = wd.vec() - kp_rot * e.tail<3>() - kv_rot * (twist.tail<3>() - w.vec());
-    }
-    const Index r0 = which == 1 ? 3 : 0, m = which == 2 ? 6 : 3;
-    return nb::make_tuple(np_matrix(J6_.middleRows(r0, m)), np_vector(jdv6.segment(r0, m)),
-                          np_vector(F.segment(r0, m)), np_vector(e.segment(r0, m)));
-  }
-
-  // Posture task (tasks/posture.py): ∇V = Σ_b ∇V_b, Γ_posture = −∇V − k_v ⊙ diag(A) ⊙ q̇,
-  // F* = A⁻¹ Γ_posture, with the gradients of the behaviours of behaviors/posture.py computed
-  // here (every other behaviour's gradient comes summed in `extra`, None or (nv,)):
-  // - nominal [(q_nom (nq,), stiffness (nv,))]: NominalPosture, s ⊙ (q ⊖ q_nom);
-  // - limits [(iq, iv, upper_on, lower_on, stiffness)]: JointLimitAvoidance,
-  //   s ⊙ [max(0, q_iq − upper_on) − max(0, lower_on − q_iq)] at iv (s scalar or per joint);
-  // - coordination [(base fid, effector fid, u, r_nom, h_nom, K_b, K_h)]: the geometric terms
-  //   of BaseArmCoordination (its arm term is a NominalPosture), with r = [R_bᵀ (p_e − p_b)]_xy,
-  //   h = [R_bᵀ R_e u]_xy: K_b (∂r/∂q)ᵀ (r − r_nom) + K_h (∂h/∂q)ᵀ (h − h_nom),
-  //   ∂r/∂q = [R_bᵀ (J_e,lin − J_b,lin + [p_e − p_b]× J_b,ang)]_xy,
-  //   ∂h/∂q = [−R_bᵀ [R_e u]× (J_e,ang − J_b,ang)]_xy.
-  // kv: a scalar or (nv,). Returns (F*, ∇V, Γ_posture).
-  nb::tuple posture_task(nb::sequence nominal, nb::sequence limits, nb::sequence coordination,
-                         nb::handle extra, nb::handle kv)
-  {
-    const Index nv = model_.nv;
-    if (extra.is_none())
-      grad_.setZero(nv);
-    else
-    {
-      const Arr ex(extra, "extra gradient");
-      check_size(ex.size, nv, "extra gradient");
-      grad_ = ex.vec();
-    }
-    for (nb::handle item : nominal)
-    {
-      nb::sequence t = nb::borrow<nb::sequence>(item);
-      const Arr qn(t[0], "q_nominal"), s(t[1], "stiffness");
-      check_size(qn.size, model_.nq, "q_nominal");
-      check_size(s.size, nv, "stiffness");
-      pin::difference(model_, qn.vec(), q_, tmp_);
-      grad_.array() += s.vec().array() * tmp_.array();
-    }
-    for (nb::handle item : limits)
-    {
-      nb::sequence t = nb::borrow<nb::sequence>(item);
-      const IdxArr iq(t[0], "iq"), iv(t[1], "iv");
-      const Arr up(t[2], "upper_on"), lo(t[3], "lower_on"), s(t[4], "stiffness", 0, 1);
-      const Index n = iq.size;
-      if (iv.size != n || up.size != n || lo.size != n || (s.size != n && s.size != 1))
-        throw std::invalid_argument("joint-limit arrays must have equal lengths");
-      for (Index i = 0; i < n; ++i)
-      {
-        if (iq.p[i] < 0 || iq.p[i] >= model_.nq || iv.p[i] < 0 || iv.p[i] >= nv)
-          throw std::out_of_range("joint-limit index out of range");
-        const double qi = q_[iq.p[i]];
-        const double over = std::max(0.0, qi - up.p[i]), under = std::max(0.0, lo.p[i] - qi);
-        grad_[iv.p[i]] += s.p[s.size == 1 ? 0 : i] * (over - under);
-      }
-    }
-    for (nb::handle item : coordination)
-    {
-      nb::sequence t = nb::borrow<nb::sequence>(item);
-      const Arr u(t[2], "u"), r_nom(t[3], "r_nominal"), h_nom(t[4], "h_nominal");
-      check_size(u.size, 3, "u");
-      check_size(r_nom.size, 2, "r_nominal");
-      check_size(h_nom.size, 2, "h_nominal");
-      base_arm_gradient(nb::cast<int>(t[0]), nb::cast<int>(t[1]), u.vec(), r_nom.vec(),
-                        h_nom.vec(), nb::cast<double>(t[5]), nb::cast<double>(t[6]));
-    }
-    const Arr kva(kv, "kv", 0, 1);
-    if (kva.size != 1)
-      check_size(kva.size, nv, "kv");
-    for (Index i = 0; i < nv; ++i)
-      tmp_[i] = -grad_[i] - kva.p[kva.size == 1 ? 0 : i] * data_.M(i, i) * v_[i];
-    return nb::make_tuple(np_vector(data_.Minv * tmp_), np_vector(grad_), np_vector(tmp_));
+    if (i >= plan.levels.size())
+      throw std::out_of_range("level index out of range");
+    LevelWork & w = eval_work_;
+    evaluate_level(plan, plan.levels[i], w);
+    if (w.identity && plan.levels[i].posture)
+      return nb::make_tuple(np_matrix(I_), np_vector(Vec::Zero(model_.nv)), np_vector(w.Fs));
+    return nb::make_tuple(np_matrix(w.J), np_vector(w.jdv), np_vector(w.Fs));
   }
 
 private:
+  // ---------------------------------------------------------------- evaluating a plan's level
+  void evaluate_level(const Plan & plan, Level & L, LevelWork & w)
+  {
+    const Index nv = model_.nv;
+    if (L.posture)
+    {
+      posture(plan, L, w);
+      w.identity = true;
+      w.m = nv;
+      return;
+    }
+    Index m = 0;
+    for (Part & p : L.parts)
+    {
+      if (p.kind == Part::Frame)
+        frame_part(p);
+      else if (p.kind == Part::Pointing)
+        pointing_part(plan, p);
+      else
+        python_part(p, nv);
+      m += p.J.rows();
+    }
+    w.m = m;
+    if (L.parts.size() == 1)
+    {
+      const Part & p = L.parts[0];
+      w.J = p.J;
+      w.jdv = p.jdv;
+      w.Fs = p.F;
+      // J = I (a task running its own compute() that is a posture): a joint-space level
+      w.identity = p.kind == Part::Python && m == nv && (p.J.array() == I_.array()).all();
+    }
+    else
+    {
+      w.J.resize(m, nv);
+      w.jdv.resize(m);
+      w.Fs.resize(m);
+      Index r = 0;
+      for (const Part & p : L.parts)
+      {
+        const Index mp = p.J.rows();
+        w.J.middleRows(r, mp) = p.J;
+        w.jdv.segment(r, mp) = p.jdv;
+        w.Fs.segment(r, mp) = p.F;
+        r += mp;
+      }
+      w.identity = false;
+    }
+    if (L.stack)
+    { // TaskStack.error: the tasks' errors, stacked
+      Index n = 0;
+      for (const Part & p : L.parts)
+        n += p.e.size();
+      double * pe;
+      nb::object e = np_empty(n, -1, pe);
+      for (const Part & p : L.parts)
+      {
+        std::copy(p.e.data(), p.e.data() + p.e.size(), pe);
+        pe += p.e.size();
+      }
+      set(L.task, S_error, e);
+    }
+  }
+
+  // Frame task (tasks/frame.py): F* = ẍ_d − k_p e − k_v (ẋ − ẋ_d), e = [x − x_d; log3(R R_dᵀ)].
+  void frame_part(Part & p)
+  {
+    jacobian6(p.fid);
+    const pin::SE3 oMf = pose(p.fid);
+    const Vec6 jdv6 = jdot_v(p.fid);
+    const Vec6 twist = J6_ * v_;
+    Vec6 e, F;
+    if (p.which != 1)
+    {
+      const Eigen::Vector3d x = get_vec3(p.pos, S_x_d, "x_d"), xd = get_vec3(p.pos, S_xd_d, "xd_d"),
+                            xdd = get_vec3(p.pos, S_xdd_d, "xdd_d");
+      const double kp = get_double(p.pos, S_kp), kv = get_double(p.pos, S_kv);
+      e.head<3>() = oMf.translation() - x;
+      F.head<3>() = xdd - kp * e.head<3>() - kv * (twist.head<3>() - xd);
+    }
+    if (p.which != 0)
+    {
+      const Arr R(get(p.ori, S_R_d), "R_d", 2, 2);
+      if (R.rows != 3 || R.cols != 3)
+        throw std::invalid_argument("R_d must be 3 × 3");
+      const Eigen::Vector3d wv = get_vec3(p.ori, S_w_d, "w_d"), wd = get_vec3(p.ori, S_wd_d, "wd_d");
+      const double kp = get_double(p.ori, S_kp), kv = get_double(p.ori, S_kv);
+      const Eigen::Matrix3d Rerr = oMf.rotation() * R.mat().transpose();
+      e.tail<3>() = pin::log3(Rerr);
+      F.tail<3>() = wd - kp * e.tail<3>() - kv * (twist.tail<3>() - wv);
+    }
+    const Index r0 = p.which == 1 ? 3 : 0, m = p.which == 2 ? 6 : 3;
+    p.J = J6_.middleRows(r0, m);
+    p.jdv = jdv6.segment(r0, m);
+    p.F = F.segment(r0, m);
+    p.e = e.segment(r0, m);
+    if (p.which == 0)
+      set(p.pos, S_error, np_vector(p.e));
+    else if (p.which == 1)
+      set(p.ori, S_error, np_vector(p.e));
+    else
+    {
+      set(p.pos, S_error, np_vector(e.head<3>()));
+      set(p.ori, S_error, np_vector(e.tail<3>()));
+      set(p.task, S_error, np_vector(p.e));
+    }
+  }
+
+  // Pointing task (tasks/pointing.py): J = Yᵀ J_ω, J̇ q̇ = Yᵀ (J̇ q̇)_ω, e = −Yᵀ φ,
+  // F* = −k_p e − k_v Yᵀ (ω − ω_d), ω_d = d̂ × (ṗ_t − ṗ) / ρ for a target point.
+  void pointing_part(const Plan & plan, Part & p)
+  {
+    constexpr double tiny = 1e-12;
+    jacobian6(p.fid);
+    const pin::SE3 oMf = pose(p.fid);
+    const Eigen::Matrix3d & R = oMf.rotation();
+    const Eigen::Vector3d u = R.col(p.axis);
+    Eigen::Matrix<double, 3, 2> Y;
+    Y.col(0) = R.col(p.p0);
+    Y.col(1) = R.col(p.p1);
+    const Vec6 twist = J6_ * v_;
+    Eigen::Vector3d w = twist.tail<3>(), d;
+    nb::object point = get(p.task, S_point);
+    if (point.is_none())
+      d = get_vec3(p.task, S_direction, "direction");
+    else
+    {
+      const Arr pt(point, "point");
+      check_size(pt.size, 3, "point");
+      const Eigen::Vector3d r = Eigen::Vector3d(pt.p) - oMf.translation();
+      const double rho = std::sqrt(r.dot(r));
+      if (rho < 1e-6)
+        plan.fail(p.task, "target point is at the frame origin");
+      d = r / rho;
+      const Eigen::Vector3d vel = get_vec3(p.task, S_velocity, "velocity");
+      w -= d.cross(vel - twist.head<3>()) / rho; // relative to the line of sight
+    }
+    const Eigen::Vector3d cr = u.cross(d);
+    const double s = std::sqrt(cr.dot(cr)), c = u.dot(d), angle = std::atan2(s, c);
+    Eigen::Vector3d phi;
+    if (s > tiny)
+      phi = cr * (angle / s);
+    else if (c > 0)
+      phi.setZero();
+    else // opposite: turn about the first perpendicular axis
+      phi = Y.col(0) * M_PI;
+    const double kp = get_double(p.task, S_kp), kv = get_double(p.task, S_kv);
+    p.e = -(Y.transpose() * phi);
+    p.F = -kp * p.e - kv * (Y.transpose() * w);
+    p.J.noalias() = Y.transpose() * J6_.bottomRows<3>();
+    p.jdv = Y.transpose() * jdot_v(p.fid).tail<3>();
+    set(p.task, S_error, np_vector(p.e));
+    set(p.task, S_angle, nb::steal(PyFloat_FromDouble(angle)));
+  }
+
+  // A task the kernel does not know: its own compute() -> (J, J̇ q̇, F*); its error for a stack.
+  void python_part(Part & p, Index nv)
+  {
+    nb::object res = p.compute();
+    nb::sequence t = nb::borrow<nb::sequence>(res);
+    if (nb::len(t) != 3)
+      throw std::invalid_argument("compute() must return (J, Jdot_v, F_star)");
+    const Arr Ja(t[0], "J", 2, 2), ja(t[1], "Jdot_v"), fa(t[2], "F_star");
+    const Index m = Ja.rows;
+    if (Ja.cols != nv || ja.size != m || fa.size != m)
+      throw std::invalid_argument("compute(): J must be (m, nv), Jdot_v and F_star (m,)");
+    p.J = Ja.mat();
+    p.jdv = ja.vec();
+    p.F = fa.vec();
+    PyObject * err = PyObject_GetAttr(p.task.ptr(), S_error);
+    if (!err)
+    {
+      PyErr_Clear();
+      p.e.resize(0);
+      return;
+    }
+    nb::object eo = nb::steal(err);
+    const Arr ea(eo, "error", 0, 1);
+    p.e = ea.vec();
+  }
+
+  // Posture task (tasks/posture.py): ∇V = Σ_b ∇V_b (in the behaviours' order),
+  // Γ_posture = −∇V − k_v ⊙ diag(A) ⊙ q̇, F* = A⁻¹ Γ_posture (J = I, J̇ q̇ = 0).
+  void posture(const Plan & plan, const Level & L, LevelWork & w)
+  {
+    const Index nv = model_.nv;
+    grad_.setZero(nv);
+    for (const Behaviour & b : L.behaviours)
+    {
+      switch (b.kind)
+      {
+      case Behaviour::Nominal:
+        nominal_gradient(b.obj);
+        break;
+      case Behaviour::Limits:
+        limits_gradient(b);
+        break;
+      case Behaviour::Coordination:
+      {
+        const Arr u(get(b.obj, S_u), "u"), r_nom(get(b.obj, S_r_nominal), "r_nominal"),
+          h_nom(get(b.obj, S_h_nominal), "h_nominal");
+        check_size(u.size, 3, "u");
+        check_size(r_nom.size, 2, "r_nominal");
+        check_size(h_nom.size, 2, "h_nominal");
+        base_arm_gradient(b.f0, b.f1, u.vec(), r_nom.vec(), h_nom.vec(),
+                          get_double(b.obj, S_K_base), get_double(b.obj, S_K_heading));
+        nominal_gradient(b.arm);
+        break;
+      }
+      case Behaviour::SelfCollision:
+        self_collision_gradient(b);
+        break;
+      case Behaviour::Upright:
+      { // ∇V = −K J_ωᵀ (u × e_up)
+        const Eigen::Vector3d up = get_vec3(b.obj, S_up, "up");
+        const Eigen::Vector3d u = pose(b.f0).rotation().col(b.axis);
+        jacobian6(b.f0);
+        grad_.noalias() -= get_double(b.obj, S_K) * (J6_.bottomRows<3>().transpose() * u.cross(up));
+        break;
+      }
+      case Behaviour::Gaze:
+      { // ∇V = −K [J_ωᵀ (u × d̂) − J_vᵀ (I − d̂ d̂ᵀ) u / ρ]
+        const Eigen::Vector3d target = get_vec3(b.obj, S_target, "target");
+        const pin::SE3 oMf = pose(b.f0);
+        const Eigen::Vector3d r = target - oMf.translation(), u = oMf.rotation().col(b.axis);
+        const double rho = r.norm();
+        if (rho < 1e-6)
+          plan.fail(b.obj, "target is at the eye point");
+        const Eigen::Vector3d d = r / rho, w_lin = (u - d * d.dot(u)) / rho;
+        jacobian6(b.f0);
+        const double K = get_double(b.obj, S_K);
+        grad_.noalias() -= K * (J6_.bottomRows<3>().transpose() * u.cross(d));
+        grad_.noalias() += K * (J6_.topRows<3>().transpose() * w_lin);
+        break;
+      }
+      case Behaviour::Python:
+      {
+        const Arr g(b.gradient(), "gradient");
+        check_size(g.size, nv, "gradient");
+        grad_ += g.vec();
+        break;
+      }
+      }
+    }
+    const Arr kva(get(L.task, S_kv), "kv", 0, 1);
+    if (kva.size != 1)
+      check_size(kva.size, nv, "kv");
+    w.torque.resize(nv);
+    for (Index i = 0; i < nv; ++i)
+      w.torque[i] = -grad_[i] - kva.p[kva.size == 1 ? 0 : i] * data_.M(i, i) * v_[i];
+    w.Fs.noalias() = data_.Minv * w.torque;
+    w.jdv.setZero(nv);
+    set(L.task, S_error, np_vector(grad_));
+    set(L.task, S_torque, np_vector(w.torque));
+  }
+
+  // NominalPosture: ∇V = s ⊙ (q ⊖ q_nom)
+  void nominal_gradient(nb::handle obj)
+  {
+    const Arr qn(get(obj, S_q_nominal), "q_nominal"), s(get(obj, S_stiffness), "stiffness");
+    check_size(qn.size, model_.nq, "q_nominal");
+    check_size(s.size, model_.nv, "stiffness");
+    pin::difference(model_, qn.vec(), q_, tmp_);
+    grad_.array() += s.vec().array() * tmp_.array();
+  }
+
+  // JointLimitAvoidance: ∇V_iv = s ⊙ [max(0, q_iq − upper_on) − max(0, lower_on − q_iq)]
+  void limits_gradient(const Behaviour & b)
+  {
+    const Arr up(get(b.obj, S_upper_on), "upper_on"), lo(get(b.obj, S_lower_on), "lower_on"),
+      s(get(b.obj, S_stiffness), "stiffness", 0, 1);
+    const Index n = (Index)b.iq.size();
+    if (up.size != n || lo.size != n || (s.size != n && s.size != 1))
+      throw std::invalid_argument("joint-limit arrays must have equal lengths");
+    for (Index i = 0; i < n; ++i)
+    {
+      const int64_t iq = b.iq[(size_t)i], iv = b.iv[(size_t)i];
+      if (iq < 0 || iq >= model_.nq || iv < 0 || iv >= model_.nv)
+        throw std::out_of_range("joint-limit index out of range");
+      const double qi = q_[iq];
+      const double over = std::max(0.0, qi - up.p[i]), under = std::max(0.0, lo.p[i] - qi);
+      grad_[iv] += s.p[s.size == 1 ? 0 : i] * (over - under);
+    }
+  }
+
+  // SelfCollisionAvoidance (behaviors/humanoid.py): for each pair within reach of d0 (bounding
+  // spheres), d = ‖c_1 − c_2‖ − r_1 − r_2 from the capsules' closest axis points; with d < d0,
+  // n = (c_1 − c_2)/‖c_1 − c_2‖ and w = K_p (d0 − d) (N): the wrenches ±[w n; w (c − o) × n]
+  // on the two bodies, and ∇V −= Σ_bodies J_bodyᵀ W_body.
+  void self_collision_gradient(const Behaviour & b)
+  {
+    const double d0 = get_double(b.obj, S_d0);
+    const Arr K(get(b.obj, S_stiffness), "stiffness");
+    const size_t G = b.frames.size(), P = b.pi.size();
+    check_size(K.size, (Index)P, "stiffness");
+    sc_A_.resize(G);
+    sc_B_.resize(G);
+    sc_o_.resize(G);
+    sc_W_.assign(G, Vec6::Zero());
+    sc_used_.assign(G, 0);
+    for (size_t g = 0; g < G; ++g)
+    {
+      const pin::SE3 oMf = pose(b.frames[g]);
+      sc_o_[g] = oMf.translation();
+      sc_A_[g] = oMf.rotation() * b.a_local[g] + sc_o_[g];
+      sc_B_[g] = oMf.rotation() * b.b_local[g] + sc_o_[g];
+    }
+    Eigen::Vector3d c1, c2;
+    for (size_t p = 0; p < P; ++p)
+    {
+      const int i = b.pi[p], j = b.pj[p];
+      const Eigen::Vector3d delta = (sc_A_[i] + sc_B_[i]) - (sc_A_[j] + sc_B_[j]);
+      const double reach = 2.0 * (b.bound_sum[(Index)p] + d0);
+      if (!(delta.dot(delta) < reach * reach))
+        continue;
+      segment_closest(sc_A_[i], sc_B_[i], sc_A_[j], sc_B_[j], c1, c2);
+      const Eigen::Vector3d e = c1 - c2;
+      const double dist = std::sqrt(e.dot(e)), d = dist - b.radius_sum[(Index)p];
+      if (!(d < d0))
+        continue;
+      const Eigen::Vector3d n = dist > 1e-12 ? Eigen::Vector3d(e / std::max(dist, 1e-12))
+                                             : Eigen::Vector3d(0.0, 0.0, 1.0);
+      const double wk = K.p[p] * (d0 - d);
+      sc_W_[i].head<3>() += wk * n;
+      sc_W_[i].tail<3>() += wk * (c1 - sc_o_[i]).cross(n);
+      sc_W_[j].head<3>() -= wk * n;
+      sc_W_[j].tail<3>() -= wk * (c2 - sc_o_[j]).cross(n);
+      sc_used_[i] = sc_used_[j] = 1;
+    }
+    for (size_t g = 0; g < G; ++g)
+      if (sc_used_[g])
+      {
+        jacobian6(b.frames[g]);
+        grad_.noalias() -= J6_.transpose() * sc_W_[g];
+      }
+  }
   static bool is_float64(nb::handle h)
   {
     return PyArray_Check(h.ptr())
@@ -645,7 +1237,9 @@ private:
     data_.Minv.triangularView<Eigen::StrictlyLower>() = data_.Minv.transpose();
   }
 
-  // grad_ += the geometric terms of BaseArmCoordination (see posture_task).
+  // grad_ += the geometric terms of BaseArmCoordination (behaviors/posture.py): with
+  // r = [R_bᵀ (p_e − p_b)]_xy, h = [R_bᵀ R_e u]_xy, K_b (∂r/∂q)ᵀ (r − r_nom) + K_h (∂h/∂q)ᵀ (h − h_nom),
+  // ∂r/∂q = [R_bᵀ (J_e,lin − J_b,lin + [p_e − p_b]× J_b,ang)]_xy, ∂h/∂q = [−R_bᵀ [R_e u]× (J_e,ang − J_b,ang)]_xy.
   void base_arm_gradient(int fb, int fe, const Eigen::Vector3d & u, const Eigen::Vector2d & r_nom,
                          const Eigen::Vector2d & h_nom, double K_base, double K_heading)
   {
@@ -722,9 +1316,36 @@ private:
   pin::Data::Matrix3x D3_, H3_;
   RowMat os_J_;
   Vec os_jdv_;
-  LevelWork os_;
+  LevelWork os_, eval_work_;
   std::vector<LevelWork> work_;
+  std::vector<Eigen::Vector3d> sc_A_, sc_B_, sc_o_;
+  std::vector<Vec6> sc_W_;
+  std::vector<char> sc_used_;
 };
+
+// A Plan takes part in Python's garbage collection (it holds the controller that holds it).
+int plan_traverse(PyObject * self, visitproc visit, void * arg)
+{
+  Py_VISIT(Py_TYPE(self));
+  if (!nb::inst_ready(self))
+    return 0;
+  int r = 0;
+  nb::inst_ptr<Plan>(self)->for_each_object([&](nb::object & o) {
+    if (!r && o.is_valid())
+      r = visit(o.ptr(), arg);
+  });
+  return r;
+}
+
+int plan_clear(PyObject * self)
+{
+  nb::inst_ptr<Plan>(self)->for_each_object([](nb::object & o) { o = nb::object(); });
+  return 0;
+}
+
+PyType_Slot plan_slots[] = {{Py_tp_traverse, (void *)plan_traverse},
+                            {Py_tp_clear, (void *)plan_clear},
+                            {0, nullptr}};
 
 NB_MODULE(_kernel, m)
 {
@@ -739,6 +1360,12 @@ NB_MODULE(_kernel, m)
     .def_prop_ro("nq", [](const KernelModel & km) { return km.model.nq; })
     .def_prop_ro("nv", [](const KernelModel & km) { return km.model.nv; })
     .def("frame_names", &KernelModel::frame_names);
+
+  nb::class_<Plan>(m, "Plan", "a controller's task hierarchy, described by opspace._fast",
+                   nb::type_slots(plan_slots))
+    .def(nb::init<nb::sequence, nb::sequence, bool, nb::handle>(), nb::arg("levels"),
+         nb::arg("watch"), nb::arg("last_is_posture"), nb::arg("config_error"))
+    .def("current", &Plan::current);
 
   nb::class_<Kernel>(m, "Kernel", "per-state quantities of a Model (one per RobotData)")
     .def(nb::init<const KernelModel &>(), nb::arg("model"), nb::keep_alive<1, 2>())
@@ -757,11 +1384,7 @@ NB_MODULE(_kernel, m)
     .def("operational_space", &Kernel::operational_space, nb::arg("fid"), nb::arg("rows"),
          nb::arg("rcond"))
     .def("task_space", &Kernel::task_space, nb::arg("J"), nb::arg("Jdot_v"), nb::arg("rcond"))
-    .def("prioritized", &Kernel::prioritized, nb::arg("levels"), nb::arg("rcond"),
-         nb::arg("project_torque").none(), nb::arg("tau_limit"))
-    .def("frame_task", &Kernel::frame_task, nb::arg("fid"), nb::arg("which"), nb::arg("x_d"),
-         nb::arg("xd_d"), nb::arg("xdd_d"), nb::arg("kp"), nb::arg("kv"), nb::arg("R_d"),
-         nb::arg("w_d"), nb::arg("wd_d"), nb::arg("kp_rot"), nb::arg("kv_rot"))
-    .def("posture_task", &Kernel::posture_task, nb::arg("nominal"), nb::arg("limits"),
-         nb::arg("coordination"), nb::arg("extra").none(), nb::arg("kv"));
+    .def("cycle", &Kernel::cycle, nb::arg("plan"), nb::arg("sensors").none(), nb::arg("rcond"),
+         nb::arg("tau_limit"), nb::arg("projected"))
+    .def("evaluate", &Kernel::evaluate, nb::arg("plan"), nb::arg("level"));
 }

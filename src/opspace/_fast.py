@@ -156,19 +156,49 @@ def task_space(k, J, Jdot_v, rcond: float):
                             rank=rank, dropped=dropped)
 
 
-# ---------------------------------------------------------------------------------- tasks
-# Kernel evaluators of the standard tasks: each returns what ``task.compute(data)`` returns and sets
-# the same attributes (``error``, ``torque``). They read the tasks' and behaviours' public state;
-# the first evaluation of every task object is checked against its own ``compute`` (see
-# ``_checked``), so a task whose code changed falls back to that code instead of diverging.
-_EYE3 = np.eye(3)
-_Z3 = np.zeros(3)
-_EVALUATORS: dict | None = None
-_NOMINAL: type | None = None
-_LIMITS: type | None = None
-_BASE_ARM: type | None = None
-_IDENTITY: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-_CHECK_ATTRS = ("error", "torque")
+# ---------------------------------------------------------------------------------- control
+# The controller's hierarchy as a kernel Plan (``_kernel.Plan``): every level's tasks and posture
+# behaviours, described once; the kernel reads their targets and gains from the Python objects
+# each cycle (``Kernel.cycle``) and sets the same attributes their ``compute`` would (``error``,
+# ``torque``, ``angle``). Known (exact) types are evaluated in the kernel: PositionTask,
+# OrientationTask, PoseTask, PointingTask, TaskStack of those, PostureTask with NominalPosture,
+# JointLimitAvoidance, BaseArmCoordination, SelfCollisionAvoidance, UprightTorso, Gaze; any other
+# task or behaviour runs its own ``compute(data)`` / ``gradient(data)``, called from the kernel.
+# The first evaluation of every known task is checked against its own ``compute`` (``_checked``),
+# so a task whose code changed falls back to that code instead of diverging.
+_CHECK_ATTRS = ("error", "torque", "angle")
+_KINDS: dict | None = None
+_LevelInfo = None
+_BASE_FORCE_COMMAND = None
+
+
+def _kinds() -> dict:
+    global _KINDS, _LevelInfo, _BASE_FORCE_COMMAND
+    if _KINDS is None:
+        from opspace.behaviors.humanoid import Gaze, SelfCollisionAvoidance, UprightTorso
+        from opspace.behaviors.posture import (
+            BaseArmCoordination,
+            JointLimitAvoidance,
+            NominalPosture,
+        )
+        from opspace.control import LevelInfo as _LevelInfo
+        from opspace.control import WholeBodyController
+        from opspace.tasks import (
+            OrientationTask,
+            PointingTask,
+            PoseTask,
+            PositionTask,
+            PostureTask,
+            TaskStack,
+        )
+
+        _BASE_FORCE_COMMAND = WholeBodyController._force_command
+        _KINDS = {PositionTask: "position", OrientationTask: "orientation", PoseTask: "pose",
+                  PointingTask: "pointing", TaskStack: "stack", PostureTask: "posture",
+                  NominalPosture: "nominal", JointLimitAvoidance: "limits",
+                  BaseArmCoordination: "coordination", SelfCollisionAvoidance: "self_collision",
+                  UprightTorso: "upright", Gaze: "gaze"}
+    return _KINDS
 
 
 def _frame_id(data, task) -> int:
@@ -177,69 +207,36 @@ def _frame_id(data, task) -> int:
     return task._fid
 
 
-def _position(k, task, data):
-    J, Jdv, F, e = k.frame_task(_frame_id(data, task), 0, task.x_d, task.xd_d, task.xdd_d,
-                                task.kp, task.kv, _EYE3, _Z3, _Z3, 0.0, 0.0)
-    task.error = e
-    return J, Jdv, F
+def _part(task, data, kind) -> tuple:
+    """The kernel's description of one task (not a stack, not a posture)."""
+    if kind == "position":
+        return ("frame", task, task, None, _frame_id(data, task), 0)
+    if kind == "orientation":
+        return ("frame", task, None, task, _frame_id(data, task), 1)
+    if kind == "pose":
+        pos, ori = task.position, task.orientation
+        if pos._fid is None:
+            pos._fid = ori._fid = data.model.frame_id(pos.frame)
+        return ("frame", task, pos, ori, pos._fid, 2)
+    if kind == "pointing":
+        return ("pointing", task, _frame_id(data, task), task.axis)
+    return ("python", task, lambda t=task: t.compute(data))
 
 
-def _orientation(k, task, data):
-    J, Jdv, F, e = k.frame_task(_frame_id(data, task), 1, _Z3, _Z3, _Z3, 0.0, 0.0,
-                                task.R_d, task.w_d, task.wd_d, task.kp, task.kv)
-    task.error = e
-    return J, Jdv, F
-
-
-def _pose(k, task, data):
-    pos, ori = task.position, task.orientation
-    if pos._fid is None:
-        pos._fid = ori._fid = data.model.frame_id(pos.frame)
-    J, Jdv, F, e = k.frame_task(pos._fid, 2, pos.x_d, pos.xd_d, pos.xdd_d, pos.kp, pos.kv,
-                                ori.R_d, ori.w_d, ori.wd_d, ori.kp, ori.kv)
-    pos.error, ori.error, task.error = e[:3], e[3:], e
-    return J, Jdv, F
-
-
-def _posture(k, task, data):
-    nominal, limits, coordination, extra = [], [], [], None
-    for b in task.behaviors:
-        tb = type(b)
-        if tb is _BASE_ARM and type(b.arm) is _NOMINAL:
-            coordination.append((b.base_frame, b.effector_frame, b.u, b.r_nominal, b.h_nominal,
-                                 b.K_base, b.K_heading))
-            b = b.arm
-            tb = _NOMINAL
-        if tb is _NOMINAL:
-            nominal.append((b.q_nominal, b.stiffness))
-        elif tb is _LIMITS:
-            limits.append((b.iq, b.iv, b.upper_on, b.lower_on, b.stiffness))
-        else:  # any other behaviour: its own gradient code
-            g = b.gradient(data)
-            extra = g if extra is None else extra + g
-    F, grad, torque = k.posture_task(nominal, limits, coordination, extra, task.kv)
-    nv = F.shape[0]
-    ident = _IDENTITY.get(nv)
-    if ident is None:
-        ident = _IDENTITY[nv] = (np.eye(nv), np.zeros(nv))
-    task.error, task.torque = grad, torque
-    return ident[0], ident[1], F
-
-
-def _evaluators() -> dict:
-    global _EVALUATORS, _NOMINAL, _LIMITS, _BASE_ARM
-    if _EVALUATORS is None:
-        from opspace.behaviors.posture import (
-            BaseArmCoordination,
-            JointLimitAvoidance,
-            NominalPosture,
-        )
-        from opspace.tasks import OrientationTask, PoseTask, PositionTask, PostureTask
-
-        _NOMINAL, _LIMITS, _BASE_ARM = NominalPosture, JointLimitAvoidance, BaseArmCoordination
-        _EVALUATORS = {PositionTask: _position, OrientationTask: _orientation, PoseTask: _pose,
-                       PostureTask: _posture}
-    return _EVALUATORS
+def _behaviour(b, kinds: dict, data) -> tuple:
+    kind = kinds.get(type(b))
+    if kind == "nominal":
+        return ("nominal", b)
+    if kind == "limits":
+        return ("limits", b, b.iq, b.iv)
+    if kind == "coordination" and kinds.get(type(b.arm)) == "nominal":
+        return ("coordination", b, b.arm, b.base_frame, b.effector_frame)
+    if kind == "self_collision":
+        return ("self_collision", b, b.frames, b.a_local, b.b_local, b.i, b.j, b.radius_sum,
+                b._bound_sum)
+    if kind in ("upright", "gaze"):
+        return (kind, b, b.frame, b.axis)
+    return ("python", b, lambda b=b: b.gradient(data))
 
 
 def _close(a, b) -> bool:
@@ -248,10 +245,14 @@ def _close(a, b) -> bool:
         np.allclose(a, b, rtol=1e-9, atol=1e-9 * (1.0 + np.abs(b).max(initial=0.0))))
 
 
-def _checked(f, k, task, data) -> bool:
-    """Compare the kernel evaluator ``f`` with ``task.compute(data)`` once; remember the verdict."""
+def _checked(k, level: tuple, task, data) -> bool:
+    """Compare the kernel's evaluation of ``level`` (one task) with ``task.compute(data)`` once;
+    remember the verdict on the task (``_opspace_kernel_ok``)."""
+    from opspace.errors import ConfigError
+
     try:
-        fast = f(k, task, data)
+        plan = _kernel.Plan([level], [], False, ConfigError)
+        fast = k.evaluate(plan, 0)
         attrs = {a: np.copy(getattr(task, a)) for a in _CHECK_ATTRS if hasattr(task, a)}
     except Exception:  # e.g. the task's attributes were renamed
         fast, attrs = None, {}
@@ -263,71 +264,84 @@ def _checked(f, k, task, data) -> bool:
         import warnings
 
         warnings.warn(f"opspace kernel: task {task.name!r} ({type(task).__name__}) differs from "
-                      "its compute(); using compute() for it", RuntimeWarning, stacklevel=3)
+                      "its compute(); using compute() for it", RuntimeWarning, stacklevel=4)
     task._opspace_kernel_ok = ok
     return ok
 
 
-def task_levels(k, tasks, data, sensors=None, force_command=None) -> list[tuple]:
-    """``(J, J̇ q̇, F*[, hook])`` of each task at the kernel's state (= ``task.compute(data)``).
+def _known(k, task, data, kinds) -> tuple | None:
+    """The kernel's level description of ``task`` if the kernel evaluates it (checked once)."""
+    kind = kinds.get(type(task))
+    if kind is None:
+        return None
+    if kind == "posture":
+        level = ("posture", task, None, [_behaviour(b, kinds, data) for b in task.behaviors],
+                 False)
+    elif kind == "stack":
+        parts = []
+        for t in task.tasks:
+            lv = _known(k, t, data, kinds)
+            if lv is None or lv[0] != "tasks" or lv[4]:
+                parts.append(_part(t, data, None))
+            else:
+                parts.extend(lv[3])
+        task._opspace_kernel_ok = all(getattr(t, "_opspace_kernel_ok", False) for t in task.tasks)
+        return ("tasks", task, None, parts, True)
+    else:
+        level = ("tasks", task, None, [_part(task, data, kind)], False)
+    ok = getattr(task, "_opspace_kernel_ok", None)
+    if ok is None:
+        ok = _checked(k, level, task, data)
+    return level if ok else None
 
-    The standard tasks (exact classes: a subclass may override ``compute``) are evaluated in the
-    kernel, any other task by its own ``compute(data)``. A task with ``blend_force`` gets the hook
-    ``F ↦ blend_force(F, Λ, sensors)``, every task gets ``F ↦ force_command(task, F, Λ,
-    sensors)`` when that is given (a controller that overrides ``_force_command``).
-    """
-    ev = _EVALUATORS or _evaluators()
-    levels = []
-    for task in tasks:
-        f = ev.get(type(task))
-        if f is not None:
-            ok = getattr(task, "_opspace_kernel_ok", None)
-            if ok is None:
-                ok = _checked(f, k, task, data)
-            J, Jdv, F = f(k, task, data) if ok else task.compute(data)
+
+def build_plan(ctl, k, data):
+    """The kernel Plan of ``ctl``'s hierarchy (evaluated with ``data`` for the tasks that run
+    their own code): ``(plan, data)``."""
+    from opspace.errors import ConfigError
+
+    kinds = _kinds()
+    custom = type(ctl)._force_command is not _BASE_FORCE_COMMAND
+    levels, watch = [], [(ctl, "tasks", list(ctl.tasks))]
+    for task in ctl.tasks:
+        kind = kinds.get(type(task))
+        if kind == "stack":
+            watch.append((task, "tasks", list(task.tasks)))
+        elif kind == "posture":
+            watch.append((task, "behaviors", list(task.behaviors)))
+        level = _known(k, task, data, kinds) or \
+            ("tasks", task, None, [_part(task, data, None)], False)
+        if custom:
+            hook = lambda F, L, s, t=task: ctl._force_command(t, F, L, s)  # noqa: E731
         else:
-            J, Jdv, F = task.compute(data)
-        if force_command is not None:
-            levels.append((J, Jdv, F, lambda F_, L_, t=task: force_command(t, F_, L_, sensors)))
-            continue
-        blend = getattr(task, "blend_force", None)
-        if blend is None:
-            levels.append((J, Jdv, F))
-        else:
-            levels.append((J, Jdv, F, lambda F_, L_, b=blend: b(F_, L_, sensors)))
-    return levels
-
-
-# ---------------------------------------------------------------------------------- control
-_LevelInfo = None
-_PostureTask = None
-_BASE_FORCE_COMMAND = None
+            hook = getattr(task, "blend_force", None)
+        levels.append((level[0], level[1], hook, level[3], level[4]))
+    last_posture = bool(ctl.tasks) and kinds.get(type(ctl.tasks[-1])) == "posture"
+    return _kernel.Plan(levels, watch, last_posture, ConfigError), data
 
 
 def controller_compute(ctl, k, data, sensors=None) -> np.ndarray:
-    """The rest of :meth:`WholeBodyController.compute` once ``data`` (and ``k``) are updated.
+    """The rest of :meth:`WholeBodyController.compute` once ``data`` (and ``k``) are updated: one
+    kernel call (``Kernel.cycle``) on the controller's Plan, built on the first cycle and again
+    whenever its task lists change.
 
     Sets ``ctl.levels``, ``ctl.tau_unclipped`` and ``ctl.saturated`` as the reference does and
     returns the torques clipped to ``ctl.tau_limit``.
     """
-    global _LevelInfo, _PostureTask, _BASE_FORCE_COMMAND
-    if _LevelInfo is None:
-        from opspace.control import LevelInfo as _LevelInfo
-        from opspace.control import WholeBodyController
-        from opspace.tasks.posture import PostureTask as _PostureTask
-
-        _BASE_FORCE_COMMAND = WholeBodyController._force_command
-    tasks = ctl.tasks
-    custom = type(ctl)._force_command is not _BASE_FORCE_COMMAND
-    levels = task_levels(k, tasks, data, sensors, ctl._force_command if custom else None)
-    last = len(tasks) - 1
-    projected = ctl.posture_mode == "projected" and last > 0 and \
-        isinstance(tasks[last], _PostureTask)
-    tau, Gamma, ranks, saturated = k.prioritized(
-        levels, ctl.rcond, tasks[last].torque if projected else None, ctl.tau_limit)
-    nv = k.nv
-    ctl.levels = [_LevelInfo(t.name, r, nv if projected and i == last else lev[0].shape[0])
-                  for i, (t, r, lev) in enumerate(zip(tasks, ranks, levels, strict=True))]
+    cache = ctl._kernel_plan
+    projected = ctl.posture_mode == "projected"
+    out = None
+    if cache is not None and cache[1] is data:
+        out = k.cycle(cache[0], sensors, ctl.rcond, ctl.tau_limit, projected)
+    if out is None:  # no plan yet, another data, or the task lists changed
+        ctl._kernel_plan = cache = build_plan(ctl, k, data)
+        ctl._kernel_levels = None
+        out = k.cycle(cache[0], sensors, ctl.rcond, ctl.tau_limit, projected)
+    tau, Gamma, ranks, dims, saturated = out
+    if ctl._kernel_levels != (ranks, dims):  # LevelInfo objects only when they change
+        ctl._kernel_levels = (ranks, dims)
+        ctl.levels = [_LevelInfo(t.name, r, m) for t, r, m in zip(ctl.tasks, ranks, dims,
+                                                                   strict=True)]
     ctl.tau_unclipped = Gamma
     ctl.saturated = saturated
     return tau

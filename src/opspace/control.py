@@ -7,13 +7,24 @@ above (Sentis & Khatib 2005). With ``N_0 = I`` and ``a_0 = −A⁻¹ (b + g)`` (
 no command), for each level k with task ``(J_k, J̇_k q̇, F*_k)``:
 
 - ``J_{k|p} = J_k N_{k−1}``,  ``Λ_{k|p} = (J_{k|p} A⁻¹ J_{k|p}ᵀ)⁺`` (singularity-robust),
-- ``F_k = Λ_{k|p} (F*_k − J_k a_{k−1} − J̇_k q̇)``,  ``Γ += J_{k|p}ᵀ F_k``
-  (for a joint-space level, ``J_k = I``: ``F_k = Λ_{k|p} N_{k−1} (F*_k − a_{k−1})``),
+- ``F_k = Λ_{k|p} (F*_k − J_k a_{k−1} − J̇_k q̇)``,  ``Γ += J_{k|p}ᵀ F_k``,
 - ``a_k = a_{k−1} + A⁻¹ J_{k|p}ᵀ F_k``,  ``N_k = N_{k−1} − J̄_{k|p} J_{k|p}``,
 
 and finally ``Γ += N_Kᵀ (b + g)`` holds whatever no task controls. At level 1,
 ``F_1 = Λ F* + μ + p`` exactly. Each level's torques give no acceleration in the levels above
 (``J_i A⁻¹ J_{k|p}ᵀ = 0`` for i < k: dynamic consistency at every priority level).
+
+A joint-space level (``J_k = I``, a posture) realises only the part of its desired acceleration
+that the null space leaves, ``N_{k−1} x`` with ``x = F*_k − a_{k−1} − J̇_k q̇`` (else torques the
+levels above own, e.g. damping of a base they move, would leak into them). Its torque is
+``Γ_k = N_{k−1}ᵀ Λ_{k|p} N_{k−1} x = N_{k−1}ᵀ A N_{k−1} x``: both lie in ``range(N_{k−1}ᵀ)`` and give
+the acceleration ``N_{k−1} x`` (``A⁻¹ N_{k−1}ᵀ = N_{k−1} A⁻¹``, ``N_{k−1}² = N_{k−1}``), and such a
+torque is unique. (The two agree while every non-zero eigenvalue of the unit-free
+``N A⁻¹ Nᵀ`` passes ``rcond``; they are bounded below by the smallest eigenvalue of the
+unit-free ``A⁻¹``, so this holds for every model whose ``diag(A⁻¹)^(-½) A⁻¹ diag(A⁻¹)^(-½)`` is
+better conditioned than ``rcond``, tested in ``tests/test_control.py``.) So no inverse is needed:
+``a_k = a_{k−1} + N_{k−1} x``, ``N_k = 0``, its rank is that of ``N_{k−1}``, and it has no force
+hook.
 
 With ``posture_mode="projected"`` a final :class:`~opspace.tasks.PostureTask` is instead applied as
 the paper's eq. (8): ``Γ += N_{K−1}ᵀ (Γ_posture + b + g)``, ``Γ_posture = −∇V − D q̇``.
@@ -76,6 +87,8 @@ class WholeBodyController:
         self.saturated = False  # True when the last command was clipped to the torque limits
         self.tau_unclipped = np.zeros(model.nv)
         self._I = np.eye(model.nv)
+        self._kernel_plan = None  # (opspace._fast Plan, data) of the compiled cycle
+        self._kernel_levels = None
 
     def compute(self, q, v, sensors: dict | None = None) -> np.ndarray:
         """Joint torques (nv,) for state ``(q, q̇)`` and sensor readings; finite, within limits."""
@@ -89,6 +102,7 @@ class WholeBodyController:
         acc = -(Minv @ nle)  # a_{k-1} = A⁻¹ (Γ_prev − b − g)
         self.levels = []
         last = len(self.tasks) - 1
+        free = nv  # rank of N_{k-1}
         for k, task in enumerate(self.tasks):
             J, Jdot_v, F_star = task.compute(data)
             if (k == last and k > 0 and self.posture_mode == "projected"
@@ -97,6 +111,14 @@ class WholeBodyController:
                 N = None
                 self.levels.append(LevelInfo(task.name, nv, nv))
                 break
+            if J.shape == self._I.shape and np.array_equal(J, self._I):  # joint-space level
+                x = N @ (F_star - acc - Jdot_v)  # the acceleration it realises, N_{k−1} x
+                Gamma += N.T @ (data.M @ x)
+                acc = acc + x
+                N = np.zeros((nv, nv))
+                self.levels.append(LevelInfo(task.name, free, nv))
+                free = 0
+                continue
             if k == 0:
                 Jp, scale = J, None
             else:  # J_{k|p}; singularity test in the task's own (unprojected) units
@@ -105,18 +127,13 @@ class WholeBodyController:
             Lambda_inv = JpMinv @ Jp.T
             Lambda, rank, _ = inverse_inertia_robust(0.5 * (Lambda_inv + Lambda_inv.T),
                                                      self.rcond, scale)
-            if k > 0 and J.shape == self._I.shape and np.array_equal(J, self._I):
-                # a joint-space (posture) level: only the part of its desired acceleration that
-                # its null space can realise, N_{k−1}(F* − a) (N A⁻¹ = A⁻¹ Nᵀ); otherwise torques
-                # the tasks above own (e.g. damping of a base they move) leak into the arm
-                F = Lambda @ (N @ (F_star - acc - Jdot_v))
-            else:
-                F = Lambda @ (F_star - J @ acc - Jdot_v)
+            F = Lambda @ (F_star - J @ acc - Jdot_v)
             F = self._force_command(task, F, Lambda, sensors)
             tau_k = Jp.T @ F
             Gamma += tau_k
             acc = acc + Minv @ tau_k
             N = N - (JpMinv.T @ Lambda) @ Jp
+            free -= rank
             self.levels.append(LevelInfo(task.name, rank, J.shape[0]))
         if N is not None:
             Gamma += N.T @ nle
