@@ -1,11 +1,14 @@
 """Benchmark: the 24-DOF humanoid's controller cycle as a ratio to the Pinocchio floor.
 
-Both are measured in this process, in this run (see :func:`opspace.scenarios.humanoid.bench`):
+Everything is measured in this process, in this run, on this thread's CPU time (see
+:func:`opspace.scenarios.humanoid.bench`):
 
 - floor — ``pin.computeAllTerms`` + ``pin.computeMinverse`` on the humanoid's model, what any
   Pinocchio-based controller pays before computing a single task quantity;
 - cycle — ``WholeBodyController.compute`` with the scenario's four levels (hands 12-D, gaze 2-D,
-  torso 2-D, posture with nominal posture + joint limits + self-collision);
+  torso 2-D, posture with nominal posture + joint limits + self-collision), with the compiled
+  kernel (one ``Kernel.cycle`` call) and with the numpy reference (``OPSPACE_KERNEL=0``'s code);
+- update — the kernel's ``RobotData.update`` alone (A, A⁻¹, b + g);
 - plant step and loop (cycle + ``mj_step``), and the real-time factor they allow at 1 kHz.
 
 Targets (issue #5): cycle ≤ 2 × floor; ``opspace run humanoid`` real-time factor ≥ 10 on one
@@ -37,22 +40,19 @@ def main(argv: list[str] | None = None) -> int:
     number, repeat = (100, 3) if args.quick else (1000, 7)
     res = humanoid.bench(number=number, repeat=repeat, hierarchy=args.hierarchy)
     print(f"humanoid ({res['dof']} DOF, {res['levels']} levels, "
-          f"{res['self_collision_active_pairs']} self-collision pairs active), one process")
-    cpu = res["cpu"]
-    cpu["hierarchy_math"] = cpu["cycle"] - cpu["tasks"]
-    print(f"{'what':<34}{'wall (µs)':>11}{'/ floor':>9}{'CPU (µs)':>11}{'/ floor':>9}")
+          f"{res['self_collision_active_pairs']} self-collision pairs active), one process, "
+          "thread CPU time")
+    print(f"{'what':<40}{'time (µs)':>11}{'/ floor':>9}")
     for key, label in (("floor", "floor: computeAllTerms + Minverse"),
-                       ("cycle", "controller cycle"),
-                       ("tasks", "  of which the tasks' compute"),
-                       ("hierarchy_math", "  of which the hierarchy math"),
+                       ("cycle", "controller cycle, compiled kernel"),
+                       ("update", "  of which RobotData.update"),
+                       ("cycle_reference", "controller cycle, numpy reference"),
                        ("plant_step", "plant step (mj_step)"),
-                       ("loop", "loop: cycle + step")):
-        print(f"{label:<34}{res[key]:>11.1f}{res[key] / res['floor']:>9.2f}"
-              f"{cpu[key]:>11.1f}{cpu[key] / cpu['floor']:>9.2f}")
-    print(f"cycle / floor = {res['ratio_cycle_to_floor']:.2f} wall, "
-          f"{cpu['ratio_cycle_to_floor']:.2f} CPU (target ≤ 2)")
-    print(f"real-time factor the loop allows = {res['realtime_factor_estimate']:.2f} wall, "
-          f"{cpu['realtime_factor_estimate']:.2f} CPU (target ≥ 10)")
+                       ("loop", "loop: kernel cycle + step")):
+        print(f"{label:<40}{res[key]:>11.1f}{res[key] / res['floor']:>9.2f}")
+    print(f"cycle / floor = {res['ratio_cycle_to_floor']:.2f} kernel, "
+          f"{res['ratio_reference_to_floor']:.2f} numpy reference (target ≤ 2)")
+    print(f"real-time factor the loop allows = {res['realtime_factor_estimate']:.1f} (target ≥ 10)")
     if args.run > 0:
         from opspace.scenarios import RunConfig
 
@@ -61,9 +61,11 @@ def main(argv: list[str] | None = None) -> int:
                             options={"hierarchy": args.hierarchy})
             metrics = humanoid.run(cfg)
         res["run_realtime_factor"] = metrics["realtime_factor"]
+        res["run_realtime_factor_cpu"] = metrics.get("realtime_factor_cpu")
         res["run_duration_s"] = metrics["duration_s"]
         print(f"opspace run humanoid ({args.run:g} s, with in-run checks and logging): "
-              f"real-time factor {metrics['realtime_factor']:.2f}")
+              f"real-time factor {metrics['realtime_factor']:.2f} wall, "
+              f"{metrics.get('realtime_factor_cpu', float('nan')):.2f} CPU")
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
     return 0

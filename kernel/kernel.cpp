@@ -657,7 +657,6 @@ public:
     Gamma_.setZero(nv);
     tmp_.setZero(nv);
     I_.setIdentity(nv, nv);
-    N_.setIdentity(nv, nv);
     J6_.setZero(6, nv);
     Jb_.setZero(6, nv);
     D3_.setZero(3, nv);
@@ -765,11 +764,16 @@ public:
     auto put = [](nb::tuple & t, size_t i, Index x) {
       PyTuple_SET_ITEM(t.ptr(), (Py_ssize_t)i, PyLong_FromSsize_t((Py_ssize_t)x));
     };
+    // N_{k−1} = I − Σ_{i<k} J̄_{i|p} J_{i|p} over the operational-space levels i above (`ops_`),
+    // applied as products with their J̄ᵀ (JbarT) and J_{i|p} (Jp), never formed; `zero`: N = 0
+    // (after a joint-space level).
+    ops_.clear();
+    bool zero = false;
     Gamma_.setZero();
-    N_ = I_;                                    // N_{k−1}
     acc_.noalias() = -(data_.Minv * data_.nle); // a_{k−1} = A⁻¹ (Γ_{<k} − b − g)
     Index free = nv;                            // rank of N_{k−1}
-    bool nullspace_left = true;                 // N_K ≠ 0 may remain
+    if (K == 0)
+      Gamma_ = data_.nle; // N_0ᵀ (b + g)
     for (size_t k = 0; k < K; ++k)
     {
       Level & L = plan.levels[k];
@@ -778,10 +782,10 @@ public:
       if (project_last && k == K - 1)
       {
         tmp_ = w.torque + data_.nle;
-        Gamma_.noalias() += N_.transpose() * tmp_;
+        null_transpose(tmp_, zero);
+        Gamma_ += tmp_;
         put(ranks, k, nv);
         put(dims, k, nv);
-        nullspace_left = false;
         break;
       }
       const Index m = w.m;
@@ -790,30 +794,30 @@ public:
       if (w.identity)
       { // a joint-space level: N_{k−1}ᵀ A N_{k−1} x = N_{k−1}ᵀ Λ_{k|p} N_{k−1} x exactly
         w.rhs -= acc_;
-        if (k > 0)
-          w.F.noalias() = N_ * w.rhs; // N_{k−1} x: the acceleration this level realises
-        else
-          w.F = w.rhs;
-        tmp_.noalias() = data_.M * w.F;
-        if (k > 0)
-          w.tau.noalias() = N_.transpose() * tmp_;
-        else
-          w.tau = tmp_;
+        w.F = w.rhs;
+        null_apply(w.F, zero); // N_{k−1} x: the acceleration this level realises
+        w.tau.noalias() = data_.M * w.F;
+        null_transpose(w.tau, zero);
         Gamma_ += w.tau;
         acc_ += w.F;
-        N_.setZero();
+        zero = true;
         put(ranks, k, free);
         free = 0;
-        nullspace_left = false;
         continue;
       }
       const auto & J = w.J;
       const Vec * scale = nullptr;
-      if (k == 0)
-        w.Jp = J;
-      else
+      w.Jp = J;
+      if (k > 0)
       { // J_{k|p} = J_k N_{k−1}; singularity test in the task's own (unprojected) units
-        w.Jp.noalias() = J * N_;
+        if (zero)
+          w.Jp.setZero();
+        else
+          for (size_t i : ops_)
+          {
+            JJ_.noalias() = J * work_[i].JbarT.transpose();
+            w.Jp.noalias() -= JJ_ * work_[i].Jp;
+          }
         w.JMinv.noalias() = J * data_.Minv;
         w.scale = J.cwiseProduct(w.JMinv).rowwise().sum();
         scale = &w.scale;
@@ -837,19 +841,18 @@ public:
       free -= w.inv.rank;
       if (k + 1 == K)
       { // the last level: N_Kᵀ (b + g) = N_{K−1}ᵀ (b + g) − J_{K|p}ᵀ J̄_{K|p}ᵀ (b + g)
+        tmp_ = data_.nle;
+        null_transpose(tmp_, zero);
+        Gamma_ += tmp_;
         tmp_.noalias() = w.JpMinv * data_.nle;
         w.rhs.noalias() = Lambda * tmp_;
-        Gamma_.noalias() += N_.transpose() * data_.nle;
         Gamma_.noalias() -= w.Jp.transpose() * w.rhs;
-        nullspace_left = false;
         break;
       }
-      acc_.noalias() += data_.Minv * w.tau;   // a_k = a_{k−1} + A⁻¹ J_{k|p}ᵀ F_k
-      w.JbarT.noalias() = Lambda * w.JpMinv;  // N_k = N_{k−1} − J̄_{k|p} J_{k|p}
-      N_.noalias() -= w.JbarT.transpose() * w.Jp;
+      acc_.noalias() += data_.Minv * w.tau;  // a_k = a_{k−1} + A⁻¹ J_{k|p}ᵀ F_k
+      w.JbarT.noalias() = Lambda * w.JpMinv; // N_k = N_{k−1} − J̄_{k|p} J_{k|p}
+      ops_.push_back(k);
     }
-    if (nullspace_left)
-      Gamma_.noalias() += N_.transpose() * data_.nle; // K == 0, or a joint-space level's N_K = 0
     // Γ is finite for finite inputs; never pass a non-finite one on (control.py)
     const Vec & safe = Gamma_.allFinite() ? Gamma_ : data_.nle;
     tmp_ = safe.cwiseMax(-lim.vec()).cwiseMin(lim.vec());
@@ -871,6 +874,37 @@ public:
   }
 
 private:
+  // x ← N_{k−1} x = x − Σ_i J̄_{i|p} (J_{i|p} x) (see cycle)
+  void null_apply(Vec & x, bool zero)
+  {
+    if (zero)
+    {
+      x.setZero();
+      return;
+    }
+    nul_ = x;
+    for (size_t i : ops_)
+    {
+      small_.noalias() = work_[i].Jp * nul_;
+      x.noalias() -= work_[i].JbarT.transpose() * small_;
+    }
+  }
+  // y ← N_{k−1}ᵀ y = y − Σ_i J_{i|p}ᵀ (J̄_{i|p}ᵀ y)
+  void null_transpose(Vec & y, bool zero)
+  {
+    if (zero)
+    {
+      y.setZero();
+      return;
+    }
+    nul_ = y;
+    for (size_t i : ops_)
+    {
+      small_.noalias() = work_[i].JbarT * nul_;
+      y.noalias() -= work_[i].Jp.transpose() * small_;
+    }
+  }
+
   // ---------------------------------------------------------------- evaluating a plan's level
   void evaluate_level(const Plan & plan, Level & L, LevelWork & w)
   {
@@ -1311,7 +1345,10 @@ private:
   const pin::Model & model_;
   pin::Data data_;
   Vec q_, v_, b_, acc_, Gamma_, tmp_, grad_;
-  Mat I_, N_;
+  Mat I_;
+  std::vector<size_t> ops_;
+  RowMat JJ_;
+  Vec nul_, small_;
   pin::Data::Matrix6x J6_, Jb_;
   pin::Data::Matrix3x D3_, H3_;
   RowMat os_J_;

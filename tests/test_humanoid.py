@@ -371,9 +371,10 @@ def test_scenario_runs_and_is_deterministic(tmp_path):
 
 def test_bench_measures_cycle_and_floor():
     res = scen.bench(number=20, repeat=2)
-    assert res["dof"] == 24 and res["levels"] == 4
-    assert 0 < res["floor"] < res["cycle"]
+    assert res["dof"] == 24 and res["levels"] == 4 and res["self_collision_active_pairs"] > 0
+    assert all(res[k] > 0 for k in ("floor", "cycle", "cycle_reference", "plant_step", "loop"))
     assert res["ratio_cycle_to_floor"] == pytest.approx(res["cycle"] / res["floor"])
+    assert res["ratio_reference_to_floor"] == pytest.approx(res["cycle_reference"] / res["floor"])
 
 
 def test_scenario_paper_hierarchy_runs(tmp_path):

@@ -491,32 +491,22 @@ def _plots(model: RobotModel, hierarchy: str) -> list[dict]:
 
 
 # ------------------------------------------------------------------ benchmark
-def _cpu_timeit(fn, number: int, repeat: int) -> float:
-    """Median over ``repeat`` of the mean process CPU time (s) of ``fn()`` over ``number`` calls."""
-    fn()
-    times = []
-    for _ in range(repeat):
-        t0 = time.process_time()
-        for _ in range(number):
-            fn()
-        times.append((time.process_time() - t0) / number)
-    return float(np.median(times))
-
-
 def bench(number: int = 500, repeat: int = 5, hierarchy: str = "levels") -> dict:
-    """Controller cycle of the humanoid vs the Pinocchio floor, measured in this run (one process).
+    """Controller cycle of the humanoid vs the Pinocchio floor, measured in this run (one process,
+    this thread's CPU time: :func:`opspace.bench.timeit`).
 
     ``floor``: ``pin.computeAllTerms`` + ``pin.computeMinverse`` on the humanoid's model;
     ``cycle``: :meth:`WholeBodyController.compute` of :func:`make_controller` (4 levels: hands
-    12-D, gaze 2-D, torso 2-D, posture 24-D) at a state near the carrying posture with the
-    self-collision potential active (elbows in); ``tasks``: the levels' own ``compute`` (task
-    Jacobians, errors, behaviour gradients) — ``hierarchy_math`` = cycle − tasks is the
-    controller's projections and singularity-robust inverses (``control.py``, ``dynamics.py``);
-    ``plant_step``: one ``mj_step`` of the scene; ``loop``: cycle + step. Times in µs (median
-    over ``repeat`` of the mean over ``number`` calls); ratio = cycle / floor;
-    ``realtime_factor_estimate`` = 1 ms / loop. ``cpu``: the same on the process CPU clock
-    (``time.process_time``), less sensitive to other processes on a shared machine.
+    12-D, gaze 2-D, torso 2-D, posture 24-D) with the compiled kernel, at a state near the
+    carrying posture with the self-collision potential active (elbows in); ``update``: its
+    ``RobotData.update`` alone (A, A⁻¹, b + g: the kernel's floor) — the rest of the cycle is the
+    tasks, behaviours and the hierarchy; ``cycle_reference``: the same controller on the numpy
+    reference (a model built with the kernel off); ``plant_step``: one ``mj_step`` of the scene;
+    ``loop``: cycle + step. Times in µs (median over ``repeat`` of the mean over ``number``
+    calls); ``ratio_cycle_to_floor`` = cycle / floor, ``ratio_reference_to_floor`` =
+    cycle_reference / floor; ``realtime_factor_estimate`` = 1 ms / loop.
     """
+    from opspace import _fast
     from opspace.bench import timeit
 
     model = hm.humanoid24()
@@ -526,27 +516,30 @@ def bench(number: int = 500, repeat: int = 5, hierarchy: str = "levels") -> dict
     q = np.array(hm.POSTURES["home"]) + rng.uniform(-0.05, 0.05, model.nq)
     q[model.dof_index("l_shoulder_roll")], q[model.dof_index("r_shoulder_roll")] = 0.05, -0.05
     v = rng.uniform(-0.3, 0.3, model.nv)  # elbows in: upper arms within d0 of the abdomen
-    ctl, parts = make_controller(model, hierarchy)
-    for task, f in ((parts["left"], hm.LEFT_HAND), (parts["right"], hm.RIGHT_HAND)):
-        x, R = model.frame_pose(q, f)
-        task.set_target(x + np.array([0.03, 0.0, 0.02]), R)
-    if hierarchy == "levels":
-        parts["gaze"].set_target(point=BOX_START)
-    sca = parts["self_collision"]
+
+    def controller(m: RobotModel) -> WholeBodyController:
+        ctl, parts = make_controller(m, hierarchy)
+        for task, f in ((parts["left"], hm.LEFT_HAND), (parts["right"], hm.RIGHT_HAND)):
+            x, R = m.frame_pose(q, f)
+            task.set_target(x + np.array([0.03, 0.0, 0.02]), R)
+        if hierarchy == "levels":
+            parts["gaze"].set_target(point=BOX_START)
+        return ctl
+
+    ctl = controller(model)
+    with _fast.disabled():
+        ref = controller(hm.humanoid24())
+    sca = SelfCollisionAvoidance(model, d0=D0_SELF, k=K_SELF)
     active = int(np.sum(sca.distances(model.create_data().update(q)) < sca.d0))
 
     def floor():
         pin.computeAllTerms(pm, pd, q, v)
         pin.computeMinverse(pm, pd, q)
 
-    def cycle():
-        return ctl.compute(q, v)
-
     plant = Plant(hm.humanoid_scene(tuple(BOX_START)))
     port = plant.port(model)
     plant.reset("home")
     tau = ctl.compute(q, v)
-    port.apply(np.zeros(model.nv))
 
     def step():
         port.set_state(q, v)
@@ -558,21 +551,13 @@ def bench(number: int = 500, repeat: int = 5, hierarchy: str = "levels") -> dict
         port.apply(ctl.compute(q, v))
         plant.step()
 
-    data = ctl.data
-
-    def tasks():  # the levels' own (J, J̇q̇, F*) at an updated state: the rest is the controller
-        return [t.compute(data) for t in ctl.tasks]
-
-    fns = (("floor", floor), ("cycle", cycle), ("tasks", tasks), ("plant_step", step),
-           ("loop", loop))
+    fns = (("floor", floor), ("cycle", lambda: ctl.compute(q, v)),
+           ("update", lambda: ctl.data.update(q, v)),
+           ("cycle_reference", lambda: ref.compute(q, v)), ("plant_step", step), ("loop", loop))
     res = {name: timeit(fn, number=number, repeat=repeat) * 1e6 for name, fn in fns}
-    res["hierarchy_math"] = res["cycle"] - res["tasks"]
-    # the same on the process's CPU clock: on a shared, loaded machine wall time also counts
-    # the time the process waits for a core
-    cpu = {name: _cpu_timeit(fn, number, repeat) * 1e6 for name, fn in fns}
-    res["cpu"] = {**cpu, "ratio_cycle_to_floor": cpu["cycle"] / cpu["floor"],
-                  "realtime_factor_estimate": 1e3 / cpu["loop"]}
+    res["kernel"] = _fast.enabled()
     res["ratio_cycle_to_floor"] = res["cycle"] / res["floor"]
+    res["ratio_reference_to_floor"] = res["cycle_reference"] / res["floor"]
     res["realtime_factor_estimate"] = 1e3 / res["loop"]
     res["levels"] = len(ctl.tasks)
     res["dof"] = model.nv
