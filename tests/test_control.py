@@ -183,3 +183,35 @@ def test_posture_torques_owned_by_the_task_do_not_leak_into_the_arm(platform, mo
     tau = ctl.compute(q, v)
     qdd = np.linalg.solve(platform.mass_matrix(q), tau - platform.bias(q, v))
     assert np.abs(qdd[3:]).max() < 1e-9
+
+
+@pytest.mark.parametrize("robot", ["platform", "humanoid"])
+def test_joint_space_level_torque_is_the_pseudo_inverse_form(robot):
+    """A joint-space level's torque ``N_{k−1}ᵀ A N_{k−1} x`` (control.py) equals the general
+    ``N_{k−1}ᵀ Λ_{k|p} N_{k−1} x`` with ``Λ_{k|p} = (N A⁻¹ Nᵀ)⁺`` (numpy pinv), and the
+    eigenvalue bound that makes the singularity-robust inverse keep every direction holds: the
+    smallest eigenvalue of the unit-free ``A⁻¹`` is far above rcond."""
+    from opspace.dynamics import DEFAULT_RCOND
+    from opspace.scenarios.humanoid import make_controller
+
+    model = robots.stanford_platform() if robot == "platform" else robots.humanoid24()
+    ctl = controller(model)[0] if robot == "platform" else make_controller(model)[0]
+    rng = np.random.default_rng(21)
+    data = model.create_data()
+    for _ in range(4):
+        q = model.neutral() + rng.uniform(-0.4, 0.4, model.nq)
+        data.update(q, rng.normal(size=model.nv))
+        Minv, A = data.Minv, data.M
+        d = 1.0 / np.sqrt(np.diag(Minv))
+        assert np.linalg.eigvalsh(d[:, None] * Minv * d[None, :]).min() > 10 * DEFAULT_RCOND
+        N = np.eye(model.nv)  # the null space of the operational-space levels, as control.py
+        for task in ctl.tasks[:-1]:
+            J = task.compute(data)[0]
+            Jp = J @ N
+            Jbar = Minv @ Jp.T @ np.linalg.pinv(Jp @ Minv @ Jp.T, rcond=1e-10, hermitian=True)
+            N = N - Jbar @ Jp
+        x = rng.normal(size=model.nv)
+        general = N.T @ np.linalg.pinv(N @ Minv @ N.T, rcond=1e-9, hermitian=True) @ N @ x
+        np.testing.assert_allclose(N.T @ A @ N @ x, general,
+                                   atol=1e-8 * np.abs(general).max())
+        np.testing.assert_allclose(Minv @ (N.T @ A @ N @ x), N @ x, atol=1e-9)

@@ -13,7 +13,7 @@ import pytest
 from opspace import WholeBodyController, _fast, robots
 from opspace.behaviors import BaseArmCoordination, JointLimitAvoidance, NominalPosture
 from opspace.dynamics import inverse_inertia_robust, operational_space, task_space
-from opspace.errors import StateError
+from opspace.errors import ConfigError, StateError
 from opspace.model import RobotModel
 from opspace.tasks import OrientationTask, PoseTask, PositionTask, PostureTask
 
@@ -485,3 +485,133 @@ def test_free_flyer_and_ball_joints(tmp_path):
         tau_ref = ctl.compute(q, v)
         close(kernel_cycle(ctl, k, data, q, v), tau_ref, what="τ")
     assert all(t._opspace_kernel_ok for t in ctl.tasks)
+
+
+# ------------------------------------------------------------------------------------ humanoid
+def humanoid_states(ref, rng, n):
+    """Random states near the humanoid's home posture, elbows in (self-collision active)."""
+    from opspace.robots import humanoid as hm
+
+    for _ in range(n):
+        q = np.array(hm.POSTURES["home"]) + rng.uniform(-0.25, 0.25, ref.nq)
+        q[ref.dof_index("l_shoulder_roll")], q[ref.dof_index("r_shoulder_roll")] = 0.02, -0.02
+        yield q, rng.normal(scale=0.5, size=ref.nv)
+
+
+@pytest.mark.parametrize("hierarchy", ["levels", "paper"])
+def test_humanoid_cycle(hierarchy):
+    """The humanoid's whole cycle (stacked hands, pointing tasks, self-collision, upright torso
+    and gaze potentials) in one kernel call against the numpy reference."""
+    from opspace.robots import humanoid as hm
+    from opspace.scenarios.humanoid import make_controller
+
+    ref = reference_model(robots.humanoid24_path())
+    k = _fast.new_kernel(_fast.kernel_model(ref))
+    data = ref.create_data()
+    ctl, parts = make_controller(ref, hierarchy)
+    sca = parts["self_collision"]
+    rng = np.random.default_rng(14)
+    active = 0
+    for i, (q, v) in enumerate(humanoid_states(ref, rng, 6)):
+        for task, f in ((parts["left"], hm.LEFT_HAND), (parts["right"], hm.RIGHT_HAND)):
+            x, R = ref.frame_pose(q, f)
+            task.set_target(x + rng.normal(scale=0.03, size=3), R, rng.normal(size=3),
+                            rng.normal(size=3), rng.normal(size=3), rng.normal(size=3))
+        if hierarchy == "levels":
+            parts["gaze"].set_target(point=rng.normal([0.5, 0.0, 1.1], 0.1),
+                                     velocity=rng.normal(size=3))
+            # the opposite direction (the pointing error's degenerate branch) once
+            parts["torso"].set_target(direction=(0.0, 0.0, -1.0) if i == 0 else
+                                      rng.normal([0.0, 0.0, 1.0], 0.1))
+        else:
+            parts["gaze"].set_target(rng.normal([0.5, 0.0, 1.1], 0.1))
+        active += int(np.sum(sca.distances(data.update(q)) < sca.d0))
+        tau_ref = ctl.compute(q, v)
+        levels_ref, G_ref = list(ctl.levels), ctl.tau_unclipped.copy()
+        objs = [*ctl.tasks, parts["left"].position, parts["left"].orientation, parts["right"]]
+        errors_ref = [np.copy(t.error) for t in objs]
+        angles_ref = [t.angle for t in ctl.tasks if hasattr(t, "angle")]
+        tau = kernel_cycle(ctl, k, data, q, v)
+        close(ctl.tau_unclipped, G_ref, rtol=1e-10, what=f"{hierarchy}: Γ")
+        close(tau, tau_ref, rtol=1e-10, what=f"{hierarchy}: τ")
+        assert ctl.levels == levels_ref
+        for t, e in zip(objs, errors_ref, strict=True):
+            close(t.error, e, rtol=1e-10, what=f"{t.name}.error")
+        close([t.angle for t in ctl.tasks if hasattr(t, "angle")], angles_ref, what="angles")
+    assert active >= 6, "the states should exercise the self-collision potential"
+    assert all(t._opspace_kernel_ok is True for t in ctl.tasks)
+    assert ctl.tasks[-1].torque.shape == (ref.nv,)
+
+
+def test_self_collision_gradient_with_overlapping_capsules():
+    """The kernel's capsule distances and gradient (N·m) against SelfCollisionAvoidance's numpy
+    code, with a large d0 (most pairs active, some overlapping)."""
+    from opspace.behaviors import SelfCollisionAvoidance
+
+    ref = reference_model(robots.humanoid24_path())
+    k = _fast.new_kernel(_fast.kernel_model(ref))
+    data = ref.create_data()
+    sca = SelfCollisionAvoidance(ref, d0=0.3, k=400.0)
+    ctl = WholeBodyController(ref, [PostureTask([sca], kv=0.0)])
+    rng = np.random.default_rng(15)
+    overlap = 0
+    for q, v in humanoid_states(ref, rng, 5):
+        q = q + rng.uniform(-0.6, 0.6, ref.nq)
+        overlap += int(np.sum(sca.distances(data.update(q)) < 0))
+        tau_ref = ctl.compute(q, v)
+        grad_ref = sca.gradient(data.update(q, v))
+        tau = kernel_cycle(ctl, k, data, q, v)
+        close(ctl.tasks[0].error, grad_ref, rtol=1e-10, what="∇V self-collision")
+        close(tau, tau_ref, rtol=1e-10, what="τ")
+    assert overlap > 0
+    assert ctl.tasks[0]._opspace_kernel_ok is True
+
+
+class _Repel:
+    """A behaviour the kernel does not know (its own gradient)."""
+
+    name = "repel"
+
+    def __init__(self, nv):
+        self.w = np.linspace(0.5, 1.5, nv)
+
+    def gradient(self, data):
+        return self.w * np.sin(data.q)
+
+
+def test_plan_follows_changed_task_lists_and_unknown_parts():
+    """Unknown behaviours and tasks inside a stack run their own code from the kernel; replacing
+    a controller's, a stack's or a posture's list rebuilds the plan."""
+    from opspace.robots import humanoid as hm
+    from opspace.tasks import PointingTask, TaskStack
+
+    ref = reference_model(robots.humanoid24_path())
+    k = _fast.new_kernel(_fast.kernel_model(ref))
+    data = ref.create_data()
+    left, right = PoseTask(hm.LEFT_HAND), _NoisyPose(hm.RIGHT_HAND)
+    stack = TaskStack([left, right], name="hands")
+    gaze = PointingTask(hm.HEAD, "x", kp=50.0, name="gaze")
+    gaze.set_target(point=(1.0, 0.2, 1.4))
+    posture = PostureTask([NominalPosture(ref, ref.neutral(), k=9.0), _Repel(ref.nv)], kv=4.0)
+    ctl = WholeBodyController(ref, [stack, gaze, posture])
+    rng = np.random.default_rng(16)
+    changes = [lambda: posture.behaviors.append(JointLimitAvoidance(ref)),
+               lambda: stack.tasks.pop(),
+               lambda: setattr(ctl, "tasks", [stack, posture]),
+               lambda: None]
+    for change, (q, v) in zip(changes, humanoid_states(ref, rng, 4), strict=True):
+        for t, f in ((left, hm.LEFT_HAND), (right, hm.RIGHT_HAND)):
+            x, R = ref.frame_pose(q, f)
+            t.set_target(x + 0.02, R)
+        stack.dim = sum(t.dim for t in stack.tasks)
+        tau_ref = ctl.compute(q, v)
+        levels_ref = list(ctl.levels)
+        tau = kernel_cycle(ctl, k, data, q, v)
+        close(tau, tau_ref, rtol=1e-10, what="τ")
+        close(stack.error, np.concatenate([t.error for t in stack.tasks]), what="stack error")
+        assert ctl.levels == levels_ref
+        change()
+    with pytest.raises(ConfigError, match="frame origin"):  # the reference's error, typed
+        gaze.set_target(point=ref.frame_pose(q, hm.HEAD)[0])
+        ctl.tasks = [gaze]
+        kernel_cycle(ctl, k, data, q, v)
