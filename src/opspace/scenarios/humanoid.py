@@ -26,6 +26,7 @@ self-collision distance; every 0.25 s: the dynamic-consistency residuals (``dc_*
 
 from __future__ import annotations
 
+import math
 import time
 
 import mujoco
@@ -41,7 +42,6 @@ from opspace.robots import humanoid as hm
 from opspace.scenarios._run import RunConfig, finish_run, servo_loop
 from opspace.sim import Plant, Recorder
 from opspace.tasks import PointingTask, PoseTask, PostureTask, TaskStack
-from opspace.trajectory import min_jerk
 
 NAME = "humanoid"
 DESCRIPTION = (
@@ -82,20 +82,48 @@ DC_EVERY = 250  # steps between the in-run dynamic-consistency measurements
 DIAG_EVERY = 10  # steps between evaluations of the logged posture potential and self-distance
 
 
-def _rz(a: float) -> np.ndarray:
+def _rz(a) -> np.ndarray:
+    """Rotations about z by the angles ``a`` (rad): (…, 3, 3)."""
     c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    o, z = np.ones_like(c), np.zeros_like(c)
+    return np.moveaxis(np.array([[c, -s, z], [s, c, z], [z, z, o]]), (0, 1), (-2, -1))
 
 
-def _rx(a: float) -> np.ndarray:
+def _rx(a) -> np.ndarray:
+    """Rotations about x by the angles ``a`` (rad): (…, 3, 3)."""
     c, s = np.cos(a), np.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    o, z = np.ones_like(c), np.zeros_like(c)
+    return np.moveaxis(np.array([[o, z, z], [z, c, -s], [z, s, c]]), (0, 1), (-2, -1))
+
+
+def _exp3(phi: np.ndarray) -> np.ndarray:
+    """Rotation matrices (T, 3, 3) of the rotation vectors ``phi`` (T, 3) (Rodrigues)."""
+    theta = np.linalg.norm(phi, axis=1)
+    small = theta < 1e-9
+    th = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0, np.sin(th) / th)
+    b = np.where(small, 0.5, (1.0 - np.cos(th)) / (th * th))
+    K = np.zeros((phi.shape[0], 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -phi[:, 2], phi[:, 1], -phi[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = phi[:, 2], -phi[:, 1], phi[:, 0]
+    return np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
+
+
+def _min_jerk_profile(tau: np.ndarray, duration: float):
+    """``s, ṡ, s̈`` of :func:`opspace.trajectory.min_jerk` at the clipped phases ``tau``."""
+    s = tau**3 * (10 - 15 * tau + 6 * tau**2)
+    inside = (tau > 0) & (tau < 1)
+    ds = np.where(inside, 30 * tau**2 * (1 - tau) ** 2 / duration, 0.0)
+    dds = np.where(inside, 60 * tau * (1 - 3 * tau + 2 * tau**2) / duration**2, 0.0)
+    return s, ds, dds
 
 
 class BoxPlan:
-    """The planned motion of the box and of both hands (world frame, SI units).
+    """The planned motion of the box and of both hands (world frame, SI units), evaluated at an
+    array of times ``t`` (T,) at once (the scenario samples every servo step before its loop).
 
-    ``box(t)`` → ``(c, ċ, c̈, R, ω, ω̇)``; ``hands(t)`` → for each hand ``(x, ẋ, ẍ, R, ω, ω̇)``.
+    ``box(t)`` → ``(c, ċ, c̈, R, ω, ω̇)`` ((T, 3) and (T, 3, 3) arrays); ``hands(t)`` → for each
+    hand ``(x, ẋ, ẍ, R, ω, ω̇)``; ``gaze_target(t)`` → the top centre of the box and its velocity.
     Before :data:`GRASP_TIME` the hands move from their start poses to the pre-grasp poses (by
     :data:`PREGRASP_TIME`), then onto the box's faces; afterwards they move with the box, whose
     centre, yaw and roll follow minimum-jerk segments through :data:`BOX_PATH` (each waypoint
@@ -107,6 +135,8 @@ class BoxPlan:
         self.path = [(path[0][0], np.asarray(path[0][1], float), path[0][2], path[0][3])]
         for t, c, yaw, roll in path[1:]:
             self.path.append((t, np.asarray(c, float) + rng.uniform(-0.015, 0.015, 3), yaw, roll))
+        self._times = np.array([p[0] for p in self.path])
+        self._x = np.array([np.concatenate([c, [yaw, roll]]) for _, c, yaw, roll in self.path])
         half = 0.5 * hm.BOX_SIZE[1]
         self.grip = [np.array([0.0, half, 0.0]), np.array([0.0, -half, 0.0])]  # left, right
         self.start = [(np.asarray(p, float), np.asarray(R, float)) for p, R in start_poses]
@@ -115,49 +145,52 @@ class BoxPlan:
                           R0 @ R_GRASP) for g in self.grip]
         self.grasp = [(c0 + R0 @ g, R0 @ R_GRASP) for g in self.grip]
 
-    def box(self, t: float):
-        path = self.path
-        if t <= path[0][0]:
-            seg = (path[0], path[0])
-        elif t >= path[-1][0]:
-            seg = (path[-1], path[-1])
-        else:
-            k = max(i for i in range(len(path) - 1) if path[i][0] <= t)
-            seg = (path[k], path[k + 1])
-        (t0, c0, y0, r0), (t1, c1, y1, r1) = seg
-        x0 = np.concatenate([c0, [y0, r0]])
-        x1 = np.concatenate([c1, [y1, r1]])
-        x, xd, xdd = min_jerk(x0, x1, max(t1 - t0, 1e-9), t - t0) if t1 > t0 else \
-            (x0, np.zeros(5), np.zeros(5))
-        yaw, roll = x[3], x[4]
-        Rz = _rz(yaw)
-        R = Rz @ _rx(roll)
-        ez, ex = np.array([0.0, 0.0, 1.0]), Rz[:, 0]
-        w = xd[3] * ez + xd[4] * ex
-        wd = xdd[3] * ez + xdd[4] * ex + xd[3] * xd[4] * np.cross(ez, ex)
-        return x[:3], xd[:3], xdd[:3], R, w, wd
+    def box(self, t):
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        times, X = self._times, self._x
+        if len(times) == 1:
+            k, tau, T = np.zeros(t.size, dtype=int), np.zeros(t.size), np.ones(t.size)
+        else:  # the segment [t_k, t_k+1] holding t (the first/last one outside the path)
+            k = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
+            T = np.maximum(times[k + 1] - times[k], 1e-9)
+            tau = np.clip((t - times[k]) / T, 0.0, 1.0)
+        s, ds, dds = _min_jerk_profile(tau, 1.0)
+        d = X[np.minimum(k + 1, len(times) - 1)] - X[k]
+        x = X[k] + s[:, None] * d
+        xd, xdd = (ds / T)[:, None] * d, (dds / T**2)[:, None] * d
+        Rz = _rz(x[:, 3])
+        R = Rz @ _rx(x[:, 4])
+        ez, ex = np.array([0.0, 0.0, 1.0]), Rz[:, :, 0]
+        w = xd[:, 3:4] * ez + xd[:, 4:5] * ex
+        wd = xdd[:, 3:4] * ez + xdd[:, 4:5] * ex + (xd[:, 3] * xd[:, 4])[:, None] * np.cross(ez, ex)
+        return x[:, :3], xd[:, :3], xdd[:, :3], R, w, wd
 
-    def hands(self, t: float):
-        if t < GRASP_TIME:
-            a, b, t0, T = ((self.start, self.pregrasp, 0.0, PREGRASP_TIME) if t < PREGRASP_TIME
-                           else (self.pregrasp, self.grasp, PREGRASP_TIME,
-                                 GRASP_TIME - PREGRASP_TIME))
-            out = []
-            for (pa, Ra), (pb, Rb) in zip(a, b, strict=True):
-                x, xd, xdd = min_jerk(pa, pb, T, t - t0)
-                s, sd, sdd = (float(z[0]) for z in min_jerk([0.0], [1.0], T, t - t0))
-                xi = pin.log3(Ra.T @ Rb)
-                out.append((x, xd, xdd, Ra @ pin.exp3(s * xi), sd * (Ra @ xi), sdd * (Ra @ xi)))
-            return out
+    def hands(self, t):
+        t = np.atleast_1d(np.asarray(t, dtype=float))
         c, cd, cdd, R, w, wd = self.box(t)
+        phases = ((t < PREGRASP_TIME, self.start, self.pregrasp, 0.0, PREGRASP_TIME),
+                  ((t >= PREGRASP_TIME) & (t < GRASP_TIME), self.pregrasp, self.grasp,
+                   PREGRASP_TIME, GRASP_TIME - PREGRASP_TIME))
         out = []
-        for g in self.grip:
+        for h, g in enumerate(self.grip):
             r = R @ g
-            out.append((c + r, cd + np.cross(w, r), cdd + np.cross(wd, r) +
-                        np.cross(w, np.cross(w, r)), R @ R_GRASP, w, wd))
+            x, xd = c + r, cd + np.cross(w, r)
+            xdd = cdd + np.cross(wd, r) + np.cross(w, np.cross(w, r))
+            Rh, wh, wdh = R @ R_GRASP, w.copy(), wd.copy()
+            for sel, a, b, t0, T in phases:  # before the grasp: start → pre-grasp → grasp
+                if not sel.any():
+                    continue
+                (pa, Ra), (pb, Rb) = a[h], b[h]
+                s, ds, dds = _min_jerk_profile(np.clip((t[sel] - t0) / T, 0.0, 1.0), T)
+                x[sel] = pa + s[:, None] * (pb - pa)
+                xd[sel], xdd[sel] = ds[:, None] * (pb - pa), dds[:, None] * (pb - pa)
+                xi = pin.log3(Ra.T @ Rb)
+                Rh[sel] = Ra @ _exp3(s[:, None] * xi)
+                wh[sel], wdh[sel] = ds[:, None] * (Ra @ xi), dds[:, None] * (Ra @ xi)
+            out.append((x, xd, xdd, Rh, wh, wdh))
         return out
 
-    def gaze_target(self, t: float):
+    def gaze_target(self, t):
         """The top centre of the box and its velocity (m, m/s)."""
         c, cd, _, R, w, _ = self.box(t)
         top = R @ np.array([0.0, 0.0, 0.5 * hm.BOX_SIZE[2]])
@@ -313,14 +346,16 @@ def run(cfg: RunConfig) -> dict:
     port = plant.port(model)
     plant.reset("home")
     q0 = port.q().copy()
-    gaze = parts["gaze"]
+    gaze, torso = parts["gaze"], parts["torso"]
     left, right, sca = parts["left"], parts["right"], parts["self_collision"]
     plan = BoxPlan([model.frame_pose(q0, f) for f in (hm.LEFT_HAND, hm.RIGHT_HAND)], seed=cfg.seed)
     box_mocap, gaze_mocap = plant.mocap_id("box"), plant.mocap_id("gaze_target")
-    upright = UprightTorso(model)  # for logging the tilt
-    gaze_meter = Gaze(model)  # for logging the gaze error
-    robot_geoms = set(int(g) for g in range(plant.model.ngeom)
-                      if plant.model.geom_bodyid[g] in _robot_bodies(plant.model))
+    # the logged gaze error and torso tilt: the pointing tasks' own angles (levels), or measured
+    # with the potentials' geometry (paper: gaze and torso are potentials there)
+    upright, gaze_meter = (None, None) if hierarchy == "levels" else (UprightTorso(model),
+                                                                      Gaze(model))
+    robot_geom = np.isin(plant.model.geom_bodyid, list(_robot_bodies(plant.model)))
+    inv_tau_limit = 1.0 / model.limits.tau
 
     duration = cfg.duration or DURATION
     steps = int(round(duration / plant.dt))
@@ -337,45 +372,55 @@ def run(cfg: RunConfig) -> dict:
     n_dc = (steps + DC_EVERY - 1) // DC_EVERY if acc is not None else 0
     dc_time, dc_res, dc_eff = np.zeros(n_dc), np.zeros((n_dc, 3)), np.zeros((n_dc, 3))
     dc_flags = np.zeros((n_dc, 2))
-    cycle_s = []
+    cycle_s = np.zeros(steps)  # controller CPU time per step (s)
     behaviours = parts["posture"].behaviors
     held = [0.0, 0.0]  # posture potential (J), closest self-collision pair (m)
 
+    # the plan at every servo step, sampled before the loop (whole arrays: a few ms)
+    t_plan = time.thread_time()
+    times = plant.time + plant.dt * np.arange(steps)
+    hand_plan = plan.hands(times)
+    gaze_p, gaze_v = plan.gaze_target(times)
+    box = plan.box(times)
+    box_c, box_R = box[0], box[3].reshape(steps, 9)
+    plan_cpu_s = time.thread_time() - t_plan
+
     def cycle(i: int) -> None:
-        t = plant.time
-        targets = plan.hands(t)
-        for task, (x, xd, xdd, R, w, wd) in zip((left, right), targets, strict=True):
-            task.set_target(x, R, xd, w, xdd, wd)
-        g_p, g_v = plan.gaze_target(t)
+        t = times[i]
+        for task, (x, xd, xdd, R, w, wd) in zip((left, right), hand_plan, strict=True):
+            task.set_target(x[i], R[i], xd[i], w[i], xdd[i], wd[i])
+        g_p = gaze_p[i]
         if hierarchy == "levels":
-            gaze.set_target(point=g_p, velocity=g_v)
+            gaze.set_target(point=g_p, velocity=gaze_v[i])
         else:
             gaze.set_target(g_p)
-        c = plan.box(t)
-        plant.data.mocap_pos[box_mocap] = c[0]
-        mujoco.mju_mat2Quat(plant.data.mocap_quat[box_mocap], c[3].ravel())
+        plant.data.mocap_pos[box_mocap] = box_c[i]
+        mujoco.mju_mat2Quat(plant.data.mocap_quat[box_mocap], box_R[i])
         plant.data.mocap_pos[gaze_mocap] = g_p
         q, v = port.q(), port.v()
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         tau = ctl.compute(q, v)
-        cycle_s.append(time.perf_counter() - t0)
+        cycle_s[i] = time.thread_time() - t0
         port.apply(tau)
         data = ctl.data  # updated at (q, v) by the controller
-        gaze_meter.set_target(g_p)
+        if gaze_meter is None:
+            gaze_err, tilt = gaze.angle, torso.angle
+        else:
+            gaze_meter.set_target(g_p)
+            gaze_err, tilt = gaze_meter.angle(data), upright.tilt(data)
         if i % DIAG_EVERY == 0:  # the costlier diagnostics at 100 Hz, held in between
             held[0] = sum(b.potential(data) for b in behaviours)
             held[1] = sca.min_distance(data)
-        self_contacts = sum(1 for con in plant.data.contact[:plant.data.ncon]
-                            if con.geom1 in robot_geoms and con.geom2 in robot_geoms)
-        rec.record(tau=tau, tau_ratio=tau / model.limits.tau,
-                   left_target=targets[0][0], right_target=targets[1][0],
-                   left_pos=left.position.error + left.position.x_d,
-                   right_pos=right.position.error + right.position.x_d, box_pos=c[0],
-                   left_err=np.linalg.norm(left.position.error),
-                   right_err=np.linalg.norm(right.position.error),
-                   left_rot_err=np.linalg.norm(left.orientation.error),
-                   right_rot_err=np.linalg.norm(right.orientation.error),
-                   gaze_err=gaze_meter.angle(data), torso_tilt=upright.tilt(data),
+        con = plant.data.contact
+        self_contacts = int(np.count_nonzero(robot_geom[con.geom1] & robot_geom[con.geom2]))
+        e_l, e_r = left.position.error, right.position.error
+        o_l, o_r = left.orientation.error, right.orientation.error
+        rec.record(tau=tau, tau_ratio=tau * inv_tau_limit,
+                   left_target=hand_plan[0][0][i], right_target=hand_plan[1][0][i],
+                   left_pos=e_l + left.position.x_d, right_pos=e_r + right.position.x_d,
+                   box_pos=box_c[i], left_err=math.sqrt(e_l @ e_l), right_err=math.sqrt(e_r @ e_r),
+                   left_rot_err=math.sqrt(o_l @ o_l), right_rot_err=math.sqrt(o_r @ o_r),
+                   gaze_err=gaze_err, torso_tilt=tilt,
                    posture_cost=held[0], self_min_dist=held[1], self_contacts=self_contacts,
                    plant_constraints=plant.data.nefc, ranks=[lv.rank for lv in ctl.levels],
                    saturated=ctl.saturated)
@@ -416,7 +461,8 @@ def run(cfg: RunConfig) -> dict:
         "hands_rank_min": int(log["ranks"][:, 0].min()),
         "max_torque_ratio": float(np.abs(log["tau_ratio"]).max()),
         "saturated_steps": int(log["saturated"].sum()),
-        "controller_cycle_mean_us": float(np.mean(cycle_s) * 1e6),
+        "controller_cycle_mean_us": float(np.mean(cycle_s[:rec.n]) * 1e6),  # thread CPU time
+        "plan_sampling_cpu_s": float(plan_cpu_s),
         "duration_s": float(rec.n * plant.dt),
         "realtime_factor": float(rec.n * plant.dt / wall) if wall > 0 else float("inf"),
     }
