@@ -422,3 +422,21 @@ def test_self_collision_avoidance_keeps_the_forearms_apart_in_the_plant(model):
         result[with_sca] = (dmin, contacts)
     assert result[False][0] < 0 and result[False][1] > 0  # they touch without the potential
     assert result[True][0] > 0.005 and result[True][1] == 0  # and stay apart with it
+
+
+def test_box_plan_derivatives_are_the_time_derivatives(model):
+    """The vectorised plan: ẋ, ẍ of both hands and the gaze target are the central finite
+    differences of x, ẋ, and ω is the rate of R (log(R(t+h) R(t−h)ᵀ) / 2h), in every phase."""
+    plan = scen.BoxPlan([model.frame_pose(HOME, f) for f in (hm.LEFT_HAND, hm.RIGHT_HAND)])
+    t = np.array([0.7, 1.9, 3.1, 5.5, 7.7, 8.6])  # approach, pre-grasp → grasp, carrying
+    h = 1e-5
+    now, plus, minus = plan.hands(t), plan.hands(t + h), plan.hands(t - h)
+    for (_, xd, xdd, R, w, _wd), p, m in zip(now, plus, minus, strict=True):
+        np.testing.assert_allclose((p[0] - m[0]) / (2 * h), xd, atol=1e-7)
+        np.testing.assert_allclose((p[1] - m[1]) / (2 * h), xdd, atol=1e-5)
+        rate = [pin.log3(Rp @ Rm.T) / (2 * h) for Rp, Rm in zip(p[3], m[3], strict=True)]
+        np.testing.assert_allclose(rate, w, atol=1e-6)
+        np.testing.assert_allclose(np.einsum("tji,tjk->tik", R, R), np.broadcast_to(
+            np.eye(3), R.shape), atol=1e-12)
+    g, gp, gm = plan.gaze_target(t), plan.gaze_target(t + h), plan.gaze_target(t - h)
+    np.testing.assert_allclose((gp[0] - gm[0]) / (2 * h), g[1], atol=1e-7)

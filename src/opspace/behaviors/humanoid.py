@@ -268,9 +268,15 @@ class SelfCollisionAvoidance(Behavior):
         return float(min(d.min(), horizon)) if d.size else float(horizon)
 
     def potential(self, data: RobotData) -> float:
-        idx, d, *_ = self.closest(data, self.d0)
+        return self.potential_and_min_distance(data, self.d0)[0]
+
+    def potential_and_min_distance(self, data: RobotData, horizon: float = 0.3):
+        """``(V, d_min)``: the potential (J) and :meth:`min_distance` (m) from one pass over the
+        pairs (``horizon`` ≥ ``d0``)."""
+        idx, d, *_ = self.closest(data, max(horizon, self.d0))
         e = np.maximum(0.0, self.d0 - d)
-        return 0.5 * float(self.stiffness[idx] @ (e * e))
+        V = 0.5 * float(self.stiffness[idx] @ (e * e))
+        return V, float(min(d.min(), horizon)) if d.size else float(horizon)
 
     def gradient(self, data: RobotData) -> np.ndarray:
         idx, d, c1, c2, o = self.closest(data, self.d0)

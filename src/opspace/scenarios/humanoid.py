@@ -409,8 +409,8 @@ def run(cfg: RunConfig) -> dict:
             gaze_meter.set_target(g_p)
             gaze_err, tilt = gaze_meter.angle(data), upright.tilt(data)
         if i % DIAG_EVERY == 0:  # the costlier diagnostics at 100 Hz, held in between
-            held[0] = sum(b.potential(data) for b in behaviours)
-            held[1] = sca.min_distance(data)
+            V_self, held[1] = sca.potential_and_min_distance(data)
+            held[0] = V_self + sum(b.potential(data) for b in behaviours if b is not sca)
         con = plant.data.contact
         self_contacts = int(np.count_nonzero(robot_geom[con.geom1] & robot_geom[con.geom2]))
         e_l, e_r = left.position.error, right.position.error
