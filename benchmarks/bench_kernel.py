@@ -111,7 +111,7 @@ def main(argv=None) -> int:
     tau_ref, tau_k = ctl_ref.compute(q, v), kernel_cycle()
     assert np.allclose(tau_k, tau_ref, rtol=1e-9, atol=1e-9 * np.abs(tau_ref).max())
 
-    levels = _fast.task_levels(k, ctl_k.tasks, data_ref)
+    plan = (ctl_k._kernel_plan or _fast.build_plan(ctl_k, k, data_ref))[0]
     fns = {
         "floor": floor,
         "operational_space reference": lambda: operational_space(data_ref, q, v, args.frame),
@@ -120,10 +120,11 @@ def main(argv=None) -> int:
         "controller_cycle kernel": kernel_cycle,
         "  kernel: update": lambda: k.update(q, v),
         "  kernel: operational_space only": lambda: k.operational_space(fid, _fast.rows_list(None), 1e-3),
-        "  kernel: tasks' (J, Jdv, F*)": lambda: _fast.task_levels(k, ctl_k.tasks, data_ref),
-        "  kernel: prioritized only": lambda: k.prioritized(levels, ctl_k.rcond, None,
-                                                            ctl_k.tau_limit),
+        "  kernel: cycle only (tasks + hierarchy)": lambda: k.cycle(plan, None, ctl_k.rcond,
+                                                                   ctl_k.tau_limit, False),
     }
+    for i, t in enumerate(ctl_k.tasks):
+        fns[f"    of which level {i} ({t.name}) alone"] = lambda i=i: k.evaluate(plan, i)
     clock = time.perf_counter if args.clock == "wall" else time.thread_time
     res = rounds(fns, args.number, args.repeat, clock)
     med = {n: float(np.median(t)) for n, t in res.items()}
@@ -132,9 +133,9 @@ def main(argv=None) -> int:
     print(f"{ref.name}: nq={ref.nq}, nv={ref.nv}, frame {args.frame!r}; "
           f"{'integrated API' if integrated else 'kernel via opspace._fast (not yet integrated)'}; "
           f"{args.clock} clock")
-    print(f"{'what':<36}{'median µs':>11}{'× floor':>9}{'best µs':>10}{'× floor':>9}")
+    print(f"{'what':<44}{'median µs':>11}{'× floor':>9}{'best µs':>10}{'× floor':>9}")
     for n in fns:
-        print(f"{n:<36}{med[n] * 1e6:>11.2f}{med[n] / f_med:>9.2f}"
+        print(f"{n:<44}{med[n] * 1e6:>11.2f}{med[n] / f_med:>9.2f}"
               f"{best[n] * 1e6:>10.2f}{best[n] / f_best:>9.2f}")
     print(f"speed-up, median: operational_space "
           f"{med['operational_space reference'] / med['operational_space kernel']:.1f}×, "
