@@ -2,9 +2,12 @@
 //
 // A C++ transcription of the readable numpy reference: RobotData.update and its accessors
 // (src/opspace/model.py), inverse_inertia_robust and task_space (src/opspace/dynamics.py),
-// WholeBodyController.compute (src/opspace/control.py), and the F* of the standard frame and
-// posture tasks (src/opspace/tasks, src/opspace/behaviors). Same formulas in the same order; it
-// only removes the cost of many small numpy calls. Python side: src/opspace/_fast.py.
+// WholeBodyController.compute (src/opspace/control.py) as one call on a Plan of the task
+// hierarchy, with the (J, J̇ q̇, F*) of the frame, pointing and stacked tasks (src/opspace/tasks)
+// and the gradients of the posture behaviours, humanoid ones included (nominal posture, joint
+// limits, base/arm coordination, capsule self-collision, upright torso, gaze:
+// src/opspace/behaviors). Same formulas; it only removes the cost of many small numpy calls.
+// Python side: src/opspace/_fast.py.
 //
 // Pinocchio objects cannot cross from eigenpy/boost.python to nanobind, so the kernel builds its
 // own pinocchio::Model from the same MJCF file (same parser of the same libpinocchio as the `pin`

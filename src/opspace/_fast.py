@@ -2,9 +2,11 @@
 
 The kernel is a C++ transcription of :meth:`opspace.model.RobotData.update` and its accessors,
 :func:`opspace.dynamics.task_space` / :func:`~opspace.dynamics.inverse_inertia_robust` and
-:meth:`opspace.control.WholeBodyController.compute`, plus the ``F*`` of the standard tasks and
-posture behaviours. Same formulas in the same order; it only removes the cost of many small numpy
-calls. The numpy code stays the reference (``tests/test_kernel.py`` compares the two).
+:meth:`opspace.control.WholeBodyController.compute` — one kernel call per cycle on a ``Plan`` of the
+hierarchy, with the ``(J, J̇ q̇, F*)`` of the standard tasks (frame, pointing, stacked) and the
+gradients of the posture behaviours (see :func:`build_plan`). Same formulas; it only removes the
+cost of many small numpy calls. The numpy code stays the reference (``tests/test_kernel.py``
+compares the two).
 
 Pinocchio objects cannot be handed from eigenpy to nanobind, so the kernel builds its own
 ``pinocchio::Model`` from the robot's MJCF file, with the same parser of the same library
