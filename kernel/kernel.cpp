@@ -863,6 +863,28 @@ public:
     return nb::make_tuple(np_vector(tmp_), np_vector(Gamma_), ranks, dims, saturated);
   }
 
+  // SelfCollisionAvoidance.distances: the surface distance ‖c_1 − c_2‖ − r_1 − r_2 (m) of every
+  // capsule pair, from the behaviour's description (as in a Plan: opspace._fast).
+  nb::object capsule_distances(nb::handle desc)
+  {
+    const Behaviour b = make_behaviour(desc);
+    if (b.kind != Behaviour::SelfCollision)
+      throw std::invalid_argument("capsule_distances needs a self-collision description");
+    capsule_points(b);
+    const size_t P = b.pi.size();
+    double * out;
+    nb::object d = np_empty((Index)P, -1, out);
+    Eigen::Vector3d c1, c2;
+    for (size_t p = 0; p < P; ++p)
+    {
+      const int i = b.pi[p], j = b.pj[p];
+      segment_closest(sc_A_[i], sc_B_[i], sc_A_[j], sc_B_[j], c1, c2);
+      const Eigen::Vector3d e = c1 - c2;
+      out[p] = std::sqrt(e.dot(e)) - b.radius_sum[(Index)p];
+    }
+    return d;
+  }
+
   // (J, J̇ q̇, F*) of level i of the plan at the kernel's state, as task.compute(data) returns
   // them, with the same attributes left on the tasks (error, torque, angle).
   nb::tuple evaluate(Plan & plan, size_t i)
@@ -1193,6 +1215,22 @@ private:
     }
   }
 
+  // The capsules' end points A, B and their bodies' origins o in the world (m).
+  void capsule_points(const Behaviour & b)
+  {
+    const size_t G = b.frames.size();
+    sc_A_.resize(G);
+    sc_B_.resize(G);
+    sc_o_.resize(G);
+    for (size_t g = 0; g < G; ++g)
+    {
+      const pin::SE3 oMf = pose(b.frames[g]);
+      sc_o_[g] = oMf.translation();
+      sc_A_[g] = oMf.rotation() * b.a_local[g] + sc_o_[g];
+      sc_B_[g] = oMf.rotation() * b.b_local[g] + sc_o_[g];
+    }
+  }
+
   // SelfCollisionAvoidance (behaviors/humanoid.py): for each pair within reach of d0 (bounding
   // spheres), d = ‖c_1 − c_2‖ − r_1 − r_2 from the capsules' closest axis points; with d < d0,
   // n = (c_1 − c_2)/‖c_1 − c_2‖ and w = K_p (d0 − d) (N): the wrenches ±[w n; w (c − o) × n]
@@ -1203,18 +1241,9 @@ private:
     const Arr K(get(b.obj, S_stiffness), "stiffness");
     const size_t G = b.frames.size(), P = b.pi.size();
     check_size(K.size, (Index)P, "stiffness");
-    sc_A_.resize(G);
-    sc_B_.resize(G);
-    sc_o_.resize(G);
+    capsule_points(b);
     sc_W_.assign(G, Vec6::Zero());
     sc_used_.assign(G, 0);
-    for (size_t g = 0; g < G; ++g)
-    {
-      const pin::SE3 oMf = pose(b.frames[g]);
-      sc_o_[g] = oMf.translation();
-      sc_A_[g] = oMf.rotation() * b.a_local[g] + sc_o_[g];
-      sc_B_[g] = oMf.rotation() * b.b_local[g] + sc_o_[g];
-    }
     Eigen::Vector3d c1, c2;
     for (size_t p = 0; p < P; ++p)
     {
@@ -1404,8 +1433,7 @@ NB_MODULE(_kernel, m)
   nb::class_<Plan>(m, "Plan", "a controller's task hierarchy, described by opspace._fast",
                    nb::type_slots(plan_slots))
     .def(nb::init<nb::sequence, nb::sequence, bool, nb::handle>(), nb::arg("levels"),
-         nb::arg("watch"), nb::arg("last_is_posture"), nb::arg("config_error"))
-    .def("current", &Plan::current);
+         nb::arg("watch"), nb::arg("last_is_posture"), nb::arg("config_error"));
 
   nb::class_<Kernel>(m, "Kernel", "per-state quantities of a Model (one per RobotData)")
     .def(nb::init<const KernelModel &>(), nb::arg("model"), nb::keep_alive<1, 2>())
@@ -1426,5 +1454,6 @@ NB_MODULE(_kernel, m)
     .def("task_space", &Kernel::task_space, nb::arg("J"), nb::arg("Jdot_v"), nb::arg("rcond"))
     .def("cycle", &Kernel::cycle, nb::arg("plan"), nb::arg("sensors").none(), nb::arg("rcond"),
          nb::arg("tau_limit"), nb::arg("projected"))
-    .def("evaluate", &Kernel::evaluate, nb::arg("plan"), nb::arg("level"));
+    .def("evaluate", &Kernel::evaluate, nb::arg("plan"), nb::arg("level"))
+    .def("capsule_distances", &Kernel::capsule_distances, nb::arg("description"));
 }

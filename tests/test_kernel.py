@@ -615,3 +615,19 @@ def test_plan_follows_changed_task_lists_and_unknown_parts():
         gaze.set_target(point=ref.frame_pose(q, hm.HEAD)[0])
         ctl.tasks = [gaze]
         kernel_cycle(ctl, k, data, q, v)
+
+
+def test_capsule_distances():
+    """SelfCollisionAvoidance.distances in the kernel against its numpy closest points."""
+    from opspace.behaviors import SelfCollisionAvoidance
+
+    ref = reference_model(robots.humanoid24_path())
+    k = _fast.new_kernel(_fast.kernel_model(ref))
+    data = ref.create_data()
+    sca = SelfCollisionAvoidance(ref)
+    rng = np.random.default_rng(17)
+    for q, v in humanoid_states(ref, rng, 4):
+        q = q + rng.uniform(-0.6, 0.6, ref.nq)
+        k.update(q, v)
+        d_ref = sca.distances(data.update(q, v))
+        close(_fast.capsule_distances(k, sca), d_ref, rtol=1e-12, what="capsule distances")

@@ -241,6 +241,11 @@ def _behaviour(b, kinds: dict, data) -> tuple:
     return ("python", b, lambda b=b: b.gradient(data))
 
 
+def capsule_distances(k, behaviour) -> np.ndarray:
+    """:meth:`SelfCollisionAvoidance.distances` at the kernel's state (m, every pair)."""
+    return k.capsule_distances(_behaviour(behaviour, _kinds(), None))
+
+
 def _close(a, b) -> bool:
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     return a.shape == b.shape and bool(

@@ -258,25 +258,29 @@ class SelfCollisionAvoidance(Behavior):
         return idx, d, c1, c2, o
 
     def distances(self, data: RobotData) -> np.ndarray:
-        """Surface distance of every pair (P,) (m); negative when the capsules overlap."""
+        """Surface distance of every pair (P,) (m); negative when the capsules overlap.
+        (Computed in the compiled kernel when ``data`` has one.)"""
+        k = getattr(data, "_kernel", None)
+        if k is not None:
+            from opspace import _fast
+
+            return _fast.capsule_distances(k, self)
         return self.closest(data)[1]
 
     def min_distance(self, data: RobotData, horizon: float = 0.3) -> float:
         """Smallest surface distance over all pairs (m): exact when below ``horizon``, else
         ``horizon`` (every pair is farther)."""
-        _, d, *_ = self.closest(data, horizon)
-        return float(min(d.min(), horizon)) if d.size else float(horizon)
+        return self.potential_and_min_distance(data, horizon)[1]
 
     def potential(self, data: RobotData) -> float:
-        return self.potential_and_min_distance(data, self.d0)[0]
+        return self.potential_and_min_distance(data)[0]
 
     def potential_and_min_distance(self, data: RobotData, horizon: float = 0.3):
         """``(V, d_min)``: the potential (J) and :meth:`min_distance` (m) from one pass over the
-        pairs (``horizon`` ≥ ``d0``)."""
-        idx, d, *_ = self.closest(data, max(horizon, self.d0))
+        pairs."""
+        d = self.distances(data)
         e = np.maximum(0.0, self.d0 - d)
-        V = 0.5 * float(self.stiffness[idx] @ (e * e))
-        return V, float(min(d.min(), horizon)) if d.size else float(horizon)
+        return 0.5 * float(self.stiffness @ (e * e)), float(min(d.min(), horizon))
 
     def gradient(self, data: RobotData) -> np.ndarray:
         idx, d, c1, c2, o = self.closest(data, self.d0)
