@@ -818,15 +818,15 @@ public:
         else
           for (size_t i : ops_)
           {
-            JJ_.noalias() = J * work_[i].JbarT.transpose();
-            w.Jp.noalias() -= JJ_ * work_[i].Jp;
+            product(JJ_, J, work_[i].JbarT.transpose());
+            product(w.Jp, JJ_, work_[i].Jp, -1.0);
           }
-        w.JMinv.noalias() = J * data_.Minv;
+        product(w.JMinv, J, data_.Minv);
         w.scale = J.cwiseProduct(w.JMinv).rowwise().sum();
         scale = &w.scale;
       }
-      w.JpMinv.noalias() = w.Jp * data_.Minv;
-      w.Li.noalias() = w.JpMinv * w.Jp.transpose();
+      product(w.JpMinv, w.Jp, data_.Minv);
+      product(w.Li, w.JpMinv, w.Jp.transpose());
       symmetrize(w.Li);
       w.inv.compute(w.Li, rcond, scale, false);
       const Mat & Lambda = w.inv.Lambda;
@@ -852,8 +852,8 @@ public:
         Gamma_.noalias() -= w.Jp.transpose() * w.rhs;
         break;
       }
-      acc_.noalias() += data_.Minv * w.tau;  // a_k = a_{k−1} + A⁻¹ J_{k|p}ᵀ F_k
-      w.JbarT.noalias() = Lambda * w.JpMinv; // N_k = N_{k−1} − J̄_{k|p} J_{k|p}
+      acc_.noalias() += w.JpMinv.transpose() * w.F; // a_k = a_{k−1} + A⁻¹ J_{k|p}ᵀ F_k
+      product(w.JbarT, Lambda, w.JpMinv);           // N_k = N_{k−1} − J̄_{k|p} J_{k|p}
       ops_.push_back(k);
     }
     // Γ is finite for finite inputs; never pass a non-finite one on (control.py)
@@ -899,6 +899,24 @@ public:
   }
 
 private:
+  // dst (+)= s · a b: a coefficient-based product when a has few rows (a task level of 2 or 3
+  // rows: Eigen's blocked GEMM costs more in packing than in arithmetic there).
+  template<class D, class A, class B>
+  static void product(D & dst, const A & a, const B & b, double s = 0.0)
+  {
+    if (s == 0.0)
+    {
+      if (a.rows() <= 6)
+        dst.noalias() = a.lazyProduct(b);
+      else
+        dst.noalias() = a * b;
+    }
+    else if (a.rows() <= 6)
+      dst.noalias() += s * a.lazyProduct(b);
+    else
+      dst.noalias() += s * (a * b);
+  }
+
   // x ← N_{k−1} x = x − Σ_i J̄_{i|p} (J_{i|p} x) (see cycle)
   void null_apply(Vec & x, bool zero)
   {
