@@ -465,6 +465,8 @@ def run(cfg: RunConfig) -> dict:
         "plan_sampling_cpu_s": float(plan_cpu_s),
         "duration_s": float(rec.n * plant.dt),
         "realtime_factor": float(rec.n * plant.dt / wall) if wall > 0 else float("inf"),
+        "realtime_factor_cpu": float(rec.n * plant.dt / wall.cpu_s) if wall.cpu_s > 0 else
+        float("inf"),  # sim time / the loop thread's CPU time: on one core, load-independent
     }
     if acc is not None:
         for k in (1, 2, 3):
