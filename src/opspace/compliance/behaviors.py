@@ -12,10 +12,13 @@ along the path → lift off).
 
 from __future__ import annotations
 
+import bisect
+
 import numpy as np
 
 from opspace.errors import ConfigError
 from opspace.tasks.force import ForceTask
+from opspace.trajectory import min_jerk
 
 
 def _ramp_profile(L: float, v: float, t_acc: float, t: float) -> tuple[float, float, float]:
@@ -64,15 +67,21 @@ class SurfacePath:
         self.starts = np.concatenate([[0.0], np.cumsum(self.durations)])
         self.duration = float(self.starts[-1])
         self.length = float(self.lengths.sum())
+        # per segment (start point, direction, length) as floats: sample() runs every cycle
+        self._segs = [(tuple(p), tuple(u), float(L)) for p, u, L in
+                      zip(self.points[:-1].tolist(), self.dirs.tolist(), self.lengths.tolist(),
+                          strict=True)]
+        self._starts = self.starts.tolist()
 
     def segment(self, t: float) -> int:
-        return int(min(np.searchsorted(self.starts, t, side="right") - 1, len(self.lengths) - 1))
+        return min(bisect.bisect_right(self._starts, t) - 1, len(self._segs) - 1)
 
     def sample(self, t: float):
+        """``(xy, ẋy, ẍy)`` at time ``t`` (s): 2-tuples of floats (m, m/s, m/s²)."""
         k = self.segment(max(t, 0.0))
-        s, v, a = _ramp_profile(self.lengths[k], self.speed, self.t_acc, t - self.starts[k])
-        u = self.dirs[k]
-        return self.points[k] + s * u, v * u, a * u
+        (px, py), (ux, uy), L = self._segs[k]
+        s, v, a = _ramp_profile(L, self.speed, self.t_acc, t - self._starts[k])
+        return (px + s * ux, py + s * uy), (v * ux, v * uy), (a * ux, a * uy)
 
 
 class SurfaceWork:
@@ -94,7 +103,8 @@ class SurfaceWork:
         self.t_lift = 0.0
         self.x_lift = None
         self.work_time = 0.0  # s spent in the work phase (contact or searching)
-        self.target = np.zeros(3)
+        self.target = np.zeros(3)  # the motion target of the tip (world, m), updated in place
+        self._R_unset = True
 
     def update(self) -> None:
         task = self.task
@@ -104,21 +114,21 @@ class SurfaceWork:
                 self.clock = min(self.clock + self.dt, self.path.duration)
             if self.phase == "work":
                 self.work_time += self.dt
-            xy, vxy, axy = self.path.sample(self.clock)
+            (x, y), (vx, vy), (ax, ay) = self.path.sample(self.clock)
             n = self.n_hover if self.phase == "approach" else float(task.x[2])
-            self.target = np.array([xy[0], xy[1], n])
-            task.set_target(self.target, self.R, np.array([vxy[0], vxy[1], 0.0]), None,
-                            np.array([axy[0], axy[1], 0.0]))
+            self.target[:] = (x, y, n)
+            # the orientation target is set once (R_d=None keeps it): it never changes here
+            task.set_target(self.target, self.R if self._R_unset else None, (vx, vy, 0.0), None,
+                            (ax, ay, 0.0))
+            self._R_unset = False
             if self.phase == "work" and self.clock >= self.path.duration:
                 task.release()
                 self.phase, self.t_lift, self.x_lift = "lift", 0.0, task.x.copy()
         if self.phase == "lift":
-            from opspace.trajectory import min_jerk
-
             self.t_lift += self.dt
             x1 = self.x_lift + np.array([0.0, 0.0, self.lift])
             x, v, a = min_jerk(self.x_lift, x1, self.lift_time, self.t_lift)
-            self.target = x
+            self.target[:] = x
             task.set_target(x, self.R, v, None, a)
             if self.t_lift >= self.lift_time + 0.3:
                 self.phase = "done"

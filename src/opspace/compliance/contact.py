@@ -23,17 +23,13 @@ geoms: the plant's measurement used by the force metrics (never by the controlle
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import mujoco
 import numpy as np
 
 from opspace.errors import ConfigError
-
-
-def _cross(a, b) -> np.ndarray:
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                     a[0] * b[1] - a[1] * b[0]])
 
 
 def _geom_ids(model: mujoco.MjModel, names: Sequence[str]) -> np.ndarray:
@@ -115,31 +111,51 @@ class SurfaceFriction:
         self._vel = np.zeros(6)
 
     def apply(self, data: mujoco.MjData) -> None:
+        """Write the friction wrench of this step into ``data.xfrc_applied`` of the tool body.
+
+        Per contact (a handful: 3-vectors), Python floats: the contacts' arrays are read once
+        (``data.contact.*``), normal forces from ``efc_force`` for the frictionless (condim 1)
+        pairs of the tool, ``mj_contactForce`` otherwise."""
         m, b = self.model, self.body
-        F = np.zeros(3)
-        T = np.zeros(3)
-        com = data.xipos[b]
-        got_vel = False
+        con = data.contact
+        sel = [(i, g1, 1.0) if g1 in self.set.surface else (i, g2, -1.0)
+               for i, (g1, g2) in enumerate(con.geom.tolist())
+               if (g1 in self.set.surface and g2 in self.set.tool)
+               or (g2 in self.set.surface and g1 in self.set.tool)]
+        Fx = Fy = Fz = Tx = Ty = Tz = 0.0
         fn_total = 0.0
-        for i, g, sign in self.set.contacts(data):
-            mujoco.mj_contactForce(m, data, i, self._c6)
-            fn = self._c6[0]
-            fn_total += fn
-            mu = self.mu.get(g, 0.0)
-            if fn <= 0.0 or mu == 0.0:
-                continue
-            if not got_vel:  # [ω; v] of the tool body at its origin, world axes
-                mujoco.mj_objectVelocity(m, data, mujoco.mjtObj.mjOBJ_BODY, b, self._vel, 0)
-                got_vel = True
-            c = data.contact[i]
-            p = c.pos
-            n = c.frame[:3] * sign  # from the surface to the tool
-            v = self._vel[3:] + _cross(self._vel[:3], p - data.xpos[b])
-            vt = v - (v @ n) * n
-            f = (-mu * fn / np.sqrt(vt @ vt + self.v_s * self.v_s)) * vt
-            F += f
-            T += _cross(p - com, f)
-        data.xfrc_applied[b, :3] = F
-        data.xfrc_applied[b, 3:] = T
-        self.last_force = F
+        if sel:
+            dims, adrs, efc = con.dim, con.efc_address, data.efc_force
+            pos, frame = con.pos, con.frame
+            cx, cy, cz = data.xipos[b].tolist()
+            ox, oy, oz = data.xpos[b].tolist()
+            vel = None
+            vs2 = self.v_s * self.v_s
+            for i, g, sign in sel:
+                if dims[i] == 1:
+                    adr = int(adrs[i])
+                    fn = float(efc[adr]) if adr >= 0 else 0.0
+                else:
+                    mujoco.mj_contactForce(m, data, i, self._c6)
+                    fn = float(self._c6[0])
+                fn_total += fn
+                mu = self.mu.get(g, 0.0)
+                if fn <= 0.0 or mu == 0.0:
+                    continue
+                if vel is None:  # [ω; v] of the tool body at its origin, world axes
+                    mujoco.mj_objectVelocity(m, data, mujoco.mjtObj.mjOBJ_BODY, b, self._vel, 0)
+                    wx, wy, wz, ux, uy, uz = vel = self._vel.tolist()
+                px, py, pz = pos[i].tolist()
+                nx, ny, nz = (sign * c for c in frame[i, :3].tolist())  # surface → tool
+                rx, ry, rz = px - ox, py - oy, pz - oz
+                vx, vy, vz = ux + wy * rz - wz * ry, uy + wz * rx - wx * rz, uz + wx * ry - wy * rx
+                vn = vx * nx + vy * ny + vz * nz
+                vx, vy, vz = vx - vn * nx, vy - vn * ny, vz - vn * nz  # sliding velocity
+                k = -mu * fn / math.sqrt(vx * vx + vy * vy + vz * vz + vs2)
+                fx, fy, fz = k * vx, k * vy, k * vz
+                Fx, Fy, Fz = Fx + fx, Fy + fy, Fz + fz
+                rx, ry, rz = px - cx, py - cy, pz - cz
+                Tx, Ty, Tz = Tx + ry * fz - rz * fy, Ty + rz * fx - rx * fz, Tz + rx * fy - ry * fx
+        data.xfrc_applied[b] = (Fx, Fy, Fz, Tx, Ty, Tz)
+        self.last_force = np.array((Fx, Fy, Fz))
         self.last_normal = fn_total

@@ -22,7 +22,10 @@ DEFAULT_NOISE_TORQUE = 0.01
 class FTSensorModel:
     """``read()`` → ``{"ft_force": (3,), "ft_torque": (3,)}`` in sensor axes, like the plant's
     sensors ``ft_force``/``ft_torque`` of ``port`` plus a constant offset and Gaussian noise
-    (seeded: the same seed gives the same readings)."""
+    (seeded: the same seed gives the same readings). The noise is drawn ``BLOCK`` readings at a
+    time (one generator call instead of one per servo cycle; the same stream of numbers)."""
+
+    BLOCK = 1024
 
     def __init__(self, port: RobotPort, *, seed: int = 0, bias_force=DEFAULT_BIAS_FORCE,
                  bias_torque=DEFAULT_BIAS_TORQUE, noise_force: float = DEFAULT_NOISE_FORCE,
@@ -43,12 +46,24 @@ class FTSensorModel:
                 raise FrameNotFoundError(f"no 3-D sensor {port.prefix + n!r} in the scene")
             self._adr.append(int(m.sensor_adr[sid]))
         self._data = port.plant.data
+        a, b = self._adr
+        self._contiguous = b == a + 3  # [force; torque] one slice of sensordata
+        self._offsets = np.zeros((0, 6))  # bias + noise of the coming readings
+        self._k = 0
 
     def ideal(self) -> np.ndarray:
         """The plant's exact reading ``[f; τ]`` (the sensors ``ft_force``, ``ft_torque``)."""
         sd, (a, b) = self._data.sensordata, self._adr
+        if self._contiguous:
+            return sd[a:a + 6].copy()
         return np.concatenate([sd[a:a + 3], sd[b:b + 3]])
 
     def read(self) -> dict:
-        w = self.ideal() + self.rng.standard_normal(6) * self.noise + self.bias
+        k = self._k
+        if k == len(self._offsets):
+            self._offsets = self.rng.standard_normal((self.BLOCK, 6)) * self.noise + self.bias
+            k = 0
+        self._k = k + 1
+        sd, a = self._data.sensordata, self._adr[0]
+        w = (sd[a:a + 6] if self._contiguous else self.ideal()) + self._offsets[k]
         return {"ft_force": w[:3], "ft_torque": w[3:]}

@@ -64,8 +64,34 @@ def _positive(x, name: str, allow_zero: bool = False) -> float:
 
 def _cross(a, b) -> np.ndarray:
     """``a × b`` for 3-vectors (``np.cross`` costs ~20× more for one pair)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                     a[0] * b[1] - a[1] * b[0]])
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def _mv(R: list, v) -> list:
+    """``R v`` for a 3 × 3 matrix given as rows (lists) and a 3-vector (Python floats: for one
+    3-vector this is ~5× cheaper than a numpy product)."""
+    v0, v1, v2 = v
+    return [r[0] * v0 + r[1] * v1 + r[2] * v2 for r in R]
+
+
+def _mtv(R: list, v) -> list:
+    """``Rᵀ v`` for a 3 × 3 matrix given as rows (lists) and a 3-vector."""
+    r0, r1, r2 = R
+    v0, v1, v2 = v
+    return [r0[i] * v0 + r1[i] * v1 + r2[i] * v2 for i in range(3)]
+
+
+def _reading(x, name: str) -> list:
+    """A 3-vector sensor reading as three Python floats; StateError if malformed or not finite."""
+    if isinstance(x, np.ndarray) and x.shape == (3,) and x.dtype == np.float64:
+        v = x.tolist()
+    else:
+        v = finite_vector(x, 3, name).tolist()
+    if not math.isfinite(v[0] + v[1] + v[2]):  # NaN/inf in any entry makes the sum non-finite
+        finite_vector(x, 3, name)  # raises, naming the bad entries
+    return v
 
 
 _I3 = np.eye(3)
@@ -76,10 +102,31 @@ def _rotation(R, name: str) -> np.ndarray:
     R = np.asarray(R, dtype=np.float64)
     if R.shape != (3, 3):
         raise StateError(f"{name} must have shape (3, 3), got {R.shape}")
-    e = R.T @ R - _I3  # NaN/inf propagate into e and fail the test below
+    e = R.T @ R
+    e -= _I3  # NaN/inf propagate into e and fail the test below
     if not (abs(e).max() <= 1e-6) or _cross(R[:, 0], R[:, 1]) @ R[:, 2] < 0:
         raise StateError(f"{name} is not a rotation matrix")
     return R
+
+
+def _finite_into(dst: np.ndarray, values, names) -> None:
+    """Copy the 3-vectors ``values`` (None: zeros) into ``dst`` (3 k,), all checked first: bad
+    input (shape, NaN/inf) raises StateError naming the argument and leaves ``dst`` untouched."""
+    scratch = np.zeros(dst.shape[0])
+    for k, (val, name) in enumerate(zip(values, names, strict=True)):
+        if val is None:
+            continue
+        try:
+            if (val.shape if isinstance(val, np.ndarray) else (len(val),)) != (3,):
+                raise ValueError
+            scratch[3 * k:3 * k + 3] = val
+        except (ValueError, TypeError):
+            finite_vector(val, 3, name)  # raises: wrong shape or not numbers
+            raise
+    if not math.isfinite(scratch.sum()):  # NaN/inf anywhere makes the sum non-finite
+        for k, name in enumerate(names):
+            finite_vector(scratch[3 * k:3 * k + 3], 3, name)  # raises for the bad one
+    dst[:] = scratch
 
 
 class WristForceSensor:
@@ -95,7 +142,8 @@ class WristForceSensor:
     (``m``, ``c``: tool mass, kg, and centre of mass in sensor axes, m; ``ẑ`` world up; at rest and
     out of contact the raw reading is ``+m g ẑ``.) ``α = 1 − exp(−2π f_c dt)``: a first-order
     low-pass filter of cut-off ``cutoff_hz``. :meth:`start_tare` averages ``w_c`` over the next
-    ``n`` readings (tool still, out of contact) and makes that the bias.
+    ``n`` readings (tool still, out of contact) and makes that the bias. A reading that is not
+    finite (or of the wrong shape) raises StateError and leaves the filter as it was.
     """
 
     def __init__(self, *, tool_mass: float = 0.0, tool_com=(0.0, 0.0, 0.0),
@@ -106,13 +154,20 @@ class WristForceSensor:
         self.dt = _positive(dt, "dt")
         self.alpha = 1.0 - math.exp(-2.0 * math.pi * self.cutoff_hz * self.dt)
         self.weight = self.tool_mass * _positive(gravity, "gravity", allow_zero=True)
-        self.bias = np.zeros(6)
         self.wrench = np.zeros(6)  # filtered estimate, sensor axes
         self.raw = np.zeros(6)  # gravity- and bias-compensated, unfiltered
+        self._com = self.tool_com.tolist()
+        self._bias = [0.0] * 6
+        self._w = [0.0] * 6  # the filtered estimate as floats (= wrench)
         self._initialised = False
         self._tare_left = 0
-        self._tare_sum = np.zeros(6)
+        self._tare_sum = [0.0] * 6
         self._tare_n = 0
+
+    @property
+    def bias(self) -> np.ndarray:
+        """The bias removed from every reading (sensor axes, N, N·m), measured by taring."""
+        return np.array(self._bias)
 
     @property
     def taring(self) -> bool:
@@ -123,28 +178,36 @@ class WristForceSensor:
         if int(n) < 1:
             raise ConfigError(f"tare needs at least one sample, got {n}")
         self._tare_left, self._tare_n = int(n), int(n)
-        self._tare_sum[:] = 0.0
+        self._tare_sum = [0.0] * 6
 
     def update(self, f_raw, t_raw, R_s: np.ndarray) -> np.ndarray:
-        f_raw = finite_vector(f_raw, 3, "ft_force")
-        t_raw = finite_vector(t_raw, 3, "ft_torque")
-        g_s = R_s[2] * self.weight  # R_sᵀ (m g ẑ): the tool's weight as the sensor reads it at rest
-        w = self.raw
-        w[:3] = f_raw - g_s
-        w[3:] = t_raw - _cross(self.tool_com, g_s)
+        """One reading (per servo cycle): the filtered wrench (6,), sensor axes. The arithmetic is
+        on Python floats (6 components: far cheaper than numpy calls at 1 kHz)."""
+        f0, f1, f2 = _reading(f_raw, "ft_force")
+        t0, t1, t2 = _reading(t_raw, "ft_torque")
+        m = self.weight  # R_sᵀ (m g ẑ) = m g × (third row of R_s): the tool's weight at rest
+        r = R_s[2]
+        gx, gy, gz = float(r[0]) * m, float(r[1]) * m, float(r[2]) * m
+        cx, cy, cz = self._com
+        w = [f0 - gx, f1 - gy, f2 - gz,
+             t0 - (cy * gz - cz * gy), t1 - (cz * gx - cx * gz), t2 - (cx * gy - cy * gx)]
         if self._tare_left > 0:
-            self._tare_sum += w
+            self._tare_sum = [s + c for s, c in zip(self._tare_sum, w, strict=True)]
             self._tare_left -= 1
             if self._tare_left == 0:
-                new = self._tare_sum / self._tare_n
-                self.wrench += self.bias - new  # keep the filter state consistent with the new bias
-                self.bias = new
-        w -= self.bias
-        if not self._initialised:
-            self.wrench[:] = w
-            self._initialised = True
+                new = [s / self._tare_n for s in self._tare_sum]
+                # keep the filter state consistent with the new bias
+                self._w = [y + b - c for y, b, c in zip(self._w, self._bias, new, strict=True)]
+                self._bias = new
+        w = [c - b for c, b in zip(w, self._bias, strict=True)]
+        self.raw[:] = w
+        if self._initialised:
+            al = self.alpha
+            self._w = [y + al * (c - y) for y, c in zip(self._w, w, strict=True)]
         else:
-            self.wrench += self.alpha * (w - self.wrench)
+            self._w = w
+            self._initialised = True
+        self.wrench[:] = self._w
         return self.wrench
 
 
@@ -220,6 +283,8 @@ class HybridTask(Task):
         self.frame, self.sensor_frame, self.sensor, self.name = frame, sensor_frame, sensor, name
         self.kp_pos, self.kv_pos = gains(kp_pos, kv_pos, f"{name}.position")
         self.kp_rot, self.kv_rot = gains(kp_rot, kv_rot, f"{name}.orientation")
+        self._kp = np.array([self.kp_pos] * 3 + [self.kp_rot] * 3)
+        self._kv = np.array([self.kv_pos] * 3 + [self.kv_rot] * 3)
         self.k_f = _positive(k_f, "k_f", True)
         self.k_i = _positive(k_i, "k_i", True)
         self.k_vf = _positive(k_vf, "k_vf", True)
@@ -230,9 +295,9 @@ class HybridTask(Task):
             raise ConfigError(f"{name}: contact_ff must be in [0, 1), got {contact_ff}")
         self.force_keys = tuple(force_keys)
         self.dt = sensor.dt
-        # targets (world)
-        self.x_d, self.xd_d, self.xdd_d = np.zeros(3), np.zeros(3), np.zeros(3)
-        self.R_d, self.w_d, self.wd_d = np.eye(3), np.zeros(3), np.zeros(3)
+        # targets (world): [x_d, ẋ_d, ω_d, ẍ_d, ω̇_d] (see the properties below)
+        self._tgt = np.zeros(15)
+        self.R_d = np.eye(3)
         # task frame and selection
         self.R_t = np.eye(3)
         self.sigma = np.ones(6)  # 1 = motion direction, 0 = force direction (task frame)
@@ -245,17 +310,35 @@ class HybridTask(Task):
         self.twist = np.zeros(6)
         self.wrench = np.zeros(6)  # sensed wrench (filtered), task frame, moment at the op point
         self.force_command = np.zeros(6)  # F*_force, task frame (0 along motion directions)
-        self._T6 = np.eye(6)
-        self._Omega = np.eye(6)
+        self._T6 = np.eye(6)  # diag(R_t, R_t)
+        self._Omega = np.eye(6)  # Ω = T6 diag(σ) T6ᵀ
+        self._force_idx: list[int] = []  # force directions (task-frame indices)
+        self._Tf = np.zeros((6, 0))  # the columns of T6 along the force directions
+        self._Fd = np.zeros(6)  # desired wrench of this cycle (desired_force)
         self._p_s = np.zeros(3)
         self._R_s = np.eye(3)
+        self._Rt_rows = self.R_t.tolist()
+        self._wt = [0.0] * 6  # = wrench, as floats
         self._fid: int | None = None
         self._sid: int | None = None
+
+    # targets: views of one buffer [x_d, ẋ_d, ω_d, ẍ_d, ω̇_d] (set_target writes it in place)
+    x_d = property(lambda self: self._tgt[0:3],
+                   lambda self, v: self._tgt.__setitem__(slice(0, 3), v))
+    xd_d = property(lambda self: self._tgt[3:6],
+                    lambda self, v: self._tgt.__setitem__(slice(3, 6), v))
+    w_d = property(lambda self: self._tgt[6:9],
+                   lambda self, v: self._tgt.__setitem__(slice(6, 9), v))
+    xdd_d = property(lambda self: self._tgt[9:12],
+                     lambda self, v: self._tgt.__setitem__(slice(9, 12), v))
+    wd_d = property(lambda self: self._tgt[12:15],
+                    lambda self, v: self._tgt.__setitem__(slice(12, 15), v))
 
     # ------------------------------------------------------------------ specification
     def set_task_frame(self, R_t=None, force_axes: Sequence[int] = ()) -> None:
         """Task frame rotation ``R_t`` (world ← task; None keeps it) and its force directions
-        (indices into ``[x, y, z, θx, θy, θz]`` of the task frame); the others are motion."""
+        (indices into ``[x, y, z, θx, θy, θz]`` of the task frame); the others are motion.
+        ``Ω``, ``T6`` and the force-direction columns are formed here, not every cycle."""
         if R_t is not None:
             self.R_t = _rotation(R_t, f"{self.name}.R_t").copy()
         sigma = np.ones(6)
@@ -266,55 +349,72 @@ class HybridTask(Task):
         changed = np.flatnonzero(sigma != self.sigma)
         self._integral[changed] = 0.0
         self.sigma = sigma
+        T6 = self._T6
+        T6[:3, :3] = T6[3:, 3:] = self.R_t
+        self._Omega = (T6 * sigma) @ T6.T
+        self._force_idx = [int(i) for i in np.flatnonzero(sigma == 0.0)]
+        self._Tf = T6[:, self._force_idx]
+        self._Rt_rows = self.R_t.tolist()
 
     @property
     def force_axes(self) -> list[int]:
-        return [int(i) for i in np.flatnonzero(self.sigma == 0.0)]
+        return list(self._force_idx)
 
     def set_force(self, F_d) -> None:
         """Desired wrench (6,) in the task frame (N, N·m), applied by the robot on the environment."""
         self.F_d = finite_vector(F_d, 6, f"{self.name}.F_d").copy()
 
     def set_target(self, x_d, R_d=None, xd_d=None, w_d=None, xdd_d=None, wd_d=None) -> None:
-        """Motion targets in the world (m, rotation, m/s, rad/s, m/s², rad/s²)."""
-        self.x_d = finite_vector(x_d, 3, f"{self.name}.x_d").copy()
+        """Motion targets in the world (m, rotation, m/s, rad/s, m/s², rad/s²); ``R_d=None`` keeps
+        the orientation target, the other ``None`` are zero."""
+        n = self.name
         if R_d is not None:
-            self.R_d = _rotation(R_d, f"{self.name}.R_d").copy()
-        z = np.zeros(3)
-        self.xd_d = z if xd_d is None else finite_vector(xd_d, 3, f"{self.name}.xd_d").copy()
-        self.w_d = z.copy() if w_d is None else finite_vector(w_d, 3, f"{self.name}.w_d").copy()
-        self.xdd_d = z.copy() if xdd_d is None else finite_vector(xdd_d, 3, f"{self.name}.xdd").copy()
-        self.wd_d = z.copy() if wd_d is None else finite_vector(wd_d, 3, f"{self.name}.wd_d").copy()
+            self.R_d = _rotation(R_d, f"{n}.R_d").copy()
+        _finite_into(self._tgt, (x_d, xd_d, w_d, xdd_d, wd_d),
+                     (f"{n}.x_d", f"{n}.xd_d", f"{n}.w_d", f"{n}.xdd", f"{n}.wd_d"))
 
     def reset_integral(self) -> None:
         self._integral[:] = 0.0
 
     # ------------------------------------------------------------------ controller interface
     def compute(self, data: RobotData):
-        """``(J, J̇q̇, Ω F*_motion)`` at the operational point; stores what blend_force needs."""
+        """``(J, J̇q̇, Ω F*_motion)`` at the operational point; stores what blend_force needs.
+
+        With the compiled kernel, ``(J, J̇q̇, F*_motion, e)`` come from its frame task (the same
+        eq. 2, see :mod:`opspace._fast`); otherwise from the numpy reference below."""
         if self._sid is None:
             self._fid = data.model.frame_id(self.frame)
             self._sid = data.model.frame_id(self.sensor_frame)
-        J = data.jacobian(self._fid)
-        x, R = data.frame_pose(self._fid)
+        fid, tgt = self._fid, self._tgt
+        k = getattr(data, "_kernel", None)
+        if k is not None:
+            J, Jdv, F, e = k.frame_task(fid, 2, tgt[0:3], tgt[3:6], tgt[9:12], self.kp_pos,
+                                        self.kv_pos, self.R_d, tgt[6:9], tgt[12:15],
+                                        self.kp_rot, self.kv_rot)
+            self.error[:] = e
+            x, R = data.frame_pose(fid)
+            tw = np.dot(J, data.v, out=self.twist)
+        else:
+            J, Jdv = data.jacobian(fid), data.frame_Jdot_v(fid)
+            x, R = data.frame_pose(fid)
+            tw = np.dot(J, data.v, out=self.twist)
+            e = self.error
+            np.subtract(x, tgt[0:3], out=e[:3])
+            e[3:] = pin.log3(R @ self.R_d.T)
+            # F*_motion = [ẍ_d; ω̇_d] − k_p e − k_v (twist − [ẋ_d; ω_d])  (eq. 2)
+            F = tgt[9:15] - self._kp * e - self._kv * (tw - tgt[3:9])
+        self.x[:] = x
+        self.R[:] = R
         p_s, R_s = data.frame_pose(self._sid)
-        self.x, self.R = x.copy(), R.copy()
-        self._p_s, self._R_s = p_s.copy(), R_s.copy()
-        tw = J @ data.v
-        self.twist = tw
-        e = self.error
-        e[:3] = x - self.x_d
-        e[3:] = pin.log3(R @ self.R_d.T)
-        F = np.empty(6)
-        F[:3] = self.xdd_d - self.kp_pos * e[:3] - self.kv_pos * (tw[:3] - self.xd_d)
-        F[3:] = self.wd_d - self.kp_rot * e[3:] - self.kv_rot * (tw[3:] - self.w_d)
-        T6 = self._T6
-        T6[:3, :3] = T6[3:, 3:] = self.R_t
-        self._Omega = (T6 * self.sigma) @ T6.T  # Ω = T6 diag(σ) T6ᵀ
-        return J, data.frame_Jdot_v(self._fid), self._Omega @ F
+        self._p_s[:] = p_s
+        self._R_s[:] = R_s
+        if self._force_idx:
+            F = self._Omega @ F
+        return J, Jdv, F
 
     def sense(self, sensors) -> np.ndarray:
-        """Filtered, compensated wrench (task frame, moment about the operational point)."""
+        """Filtered, compensated wrench (task frame, moment about the operational point):
+        ``f_t = R_tᵀ R_s f_s``, ``τ_t = R_tᵀ (R_s τ_s − (x − p_s) × R_s f_s)``."""
         if sensors is None:
             raise StateError(f"{self.name}: a force task needs the wrist sensor readings "
                              f"(controller.compute(q, v, sensors={{{self.force_keys}: ...}}))")
@@ -322,11 +422,20 @@ class HybridTask(Task):
             f_raw, t_raw = sensors[self.force_keys[0]], sensors[self.force_keys[1]]
         except KeyError as e:
             raise StateError(f"{self.name}: sensor reading {e} missing") from None
-        w_s = self.sensor.update(f_raw, t_raw, self._R_s)
-        f_w = self._R_s @ w_s[:3]
-        t_w = self._R_s @ w_s[3:] - _cross(self.x - self._p_s, f_w)
-        Rt = self.R_t
-        self.wrench = np.concatenate([Rt.T @ f_w, Rt.T @ t_w])
+        sensor = self.sensor
+        sensor.update(f_raw, t_raw, self._R_s)
+        w = sensor._w
+        Rs = self._R_s.tolist()
+        f = _mv(Rs, w[:3])
+        t = _mv(Rs, w[3:])
+        x0, x1, x2 = self.x.tolist()
+        p0, p1, p2 = self._p_s.tolist()
+        r0, r1, r2 = x0 - p0, x1 - p1, x2 - p2
+        t = [t[0] - (r1 * f[2] - r2 * f[1]), t[1] - (r2 * f[0] - r0 * f[2]),
+             t[2] - (r0 * f[1] - r1 * f[0])]
+        Rt = self._Rt_rows
+        self._wt = wt = _mtv(Rt, f) + _mtv(Rt, t)
+        self.wrench[:] = wt
         return self.wrench
 
     def sensed_force(self, sensors) -> np.ndarray | None:
@@ -337,28 +446,37 @@ class HybridTask(Task):
         return self.F_d
 
     def blend_force(self, F: np.ndarray, Lambda: np.ndarray, sensors) -> np.ndarray:
-        """``F + Ω̄ F*_force``: the controller's ``F = Λ Ω F*_motion + μ + p`` becomes eq. (1)."""
+        """``F + Ω̄ F*_force``: the controller's ``F = Λ Ω F*_motion + μ + p`` becomes eq. (1).
+
+        Only the force directions are computed: for each, with ``t_i`` the i-th column of ``T6``,
+        ``Λ_ii = t_iᵀ Λ t_i`` (the task frame's diagonal), ``ẋ_i = t_iᵀ ẋ`` and
+        ``F*_i = F_d,i + k_f e_i + k_i ∫e_i − k_vf Λ_ii ẋ_i`` bounded by ``f_max`` (eq. 3)."""
         Fs = self.sense(sensors)
         self._update_mode(Fs)
-        T6 = self._T6
         gff = self._contact_ff_gain()
         if gff > 0.0:
-            F = F + T6 @ (gff * self.sigma * Fs)
-        fmask = 1.0 - self.sigma
-        if not fmask.any():
-            self.force_command = np.zeros(6)
+            F = F + self._T6 @ (gff * self.sigma * Fs)
+        fc = self.force_command
+        idx = self._force_idx
+        if not idx:
+            fc[:] = 0.0
             return F
         Fd = self.desired_force()
-        err = (Fd - Fs) * fmask
-        if self._integrating():
-            self._integral += self.k_i * self.dt * err
-        np.clip(self._integral, -self.i_max, self.i_max, out=self._integral)
-        Lam_t = np.einsum("ji,jk,ki->i", T6, Lambda, T6)  # diag(T6ᵀ Λ T6)
-        vel_t = T6.T @ self.twist
-        Ff = Fd + self.k_f * err + self._integral - self.k_vf * Lam_t * vel_t
-        Ff = np.clip(Ff, -self.f_max, self.f_max) * fmask
-        self.force_command = Ff
-        return F + T6 @ Ff
+        Tf = self._Tf
+        lam = (Tf * (Lambda @ Tf)).sum(axis=0).tolist()  # diag(T6ᵀ Λ T6) along idx
+        vel = (self.twist @ Tf).tolist()  # T6ᵀ ẋ along idx
+        fd, fs, integ = Fd.tolist(), self._wt, self._integral
+        kdt = self.k_i * self.dt if self._integrating() else 0.0
+        imax, fmax, kf, kvf = self.i_max, self.f_max, self.k_f, self.k_vf
+        out = []
+        fc[:] = 0.0
+        for j, i in enumerate(idx):
+            err = fd[i] - fs[i]
+            integ[i] = s = min(max(float(integ[i]) + kdt * err, -imax), imax)
+            f = min(max(fd[i] + kf * err + s - kvf * lam[j] * vel[j], -fmax), fmax)
+            fc[i] = f
+            out.append(f)
+        return F + Tf @ out
 
     def _contact_ff_gain(self) -> float:
         return self.contact_ff
@@ -470,28 +588,39 @@ class ForceTask(HybridTask):
             self.reset_integral()
             self.set_task_frame(None, [self.normal_axis, *self.extra_force_axes])
 
+    def _normal(self) -> list:
+        """The normal axis ``n`` (world, 3 floats): column ``normal_axis`` of ``R_t``."""
+        a = self.normal_axis
+        return [r[a] for r in self._Rt_rows]
+
     def compute(self, data: RobotData):
-        if self.state in ("approach", "hold"):
+        state = self.state
+        if state in ("approach", "hold", "tare"):
             # the normal component of the motion target: the approach/search reference
-            n = self.R_t[:, self.normal_axis]
-            travel = min(self.approach_speed * self._t_state, self.search_travel)
-            speed = self.approach_speed if (self.state == "approach" and
-                                            travel < self.search_travel) else 0.0
-            if self.state == "hold":
-                travel, speed = 0.0, 0.0
-            target_n = self._n_start + self.approach_dir * travel
-            self.x_d = self.x_d + n * (target_n - n @ self.x_d)
-            self.xd_d = self.xd_d - n * (n @ self.xd_d) + n * (self.approach_dir * speed)
-            self.xdd_d = self.xdd_d - n * (n @ self.xdd_d)
-        elif self.state == "tare":
-            n = self.R_t[:, self.normal_axis]
-            self.xd_d = self.xd_d - n * (n @ self.xd_d)
+            # (x_d·n = the reference, ẋ_d·n = its speed, ẍ_d·n = 0; floats: 3-vectors)
+            n0, n1, n2 = self._normal()
+            tgt = self._tgt.tolist()
+            if state == "tare":
+                speed = 0.0
+            else:
+                travel = min(self.approach_speed * self._t_state, self.search_travel)
+                speed = self.approach_speed if (state == "approach" and
+                                                travel < self.search_travel) else 0.0
+                if state == "hold":
+                    travel = 0.0
+                for i, target_n in ((0, self._n_start + self.approach_dir * travel), (9, 0.0)):
+                    c = target_n - (n0 * tgt[i] + n1 * tgt[i + 1] + n2 * tgt[i + 2])
+                    tgt[i], tgt[i + 1], tgt[i + 2] = tgt[i] + c * n0, tgt[i + 1] + c * n1, \
+                        tgt[i + 2] + c * n2
+            c = self.approach_dir * speed - (n0 * tgt[3] + n1 * tgt[4] + n2 * tgt[5])
+            tgt[3], tgt[4], tgt[5] = tgt[3] + c * n0, tgt[4] + c * n1, tgt[5] + c * n2
+            self._tgt[:] = tgt
         return super().compute(data)
 
     def _update_mode(self, Fs: np.ndarray) -> None:
         self.time += self.dt
         self._t_state += self.dt
-        f_n = self.approach_dir * float(Fs[self.normal_axis])
+        f_n = self.approach_dir * self._wt[self.normal_axis]
         if self.state == "tare":
             if not self._started:
                 if self._t_state >= self.tare_delay:  # let the start-up transient pass first
@@ -508,7 +637,9 @@ class ForceTask(HybridTask):
         if self.state == "contact":
             # kinematic cue: force-controlled and moving *into* the surface faster than v_loss —
             # the surface is gone (the tool's own inertia can keep the sensed push above f_off)
-            v_n = self.approach_dir * float(self.R_t[:, self.normal_axis] @ self.twist[:3])
+            n0, n1, n2 = self._normal()
+            v0, v1, v2 = self.twist[:3].tolist()
+            v_n = self.approach_dir * (n0 * v0 + n1 * v1 + n2 * v2)
             self._n_fast = self._n_fast + 1 if v_n > self.v_loss else 0
             if self._n_fast >= self.detector.n_on and ev is None:
                 ev = "lost"
@@ -534,7 +665,8 @@ class ForceTask(HybridTask):
         return self.state == "contact" and self._t_state >= self.ramp_time
 
     def desired_force(self) -> np.ndarray:
-        Fd = self.F_d.copy()
+        Fd = self._Fd
+        Fd[:] = self.F_d
         if self.state == "contact":
             a = self.normal_axis
             s = 1.0 if self.ramp_time == 0 else min(1.0, self._t_state / self.ramp_time)
