@@ -45,11 +45,18 @@ def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
                      [z * x * C - y * s, z * y * C + x * s, c + z * z * C]])
 
 
-def _frame(t: np.ndarray) -> np.ndarray:
+def _frame(t) -> np.ndarray:
     """Task frame with x = horizontal ``t``, z = world up, y = z × x."""
-    t = np.array([t[0], t[1], 0.0])
-    t /= np.linalg.norm(t)
-    return np.column_stack([t, np.cross([0.0, 0.0, 1.0], t), [0.0, 0.0, 1.0]])
+    tx, ty = float(t[0]), float(t[1])
+    n = math.hypot(tx, ty)
+    tx, ty = tx / n, ty / n
+    return np.array([[tx, -ty, 0.0], [ty, tx, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _rot_z(angle: float) -> np.ndarray:
+    """Rotation matrix of ``angle`` (rad) about world z."""
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 class DoorOpening:
@@ -79,7 +86,9 @@ class DoorOpening:
         self.time = 0.0
         self.wants_grasp = False
         self.is_grasped = False
-        self.t_hat = self.n0.copy()
+        self.t_hat = self.n0.copy()  # estimated tangent of the handle's path (world, unit)
+        self._t = (float(self.n0[0]), float(self.n0[1]))  # the same, (x, y) floats
+        self._R_unlatched = None
         self.s = 0.0  # arc length travelled along t̂ (m)
         self.s_d, self.sd_d = 0.0, 0.0  # its reference and reference speed
         self.stopping = False
@@ -101,15 +110,17 @@ class DoorOpening:
         self.phase, self.t_phase = phase, 0.0
         self.events.append((round(self.time, 4), phase))
 
-    def _heading(self) -> np.ndarray:
-        z = self.task.R[:, 2]
-        h = np.array([z[0], z[1]])
-        return h / max(np.linalg.norm(h), 1e-9)
+    def _heading(self) -> tuple[float, float]:
+        """Horizontal direction (unit, world x/y) of the gripper's z axis."""
+        R = self.task.R
+        hx, hy = float(R[0, 2]), float(R[1, 2])
+        n = max(math.hypot(hx, hy), 1e-9)
+        return hx / n, hy / n
 
     def _door_angle_from_hand(self) -> float:
-        h0, h = self.h0, self._heading()
+        (ax, ay), (bx, by) = self.h0, self._heading()
         # the door turns about −z when opening: the angle from h0 to h, clockwise
-        return -math.atan2(h0[0] * h[1] - h0[1] * h[0], h0 @ h)
+        return -math.atan2(ax * by - ay * bx, ax * bx + ay * by)
 
     # -------------------------------------------------------------- the behaviour
     def update(self) -> None:
@@ -149,26 +160,31 @@ class DoorOpening:
                             n * float(w[0]), None, n * float(wd[0]))
             if self.t_phase >= self.unlatch_time + 0.2:
                 self.s, self.s_d, self.sd_d = 0.0, 0.0, 0.0
+                self._R_unlatched = _rot(self.n0, self.unlatch_angle) @ self.R_grasp
                 self._enter("open")
         elif self.phase in ("open", "hold"):
             self._open_step()
 
     def _open_step(self) -> None:
+        """One cycle of ``open``/``hold``: tangent, arc length, estimates, targets (3-vectors on
+        Python floats: cheaper than numpy for three components at 1 kHz)."""
         task, dt = self.task, self.dt
-        v = task.twist[:3]
-        vh = np.array([v[0], v[1], 0.0])
-        sp = float(np.linalg.norm(vh))
+        vx, vy, vz = task.twist[:3].tolist()
+        tx, ty = self._t
+        sp = math.hypot(vx, vy)
         if self.phase == "open" and sp > 0.02:  # the door shows the way: follow its velocity
-            t_meas = vh / sp
-            if t_meas @ self.t_hat < 0:
-                t_meas = -t_meas
-            t_new = self.t_hat + (dt / 0.05) * (t_meas - self.t_hat)
-            t_new /= np.linalg.norm(t_new)
-            turn = math.atan2(self.t_hat[0] * t_new[1] - self.t_hat[1] * t_new[0],
-                              self.t_hat @ t_new)
+            mx, my = vx / sp, vy / sp
+            if mx * tx + my * ty < 0:
+                mx, my = -mx, -my
+            a = dt / 0.05
+            nx, ny = tx + a * (mx - tx), ty + a * (my - ty)
+            n = math.hypot(nx, ny)
+            nx, ny = nx / n, ny / n
+            turn = math.atan2(tx * ny - ty * nx, tx * nx + ty * ny)
             self.tangent_turn += -turn  # opening turns t̂ clockwise (about −z)
-            self.t_hat = t_new
-        self.s += float(self.t_hat @ v) * dt
+            tx, ty = self._t = nx, ny
+            self.t_hat = np.array([tx, ty, 0.0])
+        self.s += (tx * vx + ty * vy) * dt
         if abs(self.tangent_turn) > math.radians(10):
             self.radius_estimate = self.s / abs(self.tangent_turn)
         self.angle_estimate = self._door_angle_from_hand()
@@ -195,11 +211,11 @@ class DoorOpening:
         self.s_d += self.sd_d * dt
         if self.phase == "open" and self.stopping and self.sd_d == 0.0:
             self._enter("hold")
-        Rt = _frame(self.t_hat)
-        task.set_task_frame(Rt, (1, 2, 4, 5))
-        x_d = task.x + self.t_hat * (self.s_d - self.s)
-        # keep the lever turned: the grasp orientation, turned with the door (about −z by the
-        # hand's heading change) and about the pull axis by the unlatch angle
-        R_d = _rot(np.array([0.0, 0.0, -1.0]), self.angle_estimate) @ _rot(
-            self.n0, self.unlatch_angle) @ self.R_grasp
-        task.set_target(x_d, R_d, self.t_hat * self.sd_d, None, self.t_hat * sdd)
+        task.set_task_frame(_frame(self._t), (1, 2, 4, 5))
+        ds = self.s_d - self.s
+        x0, x1, x2 = task.x.tolist()
+        # keep the lever turned: the grasp orientation turned about the pull axis by the unlatch
+        # angle (constant: self._R_unlatched) and with the door about −z by the hand's heading
+        R_d = _rot_z(-self.angle_estimate) @ self._R_unlatched
+        task.set_target((x0 + tx * ds, x1 + ty * ds, x2), R_d,
+                        (tx * self.sd_d, ty * self.sd_d, 0.0), None, (tx * sdd, ty * sdd, 0.0))

@@ -51,12 +51,17 @@ def surface_controller(sc: Scene, push: float, dt: float, *, gains=None,
 
 
 class SurfaceRun:
-    """Scene + plant + controller + behaviour for one surface-work run of ``steps`` steps."""
+    """Scene + plant + controller + behaviour for one surface-work run of ``steps`` steps.
 
-    CHANNELS = [("tip_pos", (3,)), ("tip_target", (3,)), ("tip_yaw", ()), ("base_xy", (2,)),
-                ("base_yaw", ()), ("fn_plant", ()), ("fn_sensed", ()), ("fn_desired", ()),
-                ("state", ()), ("phase", ()), ("path_err", ()), ("arm_dev", ()),
-                ("friction", (3,)), ("saturated", ())]
+    :meth:`cycle` records, every step, what only the loop knows (:attr:`CHANNELS`); the channels
+    that follow exactly from the logged MuJoCo state (:attr:`DERIVED`: torques = ``ctrl`` × gear,
+    base pose and arm posture from ``qpos``) are filled in by :meth:`log` after the run, in whole
+    arrays, instead of once per servo cycle."""
+
+    CHANNELS = [("tip_pos", (3,)), ("tip_target", (3,)), ("tip_yaw", ()), ("fn_plant", ()),
+                ("fn_sensed", ()), ("fn_desired", ()), ("state", ()), ("phase", ()),
+                ("path_err", ()), ("friction", (3,)), ("saturated", ())]
+    DERIVED = ("tau", "base_xy", "base_yaw", "arm_dev")
     PHASES = ("approach", "work", "lift", "done")
 
     def __init__(self, sc: Scene, path: SurfacePath, push: float, steps: int, *, seed: int = 0,
@@ -78,36 +83,55 @@ class SurfaceRun:
         self.behaviour = SurfaceWork(self.task, path, R0, n_hover=x0[2], dt=self.plant.dt)
         self.rec = Recorder(self.plant, steps)
         self.cp = channel_prefix
-        self.rec.channel(self.cp + "tau", (model.nv,))
         for name, shape in self.CHANNELS:
             self.rec.channel(self.cp + name, shape)
+        self._keys = {name: self.cp + name for name, _ in self.CHANNELS}
         self.has_base = "base_x" in model.dof_names
         self.arm_idx = np.array([model.dof_index(j) for j in ARM])
         self.site = self.plant.model.site(sc.prefix + sc.tool.tip_site).id
 
     def cycle(self, i: int) -> None:  # noqa: ARG002
-        b, task, port, d = self.behaviour, self.task, self.port, self.plant.data
+        b, task, port, d, k = self.behaviour, self.task, self.port, self.plant.data, self._keys
         b.update()
-        q, v = port.q(), port.v()
-        tau = self.ctl.compute(q, v, self.ft.read())
+        tau = self.ctl.compute(port.q(), port.v(), self.ft.read())
         port.apply(tau)
         self.friction.apply(d)
-        Rt = d.site_xmat[self.site].reshape(3, 3)
-        e = task.x[:2] - b.target[:2]
-        cp = self.cp
+        xm = d.site_xmat[self.site]  # row-major 3 × 3: yaw of the tool's x axis
+        tip_yaw = math.atan2(xm[3], xm[0])
+        if b.phase == "work":
+            x0, x1 = task.x[:2].tolist()
+            t0, t1 = b.target[:2].tolist()
+            path_err = math.hypot(x0 - t0, x1 - t1)
+        else:
+            path_err = 0.0
+        a = task.normal_axis
+        fn_d = task.approach_dir * float(task.desired_force()[a]) if task.in_contact else 0.0
         self.rec.record(**{
-            cp + "tau": tau, cp + "tip_pos": d.site_xpos[self.site], cp + "tip_target": b.target,
-            cp + "tip_yaw": math.atan2(Rt[1, 0], Rt[0, 0]),
-            cp + "base_xy": q[:2] if self.has_base else np.zeros(2),
-            cp + "base_yaw": q[2] if self.has_base else 0.0,
-            cp + "fn_plant": self.friction.last_normal,
-            cp + "fn_sensed": task.approach_dir * task.wrench[task.normal_axis],
-            cp + "fn_desired": (task.approach_dir * task.desired_force()[task.normal_axis]
-                                if task.in_contact else 0.0),
-            cp + "state": task.state_index, cp + "phase": self.PHASES.index(b.phase),
-            cp + "path_err": float(math.hypot(*e)) if b.phase == "work" else 0.0,
-            cp + "arm_dev": np.linalg.norm(q[self.arm_idx] - self.sc.q_arm_nominal),
-            cp + "friction": self.friction.last_force, cp + "saturated": self.ctl.saturated})
+            k["tip_pos"]: d.site_xpos[self.site], k["tip_target"]: b.target,
+            k["tip_yaw"]: tip_yaw, k["fn_plant"]: self.friction.last_normal,
+            k["fn_sensed"]: task.approach_dir * float(task.wrench[a]), k["fn_desired"]: fn_d,
+            k["state"]: task.state_index, k["phase"]: self.PHASES.index(b.phase),
+            k["path_err"]: path_err, k["friction"]: self.friction.last_force,
+            k["saturated"]: self.ctl.saturated})
+
+    def log(self) -> dict[str, np.ndarray]:
+        """The recorded log with the :attr:`DERIVED` channels added (also to ``rec.arrays``, so
+        that they are saved): ``tau`` (N·m, N) = ``ctrl`` × gear of the robot's motors,
+        ``base_xy`` (m), ``base_yaw`` (rad), ``arm_dev`` = ‖q_arm − q_arm,nominal‖ (rad)."""
+        arrays, port, cp, n = self.rec.arrays, self.port, self.cp, self.rec.n
+        ctrl = arrays["ctrl"]
+        qpos = arrays["qpos"]
+        gear = self.plant.model.actuator_gear[port.act, 0]
+        arrays[cp + "tau"] = ctrl[:, port.act] * gear
+        if self.has_base:
+            arrays[cp + "base_xy"] = qpos[:, port.qadr[:2]]
+            arrays[cp + "base_yaw"] = qpos[:, port.qadr[2]]
+        else:
+            arrays[cp + "base_xy"] = np.zeros((len(qpos), 2))
+            arrays[cp + "base_yaw"] = np.zeros(len(qpos))
+        q_arm = qpos[:, port.qadr[self.arm_idx]]
+        arrays[cp + "arm_dev"] = np.linalg.norm(q_arm - self.sc.q_arm_nominal, axis=1)
+        return {key: v[:n] for key, v in arrays.items()}
 
     def metrics(self, log: dict, settle: float = 0.3) -> dict:
         """Force and path metrics from the plant (see :func:`surface_metrics`)."""

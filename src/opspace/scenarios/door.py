@@ -66,6 +66,29 @@ def close_gripper(plant: Plant, eq_name: str, body1: str, body2: str) -> None:
     d.eq_active[eid] = 1
 
 
+def _derive(rec: Recorder, plant: Plant, port, sc, arm_idx, hinge: int, lever: int) -> None:
+    """The channels that follow exactly from the log, added after the run (whole arrays):
+    ``tau`` = ctrl × gear, base pose, door and lever angles, arm posture deviation, and the
+    plant's interaction wrench at the wrist: the exact sensor reading (``ft_ideal``) minus the
+    gripper's weight (``ft_up`` = world up in sensor axes), ``f_int``/``t_int`` its force and
+    torque norms once grasped; ``handle_dist`` = |grasp centre − lever grip| (m)."""
+    a, m, tool = rec.arrays, plant.model, sc.tool
+    qpos = a["qpos"]
+    a["tau"] = a["ctrl"][:, port.act] * m.actuator_gear[port.act, 0]
+    a["base_xy"] = qpos[:, port.qadr[:2]]
+    a["base_yaw"] = qpos[:, port.qadr[2]]
+    a["door_angle"] = qpos[:, hinge]
+    a["lever_angle"] = qpos[:, lever]
+    a["arm_dev"] = np.linalg.norm(qpos[:, port.qadr[arm_idx]] - sc.q_arm_nominal, axis=1)
+    g_s = a["ft_up"] * (tool.mass * 9.81)
+    f = a["ft_ideal"][:, :3] - g_s
+    t = a["ft_ideal"][:, 3:] - np.cross(tool.com_in_sensor(), g_s)
+    on = a["grasped"] > 0
+    a["f_int"] = np.where(on, np.linalg.norm(f, axis=1), 0.0)
+    a["t_int"] = np.where(on, np.linalg.norm(t, axis=1), 0.0)
+    a["handle_dist"] = np.linalg.norm(a["tip_pos"] - a["grasp_pos"], axis=1)
+
+
 def run(cfg: RunConfig) -> dict:
     sc = scenes.door_scene()
     door = sc.info["door"]
@@ -86,46 +109,34 @@ def run(cfg: RunConfig) -> dict:
     duration = cfg.duration or DURATION
     steps = int(round(duration / plant.dt))
     rec = Recorder(plant, steps)
-    for name, shape in [("tau", (model.nv,)), ("tip_pos", (3,)), ("tip_target", (3,)),
-                        ("base_xy", (2,)), ("base_yaw", ()), ("door_angle", ()),
-                        ("lever_angle", ()), ("door_angle_est", ()), ("f_int", ()),
-                        ("t_int", ()), ("f_sensed", (6,)), ("phase", ()), ("arm_dev", ()),
-                        ("handle_dist", ()), ("radius_est", ()), ("saturated", ())]:
+    # recorded each cycle: what only the loop knows; the rest follows from the log after the run
+    for name, shape in [("tip_pos", (3,)), ("tip_target", (3,)), ("door_angle_est", ()),
+                        ("ft_ideal", (6,)), ("ft_up", (3,)), ("grasp_pos", (3,)),
+                        ("grasped", ()), ("f_sensed", (6,)), ("phase", ()),
+                        ("radius_est", ()), ("saturated", ())]:
         rec.channel(name, shape)
     arm_idx = np.array([model.dof_index(j) for j in ARM])
     sid = m.site(prefix + "ft_site").id
     grasp_site = m.site("door_grasp").id
     tip_site = m.site(prefix + tool.tip_site).id
-    com_s = tool.com_in_sensor()
-    weight = tool.mass * 9.81
 
     def cycle(i: int) -> None:
         behaviour.update()
         if behaviour.wants_grasp and not behaviour.is_grasped:
             close_gripper(plant, sc.info["grasp_eq"], prefix + tool.name, "door_lever")
             behaviour.grasped()
-        q, v = port.q(), port.v()
-        tau = ctl.compute(q, v, ft.read())
+        tau = ctl.compute(port.q(), port.v(), ft.read())
         port.apply(tau)
-        # plant-side interaction wrench: the exact wrist reading minus the gripper's weight
-        Rs = d.site_xmat[sid].reshape(3, 3)
-        g_s = Rs[2] * weight
-        w = ft.ideal()
-        f = w[:3] - g_s
-        t = w[3:] - np.cross(com_s, g_s)
-        rec.record(tau=tau, tip_pos=d.site_xpos[tip_site], tip_target=task.x_d, base_xy=q[:2],
-                   base_yaw=q[2], door_angle=d.qpos[hinge], lever_angle=d.qpos[lever],
+        r = behaviour.radius_estimate
+        rec.record(tip_pos=d.site_xpos[tip_site], tip_target=task.x_d,
                    door_angle_est=behaviour.angle_estimate,
-                   f_int=np.linalg.norm(f) if behaviour.is_grasped else 0.0,
-                   t_int=np.linalg.norm(t) if behaviour.is_grasped else 0.0,
+                   ft_ideal=ft.ideal(), ft_up=d.site_xmat[sid, 6:9],
+                   grasp_pos=d.site_xpos[grasp_site], grasped=behaviour.is_grasped,
                    f_sensed=task.wrench, phase=PHASES.index(behaviour.phase),
-                   arm_dev=np.linalg.norm(q[arm_idx] - sc.q_arm_nominal),
-                   handle_dist=np.linalg.norm(d.site_xpos[tip_site] - d.site_xpos[grasp_site]),
-                   radius_est=behaviour.radius_estimate
-                   if math.isfinite(behaviour.radius_estimate) else 0.0,
-                   saturated=ctl.saturated)
+                   radius_est=r if math.isfinite(r) else 0.0, saturated=ctl.saturated)
 
     wall = servo_loop(plant, steps, cycle, progress=cfg.progress, label=NAME)
+    _derive(rec, plant, port, sc, arm_idx, hinge, lever)
     log = rec.log()
     t = log["time"]
     ang = np.degrees(log["door_angle"])

@@ -56,7 +56,7 @@ def _one(base: str, steps: int, cfg: RunConfig, cp: str = ""):
     path = SurfacePath(stroke_points(sc.info["area_center"]), speed=STROKE_SPEED, t_acc=RAMP)
     r = SurfaceRun(sc, path, PUSH, steps, seed=cfg.seed, channel_prefix=cp)
     wall = servo_loop(r.plant, steps, r.cycle, progress=cfg.progress, label=f"{NAME} ({base})")
-    log = r.rec.log()
+    log = r.log()
     m = r.metrics(log, SETTLE)
     m["stroke_path_rms_m"] = m["path_rms_m"]
     m["stroke_path_max_m"] = m["path_max_m"]

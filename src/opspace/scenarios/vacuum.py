@@ -39,7 +39,7 @@ def run(cfg: RunConfig) -> dict:
     steps = int(round(duration / 0.001))
     r = SurfaceRun(sc, path, PUSH, steps, seed=cfg.seed)
     wall = servo_loop(r.plant, steps, r.cycle, progress=cfg.progress, label=NAME)
-    log = r.rec.log()
+    log = r.log()
     metrics = r.metrics(log, SETTLE)
     grid = CoverageGrid(AREA, cell=0.01)
     grid.mark_path(log["tip_pos"][:, :2], log["tip_yaw"], half_d, half_w,

@@ -313,6 +313,7 @@ class HybridTask(Task):
         self._T6 = np.eye(6)  # diag(R_t, R_t)
         self._Omega = np.eye(6)  # Ω = T6 diag(σ) T6ᵀ
         self._force_idx: list[int] = []  # force directions (task-frame indices)
+        self._axes: tuple = ()  # force_axes as last given to set_task_frame
         self._Tf = np.zeros((6, 0))  # the columns of T6 along the force directions
         self._Fd = np.zeros(6)  # desired wrench of this cycle (desired_force)
         self._p_s = np.zeros(3)
@@ -341,18 +342,21 @@ class HybridTask(Task):
         ``Ω``, ``T6`` and the force-direction columns are formed here, not every cycle."""
         if R_t is not None:
             self.R_t = _rotation(R_t, f"{self.name}.R_t").copy()
-        sigma = np.ones(6)
-        for a in force_axes:
-            if int(a) not in range(6):
-                raise ConfigError(f"{self.name}: force axis {a} not in 0..5")
-            sigma[int(a)] = 0.0
-        changed = np.flatnonzero(sigma != self.sigma)
-        self._integral[changed] = 0.0
-        self.sigma = sigma
+        axes = tuple(force_axes)
+        if axes != self._axes:  # the selection changed (not every cycle: the door's does not)
+            sigma = np.ones(6)
+            for a in axes:
+                if int(a) not in range(6):
+                    raise ConfigError(f"{self.name}: force axis {a} not in 0..5")
+                sigma[int(a)] = 0.0
+            changed = np.flatnonzero(sigma != self.sigma)
+            self._integral[changed] = 0.0
+            self.sigma = sigma
+            self._force_idx = [int(i) for i in np.flatnonzero(sigma == 0.0)]
+            self._axes = axes
         T6 = self._T6
         T6[:3, :3] = T6[3:, 3:] = self.R_t
-        self._Omega = (T6 * sigma) @ T6.T
-        self._force_idx = [int(i) for i in np.flatnonzero(sigma == 0.0)]
+        self._Omega = (T6 * self.sigma) @ T6.T
         self._Tf = T6[:, self._force_idx]
         self._Rt_rows = self.R_t.tolist()
 
