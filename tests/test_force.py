@@ -15,7 +15,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from opspace import WholeBodyController
+from opspace import WholeBodyController, _fast
 from opspace.behaviors import JointLimitAvoidance
 from opspace.compliance import scenes
 from opspace.compliance.behaviors import SurfacePath
@@ -24,6 +24,7 @@ from opspace.compliance.sensing import FTSensorModel
 from opspace.compliance.tools import IRON
 from opspace.dynamics import operational_space
 from opspace.errors import ConfigError, StateError
+from opspace.model import RobotModel
 from opspace.sim import Plant
 from opspace.tasks import PostureTask
 from opspace.tasks.force import STATES, ContactDetector, ForceTask, HybridTask, WristForceSensor
@@ -263,3 +264,80 @@ def test_approach_without_a_surface_ends_in_hold_not_pushing():
         step()
     assert task.state == "hold" and task.n_lost == 0
     assert task.x[2] > 0.80 + 0.10 - 0.01 - 0.003  # stopped after the search travel
+
+
+def test_hybrid_task_kernel_path_equals_the_numpy_reference():
+    """HybridTask.compute takes J, J̇q̇, F*_motion from the kernel's frame task when the model has
+    the kernel; the numpy reference (kernel off) gives the same torques, errors and force law."""
+    sc = scenes.table_scene(IRON)
+    with _fast.disabled():
+        ref_model = RobotModel.from_mjcf(sc.model.mjcf_path)
+    if sc.model.create_data()._kernel is None:
+        pytest.skip("compiled kernel not available")
+    a = 0.4
+    Rt = np.array([[np.cos(a), 0, np.sin(a)], [0, 1.0, 0], [-np.sin(a), 0, np.cos(a)]])
+    out = []
+    for model in (sc.model, ref_model):
+        sensor = WristForceSensor(tool_mass=IRON.mass, tool_com=IRON.com_in_sensor())
+        task = HybridTask(IRON.tip_site, sensor, k_f=1.2, k_i=5.0, k_vf=25.0, contact_ff=0.5)
+        task.set_task_frame(Rt, [2, 3])
+        task.set_force([0, 0, -20.0, 0.3, 0, 0])
+        ctl = WholeBodyController(model, [task, PostureTask([JointLimitAvoidance(model)], kv=5.0)])
+        r = np.random.default_rng(7)
+        taus = []
+        for _ in range(5):
+            q = sc.q_home + r.normal(0, 0.05, model.nv)
+            v = r.normal(0, 0.3, model.nv)
+            x, R = model.frame_pose(q, IRON.tip_site)
+            task.set_target(x + r.normal(0, 0.01, 3), R, r.normal(0, 0.05, 3), r.normal(0, 0.1, 3),
+                            r.normal(0, 0.2, 3), r.normal(0, 0.2, 3))
+            sensors = {"ft_force": r.normal(0, 5, 3), "ft_torque": r.normal(0, 0.3, 3)}
+            taus.append(np.concatenate([ctl.compute(q, v, sensors), task.error, task.wrench,
+                                        task.force_command, task.twist]))
+        out.append(np.array(taus))
+    np.testing.assert_allclose(out[0], out[1], rtol=1e-9, atol=1e-9)
+
+
+def test_active_damping_along_a_force_direction_decays_the_velocity_at_its_bandwidth():
+    """In free air, along a force direction with F_d = 0 and no force feedback (k_f = k_i = 0)
+    only the active damping −k_vf Λ_zz ż acts, so the closed loop is z̈ = −k_vf Λ_zz (Λ⁻¹)_zz ż
+    (Λ from the controller's model, independently): the tool moving down at 5 cm/s is braked
+    exponentially at that rate in the plant; with k_vf = 0 it keeps moving."""
+    rates = {}
+    for k_vf in (30.0, 0.0):
+        sc = scenes.table_scene(IRON, hover=0.15)
+        model = sc.model
+        plant = Plant(sc.path)
+        port = plant.port(model)
+        plant.reset("home")
+        sensor = WristForceSensor(tool_mass=IRON.mass, tool_com=IRON.com_in_sensor())
+        task = HybridTask(IRON.tip_site, sensor, k_f=0.0, k_i=0.0, k_vf=k_vf)
+        ctl = WholeBodyController(model, [task, PostureTask([JointLimitAvoidance(model)], kv=5.0)])
+        x0, R0 = model.frame_pose(port.q(), IRON.tip_site)
+        ft = FTSensorModel(port, seed=0)
+        vz, c = [], None
+        for i in range(400):
+            t = i * 0.001
+            if i < 250:  # motion control: accelerate smoothly to 5 cm/s downwards (speed only:
+                s = min(t / 0.2, 1.0)  # the height target is where the tool is)
+                z = task.x[2] if i else x0[2]
+                task.set_target([x0[0], x0[1], z], R0, [0, 0, -0.05 * s * s * (3 - 2 * s)])
+            elif i == 250:
+                task.set_task_frame(np.eye(3), [2])  # z becomes a force direction, F_d = 0
+                os_ = operational_space(model, port.q(), port.v(), IRON.tip_site)
+                c = os_.Lambda[2, 2] * os_.Lambda_inv[2, 2]
+            port.apply(ctl.compute(port.q(), port.v(), ft.read()))
+            plant.step()
+            if i >= 250:
+                vz.append(task.twist[2])
+        vz = np.array(vz)
+        assert vz[0] < -0.04  # it was moving down at ~5 cm/s when the force direction took over
+        if k_vf > 0:
+            k = slice(5, 80)  # fit log|ż| over 75 ms (a decay of ≈ e⁻³)
+            rate = -np.polyfit(np.arange(len(vz))[k] * 0.001, np.log(np.abs(vz[k])), 1)[0]
+            rates[k_vf] = (rate, k_vf * c)
+            assert rate == pytest.approx(k_vf * c, rel=0.1), (rate, k_vf * c, c)
+            assert np.all(vz[:100] < 0)  # no overshoot: a first-order decay
+        else:
+            assert abs(vz[-1] - vz[0]) < 0.2 * abs(vz[0])  # no damping: it keeps moving
+    print("measured vs predicted decay rate (1/s):", rates)

@@ -94,17 +94,18 @@ def _reading(x, name: str) -> list:
     return v
 
 
-_I3 = np.eye(3)
-
-
 def _rotation(R, name: str) -> np.ndarray:
-    """``R`` as a float (3, 3) rotation matrix; raises StateError if it is not one (or not finite)."""
+    """``R`` as a float (3, 3) rotation matrix; raises StateError if it is not one (or not finite):
+    orthonormal columns to 1e-6 and ``det R > 0`` (checked on floats: it runs every cycle)."""
     R = np.asarray(R, dtype=np.float64)
     if R.shape != (3, 3):
         raise StateError(f"{name} must have shape (3, 3), got {R.shape}")
-    e = R.T @ R
-    e -= _I3  # NaN/inf propagate into e and fail the test below
-    if not (abs(e).max() <= 1e-6) or _cross(R[:, 0], R[:, 1]) @ R[:, 2] < 0:
+    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+    err = max(abs(a * a + d * d + g * g - 1.0), abs(b * b + e * e + h * h - 1.0),
+              abs(c * c + f * f + i * i - 1.0), abs(a * b + d * e + g * h),
+              abs(a * c + d * f + g * i), abs(b * c + e * f + h * i))
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    if not (math.isfinite(a + b + c + d + e + f + g + h + i) and err <= 1e-6 and det > 0):
         raise StateError(f"{name} is not a rotation matrix")
     return R
 
@@ -518,6 +519,12 @@ class ForceTask(HybridTask):
 
     ``contact_events`` lists ``(time_s, "made"|"lost"|"search_end"|"released")``; ``n_lost``
     counts the losses of contact (not the releases).
+
+    Stated performance (the defaults, k_f = 1, k_i = 10/s, k_vf = 30/s, 40 Hz sensor filter; PUMA
+    560 + iron, 30 N; asserted in ``tests/test_force.py``): **settling time 0.25 s** — from the
+    instant contact is detected, the plant's normal force is within ±1 N of the desired force
+    after at most 0.25 s and stays there, on a stiff (4 ms) and on a soft (30 ms) surface;
+    contact loss is detected within 40 ms of the contact force vanishing.
     """
 
     def __init__(self, frame: str, sensor: WristForceSensor, *, push: float = 20.0,
