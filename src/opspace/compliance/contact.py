@@ -118,23 +118,24 @@ class SurfaceFriction:
         pairs of the tool, ``mj_contactForce`` otherwise."""
         m, b = self.model, self.body
         con = data.contact
-        sel = [(i, g1, 1.0) if g1 in self.set.surface else (i, g2, -1.0)
+        surface, tool = self.set.surface, self.set.tool
+        sel = [(i, g1, 1.0) if g1 in surface else (i, g2, -1.0)
                for i, (g1, g2) in enumerate(con.geom.tolist())
-               if (g1 in self.set.surface and g2 in self.set.tool)
-               or (g2 in self.set.surface and g1 in self.set.tool)]
+               if (g1 in surface and g2 in tool) or (g2 in surface and g1 in tool)]
         Fx = Fy = Fz = Tx = Ty = Tz = 0.0
         fn_total = 0.0
         if sel:
-            dims, adrs, efc = con.dim, con.efc_address, data.efc_force
-            pos, frame = con.pos, con.frame
+            dims, adrs = con.dim.tolist(), con.efc_address.tolist()
+            pos, frame, efc = con.pos.tolist(), con.frame[:, :3].tolist(), data.efc_force
             cx, cy, cz = data.xipos[b].tolist()
+            # [ω; v] of the tool body at its origin, world axes
+            mujoco.mj_objectVelocity(m, data, mujoco.mjtObj.mjOBJ_BODY, b, self._vel, 0)
+            wx, wy, wz, ux, uy, uz = self._vel.tolist()
             ox, oy, oz = data.xpos[b].tolist()
-            vel = None
             vs2 = self.v_s * self.v_s
             for i, g, sign in sel:
                 if dims[i] == 1:
-                    adr = int(adrs[i])
-                    fn = float(efc[adr]) if adr >= 0 else 0.0
+                    fn = float(efc[adrs[i]]) if adrs[i] >= 0 else 0.0
                 else:
                     mujoco.mj_contactForce(m, data, i, self._c6)
                     fn = float(self._c6[0])
@@ -142,11 +143,9 @@ class SurfaceFriction:
                 mu = self.mu.get(g, 0.0)
                 if fn <= 0.0 or mu == 0.0:
                     continue
-                if vel is None:  # [ω; v] of the tool body at its origin, world axes
-                    mujoco.mj_objectVelocity(m, data, mujoco.mjtObj.mjOBJ_BODY, b, self._vel, 0)
-                    wx, wy, wz, ux, uy, uz = vel = self._vel.tolist()
-                px, py, pz = pos[i].tolist()
-                nx, ny, nz = (sign * c for c in frame[i, :3].tolist())  # surface → tool
+                px, py, pz = pos[i]
+                nx, ny, nz = frame[i]
+                nx, ny, nz = sign * nx, sign * ny, sign * nz  # from the surface to the tool
                 rx, ry, rz = px - ox, py - oy, pz - oz
                 vx, vy, vz = ux + wy * rz - wz * ry, uy + wz * rx - wx * rz, uz + wx * ry - wy * rx
                 vn = vx * nx + vy * ny + vz * nz

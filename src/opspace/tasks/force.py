@@ -94,6 +94,9 @@ def _reading(x, name: str) -> list:
     return v
 
 
+_I3 = np.eye(3)
+
+
 def _rotation(R, name: str) -> np.ndarray:
     """``R`` as a float (3, 3) rotation matrix; raises StateError if it is not one (or not finite):
     orthonormal columns to 1e-6 and ``det R > 0`` (checked on floats: it runs every cycle)."""
@@ -113,21 +116,24 @@ def _rotation(R, name: str) -> np.ndarray:
 def _finite_into(dst: np.ndarray, values, names) -> None:
     """Copy the 3-vectors ``values`` (None: zeros) into ``dst`` (3 k,), all checked first: bad
     input (shape, NaN/inf) raises StateError naming the argument and leaves ``dst`` untouched."""
-    scratch = np.zeros(dst.shape[0])
-    for k, (val, name) in enumerate(zip(values, names, strict=True)):
+    out: list = []
+    for val, name in zip(values, names, strict=True):
         if val is None:
+            out += (0.0, 0.0, 0.0)
             continue
-        try:
-            if (val.shape if isinstance(val, np.ndarray) else (len(val),)) != (3,):
-                raise ValueError
-            scratch[3 * k:3 * k + 3] = val
-        except (ValueError, TypeError):
-            finite_vector(val, 3, name)  # raises: wrong shape or not numbers
-            raise
-    if not math.isfinite(scratch.sum()):  # NaN/inf anywhere makes the sum non-finite
-        for k, name in enumerate(names):
-            finite_vector(scratch[3 * k:3 * k + 3], 3, name)  # raises for the bad one
-    dst[:] = scratch
+        v = val.tolist() if isinstance(val, np.ndarray) else list(val)
+        if len(v) != 3:
+            finite_vector(val, 3, name)  # raises: wrong shape
+        out += v
+    try:
+        ok = math.isfinite(math.fsum(out))  # NaN/inf anywhere make the sum non-finite
+    except TypeError:  # nested or not numbers
+        ok = False
+    if not ok:
+        for val, name in zip(values, names, strict=True):
+            if val is not None:
+                finite_vector(val, 3, name)  # raises for the bad one
+    dst[:] = out
 
 
 class WristForceSensor:
@@ -155,11 +161,10 @@ class WristForceSensor:
         self.dt = _positive(dt, "dt")
         self.alpha = 1.0 - math.exp(-2.0 * math.pi * self.cutoff_hz * self.dt)
         self.weight = self.tool_mass * _positive(gravity, "gravity", allow_zero=True)
-        self.wrench = np.zeros(6)  # filtered estimate, sensor axes
-        self.raw = np.zeros(6)  # gravity- and bias-compensated, unfiltered
         self._com = self.tool_com.tolist()
         self._bias = [0.0] * 6
-        self._w = [0.0] * 6  # the filtered estimate as floats (= wrench)
+        self._w = [0.0] * 6  # the filtered estimate (floats)
+        self._raw = [0.0] * 6  # gravity- and bias-compensated, unfiltered (floats)
         self._initialised = False
         self._tare_left = 0
         self._tare_sum = [0.0] * 6
@@ -169,6 +174,16 @@ class WristForceSensor:
     def bias(self) -> np.ndarray:
         """The bias removed from every reading (sensor axes, N, N·m), measured by taring."""
         return np.array(self._bias)
+
+    @property
+    def wrench(self) -> np.ndarray:
+        """The filtered estimate ``w`` (6,), sensor axes (N, N·m)."""
+        return np.array(self._w)
+
+    @property
+    def raw(self) -> np.ndarray:
+        """The last compensated reading ``w_c`` before the filter (6,), sensor axes."""
+        return np.array(self._raw)
 
     @property
     def taring(self) -> bool:
@@ -182,8 +197,13 @@ class WristForceSensor:
         self._tare_sum = [0.0] * 6
 
     def update(self, f_raw, t_raw, R_s: np.ndarray) -> np.ndarray:
-        """One reading (per servo cycle): the filtered wrench (6,), sensor axes. The arithmetic is
-        on Python floats (6 components: far cheaper than numpy calls at 1 kHz)."""
+        """One reading (per servo cycle): the filtered wrench (6,), sensor axes."""
+        self.filter(f_raw, t_raw, R_s)
+        return self.wrench
+
+    def filter(self, f_raw, t_raw, R_s: np.ndarray) -> list:
+        """:meth:`update` returning the filtered wrench as six floats (the arithmetic is on
+        Python floats: for six components far cheaper than numpy calls at 1 kHz)."""
         f0, f1, f2 = _reading(f_raw, "ft_force")
         t0, t1, t2 = _reading(t_raw, "ft_torque")
         m = self.weight  # R_sᵀ (m g ẑ) = m g × (third row of R_s): the tool's weight at rest
@@ -200,16 +220,14 @@ class WristForceSensor:
                 # keep the filter state consistent with the new bias
                 self._w = [y + b - c for y, b, c in zip(self._w, self._bias, new, strict=True)]
                 self._bias = new
-        w = [c - b for c, b in zip(w, self._bias, strict=True)]
-        self.raw[:] = w
+        self._raw = w = [c - b for c, b in zip(w, self._bias, strict=True)]
         if self._initialised:
             al = self.alpha
             self._w = [y + al * (c - y) for y, c in zip(self._w, w, strict=True)]
         else:
             self._w = w
             self._initialised = True
-        self.wrench[:] = self._w
-        return self.wrench
+        return self._w
 
 
 class ContactDetector:
@@ -303,7 +321,7 @@ class HybridTask(Task):
         self.R_t = np.eye(3)
         self.sigma = np.ones(6)  # 1 = motion direction, 0 = force direction (task frame)
         self.F_d = np.zeros(6)  # desired wrench, task frame
-        self._integral = np.zeros(6)
+        self._integral = [0.0] * 6  # ∫(F_d − F_s) dt × k_i along the force directions (floats)
         # per-cycle state shared between compute() and blend_force()
         self.error = np.zeros(6)
         self.x = np.zeros(3)
@@ -320,6 +338,8 @@ class HybridTask(Task):
         self._p_s = np.zeros(3)
         self._R_s = np.eye(3)
         self._Rt_rows = self.R_t.tolist()
+        self._sigma = [True] * 6  # motion direction?
+        self._aligned = True
         self._wt = [0.0] * 6  # = wrench, as floats
         self._fid: int | None = None
         self._sid: int | None = None
@@ -350,9 +370,10 @@ class HybridTask(Task):
                 if int(a) not in range(6):
                     raise ConfigError(f"{self.name}: force axis {a} not in 0..5")
                 sigma[int(a)] = 0.0
-            changed = np.flatnonzero(sigma != self.sigma)
-            self._integral[changed] = 0.0
+            for i in np.flatnonzero(sigma != self.sigma):
+                self._integral[i] = 0.0
             self.sigma = sigma
+            self._sigma = [s == 1.0 for s in sigma.tolist()]
             self._force_idx = [int(i) for i in np.flatnonzero(sigma == 0.0)]
             self._axes = axes
         T6 = self._T6
@@ -360,6 +381,7 @@ class HybridTask(Task):
         self._Omega = (T6 * self.sigma) @ T6.T
         self._Tf = T6[:, self._force_idx]
         self._Rt_rows = self.R_t.tolist()
+        self._aligned = bool(np.array_equal(self.R_t, _I3))  # task frame = world axes
 
     @property
     def force_axes(self) -> list[int]:
@@ -379,7 +401,7 @@ class HybridTask(Task):
                      (f"{n}.x_d", f"{n}.xd_d", f"{n}.w_d", f"{n}.xdd", f"{n}.wd_d"))
 
     def reset_integral(self) -> None:
-        self._integral[:] = 0.0
+        self._integral = [0.0] * 6
 
     # ------------------------------------------------------------------ controller interface
     def compute(self, data: RobotData):
@@ -427,9 +449,7 @@ class HybridTask(Task):
             f_raw, t_raw = sensors[self.force_keys[0]], sensors[self.force_keys[1]]
         except KeyError as e:
             raise StateError(f"{self.name}: sensor reading {e} missing") from None
-        sensor = self.sensor
-        sensor.update(f_raw, t_raw, self._R_s)
-        w = sensor._w
+        w = self.sensor.filter(f_raw, t_raw, self._R_s)
         Rs = self._R_s.tolist()
         f = _mv(Rs, w[:3])
         t = _mv(Rs, w[3:])
@@ -455,33 +475,39 @@ class HybridTask(Task):
 
         Only the force directions are computed: for each, with ``t_i`` the i-th column of ``T6``,
         ``Λ_ii = t_iᵀ Λ t_i`` (the task frame's diagonal), ``ẋ_i = t_iᵀ ẋ`` and
-        ``F*_i = F_d,i + k_f e_i + k_i ∫e_i − k_vf Λ_ii ẋ_i`` bounded by ``f_max`` (eq. 3)."""
-        Fs = self.sense(sensors)
-        self._update_mode(Fs)
+        ``F*_i = F_d,i + k_f e_i + k_i ∫e_i − k_vf Λ_ii ẋ_i`` bounded by ``f_max`` (eq. 3); the
+        result (and ``γ Ω F_s``) is mapped back by ``T6`` (nothing to map when ``R_t = I``)."""
+        self.sense(sensors)
+        self._update_mode(self.wrench)
+        fs, sigma, idx = self._wt, self._sigma, self._force_idx
+        add = [0.0] * 6  # task frame
         gff = self._contact_ff_gain()
         if gff > 0.0:
-            F = F + self._T6 @ (gff * self.sigma * Fs)
+            add = [gff * f if s else 0.0 for f, s in zip(fs, sigma, strict=True)]
         fc = self.force_command
-        idx = self._force_idx
-        if not idx:
+        if idx:
+            fd = self.desired_force().tolist()
+            if self._aligned:
+                lam = Lambda.diagonal()[idx].tolist()
+                tw = self.twist.tolist()
+                vel = [tw[i] for i in idx]
+            else:
+                Tf = self._Tf
+                lam = (Tf * (Lambda @ Tf)).sum(axis=0).tolist()  # diag(T6ᵀ Λ T6) along idx
+                vel = (self.twist @ Tf).tolist()  # T6ᵀ ẋ along idx
+            integ = self._integral
+            kdt = self.k_i * self.dt if self._integrating() else 0.0
+            imax, fmax, kf, kvf = self.i_max, self.f_max, self.k_f, self.k_vf
+            for j, i in enumerate(idx):
+                err = fd[i] - fs[i]
+                integ[i] = s = min(max(integ[i] + kdt * err, -imax), imax)
+                add[i] = min(max(fd[i] + kf * err + s - kvf * lam[j] * vel[j], -fmax), fmax)
+            fc[:] = [a if not s else 0.0 for a, s in zip(add, sigma, strict=True)]
+        else:
             fc[:] = 0.0
-            return F
-        Fd = self.desired_force()
-        Tf = self._Tf
-        lam = (Tf * (Lambda @ Tf)).sum(axis=0).tolist()  # diag(T6ᵀ Λ T6) along idx
-        vel = (self.twist @ Tf).tolist()  # T6ᵀ ẋ along idx
-        fd, fs, integ = Fd.tolist(), self._wt, self._integral
-        kdt = self.k_i * self.dt if self._integrating() else 0.0
-        imax, fmax, kf, kvf = self.i_max, self.f_max, self.k_f, self.k_vf
-        out = []
-        fc[:] = 0.0
-        for j, i in enumerate(idx):
-            err = fd[i] - fs[i]
-            integ[i] = s = min(max(float(integ[i]) + kdt * err, -imax), imax)
-            f = min(max(fd[i] + kf * err + s - kvf * lam[j] * vel[j], -fmax), fmax)
-            fc[i] = f
-            out.append(f)
-        return F + Tf @ out
+            if gff == 0.0:
+                return F
+        return F + (add if self._aligned else self._T6 @ add)
 
     def _contact_ff_gain(self) -> float:
         return self.contact_ff
