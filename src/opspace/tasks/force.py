@@ -94,7 +94,7 @@ def _reading(x, name: str) -> list:
     return v
 
 
-_I3 = np.eye(3)
+_I3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
 
 
 def _rotation(R, name: str) -> np.ndarray:
@@ -329,11 +329,8 @@ class HybridTask(Task):
         self.twist = np.zeros(6)
         self.wrench = np.zeros(6)  # sensed wrench (filtered), task frame, moment at the op point
         self.force_command = np.zeros(6)  # F*_force, task frame (0 along motion directions)
-        self._T6 = np.eye(6)  # diag(R_t, R_t)
-        self._Omega = np.eye(6)  # Ω = T6 diag(σ) T6ᵀ
         self._force_idx: list[int] = []  # force directions (task-frame indices)
         self._axes: tuple = ()  # force_axes as last given to set_task_frame
-        self._Tf = np.zeros((6, 0))  # the columns of T6 along the force directions
         self._Fd = np.zeros(6)  # desired wrench of this cycle (desired_force)
         self._p_s = np.zeros(3)
         self._R_s = np.eye(3)
@@ -360,7 +357,8 @@ class HybridTask(Task):
     def set_task_frame(self, R_t=None, force_axes: Sequence[int] = ()) -> None:
         """Task frame rotation ``R_t`` (world ← task; None keeps it) and its force directions
         (indices into ``[x, y, z, θx, θy, θz]`` of the task frame); the others are motion.
-        ``Ω``, ``T6`` and the force-direction columns are formed here, not every cycle."""
+        The selection is rebuilt only when the force axes change; ``Ω`` and ``T6`` are applied
+        on floats each cycle (:meth:`_to_task`, :meth:`_to_world`), never formed as matrices."""
         if R_t is not None:
             self.R_t = _rotation(R_t, f"{self.name}.R_t").copy()
         axes = tuple(force_axes)
@@ -376,12 +374,18 @@ class HybridTask(Task):
             self._sigma = [s == 1.0 for s in sigma.tolist()]
             self._force_idx = [int(i) for i in np.flatnonzero(sigma == 0.0)]
             self._axes = axes
-        T6 = self._T6
-        T6[:3, :3] = T6[3:, 3:] = self.R_t
-        self._Omega = (T6 * self.sigma) @ T6.T
-        self._Tf = T6[:, self._force_idx]
         self._Rt_rows = self.R_t.tolist()
-        self._aligned = bool(np.array_equal(self.R_t, _I3))  # task frame = world axes
+        self._aligned = self._Rt_rows == _I3  # task frame = world axes: T6 = I
+
+    def _to_task(self, w: list) -> list:
+        """``T6ᵀ w`` (6 floats, world → task frame)."""
+        Rt = self._Rt_rows
+        return _mtv(Rt, w[:3]) + _mtv(Rt, w[3:])
+
+    def _to_world(self, w: list) -> list:
+        """``T6 w`` (6 floats, task frame → world)."""
+        Rt = self._Rt_rows
+        return _mv(Rt, w[:3]) + _mv(Rt, w[3:])
 
     @property
     def force_axes(self) -> list[int]:
@@ -435,8 +439,13 @@ class HybridTask(Task):
         p_s, R_s = data.frame_pose(self._sid)
         self._p_s[:] = p_s
         self._R_s[:] = R_s
-        if self._force_idx:
-            F = self._Omega @ F
+        if self._force_idx:  # Ω F = T6 diag(σ) T6ᵀ F
+            if self._aligned:
+                F = F * self.sigma
+            else:
+                Ft = self._to_task(F.tolist())
+                F = np.array(self._to_world([f if s else 0.0
+                                             for f, s in zip(Ft, self._sigma, strict=True)]))
         return J, Jdv, F
 
     def sense(self, sensors) -> np.ndarray:
@@ -490,11 +499,16 @@ class HybridTask(Task):
             if self._aligned:
                 lam = Lambda.diagonal()[idx].tolist()
                 tw = self.twist.tolist()
-                vel = [tw[i] for i in idx]
-            else:
-                Tf = self._Tf
-                lam = (Tf * (Lambda @ Tf)).sum(axis=0).tolist()  # diag(T6ᵀ Λ T6) along idx
-                vel = (self.twist @ Tf).tolist()  # T6ᵀ ẋ along idx
+            else:  # t_i = [R_t e_i; 0] or [0; R_t e_(i−3)]: Λ_ii from one 3 × 3 block of Λ
+                L, Rt = Lambda.tolist(), self._Rt_rows
+                lam = []
+                for i in idx:
+                    o, c = (0, i) if i < 3 else (3, i - 3)
+                    t = [Rt[0][c], Rt[1][c], Rt[2][c]]
+                    lam.append(sum(t[j] * L[o + j][o + k] * t[k]
+                                   for j in range(3) for k in range(3)))
+                tw = self._to_task(self.twist.tolist())
+            vel = [tw[i] for i in idx]  # T6ᵀ ẋ along the force directions
             integ = self._integral
             kdt = self.k_i * self.dt if self._integrating() else 0.0
             imax, fmax, kf, kvf = self.i_max, self.f_max, self.k_f, self.k_vf
@@ -507,7 +521,7 @@ class HybridTask(Task):
             fc[:] = 0.0
             if gff == 0.0:
                 return F
-        return F + (add if self._aligned else self._T6 @ add)
+        return F + (add if self._aligned else self._to_world(add))
 
     def _contact_ff_gain(self) -> float:
         return self.contact_ff
