@@ -95,6 +95,16 @@ def test_bad_specification_raises():
         t.set_force([0, 0, np.nan, 0, 0, 0])
     with pytest.raises(ConfigError):
         ForceTask("ee", s, normal_axis=4)
+    t.set_target([0.1, 0.2, 0.3], np.eye(3), [0.0, 0.1, 0.0])
+    for bad in ([np.inf, 0, 0], [0, 0], [[0], [0], [0]], [0, np.nan, 1]):
+        with pytest.raises(StateError):
+            t.set_target([0.5, 0.5, 0.5], None, bad)
+    np.testing.assert_array_equal(t.x_d, [0.1, 0.2, 0.3])  # a rejected target changes nothing
+    np.testing.assert_array_equal(t.xd_d, [0.0, 0.1, 0.0])
+    for f, tq in (([np.nan, 0, 0], [0, 0, 0]), ([0, 0, 0], [0, np.inf, 0]), ([0, 0], [0, 0, 0])):
+        with pytest.raises(StateError):
+            s.update(np.array(f, float), np.array(tq, float), np.eye(3))
+    assert np.all(np.isfinite(s.update(np.zeros(3), np.zeros(3), np.eye(3))))
 
 
 def test_unified_law_maps_onto_the_controller_hook_exactly():

@@ -62,25 +62,19 @@ def _positive(x, name: str, allow_zero: bool = False) -> float:
     return x
 
 
-def _cross(a, b) -> np.ndarray:
-    """``a × b`` for 3-vectors (``np.cross`` costs ~20× more for one pair)."""
-    a0, a1, a2 = a.tolist()
-    b0, b1, b2 = b.tolist()
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
-
-
 def _mv(R: list, v) -> list:
     """``R v`` for a 3 × 3 matrix given as rows (lists) and a 3-vector (Python floats: for one
     3-vector this is ~5× cheaper than a numpy product)."""
-    v0, v1, v2 = v
-    return [r[0] * v0 + r[1] * v1 + r[2] * v2 for r in R]
+    (a, b, c), (d, e, f), (g, h, i) = R
+    x, y, z = v
+    return [a * x + b * y + c * z, d * x + e * y + f * z, g * x + h * y + i * z]
 
 
 def _mtv(R: list, v) -> list:
     """``Rᵀ v`` for a 3 × 3 matrix given as rows (lists) and a 3-vector."""
-    r0, r1, r2 = R
-    v0, v1, v2 = v
-    return [r0[i] * v0 + r1[i] * v1 + r2[i] * v2 for i in range(3)]
+    (a, b, c), (d, e, f), (g, h, i) = R
+    x, y, z = v
+    return [a * x + d * y + g * z, b * x + e * y + h * z, c * x + f * y + i * z]
 
 
 def _reading(x, name: str) -> list:
@@ -127,7 +121,7 @@ def _finite_into(dst: np.ndarray, values, names) -> None:
         out += v
     try:
         ok = math.isfinite(math.fsum(out))  # NaN/inf anywhere make the sum non-finite
-    except TypeError:  # nested or not numbers
+    except (TypeError, ValueError, OverflowError):  # not numbers, or inf − inf, or overflow
         ok = False
     if not ok:
         for val, name in zip(values, names, strict=True):
@@ -504,9 +498,9 @@ class HybridTask(Task):
                 lam = []
                 for i in idx:
                     o, c = (0, i) if i < 3 else (3, i - 3)
-                    t = [Rt[0][c], Rt[1][c], Rt[2][c]]
-                    lam.append(sum(t[j] * L[o + j][o + k] * t[k]
-                                   for j in range(3) for k in range(3)))
+                    t = (Rt[0][c], Rt[1][c], Rt[2][c])
+                    Lt = _mv([row[o:o + 3] for row in L[o:o + 3]], t)
+                    lam.append(t[0] * Lt[0] + t[1] * Lt[1] + t[2] * Lt[2])
                 tw = self._to_task(self.twist.tolist())
             vel = [tw[i] for i in idx]  # T6ᵀ ẋ along the force directions
             integ = self._integral
