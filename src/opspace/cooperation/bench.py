@@ -1,30 +1,50 @@
 """Benchmarks of cooperation: the team's control cycle against the robots' own, and the Zenoh
 bus round trip between two processes at 1 kHz.
 
+What is compared (the issue's target: team cycle ≤ 2 × Σ the robots' own cycles):
+
+- a robot's **own cycle** is what that robot computes alone, per servo step, for the same kind
+  of task at its grasp: its whole-body controller (:func:`~opspace.cooperation.mission.
+  make_robot_controller`: the 6-D operational point O of the load reached through its grasp as
+  level 1, base/arm coordination and joint limits as the posture) at a fixed target, with no
+  load share, no messages and no object level;
+- the **team's cycle** is everything the team computes per servo step, object level included:
+  centralized — one :meth:`CentralizedController.compute` (the load's estimate from every
+  grasp, the object servo ``F*``, the virtual-linkage split of ``Λ_L F* + μ_L + p_L`` and of the
+  internal forces, the internal-force loop, the N whole-body controllers); decentralized — Σ of
+  the N :meth:`RobotAgent.step` (each robot's own estimate, playout of the leader's command,
+  its share through ``G⁻¹``, its messages: validation, encoding, the in-process bus).
+  The augmented object's ``Λ_⊕`` itself is not part of either cycle (no controller inverts it:
+  each robot carries its own ``Λ_i F* + μ_i + p_i``); it is timed alone.
+
 :func:`suite` returns (times in µs unless noted):
 
-- ``own_cycle_us[N]``: Σ over N robots of one robot's whole-body controller cycle alone (the
-  same platform, a 6-D effector task + the same posture, no load, no team) — the baseline;
-  ``own_carry_cycle_us[N]``: Σ of the robots' carrying servo loops alone (their whole-body
-  controller with the load's point as level 1, no team logic) — a second baseline
-  (``*_ratio_to_carry_loops``);
-- ``centralized_cycle_us[N]``: one :class:`CentralizedController` cycle for N robots (estimation,
-  object servo, virtual-linkage split, internal-force loop, N whole-body controllers);
-- ``decentralized_cycle_us[N]``: Σ of the N :class:`RobotAgent` cycles with the in-process bus
-  at 1 kHz (a message every cycle: the worst case); ``decentralized_100hz_cycle_us[N]`` with
-  the bus at 100 Hz (the carry headline);
-- ``augmented_us[N]``: ``Λ_⊕, μ_⊕, p_⊕`` from N robots' states (:class:`AugmentedObject`);
-- ``*_ratio[N]``: team cycle / Σ own cycles (target ≤ 2);
+- ``own_cycle_us[N]``: Σ over N robots of the own cycle above (the baseline);
+  ``own_pose_cycle_us[N]``: Σ of a plain 6-D pose task at the flange (the kernel's fastest
+  path, no grasp offset) — a reference only;
+- ``centralized_cycle_us[N]``, ``decentralized_cycle_us[N]`` (bus at 1 kHz: a message from
+  every robot every cycle, the worst case), ``decentralized_100hz_cycle_us[N]`` (the carry
+  headline's rate);
+- ``*_ratio[N]``: team cycle / Σ own cycles (target ≤ 2), ``*_ratio_to_pose``: / Σ pose cycles;
+- ``augmented_us[N]``: ``Λ_⊕``, ``μ_⊕ + p_⊕`` from the robots' own cycles
+  (:meth:`AugmentedObject.from_tasks`: each ``Λ_i`` reused), ``augmented_direct_us[N]``: the
+  same recomputed from the robots' states (:meth:`AugmentedObject.effector` + ``combine``);
 - ``zenoh_rtt_ms``: p50 / p99 / max round trip of a 0.5 kB message between two processes on
-  loopback at 1 kHz (target p99 ≤ 1 ms), and the same for the in-process queue as a floor.
+  loopback at 1 kHz (target p99 ≤ 1 ms), with each round trip's CPU wait (the tail's cause on a
+  shared machine: a process runnable but not running); ``zenoh_rtt_realtime_ms``: the same with
+  both processes under ``SCHED_FIFO`` 1 (a controller's usual scheduling); ``inprocess_rtt_ms``:
+  the in-process bus's publish → receive of one message, as a floor.
 
 Cycle figures are the median over repeats of the mean CPU time of the calling thread per call
-(``time.thread_time``: robust to other processes sharing the cores); round trips are wall clock.
+(``time.thread_time``: robust to other processes sharing the cores), all functions interleaved
+repeat by repeat; ratios are medians of per-repeat ratios.  Round trips are wall clock.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import struct
 import subprocess
 import sys
 import time
@@ -100,15 +120,15 @@ def cycle_suite(n: int, number: int = 300, repeat: int = 5) -> dict:
     from opspace.behaviors import BaseArmCoordination, JointLimitAvoidance
     from opspace.cooperation.augmented import AugmentedObject
     from opspace.cooperation.centralized import CentralizedController
-    from opspace.cooperation.mission import ARM
+    from opspace.cooperation.mission import ARM, make_robot_controller
     from opspace.robots import PUMA_POSTURES
     from opspace.tasks import PoseTask, PostureTask
 
     sc, mission, model, team, obs, step0, t0 = _team(n, 1000.0)
     *_, team100, obs100, step100, t100 = _team(n, 100.0)
     g = mission.gains
-    own_ctls = []
-    for o in obs:  # each robot alone: same platform, same posture, a plain 6-D effector task
+    pose_ctls = []
+    for o in obs:  # reference: a plain 6-D pose task at the flange, same posture
         task = PoseTask("flange", g.kp_pos, g.kp_rot)
         post = PostureTask([BaseArmCoordination(model, ARM, PUMA_POSTURES["qn"], k_base=g.k_base,
                                                 k_arm=g.k_arm), JointLimitAvoidance(model)],
@@ -116,26 +136,24 @@ def cycle_suite(n: int, number: int = 300, repeat: int = 5) -> dict:
         ctl = WholeBodyController(model, [task, post], posture_mode="projected")
         p, R = model.frame_pose(o.q, "flange")
         task.set_target(p + 0.01, R)
-        own_ctls.append((ctl, o))
+        pose_ctls.append((ctl, o))
 
-    def own():
-        for c, o in own_ctls:
+    def pose():
+        for c, o in pose_ctls:
             c.compute(o.q, o.v)
 
-    # the robots' own servo loops as they run in the team: each carrying controller (the load's
-    # point through its grasp as level 1) alone, at a fixed target, without the team's logic
-    local = []
+    # each robot's own cycle: its carrying controller (the load's point through its grasp as
+    # level 1) alone, at a fixed target, without the team's logic
+    own_ctls = []
     for a, o in zip(team.agents, obs, strict=True):
-        from opspace.cooperation.mission import make_robot_controller
-
         ctl, task = make_robot_controller(model, g)
         task.set_grasp(a.task.grasp)
         task.set_target(a.task.x_d, a.task.R_d)
         task.set_wrench(np.zeros(6))
-        local.append((ctl, o))
+        own_ctls.append((ctl, o))
 
-    def own_local():
-        for c, o in local:
+    def own():
+        for c, o in own_ctls:
             c.compute(o.q, o.v)
 
     central = CentralizedController([model] * n, mission)
@@ -157,9 +175,14 @@ def cycle_suite(n: int, number: int = 300, repeat: int = 5) -> dict:
         state["s2"] = s + 1
 
     aug = AugmentedObject(mission.load, n)
-    datas = [model.create_data() for _ in range(n)]
+    central.compute(qs, vs, wrist)  # its robots' tasks hold this cycle's Λ_i, F_i
 
     def augmented():
+        return aug.from_tasks(central.R, central.twist[3:], central.tasks)
+
+    datas = [model.create_data() for _ in range(n)]
+
+    def augmented_direct():
         effs = []
         for d, o in zip(datas, obs, strict=False):
             d.update(o.q, o.v)
@@ -167,46 +190,80 @@ def cycle_suite(n: int, number: int = 300, repeat: int = 5) -> dict:
             effs.append(aug.effector(d, "flange", mission.object_pos - p_f))
         return aug.combine(mission.object_R, np.zeros(3), effs)
 
-    r = _paired({"own": own, "local": own_local,
+    r = _paired({"own": own, "pose": pose,
                  "central": lambda: central.compute(qs, vs, wrist),
-                 "dec1000": dec1000, "dec100": dec100, "aug": augmented}, number, repeat)
+                 "dec1000": dec1000, "dec100": dec100, "aug": augmented,
+                 "aug_direct": augmented_direct}, number, repeat)
     med = {k: float(np.median(v)) for k, v in r.items()}
     ratio = lambda k, b="own": float(np.median(r[k] / r[b]))  # noqa: E731 - per-repeat pairs
-    return {"own_cycle_us": med["own"] * 1e6, "own_carry_cycle_us": med["local"] * 1e6,
+    return {"own_cycle_us": med["own"] * 1e6, "own_pose_cycle_us": med["pose"] * 1e6,
             "centralized_cycle_us": med["central"] * 1e6,
             "decentralized_cycle_us": med["dec1000"] * 1e6,
             "decentralized_100hz_cycle_us": med["dec100"] * 1e6,
-            "augmented_us": med["aug"] * 1e6,
+            "augmented_us": med["aug"] * 1e6, "augmented_direct_us": med["aug_direct"] * 1e6,
             "centralized_ratio": ratio("central"), "decentralized_ratio": ratio("dec1000"),
             "decentralized_100hz_ratio": ratio("dec100"),
-            "centralized_ratio_to_carry_loops": ratio("central", "local"),
-            "decentralized_ratio_to_carry_loops": ratio("dec1000", "local"),
-            "decentralized_100hz_ratio_to_carry_loops": ratio("dec100", "local")}
+            "centralized_ratio_to_pose": ratio("central", "pose"),
+            "decentralized_ratio_to_pose": ratio("dec1000", "pose"),
+            "decentralized_100hz_ratio_to_pose": ratio("dec100", "pose")}
 
 
 # -- Zenoh round trip -------------------------------------------------------------------------------
 
+CPU_WAIT_MS = 0.2
+"""A round trip during which one of the two processes waited this long (ms) for a CPU (runnable,
+not running) is counted as delayed by the machine, not by the bus."""
+
+
+def runqueue_ns() -> int:
+    """Σ over this process's threads of the time spent runnable but waiting for a CPU (ns), from
+    ``/proc/self/task/*/schedstat`` (Linux; 0 elsewhere)."""
+    total = 0
+    try:
+        tasks = os.listdir("/proc/self/task")
+    except OSError:
+        return 0
+    for t in tasks:
+        try:
+            with open(f"/proc/self/task/{t}/schedstat") as f:
+                total += int(f.read().split()[1])
+        except (OSError, IndexError, ValueError):
+            pass
+    return total
+
+
 def _echo_main(argv) -> int:
-    """Child process: echo every message of ``P/in/echo/**`` back to ``P/in/bench/pong``."""
+    """Child process: echo every message of ``P/in/echo/**`` back to ``P/in/bench/pong``, its
+    first 8 bytes replaced by this process's run-queue total (ns, :func:`runqueue_ns`) read
+    just after the previous reply (outside the round trip being timed)."""
     from opspace.cooperation.zenoh_bus import Node
 
     prefix, listen, connect = argv
     node = Node(prefix, "echo", listen, [connect])
     node.wait_routes(["in/bench/pong"])
     node.announce()
+    waited = runqueue_ns()
     while True:
         key, data, _ = node.pull(block=True)
         if key == "wake":
             continue
         if data == b"quit":
             break
-        node.put("in/bench/pong", data)
+        node.put("in/bench/pong", struct.pack("<q", waited) + data[8:])
+        waited = runqueue_ns()
     node.close()
     return 0
 
 
 def zenoh_rtt(samples: int = 3000, size: int = 512, rate_hz: float = 1000.0) -> dict:
-    """Round trips (ms) of ``size``-byte messages at ``rate_hz`` to an echo process."""
+    """Round trips (ms) of ``size``-byte messages at ``rate_hz`` to an echo process, both sides
+    on :class:`~opspace.cooperation.zenoh_bus.Node` (the bus's own code path: publish, the
+    inbox's FIFO handler, a blocking ``recv`` on the main thread).
+
+    Also where the tail comes from: each round trip's CPU wait of both processes (time their
+    threads were runnable but not running; the echo's since its previous reply, an upper
+    bound): ``slow`` = round trips > 1 ms, ``slow_with_cpu_wait`` = those with ≥
+    :data:`CPU_WAIT_MS` of it, ``p99_without_cpu_wait`` = p99 of the round trips without."""
     import uuid
 
     from opspace.cooperation.zenoh_bus import Node, free_ports
@@ -227,17 +284,19 @@ def zenoh_rtt(samples: int = 3000, size: int = 512, rate_hz: float = 1000.0) -> 
         node.wait_routes(["in/echo/ping"])
         payload = bytes(size)
         period = 1.0 / rate_hz
-        rtts = []
-        for i in range(samples + 100):
+        rows = []  # (rtt s, own CPU wait ns, echo's run-queue total ns)
+        for i in range(samples + 101):
+            w0 = runqueue_ns()
             t_send = time.perf_counter()
             node.put("in/echo/ping", payload)
             while True:
-                key, _, _ = node.pull(block=True)
+                key, data, _ = node.pull(block=True)
                 if key == "pong":
                     break
             rtt = time.perf_counter() - t_send
+            w1 = runqueue_ns()
             if i >= 100:  # warm-up
-                rtts.append(rtt * 1e3)
+                rows.append((rtt, w1 - w0, struct.unpack_from("<q", data)[0]))
             rest = period - (time.perf_counter() - t_send)
             if rest > 0:
                 time.sleep(rest)
@@ -248,9 +307,15 @@ def zenoh_rtt(samples: int = 3000, size: int = 512, rate_hz: float = 1000.0) -> 
             child.kill()
             child.wait()
         node.close()
-    r = np.array(rtts)
+    a_ = np.array(rows, dtype=float)
+    r = a_[:-1, 0] * 1e3  # the last one has no following echo total
+    wait = (a_[:-1, 1] + np.diff(a_[:, 2])) * 1e-6  # ms, own + echo's
+    slow, waited = r > 1.0, wait >= CPU_WAIT_MS
     return {"p50": float(np.percentile(r, 50)), "p99": float(np.percentile(r, 99)),
-            "max": float(r.max()), "samples": len(r), "size_bytes": size, "rate_hz": rate_hz}
+            "max": float(r.max()), "samples": len(r), "size_bytes": size, "rate_hz": rate_hz,
+            "slow": int(slow.sum()), "slow_with_cpu_wait": int((slow & waited).sum()),
+            "p99_without_cpu_wait": float(np.percentile(r[~waited], 99)) if (~waited).any()
+            else None, "cpu_wait_share": float(waited.mean())}
 
 
 def inprocess_rtt(samples: int = 3000) -> dict:
@@ -268,7 +333,19 @@ def inprocess_rtt(samples: int = 3000) -> dict:
         bus.endpoint(1).receive(i + 1)
         ts.append((time.perf_counter() - t0) * 1e3)
     r = np.array(ts)
-    return {"p50": float(np.percentile(r, 50)), "p99": float(np.percentile(r, 99))}
+    return {"p50": float(np.percentile(r, 50)), "p99": float(np.percentile(r, 99)),
+            "max": float(r.max()), "samples": len(r)}
+
+
+def zenoh_rtt_realtime(samples: int) -> dict:
+    """:func:`zenoh_rtt` in a child process whose two processes run under ``SCHED_FIFO``
+    priority 1 (as a robot computer would run its controller): the same bus, without the waits
+    for a CPU that other processes on the machine cause.  ``{"error": …}`` where not permitted."""
+    r = subprocess.run([sys.executable, "-m", "opspace.cooperation.bench", "rtt-realtime",
+                        str(samples)], capture_output=True, text=True, timeout=300)
+    if r.returncode != 0:
+        return {"error": (r.stderr.strip().splitlines() or ["failed"])[-1]}
+    return json.loads(r.stdout.strip().splitlines()[-1])
 
 
 def suite(quick: bool = False, zenoh: bool = True) -> dict:
@@ -276,12 +353,14 @@ def suite(quick: bool = False, zenoh: bool = True) -> dict:
     number, repeat = (80, 3) if quick else (300, 5)
     out = {"cycles": {str(n): cycle_suite(n, number, repeat) for n in (2, 3)},
            "targets": {"team_cycle_ratio_max": 2.0, "zenoh_rtt_p99_ms_max": 1.0}}
-    out["inprocess_rtt_ms"] = inprocess_rtt(500 if quick else 3000)
+    samples = 500 if quick else 3000
+    out["inprocess_rtt_ms"] = inprocess_rtt(samples)
     if zenoh:
         try:
-            out["zenoh_rtt_ms"] = zenoh_rtt(500 if quick else 3000)
+            out["zenoh_rtt_ms"] = zenoh_rtt(samples)
         except Exception as e:  # noqa: BLE001 - zenoh missing or blocked: report, do not fail
             out["zenoh_rtt_ms"] = {"error": f"{type(e).__name__}: {e}"}
+        out["zenoh_rtt_realtime_ms"] = zenoh_rtt_realtime(samples)
     return out
 
 
@@ -289,25 +368,41 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "echo":
         return _echo_main(argv[1:])
+    if argv and argv[0] == "rtt-realtime":  # inherited by the echo process
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        print(json.dumps(zenoh_rtt(int(argv[1])) | {"scheduling": "SCHED_FIFO 1"}))
+        return 0
     quick = "--quick" in argv
     res = suite(quick=quick)
-    print("Cooperation: team control cycle vs the robots' own (µs, one process)")
-    print(f"{'N':>3}{'Σ own':>8}{'Σ carry':>9}{'central':>9}{'ratio':>7}{'dec 1kHz':>10}"
-          f"{'ratio':>7}{'dec 100Hz':>11}{'ratio':>7}{'Λ⊕ only':>9}   (ratios to Σ own; to Σ carry)")
+    print("Cooperation: team control cycle vs the robots' own (µs of thread CPU, one process)")
+    print(f"{'N':>3}{'Σ own':>8}{'central':>9}{'ratio':>7}{'dec 1kHz':>10}{'ratio':>7}"
+          f"{'dec 100Hz':>11}{'ratio':>7}{'Λ⊕ reuse':>10}{'Λ⊕ recomp':>11}{'Σ pose':>8}")
     for n, c in res["cycles"].items():
-        print(f"{n:>3}{c['own_cycle_us']:>8.0f}{c['own_carry_cycle_us']:>9.0f}"
-              f"{c['centralized_cycle_us']:>9.0f}{c['centralized_ratio']:>7.2f}"
-              f"{c['decentralized_cycle_us']:>10.0f}{c['decentralized_ratio']:>7.2f}"
-              f"{c['decentralized_100hz_cycle_us']:>11.0f}{c['decentralized_100hz_ratio']:>7.2f}"
-              f"{c['augmented_us']:>9.0f}   ({c['centralized_ratio_to_carry_loops']:.2f}, "
-              f"{c['decentralized_ratio_to_carry_loops']:.2f}, "
-              f"{c['decentralized_100hz_ratio_to_carry_loops']:.2f})")
+        print(f"{n:>3}{c['own_cycle_us']:>8.0f}{c['centralized_cycle_us']:>9.0f}"
+              f"{c['centralized_ratio']:>7.2f}{c['decentralized_cycle_us']:>10.0f}"
+              f"{c['decentralized_ratio']:>7.2f}{c['decentralized_100hz_cycle_us']:>11.0f}"
+              f"{c['decentralized_100hz_ratio']:>7.2f}{c['augmented_us']:>10.1f}"
+              f"{c['augmented_direct_us']:>11.0f}{c['own_pose_cycle_us']:>8.0f}")
+    ip = res["inprocess_rtt_ms"]
+    print(f"In-process bus, one message: p50 {ip['p50']:.3f} ms, p99 {ip['p99']:.3f} ms, "
+          f"max {ip['max']:.3f} ms")
     z = res.get("zenoh_rtt_ms", {})
     if "p50" in z:
         print(f"Zenoh round trip at {z['rate_hz']:g} Hz, {z['size_bytes']} B, two processes: "
               f"p50 {z['p50']:.3f} ms, p99 {z['p99']:.3f} ms, max {z['max']:.3f} ms")
+        nw = z["p99_without_cpu_wait"]
+        print(f"  {z['slow']} of {z['samples']} round trips > 1 ms, {z['slow_with_cpu_wait']} of "
+              f"them with ≥ {CPU_WAIT_MS} ms of CPU wait (a process runnable, not running); "
+              f"{100 * z['cpu_wait_share']:.1f} % of all had such a wait; p99 without them "
+              + ("n/a" if nw is None else f"{nw:.3f} ms"))
     else:
         print(f"Zenoh round trip: {z}")
+    zr = res.get("zenoh_rtt_realtime_ms", {})
+    if "p50" in zr:
+        print(f"  the same under SCHED_FIFO 1: p50 {zr['p50']:.3f} ms, p99 {zr['p99']:.3f} ms, "
+              f"max {zr['max']:.3f} ms ({zr['slow']} > 1 ms)")
+    elif zr:
+        print(f"  under SCHED_FIFO: {zr}")
     if "--json" in argv:
         print(json.dumps(res, indent=2))
     return 0
