@@ -84,6 +84,8 @@ def run(cfg: RunConfig) -> dict:
         if a is not None and b is not None and b > 0:
             metrics[f"{k}_ratio_platform_to_locked"] = a / b
     metrics["realtime_factor_locked"] = duration / wall_l if wall_l > 0 else float("inf")
+    if getattr(wall_l, "cpu_s", 0.0) > 0:  # on one core (thread CPU time), as realtime_factor_cpu
+        metrics["realtime_factor_cpu_locked"] = duration / wall_l.cpu_s
     plots = [
         {"file": "normal_force.png", "title": "Soleplate normal force (plant): platform vs locked",
          "ylabel": "N", "series": [

@@ -43,7 +43,7 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
-from opspace._validate import finite_vector
+from opspace._validate import finite_vector, rotation_matrix
 from opspace.errors import ConfigError, StateError
 from opspace.model import RobotData
 from opspace.tasks.base import Task, gains
@@ -89,22 +89,6 @@ def _reading(x, name: str) -> list:
 
 
 _I3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
-
-
-def _rotation(R, name: str) -> np.ndarray:
-    """``R`` as a float (3, 3) rotation matrix; raises StateError if it is not one (or not finite):
-    orthonormal columns to 1e-6 and ``det R > 0`` (checked on floats: it runs every cycle)."""
-    R = np.asarray(R, dtype=np.float64)
-    if R.shape != (3, 3):
-        raise StateError(f"{name} must have shape (3, 3), got {R.shape}")
-    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
-    err = max(abs(a * a + d * d + g * g - 1.0), abs(b * b + e * e + h * h - 1.0),
-              abs(c * c + f * f + i * i - 1.0), abs(a * b + d * e + g * h),
-              abs(a * c + d * f + g * i), abs(b * c + e * f + h * i))
-    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
-    if not (math.isfinite(a + b + c + d + e + f + g + h + i) and err <= 1e-6 and det > 0):
-        raise StateError(f"{name} is not a rotation matrix")
-    return R
 
 
 def _finite_into(dst: np.ndarray, values, names) -> None:
@@ -354,7 +338,7 @@ class HybridTask(Task):
         The selection is rebuilt only when the force axes change; ``Ω`` and ``T6`` are applied
         on floats each cycle (:meth:`_to_task`, :meth:`_to_world`), never formed as matrices."""
         if R_t is not None:
-            self.R_t = _rotation(R_t, f"{self.name}.R_t").copy()
+            self.R_t = rotation_matrix(R_t, f"{self.name}.R_t").copy()
         axes = tuple(force_axes)
         if axes != self._axes:  # the selection changed (not every cycle: the door's does not)
             sigma = np.ones(6)
@@ -394,7 +378,7 @@ class HybridTask(Task):
         the orientation target, the other ``None`` are zero."""
         n = self.name
         if R_d is not None:
-            self.R_d = _rotation(R_d, f"{n}.R_d").copy()
+            self.R_d = rotation_matrix(R_d, f"{n}.R_d").copy()
         _finite_into(self._tgt, (x_d, xd_d, w_d, xdd_d, wd_d),
                      (f"{n}.x_d", f"{n}.xd_d", f"{n}.w_d", f"{n}.xdd", f"{n}.wd_d"))
 
