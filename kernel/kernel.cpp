@@ -1012,33 +1012,87 @@ private:
     }
   }
 
-  // Frame task (tasks/frame.py): F* = ẍ_d − k_p e − k_v (ẋ − ẋ_d), e = [x − x_d; log3(R R_dᵀ)].
+  // Frame task (tasks/frame.py): F* = ẍ_d − k_p e − k_v (ẋ − ẋ_d), e = [x − x_d; log3(R R_dᵀ)],
+  // at frame fid (J6_ is left holding its Jacobian). which: 0 position (rows 0–2 of e, F are
+  // set), 1 orientation (rows 3–5), 2 pose (all six). Returns J̇ q̇ (6).
+  Vec6 frame_law(int fid, int which, const Eigen::Vector3d & x_d, const Eigen::Vector3d & xd_d,
+                 const Eigen::Vector3d & xdd_d, double kp, double kv, const Eigen::Matrix3d & R_d,
+                 const Eigen::Vector3d & w_d, const Eigen::Vector3d & wd_d, double kp_rot,
+                 double kv_rot, Vec6 & e, Vec6 & F)
+  {
+    jacobian6(fid);
+    const pin::SE3 oMf = pose(fid);
+    const Vec6 twist = J6_ * v_;
+    if (which != 1)
+    {
+      e.head<3>() = oMf.translation() - x_d;
+      F.head<3>() = xdd_d - kp * e.head<3>() - kv * (twist.head<3>() - xd_d);
+    }
+    if (which != 0)
+    {
+      e.tail<3>() = pin::log3(Eigen::Matrix3d(oMf.rotation() * R_d.transpose()));
+      F.tail<3>() = wd_d - kp_rot * e.tail<3>() - kv_rot * (twist.tail<3>() - w_d);
+    }
+    return jdot_v(fid);
+  }
+
+ public:
+  // frame_law for a task of Python's (the force task's motion part, tasks/force.py): returns
+  // (J, J̇ q̇, F*, e) of the rows `which` selects; the unused targets of 0 and 1 are ignored.
+  nb::tuple frame_task(int fid, int which, nb::handle x_d, nb::handle xd_d, nb::handle xdd_d,
+                       double kp, double kv, nb::handle R_d, nb::handle w_d, nb::handle wd_d,
+                       double kp_rot, double kv_rot)
+  {
+    if (which < 0 || which > 2)
+      throw std::invalid_argument("which must be 0 (position), 1 (orientation) or 2 (pose)");
+    Eigen::Vector3d x = Eigen::Vector3d::Zero(), xd = x, xdd = x, w = x, wd = x;
+    Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
+    auto vec3 = [](nb::handle h, const char * name) {
+      const Arr a(h, name);
+      check_size(a.size, 3, name);
+      return Eigen::Vector3d(a.vec());
+    };
+    if (which != 1)
+      x = vec3(x_d, "x_d"), xd = vec3(xd_d, "xd_d"), xdd = vec3(xdd_d, "xdd_d");
+    if (which != 0)
+    {
+      const Arr Ra(R_d, "R_d", 2, 2);
+      if (Ra.rows != 3 || Ra.cols != 3)
+        throw std::invalid_argument("R_d must be 3 × 3");
+      R = Ra.mat();
+      w = vec3(w_d, "w_d"), wd = vec3(wd_d, "wd_d");
+    }
+    Vec6 e, F;
+    const Vec6 jdv6 = frame_law(fid, which, x, xd, xdd, kp, kv, R, w, wd, kp_rot, kv_rot,
+                                e, F);
+    const Index r0 = which == 1 ? 3 : 0, m = which == 2 ? 6 : 3;
+    return nb::make_tuple(np_matrix(J6_.middleRows(r0, m)), np_vector(jdv6.segment(r0, m)),
+                          np_vector(F.segment(r0, m)), np_vector(e.segment(r0, m)));
+  }
+
+ private:
   void frame_part(Part & p)
   {
-    jacobian6(p.fid);
-    const pin::SE3 oMf = pose(p.fid);
-    const Vec6 jdv6 = jdot_v(p.fid);
-    const Vec6 twist = J6_ * v_;
-    Vec6 e, F;
+    Eigen::Vector3d x = Eigen::Vector3d::Zero(), xd = x, xdd = x, wv = x, wd = x;
+    Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
+    double kp = 0, kv = 0, kp_rot = 0, kv_rot = 0;
     if (p.which != 1)
     {
-      const Eigen::Vector3d x = get_vec3(p.pos, S_x_d, "x_d"), xd = get_vec3(p.pos, S_xd_d, "xd_d"),
-                            xdd = get_vec3(p.pos, S_xdd_d, "xdd_d");
-      const double kp = get_double(p.pos, S_kp), kv = get_double(p.pos, S_kv);
-      e.head<3>() = oMf.translation() - x;
-      F.head<3>() = xdd - kp * e.head<3>() - kv * (twist.head<3>() - xd);
+      x = get_vec3(p.pos, S_x_d, "x_d"), xd = get_vec3(p.pos, S_xd_d, "xd_d");
+      xdd = get_vec3(p.pos, S_xdd_d, "xdd_d");
+      kp = get_double(p.pos, S_kp), kv = get_double(p.pos, S_kv);
     }
     if (p.which != 0)
     {
-      const Arr R(get(p.ori, S_R_d), "R_d", 2, 2);
-      if (R.rows != 3 || R.cols != 3)
+      const Arr Ra(get(p.ori, S_R_d), "R_d", 2, 2);
+      if (Ra.rows != 3 || Ra.cols != 3)
         throw std::invalid_argument("R_d must be 3 × 3");
-      const Eigen::Vector3d wv = get_vec3(p.ori, S_w_d, "w_d"), wd = get_vec3(p.ori, S_wd_d, "wd_d");
-      const double kp = get_double(p.ori, S_kp), kv = get_double(p.ori, S_kv);
-      const Eigen::Matrix3d Rerr = oMf.rotation() * R.mat().transpose();
-      e.tail<3>() = pin::log3(Rerr);
-      F.tail<3>() = wd - kp * e.tail<3>() - kv * (twist.tail<3>() - wv);
+      R = Ra.mat();
+      wv = get_vec3(p.ori, S_w_d, "w_d"), wd = get_vec3(p.ori, S_wd_d, "wd_d");
+      kp_rot = get_double(p.ori, S_kp), kv_rot = get_double(p.ori, S_kv);
     }
+    Vec6 e, F;
+    const Vec6 jdv6 = frame_law(p.fid, p.which, x, xd, xdd, kp, kv, R, wv, wd, kp_rot, kv_rot, e, F);
     const Index r0 = p.which == 1 ? 3 : 0, m = p.which == 2 ? 6 : 3;
     p.J = J6_.middleRows(r0, m);
     p.jdv = jdv6.segment(r0, m);
@@ -1467,6 +1521,9 @@ NB_MODULE(_kernel, m)
     .def("frame_jacobian", &Kernel::frame_jacobian, nb::arg("fid"))
     .def("frame_pose", &Kernel::frame_pose, nb::arg("fid"))
     .def("frame_Jdot_v", &Kernel::frame_Jdot_v, nb::arg("fid"))
+    .def("frame_task", &Kernel::frame_task, nb::arg("fid"), nb::arg("which"), nb::arg("x_d"),
+         nb::arg("xd_d"), nb::arg("xdd_d"), nb::arg("kp"), nb::arg("kv"), nb::arg("R_d"),
+         nb::arg("w_d"), nb::arg("wd_d"), nb::arg("kp_rot"), nb::arg("kv_rot"))
     .def("operational_space", &Kernel::operational_space, nb::arg("fid"), nb::arg("rows"),
          nb::arg("rcond"))
     .def("task_space", &Kernel::task_space, nb::arg("J"), nb::arg("Jdot_v"), nb::arg("rcond"))

@@ -155,6 +155,19 @@ def _wait_text(page, pattern: str, timeout: float = 60.0) -> re.Match:
     raise AssertionError(f"page never showed /{pattern}/; it shows:\n{_text(page)[:2000]}")
 
 
+def _open_folder(page, title: str, inside, timeout: float = 90.0) -> None:
+    """Click the GUI folder ``title`` until the locator ``inside`` shows: a click that lands while
+    a software-rendered page is busy can be lost, and a second click would close the folder."""
+    end = time.time() + timeout
+    while not inside.is_visible():
+        assert time.time() < end, f"folder {title!r} never opened"
+        page.get_by_text(title, exact=True).click(timeout=timeout * 1e3, no_wait_after=True)
+        try:
+            inside.wait_for(state="visible", timeout=10_000)
+        except Exception:  # noqa: BLE001 (Playwright's TimeoutError): click again
+            pass
+
+
 def _vec(m: re.Match, i: int = 1) -> np.ndarray:
     return np.array([float(m.group(i + k)) for k in range(3)])
 
@@ -265,7 +278,7 @@ def test_live_avoid_renders_both_platforms_and_runs(avoid_page):
         time.sleep(0.5)
     # translucent bubbles are costly for a software renderer: hide them (display only; the
     # strip and its status are unchanged) so the page stays responsive for the next tests
-    page.get_by_text("Show", exact=True).click(timeout=90_000, no_wait_after=True)
+    _open_folder(page, "Show", page.get_by_role("checkbox", name="Bubbles (tunnel)"))
     page.get_by_role("checkbox", name="Bubbles (tunnel)").uncheck(timeout=90_000)
 
 
