@@ -21,7 +21,7 @@ def finite_vector(x, n: int, name: str) -> np.ndarray:
     a = np.asarray(x, dtype=np.float64)
     if a.shape != (n,):
         raise StateError(f"{name} must have shape ({n},), got {a.shape}")
-    if not _all_finite(a):
+    if not math.isfinite(sum(a.tolist())) and not np.isfinite(a).all():  # see _all_finite
         bad = np.flatnonzero(~np.isfinite(a)).tolist()
         raise StateError(f"{name} has non-finite entries at indices {bad}")
     return a
