@@ -26,7 +26,6 @@ self-collision distance; every 0.25 s: the dynamic-consistency residuals (``dc_*
 
 from __future__ import annotations
 
-import math
 import time
 
 import mujoco
@@ -34,9 +33,10 @@ import numpy as np
 import pinocchio as pin
 
 from opspace import WholeBodyController
+from opspace._validate import finite_array
 from opspace.behaviors import JointLimitAvoidance, NominalPosture
 from opspace.behaviors.humanoid import Gaze, SelfCollisionAvoidance, UprightTorso
-from opspace.errors import ConfigError
+from opspace.errors import ConfigError, StateError
 from opspace.model import RobotModel
 from opspace.robots import humanoid as hm
 from opspace.scenarios._run import RunConfig, finish_run, servo_loop
@@ -195,6 +195,26 @@ class BoxPlan:
         c, cd, _, R, w, _ = self.box(t)
         top = R @ np.array([0.0, 0.0, 0.5 * hm.BOX_SIZE[2]])
         return c + top, cd + np.cross(w, top)
+
+
+def _check_plan(hand_plan, gaze_p, gaze_v, box_c, box_R, tol: float = 1e-6) -> None:
+    """The sampled plan, checked once before the loop (which assigns its rows to the tasks
+    unchecked): every array finite with ``T`` rows of 3-vectors / 3 × 3 matrices and every
+    rotation orthonormal (``max |RᵀR − I| ≤ tol``) with ``det R = +1``; StateError otherwise."""
+    T = box_c.shape[0]
+    vectors = {"gaze_point": gaze_p, "gaze_velocity": gaze_v, "box_centre": box_c}
+    rotations = {"box_R": box_R}
+    for side, (x, xd, xdd, R, w, wd) in zip(("left", "right"), hand_plan, strict=True):
+        vectors.update({f"{side}.x": x, f"{side}.xd": xd, f"{side}.xdd": xdd, f"{side}.w": w,
+                        f"{side}.wd": wd})
+        rotations[f"{side}.R"] = R
+    for name, a in vectors.items():
+        finite_array(a, (T, 3), name)
+    for name, R in rotations.items():
+        finite_array(R, (T, 3, 3), name)
+        orth = np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(initial=0.0)
+        if orth > tol or (np.linalg.det(R) <= 0.0).any():
+            raise StateError(f"{name} holds a matrix that is not a rotation (|RᵀR − I| {orth:.3g})")
 
 
 def make_controller(model: RobotModel, hierarchy: str = "levels", q_nominal=None):
@@ -359,12 +379,9 @@ def run(cfg: RunConfig) -> dict:
 
     duration = cfg.duration or DURATION
     steps = int(round(duration / plant.dt))
-    rec = Recorder(plant, steps)
-    for name, shape in [("tau", (model.nv,)), ("tau_ratio", (model.nv,)),
-                        ("left_target", (3,)), ("right_target", (3,)),
-                        ("left_pos", (3,)), ("right_pos", (3,)), ("box_pos", (3,)),
-                        ("left_err", ()), ("right_err", ()), ("left_rot_err", ()),
-                        ("right_rot_err", ()), ("gaze_err", ()), ("torso_tilt", ()),
+    rec = Recorder(plant, steps)  # what only the loop knows; the rest is derived after it
+    for name, shape in [("tau", (model.nv,)), ("left_pose_err", (6,)), ("right_pose_err", (6,)),
+                        ("gaze_err", ()), ("torso_tilt", ()),
                         ("posture_cost", ()), ("self_min_dist", ()), ("self_contacts", ()),
                         ("plant_constraints", ()), ("ranks", (len(ctl.tasks),)),
                         ("saturated", ())]:
@@ -381,22 +398,28 @@ def run(cfg: RunConfig) -> dict:
     times = plant.time + plant.dt * np.arange(steps)
     hand_plan = plan.hands(times)
     gaze_p, gaze_v = plan.gaze_target(times)
-    box = plan.box(times)
-    box_c, box_R = box[0], box[3].reshape(steps, 9)
+    box_c, box_R = plan.box(times)[::3]
+    _check_plan(hand_plan, gaze_p, gaze_v, box_c, box_R)  # once: the loop assigns unchecked
+    mocap_pos = np.stack([box_c, gaze_p], axis=1)  # (steps, 2, 3): the box, the gaze target
+    box_quat = np.zeros((steps, 4))
+    for quat, R in zip(box_quat, box_R.reshape(steps, 9), strict=True):
+        mujoco.mju_mat2Quat(quat, R)
     plan_cpu_s = time.thread_time() - t_plan
+    mocap_rows = [box_mocap, gaze_mocap]
+    data_pos, data_quat = plant.data.mocap_pos, plant.data.mocap_quat
+    (lx, lxd, lxdd, lR, lw, lwd), (rx, rxd, rxdd, rR, rw, rwd) = hand_plan
+    levels = hierarchy == "levels"
 
     def cycle(i: int) -> None:
-        t = times[i]
-        for task, (x, xd, xdd, R, w, wd) in zip((left, right), hand_plan, strict=True):
-            task.set_target(x[i], R[i], xd[i], w[i], xdd[i], wd[i])
+        left.assign_target(lx[i], lR[i], lxd[i], lw[i], lxdd[i], lwd[i])
+        right.assign_target(rx[i], rR[i], rxd[i], rw[i], rxdd[i], rwd[i])
         g_p = gaze_p[i]
-        if hierarchy == "levels":
-            gaze.set_target(point=g_p, velocity=gaze_v[i])
+        if levels:
+            gaze.assign_point(g_p, gaze_v[i])
         else:
             gaze.set_target(g_p)
-        plant.data.mocap_pos[box_mocap] = box_c[i]
-        mujoco.mju_mat2Quat(plant.data.mocap_quat[box_mocap], box_R[i])
-        plant.data.mocap_pos[gaze_mocap] = g_p
+        data_pos[mocap_rows] = mocap_pos[i]
+        data_quat[box_mocap] = box_quat[i]
         q, v = port.q(), port.v()
         t0 = time.thread_time()
         tau = ctl.compute(q, v)
@@ -411,29 +434,38 @@ def run(cfg: RunConfig) -> dict:
         if i % DIAG_EVERY == 0:  # the costlier diagnostics at 100 Hz, held in between
             V_self, held[1] = sca.potential_and_min_distance(data)
             held[0] = V_self + sum(b.potential(data) for b in behaviours if b is not sca)
-        con = plant.data.contact
-        self_contacts = int(np.count_nonzero(robot_geom[con.geom1] & robot_geom[con.geom2]))
-        e_l, e_r = left.position.error, right.position.error
-        o_l, o_r = left.orientation.error, right.orientation.error
-        rec.record(tau=tau, tau_ratio=tau * inv_tau_limit,
-                   left_target=hand_plan[0][0][i], right_target=hand_plan[1][0][i],
-                   left_pos=e_l + left.position.x_d, right_pos=e_r + right.position.x_d,
-                   box_pos=box_c[i], left_err=math.sqrt(e_l @ e_l), right_err=math.sqrt(e_r @ e_r),
-                   left_rot_err=math.sqrt(o_l @ o_l), right_rot_err=math.sqrt(o_r @ o_r),
+        pd = plant.data
+        self_contacts = 0
+        if pd.ncon:
+            con = pd.contact
+            self_contacts = int(np.count_nonzero(robot_geom[con.geom1] & robot_geom[con.geom2]))
+        rec.record(tau=tau, left_pose_err=left.error, right_pose_err=right.error,
                    gaze_err=gaze_err, torso_tilt=tilt,
                    posture_cost=held[0], self_min_dist=held[1], self_contacts=self_contacts,
-                   plant_constraints=plant.data.nefc, ranks=[lv.rank for lv in ctl.levels],
+                   plant_constraints=pd.nefc, ranks=[lv.rank for lv in ctl.levels],
                    saturated=ctl.saturated)
         if acc is not None and i % DC_EVERY == 0:
             r = consistency_residuals(ctl, parts, acc, q, v)
             k = i // DC_EVERY
-            dc_time[k] = t
+            dc_time[k] = times[i]
             dc_res[k] = [r["residual"][j] for j in (1, 2, 3)]
             dc_eff[k] = [r["effect"][j] for j in (2, 3, 4)]
             dc_flags[k] = [r["saturated"], r["contacts"]]
             port.apply(tau)  # the command of this cycle (the check recomputed others)
 
     wall = servo_loop(plant, steps, cycle, progress=cfg.progress, label=NAME)
+    log = rec.log()
+    n = rec.n
+    e_l, e_r = log["left_pose_err"], log["right_pose_err"]
+    def norm(e):  # |e| per row, as the dot product ``e @ e`` of one vector rounds it
+        e = np.ascontiguousarray(e)
+        return np.sqrt((e[:, None, :] @ e[:, :, None])[:, 0, 0])
+
+    rec.arrays.update(  # the channels derived from the plan and the loop's records
+        tau_ratio=log["tau"] * inv_tau_limit, left_target=lx[:n], right_target=rx[:n],
+        left_pos=e_l[:, :3] + lx[:n], right_pos=e_r[:, :3] + rx[:n], box_pos=box_c[:n],
+        left_err=norm(e_l[:, :3]), right_err=norm(e_r[:, :3]), left_rot_err=norm(e_l[:, 3:]),
+        right_rot_err=norm(e_r[:, 3:]))
     log = rec.log()
     if acc is not None:
         rec.arrays.update(dc_time=dc_time, dc_residual=dc_res, dc_effect=dc_eff, dc_flags=dc_flags)

@@ -93,6 +93,16 @@ class PoseTask(Task):
         self.position.set_target(x_d, xd_d, xdd_d)
         self.orientation.set_target(R_d, w_d, wd_d)
 
+    def assign_target(self, x_d, R_d, xd_d, w_d, xdd_d, wd_d) -> None:
+        """Servo-loop setter: the target (m, rad; world axes) and its velocities and accelerations
+        (m/s, rad/s; m/s², rad/s²) taken as they are, without :meth:`set_target`'s checks
+        (~8 µs per call). For trajectories validated once before the loop (float64 arrays of
+        the right shapes, finite, ``R_d`` rotation matrices); the task keeps references to them.
+        """
+        pos, ori = self.position, self.orientation
+        pos.x_d, pos.xd_d, pos.xdd_d = x_d, xd_d, xdd_d
+        ori.R_d, ori.w_d, ori.wd_d = R_d, w_d, wd_d
+
     def compute(self, data: RobotData):
         pos, ori = self.position, self.orientation
         if pos._fid is None:

@@ -74,6 +74,12 @@ class PointingTask(Task):
                 raise ConfigError(f"{self.name}: direction must be non-zero")
             self.point, self.direction, self.velocity = None, d / nd, np.zeros(3)
 
+    def assign_point(self, point, velocity) -> None:
+        """Servo-loop setter: the target point (m) and its velocity (m/s), world frame, taken as
+        they are, without :meth:`set_target`'s checks. For trajectories validated once before the
+        loop (finite float64 (3,) arrays); the task keeps references to them."""
+        self.point, self.velocity = point, velocity
+
     def compute(self, data: RobotData):
         if self._fid is None:
             self._fid = data.model.frame_id(self.frame)
