@@ -381,11 +381,11 @@ def run(cfg: RunConfig) -> dict:
     steps = int(round(duration / plant.dt))
     rec = Recorder(plant, steps)  # what only the loop knows; the rest is derived after it
     for name, shape in [("tau", (model.nv,)), ("left_pose_err", (6,)), ("right_pose_err", (6,)),
-                        ("gaze_err", ()), ("torso_tilt", ()),
-                        ("posture_cost", ()), ("self_min_dist", ()), ("self_contacts", ()),
-                        ("plant_constraints", ()), ("ranks", (len(ctl.tasks),)),
-                        ("saturated", ())]:
+                        ("ranks", (len(ctl.tasks),))]:
         rec.channel(name, shape)
+    scalar_names = ("gaze_err", "torso_tilt", "posture_cost", "self_min_dist", "self_contacts",
+                    "plant_constraints", "saturated")
+    scalars = np.zeros((steps, len(scalar_names)))  # one row write per step: log channels after
     n_dc = (steps + DC_EVERY - 1) // DC_EVERY if acc is not None else 0
     dc_time, dc_res, dc_eff = np.zeros(n_dc), np.zeros((n_dc, 3)), np.zeros((n_dc, 3))
     dc_flags = np.zeros((n_dc, 2))
@@ -439,11 +439,9 @@ def run(cfg: RunConfig) -> dict:
         if pd.ncon:
             con = pd.contact
             self_contacts = int(np.count_nonzero(robot_geom[con.geom1] & robot_geom[con.geom2]))
+        scalars[i] = (gaze_err, tilt, held[0], held[1], self_contacts, pd.nefc, ctl.saturated)
         rec.record(tau=tau, left_pose_err=left.error, right_pose_err=right.error,
-                   gaze_err=gaze_err, torso_tilt=tilt,
-                   posture_cost=held[0], self_min_dist=held[1], self_contacts=self_contacts,
-                   plant_constraints=pd.nefc, ranks=[lv.rank for lv in ctl.levels],
-                   saturated=ctl.saturated)
+                   ranks=[lv.rank for lv in ctl.levels])
         if acc is not None and i % DC_EVERY == 0:
             r = consistency_residuals(ctl, parts, acc, q, v)
             k = i // DC_EVERY
@@ -457,6 +455,7 @@ def run(cfg: RunConfig) -> dict:
     log = rec.log()
     n = rec.n
     e_l, e_r = log["left_pose_err"], log["right_pose_err"]
+
     def norm(e):  # |e| per row, as the dot product ``e @ e`` of one vector rounds it
         e = np.ascontiguousarray(e)
         return np.sqrt((e[:, None, :] @ e[:, :, None])[:, 0, 0])
@@ -465,7 +464,7 @@ def run(cfg: RunConfig) -> dict:
         tau_ratio=log["tau"] * inv_tau_limit, left_target=lx[:n], right_target=rx[:n],
         left_pos=e_l[:, :3] + lx[:n], right_pos=e_r[:, :3] + rx[:n], box_pos=box_c[:n],
         left_err=norm(e_l[:, :3]), right_err=norm(e_r[:, :3]), left_rot_err=norm(e_l[:, 3:]),
-        right_rot_err=norm(e_r[:, 3:]))
+        right_rot_err=norm(e_r[:, 3:]), **dict(zip(scalar_names, scalars[:n].T, strict=True)))
     log = rec.log()
     if acc is not None:
         rec.arrays.update(dc_time=dc_time, dc_residual=dc_res, dc_effect=dc_eff, dc_flags=dc_flags)
