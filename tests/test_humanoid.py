@@ -364,9 +364,52 @@ def test_scenario_runs_and_is_deterministic(tmp_path):
         assert m[f"dc_effect_level{k}_min"] > 0.5
     assert m["hands_max_err_m"] < 2e-3
     assert (tmp_path / "run0" / "consistency.png").is_file()
+    # the channels derived after the loop, against the hands' poses at the logged joint positions
+    log, model = logs[0], robots.humanoid24()
+    qadr = Plant(hm.humanoid_scene(tuple(scen.BOX_START))).port(model).qadr
+    for i in (0, 137, len(log["time"]) - 1):
+        for side, frame in (("left", hm.LEFT_HAND), ("right", hm.RIGHT_HAND)):
+            x, _ = model.frame_pose(log["qpos"][i, qadr], frame)
+            np.testing.assert_allclose(log[f"{side}_pos"][i], x, atol=1e-12)
+            assert log[f"{side}_err"][i] == pytest.approx(
+                np.linalg.norm(x - log[f"{side}_target"][i]), abs=1e-12)
     for key in ("realtime_factor", "duration_s", "posture_cost_mean_J",
                 "self_collision_min_distance_m"):
         assert key in m
+
+
+def test_fast_setters_equal_the_checked_ones_and_the_plan_is_checked(model):
+    """``assign_target`` / ``assign_point`` (unchecked, for plans checked once) give the same
+    command terms as ``set_target``; the plan check rejects non-finite entries and non-rotations."""
+    from opspace.errors import StateError
+    from opspace.tasks import PoseTask
+
+    rng = np.random.default_rng(5)
+    data = model.create_data().update(random_q(model, rng), rng.uniform(-1, 1, model.nv))
+    plan = scen.BoxPlan([model.frame_pose(HOME, f) for f in (hm.LEFT_HAND, hm.RIGHT_HAND)])
+    t = np.array([0.7, 3.1])
+    (x, xd, xdd, R, w, wd), _ = plan.hands(t)
+    g_p, g_v = plan.gaze_target(t)
+    checked, fast = PoseTask(hm.LEFT_HAND), PoseTask(hm.LEFT_HAND)
+    checked.set_target(x[1], R[1], xd[1], w[1], xdd[1], wd[1])
+    fast.assign_target(x[1], R[1], xd[1], w[1], xdd[1], wd[1])
+    gaze_checked, gaze_fast = PointingTask(hm.HEAD), PointingTask(hm.HEAD)
+    gaze_checked.set_target(point=g_p[1], velocity=g_v[1])
+    gaze_fast.assign_point(g_p[1], g_v[1])
+    for a, b in ((checked, fast), (gaze_checked, gaze_fast)):
+        for u, v in zip(a.compute(data), b.compute(data), strict=True):
+            np.testing.assert_array_equal(u, v)
+    c, _, _, Rb, _, _ = plan.box(t)
+    hands = plan.hands(t)
+    scen._check_plan(hands, g_p, g_v, c, Rb)  # the scenario's own plan passes
+    bad_v = g_v.copy()
+    bad_v[0, 1] = np.nan
+    with pytest.raises(StateError):
+        scen._check_plan(hands, g_p, bad_v, c, Rb)
+    bad_R = Rb.copy()
+    bad_R[1] *= 1.01
+    with pytest.raises(StateError):
+        scen._check_plan(hands, g_p, g_v, c, bad_R)
 
 
 def test_bench_measures_cycle_and_floor():
