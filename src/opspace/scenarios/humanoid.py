@@ -22,6 +22,13 @@ of the MuJoCo state and the accelerations of the higher levels' task points (MuJ
 Logged every step (1 kHz): hand, gaze and torso errors, torques, plant contacts/constraints, the
 levels' ranks; at 100 Hz (held in between): the posture potential and the closest
 self-collision distance; every 0.25 s: the dynamic-consistency residuals (``dc_*``).
+The loop records only what it alone knows (torques, both hands' 6-D pose errors
+``left_pose_err``/``right_pose_err`` = ``[x − x_d; log(R R_dᵀ)]``, ranks, the scalar
+diagnostics); the targets, positions, error norms and torque ratios are derived from the plan and
+those records after the run. The plan is sampled and checked once before the loop, which assigns
+its rows to the tasks unchecked (:meth:`PoseTask.assign_target`, :meth:`PointingTask.assign_point`).
+The consistency measurement (4 commands + 4 plant evaluations, ~0.5 ms of thread CPU time) adds
+~2 µs per step on average at its rate of one per 250 steps.
 """
 
 from __future__ import annotations
