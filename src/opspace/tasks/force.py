@@ -179,14 +179,15 @@ class WristForceSensor:
         self.filter(f_raw, t_raw, R_s)
         return self.wrench
 
-    def filter(self, f_raw, t_raw, R_s: np.ndarray) -> list:
+    def filter(self, f_raw, t_raw, R_s) -> list:
         """:meth:`update` returning the filtered wrench as six floats (the arithmetic is on
-        Python floats: for six components far cheaper than numpy calls at 1 kHz)."""
+        Python floats: for six components far cheaper than numpy calls at 1 kHz); ``R_s`` a
+        3 × 3 array or its rows as lists."""
         f0, f1, f2 = _reading(f_raw, "ft_force")
         t0, t1, t2 = _reading(t_raw, "ft_torque")
         m = self.weight  # R_sᵀ (m g ẑ) = m g × (third row of R_s): the tool's weight at rest
-        r = R_s[2]
-        gx, gy, gz = float(r[0]) * m, float(r[1]) * m, float(r[2]) * m
+        r0, r1, r2 = R_s[2]
+        gx, gy, gz = float(r0) * m, float(r1) * m, float(r2) * m
         cx, cy, cz = self._com
         w = [f0 - gx, f1 - gy, f2 - gz,
              t0 - (cy * gz - cz * gy), t1 - (cz * gx - cx * gz), t2 - (cx * gy - cy * gx)]
@@ -198,10 +199,14 @@ class WristForceSensor:
                 # keep the filter state consistent with the new bias
                 self._w = [y + b - c for y, b, c in zip(self._w, self._bias, new, strict=True)]
                 self._bias = new
-        self._raw = w = [c - b for c, b in zip(w, self._bias, strict=True)]
+        b0, b1, b2, b3, b4, b5 = self._bias
+        w0, w1, w2, w3, w4, w5 = self._raw = w = [w[0] - b0, w[1] - b1, w[2] - b2, w[3] - b3,
+                                                  w[4] - b4, w[5] - b5]
         if self._initialised:
             al = self.alpha
-            self._w = [y + al * (c - y) for y, c in zip(self._w, w, strict=True)]
+            y0, y1, y2, y3, y4, y5 = self._w
+            self._w = [y0 + al * (w0 - y0), y1 + al * (w1 - y1), y2 + al * (w2 - y2),
+                       y3 + al * (w3 - y3), y4 + al * (w4 - y4), y5 + al * (w5 - y5)]
         else:
             self._w = w
             self._initialised = True
@@ -310,8 +315,9 @@ class HybridTask(Task):
         self._force_idx: list[int] = []  # force directions (task-frame indices)
         self._axes: tuple = ()  # force_axes as last given to set_task_frame
         self._Fd = np.zeros(6)  # desired wrench of this cycle (desired_force)
-        self._p_s = np.zeros(3)
-        self._R_s = np.eye(3)
+        self._x = [0.0] * 3  # = x, as floats
+        self._p_s = [0.0] * 3  # sensor frame position (world, m) and rotation rows, as floats
+        self._R_s = [r[:] for r in _I3]
         self._Rt_rows = self.R_t.tolist()
         self._sigma = [True] * 6  # motion direction?
         self._aligned = True
@@ -414,9 +420,10 @@ class HybridTask(Task):
             F = tgt[9:15] - self._kp * e - self._kv * (tw - tgt[3:9])
         self.x[:] = x
         self.R[:] = R
+        self._x = x.tolist()
         p_s, R_s = data.frame_pose(self._sid)
-        self._p_s[:] = p_s
-        self._R_s[:] = R_s
+        self._p_s = p_s.tolist()
+        self._R_s = R_s.tolist()
         if self._force_idx:  # Ω F = T6 diag(σ) T6ᵀ F
             if self._aligned:
                 F = F * self.sigma
@@ -436,17 +443,16 @@ class HybridTask(Task):
             f_raw, t_raw = sensors[self.force_keys[0]], sensors[self.force_keys[1]]
         except KeyError as e:
             raise StateError(f"{self.name}: sensor reading {e} missing") from None
-        w = self.sensor.filter(f_raw, t_raw, self._R_s)
-        Rs = self._R_s.tolist()
-        f = _mv(Rs, w[:3])
-        t = _mv(Rs, w[3:])
-        x0, x1, x2 = self.x.tolist()
-        p0, p1, p2 = self._p_s.tolist()
+        Rs = self._R_s
+        w = self.sensor.filter(f_raw, t_raw, Rs)
+        f0, f1, f2 = f = _mv(Rs, w[:3])
+        t0, t1, t2 = _mv(Rs, w[3:])
+        x0, x1, x2 = self._x
+        p0, p1, p2 = self._p_s
         r0, r1, r2 = x0 - p0, x1 - p1, x2 - p2
-        t = [t[0] - (r1 * f[2] - r2 * f[1]), t[1] - (r2 * f[0] - r0 * f[2]),
-             t[2] - (r0 * f[1] - r1 * f[0])]
+        t = [t0 - (r1 * f2 - r2 * f1), t1 - (r2 * f0 - r0 * f2), t2 - (r0 * f1 - r1 * f0)]
         Rt = self._Rt_rows
-        self._wt = wt = _mtv(Rt, f) + _mtv(Rt, t)
+        self._wt = wt = f + t if self._aligned else _mtv(Rt, f) + _mtv(Rt, t)
         self.wrench[:] = wt
         return self.wrench
 
@@ -475,7 +481,7 @@ class HybridTask(Task):
         if idx:
             fd = self.desired_force().tolist()
             if self._aligned:
-                lam = Lambda.diagonal()[idx].tolist()
+                lam = [Lambda.item(i, i) for i in idx]
                 tw = self.twist.tolist()
             else:  # t_i = [R_t e_i; 0] or [0; R_t e_(i−3)]: Λ_ii from one 3 × 3 block of Λ
                 L, Rt = Lambda.tolist(), self._Rt_rows
