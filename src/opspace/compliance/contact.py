@@ -109,6 +109,22 @@ class SurfaceFriction:
         self.last_normal = 0.0  # N: total normal force of the contacts at the last call
         self._c6 = np.zeros(6)
         self._vel = np.zeros(6)
+        self._sel: dict[bytes, list] = {}  # contact geom pairs → the set's contacts in them
+
+    def _select(self, geom: np.ndarray) -> list:
+        """``[(i, surface_geom, sign)]`` of the set's contacts among ``geom`` (ncon × 2), sign =
+        +1 when geom1 is the surface; memoised on the pairs (they change only at make/break)."""
+        key = geom.tobytes()
+        sel = self._sel.get(key)
+        if sel is None:
+            surface, tool = self.set.surface, self.set.tool
+            sel = [(i, g1, 1.0) if g1 in surface else (i, g2, -1.0)
+                   for i, (g1, g2) in enumerate(geom.tolist())
+                   if (g1 in surface and g2 in tool) or (g2 in surface and g1 in tool)]
+            if len(self._sel) > 256:  # bounded: a long run meets many contact sets
+                self._sel.clear()
+            self._sel[key] = sel
+        return sel
 
     def apply(self, data: mujoco.MjData) -> None:
         """Write the friction wrench of this step into ``data.xfrc_applied`` of the tool body.
@@ -118,15 +134,12 @@ class SurfaceFriction:
         pairs of the tool, ``mj_contactForce`` otherwise."""
         m, b = self.model, self.body
         con = data.contact
-        surface, tool = self.set.surface, self.set.tool
-        sel = [(i, g1, 1.0) if g1 in surface else (i, g2, -1.0)
-               for i, (g1, g2) in enumerate(con.geom.tolist())
-               if (g1 in surface and g2 in tool) or (g2 in surface and g1 in tool)]
+        sel = self._select(con.geom)
         Fx = Fy = Fz = Tx = Ty = Tz = 0.0
         fn_total = 0.0
         if sel:
             dims, adrs = con.dim.tolist(), con.efc_address.tolist()
-            pos, frame, efc = con.pos.tolist(), con.frame[:, :3].tolist(), data.efc_force
+            pos, frame, efc = con.pos.tolist(), con.frame.tolist(), data.efc_force
             cx, cy, cz = data.xipos[b].tolist()
             # [ω; v] of the tool body at its origin, world axes
             mujoco.mj_objectVelocity(m, data, mujoco.mjtObj.mjOBJ_BODY, b, self._vel, 0)
@@ -144,7 +157,7 @@ class SurfaceFriction:
                 if fn <= 0.0 or mu == 0.0:
                     continue
                 px, py, pz = pos[i]
-                nx, ny, nz = frame[i]
+                nx, ny, nz = frame[i][:3]
                 nx, ny, nz = sign * nx, sign * ny, sign * nz  # from the surface to the tool
                 rx, ry, rz = px - ox, py - oy, pz - oz
                 vx, vy, vz = ux + wy * rz - wz * ry, uy + wz * rx - wx * rz, uz + wx * ry - wy * rx
@@ -156,5 +169,5 @@ class SurfaceFriction:
                 rx, ry, rz = px - cx, py - cy, pz - cz
                 Tx, Ty, Tz = Tx + ry * fz - rz * fy, Ty + rz * fx - rx * fz, Tz + rx * fy - ry * fx
         data.xfrc_applied[b] = (Fx, Fy, Fz, Tx, Ty, Tz)
-        self.last_force = np.array((Fx, Fy, Fz))
+        self.last_force[:] = (Fx, Fy, Fz)
         self.last_normal = fn_total
