@@ -34,18 +34,14 @@ def _ramp_profile(L: float, v: float, t_acc: float, t: float) -> tuple[float, fl
         v = L / t_acc
     T = L / v + t_acc
     t = min(max(t, 0.0), T)
-
-    def up(tt):  # (s, v, a) of the acceleration ramp at time tt in [0, t_acc]
-        tau = tt / t_acc
-        return (v * t_acc * (tau ** 3 - 0.5 * tau ** 4), v * (3 * tau ** 2 - 2 * tau ** 3),
-                v * 6 * tau * (1 - tau) / t_acc)
-
-    if t <= t_acc:
-        return up(t)
-    if t >= T - t_acc:
-        s, sv, sa = up(T - t)
-        return L - s, sv, -sa
-    return 0.5 * v * t_acc + v * (t - t_acc), v, 0.0
+    accelerating = t <= t_acc
+    if not accelerating and t < T - t_acc:  # cruise
+        return 0.5 * v * t_acc + v * (t - t_acc), v, 0.0
+    # (s, v, a) of the acceleration ramp at τ = tt / t_acc; the deceleration ramp mirrors it
+    tau = (t if accelerating else T - t) / t_acc
+    s, sv, sa = (v * t_acc * (tau ** 3 - 0.5 * tau ** 4), v * (3 * tau ** 2 - 2 * tau ** 3),
+                 v * 6 * tau * (1 - tau) / t_acc)
+    return (s, sv, sa) if accelerating else (L - s, sv, -sa)
 
 
 class SurfacePath:
@@ -116,9 +112,9 @@ class SurfaceWork:
                 self.work_time += self.dt
             (x, y), (vx, vy), (ax, ay) = self.path.sample(self.clock)
             n = self.n_hover if self.phase == "approach" else float(task.x[2])
-            self.target[:] = (x, y, n)
+            self.target[:] = xyn = (x, y, n)
             # the orientation target is set once (R_d=None keeps it): it never changes here
-            task.set_target(self.target, self.R if self._R_unset else None, (vx, vy, 0.0), None,
+            task.set_target(xyn, self.R if self._R_unset else None, (vx, vy, 0.0), None,
                             (ax, ay, 0.0))
             self._R_unset = False
             if self.phase == "work" and self.clock >= self.path.duration:

@@ -299,6 +299,7 @@ class HybridTask(Task):
         self.dt = sensor.dt
         # targets (world): [x_d, ẋ_d, ω_d, ẍ_d, ω̇_d] (see the properties below)
         self._tgt = np.zeros(15)
+        self._target_names = tuple(f"{name}.{s}" for s in ("x_d", "xd_d", "w_d", "xdd", "wd_d"))
         self.R_d = np.eye(3)
         # task frame and selection
         self.R_t = np.eye(3)
@@ -382,11 +383,9 @@ class HybridTask(Task):
     def set_target(self, x_d, R_d=None, xd_d=None, w_d=None, xdd_d=None, wd_d=None) -> None:
         """Motion targets in the world (m, rotation, m/s, rad/s, m/s², rad/s²); ``R_d=None`` keeps
         the orientation target, the other ``None`` are zero."""
-        n = self.name
         if R_d is not None:
-            self.R_d = rotation_matrix(R_d, f"{n}.R_d").copy()
-        _finite_into(self._tgt, (x_d, xd_d, w_d, xdd_d, wd_d),
-                     (f"{n}.x_d", f"{n}.xd_d", f"{n}.w_d", f"{n}.xdd", f"{n}.wd_d"))
+            self.R_d = rotation_matrix(R_d, f"{self.name}.R_d").copy()
+        _finite_into(self._tgt, (x_d, xd_d, w_d, xdd_d, wd_d), self._target_names)
 
     def reset_integral(self) -> None:
         self._integral = [0.0] * 6
@@ -407,7 +406,7 @@ class HybridTask(Task):
                                         self.kv_pos, self.R_d, tgt[6:9], tgt[12:15],
                                         self.kp_rot, self.kv_rot)
             self.error[:] = e
-            x, R = data.frame_pose(fid)
+            x, R = k.frame_pose(fid)  # = data.frame_pose (one call less per cycle)
             tw = np.dot(J, data.v, out=self.twist)
         else:
             J, Jdv = data.jacobian(fid), data.frame_Jdot_v(fid)
@@ -421,7 +420,7 @@ class HybridTask(Task):
         self.x[:] = x
         self.R[:] = R
         self._x = x.tolist()
-        p_s, R_s = data.frame_pose(self._sid)
+        p_s, R_s = data.frame_pose(self._sid) if k is None else k.frame_pose(self._sid)
         self._p_s = p_s.tolist()
         self._R_s = R_s.tolist()
         if self._force_idx:  # Ω F = T6 diag(σ) T6ᵀ F
