@@ -31,6 +31,8 @@ import numpy as np
 
 from opspace.errors import ConfigError
 
+_object_velocity, _BODY = mujoco.mj_objectVelocity, mujoco.mjtObj.mjOBJ_BODY  # looked up once
+
 
 def _geom_ids(model: mujoco.MjModel, names: Sequence[str]) -> np.ndarray:
     ids = []
@@ -142,7 +144,7 @@ class SurfaceFriction:
             pos, frame, efc = con.pos.tolist(), con.frame.tolist(), data.efc_force
             cx, cy, cz = data.xipos[b].tolist()
             # [ω; v] of the tool body at its origin, world axes
-            mujoco.mj_objectVelocity(m, data, mujoco.mjtObj.mjOBJ_BODY, b, self._vel, 0)
+            _object_velocity(m, data, _BODY, b, self._vel, 0)
             wx, wy, wz, ux, uy, uz = self._vel.tolist()
             ox, oy, oz = data.xpos[b].tolist()
             vs2 = self.v_s * self.v_s
