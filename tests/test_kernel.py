@@ -33,6 +33,14 @@ def close(a, b, rtol=RTOL, what=""):
     assert err <= rtol * scale, f"{what}: max |Δ| = {err:.3g} > {rtol:g} × {scale:.3g}"
 
 
+def close_dynamics(k, data):
+    """The kernel's A, A⁻¹, b + g and g equal the numpy reference's at the same state."""
+    close(k.M, data.M, what="M")
+    close(k.Minv, data.Minv, what="Minv")
+    close(k.nle, data.nle, what="nle")
+    close(k.g, data.g, what="g")
+
+
 def span_projector(X):
     """Orthogonal projector onto the column span of X (a basis-free comparison of subspaces)."""
     if X.shape[1] == 0:
@@ -86,10 +94,7 @@ def test_model_quantities(robot):
         q, v = random_state(ref, rng)
         data.update(q, v)
         k.update(q, v)
-        close(k.M, data.M, what="M")
-        close(k.Minv, data.Minv, what="Minv")
-        close(k.nle, data.nle, what="nle")
-        close(k.g, data.g, what="g")
+        close_dynamics(k, data)
         close(k.q, q, what="q")
         close(k.v, v, what="v")
         for fid in fids:
@@ -474,10 +479,7 @@ def test_free_flyer_and_ball_joints(tmp_path):
         v = rng.normal(size=ref.nv)
         data.update(q, v)
         k.update(q, v)
-        close(k.M, data.M, what="M")
-        close(k.Minv, data.Minv, what="Minv")
-        close(k.nle, data.nle, what="nle")
-        close(k.g, data.g, what="g")
+        close_dynamics(k, data)
         close(k.frame_Jdot_v(fid), data.frame_Jdot_v(fid), what="Jdot_v")
         compare_os(_fast.operational_space(k, fid, None, 1e-3),
                    operational_space(data, q, v, "tip"), "tip")

@@ -49,6 +49,7 @@ from opspace.robots import humanoid as hm
 from opspace.scenarios._run import RunConfig, finish_run, servo_loop
 from opspace.sim import Plant, Recorder
 from opspace.tasks import PointingTask, PoseTask, PostureTask, TaskStack
+from opspace.trajectory import min_jerk_phase
 
 NAME = "humanoid"
 DESCRIPTION = (
@@ -116,15 +117,6 @@ def _exp3(phi: np.ndarray) -> np.ndarray:
     return np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
 
 
-def _min_jerk_profile(tau: np.ndarray, duration: float):
-    """``s, ṡ, s̈`` of :func:`opspace.trajectory.min_jerk` at the clipped phases ``tau``."""
-    s = tau**3 * (10 - 15 * tau + 6 * tau**2)
-    inside = (tau > 0) & (tau < 1)
-    ds = np.where(inside, 30 * tau**2 * (1 - tau) ** 2 / duration, 0.0)
-    dds = np.where(inside, 60 * tau * (1 - 3 * tau + 2 * tau**2) / duration**2, 0.0)
-    return s, ds, dds
-
-
 class BoxPlan:
     """The planned motion of the box and of both hands (world frame, SI units), evaluated at an
     array of times ``t`` (T,) at once (the scenario samples every servo step before its loop).
@@ -161,7 +153,7 @@ class BoxPlan:
             k = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
             T = np.maximum(times[k + 1] - times[k], 1e-9)
             tau = np.clip((t - times[k]) / T, 0.0, 1.0)
-        s, ds, dds = _min_jerk_profile(tau, 1.0)
+        s, ds, dds = min_jerk_phase(tau, 1.0)
         d = X[np.minimum(k + 1, len(times) - 1)] - X[k]
         x = X[k] + s[:, None] * d
         xd, xdd = (ds / T)[:, None] * d, (dds / T**2)[:, None] * d
@@ -188,7 +180,7 @@ class BoxPlan:
                 if not sel.any():
                     continue
                 (pa, Ra), (pb, Rb) = a[h], b[h]
-                s, ds, dds = _min_jerk_profile(np.clip((t[sel] - t0) / T, 0.0, 1.0), T)
+                s, ds, dds = min_jerk_phase(np.clip((t[sel] - t0) / T, 0.0, 1.0), T)
                 x[sel] = pa + s[:, None] * (pb - pa)
                 xd[sel], xdd[sel] = ds[:, None] * (pb - pa), dds[:, None] * (pb - pa)
                 xi = pin.log3(Ra.T @ Rb)

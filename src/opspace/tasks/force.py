@@ -79,13 +79,7 @@ def _mtv(R: list, v) -> list:
 
 def _reading(x, name: str) -> list:
     """A 3-vector sensor reading as three Python floats; StateError if malformed or not finite."""
-    if isinstance(x, np.ndarray) and x.shape == (3,) and x.dtype == np.float64:
-        v = x.tolist()
-    else:
-        v = finite_vector(x, 3, name).tolist()
-    if not math.isfinite(v[0] + v[1] + v[2]):  # NaN/inf in any entry makes the sum non-finite
-        finite_vector(x, 3, name)  # raises, naming the bad entries
-    return v
+    return finite_vector(x, 3, name).tolist()
 
 
 _I3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
