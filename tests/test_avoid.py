@@ -70,3 +70,24 @@ def test_eval_writes_summary_for_three_methods(tmp_path):
     s = json.loads((tmp_path / "summary.json").read_text())
     assert set(s) == {"strip", "plan", "potential"}
     assert (tmp_path / "comparison.png").is_file()
+
+
+def test_the_strip_bends_around_platform_2_and_straightens_after(tmp_path):
+    """The whole ``avoid`` run, checked from scene.xml + log.npz alone: platform 2 crosses the
+    straight plan y = 0, platform 1 bends away from it without contact, and once platform 2 is
+    of reach (bases 1.5 m apart: each platform's base and arm reach about 0.55 m from its base,
+    plus the strip's influence distance d0 = 0.45 m) platform 1 drives a straight line to the
+    goal: the strip has straightened."""
+    m = get("avoid").run(RunConfig(out=tmp_path, video=False, progress=False))
+    log = np.load(tmp_path / "log.npz")
+    xy1, xy2 = log["qpos"][:, 0:2], log["qpos"][:, 9:11]  # platform1/, platform2/ base x, y
+    assert xy2[0, 1] < -1.0 and xy2[-1, 1] > 1.0  # platform 2 crossed the plan
+    assert np.abs(xy1[:, 1]).max() > 0.5 and m["contacts"] == 0
+    near = np.flatnonzero(np.linalg.norm(xy1 - xy2, axis=1) < 1.5)
+    k = near[-1] + 1
+    goal = np.array([2.6, 0.0])
+    assert np.linalg.norm(xy1[-1] - goal) < 0.05
+    a, ab = xy1[k], goal - xy1[k]
+    u = ab / np.linalg.norm(ab)
+    r = xy1[k:] - a
+    assert np.abs(r[:, 0] * u[1] - r[:, 1] * u[0]).max() < 0.1  # distance from the line a → goal

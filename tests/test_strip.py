@@ -340,6 +340,44 @@ def test_replanning_resumes_on_a_planner_path(model, kin):
     assert ex.state == "drive" and strip.is_free(strip.Q, obs).all()
 
 
+class RecordingPlanner:
+    """Wraps a planner and keeps the paths it returned."""
+
+    def __init__(self, planner):
+        self.planner, self.paths = planner, []
+
+    def plan(self, q_start, q_goal, is_free):
+        path = self.planner.plan(q_start, q_goal, is_free)
+        self.paths.append(path)
+        return path
+
+
+def test_replanned_paths_keep_the_plan_margin_or_fall_back_to_d_min(model, kin):
+    obs = Obstacles(sphere_centres=[[0.0, 0.0, 0.5]], sphere_radii=[0.3])
+    lo, hi = np.r_[-3, -2, -np.pi, Q_ARM], np.r_[3, 2, np.pi, Q_ARM]
+    active = np.r_[np.ones(3, bool), np.zeros(6, bool)]
+
+    def replanned(margin):
+        rrt = RecordingPlanner(RRTConnect(lo, hi, active, scale=np.r_[1, 1, 0.3, np.zeros(6)],
+                                          resolution=0.02, seed=0))
+        strip = transport_strip(model, kin)
+        ex = StripExecutor(strip, lambda: obs, planner=rrt, plan_margin=margin)
+        run_executor(ex, 0.01)
+        assert [e.kind for e in ex.log.events][:2] == ["initial_collision", "replanned"]
+        path = next(p for p in rrt.paths if p is not None)
+        t = np.linspace(0.0, 1.0, 40)[:, None, None]  # the path's edges, densely
+        dense = (path[:-1] + t * (path[1:] - path[:-1])).reshape(-1, path.shape[1])
+        pts = kin.points(dense)
+        d = nearest_obstacle(pts.reshape(-1, 3), np.tile(kin.radii, dense.shape[0]), obs)
+        return float(d.distance.min()), len(rrt.paths)
+
+    clear, calls = replanned(0.25)
+    assert clear >= 0.25 - 0.01 and calls == 1  # edges checked every 0.02 m
+    # a margin no path in the room keeps (2 m): the planner falls back to the strip's d_min
+    clear, calls = replanned(2.0)
+    assert clear >= StripParams().d_min - 0.01 and calls == 2
+
+
 def test_rrt_connect_is_deterministic_and_collision_free():
     def free(Q):
         Q = np.atleast_2d(Q)

@@ -17,7 +17,7 @@ DESCRIPTION = (
     "and phases random (seeded). "
     "The strip is deformed by all of them at 200 Hz; configurations are inserted and removed to "
     "keep the tunnel connected; a failure stops the robot and asks RRT-Connect for a new path.")
-DURATION = 30.0
+DURATION = 40.0
 N_OBSTACLES = 12
 
 

@@ -15,7 +15,9 @@ Failure is explicit: when an update reports a failure (initial path in collision
 by an obstacle, a local minimum) the executor *stops safely*: the target speed becomes zero and
 ``v`` decreases at ``decel`` along the last valid strip; once stopped it asks the global planner
 (:class:`opspace.strips.planner.GlobalPlanner`) for a new path from where it stands and restarts the
-strip on it; if none is found it stays stopped and asks again every ``replan_period`` s.
+strip on it; if none is found it stays stopped and asks again every ``replan_period`` s. The
+planner keeps ``plan_margin`` of clearance (falling back to the strip's ``d_min`` when no path
+keeps it), so a new strip starts with room for its bubbles.
 """
 
 from __future__ import annotations
@@ -154,14 +156,19 @@ class StripExecutor:
         dt: servo period (s).
         ssm: :class:`SpeedSeparation` used near obstacles tagged human (None: off).
         replan_period: seconds between planner requests while stopped.
+        plan_margin: clearance the planner's paths keep (m; None: the strip's d_min).
     """
 
     def __init__(self, strip: ElasticStrip, perceive: Callable[[], Obstacles], *, planner=None,
                  speed: float = 0.5, accel: float = 0.5, decel: float = 1.0,
                  update_every: int = 5, dt: float = 0.001, ssm: SpeedSeparation | None = None,
-                 replan_period: float = 1.0, start_delay: float = 0.0):
+                 replan_period: float = 1.0, start_delay: float = 0.0,
+                 plan_margin: float | None = None):
         if not (speed > 0 and accel > 0 and decel > 0 and update_every >= 1 and dt > 0):
             raise ConfigError("speed, accel, decel, dt must be > 0 and update_every >= 1")
+        if plan_margin is not None and not plan_margin >= strip.params.d_min:
+            raise ConfigError(f"plan_margin must be >= the strip's d_min "
+                              f"({strip.params.d_min} m), got {plan_margin!r}")
         self.strip, self.perceive, self.planner = strip, perceive, planner
         self.v_nom, self.accel, self.decel = float(speed), float(accel), float(decel)
         strip.speed = self.v_nom  # the strip meets moving obstacles where they will be
@@ -169,6 +176,7 @@ class StripExecutor:
         self.ssm = ssm
         self.replan_period = float(replan_period)
         self.start_delay = float(start_delay)
+        self.plan_margin = plan_margin
         self.state = "drive"
         self.v = 0.0
         self.scale = 1.0
@@ -273,7 +281,7 @@ class StripExecutor:
             return
         obs = self.perceive()
         start, goal = strip.Q[0].copy(), strip.Q[-1].copy()
-        path = self.planner.plan(start, goal, lambda Q: strip.is_free(Q, obs, start=start))
+        path = self._plan(start, goal, obs)
         self.replans += 1
         if path is None:
             self.log.events.append(ExecutionEvent(self.time, "replan_failed",
@@ -288,3 +296,14 @@ class StripExecutor:
         self.state = "drive"
         self.log.events.append(ExecutionEvent(self.time, "replanned",
                                               f"new path of {strip.n} configurations"))
+
+    def _plan(self, start, goal, obs) -> np.ndarray | None:
+        """The planner's path from ``start`` to ``goal`` keeping ``plan_margin`` (else d_min)."""
+        strip = self.strip
+        margins = [None] if self.plan_margin is None else [self.plan_margin, None]
+        for m in margins:
+            path = self.planner.plan(start, goal,
+                                     lambda Q, m=m: strip.is_free(Q, obs, margin=m, start=start))
+            if path is not None:
+                return path
+        return None

@@ -90,6 +90,7 @@ class AvoidSpec:
     params: StripParams = field(default_factory=StripParams)
     room_size: tuple = (8.0, 6.0)
     task: str = "transport"  # or "manipulation": the effector keeps its path, base and elbow dodge
+    plan_margin: float | None = 0.2  # clearance the global planner's paths keep (m)
 
 
 def platform_strip(model, start, goal, params: StripParams, kin=None):
@@ -223,7 +224,8 @@ class AvoidanceSession:
         self.executor = executor = StripExecutor(
             strip, self._perceive, planner=_planner(spec.room_size, int(seed)), speed=spec.speed,
             accel=0.5, decel=1.0, update_every=5, dt=plant.dt,
-            ssm=SpeedSeparation() if spec.ssm else None, start_delay=0.5)
+            ssm=SpeedSeparation() if spec.ssm else None, start_delay=0.5,
+            plan_margin=spec.plan_margin)
         self._ssm0 = executor.ssm
         self.modify = method == "strip"
         if not self.modify:  # baselines never modify the plan nor stop on its failures
@@ -477,6 +479,22 @@ def _time_to_goal(log, goal, tol: float = 0.05) -> float:
     return float(log["time"][k[-1] + 1 if k.size else 0])
 
 
+def _left_index(clearance, d0: float) -> int:
+    """The step from which the obstacles have left: after the closest approach, once the robot's
+    clearance (MuJoCo geometry, m) is at least the strip's influence distance ``d0`` (m) for good
+    (no obstacle repels the robot any more)."""
+    c = np.asarray(clearance, float)
+    near = np.flatnonzero(c < d0)
+    return int(min(max(int(np.argmin(c)), near[-1] + 1 if near.size else 0), c.size - 1))
+
+
+def _line_distance(xy, a, b) -> np.ndarray:
+    """(n,) distances (m) of the points xy (n, 2) from the segment a → b."""
+    ab = b - a
+    t = np.clip((xy - a) @ ab / max(float(ab @ ab), 1e-12), 0.0, 1.0)
+    return np.linalg.norm(xy - (a + t[:, None] * ab), axis=1)
+
+
 def _pct(values, q) -> float:
     v = np.asarray(values, float) * 1e3
     return float(np.percentile(v, q)) if v.size else float("nan")
@@ -511,10 +529,9 @@ def _metrics(log, spec, ex, update_ms, reached_t, params, monitor, d) -> dict:
     L = float(np.linalg.norm(b - a))
     u = (b - a) / L
     rel = xy - a
-    s = rel @ u
     lat = np.abs(rel @ np.array([-u[1], u[0]]))
     travelled = float(np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1)))
-    late = s > 0.75 * L
+    k = _left_index(log["clearance"], params.d0)
     goal_err = float(np.linalg.norm(xy[-1] - b))
     contact_steps = int(np.count_nonzero(log["contact"] > 0))
     ms = np.asarray(update_ms) if update_ms else np.array([np.nan])
@@ -522,7 +539,9 @@ def _metrics(log, spec, ex, update_ms, reached_t, params, monitor, d) -> dict:
         "min_clearance_m": float(np.min(log["clearance"])),
         "contacts": contact_steps,
         "path_length_ratio": travelled / L,
-        "final_deviation_m": float(lat[late].max()) if late.any() else float("nan"),
+        "final_deviation_m": float(lat[k:].max()),
+        "straightened_deviation_m": float(_line_distance(xy[k:], xy[k], b).max()),
+        "obstacle_left_s": float(log["time"][k]),
         "max_deviation_m": float(lat.max()),
         "strip_update_ms_p50": float(np.percentile(ms, 50)),
         "strip_update_ms_p99": float(np.percentile(ms, 99)),
