@@ -8,6 +8,7 @@ import numpy as np
 from opspace.errors import ConfigError
 from opspace.scenarios._run import RunConfig
 from opspace.strips.scenario import AvoidSpec, Mover, run_avoidance
+from opspace.strips.strip import StripParams
 
 NAME = "avoid"
 DESCRIPTION = (
@@ -21,6 +22,9 @@ DESCRIPTION = (
     "as a joint-space task, arm posture and obstacle potential in the null space). When platform "
     "2 has passed, the internal forces pull the strip back to the straight line.")
 DURATION = 18.0
+#: s: the strip meets platform 2 where it will be (it crosses at constant velocity); over 8
+#: randomised crossings this raised the worst clearance from 0.17 to 0.44 m (StripParams.predict)
+PREDICT = 4.0
 
 
 ROOM = (8.0, 6.0)  # the room (m): platform_room's default, AvoidSpec.room_size
@@ -40,7 +44,8 @@ def spec(seed: int = 0, *, crossing_x: float = 0.6, speed2: float = 0.3, t_cross
     t0, t1 = t_cross + s0 / speed2, t_cross + s1 / speed2
     mover = Mover("platform2", [t0, t1], [[*p0, angle], [*p1, angle]])
     return AvoidSpec(NAME, DESCRIPTION, start=(-2.6, 0.0, 0.0), goal=(2.6, 0.0, 0.0),
-                     duration=duration, platform2=mover, room_size=ROOM)
+                     duration=duration, platform2=mover, room_size=ROOM,
+                     params=StripParams(predict=PREDICT))
 
 
 def _span(c, u, room, margin) -> tuple[float, float]:

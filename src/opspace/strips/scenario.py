@@ -481,15 +481,15 @@ def _time_to_goal(log, goal, tol: float = 0.05) -> float:
 
 def _left_index(clearance, d0: float) -> int:
     """The step from which the obstacles have left: after the closest approach, once the robot's
-    clearance (MuJoCo geometry, m) is at least the strip's influence distance ``d0`` (m) for good
-    (no obstacle repels the robot any more)."""
+    clearance (MuJoCo geometry, m) is at least the strip's influence distance ``d0`` (m; a
+    person's, with people) for good (no obstacle repels the robot any more)."""
     c = np.asarray(clearance, float)
     near = np.flatnonzero(c < d0)
     return int(min(max(int(np.argmin(c)), near[-1] + 1 if near.size else 0), c.size - 1))
 
 
 def _line_distance(xy, a, b) -> np.ndarray:
-    """(n,) distances (m) of the points xy (n, 2) from the segment a → b."""
+    """(n,) distances (m) of the points xy (n, d) from the segment a → b."""
     ab = b - a
     t = np.clip((xy - a) @ ab / max(float(ab @ ab), 1e-12), 0.0, 1.0)
     return np.linalg.norm(xy - (a + t[:, None] * ab), axis=1)
@@ -502,10 +502,7 @@ def _pct(values, q) -> float:
 
 def _line_dev(model, q, line) -> float:
     """Distance (m) of the effector from the planned straight effector segment."""
-    a, b = line
-    x = model.frame_pose(q, "ee")[0]
-    t = np.clip(np.dot(x - a, b - a) / max(np.dot(b - a, b - a), 1e-12), 0.0, 1.0)
-    return float(np.linalg.norm(x - (a + t * (b - a))))
+    return float(_line_distance(model.frame_pose(q, "ee")[0][None], *line)[0])
 
 
 def _drive_plan(ex: StripExecutor, q):
@@ -531,7 +528,7 @@ def _metrics(log, spec, ex, update_ms, reached_t, params, monitor, d) -> dict:
     rel = xy - a
     lat = np.abs(rel @ np.array([-u[1], u[0]]))
     travelled = float(np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1)))
-    k = _left_index(log["clearance"], params.d0)
+    k = _left_index(log["clearance"], params.d0_human if spec.people else params.d0)
     goal_err = float(np.linalg.norm(xy[-1] - b))
     contact_steps = int(np.count_nonzero(log["contact"] > 0))
     ms = np.asarray(update_ms) if update_ms else np.array([np.nan])

@@ -75,9 +75,10 @@ class StripParams:
     predict: horizon (s) of the obstacle prediction: with the strip's ``speed`` set (the
     executor sets its nominal speed) and sensed obstacle velocities, configuration j meets each
     obstacle where it will be when the robot arrives, ``t_j = min(along_j / speed, predict)``
-    (along_j the fastest control point's path length from the robot); 0: off (the default: in
-    ``avoid`` it made the strip wait for, or plan in front of, the crossing platform — see the
-    issue notes).
+    (along_j the fastest control point's path length from the robot); 0: off (the default; it
+    helps with things that keep their velocity — ``avoid`` and ``avoid-person`` use 4 s — and
+    hurts with things that turn back: in ``avoid-many`` the goal was reached in 0 of 3 layouts
+    with it, 3 of 6 without).
     """
 
     k_c: float = 40.0
