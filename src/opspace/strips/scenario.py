@@ -469,14 +469,11 @@ def run_avoidance(cfg: RunConfig, spec: AvoidSpec, method: str = "strip", *,
     return s.write(cfg, metrics, wall) if report else metrics
 
 
-
 def _time_to_goal(log, goal, tol: float = 0.05) -> float:
-    """First time (s) the base is within ``tol`` (m) of the goal and stays there; NaN if never."""
-    far = np.linalg.norm(log["base_xy"] - goal, axis=1) >= tol
-    if far[-1]:
-        return float("nan")
-    k = np.flatnonzero(far)
-    return float(log["time"][k[-1] + 1 if k.size else 0])
+    """First time (s) the base is within ``tol`` (m) of the goal; NaN if never. (An obstacle may
+    push the robot off the goal afterwards: ``goal_error_m`` is where it ends.)"""
+    at = np.flatnonzero(np.linalg.norm(log["base_xy"] - goal, axis=1) < tol)
+    return float(log["time"][at[0]]) if at.size else float("nan")
 
 
 def _left_index(clearance, d0: float) -> int:
@@ -530,6 +527,7 @@ def _metrics(log, spec, ex, update_ms, reached_t, params, monitor, d) -> dict:
     travelled = float(np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1)))
     k = _left_index(log["clearance"], params.d0_human if spec.people else params.d0)
     goal_err = float(np.linalg.norm(xy[-1] - b))
+    t_goal = _time_to_goal(log, b)  # reached: arrived within 5 cm, and no contact in the run
     contact_steps = int(np.count_nonzero(log["contact"] > 0))
     ms = np.asarray(update_ms) if update_ms else np.array([np.nan])
     m = {
@@ -546,9 +544,9 @@ def _metrics(log, spec, ex, update_ms, reached_t, params, monitor, d) -> dict:
         "strip_update_cpu_ms_p99": _pct(ex.log.update_cpu_s, 99),
         "tunnel_broken_events": int(ex.failures),
         "replans": int(ex.replans),
-        "goal_reached": bool(goal_err < 0.05 and contact_steps == 0),
+        "goal_reached": bool(np.isfinite(t_goal) and contact_steps == 0),
         "goal_error_m": goal_err,
-        "time_to_goal_s": _time_to_goal(log, b),
+        "time_to_goal_s": t_goal,
         "arm_posture_dev_max_rad": float(log["arm_dev"].max()),
         "speed_scale_min": float(log["speed_scale"].min()),
         "max_base_tracking_err_m": float(log["base_err"].max()),
