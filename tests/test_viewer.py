@@ -124,21 +124,25 @@ def test_live_factory_finds_module_live_and_rejects_unknown_targets():
 @pytest.fixture(scope="module")
 def avoid_pair():
     """Two ``avoid`` sessions 3 s in: one left to its script, one with platform 2 dragged at
-    t = 0 to (0, −0.7), beside platform 1's path."""
+    t = 0 to (0, −0.7), beside platform 1's path; with their strips' deviations at 1.5 s (before
+    the strip starts to meet the scripted platform 2 where it will be)."""
     from opspace.scenarios import RunConfig, avoid
 
     left, dragged = (avoid.live(RunConfig(out="unused")) for _ in range(2))
     dragged.move_obstacle("platform2", [0.0, -0.7, 0.6])
-    for s in (left, dragged):
-        for _ in range(3000):
-            s.step()
-    return left, dragged
+    dev = []
+    for _ in range(2):
+        for s in (left, dragged):
+            for _ in range(1500):
+                s.step()
+        dev = dev or [left.deviation(), dragged.deviation()]
+    return left, dragged, dev
 
 
 def test_avoid_session_drag_bends_the_strip_where_the_script_does_not(avoid_pair):
-    left, dragged = avoid_pair
-    assert left.deviation() < 1e-6  # platform 2 still > 1.9 m from the path: a straight strip
-    assert dragged.deviation() > 0.3
+    _, dragged, (left_dev, dragged_dev) = avoid_pair
+    assert left_dev < 1e-6  # platform 2 still > 1.9 m from the path: a straight strip
+    assert dragged_dev > 0.3
     # the strip's configurations are what the status reports and what is drawn
     vis = dragged.visuals()
     pts = dragged.s.kin.points(dragged.s.strip.Q)
@@ -149,7 +153,7 @@ def test_avoid_session_drag_bends_the_strip_where_the_script_does_not(avoid_pair
 
 
 def test_avoid_session_perceives_platform2_where_it_was_dragged(avoid_pair):
-    _, dragged = avoid_pair
+    _, dragged, _ = avoid_pair
     s = dragged.s
     m, d = s.plant.model, s.plant.data
     base = d.xpos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "platform2/base")]

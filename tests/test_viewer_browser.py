@@ -299,19 +299,21 @@ def test_dragging_platform2_deforms_the_strip(avoid_page, avoid_server):
             break
         assert time.time() < end, f"platform 2 not sent to {goal}: {m.group(0)}"
         time.sleep(0.3)
+    p2_0 = _vec(_wait_text(page, r"platform2 \(obstacle\) at " + _VEC))
     _click(page, "Play")
-    # left to its script, platform 2 stays > 1.9 m from the path until t = 3 s and the strip
-    # straight (tests/test_viewer.py::test_avoid_session_drag_*); dragged, the strip bends
+    # left to its script, the strip stays straight until t = 1.5 s
+    # (tests/test_viewer.py::test_avoid_session_drag_*); dragged, the strip bends
     end = time.time() + 90
     while True:
         t, dev = _sim_time(page), _strip(page)[1]
         if dev > 0.1:
             break
-        assert time.time() < end and t < 3.0, f"the strip did not bend: {dev:.4f} m at t = {t} s"
-        time.sleep(0.4)
-    assert t < 3.0, t
+        assert time.time() < end and t < 1.5, f"the strip did not bend: {dev:.4f} m at t = {t} s"
+        time.sleep(0.2)
+    assert t < 1.5, t
     p2 = _vec(_wait_text(page, r"platform2 \(obstacle\) at " + _VEC))
-    assert np.linalg.norm(p2[:2] - goal[:2]) < 0.8, p2  # on its way to where it was dragged
+    # on its way to where it was dragged
+    assert np.linalg.norm(p2[:2] - goal[:2]) < np.linalg.norm(p2_0[:2] - goal[:2]) - 0.1, p2
     _pause(page)
 
 
