@@ -75,10 +75,11 @@ class StripParams:
     predict: horizon (s) of the obstacle prediction: with the strip's ``speed`` set (the
     executor sets its nominal speed) and sensed obstacle velocities, configuration j meets each
     obstacle where it will be when the robot arrives, ``t_j = min(along_j / speed, predict)``
-    (along_j the fastest control point's path length from the robot); 0: off (the default; it
-    helps with things that keep their velocity — ``avoid`` and ``avoid-person`` use 4 s — and
-    hurts with things that turn back: in ``avoid-many`` the goal was reached in 0 of 3 layouts
-    with it, 3 of 6 without).
+    (along_j the fastest control point's path length from the robot); 0: off (the default).
+    Worth a horizon over which the obstacles keep their velocity: ``avoid`` and ``avoid-person``
+    (straight crossings) use 4 s; ``avoid-many`` (obstacles that turn back every 2–18 s) none:
+    with 4 s it reached the goal in 0 of 3 layouts, with 1 s in 9 of 12 (7 without) but not in
+    its seed-0 layout, which it reaches without.
     """
 
     k_c: float = 40.0
