@@ -60,7 +60,40 @@ def now_ns() -> int:
     return time.clock_gettime_ns(time.CLOCK_MONOTONIC)
 
 
-@dataclass
+# payload layout of an object message (float64, little endian): scalars then fields
+_LAYOUT = (("x", 3), ("quat", 4), ("twist", 6), ("wrench", 6), ("disturbance", 6), ("x_d", 3),
+           ("quat_d", 4), ("v_d", 6), ("a_d", 6), ("j_d", 6))
+_SLICES = {}
+_o = 3  # t, mode, t_exec
+for _name, _size in _LAYOUT:
+    _SLICES[_name] = slice(_o, _o + _size)
+    _o += _size
+_FIXED = _o  # tensions, then internal moments, follow
+del _o, _name, _size
+
+
+def _scalar(i: int, cast, doc: str) -> property:
+    def get(self):
+        return cast(self.payload[i])
+
+    def set_(self, value) -> None:
+        self.payload[i] = value
+
+    return property(get, set_, doc=doc)
+
+
+def _field(name: str, doc: str) -> property:
+    s = _SLICES[name]
+
+    def get(self) -> np.ndarray:
+        return self.payload[s]
+
+    def set_(self, value) -> None:
+        self.payload[s] = value
+
+    return property(get, set_, doc=doc)
+
+
 class ObjectMsg:
     """Object-level information one robot shares with the team (all world axes, SI).
 
@@ -71,32 +104,76 @@ class ObjectMsg:
     to be executed at ``t_exec`` (s) by every robot: desired load pose ``x_d``, ``quat_d``, twist
     ``v_d``, acceleration ``a_d``, jerk ``j_d``, and the internal-force loop's correction:
     tensions ``tensions`` (N) and internal moments ``moments`` (N·m, load axes).
+
+    Every float lives in one flat ``payload`` (float64, the wire order: ``t, mode, t_exec``, the
+    fields above, tensions, moments): the fields are views of it, assigning one fills its slice
+    (a sender refills one message in place), encoding is one copy of it, and a decoded message's
+    fields are views of its own payload.
     """
 
-    sender: int
-    seq: int
-    step: int
-    t: float
-    mode: int
-    x: np.ndarray
-    quat: np.ndarray
-    twist: np.ndarray
-    wrench: np.ndarray
-    disturbance: np.ndarray = field(default_factory=lambda: np.zeros(6))
-    command: bool = False
-    x_d: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    quat_d: np.ndarray = field(default_factory=lambda: np.array([1.0, 0, 0, 0]))
-    v_d: np.ndarray = field(default_factory=lambda: np.zeros(6))
-    a_d: np.ndarray = field(default_factory=lambda: np.zeros(6))
-    j_d: np.ndarray = field(default_factory=lambda: np.zeros(6))
-    tensions: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    moments: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    t_exec: float = 0.0
-    wall_ns: int = 0
+    __slots__ = ("sender", "seq", "step", "command", "wall_ns", "payload", "n_members")
+
+    def __init__(self, sender: int, seq: int, step: int, t: float, mode: int, x, quat, twist,
+                 wrench, disturbance=None, command: bool = False, x_d=None, quat_d=None,
+                 v_d=None, a_d=None, j_d=None, tensions=(), moments=(), t_exec: float = 0.0,
+                 wall_ns: int = 0):
+        tensions, moments = np.ravel(tensions), np.ravel(moments)
+        self.sender, self.seq, self.step = int(sender), int(seq), int(step)
+        self.command, self.wall_ns = bool(command), int(wall_ns)
+        self.n_members = tensions.size
+        p = self.payload = np.zeros(_FIXED + tensions.size + moments.size, dtype="<f8")
+        p[0], p[1], p[2] = t, mode, t_exec
+        p[_SLICES["quat_d"].start] = 1.0
+        for name, value in (("x", x), ("quat", quat), ("twist", twist), ("wrench", wrench),
+                            ("disturbance", disturbance), ("x_d", x_d), ("quat_d", quat_d),
+                            ("v_d", v_d), ("a_d", a_d), ("j_d", j_d)):
+            if value is not None:
+                p[_SLICES[name]] = value
+        p[_FIXED:_FIXED + tensions.size] = tensions
+        p[_FIXED + tensions.size:] = moments
+
+    @classmethod
+    def _of(cls, sender: int, seq: int, step: int, command: bool, wall_ns: int,
+            payload: np.ndarray, n_members: int) -> ObjectMsg:
+        """A message around an already validated ``payload`` (no copy, no checks)."""
+        m = cls.__new__(cls)
+        m.sender, m.seq, m.step, m.command, m.wall_ns = sender, seq, step, command, wall_ns
+        m.payload, m.n_members = payload, n_members
+        return m
+
+    t = _scalar(0, float, "time stamp (s)")
+    mode = _scalar(1, int, "MODE_*")
+    t_exec = _scalar(2, float, "execution time of the command (s)")
+    x = _field("x", "load position (3,) m")
+    quat = _field("quat", "load orientation (4,) [w x y z]")
+    twist = _field("twist", "load twist (6,) [v; ω]")
+    wrench = _field("wrench", "grasp wrench (6,) [f; m about the grasp]")
+    disturbance = _field("disturbance", "measured − commanded grasp wrench (6,)")
+    x_d = _field("x_d", "commanded load position (3,) m")
+    quat_d = _field("quat_d", "commanded orientation (4,)")
+    v_d = _field("v_d", "commanded twist (6,)")
+    a_d = _field("a_d", "commanded acceleration (6,)")
+    j_d = _field("j_d", "commanded jerk (6,)")
+
+    @property
+    def tensions(self) -> np.ndarray:
+        return self.payload[_FIXED:_FIXED + self.n_members]
+
+    @tensions.setter
+    def tensions(self, value) -> None:
+        self.payload[_FIXED:_FIXED + self.n_members] = value
+
+    @property
+    def moments(self) -> np.ndarray:
+        return self.payload[_FIXED + self.n_members:]
+
+    @moments.setter
+    def moments(self, value) -> None:
+        self.payload[_FIXED + self.n_members:] = value
 
 
 def object_fields(n_members: int, n_moments: int) -> int:
-    return 3 + 3 + 4 + 6 + 6 + 6 + 3 + 4 + 6 + 6 + 6 + n_members + n_moments
+    return _FIXED + n_members + n_moments
 
 
 def _check_quat(qq: float, name: str) -> None:
@@ -115,12 +192,9 @@ def _header(kind: int, sender: int, flags: int, seq: int, step: int, wall_ns: in
 
 
 def encode_object(m: ObjectMsg) -> bytes:
-    payload = np.concatenate([[m.t, float(m.mode), m.t_exec], m.x, m.quat, m.twist, m.wrench,
-                              m.disturbance, m.x_d,
-                              m.quat_d, m.v_d, m.a_d, m.j_d, m.tensions,
-                              m.moments]).astype("<f8")
+    """Wire bytes of ``m``: the header, then its payload as it is (one copy)."""
     return _header(KIND_OBJECT, m.sender, FLAG_COMMAND if m.command else 0, m.seq, m.step,
-                   m.wall_ns or now_ns()) + payload.tobytes()
+                   m.wall_ns or now_ns()) + m.payload.tobytes()
 
 
 def parse_header(data: bytes) -> tuple[int, int, int, int, int, int]:
@@ -167,7 +241,9 @@ def decode_object(data: bytes, n_robots: int, n_members: int, n_moments: int) ->
     ``n_members`` members and ``n_moments`` internal moments); MalformedMessage else.
 
     Checks: size, header, kind, sender, every value finite and within its field's plausible
-    range (one vectorised test), known mode, time stamps in [0, 10⁷) s, unit quaternions."""
+    range (one vectorised test), known mode, time stamps in [0, 10⁷) s, unit quaternions
+    (``||q|² − 1| ≤ 10⁻³``; not renormalised: :func:`~opspace.cooperation.decentralized.
+    matrix_of` normalises).  The message's fields are read-only views of ``data``."""
     kind, sender, flags, seq, step, wall_ns = parse_header(data)
     if kind != KIND_OBJECT:
         raise MalformedMessage(f"kind {kind} is not an object message")
@@ -176,28 +252,23 @@ def decode_object(data: bytes, n_robots: int, n_members: int, n_moments: int) ->
     n = object_fields(n_members, n_moments)
     if len(data) != HEADER.size + 8 * n:
         raise MalformedMessage(f"payload of {len(data) - HEADER.size} bytes, expected {8 * n}")
-    a = np.frombuffer(data, dtype="<f8", offset=HEADER.size).astype(np.float64)
+    a = np.frombuffer(data, dtype="<f8", offset=HEADER.size)  # a read-only view of the bytes
     command = bool(flags & FLAG_COMMAND)
-    if not (np.abs(a) <= _object_bounds(n_members, n_moments, command)).all():
+    # one vectorised test (counting the fields within bounds: NaN compares False)
+    if np.count_nonzero(np.abs(a) <= _object_bounds(n_members, n_moments, command)) != n:
         if not np.all(np.isfinite(a)):
             raise MalformedMessage("payload has non-finite values")
         raise MalformedMessage("a field is out of its plausible range")
-    t, mode, t_exec = float(a[0]), float(a[1]), float(a[2])
+    t, mode, t_exec, _, _, _, w, x, y, z = a[:10].tolist()
     if mode not in (MODE_APPROACH, MODE_CARRY, MODE_STOPPING, MODE_STOPPED):
         raise MalformedMessage(f"unknown mode {mode}")
     if not (0.0 <= t < 1e7 and 0.0 <= t_exec < 1e7):
         raise MalformedMessage(f"implausible time stamp {t} / {t_exec}")
-    quat, quat_d = a[6:10], a[31:35]
-    qq = float(quat @ quat)
-    _check_quat(qq, "quat")
-    qd = float(quat_d @ quat_d) if command else 1.0
-    _check_quat(qd, "quat_d")
-    return ObjectMsg(sender=sender, seq=seq, step=step, t=t, mode=int(mode), x=a[3:6],
-                     quat=quat / np.sqrt(qq), twist=a[10:16], wrench=a[16:22],
-                     disturbance=a[22:28], command=command, x_d=a[28:31],
-                     quat_d=quat_d / np.sqrt(qd) if command else quat_d, v_d=a[35:41],
-                     a_d=a[41:47], j_d=a[47:53], tensions=a[53:53 + n_members],
-                     moments=a[53 + n_members:], t_exec=t_exec, wall_ns=wall_ns)
+    _check_quat(w * w + x * x + y * y + z * z, "quat")
+    if command:
+        w, x, y, z = a[_SLICES["quat_d"]].tolist()
+        _check_quat(w * w + x * x + y * y + z * z, "quat_d")
+    return ObjectMsg._of(sender, seq, step, command, wall_ns, a, n_members)
 
 
 # -- plant ↔ robot process (lockstep simulation over Zenoh) --------------------------------------

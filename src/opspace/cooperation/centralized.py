@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from opspace.cooperation.augmented import AugmentedObject, cross3
+from opspace.cooperation.augmented import AugmentedObject
 from opspace.cooperation.grasp import GraspFrame, LoadShare
 from opspace.cooperation.mission import Mission, make_robot_controller
 from opspace.errors import StateError
@@ -55,24 +55,30 @@ class InternalForceLoop:
         ``t_cmd = t_d + gain k_f (t_d − t) + k_i ∫ (t_d − t)``, ``m_cmd = −gain k_f m + k_i ∫ −m``
         (integrals clipped to ±``limit``)."""
         nt, e, z = self.n_members, self._err, self.integral
-        e[:nt] = t_d - t_meas
-        e[nt:] = -m_meas
+        np.subtract(t_d, t_meas, out=e[:nt])
+        np.negative(m_meas, out=e[nt:])
         if gain >= 1.0:
             z += (self.ki * (self.dt if dt is None else float(dt))) * e
-            np.clip(z, -self.limit, self.limit, out=z)
-        cmd = (gain * self.kf) * e + z
+            np.minimum(z, self.limit, out=z)  # clipped (np.clip costs twice as much)
+            np.maximum(z, -self.limit, out=z)
+        cmd = (gain * self.kf) * e
+        cmd += z
         cmd[:nt] += t_d
         return cmd[:nt], cmd[nt:]
 
 
-def mean_pose(xs, Rs) -> tuple[np.ndarray, np.ndarray]:
-    """Mean position and rotation (``R_0 exp(mean log(R_0ᵀ R_k))``) of nearby poses."""
-    x = np.asarray(xs).sum(axis=0) / len(xs)
+def mean_rotation(Rs) -> np.ndarray:
+    """Mean of nearby rotations: ``R_0 exp(mean_k log(R_0ᵀ R_k))`` (3 × 3)."""
     R0 = Rs[0]
-    w = np.zeros(3)
-    for R in Rs[1:]:
+    if len(Rs) == 1:
+        return np.array(R0, float)
+    w = pin.log3(R0.T @ Rs[1])
+    for R in Rs[2:]:
         w += pin.log3(R0.T @ R)
-    return x, R0 @ pin.exp3(w / len(Rs))
+    return R0 @ pin.exp3(w / len(Rs))
+
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 class CentralizedController:
@@ -111,21 +117,21 @@ class CentralizedController:
         self.hold = [None] * self.n
 
     def _flange(self, k: int, q, v):
+        """Robot k's flange: position (3,), rotation (3 × 3) and the pinocchio SE3 (a copy)."""
         pm, pd, fid = self._kin[k]
         pin.forwardKinematics(pm, pd, q, v)
-        pin.updateFramePlacement(pm, pd, fid)
-        oMf = pd.oMf[fid]
-        tw = pin.getFrameVelocity(pm, pd, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).vector
-        return oMf.translation.copy(), oMf.rotation.copy(), tw
+        oMf = pin.updateFramePlacement(pm, pd, fid)
+        return oMf.translation.copy(), oMf.rotation.copy(), oMf
 
     def grasp(self, qs) -> None:
         """The grippers closed: fix each robot's grasp frame from its own flange pose and the
         load's nominal pose (mission)."""
-        maps = []
+        maps, self._grasps = [], []
         for k, q in enumerate(qs):
             p_f, R_f, _ = self._flange(k, q, np.zeros(len(q)))
             g = GraspFrame.from_poses(p_f, R_f, self.mission.object_pos, self.mission.object_R)
             self.tasks[k].set_grasp(g)
+            self._grasps.append(pin.SE3(g.R, g.p))  # the load's frame in the flange's
             maps.append(self.share.own_map(k, -g.R.T @ g.p))  # flange − O in load axes
         # split → every robot's grasp wrench expressed at O (load axes), one product per cycle
         self._split_at_O = np.vstack(maps)
@@ -138,25 +144,35 @@ class CentralizedController:
         self.a_d = np.zeros(6) if a_d is None else np.asarray(a_d, float)
 
     def estimate(self, qs, vs):
-        """The load's pose and twist from all robots' kinematics: (x, R, twist, flange poses).
+        """The load's pose and twist from all robots' kinematics: (x, R, twist, flange
+        rotations).
 
         Each robot k sees the load through its grasp: ``x_k = p_f + R_f p_fO``, ``R_k = R_f R_fO``,
-        ``v_k = v_f + ω_f × (x_k − p_f)``; the estimate is their mean (:func:`mean_pose`: the
-        rotations averaged in the tangent space at ``R_0``)."""
+        ``v_k = v_f + ω_f × (x_k − p_f)``; the estimate is their mean (positions and twists
+        averaged, rotations by :func:`mean_rotation`).  3-vectors in plain floats."""
         n = self.n
-        xs, Rs, flanges = np.empty((n, 3)), [], []
-        tw = np.zeros(6)
+        x0 = x1 = x2 = v0 = v1 = v2 = w0 = w1 = w2 = 0.0
+        Rs, R_fs = [], []
         for k in range(n):
-            p_f, R_f, tw_f = self._flange(k, qs[k], vs[k])
-            g = self.tasks[k].grasp
-            r = R_f @ g.p
-            xs[k] = p_f + r
-            Rs.append(R_f @ g.R)
-            tw += tw_f
-            tw[:3] += cross3(tw_f[3:], r)
-            flanges.append((p_f, R_f))
-        x, R = mean_pose(xs, Rs)
-        return x, R, tw / n, flanges
+            pm, pd, fid = self._kin[k]
+            pin.forwardKinematics(pm, pd, qs[k], vs[k])
+            oMf = pin.updateFramePlacement(pm, pd, fid)
+            oMo = oMf * self._grasps[k]
+            f0, f1, f2 = oMf.translation.tolist()
+            o0, o1, o2 = oMo.translation.tolist()
+            tw = pin.getFrameVelocity(pm, pd, fid, _LWA)
+            l0, l1, l2 = tw.linear.tolist()
+            a0, a1, a2 = tw.angular.tolist()
+            r0, r1, r2 = o0 - f0, o1 - f1, o2 - f2
+            x0, x1, x2 = x0 + o0, x1 + o1, x2 + o2
+            v0 += l0 + a1 * r2 - a2 * r1
+            v1 += l1 + a2 * r0 - a0 * r2
+            v2 += l2 + a0 * r1 - a1 * r0
+            w0, w1, w2 = w0 + a0, w1 + a1, w2 + a2
+            Rs.append(oMo.rotation.copy())
+            R_fs.append(oMf.rotation.copy())
+        return (np.array((x0 / n, x1 / n, x2 / n)), mean_rotation(Rs),
+                np.array((v0 / n, v1 / n, v2 / n, w0 / n, w1 / n, w2 / n)), R_fs)
 
     def compute(self, qs, vs, wrist) -> list[np.ndarray]:
         """Torques (one (nv,) per robot). ``wrist``: per robot (ft_force, ft_torque) readings
@@ -171,15 +187,14 @@ class CentralizedController:
                 task.set_wrench(np.zeros(6))
                 out.append(self.ctls[k].compute(q, v))
             return out
-        x, R, tw, flanges = self.estimate(qs, vs)
+        x, R, tw, R_fs = self.estimate(qs, vs)
         e = np.empty(6)
         e[:3] = x - self.x_d
         e[3:] = pin.log3(R @ self.R_d.T)
         F_star = self.a_d - self.kp * e - self.kv * (tw - self.v_d)
-        meas = self.measured = np.empty((self.n, 6))
-        for k, ((_, Rf), (f, m)) in enumerate(zip(flanges, wrist, strict=True)):
-            meas[k, :3] = Rf @ f
-            meas[k, 3:] = Rf @ m
+        # wrist sensors (flange axes) → world axes, one stacked product: rows f_k, m_k
+        meas = self.measured = np.matmul(np.array(R_fs), np.array(wrist).transpose(0, 2, 1)
+                                         ).transpose(0, 2, 1).reshape(self.n, 6)
         t_meas, m_meas = self.share.internal(R, meas)
         g = self.load_gain
         t_cmd, m_cmd = self.loop.command(g * self.tensions_d, t_meas, m_meas, gain=g)

@@ -36,6 +36,8 @@ fought).  It reports MODE_STOPPING / MODE_STOPPED so that the others stop too.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 
@@ -57,13 +59,45 @@ STOP_GAIN = 0.25  # motion gains are multiplied by this after a fault (compliant
 
 
 def quat_of(R) -> np.ndarray:
-    q = pin.Quaternion(np.asarray(R, float))
-    return np.array([q.w, q.x, q.y, q.z])
+    """Unit quaternion [w x y z] of the rotation matrix ``R`` (3 × 3), in plain floats (~2× cheaper
+    than going through ``pin.Quaternion``): Eigen's method, in its order of operations (the same
+    bits as ``pin.Quaternion(R)`` in tests)."""
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = np.asarray(R, float).ravel().tolist()
+    t = m00 + (m11 + m22)
+    if t > 0.0:
+        t = math.sqrt(t + 1.0)
+        w = 0.5 * t
+        t = 0.5 / t
+        return np.array((w, (m21 - m12) * t, (m02 - m20) * t, (m10 - m01) * t))
+    m = ((m00, m01, m02), (m10, m11, m12), (m20, m21, m22))
+    i = 0
+    if m11 > m00:
+        i = 1
+    if m22 > m[i][i]:
+        i = 2
+    j, k = (i + 1) % 3, (i + 2) % 3
+    t = math.sqrt(m[i][i] - m[j][j] - m[k][k] + 1.0)
+    v = [0.0, 0.0, 0.0]
+    v[i] = 0.5 * t
+    t = 0.5 / t
+    v[j] = (m[j][i] + m[i][j]) * t
+    v[k] = (m[k][i] + m[i][k]) * t
+    return np.array(((m[k][j] - m[j][k]) * t, v[0], v[1], v[2]))
 
 
 def matrix_of(quat) -> np.ndarray:
-    w, x, y, z = (float(c) for c in quat)
-    return pin.Quaternion(w, x, y, z).normalized().toRotationMatrix()
+    """Rotation matrix (3 × 3) of the quaternion [w x y z] (normalised first), in plain floats
+    (Eigen's ``normalized().toRotationMatrix()``, in its order of operations)."""
+    w, x, y, z = np.asarray(quat, float).tolist()
+    n = math.sqrt((x * x + z * z) + (y * y + w * w))
+    w, x, y, z = w / n, x / n, y / n, z / n
+    tx, ty, tz = 2.0 * x, 2.0 * y, 2.0 * z
+    twx, twy, twz = tx * w, ty * w, tz * w
+    txx, txy, txz = tx * x, ty * x, tz * x
+    tyy, tyz, tzz = ty * y, tz * y, tz * z
+    return np.array((1.0 - (tyy + tzz), txy - twz, txz + twy,
+                     txy + twz, 1.0 - (txx + tzz), tyz - twx,
+                     txz - twy, tyz + twx, 1.0 - (txx + tyy))).reshape(3, 3)
 
 
 def smoothstep(s: float) -> float:
@@ -248,7 +282,7 @@ class RobotAgent:
         self.fault: str | None = None
         self.t_fault: float | None = None
         self.stop_ref = None
-        self.wrench_meas = np.zeros(6)
+        self._wrist = (np.zeros(3), np.zeros(3), np.eye(3))  # wrist reading, flange rotation
         # internal forces measured by the leader (own + reported wrenches) for its loop
         self.tensions = np.zeros(self.share.n_members)
         self.internal_moments = np.zeros(self.share.n_moments)
@@ -312,18 +346,20 @@ class RobotAgent:
     def _publish(self, step: int, t: float) -> None:
         if not self.bus.channel.publishes(step):
             return
-        msg = self._msg  # one message object, refilled (endpoints encode it at once)
-        task = self.task
-        msg.seq, msg.step, msg.t, msg.mode = self.seq, step, t, self.mode
-        msg.x, msg.quat, msg.twist = task.x, quat_of(task.R), task.twist
-        msg.wrench, msg.disturbance = self.wrench_meas, self.disturbance
+        msg, task = self._msg, self.task  # one message, refilled in place (encoded at once)
+        msg.seq, msg.step = self.seq, step
+        p = msg.payload  # [t, mode, t_exec, x, quat, twist, wrench, disturbance, command…]
+        p[0], p[1] = t, self.mode
+        w = self.wrench_meas
+        np.concatenate((task.x, quat_of(task.R), task.twist, w, self._disturbance(w)),
+                       out=p[3:28])
         if self.leader and self.cmd is not None:
             c = self.cmd
             self.buffer.push(c)
             msg.command = True
-            msg.t_exec = c.t
-            msg.x_d, msg.quat_d, msg.v_d, msg.a_d, msg.j_d = c.x, quat_of(c.R), c.v, c.a, c.j
-            msg.tensions, msg.moments = c.tensions, c.moments
+            p[2] = c.t
+            np.concatenate((c.x, quat_of(c.R), c.v, c.a, c.j, c.tensions, c.moments),
+                           out=p[28:])
         self.seq += 1
         self.bus.publish(msg)
 
@@ -408,13 +444,24 @@ class RobotAgent:
         return ((self._own @ b).reshape(2, 3) @ task.R.T).ravel()
 
     @property
+    def wrench_meas(self) -> np.ndarray:
+        """(6,) the grasp wrench on the load this robot's wrist sensor measures (this cycle's
+        reading), world axes: the sensor's axes are the flange's, rotated by ``R_f`` (N, N·m)."""
+        f, m, R_f = self._wrist
+        return np.concatenate((R_f @ f, R_f @ m))
+
+    @property
     def disturbance(self) -> np.ndarray:
         """(6,) the grasp wrench this robot measures minus the one it commands (what it feels
         beyond its share; zero before the grasp)."""
+        return self._disturbance(self.wrench_meas)
+
+    def _disturbance(self, w) -> np.ndarray:
+        """:attr:`disturbance` for the measured wrench ``w`` (6,)."""
         if self._rhs is None:
             return np.zeros(6)
         R, b = self._rhs
-        return self.wrench_meas - ((self._own_grasp @ b).reshape(2, 3) @ R.T).ravel()
+        return w - ((self._own_grasp @ b).reshape(2, 3) @ R.T).ravel()
 
     def _commanded(self) -> np.ndarray:
         """(N, 6) the grasp wrenches of the last cycle's split (world axes, about the grasps)."""
@@ -430,10 +477,9 @@ class RobotAgent:
             self._on_grasp(q, t)
         self._watchdog(t)
         task = self.task
-        # own wrist sensor: the grasp wrench on the load, world axes (flange = sensor frame)
-        R_f = task.R_flange
-        w = self.wrench_meas = np.empty(6)
-        w[:3], w[3:] = R_f @ ft_force, R_f @ ft_torque
+        # the wrist sensor's reading with the flange's rotation known now (the last cycle's):
+        # rotated into world axes only when needed (wrench_meas)
+        self._wrist = (ft_force, ft_torque, task.R_flange)
         if self.t_grasp is None:
             if self.hold is None:
                 self.hold = self.model.frame_pose(q, "flange")

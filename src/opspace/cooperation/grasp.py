@@ -179,29 +179,38 @@ class LoadShare:
         order = np.concatenate([np.r_[3 * i:3 * i + 3, 3 * n + 3 * i:3 * n + 3 * i + 3]
                                 for i in range(n)])
         self._G_int = np.array(self.linkage.G[6:])[:, order]
-        self._I_c = load.inertia
-        self._m = load.mass
-        self._V = np.zeros((4, 3))  # rhs: the vectors rotated into load axes, last p_L (N)
-        self._V[3] = -load.mass * load.gravity
+        # rhs works in plain floats (3-vectors: cheaper than numpy calls): m, p_L = −m g, I_c
+        self._m = float(load.mass)
+        self._p_L = tuple((-load.mass * load.gravity).tolist())
+        self._I_c = tuple(load.inertia.ravel().tolist())
 
     def rhs(self, R, twist, F_star, gain, tensions, internal_moments=None) -> np.ndarray:
         """The right-hand side ``b = [F; M; t; m_int]`` (load axes) of the split, for the load's
         own wrench ``W_L = gain (Λ_L F* + μ_L + p_L)`` at its centre of mass and the internal
         forces ``tensions`` (N), ``internal_moments`` (N·m, load axes; None = 0).
 
-        In load axes (``a_b = Rᵀ a*``, ``α_b = Rᵀ α*``, ``ω_b = Rᵀ ω``, ``g_b = Rᵀ g``):
-        ``F = gain m (a_b − g_b)``, ``M = gain (I_c α_b + ω_b × I_c ω_b)`` (N, N·m)."""
-        nt, V = self.n_members, self._V
-        V[:2] = F_star.reshape(2, 3)
-        V[2] = twist[3:]
-        VB = V @ R  # rows Rᵀ a*, Rᵀ α*, Rᵀ ω, Rᵀ p_L (load axes)
-        a_b, w_b, p_b = VB[0], VB[2], VB[3]
-        Ia, Iw = VB[1:3] @ self._I_c  # I_c α_b, I_c ω_b (I_c symmetric)
-        b = np.empty(6 + nt + self.n_moments)
-        b[:3] = gain * (self._m * a_b + p_b)
-        b[3:6] = gain * (Ia + cross3(w_b, Iw))
-        b[6:6 + nt] = tensions
-        b[6 + nt:] = 0.0 if internal_moments is None else internal_moments
+        In load axes (``α_b = Rᵀ α*``, ``ω_b = Rᵀ ω``): ``F = gain Rᵀ (m a* + p_L)``,
+        ``M = gain (I_c α_b + ω_b × I_c ω_b)`` (N, N·m; ``p_L = −m g``)."""
+        r0, r1, r2, r3, r4, r5, r6, r7, r8 = R.ravel().tolist()
+        a0, a1, a2, e0, e1, e2 = F_star.tolist()
+        _, _, _, w0, w1, w2 = twist.tolist()
+        m, (p0, p1, p2) = self._m, self._p_L
+        i0, i1, i2, i3, i4, i5, i6, i7, i8 = self._I_c
+        u0, u1, u2 = m * a0 + p0, m * a1 + p1, m * a2 + p2
+        e0, e1, e2 = (r0 * e0 + r3 * e1 + r6 * e2, r1 * e0 + r4 * e1 + r7 * e2,
+                      r2 * e0 + r5 * e1 + r8 * e2)  # α_b
+        w0, w1, w2 = (r0 * w0 + r3 * w1 + r6 * w2, r1 * w0 + r4 * w1 + r7 * w2,
+                      r2 * w0 + r5 * w1 + r8 * w2)  # ω_b
+        h0, h1, h2 = (i0 * w0 + i1 * w1 + i2 * w2, i3 * w0 + i4 * w1 + i5 * w2,
+                      i6 * w0 + i7 * w1 + i8 * w2)  # I_c ω_b
+        b = np.empty(6 + self.n_members + self.n_moments)
+        b[:6] = (gain * (r0 * u0 + r3 * u1 + r6 * u2), gain * (r1 * u0 + r4 * u1 + r7 * u2),
+                 gain * (r2 * u0 + r5 * u1 + r8 * u2),
+                 gain * (i0 * e0 + i1 * e1 + i2 * e2 + w1 * h2 - w2 * h1),
+                 gain * (i3 * e0 + i4 * e1 + i5 * e2 + w2 * h0 - w0 * h2),
+                 gain * (i6 * e0 + i7 * e1 + i8 * e2 + w0 * h1 - w1 * h0))
+        b[6:6 + self.n_members] = tensions
+        b[6 + self.n_members:] = 0.0 if internal_moments is None else internal_moments
         return b
 
     def split_rhs(self, R, b) -> np.ndarray:

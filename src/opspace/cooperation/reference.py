@@ -47,6 +47,12 @@ class WaypointPath:
         self.waypoints = wps
         self.R0 = np.eye(3) if R0 is None else np.asarray(R0, float)
         self.t_end = ts[-1]
+        # per segment: (t0, t1, p0, [Δp; 0, 0, Δyaw], Δp, yaw0, Δyaw), built once
+        self._segments = []
+        for (t0, p0, y0), (t1, p1, y1) in zip(wps, wps[1:], strict=False):
+            d = np.empty(6)  # the segment's displacement: its derivatives scale it
+            d[:3], d[3:5], d[5] = p1 - p0, 0.0, y1 - y0
+            self._segments.append((t0, t1, p0, d, d[:3].copy(), y0, y1 - y0))
 
     def sample(self, t: float):
         """(x (3,), R (3,3), twist (6,), acceleration (6,)) at time ``t`` (s)."""
@@ -58,13 +64,10 @@ class WaypointPath:
         if t <= wps[0][0]:
             p, yaw = wps[0][1], wps[0][2]
             return p.copy(), yaw_matrix(yaw) @ self.R0, np.zeros(6), np.zeros(6), np.zeros(6)
-        for (t0, p0, y0), (t1, p1, y1) in zip(wps, wps[1:], strict=False):
+        for t0, t1, p0, d, dp, y0, dy in self._segments:
             if t < t1:
                 s, ds, dds, ddds = _min_jerk_scalar(t - t0, t1 - t0)
-                d = np.empty(6)  # the segment's displacement [Δp; 0, 0, Δyaw]
-                d[:3], d[3:5], d[5] = p1 - p0, 0.0, y1 - y0
-                v, a, j = np.outer([ds, dds, ddds], d)  # its derivatives scale it
-                return p0 + s * d[:3], yaw_matrix(y0 + s * d[5]) @ self.R0, v, a, j
+                return p0 + s * dp, yaw_matrix(y0 + s * dy) @ self.R0, ds * d, dds * d, ddds * d
         p, yaw = wps[-1][1], wps[-1][2]
         return p.copy(), yaw_matrix(yaw) @ self.R0, np.zeros(6), np.zeros(6), np.zeros(6)
 
