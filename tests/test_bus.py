@@ -221,6 +221,9 @@ def test_cli_run_carry_bus_zenoh(tmp_path, capsys):
                  "--out", str(out)]) == 0
     m = json.loads((out / "metrics.json").read_text())
     assert m["bus"] == "zenoh" and m["bus_latency_kind"].startswith("measured")
+    # each robot process asked for SCHED_FIFO and recorded what it got
+    assert len(m["robot_scheduling"]) == 2
+    assert all(s == "SCHED_FIFO 1" or s.startswith("SCHED_OTHER (") for s in m["robot_scheduling"])
     assert m["messages_sent"] > 0 and m["bus_latency_ms_p50"] is not None
     assert not m["load_dropped"]
     capsys.readouterr()

@@ -382,6 +382,8 @@ def compute_metrics(log, mission, scene, variant, team, grip, model, *, killed_a
         "command_age_ms_max": float(log["cmd_age_ms"].max()),
         "final_object_speed_mps": float(log["obj_speed"][-1]),
     }
+    if hasattr(team, "scheduling"):  # robot processes (Zenoh): SCHED_FIFO when permitted
+        m["robot_scheduling"] = team.scheduling()
     if variant.mode == "decentralized":
         ch = variant.channel
         m.update(bus_rate_hz=ch.rate_hz, bus_latency_s=ch.latency, bus_jitter_s=ch.jitter,

@@ -322,6 +322,19 @@ FLAG_END = 0x80  # in a state message: the run is over
 
 # -- the robot process --------------------------------------------------------------------------
 
+def request_realtime(priority: int = 1) -> str:
+    """Ask for ``SCHED_FIFO`` ``priority`` for this thread and the threads it starts later (a
+    robot computer's usual scheduling for its controller: on a shared machine the bus's tail
+    latency comes from waits for a CPU, ``opspace bench --suite cooperation``).  Returns the
+    scheduling obtained, for the run's metrics: ``"SCHED_FIFO 1"``, or ``"SCHED_OTHER (…)"``
+    with the reason where it is not permitted or not available (no error: the run goes on)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError) as e:  # not Linux, or no CAP_SYS_NICE / RLIMIT_RTPRIO
+        return f"SCHED_OTHER ({type(e).__name__}: {getattr(e, 'strerror', None) or e})"
+    return f"SCHED_FIFO {priority}"
+
+
 def robot_main(argv=None) -> int:
     """Entry point of one robot's controller process (``python -m opspace.cooperation.zenoh_bus
     robot --index k …``): a :class:`~opspace.cooperation.decentralized.RobotAgent` that sees only
@@ -333,6 +346,7 @@ def robot_main(argv=None) -> int:
     p.add_argument("--connect", nargs="*", default=[])
     p.add_argument("--mission", required=True, help="mission JSON file")
     a = p.parse_args(argv)
+    scheduling = request_realtime()  # first: Zenoh's threads inherit it
     from opspace import robots
     from opspace.cooperation.decentralized import RobotAgent, quat_of
     from opspace.cooperation.grasp import LoadShare
@@ -386,6 +400,7 @@ def robot_main(argv=None) -> int:
             "sent": s.sent, "delivered": s.delivered, "dropped": s.dropped,
             "malformed": s.malformed, "out_of_order": s.out_of_order,
             "latencies_ms": s.latencies_ms, "fault": agent.fault, "t_fault": agent.t_fault,
+            "scheduling": scheduling,
         }).encode())
         time.sleep(0.05)
     except BusError:
@@ -515,6 +530,10 @@ class ZenohTeam:
     def faults(self) -> list:
         return [(self.robot_stats.get(k, {}).get("fault", "process killed" if self.dead[k]
                                                  else None), None) for k in range(self.n)]
+
+    def scheduling(self) -> list:
+        """Per robot process, the scheduling it got (:func:`request_realtime`; None: no report)."""
+        return [self.robot_stats.get(k, {}).get("scheduling") for k in range(self.n)]
 
     def stats(self) -> BusStats:
         s = BusStats()
