@@ -43,6 +43,26 @@ def test_roundtrip_is_exact():
     assert d.t_exec == 0.05
 
 
+def test_message_is_one_payload_and_decodes_to_views_of_the_bytes():
+    """A message's fields are slices of its one payload (assigning a field fills it, in wire
+    order); a decoded message re-encodes to the very same bytes and its fields are read-only
+    views of them (a receiver cannot alter what it got)."""
+    m = _msg(sender=1, seq=3, step=9, command=True, t_exec=0.02, wall_ns=12345,
+             tensions=np.array([-30.0]), moments=np.arange(5.0))
+    m.twist = np.arange(6.0)
+    m.mode = 2
+    assert m.payload[1] == 2.0 and m.mode == 2
+    np.testing.assert_array_equal(m.payload[10:16], np.arange(6.0))  # after t, mode, t_exec, x, quat
+    np.testing.assert_array_equal(m.payload[-5:], np.arange(5.0))
+    data = encode_object(m)
+    assert len(data) == HEADER.size + 8 * m.payload.size
+    d = decode_object(data, 2, N_MEMBERS, N_MOMENTS)
+    assert encode_object(d) == data and d.wall_ns == 12345 and d.mode == 2
+    assert np.shares_memory(d.twist, np.frombuffer(data, np.uint8))
+    with pytest.raises(ValueError):
+        d.x[0] = 1.0
+
+
 def _corrupt(data: bytes, offset: int, value: float) -> bytes:
     b = bytearray(data)
     struct.pack_into("<d", b, HEADER.size + 8 * offset, value)

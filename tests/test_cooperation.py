@@ -265,3 +265,53 @@ def test_waypoint_path_derivatives_by_finite_differences():
         np.testing.assert_allclose(pin.log3(Rp @ Rm.T) / (2 * h), v[3:], atol=1e-8)
         np.testing.assert_allclose((vp - vm) / (2 * h), a, atol=1e-7)
         np.testing.assert_allclose((ap - am) / (2 * h), j, atol=1e-6)
+
+
+def test_quaternion_conversions_match_pinocchio():
+    """quat_of / matrix_of (plain floats, on the bus path) against pinocchio's (Eigen's)
+    conversions, over random rotations and the four half-turns (the other branch of the
+    matrix → quaternion conversion); a quaternion a little off unit is normalised first."""
+    import pinocchio as pin
+
+    from opspace.cooperation.decentralized import matrix_of, quat_of
+
+    rng = np.random.default_rng(7)
+    Rs = [pin.exp3(rng.normal(size=3) * rng.uniform(0, 3.1)) for _ in range(300)]
+    Rs += [pin.exp3(np.pi * e) for e in np.eye(3)] + [np.eye(3)]
+    for R in Rs:
+        q = pin.Quaternion(R)
+        np.testing.assert_allclose(quat_of(R), [q.w, q.x, q.y, q.z], atol=1e-15)
+        np.testing.assert_allclose(matrix_of(quat_of(R)), R, atol=1e-15)
+    for qv in rng.normal(size=(50, 4)):
+        qv *= (1 + 1e-4) / np.linalg.norm(qv)
+        ref = pin.Quaternion(*qv.tolist()).normalized().toRotationMatrix()
+        np.testing.assert_allclose(matrix_of(qv), ref, atol=1e-15)
+
+
+def test_centralized_estimate_is_the_mean_of_each_robots_own(scene2):
+    """The centralized estimate (plain-float kinematics through each grasp) is the mean of what
+    each robot's ObjectTask sees through its own grasp (positions, twists); its rotation is the
+    geodesic midpoint of the two robots' (equal and opposite logs)."""
+    import pinocchio as pin
+
+    from opspace.cooperation.centralized import CentralizedController
+
+    mission = short_mission(scene2)
+    models = [robots.stanford_platform() for _ in range(2)]
+    c = CentralizedController(models, mission)
+    qs = [np.concatenate([p, robots.PUMA_POSTURES["qn"]]) for p in scene2.poses]
+    c.grasp(qs)
+    rng = np.random.default_rng(3)
+    qs = [q + rng.normal(size=9) * 0.01 for q in qs]  # the grasps now disagree a little
+    vs = [rng.normal(size=9) * 0.3 for _ in qs]
+    x, R, tw, R_fs = c.estimate(qs, vs)
+    own = []
+    for m, task, q, v in zip(models, c.tasks, qs, vs, strict=True):
+        d = m.create_data().update(q, v)
+        own.append(task.estimate(d))
+        np.testing.assert_allclose(R_fs[len(own) - 1], d.frame_pose("flange")[1], atol=1e-14)
+    np.testing.assert_allclose(x, np.mean([o[0] for o in own], axis=0), atol=1e-14)
+    np.testing.assert_allclose(tw, np.mean([o[2] for o in own], axis=0), atol=1e-13)
+    w0, w1 = pin.log3(R.T @ own[0][1]), pin.log3(R.T @ own[1][1])
+    assert np.linalg.norm(w0) > 1e-3
+    np.testing.assert_allclose(w0, -w1, atol=1e-12)

@@ -103,6 +103,7 @@ class CentralizedController:
         kvp = 2 * np.sqrt(g.kp_pos) if g.kv_pos is None else g.kv_pos
         kvr = 2 * np.sqrt(g.kp_rot) if g.kv_rot is None else g.kv_rot
         self.kv = np.array([kvp] * 3 + [kvr] * 3)
+        self._kp, self._kv = self.kp.tolist(), self.kv.tolist()  # F* per coordinate, in floats
         self._kin = [(m.pin_model, m.pin_model.createData(), m.frame_id("flange")) for m in models]
         self.grasped = False
         self.load_gain = 0.0  # 0 → 1 during the ramp after the grasp
@@ -188,10 +189,10 @@ class CentralizedController:
                 out.append(self.ctls[k].compute(q, v))
             return out
         x, R, tw, R_fs = self.estimate(qs, vs)
-        e = np.empty(6)
-        e[:3] = x - self.x_d
-        e[3:] = pin.log3(R @ self.R_d.T)
-        F_star = self.a_d - self.kp * e - self.kv * (tw - self.v_d)
+        e = (x - self.x_d).tolist() + pin.log3(R @ self.R_d.T).tolist()
+        F_star = np.array([a - kp * ek - kv * (w - wd) for a, kp, ek, kv, w, wd in
+                           zip(self.a_d.tolist(), self._kp, e, self._kv, tw.tolist(),
+                               self.v_d.tolist(), strict=True)])
         # wrist sensors (flange axes) → world axes, one stacked product: rows f_k, m_k
         meas = self.measured = np.matmul(np.array(R_fs), np.array(wrist).transpose(0, 2, 1)
                                          ).transpose(0, 2, 1).reshape(self.n, 6)

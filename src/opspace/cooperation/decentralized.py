@@ -37,6 +37,7 @@ fought).  It reports MODE_STOPPING / MODE_STOPPED so that the others stop too.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 import pinocchio as pin
@@ -167,10 +168,17 @@ def _quintic(p0, v0, a0, p1, v1, a1, h: float):
     d[0] = p1 - p0 - v0 * h - c[2] * (h * h)
     d[1] = v1 - v0 - a0 * h
     d[2] = a1 - a0
+    c[3:] = _quintic_matrix(h) @ d
+    return c
+
+
+@lru_cache(maxsize=16)
+def _quintic_matrix(h: float) -> np.ndarray:
+    """``H(h)`` of :func:`_quintic` (the bus period is usually one h: built once)."""
     h2, h3 = h * h, h * h * h
     H = np.array([[10.0, -4.0 * h, 0.5 * h2], [-15.0 / h, 7.0, -h], [6.0 / h2, -3.0 / h, 0.5]]) / h3
-    c[3:] = H @ d
-    return c
+    H.flags.writeable = False
+    return H
 
 
 AT_SAMPLE = 1e-9  # s: a time this close to a sample's is that sample's (rounding of sums of dt)
@@ -279,10 +287,12 @@ class RobotAgent:
         self.R_d = mission.object_R.copy()
         self.peers: dict[int, ObjectMsg] = {}
         self.heard = {k: 0.0 for k in range(self.n) if k != self.index}  # last receipt (s)
+        self._timeout = mission.timeout  # (its channel is fixed, as the playout above)
         self.fault: str | None = None
         self.t_fault: float | None = None
         self.stop_ref = None
         self._wrist = (np.zeros(3), np.zeros(3), np.eye(3))  # wrist reading, flange rotation
+        self._w = None  # its wrench in world axes (wrench_meas), this cycle
         # internal forces measured by the leader (own + reported wrenches) for its loop
         self.tensions = np.zeros(self.share.n_members)
         self.internal_moments = np.zeros(self.share.n_moments)
@@ -309,7 +319,7 @@ class RobotAgent:
             self.peers[m.sender] = m
             self.heard[m.sender] = t
             if m.command and m.sender == self.mission.leader and not self.leader:
-                # (the decoded fields are views of the message's own payload copy)
+                # (the decoded fields are read-only views of the message bytes: kept as they are)
                 c = Command(m.t_exec, m.x_d, matrix_of(m.quat_d), m.v_d, m.a_d, m.j_d,
                             m.tensions, m.moments)
                 self.buffer.push(c)
@@ -325,7 +335,7 @@ class RobotAgent:
             if not self.bus.alive(k):
                 self._fault(f"robot {k} is gone (liveliness lost)", t)
                 return
-            if t - last > self.mission.timeout:
+            if t - last > self._timeout:
                 self._fault(f"robot {k} silent for {t - last:.3f} s", t)
                 return
         if self.leader and self.mission.stop_at is not None and t >= self.mission.stop_at:
@@ -447,8 +457,11 @@ class RobotAgent:
     def wrench_meas(self) -> np.ndarray:
         """(6,) the grasp wrench on the load this robot's wrist sensor measures (this cycle's
         reading), world axes: the sensor's axes are the flange's, rotated by ``R_f`` (N, N·m)."""
-        f, m, R_f = self._wrist
-        return np.concatenate((R_f @ f, R_f @ m))
+        w = self._w
+        if w is None:  # once per cycle, on first use
+            f, m, R_f = self._wrist
+            w = self._w = np.concatenate((R_f @ f, R_f @ m))
+        return w
 
     @property
     def disturbance(self) -> np.ndarray:
@@ -479,7 +492,7 @@ class RobotAgent:
         task = self.task
         # the wrist sensor's reading with the flange's rotation known now (the last cycle's):
         # rotated into world axes only when needed (wrench_meas)
-        self._wrist = (ft_force, ft_torque, task.R_flange)
+        self._wrist, self._w = (ft_force, ft_torque, task.R_flange), None
         if self.t_grasp is None:
             if self.hold is None:
                 self.hold = self.model.frame_pose(q, "flange")
