@@ -323,8 +323,9 @@ class RobotAgent:
                 c = Command(m.t_exec, m.x_d, matrix_of(m.quat_d), m.v_d, m.a_d, m.j_d,
                             m.tensions, m.moments)
                 self.buffer.push(c)
-                if m.t >= self.cmd_t:
-                    self.cmd, self.cmd_t = c, m.t
+                t_m = m.t
+                if t_m >= self.cmd_t:
+                    self.cmd, self.cmd_t = c, t_m
             if m.mode in (MODE_STOPPING, MODE_STOPPED) and self.fault is None:
                 self._fault(f"robot {m.sender} stopped", t)
 
@@ -385,9 +386,23 @@ class RobotAgent:
         return w_all
 
     def _measure_internal(self) -> bool:
-        """Internal forces of :meth:`_grasp_wrenches_now`; False until every peer reported."""
-        self.tensions, self.internal_moments = self.share.internal(self.task.R,
-                                                                   self._grasp_wrenches_now())
+        """Internal forces of :meth:`_grasp_wrenches_now`; False until every peer reported.
+
+        Those wrenches are the last split ``G⁻¹ b`` plus disturbances ``D`` (own: measured −
+        commanded; the others' as reported), and the split's internal forces are its
+        right-hand side's (``G G⁻¹ = I``): so ``[t; m] = b_int + G_int D`` (only ``D`` mapped;
+        both at the split's orientation, this cycle's ``task.R`` before its compute)."""
+        D = np.zeros((self.n, 6))
+        w = self.wrench_meas
+        D[self.index] = w if self._rhs is None else self._disturbance(w)
+        for k, m in self.peers.items():
+            D[k] = m.disturbance
+        t, mi = self.share.internal(self.task.R, D)
+        if self._rhs is not None:
+            b, nt = self._rhs[1], self.share.n_members
+            t += b[6:6 + nt]
+            mi += b[6 + nt:]
+        self.tensions, self.internal_moments = t, mi
         return len(self.peers) == self.n - 1
 
     def _leader_command(self, t: float, loop: bool = True, loop_dt: float | None = None

@@ -21,6 +21,7 @@ wrench *applied to the load*, in ``ft_site`` axes, moment about the flange origi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -43,8 +44,9 @@ GRIPPER_LINKS = ("link6", "link5", "link4")
 
 
 def yaw_matrix(yaw: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    """``Rz(yaw)`` (3 × 3), yaw in rad."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array((c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)).reshape(3, 3)
 
 
 @dataclass
