@@ -59,6 +59,9 @@ def test_message_is_one_payload_and_decodes_to_views_of_the_bytes():
     d = decode_object(data, 2, N_MEMBERS, N_MOMENTS)
     assert encode_object(d) == data and d.wall_ns == 12345 and d.mode == 2
     assert np.shares_memory(d.twist, np.frombuffer(data, np.uint8))
+    for a, b in zip(d.command_fields(), (d.t_exec, d.x_d, d.quat_d, d.v_d, d.a_d, d.j_d,
+                                         d.tensions, d.moments), strict=True):
+        np.testing.assert_array_equal(a, b)
     with pytest.raises(ValueError):
         d.x[0] = 1.0
 

@@ -155,6 +155,12 @@ class ObjectMsg:
     a_d = _field("a_d", "commanded acceleration (6,)")
     j_d = _field("j_d", "commanded jerk (6,)")
 
+    def command_fields(self) -> tuple:
+        """``(t_exec, x_d, quat_d, v_d, a_d, j_d, tensions, moments)`` in one call (views)."""
+        p, nt = self.payload, _FIXED + self.n_members
+        return (float(p[2]), p[_SLICES["x_d"]], p[_SLICES["quat_d"]], p[_SLICES["v_d"]],
+                p[_SLICES["a_d"]], p[_SLICES["j_d"]], p[_FIXED:nt], p[nt:])
+
     @property
     def tensions(self) -> np.ndarray:
         return self.payload[_FIXED:_FIXED + self.n_members]

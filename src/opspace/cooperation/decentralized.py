@@ -320,8 +320,8 @@ class RobotAgent:
             self.heard[m.sender] = t
             if m.command and m.sender == self.mission.leader and not self.leader:
                 # (the decoded fields are read-only views of the message bytes: kept as they are)
-                c = Command(m.t_exec, m.x_d, matrix_of(m.quat_d), m.v_d, m.a_d, m.j_d,
-                            m.tensions, m.moments)
+                t_exec, x_d, quat_d, v_d, a_d, j_d, tensions, moments = m.command_fields()
+                c = Command(t_exec, x_d, matrix_of(quat_d), v_d, a_d, j_d, tensions, moments)
                 self.buffer.push(c)
                 t_m = m.t
                 if t_m >= self.cmd_t:
