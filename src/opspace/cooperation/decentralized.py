@@ -212,21 +212,24 @@ class CommandBuffer:
         ss = self.samples
         if not ss:
             return None
-        if t <= ss[0].t:
-            c = ss[0]
-            return c.x, c.R, c.v, c.a, c
-        for k in range(len(ss) - 1, 0, -1):  # newest pair first
-            c0, c1 = ss[k - 1], ss[k]
-            if c0.t <= t <= c1.t:
-                break
+        seg = self._seg
+        if seg is not None and seg[0].t <= t < seg[1].t and ss[0].t <= seg[0].t:
+            c0, c1 = seg[0], seg[1]  # still the newest pair around t (samples only append)
         else:
-            c = ss[-1]
-            return (*c.at(t), c)
+            if t <= ss[0].t:
+                c = ss[0]
+                return c.x, c.R, c.v, c.a, c
+            for k in range(len(ss) - 1, 0, -1):  # newest pair first
+                c0, c1 = ss[k - 1], ss[k]
+                if c0.t <= t <= c1.t:
+                    break
+            else:
+                c = ss[-1]
+                return (*c.at(t), c)
         if t - c0.t <= AT_SAMPLE:  # "now" is a sample's time (e.g. a 1 kHz bus): no interpolation
             return c0.x, c0.R, c0.v, c0.a, c0
         if c1.t - t <= AT_SAMPLE:
             return c1.x, c1.R, c1.v, c1.a, c0
-        seg = self._seg
         if seg is None or seg[0] is not c0 or seg[1] is not c1:
             phi1 = pin.log3(c1.R @ c0.R.T)
             p0 = np.concatenate([c0.x, np.zeros(3)])
