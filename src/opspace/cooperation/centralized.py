@@ -35,6 +35,7 @@ class InternalForceLoop:
         self.n_members = int(n_members)
         self.integral = np.zeros(n_members + n_moments)  # [tensions (N); moments (N·m)]
         self._err = np.zeros(n_members + n_moments)
+        self._err_t, self._err_m = self._err[:n_members], self._err[n_members:]  # views
 
     @property
     def int_t(self) -> np.ndarray:
@@ -55,8 +56,8 @@ class InternalForceLoop:
         ``t_cmd = t_d + gain k_f (t_d − t) + k_i ∫ (t_d − t)``, ``m_cmd = −gain k_f m + k_i ∫ −m``
         (integrals clipped to ±``limit``)."""
         nt, e, z = self.n_members, self._err, self.integral
-        np.subtract(t_d, t_meas, out=e[:nt])
-        np.negative(m_meas, out=e[nt:])
+        np.subtract(t_d, t_meas, out=self._err_t)
+        np.negative(m_meas, out=self._err_m)
         if gain >= 1.0:
             z += (self.ki * (self.dt if dt is None else float(dt))) * e
             np.minimum(z, self.limit, out=z)  # clipped (np.clip costs twice as much)
@@ -68,7 +69,8 @@ class InternalForceLoop:
 
 
 def mean_rotation(Rs) -> np.ndarray:
-    """Mean of nearby rotations: ``R_0 exp(mean_k log(R_0ᵀ R_k))`` (3 × 3)."""
+    """Mean of nearby rotations ``Rs`` (a sequence of 3 × 3):
+    ``R_0 exp(mean_k log(R_0ᵀ R_k))`` (3 × 3)."""
     R0 = Rs[0]
     if len(Rs) == 1:
         return np.array(R0, float)
@@ -146,14 +148,14 @@ class CentralizedController:
 
     def estimate(self, qs, vs):
         """The load's pose and twist from all robots' kinematics: (x, R, twist, flange
-        rotations).
+        rotations (N, 3, 3)).
 
         Each robot k sees the load through its grasp: ``x_k = p_f + R_f p_fO``, ``R_k = R_f R_fO``,
         ``v_k = v_f + ω_f × (x_k − p_f)``; the estimate is their mean (positions and twists
         averaged, rotations by :func:`mean_rotation`).  3-vectors in plain floats."""
         n = self.n
         x0 = x1 = x2 = v0 = v1 = v2 = w0 = w1 = w2 = 0.0
-        Rs, R_fs = [], []
+        Rs, R_fs = np.empty((n, 3, 3)), np.empty((n, 3, 3))
         for k in range(n):
             pm, pd, fid = self._kin[k]
             pin.forwardKinematics(pm, pd, qs[k], vs[k])
@@ -170,8 +172,7 @@ class CentralizedController:
             v1 += l1 + a2 * r0 - a0 * r2
             v2 += l2 + a0 * r1 - a1 * r0
             w0, w1, w2 = w0 + a0, w1 + a1, w2 + a2
-            Rs.append(oMo.rotation.copy())
-            R_fs.append(oMf.rotation.copy())
+            Rs[k], R_fs[k] = oMo.rotation, oMf.rotation
         return (np.array((x0 / n, x1 / n, x2 / n)), mean_rotation(Rs),
                 np.array((v0 / n, v1 / n, v2 / n, w0 / n, w1 / n, w2 / n)), R_fs)
 
@@ -193,8 +194,9 @@ class CentralizedController:
         F_star = np.array([a - kp * ek - kv * (w - wd) for a, kp, ek, kv, w, wd in
                            zip(self.a_d.tolist(), self._kp, e, self._kv, tw.tolist(),
                                self.v_d.tolist(), strict=True)])
+        error = np.array(e)
         # wrist sensors (flange axes) → world axes, one stacked product: rows f_k, m_k
-        meas = self.measured = np.matmul(np.array(R_fs), np.array(wrist).transpose(0, 2, 1)
+        meas = self.measured = np.matmul(R_fs, np.array(wrist).transpose(0, 2, 1)
                                          ).transpose(0, 2, 1).reshape(self.n, 6)
         t_meas, m_meas = self.share.internal(R, meas)
         g = self.load_gain
@@ -207,7 +209,7 @@ class CentralizedController:
         for k in range(self.n):
             task = self.tasks[k]
             # trusted values made here (set_command / set_wrench validate: ~5 µs each)
-            task._command = F_star
+            task._command, task.error = F_star, error
             task.wrench = W_O[2 * k:2 * k + 2].ravel()
             out.append(self.ctls[k].compute(qs[k], vs[k]))
         return out

@@ -335,11 +335,12 @@ class RobotAgent:
     def _watchdog(self, t: float) -> None:
         if self.fault is not None:
             return
+        alive, timeout = self.bus.alive, self._timeout
         for k, last in self.heard.items():
-            if not self.bus.alive(k):
+            if not alive(k):
                 self._fault(f"robot {k} is gone (liveliness lost)", t)
                 return
-            if t - last > self._timeout:
+            if t - last > timeout:
                 self._fault(f"robot {k} silent for {t - last:.3f} s", t)
                 return
         if self.leader and self.mission.stop_at is not None and t >= self.mission.stop_at:

@@ -54,7 +54,8 @@ class ObjectTask(Task):
     """Level-1 task of one robot holding the load: the load's pose at O through its own grasp.
 
     ``F* = ẍ_d − k_p e − k_v (ẋ − ẋ_d)`` with ``e = [p_O − p_d; log(R_O R_dᵀ)]`` from the robot's
-    own estimate of the load, unless :meth:`set_command` gives ``F*`` (a central controller).
+    own estimate of the load (``error``), unless :meth:`set_command` gives ``F*`` (a central
+    controller: ``error`` is then its error, from the team's estimate).
     ``wrench``: the grasp wrench (6,) at O added to ``F`` — fixed by :meth:`set_wrench` or
     computed after ``F*`` by ``wrench_fn(task) -> (6,)``.
     """
@@ -93,9 +94,12 @@ class ObjectTask(Task):
         self.a_d = np.zeros(6) if a_d is None else finite_vector(a_d, 6, f"{self.name}.a_d")
         self._command = None
 
-    def set_command(self, F_star) -> None:
-        """Use this ``F*`` (6,) (m/s², rad/s²) instead of the robot's own servo."""
+    def set_command(self, F_star, error=None) -> None:
+        """Use this ``F*`` (6,) (m/s², rad/s²) instead of the robot's own servo; ``error`` (6,):
+        the commander's pose error of the load (m, rad; kept as :attr:`error`, default 0)."""
         self._command = finite_vector(F_star, 6, f"{self.name}.F_star")
+        self.error = np.zeros(6) if error is None else finite_vector(error, 6,
+                                                                      f"{self.name}.error")
 
     def set_wrench(self, w) -> None:
         self.wrench = finite_vector(w, 6, f"{self.name}.wrench")
@@ -123,12 +127,12 @@ class ObjectTask(Task):
         Jo, a = object_point_jacobian(J, data.frame_Jdot_v(fid), r, omega)
         twist = Jo @ v
         self.x, self.R, self.twist = x, R, twist
-        e = self.error = np.empty(6)
-        e[:3] = x - self.x_d
-        e[3:] = pin.log3(R @ self.R_d.T)
-        if self._command is not None:
+        if self._command is not None:  # the commander's F* (and its error: set_command)
             F = self._command
         else:  # F* = a_d − k_p e − k_v (ẋ − ẋ_d), per block
+            e = self.error = np.empty(6)
+            e[:3] = x - self.x_d
+            e[3:] = pin.log3(R @ self.R_d.T)
             kp, kr, kvp, kvr = self.kp_pos, self.kp_rot, self.kv_pos, self.kv_rot
             F = self.a_d - np.array([kp, kp, kp, kr, kr, kr]) * e \
                 - np.array([kvp, kvp, kvp, kvr, kvr, kvr]) * (twist - self.v_d)
