@@ -525,11 +525,10 @@ class RobotAgent:
                 ch = self.bus.channel
                 if self.playout == 0.0:  # naive scheme: the leader uses its command at once
                     self.buffer.push(self._leader_command(t))
-                elif ch.publishes(step) or self.admittance is not None:
+                elif (pub := ch.publishes(step)) or self.admittance is not None:
                     # only published samples are executed: the internal-force loop runs at the
                     # bus rate; the admittance integrates every cycle
-                    self._leader_command(t, loop=ch.publishes(step),
-                                         loop_dt=ch.period_steps * ch.dt)
+                    self._leader_command(t, loop=pub, loop_dt=ch.period_steps * ch.dt)
             ref = self.buffer.at(t)
             if ref is None:  # no command yet: hold the load where it is
                 m = self.mission
