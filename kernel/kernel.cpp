@@ -1464,6 +1464,72 @@ private:
   std::vector<char> sc_used_;
 };
 
+// ------------------------------------------------------------------------------ cooperation
+// The grasp wrenches of a rigidly held load through the virtual linkage, per servo cycle:
+// opspace.cooperation.grasp.LoadShare.rhs and the map of its right-hand side to grasp wrenches
+// (a decentralized robot's own row, LoadShare.own_map, or a centralized controller's every row),
+// compiled. With the load's orientation R, twist [v; ω], F* = [a*; α*], the load's mass m,
+// p_L = −m g and inertia I_c (load axes), in load axes (α_b = Rᵀ α*, ω_b = Rᵀ ω):
+//   b = [gain Rᵀ (m a* + p_L); gain (I_c α_b + ω_b × I_c ω_b); tensions; moments],
+//   W = R·(each 3-row block of `rows` b)   (world axes; `rows`: r × len(b), r a multiple of 3).
+// Returns (b, W), both fresh arrays.
+class GraspShare
+{
+public:
+  GraspShare(nb::handle rows, double mass, nb::handle p_L, nb::handle inertia)
+  : m_(mass)
+  {
+    const Arr r(rows, "rows", 2, 2), p(p_L, "p_L"), I(inertia, "inertia", 2, 2);
+    if (r.rows % 3 != 0 || r.cols < 6)
+      throw std::invalid_argument("rows must be (3 k, 6 + n_internal)");
+    check_size(p.size, 3, "p_L");
+    if (I.rows != 3 || I.cols != 3)
+      throw std::invalid_argument("inertia must be 3 × 3");
+    rows_ = r.mat();
+    pL_ = Eigen::Vector3d(p.p);
+    I_ = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(I.p);
+    y_.setZero(rows_.rows());
+  }
+
+  nb::tuple wrench(nb::handle R, nb::handle twist, nb::handle F_star, double gain,
+                   nb::handle tensions, nb::handle moments)
+  {
+    const Arr Ra(R, "R", 2, 2), tw(twist, "twist"), fs(F_star, "F_star"), ta(tensions, "tensions"),
+      ma(moments, "moments");
+    if (Ra.rows != 3 || Ra.cols != 3)
+      throw std::invalid_argument("R must be 3 × 3");
+    check_size(tw.size, 6, "twist");
+    check_size(fs.size, 6, "F_star");
+    const Index k = rows_.cols(), nt = ta.size;
+    check_size(nt + ma.size, k - 6, "tensions and moments");
+    const Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> Rm(Ra.p);
+    const Eigen::Map<const Vec6> f(fs.p), w(tw.p);
+    const Eigen::Vector3d u = m_ * f.head<3>() + pL_;
+    const Eigen::Vector3d al = Rm.transpose() * f.tail<3>(), wb = Rm.transpose() * w.tail<3>();
+    const Eigen::Vector3d h = I_ * wb;
+    double * pb;
+    nb::object b = np_empty(k, -1, pb);
+    Eigen::Map<Vec> bv(pb, k);
+    bv.head<3>() = gain * (Rm.transpose() * u);
+    bv.segment<3>(3) = gain * (I_ * al + wb.cross(h));
+    bv.segment(6, nt) = ta.vec();
+    bv.tail(ma.size) = ma.vec();
+    y_.noalias() = rows_ * bv;
+    double * pw;
+    nb::object W = np_empty(y_.size(), -1, pw);
+    for (Index i = 0; i < y_.size(); i += 3)
+      Eigen::Map<Eigen::Vector3d>(pw + i) = Rm * y_.segment<3>(i);
+    return nb::make_tuple(b, W);
+  }
+
+private:
+  RowMat rows_;
+  double m_;
+  Eigen::Vector3d pL_;
+  Eigen::Matrix3d I_;
+  Vec y_;
+};
+
 // A Plan takes part in Python's garbage collection (it holds the controller that holds it).
 int plan_traverse(PyObject * self, visitproc visit, void * arg)
 {
@@ -1506,6 +1572,13 @@ NB_MODULE(_kernel, m)
                    nb::type_slots(plan_slots))
     .def(nb::init<nb::sequence, nb::sequence, bool, nb::handle>(), nb::arg("levels"),
          nb::arg("watch"), nb::arg("last_is_posture"), nb::arg("config_error"));
+
+  nb::class_<GraspShare>(m, "GraspShare",
+                         "a held load's grasp wrenches through the virtual linkage (cooperation)")
+    .def(nb::init<nb::handle, double, nb::handle, nb::handle>(), nb::arg("rows"),
+         nb::arg("mass"), nb::arg("p_L"), nb::arg("inertia"))
+    .def("wrench", &GraspShare::wrench, nb::arg("R"), nb::arg("twist"), nb::arg("F_star"),
+         nb::arg("gain"), nb::arg("tensions"), nb::arg("moments"));
 
   nb::class_<Kernel>(m, "Kernel", "per-state quantities of a Model (one per RobotData)")
     .def(nb::init<const KernelModel &>(), nb::arg("model"), nb::keep_alive<1, 2>())

@@ -633,3 +633,34 @@ def test_capsule_distances():
         k.update(q, v)
         d_ref = sca.distances(data.update(q, v))
         close(_fast.capsule_distances(k, sca), d_ref, rtol=1e-12, what="capsule distances")
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_grasp_share_matches_the_numpy_reference(n):
+    """The compiled split of a held load (_kernel.GraspShare: LoadShare.rhs and the grasp
+    wrenches of chosen rows, rotated to world axes) against the numpy reference, for one robot's
+    own row and for every robot's rows stacked; bad shapes raise."""
+    from opspace.cooperation import LoadShare, RigidLoad
+    from opspace.cooperation.grasp import SplitWrenches
+
+    rng = np.random.default_rng(20 + n)
+    pts = rng.normal(size=(n, 3)) * 0.4
+    share = LoadShare(RigidLoad.box(7.0, (0.4, 0.3, 0.1)), pts)
+    R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    R *= np.sign(np.linalg.det(R))
+    twist, F_star = rng.normal(size=6), rng.normal(size=6) * 3
+    t, mi = rng.normal(size=share.n_members) * 10, rng.normal(size=share.n_moments)
+    for rows in (share.own_map(1, rng.normal(size=3) * 0.2),
+                 np.vstack([share.own_map(i, rng.normal(size=3)) for i in range(n)])):
+        fast = SplitWrenches(share, rows)
+        assert fast._fast is not None
+        b, W = fast(R, twist, F_star, 0.7, t, mi)
+        b_ref = share.rhs(R, twist, F_star, 0.7, t, mi)
+        close(b, b_ref, 1e-10, "b")
+        close(W, ((rows @ b_ref).reshape(-1, 3) @ R.T).ravel(), 1e-10, "W")
+    with pytest.raises(ValueError):
+        fast._fast.wrench(R, twist[:5], F_star, 1.0, t, mi)
+    with pytest.raises(ValueError):
+        fast._fast.wrench(R, twist, F_star, 1.0, t, mi[:-1])
+    with pytest.raises(ValueError):
+        fast._fast.wrench(R[:2], twist, F_star, 1.0, t, mi)

@@ -352,3 +352,16 @@ def controller_compute(ctl, k, data, sensors=None) -> np.ndarray:
     ctl.tau_unclipped = Gamma
     ctl.saturated = saturated
     return tau
+
+
+# ---------------------------------------------------------------------------------- cooperation
+def grasp_share(rows, mass: float, p_L, inertia):
+    """The compiled grasp-wrench map of a held load (``_kernel.GraspShare``), or None when the
+    kernel is off: ``wrench(R, twist, F_star, gain, tensions, moments) -> (b, W)`` with ``b``
+    :meth:`opspace.cooperation.grasp.LoadShare.rhs` and ``W`` every 3-row block of ``rows @ b``
+    rotated by ``R`` (world axes). The numpy reference: ``LoadShare.rhs`` and that product
+    (``tests/test_kernel.py`` compares the two)."""
+    if not enabled():
+        return None
+    return _kernel.GraspShare(np.asarray(rows, dtype=float), float(mass),
+                              np.asarray(p_L, dtype=float), np.asarray(inertia, dtype=float))

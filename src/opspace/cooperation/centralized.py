@@ -20,7 +20,7 @@ import numpy as np
 import pinocchio as pin
 
 from opspace.cooperation.augmented import AugmentedObject
-from opspace.cooperation.grasp import GraspFrame, LoadShare
+from opspace.cooperation.grasp import GraspFrame, LoadShare, SplitWrenches
 from opspace.cooperation.mission import Mission, make_robot_controller
 from opspace.errors import StateError
 from opspace.model import RobotModel
@@ -138,6 +138,7 @@ class CentralizedController:
             maps.append(self.share.own_map(k, -g.R.T @ g.p))  # flange − O in load axes
         # split → every robot's grasp wrench expressed at O (load axes), one product per cycle
         self._split_at_O = np.vstack(maps)
+        self._wrenches = SplitWrenches(self.share, self._split_at_O)
         self.grasped = True
         self.loop.reset()
 
@@ -201,8 +202,7 @@ class CentralizedController:
         t_meas, m_meas = self.share.internal(R, meas)
         g = self.load_gain
         t_cmd, m_cmd = self.loop.command(g * self.tensions_d, t_meas, m_meas, gain=g)
-        b = self.share.rhs(R, tw, F_star, g, t_cmd, m_cmd)
-        W_O = (self._split_at_O @ b).reshape(2 * self.n, 3) @ R.T  # rows f_k, m_k at O (world)
+        _, W_O = self._wrenches(R, tw, F_star, g, t_cmd, m_cmd)  # [f_k; m_k] at O (world)
         self.x, self.R, self.twist, self.F_star = x, R, tw, F_star
         self.tensions, self.internal_moments = t_meas, m_meas
         out = []
@@ -210,6 +210,6 @@ class CentralizedController:
             task = self.tasks[k]
             # trusted values made here (set_command / set_wrench validate: ~5 µs each)
             task._command, task.error = F_star, error
-            task.wrench = W_O[2 * k:2 * k + 2].ravel()
+            task.wrench = W_O[6 * k:6 * k + 6]
             out.append(self.ctls[k].compute(qs[k], vs[k]))
         return out

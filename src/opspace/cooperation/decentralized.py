@@ -51,7 +51,7 @@ from opspace.cooperation.bus import (
     ObjectMsg,
 )
 from opspace.cooperation.centralized import InternalForceLoop
-from opspace.cooperation.grasp import GraspFrame, LoadShare, wrench_to_point
+from opspace.cooperation.grasp import GraspFrame, LoadShare, SplitWrenches, wrench_to_point
 from opspace.cooperation.mission import Mission, make_robot_controller
 from opspace.errors import ConfigError
 from opspace.model import RobotModel
@@ -307,6 +307,7 @@ class RobotAgent:
         self._m_cmd = np.zeros(self.share.n_moments)
         self._rhs = None  # (R, b) of the last split (LoadShare.rhs): every robot's grasp wrench
         self._own = self._own_grasp = None  # LoadShare.own_map at O / at the grasp (grasp time)
+        self._wrenches: SplitWrenches | None = None  # own grasp wrench at O (grasp time)
         self.task.wrench_fn = self._grasp_wrench
         self._msg = ObjectMsg(sender=self.index, seq=0, step=0, t=0.0, mode=self.mode,
                               x=np.zeros(3), quat=np.array([1.0, 0, 0, 0]), twist=np.zeros(6),
@@ -467,10 +468,10 @@ class RobotAgent:
         its rows of ``G⁻¹ [Λ_L F* + μ_L + p_L; t_cmd; m_cmd]``, expressed at O (world axes)."""
         if self._own is None:  # not grasped yet
             return np.zeros(6)
-        b = self.share.rhs(task.R, task.twist, task.F_star, self.load_gain, self._t_cmd,
-                           self._m_cmd)
+        b, W = self._wrenches(task.R, task.twist, task.F_star, self.load_gain, self._t_cmd,
+                              self._m_cmd)
         self._rhs = (task.R, b)  # every robot's split, if needed (bus rate): _commanded()
-        return ((self._own @ b).reshape(2, 3) @ task.R.T).ravel()
+        return W
 
     @property
     def wrench_meas(self) -> np.ndarray:
@@ -558,6 +559,7 @@ class RobotAgent:
         grasp = GraspFrame.from_poses(p_f, R_f, m.object_pos, m.object_R)
         self.task.set_grasp(grasp)
         self._own = self.share.own_map(self.index, -grasp.R.T @ grasp.p)  # flange − O, load axes
+        self._wrenches = SplitWrenches(self.share, self._own)
         self._own_grasp = self.share.own_map(self.index, np.zeros(3))  # about the grasp
         self.t_grasp = t
         self.mode = MODE_CARRY if self.fault is None else MODE_STOPPED

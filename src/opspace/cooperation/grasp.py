@@ -24,6 +24,7 @@ from collections.abc import Callable
 import numpy as np
 import pinocchio as pin
 
+from opspace import _fast
 from opspace._math import skew
 from opspace._validate import finite_array, finite_vector
 from opspace.cooperation.augmented import RigidLoad, cross3, object_point_jacobian
@@ -262,6 +263,29 @@ class LoadShare:
         f = w[:, :3].sum(axis=0)
         m = w[:, 3:].sum(axis=0) + np.cross(np.asarray(grasp_world) - x, w[:, :3]).sum(axis=0)
         return np.concatenate([f, m])
+
+
+class SplitWrenches:
+    """Grasp wrenches of a split, per servo cycle: ``(b, W)`` with ``b`` the right-hand side
+    :meth:`LoadShare.rhs` and ``W`` every 3-row block of ``rows @ b`` rotated by the load's
+    ``R`` (world axes). ``rows`` (3 k × len(b)): e.g. one robot's :meth:`LoadShare.own_map`
+    (its grasp wrench at O), or a centralized controller's maps of every robot stacked.
+
+    Compiled when the kernel is on (:func:`opspace._fast.grasp_share`: one call instead of a
+    dozen small numpy ones), else this numpy reference (``tests/test_kernel.py`` compares)."""
+
+    def __init__(self, share: LoadShare, rows):
+        self.share = share
+        self.rows = finite_array(rows, (np.shape(rows)[0], 6 + share.n_members + share.n_moments),
+                                 "rows")
+        self._fast = _fast.grasp_share(self.rows, share.load.mass, -share.load.mass *
+                                       share.load.gravity, share.load.inertia)
+
+    def __call__(self, R, twist, F_star, gain: float, tensions, internal_moments):
+        if self._fast is not None:
+            return self._fast.wrench(R, twist, F_star, gain, tensions, internal_moments)
+        b = self.share.rhs(R, twist, F_star, gain, tensions, internal_moments)
+        return b, ((self.rows @ b).reshape(-1, 3) @ R.T).ravel()
 
 
 def check_gain(x: float, name: str, lo: float = 0.0) -> float:
