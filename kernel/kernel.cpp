@@ -1530,6 +1530,29 @@ private:
   Vec y_;
 };
 
+// opspace.cooperation.decentralized.CommandBuffer.at between two samples, compiled: with the
+// segment's coefficients K (6 × 18: position | velocity | acceleration, in powers τ⁰…τ⁵ of the
+// time since the first sample, rotation vector relative to its R0), [x; φ | v | a] = [1 τ … τ⁵] K
+// and R = exp(φ) R0. Returns (x (3,), R (3 × 3), v (6,), a (6,)), fresh arrays.
+nb::tuple quintic_sample(nb::handle K, double tau, nb::handle R0)
+{
+  const Arr Ka(K, "K", 2, 2), Ra(R0, "R0", 2, 2);
+  if (Ka.rows != 6 || Ka.cols != 18)
+    throw std::invalid_argument("K must be 6 × 18");
+  if (Ra.rows != 3 || Ra.cols != 3)
+    throw std::invalid_argument("R0 must be 3 × 3");
+  const double t2 = tau * tau;
+  Eigen::Matrix<double, 1, 6> powers;
+  powers << 1.0, tau, t2, t2 * tau, t2 * t2, t2 * t2 * tau;
+  const Eigen::Matrix<double, 1, 18> pva =
+    powers * Eigen::Map<const Eigen::Matrix<double, 6, 18, Eigen::RowMajor>>(Ka.p);
+  const Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> Rm(Ra.p);
+  const Eigen::Vector3d phi = pva.segment<3>(3).transpose();
+  return nb::make_tuple(np_vector(pva.segment<3>(0).transpose()),
+                        np_matrix(pin::exp3(phi) * Rm), np_vector(pva.segment<6>(6).transpose()),
+                        np_vector(pva.segment<6>(12).transpose()));
+}
+
 // A Plan takes part in Python's garbage collection (it holds the controller that holds it).
 int plan_traverse(PyObject * self, visitproc visit, void * arg)
 {
@@ -1572,6 +1595,8 @@ NB_MODULE(_kernel, m)
                    nb::type_slots(plan_slots))
     .def(nb::init<nb::sequence, nb::sequence, bool, nb::handle>(), nb::arg("levels"),
          nb::arg("watch"), nb::arg("last_is_posture"), nb::arg("config_error"));
+
+  m.def("quintic_sample", &quintic_sample, nb::arg("K"), nb::arg("tau"), nb::arg("R0"));
 
   nb::class_<GraspShare>(m, "GraspShare",
                          "a held load's grasp wrenches through the virtual linkage (cooperation)")

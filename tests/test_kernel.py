@@ -664,3 +664,33 @@ def test_grasp_share_matches_the_numpy_reference(n):
         fast._fast.wrench(R, twist, F_star, 1.0, t, mi[:-1])
     with pytest.raises(ValueError):
         fast._fast.wrench(R[:2], twist, F_star, 1.0, t, mi)
+
+
+def test_quintic_sample_matches_the_numpy_reference():
+    """The compiled evaluation of a command segment (CommandBuffer.at between two samples)
+    against the buffer's numpy evaluation, at times across the segment; bad shapes raise."""
+    import pinocchio as pin
+
+    from opspace.cooperation.decentralized import Command, CommandBuffer
+
+    rng = np.random.default_rng(5)
+    bufs = [CommandBuffer(), CommandBuffer()]
+    bufs[1]._sample = None  # the numpy reference
+    R0 = pin.exp3(rng.normal(size=3))
+    for k, (x, w) in enumerate(zip(rng.normal(size=(2, 3)), rng.normal(size=(2, 3)) * 0.1,
+                                   strict=True)):
+        c = Command(0.01 * k, x, pin.exp3(w) @ R0, rng.normal(size=6), rng.normal(size=6),
+                    rng.normal(size=6), np.zeros(1), np.zeros(5))
+        for b in bufs:
+            b.push(c)
+    assert bufs[0]._sample is not None
+    for t in np.linspace(0.0005, 0.0095, 7):
+        fast, ref = bufs[0].at(t), bufs[1].at(t)
+        for a, b, what in zip(fast[:4], ref[:4], "xRva", strict=True):
+            close(a, b, 1e-10, what)
+        assert fast[4] is ref[4] is bufs[0].samples[0]
+    K = bufs[0]._seg[2]
+    with pytest.raises(ValueError):
+        _fast.quintic_sampler()(K[:5], 0.001, R0)
+    with pytest.raises(ValueError):
+        _fast.quintic_sampler()(K, 0.001, R0[:2])

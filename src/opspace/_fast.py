@@ -365,3 +365,10 @@ def grasp_share(rows, mass: float, p_L, inertia):
         return None
     return _kernel.GraspShare(np.asarray(rows, dtype=float), float(mass),
                               np.asarray(p_L, dtype=float), np.asarray(inertia, dtype=float))
+
+
+def quintic_sampler():
+    """The compiled evaluation of a command segment (``_kernel.quintic_sample(K, tau, R0) ->
+    (x, R, v, a)``: :meth:`opspace.cooperation.decentralized.CommandBuffer.at` between two
+    samples), or None when the kernel is off (the numpy reference is used)."""
+    return _kernel.quintic_sample if enabled() else None

@@ -42,6 +42,7 @@ from functools import lru_cache
 import numpy as np
 import pinocchio as pin
 
+from opspace import _fast
 from opspace.cooperation.bus import (
     MODE_APPROACH,
     MODE_CARRY,
@@ -196,6 +197,7 @@ class CommandBuffer:
         self.samples: list[Command] = []
         self.keep = keep
         self._seg = None  # (c0, c1, coefficients) of the last segment used
+        self._sample = _fast.quintic_sampler()  # compiled evaluation (None: the numpy below)
 
     def push(self, c: Command) -> None:
         if self.samples and c.t <= self.samples[-1].t:
@@ -242,6 +244,8 @@ class CommandBuffer:
             K[:4, 12:] = k[2:] * _D2
             seg = self._seg = (c0, c1, K)
         tau = t - c0.t
+        if self._sample is not None:
+            return (*self._sample(seg[2], tau, c0.R), c0)
         t2 = tau * tau
         pva = np.array([1.0, tau, t2, t2 * tau, t2 * t2, t2 * t2 * tau]) @ seg[2]
         return pva[:3], pin.exp3(pva[3:6]) @ c0.R, pva[6:12], pva[12:], c0
