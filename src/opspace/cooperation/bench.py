@@ -350,7 +350,8 @@ def zenoh_rtt_realtime(samples: int) -> dict:
 
 def suite(quick: bool = False, zenoh: bool = True) -> dict:
     """All cooperation timings (module docstring) as a JSON-able dict."""
-    number, repeat = (80, 3) if quick else (300, 5)
+    # many short repeats (same calls in all): medians robust to a busy spell of the machine
+    number, repeat = (80, 3) if quick else (100, 15)
     out = {"cycles": {str(n): cycle_suite(n, number, repeat) for n in (2, 3)},
            "targets": {"team_cycle_ratio_max": 2.0, "zenoh_rtt_p99_ms_max": 1.0}}
     samples = 500 if quick else 3000
