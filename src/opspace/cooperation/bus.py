@@ -108,7 +108,7 @@ class ObjectMsg:
     Every float lives in one flat ``payload`` (float64, the wire order: ``t, mode, t_exec``, the
     fields above, tensions, moments): the fields are views of it, assigning one fills its slice
     (a sender refills one message in place), encoding is one copy of it, and a decoded message's
-    fields are views of its own payload.
+    payload is a read-only view of the bytes received (:func:`decode_object`).
     """
 
     __slots__ = ("sender", "seq", "step", "command", "wall_ns", "payload", "n_members")
