@@ -1464,6 +1464,95 @@ private:
   std::vector<char> sc_used_;
 };
 
+// ------------------------------------------------------------------------------ cooperation
+// The grasp wrenches of a rigidly held load through the virtual linkage, per servo cycle:
+// opspace.cooperation.grasp.LoadShare.rhs and the map of its right-hand side to grasp wrenches
+// (a decentralized robot's own row, LoadShare.own_map, or a centralized controller's every row),
+// compiled. With the load's orientation R, twist [v; ω], F* = [a*; α*], the load's mass m,
+// p_L = −m g and inertia I_c (load axes), in load axes (α_b = Rᵀ α*, ω_b = Rᵀ ω):
+//   b = [gain Rᵀ (m a* + p_L); gain (I_c α_b + ω_b × I_c ω_b); tensions; moments],
+//   W = R·(each 3-row block of `rows` b)   (world axes; `rows`: r × len(b), r a multiple of 3).
+// Returns (b, W), both fresh arrays.
+class GraspShare
+{
+public:
+  GraspShare(nb::handle rows, double mass, nb::handle p_L, nb::handle inertia)
+  : m_(mass)
+  {
+    const Arr r(rows, "rows", 2, 2), p(p_L, "p_L"), I(inertia, "inertia", 2, 2);
+    if (r.rows % 3 != 0 || r.cols < 6)
+      throw std::invalid_argument("rows must be (3 k, 6 + n_internal)");
+    check_size(p.size, 3, "p_L");
+    if (I.rows != 3 || I.cols != 3)
+      throw std::invalid_argument("inertia must be 3 × 3");
+    rows_ = r.mat();
+    pL_ = Eigen::Vector3d(p.p);
+    I_ = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(I.p);
+    y_.setZero(rows_.rows());
+  }
+
+  nb::tuple wrench(nb::handle R, nb::handle twist, nb::handle F_star, double gain,
+                   nb::handle tensions, nb::handle moments)
+  {
+    const Arr Ra(R, "R", 2, 2), tw(twist, "twist"), fs(F_star, "F_star"), ta(tensions, "tensions"),
+      ma(moments, "moments");
+    if (Ra.rows != 3 || Ra.cols != 3)
+      throw std::invalid_argument("R must be 3 × 3");
+    check_size(tw.size, 6, "twist");
+    check_size(fs.size, 6, "F_star");
+    const Index k = rows_.cols(), nt = ta.size;
+    check_size(nt + ma.size, k - 6, "tensions and moments");
+    const Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> Rm(Ra.p);
+    const Eigen::Map<const Vec6> f(fs.p), w(tw.p);
+    const Eigen::Vector3d u = m_ * f.head<3>() + pL_;
+    const Eigen::Vector3d al = Rm.transpose() * f.tail<3>(), wb = Rm.transpose() * w.tail<3>();
+    const Eigen::Vector3d h = I_ * wb;
+    double * pb;
+    nb::object b = np_empty(k, -1, pb);
+    Eigen::Map<Vec> bv(pb, k);
+    bv.head<3>() = gain * (Rm.transpose() * u);
+    bv.segment<3>(3) = gain * (I_ * al + wb.cross(h));
+    bv.segment(6, nt) = ta.vec();
+    bv.tail(ma.size) = ma.vec();
+    y_.noalias() = rows_ * bv;
+    double * pw;
+    nb::object W = np_empty(y_.size(), -1, pw);
+    for (Index i = 0; i < y_.size(); i += 3)
+      Eigen::Map<Eigen::Vector3d>(pw + i) = Rm * y_.segment<3>(i);
+    return nb::make_tuple(b, W);
+  }
+
+private:
+  RowMat rows_;
+  double m_;
+  Eigen::Vector3d pL_;
+  Eigen::Matrix3d I_;
+  Vec y_;
+};
+
+// opspace.cooperation.decentralized.CommandBuffer.at between two samples, compiled: with the
+// segment's coefficients K (6 × 18: position | velocity | acceleration, in powers τ⁰…τ⁵ of the
+// time since the first sample, rotation vector relative to its R0), [x; φ | v | a] = [1 τ … τ⁵] K
+// and R = exp(φ) R0. Returns (x (3,), R (3 × 3), v (6,), a (6,)), fresh arrays.
+nb::tuple quintic_sample(nb::handle K, double tau, nb::handle R0)
+{
+  const Arr Ka(K, "K", 2, 2), Ra(R0, "R0", 2, 2);
+  if (Ka.rows != 6 || Ka.cols != 18)
+    throw std::invalid_argument("K must be 6 × 18");
+  if (Ra.rows != 3 || Ra.cols != 3)
+    throw std::invalid_argument("R0 must be 3 × 3");
+  const double t2 = tau * tau;
+  Eigen::Matrix<double, 1, 6> powers;
+  powers << 1.0, tau, t2, t2 * tau, t2 * t2, t2 * t2 * tau;
+  const Eigen::Matrix<double, 1, 18> pva =
+    powers * Eigen::Map<const Eigen::Matrix<double, 6, 18, Eigen::RowMajor>>(Ka.p);
+  const Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> Rm(Ra.p);
+  const Eigen::Vector3d phi = pva.segment<3>(3).transpose();
+  return nb::make_tuple(np_vector(pva.segment<3>(0).transpose()),
+                        np_matrix(pin::exp3(phi) * Rm), np_vector(pva.segment<6>(6).transpose()),
+                        np_vector(pva.segment<6>(12).transpose()));
+}
+
 // A Plan takes part in Python's garbage collection (it holds the controller that holds it).
 int plan_traverse(PyObject * self, visitproc visit, void * arg)
 {
@@ -1506,6 +1595,15 @@ NB_MODULE(_kernel, m)
                    nb::type_slots(plan_slots))
     .def(nb::init<nb::sequence, nb::sequence, bool, nb::handle>(), nb::arg("levels"),
          nb::arg("watch"), nb::arg("last_is_posture"), nb::arg("config_error"));
+
+  m.def("quintic_sample", &quintic_sample, nb::arg("K"), nb::arg("tau"), nb::arg("R0"));
+
+  nb::class_<GraspShare>(m, "GraspShare",
+                         "a held load's grasp wrenches through the virtual linkage (cooperation)")
+    .def(nb::init<nb::handle, double, nb::handle, nb::handle>(), nb::arg("rows"),
+         nb::arg("mass"), nb::arg("p_L"), nb::arg("inertia"))
+    .def("wrench", &GraspShare::wrench, nb::arg("R"), nb::arg("twist"), nb::arg("F_star"),
+         nb::arg("gain"), nb::arg("tensions"), nb::arg("moments"));
 
   nb::class_<Kernel>(m, "Kernel", "per-state quantities of a Model (one per RobotData)")
     .def(nb::init<const KernelModel &>(), nb::arg("model"), nb::keep_alive<1, 2>())

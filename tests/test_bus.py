@@ -43,6 +43,29 @@ def test_roundtrip_is_exact():
     assert d.t_exec == 0.05
 
 
+def test_message_is_one_payload_and_decodes_to_views_of_the_bytes():
+    """A message's fields are slices of its one payload (assigning a field fills it, in wire
+    order); a decoded message re-encodes to the very same bytes and its fields are read-only
+    views of them (a receiver cannot alter what it got)."""
+    m = _msg(sender=1, seq=3, step=9, command=True, t_exec=0.02, wall_ns=12345,
+             tensions=np.array([-30.0]), moments=np.arange(5.0))
+    m.twist = np.arange(6.0)
+    m.mode = 2
+    assert m.payload[1] == 2.0 and m.mode == 2
+    np.testing.assert_array_equal(m.payload[10:16], np.arange(6.0))  # after t, mode, t_exec, x, quat
+    np.testing.assert_array_equal(m.payload[-5:], np.arange(5.0))
+    data = encode_object(m)
+    assert len(data) == HEADER.size + 8 * m.payload.size
+    d = decode_object(data, 2, N_MEMBERS, N_MOMENTS)
+    assert encode_object(d) == data and d.wall_ns == 12345 and d.mode == 2
+    assert np.shares_memory(d.twist, np.frombuffer(data, np.uint8))
+    for a, b in zip(d.command_fields(), (d.t_exec, d.x_d, d.quat_d, d.v_d, d.a_d, d.j_d,
+                                         d.tensions, d.moments), strict=True):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError):
+        d.x[0] = 1.0
+
+
 def _corrupt(data: bytes, offset: int, value: float) -> bytes:
     b = bytearray(data)
     struct.pack_into("<d", b, HEADER.size + 8 * offset, value)
@@ -221,6 +244,9 @@ def test_cli_run_carry_bus_zenoh(tmp_path, capsys):
                  "--out", str(out)]) == 0
     m = json.loads((out / "metrics.json").read_text())
     assert m["bus"] == "zenoh" and m["bus_latency_kind"].startswith("measured")
+    # each robot process asked for SCHED_FIFO and recorded what it got
+    assert len(m["robot_scheduling"]) == 2
+    assert all(s == "SCHED_FIFO 1" or s.startswith("SCHED_OTHER (") for s in m["robot_scheduling"])
     assert m["messages_sent"] > 0 and m["bus_latency_ms_p50"] is not None
     assert not m["load_dropped"]
     capsys.readouterr()

@@ -633,3 +633,64 @@ def test_capsule_distances():
         k.update(q, v)
         d_ref = sca.distances(data.update(q, v))
         close(_fast.capsule_distances(k, sca), d_ref, rtol=1e-12, what="capsule distances")
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_grasp_share_matches_the_numpy_reference(n):
+    """The compiled split of a held load (_kernel.GraspShare: LoadShare.rhs and the grasp
+    wrenches of chosen rows, rotated to world axes) against the numpy reference, for one robot's
+    own row and for every robot's rows stacked; bad shapes raise."""
+    from opspace.cooperation import LoadShare, RigidLoad
+    from opspace.cooperation.grasp import SplitWrenches
+
+    rng = np.random.default_rng(20 + n)
+    pts = rng.normal(size=(n, 3)) * 0.4
+    share = LoadShare(RigidLoad.box(7.0, (0.4, 0.3, 0.1)), pts)
+    R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    R *= np.sign(np.linalg.det(R))
+    twist, F_star = rng.normal(size=6), rng.normal(size=6) * 3
+    t, mi = rng.normal(size=share.n_members) * 10, rng.normal(size=share.n_moments)
+    for rows in (share.own_map(1, rng.normal(size=3) * 0.2),
+                 np.vstack([share.own_map(i, rng.normal(size=3)) for i in range(n)])):
+        fast = SplitWrenches(share, rows)
+        assert fast._fast is not None
+        b, W = fast(R, twist, F_star, 0.7, t, mi)
+        b_ref = share.rhs(R, twist, F_star, 0.7, t, mi)
+        close(b, b_ref, 1e-10, "b")
+        close(W, ((rows @ b_ref).reshape(-1, 3) @ R.T).ravel(), 1e-10, "W")
+    with pytest.raises(ValueError):
+        fast._fast.wrench(R, twist[:5], F_star, 1.0, t, mi)
+    with pytest.raises(ValueError):
+        fast._fast.wrench(R, twist, F_star, 1.0, t, mi[:-1])
+    with pytest.raises(ValueError):
+        fast._fast.wrench(R[:2], twist, F_star, 1.0, t, mi)
+
+
+def test_quintic_sample_matches_the_numpy_reference():
+    """The compiled evaluation of a command segment (CommandBuffer.at between two samples)
+    against the buffer's numpy evaluation, at times across the segment; bad shapes raise."""
+    import pinocchio as pin
+
+    from opspace.cooperation.decentralized import Command, CommandBuffer
+
+    rng = np.random.default_rng(5)
+    bufs = [CommandBuffer(), CommandBuffer()]
+    bufs[1]._sample = None  # the numpy reference
+    R0 = pin.exp3(rng.normal(size=3))
+    for k, (x, w) in enumerate(zip(rng.normal(size=(2, 3)), rng.normal(size=(2, 3)) * 0.1,
+                                   strict=True)):
+        c = Command(0.01 * k, x, pin.exp3(w) @ R0, rng.normal(size=6), rng.normal(size=6),
+                    rng.normal(size=6), np.zeros(1), np.zeros(5))
+        for b in bufs:
+            b.push(c)
+    assert bufs[0]._sample is not None
+    for t in np.linspace(0.0005, 0.0095, 7):
+        fast, ref = bufs[0].at(t), bufs[1].at(t)
+        for a, b, what in zip(fast[:4], ref[:4], "xRva", strict=True):
+            close(a, b, 1e-10, what)
+        assert fast[4] is ref[4] is bufs[0].samples[0]
+    K = bufs[0]._seg[2]
+    with pytest.raises(ValueError):
+        _fast.quintic_sampler()(K[:5], 0.001, R0)
+    with pytest.raises(ValueError):
+        _fast.quintic_sampler()(K, 0.001, R0[:2])

@@ -352,3 +352,23 @@ def controller_compute(ctl, k, data, sensors=None) -> np.ndarray:
     ctl.tau_unclipped = Gamma
     ctl.saturated = saturated
     return tau
+
+
+# ---------------------------------------------------------------------------------- cooperation
+def grasp_share(rows, mass: float, p_L, inertia):
+    """The compiled grasp-wrench map of a held load (``_kernel.GraspShare``), or None when the
+    kernel is off: ``wrench(R, twist, F_star, gain, tensions, moments) -> (b, W)`` with ``b``
+    :meth:`opspace.cooperation.grasp.LoadShare.rhs` and ``W`` every 3-row block of ``rows @ b``
+    rotated by ``R`` (world axes). The numpy reference: ``LoadShare.rhs`` and that product
+    (``tests/test_kernel.py`` compares the two)."""
+    if not enabled():
+        return None
+    return _kernel.GraspShare(np.asarray(rows, dtype=float), float(mass),
+                              np.asarray(p_L, dtype=float), np.asarray(inertia, dtype=float))
+
+
+def quintic_sampler():
+    """The compiled evaluation of a command segment (``_kernel.quintic_sample(K, tau, R0) ->
+    (x, R, v, a)``: :meth:`opspace.cooperation.decentralized.CommandBuffer.at` between two
+    samples), or None when the kernel is off (the numpy reference is used)."""
+    return _kernel.quintic_sample if enabled() else None

@@ -36,9 +36,13 @@ fought).  It reports MODE_STOPPING / MODE_STOPPED so that the others stop too.
 
 from __future__ import annotations
 
+import math
+from functools import lru_cache
+
 import numpy as np
 import pinocchio as pin
 
+from opspace import _fast
 from opspace.cooperation.bus import (
     MODE_APPROACH,
     MODE_CARRY,
@@ -48,7 +52,7 @@ from opspace.cooperation.bus import (
     ObjectMsg,
 )
 from opspace.cooperation.centralized import InternalForceLoop
-from opspace.cooperation.grasp import GraspFrame, LoadShare, wrench_to_point
+from opspace.cooperation.grasp import GraspFrame, LoadShare, SplitWrenches, wrench_to_point
 from opspace.cooperation.mission import Mission, make_robot_controller
 from opspace.errors import ConfigError
 from opspace.model import RobotModel
@@ -57,13 +61,45 @@ STOP_GAIN = 0.25  # motion gains are multiplied by this after a fault (compliant
 
 
 def quat_of(R) -> np.ndarray:
-    q = pin.Quaternion(np.asarray(R, float))
-    return np.array([q.w, q.x, q.y, q.z])
+    """Unit quaternion [w x y z] of the rotation matrix ``R`` (3 × 3), in plain floats (~2× cheaper
+    than going through ``pin.Quaternion``): Eigen's method, in its order of operations (the same
+    bits as ``pin.Quaternion(R)`` in tests)."""
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = np.asarray(R, float).ravel().tolist()
+    t = m00 + (m11 + m22)
+    if t > 0.0:
+        t = math.sqrt(t + 1.0)
+        w = 0.5 * t
+        t = 0.5 / t
+        return np.array((w, (m21 - m12) * t, (m02 - m20) * t, (m10 - m01) * t))
+    m = ((m00, m01, m02), (m10, m11, m12), (m20, m21, m22))
+    i = 0
+    if m11 > m00:
+        i = 1
+    if m22 > m[i][i]:
+        i = 2
+    j, k = (i + 1) % 3, (i + 2) % 3
+    t = math.sqrt(m[i][i] - m[j][j] - m[k][k] + 1.0)
+    v = [0.0, 0.0, 0.0]
+    v[i] = 0.5 * t
+    t = 0.5 / t
+    v[j] = (m[j][i] + m[i][j]) * t
+    v[k] = (m[k][i] + m[i][k]) * t
+    return np.array(((m[k][j] - m[j][k]) * t, v[0], v[1], v[2]))
 
 
 def matrix_of(quat) -> np.ndarray:
-    w, x, y, z = (float(c) for c in quat)
-    return pin.Quaternion(w, x, y, z).normalized().toRotationMatrix()
+    """Rotation matrix (3 × 3) of the quaternion [w x y z] (normalised first), in plain floats
+    (Eigen's ``normalized().toRotationMatrix()``, in its order of operations)."""
+    w, x, y, z = np.asarray(quat, float).tolist()
+    n = math.sqrt((x * x + z * z) + (y * y + w * w))
+    w, x, y, z = w / n, x / n, y / n, z / n
+    tx, ty, tz = 2.0 * x, 2.0 * y, 2.0 * z
+    twx, twy, twz = tx * w, ty * w, tz * w
+    txx, txy, txz = tx * x, ty * x, tz * x
+    tyy, tyz, tzz = ty * y, tz * y, tz * z
+    return np.array((1.0 - (tyy + tzz), txy - twz, txz + twy,
+                     txy + twz, 1.0 - (txx + tzz), tyz - twx,
+                     txz - twy, tyz + twx, 1.0 - (txx + tyy))).reshape(3, 3)
 
 
 def smoothstep(s: float) -> float:
@@ -133,10 +169,17 @@ def _quintic(p0, v0, a0, p1, v1, a1, h: float):
     d[0] = p1 - p0 - v0 * h - c[2] * (h * h)
     d[1] = v1 - v0 - a0 * h
     d[2] = a1 - a0
+    c[3:] = _quintic_matrix(h) @ d
+    return c
+
+
+@lru_cache(maxsize=16)
+def _quintic_matrix(h: float) -> np.ndarray:
+    """``H(h)`` of :func:`_quintic` (the bus period is usually one h: built once)."""
     h2, h3 = h * h, h * h * h
     H = np.array([[10.0, -4.0 * h, 0.5 * h2], [-15.0 / h, 7.0, -h], [6.0 / h2, -3.0 / h, 0.5]]) / h3
-    c[3:] = H @ d
-    return c
+    H.flags.writeable = False
+    return H
 
 
 AT_SAMPLE = 1e-9  # s: a time this close to a sample's is that sample's (rounding of sums of dt)
@@ -154,6 +197,7 @@ class CommandBuffer:
         self.samples: list[Command] = []
         self.keep = keep
         self._seg = None  # (c0, c1, coefficients) of the last segment used
+        self._sample = _fast.quintic_sampler()  # compiled evaluation (None: the numpy below)
 
     def push(self, c: Command) -> None:
         if self.samples and c.t <= self.samples[-1].t:
@@ -170,21 +214,24 @@ class CommandBuffer:
         ss = self.samples
         if not ss:
             return None
-        if t <= ss[0].t:
-            c = ss[0]
-            return c.x, c.R, c.v, c.a, c
-        for k in range(len(ss) - 1, 0, -1):  # newest pair first
-            c0, c1 = ss[k - 1], ss[k]
-            if c0.t <= t <= c1.t:
-                break
+        seg = self._seg
+        if seg is not None and seg[0].t <= t < seg[1].t and ss[0].t <= seg[0].t:
+            c0, c1 = seg[0], seg[1]  # still the newest pair around t (samples only append)
         else:
-            c = ss[-1]
-            return (*c.at(t), c)
+            if t <= ss[0].t:
+                c = ss[0]
+                return c.x, c.R, c.v, c.a, c
+            for k in range(len(ss) - 1, 0, -1):  # newest pair first
+                c0, c1 = ss[k - 1], ss[k]
+                if c0.t <= t <= c1.t:
+                    break
+            else:
+                c = ss[-1]
+                return (*c.at(t), c)
         if t - c0.t <= AT_SAMPLE:  # "now" is a sample's time (e.g. a 1 kHz bus): no interpolation
             return c0.x, c0.R, c0.v, c0.a, c0
         if c1.t - t <= AT_SAMPLE:
             return c1.x, c1.R, c1.v, c1.a, c0
-        seg = self._seg
         if seg is None or seg[0] is not c0 or seg[1] is not c1:
             phi1 = pin.log3(c1.R @ c0.R.T)
             p0 = np.concatenate([c0.x, np.zeros(3)])
@@ -197,6 +244,8 @@ class CommandBuffer:
             K[:4, 12:] = k[2:] * _D2
             seg = self._seg = (c0, c1, K)
         tau = t - c0.t
+        if self._sample is not None:
+            return (*self._sample(seg[2], tau, c0.R), c0)
         t2 = tau * tau
         pva = np.array([1.0, tau, t2, t2 * tau, t2 * t2, t2 * t2 * tau]) @ seg[2]
         return pva[:3], pin.exp3(pva[3:6]) @ c0.R, pva[6:12], pva[12:], c0
@@ -245,10 +294,12 @@ class RobotAgent:
         self.R_d = mission.object_R.copy()
         self.peers: dict[int, ObjectMsg] = {}
         self.heard = {k: 0.0 for k in range(self.n) if k != self.index}  # last receipt (s)
+        self._timeout = mission.timeout  # (its channel is fixed, as the playout above)
         self.fault: str | None = None
         self.t_fault: float | None = None
         self.stop_ref = None
-        self.wrench_meas = np.zeros(6)
+        self._wrist = (np.zeros(3), np.zeros(3), np.eye(3))  # wrist reading, flange rotation
+        self._w = None  # its wrench in world axes (wrench_meas), this cycle
         # internal forces measured by the leader (own + reported wrenches) for its loop
         self.tensions = np.zeros(self.share.n_members)
         self.internal_moments = np.zeros(self.share.n_moments)
@@ -260,6 +311,7 @@ class RobotAgent:
         self._m_cmd = np.zeros(self.share.n_moments)
         self._rhs = None  # (R, b) of the last split (LoadShare.rhs): every robot's grasp wrench
         self._own = self._own_grasp = None  # LoadShare.own_map at O / at the grasp (grasp time)
+        self._wrenches: SplitWrenches | None = None  # own grasp wrench at O (grasp time)
         self.task.wrench_fn = self._grasp_wrench
         self._msg = ObjectMsg(sender=self.index, seq=0, step=0, t=0.0, mode=self.mode,
                               x=np.zeros(3), quat=np.array([1.0, 0, 0, 0]), twist=np.zeros(6),
@@ -275,23 +327,25 @@ class RobotAgent:
             self.peers[m.sender] = m
             self.heard[m.sender] = t
             if m.command and m.sender == self.mission.leader and not self.leader:
-                # (the decoded fields are views of the message's own payload copy)
-                c = Command(m.t_exec, m.x_d, matrix_of(m.quat_d), m.v_d, m.a_d, m.j_d,
-                            m.tensions, m.moments)
+                # (the decoded fields are read-only views of the message bytes: kept as they are)
+                t_exec, x_d, quat_d, v_d, a_d, j_d, tensions, moments = m.command_fields()
+                c = Command(t_exec, x_d, matrix_of(quat_d), v_d, a_d, j_d, tensions, moments)
                 self.buffer.push(c)
-                if m.t >= self.cmd_t:
-                    self.cmd, self.cmd_t = c, m.t
+                t_m = m.t
+                if t_m >= self.cmd_t:
+                    self.cmd, self.cmd_t = c, t_m
             if m.mode in (MODE_STOPPING, MODE_STOPPED) and self.fault is None:
                 self._fault(f"robot {m.sender} stopped", t)
 
     def _watchdog(self, t: float) -> None:
         if self.fault is not None:
             return
+        alive, timeout = self.bus.alive, self._timeout
         for k, last in self.heard.items():
-            if not self.bus.alive(k):
+            if not alive(k):
                 self._fault(f"robot {k} is gone (liveliness lost)", t)
                 return
-            if t - last > self.mission.timeout:
+            if t - last > timeout:
                 self._fault(f"robot {k} silent for {t - last:.3f} s", t)
                 return
         if self.leader and self.mission.stop_at is not None and t >= self.mission.stop_at:
@@ -312,18 +366,20 @@ class RobotAgent:
     def _publish(self, step: int, t: float) -> None:
         if not self.bus.channel.publishes(step):
             return
-        msg = self._msg  # one message object, refilled (endpoints encode it at once)
-        task = self.task
-        msg.seq, msg.step, msg.t, msg.mode = self.seq, step, t, self.mode
-        msg.x, msg.quat, msg.twist = task.x, quat_of(task.R), task.twist
-        msg.wrench, msg.disturbance = self.wrench_meas, self.disturbance
+        msg, task = self._msg, self.task  # one message, refilled in place (encoded at once)
+        msg.seq, msg.step = self.seq, step
+        p = msg.payload  # [t, mode, t_exec, x, quat, twist, wrench, disturbance, command…]
+        p[0], p[1] = t, self.mode
+        w = self.wrench_meas
+        np.concatenate((task.x, quat_of(task.R), task.twist, w, self._disturbance(w)),
+                       out=p[3:28])
         if self.leader and self.cmd is not None:
             c = self.cmd
             self.buffer.push(c)
             msg.command = True
-            msg.t_exec = c.t
-            msg.x_d, msg.quat_d, msg.v_d, msg.a_d, msg.j_d = c.x, quat_of(c.R), c.v, c.a, c.j
-            msg.tensions, msg.moments = c.tensions, c.moments
+            p[2] = c.t
+            np.concatenate((c.x, quat_of(c.R), c.v, c.a, c.j, c.tensions, c.moments),
+                           out=p[28:])
         self.seq += 1
         self.bus.publish(msg)
 
@@ -339,9 +395,23 @@ class RobotAgent:
         return w_all
 
     def _measure_internal(self) -> bool:
-        """Internal forces of :meth:`_grasp_wrenches_now`; False until every peer reported."""
-        self.tensions, self.internal_moments = self.share.internal(self.task.R,
-                                                                   self._grasp_wrenches_now())
+        """Internal forces of :meth:`_grasp_wrenches_now`; False until every peer reported.
+
+        Those wrenches are the last split ``G⁻¹ b`` plus disturbances ``D`` (own: measured −
+        commanded; the others' as reported), and the split's internal forces are its
+        right-hand side's (``G G⁻¹ = I``): so ``[t; m] = b_int + G_int D`` (only ``D`` mapped;
+        both at the split's orientation, this cycle's ``task.R`` before its compute)."""
+        D = np.zeros((self.n, 6))
+        w = self.wrench_meas
+        D[self.index] = w if self._rhs is None else self._disturbance(w)
+        for k, m in self.peers.items():
+            D[k] = m.disturbance
+        t, mi = self.share.internal(self.task.R, D)
+        if self._rhs is not None:
+            b, nt = self._rhs[1], self.share.n_members
+            t += b[6:6 + nt]
+            mi += b[6 + nt:]
+        self.tensions, self.internal_moments = t, mi
         return len(self.peers) == self.n - 1
 
     def _leader_command(self, t: float, loop: bool = True, loop_dt: float | None = None
@@ -402,19 +472,33 @@ class RobotAgent:
         its rows of ``G⁻¹ [Λ_L F* + μ_L + p_L; t_cmd; m_cmd]``, expressed at O (world axes)."""
         if self._own is None:  # not grasped yet
             return np.zeros(6)
-        b = self.share.rhs(task.R, task.twist, task.F_star, self.load_gain, self._t_cmd,
-                           self._m_cmd)
+        b, W = self._wrenches(task.R, task.twist, task.F_star, self.load_gain, self._t_cmd,
+                              self._m_cmd)
         self._rhs = (task.R, b)  # every robot's split, if needed (bus rate): _commanded()
-        return ((self._own @ b).reshape(2, 3) @ task.R.T).ravel()
+        return W
+
+    @property
+    def wrench_meas(self) -> np.ndarray:
+        """(6,) the grasp wrench on the load this robot's wrist sensor measures (this cycle's
+        reading), world axes: the sensor's axes are the flange's, rotated by ``R_f`` (N, N·m)."""
+        w = self._w
+        if w is None:  # once per cycle, on first use
+            f, m, R_f = self._wrist
+            w = self._w = np.concatenate((R_f @ f, R_f @ m))
+        return w
 
     @property
     def disturbance(self) -> np.ndarray:
         """(6,) the grasp wrench this robot measures minus the one it commands (what it feels
         beyond its share; zero before the grasp)."""
+        return self._disturbance(self.wrench_meas)
+
+    def _disturbance(self, w) -> np.ndarray:
+        """:attr:`disturbance` for the measured wrench ``w`` (6,)."""
         if self._rhs is None:
             return np.zeros(6)
         R, b = self._rhs
-        return self.wrench_meas - ((self._own_grasp @ b).reshape(2, 3) @ R.T).ravel()
+        return w - ((self._own_grasp @ b).reshape(2, 3) @ R.T).ravel()
 
     def _commanded(self) -> np.ndarray:
         """(N, 6) the grasp wrenches of the last cycle's split (world axes, about the grasps)."""
@@ -430,10 +514,9 @@ class RobotAgent:
             self._on_grasp(q, t)
         self._watchdog(t)
         task = self.task
-        # own wrist sensor: the grasp wrench on the load, world axes (flange = sensor frame)
-        R_f = task.R_flange
-        w = self.wrench_meas = np.empty(6)
-        w[:3], w[3:] = R_f @ ft_force, R_f @ ft_torque
+        # the wrist sensor's reading with the flange's rotation known now (the last cycle's):
+        # rotated into world axes only when needed (wrench_meas)
+        self._wrist, self._w = (ft_force, ft_torque, task.R_flange), None
         if self.t_grasp is None:
             if self.hold is None:
                 self.hold = self.model.frame_pose(q, "flange")
@@ -447,11 +530,10 @@ class RobotAgent:
                 ch = self.bus.channel
                 if self.playout == 0.0:  # naive scheme: the leader uses its command at once
                     self.buffer.push(self._leader_command(t))
-                elif ch.publishes(step) or self.admittance is not None:
+                elif (pub := ch.publishes(step)) or self.admittance is not None:
                     # only published samples are executed: the internal-force loop runs at the
                     # bus rate; the admittance integrates every cycle
-                    self._leader_command(t, loop=ch.publishes(step),
-                                         loop_dt=ch.period_steps * ch.dt)
+                    self._leader_command(t, loop=pub, loop_dt=ch.period_steps * ch.dt)
             ref = self.buffer.at(t)
             if ref is None:  # no command yet: hold the load where it is
                 m = self.mission
@@ -481,6 +563,7 @@ class RobotAgent:
         grasp = GraspFrame.from_poses(p_f, R_f, m.object_pos, m.object_R)
         self.task.set_grasp(grasp)
         self._own = self.share.own_map(self.index, -grasp.R.T @ grasp.p)  # flange − O, load axes
+        self._wrenches = SplitWrenches(self.share, self._own)
         self._own_grasp = self.share.own_map(self.index, np.zeros(3))  # about the grasp
         self.t_grasp = t
         self.mode = MODE_CARRY if self.fault is None else MODE_STOPPED

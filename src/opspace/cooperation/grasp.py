@@ -24,6 +24,7 @@ from collections.abc import Callable
 import numpy as np
 import pinocchio as pin
 
+from opspace import _fast
 from opspace._math import skew
 from opspace._validate import finite_array, finite_vector
 from opspace.cooperation.augmented import RigidLoad, cross3, object_point_jacobian
@@ -54,7 +55,8 @@ class ObjectTask(Task):
     """Level-1 task of one robot holding the load: the load's pose at O through its own grasp.
 
     ``F* = ẍ_d − k_p e − k_v (ẋ − ẋ_d)`` with ``e = [p_O − p_d; log(R_O R_dᵀ)]`` from the robot's
-    own estimate of the load, unless :meth:`set_command` gives ``F*`` (a central controller).
+    own estimate of the load (``error``), unless :meth:`set_command` gives ``F*`` (a central
+    controller: ``error`` is then its error, from the team's estimate).
     ``wrench``: the grasp wrench (6,) at O added to ``F`` — fixed by :meth:`set_wrench` or
     computed after ``F*`` by ``wrench_fn(task) -> (6,)``.
     """
@@ -93,9 +95,12 @@ class ObjectTask(Task):
         self.a_d = np.zeros(6) if a_d is None else finite_vector(a_d, 6, f"{self.name}.a_d")
         self._command = None
 
-    def set_command(self, F_star) -> None:
-        """Use this ``F*`` (6,) (m/s², rad/s²) instead of the robot's own servo."""
+    def set_command(self, F_star, error=None) -> None:
+        """Use this ``F*`` (6,) (m/s², rad/s²) instead of the robot's own servo; ``error`` (6,):
+        the commander's pose error of the load (m, rad; kept as :attr:`error`, default 0)."""
         self._command = finite_vector(F_star, 6, f"{self.name}.F_star")
+        self.error = np.zeros(6) if error is None else finite_vector(error, 6,
+                                                                      f"{self.name}.error")
 
     def set_wrench(self, w) -> None:
         self.wrench = finite_vector(w, 6, f"{self.name}.wrench")
@@ -123,12 +128,12 @@ class ObjectTask(Task):
         Jo, a = object_point_jacobian(J, data.frame_Jdot_v(fid), r, omega)
         twist = Jo @ v
         self.x, self.R, self.twist = x, R, twist
-        e = self.error = np.empty(6)
-        e[:3] = x - self.x_d
-        e[3:] = pin.log3(R @ self.R_d.T)
-        if self._command is not None:
+        if self._command is not None:  # the commander's F* (and its error: set_command)
             F = self._command
         else:  # F* = a_d − k_p e − k_v (ẋ − ẋ_d), per block
+            e = self.error = np.empty(6)
+            e[:3] = x - self.x_d
+            e[3:] = pin.log3(R @ self.R_d.T)
             kp, kr, kvp, kvr = self.kp_pos, self.kp_rot, self.kv_pos, self.kv_rot
             F = self.a_d - np.array([kp, kp, kp, kr, kr, kr]) * e \
                 - np.array([kvp, kvp, kvp, kvr, kvr, kvr]) * (twist - self.v_d)
@@ -179,29 +184,38 @@ class LoadShare:
         order = np.concatenate([np.r_[3 * i:3 * i + 3, 3 * n + 3 * i:3 * n + 3 * i + 3]
                                 for i in range(n)])
         self._G_int = np.array(self.linkage.G[6:])[:, order]
-        self._I_c = load.inertia
-        self._m = load.mass
-        self._V = np.zeros((4, 3))  # rhs: the vectors rotated into load axes, last p_L (N)
-        self._V[3] = -load.mass * load.gravity
+        # rhs works in plain floats (3-vectors: cheaper than numpy calls): m, p_L = −m g, I_c
+        self._m = float(load.mass)
+        self._p_L = tuple((-load.mass * load.gravity).tolist())
+        self._I_c = tuple(load.inertia.ravel().tolist())
 
     def rhs(self, R, twist, F_star, gain, tensions, internal_moments=None) -> np.ndarray:
         """The right-hand side ``b = [F; M; t; m_int]`` (load axes) of the split, for the load's
         own wrench ``W_L = gain (Λ_L F* + μ_L + p_L)`` at its centre of mass and the internal
         forces ``tensions`` (N), ``internal_moments`` (N·m, load axes; None = 0).
 
-        In load axes (``a_b = Rᵀ a*``, ``α_b = Rᵀ α*``, ``ω_b = Rᵀ ω``, ``g_b = Rᵀ g``):
-        ``F = gain m (a_b − g_b)``, ``M = gain (I_c α_b + ω_b × I_c ω_b)`` (N, N·m)."""
-        nt, V = self.n_members, self._V
-        V[:2] = F_star.reshape(2, 3)
-        V[2] = twist[3:]
-        VB = V @ R  # rows Rᵀ a*, Rᵀ α*, Rᵀ ω, Rᵀ p_L (load axes)
-        a_b, w_b, p_b = VB[0], VB[2], VB[3]
-        Ia, Iw = VB[1:3] @ self._I_c  # I_c α_b, I_c ω_b (I_c symmetric)
-        b = np.empty(6 + nt + self.n_moments)
-        b[:3] = gain * (self._m * a_b + p_b)
-        b[3:6] = gain * (Ia + cross3(w_b, Iw))
-        b[6:6 + nt] = tensions
-        b[6 + nt:] = 0.0 if internal_moments is None else internal_moments
+        In load axes (``α_b = Rᵀ α*``, ``ω_b = Rᵀ ω``): ``F = gain Rᵀ (m a* + p_L)``,
+        ``M = gain (I_c α_b + ω_b × I_c ω_b)`` (N, N·m; ``p_L = −m g``)."""
+        r0, r1, r2, r3, r4, r5, r6, r7, r8 = R.ravel().tolist()
+        a0, a1, a2, e0, e1, e2 = F_star.tolist()
+        _, _, _, w0, w1, w2 = twist.tolist()
+        m, (p0, p1, p2) = self._m, self._p_L
+        i0, i1, i2, i3, i4, i5, i6, i7, i8 = self._I_c
+        u0, u1, u2 = m * a0 + p0, m * a1 + p1, m * a2 + p2
+        e0, e1, e2 = (r0 * e0 + r3 * e1 + r6 * e2, r1 * e0 + r4 * e1 + r7 * e2,
+                      r2 * e0 + r5 * e1 + r8 * e2)  # α_b
+        w0, w1, w2 = (r0 * w0 + r3 * w1 + r6 * w2, r1 * w0 + r4 * w1 + r7 * w2,
+                      r2 * w0 + r5 * w1 + r8 * w2)  # ω_b
+        h0, h1, h2 = (i0 * w0 + i1 * w1 + i2 * w2, i3 * w0 + i4 * w1 + i5 * w2,
+                      i6 * w0 + i7 * w1 + i8 * w2)  # I_c ω_b
+        b = np.empty(6 + self.n_members + self.n_moments)
+        b[:6] = (gain * (r0 * u0 + r3 * u1 + r6 * u2), gain * (r1 * u0 + r4 * u1 + r7 * u2),
+                 gain * (r2 * u0 + r5 * u1 + r8 * u2),
+                 gain * (i0 * e0 + i1 * e1 + i2 * e2 + w1 * h2 - w2 * h1),
+                 gain * (i3 * e0 + i4 * e1 + i5 * e2 + w2 * h0 - w0 * h2),
+                 gain * (i6 * e0 + i7 * e1 + i8 * e2 + w0 * h1 - w1 * h0))
+        b[6:6 + self.n_members] = tensions
+        b[6 + self.n_members:] = 0.0 if internal_moments is None else internal_moments
         return b
 
     def split_rhs(self, R, b) -> np.ndarray:
@@ -249,6 +263,29 @@ class LoadShare:
         f = w[:, :3].sum(axis=0)
         m = w[:, 3:].sum(axis=0) + np.cross(np.asarray(grasp_world) - x, w[:, :3]).sum(axis=0)
         return np.concatenate([f, m])
+
+
+class SplitWrenches:
+    """Grasp wrenches of a split, per servo cycle: ``(b, W)`` with ``b`` the right-hand side
+    :meth:`LoadShare.rhs` and ``W`` every 3-row block of ``rows @ b`` rotated by the load's
+    ``R`` (world axes). ``rows`` (3 k × len(b)): e.g. one robot's :meth:`LoadShare.own_map`
+    (its grasp wrench at O), or a centralized controller's maps of every robot stacked.
+
+    Compiled when the kernel is on (:func:`opspace._fast.grasp_share`: one call instead of a
+    dozen small numpy ones), else this numpy reference (``tests/test_kernel.py`` compares)."""
+
+    def __init__(self, share: LoadShare, rows):
+        self.share = share
+        self.rows = finite_array(rows, (np.shape(rows)[0], 6 + share.n_members + share.n_moments),
+                                 "rows")
+        self._fast = _fast.grasp_share(self.rows, share.load.mass, -share.load.mass *
+                                       share.load.gravity, share.load.inertia)
+
+    def __call__(self, R, twist, F_star, gain: float, tensions, internal_moments):
+        if self._fast is not None:
+            return self._fast.wrench(R, twist, F_star, gain, tensions, internal_moments)
+        b = self.share.rhs(R, twist, F_star, gain, tensions, internal_moments)
+        return b, ((self.rows @ b).reshape(-1, 3) @ R.T).ravel()
 
 
 def check_gain(x: float, name: str, lo: float = 0.0) -> float:
