@@ -37,6 +37,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -1553,6 +1554,45 @@ nb::tuple quintic_sample(nb::handle K, double tau, nb::handle R0)
                         np_vector(pva.segment<6>(12).transpose()));
 }
 
+// opspace.cooperation.bus.decode_object's test of an object message's payload, compiled (one
+// call instead of a dozen numpy ones per message received): 0 when every value is within its
+// field's bound, |a_i| ≤ bounds_i (which also rejects NaN and ±∞), the mode a[1] is one of
+// 0 … n_modes − 1, the time stamps a[0], a[2] are in [0, 10⁷) s and the quaternion at quat_at
+// (and at quat_d_at when ≥ 0) is a unit one (||q|² − 1| ≤ 10⁻³); else the code of the first test
+// that failed, in that order: 1 range, 2 mode, 3 time, 4 quat, 5 quat_d. The values are read
+// byte-wise (a payload decoded from a message need not be 8-byte aligned).
+int object_check(nb::handle a, nb::handle bounds, int n_modes, Index quat_at, Index quat_d_at)
+{
+  const Arr pa(a, "payload"), ba(bounds, "bounds");
+  check_size(ba.size, pa.size, "bounds");
+  if (pa.size < 3 || quat_at < 0 || quat_at + 4 > pa.size || quat_d_at + 4 > pa.size)
+    throw std::invalid_argument("payload too short for its layout");
+  const char * bytes = reinterpret_cast<const char *>(pa.p);
+  auto at = [bytes](Index i) {
+    double x;
+    std::memcpy(&x, bytes + 8 * i, sizeof x);
+    return x;
+  };
+  for (Index i = 0; i < pa.size; ++i)
+    if (!(std::abs(at(i)) <= ba.p[i]))
+      return 1;
+  const double mode = at(1);
+  if (!(mode >= 0.0 && mode < n_modes && mode == std::floor(mode)))
+    return 2;
+  const double t = at(0), t_exec = at(2);
+  if (!(t >= 0.0 && t < 1e7 && t_exec >= 0.0 && t_exec < 1e7))
+    return 3;
+  auto unit = [&at](Index k) {
+    const double w = at(k), x = at(k + 1), y = at(k + 2), z = at(k + 3);
+    return std::abs(w * w + x * x + y * y + z * z - 1.0) <= 1e-3;
+  };
+  if (!unit(quat_at))
+    return 4;
+  if (quat_d_at >= 0 && !unit(quat_d_at))
+    return 5;
+  return 0;
+}
+
 // A Plan takes part in Python's garbage collection (it holds the controller that holds it).
 int plan_traverse(PyObject * self, visitproc visit, void * arg)
 {
@@ -1597,6 +1637,8 @@ NB_MODULE(_kernel, m)
          nb::arg("watch"), nb::arg("last_is_posture"), nb::arg("config_error"));
 
   m.def("quintic_sample", &quintic_sample, nb::arg("K"), nb::arg("tau"), nb::arg("R0"));
+  m.def("object_check", &object_check, nb::arg("payload"), nb::arg("bounds"),
+        nb::arg("n_modes"), nb::arg("quat_at"), nb::arg("quat_d_at"));
 
   nb::class_<GraspShare>(m, "GraspShare",
                          "a held load's grasp wrenches through the virtual linkage (cooperation)")

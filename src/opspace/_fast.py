@@ -372,3 +372,12 @@ def quintic_sampler():
     (x, R, v, a)``: :meth:`opspace.cooperation.decentralized.CommandBuffer.at` between two
     samples), or None when the kernel is off (the numpy reference is used)."""
     return _kernel.quintic_sample if enabled() else None
+
+
+def object_check():
+    """The compiled test of an object message's payload (``_kernel.object_check(payload, bounds,
+    n_modes, quat_at, quat_d_at) -> int``, 0 when valid, else the code of the first failed test:
+    1 range or non-finite, 2 mode, 3 time stamps, 4 quat, 5 quat_d), or None when the kernel is
+    off. The numpy reference: :func:`opspace.cooperation.bus.check_object_payload`
+    (``tests/test_kernel.py`` compares the two)."""
+    return _kernel.object_check if enabled() else None

@@ -32,6 +32,7 @@ from functools import cached_property, lru_cache
 
 import numpy as np
 
+from opspace import _fast
 from opspace.errors import ConfigError, OpspaceError
 
 MAGIC = b"OPS1"
@@ -242,26 +243,18 @@ def _object_bounds(n_members: int, n_moments: int, command: bool) -> np.ndarray:
     return b
 
 
-def decode_object(data: bytes, n_robots: int, n_members: int, n_moments: int) -> ObjectMsg:
-    """Validated :class:`ObjectMsg` from bytes (team of ``n_robots``, virtual linkage of
-    ``n_members`` members and ``n_moments`` internal moments); MalformedMessage else.
+_N_MODES = 4  # MODE_APPROACH … MODE_STOPPED
+_QUAT_AT, _QUAT_D_AT = _SLICES["quat"].start, _SLICES["quat_d"].start
 
-    Checks: size, header, kind, sender, every value finite and within its field's plausible
-    range (one vectorised test), known mode, time stamps in [0, 10⁷) s, unit quaternions
-    (``||q|² − 1| ≤ 10⁻³``; not renormalised: :func:`~opspace.cooperation.decentralized.
-    matrix_of` normalises).  The message's fields are read-only views of ``data``."""
-    kind, sender, flags, seq, step, wall_ns = parse_header(data)
-    if kind != KIND_OBJECT:
-        raise MalformedMessage(f"kind {kind} is not an object message")
-    if sender >= n_robots:
-        raise MalformedMessage(f"sender {sender} not in a team of {n_robots}")
-    n = object_fields(n_members, n_moments)
-    if len(data) != HEADER.size + 8 * n:
-        raise MalformedMessage(f"payload of {len(data) - HEADER.size} bytes, expected {8 * n}")
-    a = np.frombuffer(data, dtype="<f8", offset=HEADER.size)  # a read-only view of the bytes
-    command = bool(flags & FLAG_COMMAND)
-    # one vectorised test (counting the fields within bounds: NaN compares False)
-    if np.count_nonzero(np.abs(a) <= _object_bounds(n_members, n_moments, command)) != n:
+
+def check_object_payload(a: np.ndarray, bounds: np.ndarray, command: bool) -> None:
+    """The numpy test of an object message's payload ``a`` (the reference of the compiled
+    ``object_check``); MalformedMessage with the reason.  Every value finite and within its
+    field's plausible range ``bounds`` (one vectorised test), known mode, time stamps in
+    [0, 10⁷) s, unit quaternions (``||q|² − 1| ≤ 10⁻³``; not renormalised:
+    :func:`~opspace.cooperation.decentralized.matrix_of` normalises)."""
+    # counting the fields within bounds: NaN compares False
+    if np.count_nonzero(np.abs(a) <= bounds) != a.size:
         if not np.all(np.isfinite(a)):
             raise MalformedMessage("payload has non-finite values")
         raise MalformedMessage("a field is out of its plausible range")
@@ -274,6 +267,30 @@ def decode_object(data: bytes, n_robots: int, n_members: int, n_moments: int) ->
     if command:
         w, x, y, z = a[_SLICES["quat_d"]].tolist()
         _check_quat(w * w + x * x + y * y + z * z, "quat_d")
+
+
+def decode_object(data: bytes, n_robots: int, n_members: int, n_moments: int,
+                  check=None) -> ObjectMsg:
+    """Validated :class:`ObjectMsg` from bytes (team of ``n_robots``, virtual linkage of
+    ``n_members`` members and ``n_moments`` internal moments); MalformedMessage else.
+
+    Checks: size, header, kind, sender, then the payload (:func:`check_object_payload`).
+    ``check``: the compiled payload test (:func:`opspace._fast.object_check`; an endpoint holds
+    it), which gates the numpy one: a payload it rejects goes through the numpy test for the
+    reason.  The message's fields are read-only views of ``data``."""
+    kind, sender, flags, seq, step, wall_ns = parse_header(data)
+    if kind != KIND_OBJECT:
+        raise MalformedMessage(f"kind {kind} is not an object message")
+    if sender >= n_robots:
+        raise MalformedMessage(f"sender {sender} not in a team of {n_robots}")
+    n = object_fields(n_members, n_moments)
+    if len(data) != HEADER.size + 8 * n:
+        raise MalformedMessage(f"payload of {len(data) - HEADER.size} bytes, expected {8 * n}")
+    a = np.frombuffer(data, dtype="<f8", offset=HEADER.size)  # a read-only view of the bytes
+    command = bool(flags & FLAG_COMMAND)
+    bounds = _object_bounds(n_members, n_moments, command)
+    if check is None or check(a, bounds, _N_MODES, _QUAT_AT, _QUAT_D_AT if command else -1):
+        check_object_payload(a, bounds, command)
     return ObjectMsg._of(sender, seq, step, command, wall_ns, a, n_members)
 
 
@@ -407,6 +424,7 @@ class Endpoint(ABC):
         self.channel = channel
         self.stats = BusStats()
         self._last_seq = {}  # sender → last delivered seq
+        self._check = _fast.object_check()  # compiled payload test (None: the numpy one)
 
     @abstractmethod
     def publish(self, msg: ObjectMsg) -> None:
@@ -426,7 +444,7 @@ class Endpoint(ABC):
     def _accept(self, data: bytes) -> ObjectMsg | None:
         """Validate one raw message; count and drop it if malformed or stale."""
         try:
-            m = decode_object(data, self.n_robots, self.n_members, self.n_moments)
+            m = decode_object(data, self.n_robots, self.n_members, self.n_moments, self._check)
         except MalformedMessage:
             self.stats.malformed += 1
             return None

@@ -243,7 +243,7 @@ class ZenohEndpoint(Endpoint):
                 self.other(key, data, arrival)
             return
         try:  # validated in full before it may count as "received" (lockstep bookkeeping)
-            m = decode_object(data, self.n_robots, self.n_members, self.n_moments)
+            m = decode_object(data, self.n_robots, self.n_members, self.n_moments, self._check)
             if m.sender == self.index:
                 raise MalformedMessage("a message from this robot itself")
         except MalformedMessage:
