@@ -310,8 +310,10 @@ class RobotAgent:
         self._t_cmd = np.zeros(self.share.n_members)
         self._m_cmd = np.zeros(self.share.n_moments)
         self._rhs = None  # (R, b) of the last split (LoadShare.rhs): every robot's grasp wrench
-        self._own = self._own_grasp = None  # LoadShare.own_map at O / at the grasp (grasp time)
-        self._wrenches: SplitWrenches | None = None  # own grasp wrench at O (grasp time)
+        self._own = None  # LoadShare.own_map at O (grasp time)
+        # own grasp wrench at O and about the grasp, from one split (grasp time)
+        self._wrenches: SplitWrenches | None = None
+        self._w_cmd = None  # own grasp wrench (world axes, about the grasp) of the last split
         self.task.wrench_fn = self._grasp_wrench
         self._msg = ObjectMsg(sender=self.index, seq=0, step=0, t=0.0, mode=self.mode,
                               x=np.zeros(3), quat=np.array([1.0, 0, 0, 0]), twist=np.zeros(6),
@@ -475,7 +477,8 @@ class RobotAgent:
         b, W = self._wrenches(task.R, task.twist, task.F_star, self.load_gain, self._t_cmd,
                               self._m_cmd)
         self._rhs = (task.R, b)  # every robot's split, if needed (bus rate): _commanded()
-        return W
+        self._w_cmd = W[6:]  # what it commands at its grasp: _disturbance
+        return W[:6]
 
     @property
     def wrench_meas(self) -> np.ndarray:
@@ -497,8 +500,7 @@ class RobotAgent:
         """:attr:`disturbance` for the measured wrench ``w`` (6,)."""
         if self._rhs is None:
             return np.zeros(6)
-        R, b = self._rhs
-        return w - ((self._own_grasp @ b).reshape(2, 3) @ R.T).ravel()
+        return w - self._w_cmd
 
     def _commanded(self) -> np.ndarray:
         """(N, 6) the grasp wrenches of the last cycle's split (world axes, about the grasps)."""
@@ -563,8 +565,9 @@ class RobotAgent:
         grasp = GraspFrame.from_poses(p_f, R_f, m.object_pos, m.object_R)
         self.task.set_grasp(grasp)
         self._own = self.share.own_map(self.index, -grasp.R.T @ grasp.p)  # flange − O, load axes
-        self._wrenches = SplitWrenches(self.share, self._own)
-        self._own_grasp = self.share.own_map(self.index, np.zeros(3))  # about the grasp
+        # rows at O (the task's wrench), then about the grasp (the disturbance's reference)
+        self._wrenches = SplitWrenches(self.share, np.vstack(
+            (self._own, self.share.own_map(self.index, np.zeros(3)))))
         self.t_grasp = t
         self.mode = MODE_CARRY if self.fault is None else MODE_STOPPED
         self.stop_ref = (t, m.object_pos.copy(), m.object_R.copy(), np.zeros(6),
