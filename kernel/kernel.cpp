@@ -1593,6 +1593,60 @@ int object_check(nb::handle a, nb::handle bounds, int n_modes, Index quat_at, In
   return 0;
 }
 
+// The leader's internal-force step (opspace.cooperation.decentralized.RobotAgent: its measure of
+// the internal forces, then opspace.cooperation.centralized.InternalForceLoop.command), compiled:
+// the internal forces x = G_int vec(D' R) + b_int of the grasp wrenches' disturbances D (n × 6,
+// world axes, [f; m about each grasp]; D' its (2 n × 3) rows) and of the split's right-hand side
+// b_int (None: 0), x = [tensions (nt); moments]; then the PI loop on e = [t_d − t; −m]: when
+// gain ≥ 1 the integral z (writable, in place) += ki_dt e, clipped to ±limit; the command
+// cmd = gain kf e + z, cmd[:nt] += t_d. Returns (x, cmd), fresh arrays.
+nb::tuple internal_step(nb::handle G_int, nb::handle R, nb::handle D, nb::handle b_int,
+                        nb::handle t_d, nb::handle z, double gain, double kf, double ki_dt,
+                        double limit)
+{
+  const Arr Ga(G_int, "G_int", 2, 2), Ra(R, "R", 2, 2), Da(D, "D", 2, 2), td(t_d, "t_d");
+  if (Ra.rows != 3 || Ra.cols != 3)
+    throw std::invalid_argument("R must be 3 × 3");
+  if (Da.cols != 6 || Ga.cols != 6 * Da.rows)
+    throw std::invalid_argument("D must be n × 6 and G_int k × 6 n");
+  const Index k = Ga.rows, nt = td.size;
+  if (nt > k)
+    throw std::invalid_argument("t_d longer than the internal forces");
+  auto * za = reinterpret_cast<PyArrayObject *>(z.ptr());
+  if (
+    !PyArray_Check(z.ptr()) || PyArray_TYPE(za) != NPY_DOUBLE || !PyArray_IS_C_CONTIGUOUS(za)
+    || !PyArray_ISWRITEABLE(za) || PyArray_SIZE(za) != k)
+    throw std::invalid_argument("z must be a writable contiguous float array of length k");
+  double * zp = static_cast<double *>(PyArray_DATA(za));
+  const Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> Rm(Ra.p);
+  const Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>> Dm(
+    Da.p, 2 * Da.rows, 3);
+  Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor> DR = Dm * Rm;
+  double * px;
+  nb::object x = np_empty(k, -1, px);
+  Eigen::Map<Vec> xv(px, k);
+  xv.noalias() = Ga.mat() * Eigen::Map<const Vec>(DR.data(), DR.size());
+  if (!b_int.is_none())
+  {
+    const Arr ba(b_int, "b_int");
+    check_size(ba.size, k, "b_int");
+    xv += ba.vec();
+  }
+  double * pc;
+  nb::object cmd = np_empty(k, -1, pc);
+  const double g = gain * kf;
+  for (Index i = 0; i < k; ++i)
+  {
+    const double e = i < nt ? td.p[i] - px[i] : -px[i];
+    if (gain >= 1.0)
+      zp[i] = std::max(std::min(zp[i] + ki_dt * e, limit), -limit);
+    pc[i] = g * e + zp[i];
+    if (i < nt)
+      pc[i] += td.p[i];
+  }
+  return nb::make_tuple(x, cmd);
+}
+
 // A Plan takes part in Python's garbage collection (it holds the controller that holds it).
 int plan_traverse(PyObject * self, visitproc visit, void * arg)
 {
@@ -1637,6 +1691,9 @@ NB_MODULE(_kernel, m)
          nb::arg("watch"), nb::arg("last_is_posture"), nb::arg("config_error"));
 
   m.def("quintic_sample", &quintic_sample, nb::arg("K"), nb::arg("tau"), nb::arg("R0"));
+  m.def("internal_step", &internal_step, nb::arg("G_int"), nb::arg("R"), nb::arg("D"),
+        nb::arg("b_int").none(), nb::arg("t_d"), nb::arg("z"), nb::arg("gain"), nb::arg("kf"),
+        nb::arg("ki_dt"), nb::arg("limit"));
   m.def("object_check", &object_check, nb::arg("payload"), nb::arg("bounds"),
         nb::arg("n_modes"), nb::arg("quat_at"), nb::arg("quat_d_at"));
 

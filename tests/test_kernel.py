@@ -748,3 +748,42 @@ def test_object_check_matches_the_numpy_reference():
         check(a, bounds[:-1], bus._N_MODES, bus._QUAT_AT, -1)
     with pytest.raises(ValueError):
         check(a[:8], bounds[:8], bus._N_MODES, bus._QUAT_AT, -1)
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_internal_step_matches_the_numpy_reference(n):
+    """The leader's compiled internal-force step (measure from the disturbances, then the PI
+    loop) against the numpy reference (LoadShare.internal + the split's right-hand side, then
+    InternalForceLoop.command) over steps in the ramp (no integration) and after it (integral
+    clipped at its limit), with and without a right-hand side; bad shapes raise."""
+    from opspace.cooperation import LoadShare, RigidLoad
+    from opspace.cooperation.centralized import InternalForceLoop
+
+    step = _fast.internal_step()
+    assert step is not None
+    rng = np.random.default_rng(30 + n)
+    share = LoadShare(RigidLoad.box(7.0, (0.4, 0.3, 0.1)), rng.normal(size=(n, 3)) * 0.4)
+    nt, k = share.n_members, share.n_members + share.n_moments
+    ref = InternalForceLoop(nt, share.n_moments, 2.0, 40.0, 0.001, limit=3.0)
+    z = np.zeros(k)
+    for i, gain in enumerate((0.3, 0.9, 1.0, 1.0, 1.0, 1.0)):
+        R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        R *= np.sign(np.linalg.det(R))
+        D, t_d = rng.normal(size=(n, 6)) * 5, rng.normal(size=nt) * 10
+        b = None if i == 2 else rng.normal(size=6 + k)
+        x, cmd = step(share._G_int, R, D, None if b is None else b[6:], t_d, z, gain, ref.kf,
+                      ref.ki * 0.01, ref.limit)
+        t, mi = share.internal(R, D)
+        if b is not None:
+            t, mi = t + b[6:6 + nt], mi + b[6 + nt:]
+        t_cmd, m_cmd = ref.command(t_d, t, mi, gain=gain, dt=0.01)
+        close(x, np.concatenate([t, mi]), 1e-10, "internal forces")
+        close(cmd, np.concatenate([t_cmd, m_cmd]), 1e-10, "loop command")
+        close(z, ref.integral, 1e-10, "integral")
+    assert np.abs(z).max() == ref.limit  # the clip was exercised
+    with pytest.raises(ValueError):
+        step(share._G_int, R, D[:, :5], None, t_d, z, 1.0, 1.0, 0.1, 1.0)
+    with pytest.raises(ValueError):
+        step(share._G_int, R, D, None, t_d, z[:-1], 1.0, 1.0, 0.1, 1.0)
+    with pytest.raises(ValueError):
+        step(share._G_int, R, D, b[:5], t_d, z, 1.0, 1.0, 0.1, 1.0)

@@ -381,3 +381,13 @@ def object_check():
     off. The numpy reference: :func:`opspace.cooperation.bus.check_object_payload`
     (``tests/test_kernel.py`` compares the two)."""
     return _kernel.object_check if enabled() else None
+
+
+def internal_step():
+    """The leader's compiled internal-force step (``_kernel.internal_step(G_int, R, D, b_int,
+    t_d, z, gain, kf, ki_dt, limit) -> (x, cmd)``: the internal forces of the disturbances and
+    the PI loop's command, the integral ``z`` updated in place), or None when the kernel is off.
+    The numpy reference: :meth:`opspace.cooperation.decentralized.RobotAgent._measure_internal`
+    then :meth:`opspace.cooperation.centralized.InternalForceLoop.command`
+    (``tests/test_kernel.py`` compares the two)."""
+    return _kernel.internal_step if enabled() else None

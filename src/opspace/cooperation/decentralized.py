@@ -273,6 +273,7 @@ class RobotAgent:
         self.share = LoadShare(mission.load, mission.grasp_points)
         g = mission.gains
         self.loop = InternalForceLoop(self.share.n_members, self.share.n_moments, g.kf, g.ki, dt)
+        self._internal_step = _fast.internal_step()  # compiled (None: the numpy reference)
         self.kp0 = (self.task.kp_pos, self.task.kv_pos, self.task.kp_rot, self.task.kv_rot)
         self.leader = self.index == mission.leader
         self.reference = mission.reference() if self.leader else None
@@ -396,6 +397,36 @@ class RobotAgent:
             w_all[k] += m.disturbance
         return w_all
 
+    def _disturbances(self) -> np.ndarray:
+        """(N, 6) every grasp wrench's disturbance (world axes, about its grasp): own measured −
+        commanded (all measured before the first split), the others' as last reported."""
+        D = np.zeros((self.n, 6))
+        w = self.wrench_meas
+        D[self.index] = w if self._rhs is None else self._disturbance(w)
+        for k, m in self.peers.items():
+            D[k] = m.disturbance
+        return D
+
+    def _internal_correction(self, t_d, gain: float, dt: float | None):
+        """(t_corr, m_corr): the internal-force loop's correction to the desired tensions
+        ``t_d`` on the internal forces measured (:meth:`_measure_internal`), one loop step of
+        ``dt`` s; None until every peer reported.  Compiled when the kernel is on
+        (:func:`opspace._fast.internal_step`: measure and loop in one call), else this numpy
+        reference (``tests/test_kernel.py`` compares)."""
+        if len(self.peers) != self.n - 1:
+            return None
+        lp, nt = self.loop, self.share.n_members
+        if self._internal_step is None:
+            self._measure_internal()
+            t_cmd, m_corr = lp.command(t_d, self.tensions, self.internal_moments, gain=gain, dt=dt)
+            return t_cmd - t_d, m_corr
+        x, cmd = self._internal_step(self.share._G_int, self.task.R, self._disturbances(),
+                                     None if self._rhs is None else self._rhs[1][6:], t_d,
+                                     lp.integral, gain, lp.kf,
+                                     lp.ki * (lp.dt if dt is None else float(dt)), lp.limit)
+        self.tensions, self.internal_moments = x[:nt], x[nt:]
+        return cmd[:nt] - t_d, cmd[nt:]
+
     def _measure_internal(self) -> bool:
         """Internal forces of :meth:`_grasp_wrenches_now`; False until every peer reported.
 
@@ -403,12 +434,7 @@ class RobotAgent:
         commanded; the others' as reported), and the split's internal forces are its
         right-hand side's (``G G⁻¹ = I``): so ``[t; m] = b_int + G_int D`` (only ``D`` mapped;
         both at the split's orientation, this cycle's ``task.R`` before its compute)."""
-        D = np.zeros((self.n, 6))
-        w = self.wrench_meas
-        D[self.index] = w if self._rhs is None else self._disturbance(w)
-        for k, m in self.peers.items():
-            D[k] = m.disturbance
-        t, mi = self.share.internal(self.task.R, D)
+        t, mi = self.share.internal(self.task.R, self._disturbances())
         if self._rhs is not None:
             b, nt = self._rhs[1], self.share.n_members
             t += b[6:6 + nt]
@@ -433,10 +459,8 @@ class RobotAgent:
         t_d = s * m.tensions
         if not loop and self.cmd is not None:  # keep the last correction
             t_corr, m_corr = self.cmd.tensions, self.cmd.moments
-        elif self._measure_internal():
-            t_cmd, m_corr = self.loop.command(t_d, self.tensions, self.internal_moments, gain=s,
-                                              dt=loop_dt)
-            t_corr = t_cmd - t_d
+        elif (corr := self._internal_correction(t_d, s, loop_dt)) is not None:
+            t_corr, m_corr = corr
         else:
             t_corr, m_corr = np.zeros(self.share.n_members), np.zeros(self.share.n_moments)
         self.cmd = Command(T, x_d, R_d, v_d, a_d, j_d, t_corr, m_corr)
