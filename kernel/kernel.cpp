@@ -34,6 +34,7 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
 
 #include <algorithm>
 #include <cmath>
@@ -1647,6 +1648,47 @@ nb::tuple internal_step(nb::handle G_int, nb::handle R, nb::handle D, nb::handle
   return nb::make_tuple(x, cmd);
 }
 
+// A message payload's pose and vectors written in place (opspace.cooperation.decentralized.
+// RobotAgent._publish), compiled: out[start:] = [x (3); the unit quaternion [w x y z] of R
+// (Eigen's, as decentralized.quat_of); v_1; v_2; …] with v_k the float vectors of the sequence
+// `vectors`, in order. Returns the index after the last value written.
+Index pose_pack(nb::handle out, Index start, nb::handle x, nb::handle R, nb::sequence vectors)
+{
+  auto * oa = reinterpret_cast<PyArrayObject *>(out.ptr());
+  if (
+    !PyArray_Check(out.ptr()) || PyArray_TYPE(oa) != NPY_DOUBLE || !PyArray_IS_C_CONTIGUOUS(oa)
+    || !PyArray_ISWRITEABLE(oa) || PyArray_NDIM(oa) != 1)
+    throw std::invalid_argument("out must be a writable contiguous float vector");
+  const Index n = (Index)PyArray_SIZE(oa);
+  double * o = static_cast<double *>(PyArray_DATA(oa));
+  const Arr xa(x, "x"), Ra(R, "R", 2, 2);
+  check_size(xa.size, 3, "x");
+  if (Ra.rows != 3 || Ra.cols != 3)
+    throw std::invalid_argument("R must be 3 × 3");
+  std::vector<Arr> vs;
+  Index end = start + 7;
+  for (nb::handle v : vectors)
+  {
+    vs.emplace_back(v, "vector");
+    end += vs.back().size;
+  }
+  if (start < 0 || end > n)
+    throw std::invalid_argument("out is too short for the pose and vectors");
+  const Eigen::Quaterniond q(
+    Eigen::Matrix3d(Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(Ra.p)));
+  Index i = start;
+  for (Index k = 0; k < 3; ++k)
+    o[i++] = xa.p[k];
+  o[i++] = q.w();
+  o[i++] = q.x();
+  o[i++] = q.y();
+  o[i++] = q.z();
+  for (const Arr & v : vs)
+    for (Index k = 0; k < v.size; ++k)
+      o[i++] = v.p[k];
+  return i;
+}
+
 // A Plan takes part in Python's garbage collection (it holds the controller that holds it).
 int plan_traverse(PyObject * self, visitproc visit, void * arg)
 {
@@ -1694,6 +1736,8 @@ NB_MODULE(_kernel, m)
   m.def("internal_step", &internal_step, nb::arg("G_int"), nb::arg("R"), nb::arg("D"),
         nb::arg("b_int").none(), nb::arg("t_d"), nb::arg("z"), nb::arg("gain"), nb::arg("kf"),
         nb::arg("ki_dt"), nb::arg("limit"));
+  m.def("pose_pack", &pose_pack, nb::arg("out"), nb::arg("start"), nb::arg("x"), nb::arg("R"),
+        nb::arg("vectors"));
   m.def("object_check", &object_check, nb::arg("payload"), nb::arg("bounds"),
         nb::arg("n_modes"), nb::arg("quat_at"), nb::arg("quat_d_at"));
 

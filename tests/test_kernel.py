@@ -787,3 +787,30 @@ def test_internal_step_matches_the_numpy_reference(n):
         step(share._G_int, R, D, None, t_d, z[:-1], 1.0, 1.0, 0.1, 1.0)
     with pytest.raises(ValueError):
         step(share._G_int, R, D, b[:5], t_d, z, 1.0, 1.0, 0.1, 1.0)
+
+
+def test_pose_pack_matches_the_numpy_reference():
+    """The compiled fill of a message payload (pose, quaternion, vectors in place) against
+    np.concatenate with decentralized.quat_of, for rotations on each branch of the quaternion
+    extraction (trace > 0, and each of the three largest diagonals near a half turn); what lies
+    outside the filled slice is left alone; too short an output raises."""
+    import pinocchio as pin
+
+    from opspace.cooperation.decentralized import quat_of
+
+    pack = _fast.pose_pack()
+    assert pack is not None
+    rng = np.random.default_rng(11)
+    axes = [rng.normal(size=3)] + [np.eye(3)[i] * (np.pi - 0.01) for i in range(3)]
+    for w in axes + [rng.normal(size=3) * 2 for _ in range(4)]:
+        R, x = pin.exp3(w), rng.normal(size=3)
+        vs = (rng.normal(size=6), rng.normal(size=1), rng.normal(size=5))
+        out, ref = np.full(40, 7.0), np.full(40, 7.0)
+        assert pack(out, 4, x, R, vs) == 4 + 7 + 12
+        np.concatenate((x, quat_of(R), *vs), out=ref[4:23])
+        close(out, ref, 1e-10, "payload")
+        assert (out[:4] == 7.0).all() and (out[23:] == 7.0).all()
+    with pytest.raises(ValueError):
+        pack(np.zeros(20), 4, x, R, vs)
+    with pytest.raises(ValueError):
+        pack(out, 0, x[:2], R, vs)

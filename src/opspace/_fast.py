@@ -391,3 +391,12 @@ def internal_step():
     then :meth:`opspace.cooperation.centralized.InternalForceLoop.command`
     (``tests/test_kernel.py`` compares the two)."""
     return _kernel.internal_step if enabled() else None
+
+
+def pose_pack():
+    """The compiled fill of a message payload (``_kernel.pose_pack(out, start, x, R, vectors)
+    -> end``: ``out[start:end] = [x; quaternion of R; v_1; v_2; …]`` in place), or None when the
+    kernel is off. The numpy reference: ``np.concatenate((x, quat_of(R), *vectors), out=…)``
+    (:meth:`opspace.cooperation.decentralized.RobotAgent._publish`; ``tests/test_kernel.py``
+    compares the two)."""
+    return _kernel.pose_pack if enabled() else None

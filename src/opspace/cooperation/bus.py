@@ -385,6 +385,11 @@ class ChannelModel:
     def dropped(self, sender: int, receiver: int, seq: int) -> bool:
         return self.loss > 0 and uniform(self.seed, 1, sender, receiver, seq) < self.loss
 
+    @cached_property
+    def fixed_delay_steps(self) -> int | None:
+        """:meth:`delay_steps` of every message when there is no jitter (None with jitter)."""
+        return None if self.jitter > 0 else max(1, int(round(self.latency / self.dt)))
+
     def delay_steps(self, sender: int, receiver: int, seq: int) -> int:
         d = self.latency
         if self.jitter > 0:
@@ -501,22 +506,23 @@ class _InProcessEndpoint(Endpoint):
     def __init__(self, bus: InProcessBus, index: int):
         super().__init__(index, bus.n, bus.n_members, bus.n_moments, bus.channel)
         self.bus = bus
+        self._receivers = [k for k in range(bus.n) if k != index]
 
     def publish(self, msg: ObjectMsg) -> None:
-        if not self.bus._alive[self.index]:
+        bus, i = self.bus, self.index
+        if not bus._alive[i]:
             return
         data = encode_object(msg)
-        ch = self.channel
-        for k in range(self.bus.n):
-            if k == self.index:
+        ch, stats, seq = self.channel, self.stats, msg.seq
+        lossy, delay = ch.loss > 0, ch.fixed_delay_steps  # (the draws only where they matter)
+        for k in self._receivers:
+            stats.sent += 1
+            if lossy and ch.dropped(i, k, seq):
+                stats.dropped += 1
                 continue
-            self.stats.sent += 1
-            if ch.dropped(self.index, k, msg.seq):
-                self.stats.dropped += 1
-                continue
-            delay = ch.delay_steps(self.index, k, msg.seq)
-            self.bus._push(k, msg.step + delay, self.index, data)
-            self.bus.endpoints[k].stats.latencies_ms.append(delay * ch.dt * 1e3)
+            d = delay or ch.delay_steps(i, k, seq)
+            bus._push(k, msg.step + d, i, data)
+            bus.endpoints[k].stats.latencies_ms.append(d * ch.dt * 1e3)
 
     def receive(self, step: int) -> list[ObjectMsg]:
         q = self.bus._queues[self.index]

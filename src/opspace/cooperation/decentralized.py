@@ -320,6 +320,7 @@ class RobotAgent:
                               x=np.zeros(3), quat=np.array([1.0, 0, 0, 0]), twist=np.zeros(6),
                               wrench=np.zeros(6), tensions=np.zeros(self.share.n_members),
                               moments=np.zeros(self.share.n_moments))
+        self._pack = _fast.pose_pack()  # compiled payload fill (None: numpy)
         self._t = 0.0
         self._x_d = mission.object_pos.copy()
 
@@ -373,16 +374,22 @@ class RobotAgent:
         msg.seq, msg.step = self.seq, step
         p = msg.payload  # [t, mode, t_exec, x, quat, twist, wrench, disturbance, command…]
         p[0], p[1] = t, self.mode
-        w = self.wrench_meas
-        np.concatenate((task.x, quat_of(task.R), task.twist, w, self._disturbance(w)),
-                       out=p[3:28])
+        w, pack = self.wrench_meas, self._pack
+        own = (task.twist, w, self._disturbance(w))
+        if pack is not None:  # compiled; else the numpy reference
+            pack(p, 3, task.x, task.R, own)
+        else:
+            np.concatenate((task.x, quat_of(task.R), *own), out=p[3:28])
         if self.leader and self.cmd is not None:
             c = self.cmd
             self.buffer.push(c)
             msg.command = True
             p[2] = c.t
-            np.concatenate((c.x, quat_of(c.R), c.v, c.a, c.j, c.tensions, c.moments),
-                           out=p[28:])
+            cmd = (c.v, c.a, c.j, c.tensions, c.moments)
+            if pack is not None:
+                pack(p, 28, c.x, c.R, cmd)
+            else:
+                np.concatenate((c.x, quat_of(c.R), *cmd), out=p[28:])
         self.seq += 1
         self.bus.publish(msg)
 
