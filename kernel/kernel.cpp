@@ -1689,6 +1689,51 @@ Index pose_pack(nb::handle out, Index start, nb::handle x, nb::handle R, nb::seq
   return i;
 }
 
+// One minimum-jerk segment of opspace.cooperation.reference.WaypointPath.sample_jerk, compiled:
+// at time t (s) into a segment of duration T, with τ = clip(t / T, 0, 1) and
+// s = τ³ (10 − 15 τ + 6 τ²) (ṡ, s̈, s⃛ its derivatives in t, 0 outside (0, 1)): x = p0 + s d[:3],
+// R = Rz(yaw0 + s dyaw) R0, v = ṡ d, a = s̈ d, j = s⃛ d (d (6,): the segment's displacement
+// [Δp; 0, 0, Δyaw]). reference._min_jerk_scalar's operations in its order. Returns (x, R, v, a, j).
+nb::tuple min_jerk_sample(double t, double T, nb::handle p0, nb::handle d, double yaw0,
+                          double dyaw, nb::handle R0)
+{
+  const Arr pa(p0, "p0"), da(d, "d"), Ra(R0, "R0", 2, 2);
+  check_size(pa.size, 3, "p0");
+  check_size(da.size, 6, "d");
+  if (Ra.rows != 3 || Ra.cols != 3)
+    throw std::invalid_argument("R0 must be 3 × 3");
+  const double tau = std::min(std::max(t / T, 0.0), 1.0);
+  const double s = std::pow(tau, 3) * (10 - 15 * tau + 6 * std::pow(tau, 2));
+  const bool inside = 0 < tau && tau < 1;
+  const double ds = inside ? 30 * std::pow(tau, 2) * std::pow(1 - tau, 2) / T : 0.0;
+  const double dds = inside ? 60 * tau * (1 - 3 * tau + 2 * std::pow(tau, 2)) / std::pow(T, 2)
+                            : 0.0;
+  const double ddds = inside ? 60 * (1 - 6 * tau + 6 * std::pow(tau, 2)) / std::pow(T, 3) : 0.0;
+  const Eigen::Map<const Vec6> dv(da.p);
+  const double yaw = yaw0 + s * dyaw, c = std::cos(yaw), sn = std::sin(yaw);
+  Eigen::Matrix3d Rz;
+  Rz << c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0;
+  const Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> Rm(Ra.p);
+  return nb::make_tuple(np_vector(Eigen::Map<const Eigen::Vector3d>(pa.p) + s * dv.head<3>()),
+                        np_matrix(Rz * Rm), np_vector(ds * dv), np_vector(dds * dv),
+                        np_vector(ddds * dv));
+}
+
+// A wrist sensor's wrench [R f; R m] (6,) in world axes (opspace.cooperation.decentralized.
+// RobotAgent.wrench_meas), compiled.
+nb::object rotate_wrench(nb::handle f, nb::handle m, nb::handle R)
+{
+  const Arr fa(f, "f"), ma(m, "m"), Ra(R, "R", 2, 2);
+  check_size(fa.size, 3, "f");
+  check_size(ma.size, 3, "m");
+  if (Ra.rows != 3 || Ra.cols != 3)
+    throw std::invalid_argument("R must be 3 × 3");
+  const Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> Rm(Ra.p);
+  Vec6 w;
+  w << Rm * Eigen::Map<const Eigen::Vector3d>(fa.p), Rm * Eigen::Map<const Eigen::Vector3d>(ma.p);
+  return np_vector(w);
+}
+
 // A Plan takes part in Python's garbage collection (it holds the controller that holds it).
 int plan_traverse(PyObject * self, visitproc visit, void * arg)
 {
@@ -1738,6 +1783,9 @@ NB_MODULE(_kernel, m)
         nb::arg("ki_dt"), nb::arg("limit"));
   m.def("pose_pack", &pose_pack, nb::arg("out"), nb::arg("start"), nb::arg("x"), nb::arg("R"),
         nb::arg("vectors"));
+  m.def("min_jerk_sample", &min_jerk_sample, nb::arg("t"), nb::arg("T"), nb::arg("p0"),
+        nb::arg("d"), nb::arg("yaw0"), nb::arg("dyaw"), nb::arg("R0"));
+  m.def("rotate_wrench", &rotate_wrench, nb::arg("f"), nb::arg("m"), nb::arg("R"));
   m.def("object_check", &object_check, nb::arg("payload"), nb::arg("bounds"),
         nb::arg("n_modes"), nb::arg("quat_at"), nb::arg("quat_d_at"));
 

@@ -814,3 +814,30 @@ def test_pose_pack_matches_the_numpy_reference():
         pack(np.zeros(20), 4, x, R, vs)
     with pytest.raises(ValueError):
         pack(out, 0, x[:2], R, vs)
+
+
+def test_min_jerk_sample_and_rotate_wrench_match_the_numpy_reference():
+    """The compiled minimum-jerk segment (WaypointPath.sample_jerk) against the path's numpy
+    evaluation at times before, across and after every segment (rest at the waypoints), with a
+    tilted R0; the compiled wrist wrench [R f; R m] against numpy; bad shapes raise."""
+    import pinocchio as pin
+
+    from opspace.cooperation.reference import WaypointPath
+
+    rng = np.random.default_rng(13)
+    R0 = pin.exp3(rng.normal(size=3))
+    wps = [(0.5, (0.0, 0.1, 0.9), 0.0), (2.0, (0.6, -0.2, 1.0), 0.4), (3.0, (0.7, 0.0, 1.0), -0.2)]
+    fast, ref = WaypointPath(wps, R0), WaypointPath(wps, R0)
+    ref._sample = None
+    assert fast._sample is not None
+    for t in np.concatenate([[0.0, 0.5, 2.0, 2.0 + 1e-9, 3.0, 4.0], rng.uniform(0.4, 3.1, 12)]):
+        for a, b, what in zip(fast.sample_jerk(t), ref.sample_jerk(t), ("x", "R", "v", "a", "j"),
+                              strict=True):
+            close(a, b, 1e-10, f"{what} at t = {t}")
+    rotate = _fast.rotate_wrench()
+    f, m = rng.normal(size=3) * 20, rng.normal(size=3)
+    close(rotate(f, m, R0), np.concatenate((R0 @ f, R0 @ m)), 1e-10, "world wrench")
+    with pytest.raises(ValueError):
+        rotate(f[:2], m, R0)
+    with pytest.raises(ValueError):
+        fast._sample(0.1, 1.0, np.zeros(3), np.zeros(5), 0.0, 0.0, R0)

@@ -400,3 +400,19 @@ def pose_pack():
     (:meth:`opspace.cooperation.decentralized.RobotAgent._publish`; ``tests/test_kernel.py``
     compares the two)."""
     return _kernel.pose_pack if enabled() else None
+
+
+def min_jerk_sample():
+    """The compiled evaluation of one minimum-jerk segment (``_kernel.min_jerk_sample(t, T, p0,
+    d, yaw0, dyaw, R0) -> (x, R, v, a, j)``:
+    :meth:`opspace.cooperation.reference.WaypointPath.sample_jerk` inside a segment), or None
+    when the kernel is off (the numpy reference is used; ``tests/test_kernel.py`` compares)."""
+    return _kernel.min_jerk_sample if enabled() else None
+
+
+def rotate_wrench():
+    """The compiled ``[R f; R m]`` (``_kernel.rotate_wrench(f, m, R) -> (6,)``: a wrist wrench in
+    world axes, :attr:`opspace.cooperation.decentralized.RobotAgent.wrench_meas`), or None when
+    the kernel is off (numpy: ``np.concatenate((R @ f, R @ m))``; ``tests/test_kernel.py``
+    compares)."""
+    return _kernel.rotate_wrench if enabled() else None

@@ -321,6 +321,7 @@ class RobotAgent:
                               wrench=np.zeros(6), tensions=np.zeros(self.share.n_members),
                               moments=np.zeros(self.share.n_moments))
         self._pack = _fast.pose_pack()  # compiled payload fill (None: numpy)
+        self._rotate = _fast.rotate_wrench()  # compiled wrist wrench in world axes (None: numpy)
         self._t = 0.0
         self._x_d = mission.object_pos.copy()
 
@@ -518,7 +519,9 @@ class RobotAgent:
         w = self._w
         if w is None:  # once per cycle, on first use
             f, m, R_f = self._wrist
-            w = self._w = np.concatenate((R_f @ f, R_f @ m))
+            rotate = self._rotate  # compiled (None: the numpy reference)
+            w = self._w = (np.concatenate((R_f @ f, R_f @ m)) if rotate is None
+                           else rotate(f, m, R_f))
         return w
 
     @property

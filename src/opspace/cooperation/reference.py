@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from opspace import _fast
 from opspace._validate import finite_vector
 from opspace.cooperation.scene import yaw_matrix
 from opspace.errors import ConfigError
@@ -53,6 +54,7 @@ class WaypointPath:
             d = np.empty(6)  # the segment's displacement: its derivatives scale it
             d[:3], d[3:5], d[5] = p1 - p0, 0.0, y1 - y0
             self._segments.append((t0, t1, p0, d, d[:3].copy(), y0, y1 - y0))
+        self._sample = _fast.min_jerk_sample()  # compiled segment (None: the numpy below)
 
     def sample(self, t: float):
         """(x (3,), R (3,3), twist (6,), acceleration (6,)) at time ``t`` (s)."""
@@ -66,6 +68,8 @@ class WaypointPath:
             return p.copy(), yaw_matrix(yaw) @ self.R0, np.zeros(6), np.zeros(6), np.zeros(6)
         for t0, t1, p0, d, dp, y0, dy in self._segments:
             if t < t1:
+                if self._sample is not None:
+                    return self._sample(t - t0, t1 - t0, p0, d, y0, dy, self.R0)
                 s, ds, dds, ddds = _min_jerk_scalar(t - t0, t1 - t0)
                 return p0 + s * dp, yaw_matrix(y0 + s * dy) @ self.R0, ds * d, dds * d, ddds * d
         p, yaw = wps[-1][1], wps[-1][2]
