@@ -244,6 +244,7 @@ def _object_bounds(n_members: int, n_moments: int, command: bool) -> np.ndarray:
 
 
 _N_MODES = 4  # MODE_APPROACH … MODE_STOPPED
+_F8 = np.dtype("<f8")
 _QUAT_AT, _QUAT_D_AT = _SLICES["quat"].start, _SLICES["quat_d"].start
 
 
@@ -286,8 +287,8 @@ def decode_object(data: bytes, n_robots: int, n_members: int, n_moments: int,
     n = object_fields(n_members, n_moments)
     if len(data) != HEADER.size + 8 * n:
         raise MalformedMessage(f"payload of {len(data) - HEADER.size} bytes, expected {8 * n}")
-    a = np.frombuffer(data, dtype="<f8", offset=HEADER.size)  # a read-only view of the bytes
-    command = bool(flags & FLAG_COMMAND)
+    a = np.frombuffer(data, _F8, -1, HEADER.size)  # a read-only view of the bytes (positional
+    command = bool(flags & FLAG_COMMAND)  # arguments: half the call's cost)
     bounds = _object_bounds(n_members, n_moments, command)
     if check is None or check(a, bounds, _N_MODES, _QUAT_AT, _QUAT_D_AT if command else -1):
         check_object_payload(a, bounds, command)
