@@ -34,9 +34,11 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -1553,6 +1555,185 @@ nb::tuple quintic_sample(nb::handle K, double tau, nb::handle R0)
                         np_vector(pva.segment<6>(12).transpose()));
 }
 
+// opspace.cooperation.bus.decode_object's test of an object message's payload, compiled (one
+// call instead of a dozen numpy ones per message received): 0 when every value is within its
+// field's bound, |a_i| ≤ bounds_i (which also rejects NaN and ±∞), the mode a[1] is one of
+// 0 … n_modes − 1, the time stamps a[0], a[2] are in [0, 10⁷) s and the quaternion at quat_at
+// (and at quat_d_at when ≥ 0) is a unit one (||q|² − 1| ≤ 10⁻³); else the code of the first test
+// that failed, in that order: 1 range, 2 mode, 3 time, 4 quat, 5 quat_d. The values are read
+// byte-wise (a payload decoded from a message need not be 8-byte aligned).
+int object_check(nb::handle a, nb::handle bounds, int n_modes, Index quat_at, Index quat_d_at)
+{
+  const Arr pa(a, "payload"), ba(bounds, "bounds");
+  check_size(ba.size, pa.size, "bounds");
+  if (pa.size < 3 || quat_at < 0 || quat_at + 4 > pa.size || quat_d_at + 4 > pa.size)
+    throw std::invalid_argument("payload too short for its layout");
+  const char * bytes = reinterpret_cast<const char *>(pa.p);
+  auto at = [bytes](Index i) {
+    double x;
+    std::memcpy(&x, bytes + 8 * i, sizeof x);
+    return x;
+  };
+  for (Index i = 0; i < pa.size; ++i)
+    if (!(std::abs(at(i)) <= ba.p[i]))
+      return 1;
+  const double mode = at(1);
+  if (!(mode >= 0.0 && mode < n_modes && mode == std::floor(mode)))
+    return 2;
+  const double t = at(0), t_exec = at(2);
+  if (!(t >= 0.0 && t < 1e7 && t_exec >= 0.0 && t_exec < 1e7))
+    return 3;
+  auto unit = [&at](Index k) {
+    const double w = at(k), x = at(k + 1), y = at(k + 2), z = at(k + 3);
+    return std::abs(w * w + x * x + y * y + z * z - 1.0) <= 1e-3;
+  };
+  if (!unit(quat_at))
+    return 4;
+  if (quat_d_at >= 0 && !unit(quat_d_at))
+    return 5;
+  return 0;
+}
+
+// The leader's internal-force step (opspace.cooperation.decentralized.RobotAgent: its measure of
+// the internal forces, then opspace.cooperation.centralized.InternalForceLoop.command), compiled:
+// the internal forces x = G_int vec(D' R) + b_int of the grasp wrenches' disturbances D (n × 6,
+// world axes, [f; m about each grasp]; D' its (2 n × 3) rows) and of the split's right-hand side
+// b_int (None: 0), x = [tensions (nt); moments]; then the PI loop on e = [t_d − t; −m]: when
+// gain ≥ 1 the integral z (writable, in place) += ki_dt e, clipped to ±limit; the command
+// cmd = gain kf e + z, cmd[:nt] += t_d. Returns (x, cmd), fresh arrays.
+nb::tuple internal_step(nb::handle G_int, nb::handle R, nb::handle D, nb::handle b_int,
+                        nb::handle t_d, nb::handle z, double gain, double kf, double ki_dt,
+                        double limit)
+{
+  const Arr Ga(G_int, "G_int", 2, 2), Ra(R, "R", 2, 2), Da(D, "D", 2, 2), td(t_d, "t_d");
+  if (Ra.rows != 3 || Ra.cols != 3)
+    throw std::invalid_argument("R must be 3 × 3");
+  if (Da.cols != 6 || Ga.cols != 6 * Da.rows)
+    throw std::invalid_argument("D must be n × 6 and G_int k × 6 n");
+  const Index k = Ga.rows, nt = td.size;
+  if (nt > k)
+    throw std::invalid_argument("t_d longer than the internal forces");
+  auto * za = reinterpret_cast<PyArrayObject *>(z.ptr());
+  if (
+    !PyArray_Check(z.ptr()) || PyArray_TYPE(za) != NPY_DOUBLE || !PyArray_IS_C_CONTIGUOUS(za)
+    || !PyArray_ISWRITEABLE(za) || PyArray_SIZE(za) != k)
+    throw std::invalid_argument("z must be a writable contiguous float array of length k");
+  double * zp = static_cast<double *>(PyArray_DATA(za));
+  const Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> Rm(Ra.p);
+  const Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>> Dm(
+    Da.p, 2 * Da.rows, 3);
+  Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor> DR = Dm * Rm;
+  double * px;
+  nb::object x = np_empty(k, -1, px);
+  Eigen::Map<Vec> xv(px, k);
+  xv.noalias() = Ga.mat() * Eigen::Map<const Vec>(DR.data(), DR.size());
+  if (!b_int.is_none())
+  {
+    const Arr ba(b_int, "b_int");
+    check_size(ba.size, k, "b_int");
+    xv += ba.vec();
+  }
+  double * pc;
+  nb::object cmd = np_empty(k, -1, pc);
+  const double g = gain * kf;
+  for (Index i = 0; i < k; ++i)
+  {
+    const double e = i < nt ? td.p[i] - px[i] : -px[i];
+    if (gain >= 1.0)
+      zp[i] = std::max(std::min(zp[i] + ki_dt * e, limit), -limit);
+    pc[i] = g * e + zp[i];
+    if (i < nt)
+      pc[i] += td.p[i];
+  }
+  return nb::make_tuple(x, cmd);
+}
+
+// A message payload's pose and vectors written in place (opspace.cooperation.decentralized.
+// RobotAgent._publish), compiled: out[start:] = [x (3); the unit quaternion [w x y z] of R
+// (Eigen's, as decentralized.quat_of); v_1; v_2; …] with v_k the float vectors of the sequence
+// `vectors`, in order. Returns the index after the last value written.
+Index pose_pack(nb::handle out, Index start, nb::handle x, nb::handle R, nb::sequence vectors)
+{
+  auto * oa = reinterpret_cast<PyArrayObject *>(out.ptr());
+  if (
+    !PyArray_Check(out.ptr()) || PyArray_TYPE(oa) != NPY_DOUBLE || !PyArray_IS_C_CONTIGUOUS(oa)
+    || !PyArray_ISWRITEABLE(oa) || PyArray_NDIM(oa) != 1)
+    throw std::invalid_argument("out must be a writable contiguous float vector");
+  const Index n = (Index)PyArray_SIZE(oa);
+  double * o = static_cast<double *>(PyArray_DATA(oa));
+  const Arr xa(x, "x"), Ra(R, "R", 2, 2);
+  check_size(xa.size, 3, "x");
+  if (Ra.rows != 3 || Ra.cols != 3)
+    throw std::invalid_argument("R must be 3 × 3");
+  std::vector<Arr> vs;
+  Index end = start + 7;
+  for (nb::handle v : vectors)
+  {
+    vs.emplace_back(v, "vector");
+    end += vs.back().size;
+  }
+  if (start < 0 || end > n)
+    throw std::invalid_argument("out is too short for the pose and vectors");
+  const Eigen::Quaterniond q(
+    Eigen::Matrix3d(Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(Ra.p)));
+  Index i = start;
+  for (Index k = 0; k < 3; ++k)
+    o[i++] = xa.p[k];
+  o[i++] = q.w();
+  o[i++] = q.x();
+  o[i++] = q.y();
+  o[i++] = q.z();
+  for (const Arr & v : vs)
+    for (Index k = 0; k < v.size; ++k)
+      o[i++] = v.p[k];
+  return i;
+}
+
+// One minimum-jerk segment of opspace.cooperation.reference.WaypointPath.sample_jerk, compiled:
+// at time t (s) into a segment of duration T, with τ = clip(t / T, 0, 1) and
+// s = τ³ (10 − 15 τ + 6 τ²) (ṡ, s̈, s⃛ its derivatives in t, 0 outside (0, 1)): x = p0 + s d[:3],
+// R = Rz(yaw0 + s dyaw) R0, v = ṡ d, a = s̈ d, j = s⃛ d (d (6,): the segment's displacement
+// [Δp; 0, 0, Δyaw]). reference._min_jerk_scalar's operations in its order. Returns (x, R, v, a, j).
+nb::tuple min_jerk_sample(double t, double T, nb::handle p0, nb::handle d, double yaw0,
+                          double dyaw, nb::handle R0)
+{
+  const Arr pa(p0, "p0"), da(d, "d"), Ra(R0, "R0", 2, 2);
+  check_size(pa.size, 3, "p0");
+  check_size(da.size, 6, "d");
+  if (Ra.rows != 3 || Ra.cols != 3)
+    throw std::invalid_argument("R0 must be 3 × 3");
+  const double tau = std::min(std::max(t / T, 0.0), 1.0);
+  const double s = std::pow(tau, 3) * (10 - 15 * tau + 6 * std::pow(tau, 2));
+  const bool inside = 0 < tau && tau < 1;
+  const double ds = inside ? 30 * std::pow(tau, 2) * std::pow(1 - tau, 2) / T : 0.0;
+  const double dds = inside ? 60 * tau * (1 - 3 * tau + 2 * std::pow(tau, 2)) / std::pow(T, 2)
+                            : 0.0;
+  const double ddds = inside ? 60 * (1 - 6 * tau + 6 * std::pow(tau, 2)) / std::pow(T, 3) : 0.0;
+  const Eigen::Map<const Vec6> dv(da.p);
+  const double yaw = yaw0 + s * dyaw, c = std::cos(yaw), sn = std::sin(yaw);
+  Eigen::Matrix3d Rz;
+  Rz << c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0;
+  const Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> Rm(Ra.p);
+  return nb::make_tuple(np_vector(Eigen::Map<const Eigen::Vector3d>(pa.p) + s * dv.head<3>()),
+                        np_matrix(Rz * Rm), np_vector(ds * dv), np_vector(dds * dv),
+                        np_vector(ddds * dv));
+}
+
+// A wrist sensor's wrench [R f; R m] (6,) in world axes (opspace.cooperation.decentralized.
+// RobotAgent.wrench_meas), compiled.
+nb::object rotate_wrench(nb::handle f, nb::handle m, nb::handle R)
+{
+  const Arr fa(f, "f"), ma(m, "m"), Ra(R, "R", 2, 2);
+  check_size(fa.size, 3, "f");
+  check_size(ma.size, 3, "m");
+  if (Ra.rows != 3 || Ra.cols != 3)
+    throw std::invalid_argument("R must be 3 × 3");
+  const Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> Rm(Ra.p);
+  Vec6 w;
+  w << Rm * Eigen::Map<const Eigen::Vector3d>(fa.p), Rm * Eigen::Map<const Eigen::Vector3d>(ma.p);
+  return np_vector(w);
+}
+
 // A Plan takes part in Python's garbage collection (it holds the controller that holds it).
 int plan_traverse(PyObject * self, visitproc visit, void * arg)
 {
@@ -1597,6 +1778,16 @@ NB_MODULE(_kernel, m)
          nb::arg("watch"), nb::arg("last_is_posture"), nb::arg("config_error"));
 
   m.def("quintic_sample", &quintic_sample, nb::arg("K"), nb::arg("tau"), nb::arg("R0"));
+  m.def("internal_step", &internal_step, nb::arg("G_int"), nb::arg("R"), nb::arg("D"),
+        nb::arg("b_int").none(), nb::arg("t_d"), nb::arg("z"), nb::arg("gain"), nb::arg("kf"),
+        nb::arg("ki_dt"), nb::arg("limit"));
+  m.def("pose_pack", &pose_pack, nb::arg("out"), nb::arg("start"), nb::arg("x"), nb::arg("R"),
+        nb::arg("vectors"));
+  m.def("min_jerk_sample", &min_jerk_sample, nb::arg("t"), nb::arg("T"), nb::arg("p0"),
+        nb::arg("d"), nb::arg("yaw0"), nb::arg("dyaw"), nb::arg("R0"));
+  m.def("rotate_wrench", &rotate_wrench, nb::arg("f"), nb::arg("m"), nb::arg("R"));
+  m.def("object_check", &object_check, nb::arg("payload"), nb::arg("bounds"),
+        nb::arg("n_modes"), nb::arg("quat_at"), nb::arg("quat_d_at"));
 
   nb::class_<GraspShare>(m, "GraspShare",
                          "a held load's grasp wrenches through the virtual linkage (cooperation)")

@@ -694,3 +694,150 @@ def test_quintic_sample_matches_the_numpy_reference():
         _fast.quintic_sampler()(K[:5], 0.001, R0)
     with pytest.raises(ValueError):
         _fast.quintic_sampler()(K, 0.001, R0[:2])
+
+
+def test_object_check_matches_the_numpy_reference():
+    """The compiled test of an object message's payload (bus.decode_object) against the numpy
+    reference (bus.check_object_payload): the same verdict, and the same first failed test, on
+    valid payloads and on each kind of corruption, with and without a command, on payloads read
+    unaligned from message bytes; bad shapes raise."""
+    from opspace.cooperation import bus
+
+    check = _fast.object_check()
+    assert check is not None
+    reasons = {1: ("non-finite", "plausible range"), 2: ("unknown mode",),
+               3: ("implausible time",), 4: ("quat is not",), 5: ("quat_d is not",)}
+    rng = np.random.default_rng(9)
+    n_members, n_moments = 3, 3
+    seen = set()
+    for command in (False, True):
+        m = bus.ObjectMsg(1, 7, 70, 0.07, bus.MODE_CARRY, rng.normal(size=3),
+                          np.array([0.5, 0.5, 0.5, 0.5]), rng.normal(size=6),
+                          rng.normal(size=6) * 10, rng.normal(size=6), command=command,
+                          x_d=rng.normal(size=3), quat_d=np.array([0.0, 0.6, 0.0, 0.8]),
+                          v_d=rng.normal(size=6), a_d=rng.normal(size=6),
+                          j_d=rng.normal(size=6), tensions=rng.normal(size=n_members),
+                          moments=rng.normal(size=n_moments), t_exec=0.09)
+        bounds = bus._object_bounds(n_members, n_moments, command)
+        n = m.payload.size
+        cases = [(None, None)]
+        for i in range(n):
+            cases += [(i, np.nan), (i, np.inf), (i, 2 * bounds[i] if bounds[i] < 1e300
+                                                     else -np.inf)]
+        cases += [(1, 4.0), (1, 1.5), (1, -1.0), (0, -1e-3), (2, 2e7), (0, 1e7), (6, 0.51),
+                  (7, 0.0), (31, 0.3), (32, 0.61)]
+        for i, value in cases:
+            p = m.payload.copy()
+            if i is not None:
+                p[i] = value
+            data = bus.HEADER.pack(bus.MAGIC, bus.VERSION, bus.KIND_OBJECT, 1,
+                                   bus.FLAG_COMMAND if command else 0, 7, 70, 0) + p.tobytes()
+            a = np.frombuffer(data, dtype="<f8", offset=bus.HEADER.size)  # unaligned view
+            code = check(a, bounds, bus._N_MODES, bus._QUAT_AT,
+                         bus._QUAT_D_AT if command else -1)
+            try:
+                bus.check_object_payload(a, bounds, command)
+            except bus.MalformedMessage as e:
+                assert code in reasons, (i, value, code, e)
+                assert any(r in str(e) for r in reasons[code]), (i, value, code, e)
+            else:
+                assert code == 0, (i, value, code)
+            seen.add(code)
+    assert seen == {0, 1, 2, 3, 4, 5}
+    with pytest.raises(ValueError):
+        check(a, bounds[:-1], bus._N_MODES, bus._QUAT_AT, -1)
+    with pytest.raises(ValueError):
+        check(a[:8], bounds[:8], bus._N_MODES, bus._QUAT_AT, -1)
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_internal_step_matches_the_numpy_reference(n):
+    """The leader's compiled internal-force step (measure from the disturbances, then the PI
+    loop) against the numpy reference (LoadShare.internal + the split's right-hand side, then
+    InternalForceLoop.command) over steps in the ramp (no integration) and after it (integral
+    clipped at its limit), with and without a right-hand side; bad shapes raise."""
+    from opspace.cooperation import LoadShare, RigidLoad
+    from opspace.cooperation.centralized import InternalForceLoop
+
+    step = _fast.internal_step()
+    assert step is not None
+    rng = np.random.default_rng(30 + n)
+    share = LoadShare(RigidLoad.box(7.0, (0.4, 0.3, 0.1)), rng.normal(size=(n, 3)) * 0.4)
+    nt, k = share.n_members, share.n_members + share.n_moments
+    ref = InternalForceLoop(nt, share.n_moments, 2.0, 40.0, 0.001, limit=3.0)
+    z = np.zeros(k)
+    for i, gain in enumerate((0.3, 0.9, 1.0, 1.0, 1.0, 1.0)):
+        R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        R *= np.sign(np.linalg.det(R))
+        D, t_d = rng.normal(size=(n, 6)) * 5, rng.normal(size=nt) * 10
+        b = None if i == 2 else rng.normal(size=6 + k)
+        x, cmd = step(share._G_int, R, D, None if b is None else b[6:], t_d, z, gain, ref.kf,
+                      ref.ki * 0.01, ref.limit)
+        t, mi = share.internal(R, D)
+        if b is not None:
+            t, mi = t + b[6:6 + nt], mi + b[6 + nt:]
+        t_cmd, m_cmd = ref.command(t_d, t, mi, gain=gain, dt=0.01)
+        close(x, np.concatenate([t, mi]), 1e-10, "internal forces")
+        close(cmd, np.concatenate([t_cmd, m_cmd]), 1e-10, "loop command")
+        close(z, ref.integral, 1e-10, "integral")
+    assert np.abs(z).max() == ref.limit  # the clip was exercised
+    with pytest.raises(ValueError):
+        step(share._G_int, R, D[:, :5], None, t_d, z, 1.0, 1.0, 0.1, 1.0)
+    with pytest.raises(ValueError):
+        step(share._G_int, R, D, None, t_d, z[:-1], 1.0, 1.0, 0.1, 1.0)
+    with pytest.raises(ValueError):
+        step(share._G_int, R, D, b[:5], t_d, z, 1.0, 1.0, 0.1, 1.0)
+
+
+def test_pose_pack_matches_the_numpy_reference():
+    """The compiled fill of a message payload (pose, quaternion, vectors in place) against
+    np.concatenate with decentralized.quat_of, for rotations on each branch of the quaternion
+    extraction (trace > 0, and each of the three largest diagonals near a half turn); what lies
+    outside the filled slice is left alone; too short an output raises."""
+    import pinocchio as pin
+
+    from opspace.cooperation.decentralized import quat_of
+
+    pack = _fast.pose_pack()
+    assert pack is not None
+    rng = np.random.default_rng(11)
+    axes = [rng.normal(size=3)] + [np.eye(3)[i] * (np.pi - 0.01) for i in range(3)]
+    for w in axes + [rng.normal(size=3) * 2 for _ in range(4)]:
+        R, x = pin.exp3(w), rng.normal(size=3)
+        vs = (rng.normal(size=6), rng.normal(size=1), rng.normal(size=5))
+        out, ref = np.full(40, 7.0), np.full(40, 7.0)
+        assert pack(out, 4, x, R, vs) == 4 + 7 + 12
+        np.concatenate((x, quat_of(R), *vs), out=ref[4:23])
+        close(out, ref, 1e-10, "payload")
+        assert (out[:4] == 7.0).all() and (out[23:] == 7.0).all()
+    with pytest.raises(ValueError):
+        pack(np.zeros(20), 4, x, R, vs)
+    with pytest.raises(ValueError):
+        pack(out, 0, x[:2], R, vs)
+
+
+def test_min_jerk_sample_and_rotate_wrench_match_the_numpy_reference():
+    """The compiled minimum-jerk segment (WaypointPath.sample_jerk) against the path's numpy
+    evaluation at times before, across and after every segment (rest at the waypoints), with a
+    tilted R0; the compiled wrist wrench [R f; R m] against numpy; bad shapes raise."""
+    import pinocchio as pin
+
+    from opspace.cooperation.reference import WaypointPath
+
+    rng = np.random.default_rng(13)
+    R0 = pin.exp3(rng.normal(size=3))
+    wps = [(0.5, (0.0, 0.1, 0.9), 0.0), (2.0, (0.6, -0.2, 1.0), 0.4), (3.0, (0.7, 0.0, 1.0), -0.2)]
+    fast, ref = WaypointPath(wps, R0), WaypointPath(wps, R0)
+    ref._sample = None
+    assert fast._sample is not None
+    for t in np.concatenate([[0.0, 0.5, 2.0, 2.0 + 1e-9, 3.0, 4.0], rng.uniform(0.4, 3.1, 12)]):
+        for a, b, what in zip(fast.sample_jerk(t), ref.sample_jerk(t), ("x", "R", "v", "a", "j"),
+                              strict=True):
+            close(a, b, 1e-10, f"{what} at t = {t}")
+    rotate = _fast.rotate_wrench()
+    f, m = rng.normal(size=3) * 20, rng.normal(size=3)
+    close(rotate(f, m, R0), np.concatenate((R0 @ f, R0 @ m)), 1e-10, "world wrench")
+    with pytest.raises(ValueError):
+        rotate(f[:2], m, R0)
+    with pytest.raises(ValueError):
+        fast._sample(0.1, 1.0, np.zeros(3), np.zeros(5), 0.0, 0.0, R0)

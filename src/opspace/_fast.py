@@ -372,3 +372,47 @@ def quintic_sampler():
     (x, R, v, a)``: :meth:`opspace.cooperation.decentralized.CommandBuffer.at` between two
     samples), or None when the kernel is off (the numpy reference is used)."""
     return _kernel.quintic_sample if enabled() else None
+
+
+def object_check():
+    """The compiled test of an object message's payload (``_kernel.object_check(payload, bounds,
+    n_modes, quat_at, quat_d_at) -> int``, 0 when valid, else the code of the first failed test:
+    1 range or non-finite, 2 mode, 3 time stamps, 4 quat, 5 quat_d), or None when the kernel is
+    off. The numpy reference: :func:`opspace.cooperation.bus.check_object_payload`
+    (``tests/test_kernel.py`` compares the two)."""
+    return _kernel.object_check if enabled() else None
+
+
+def internal_step():
+    """The leader's compiled internal-force step (``_kernel.internal_step(G_int, R, D, b_int,
+    t_d, z, gain, kf, ki_dt, limit) -> (x, cmd)``: the internal forces of the disturbances and
+    the PI loop's command, the integral ``z`` updated in place), or None when the kernel is off.
+    The numpy reference: :meth:`opspace.cooperation.decentralized.RobotAgent._measure_internal`
+    then :meth:`opspace.cooperation.centralized.InternalForceLoop.command`
+    (``tests/test_kernel.py`` compares the two)."""
+    return _kernel.internal_step if enabled() else None
+
+
+def pose_pack():
+    """The compiled fill of a message payload (``_kernel.pose_pack(out, start, x, R, vectors)
+    -> end``: ``out[start:end] = [x; quaternion of R; v_1; v_2; …]`` in place), or None when the
+    kernel is off. The numpy reference: ``np.concatenate((x, quat_of(R), *vectors), out=…)``
+    (:meth:`opspace.cooperation.decentralized.RobotAgent._publish`; ``tests/test_kernel.py``
+    compares the two)."""
+    return _kernel.pose_pack if enabled() else None
+
+
+def min_jerk_sample():
+    """The compiled evaluation of one minimum-jerk segment (``_kernel.min_jerk_sample(t, T, p0,
+    d, yaw0, dyaw, R0) -> (x, R, v, a, j)``:
+    :meth:`opspace.cooperation.reference.WaypointPath.sample_jerk` inside a segment), or None
+    when the kernel is off (the numpy reference is used; ``tests/test_kernel.py`` compares)."""
+    return _kernel.min_jerk_sample if enabled() else None
+
+
+def rotate_wrench():
+    """The compiled ``[R f; R m]`` (``_kernel.rotate_wrench(f, m, R) -> (6,)``: a wrist wrench in
+    world axes, :attr:`opspace.cooperation.decentralized.RobotAgent.wrench_meas`), or None when
+    the kernel is off (numpy: ``np.concatenate((R @ f, R @ m))``; ``tests/test_kernel.py``
+    compares)."""
+    return _kernel.rotate_wrench if enabled() else None

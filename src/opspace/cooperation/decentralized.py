@@ -273,6 +273,7 @@ class RobotAgent:
         self.share = LoadShare(mission.load, mission.grasp_points)
         g = mission.gains
         self.loop = InternalForceLoop(self.share.n_members, self.share.n_moments, g.kf, g.ki, dt)
+        self._internal_step = _fast.internal_step()  # compiled (None: the numpy reference)
         self.kp0 = (self.task.kp_pos, self.task.kv_pos, self.task.kp_rot, self.task.kv_rot)
         self.leader = self.index == mission.leader
         self.reference = mission.reference() if self.leader else None
@@ -310,13 +311,17 @@ class RobotAgent:
         self._t_cmd = np.zeros(self.share.n_members)
         self._m_cmd = np.zeros(self.share.n_moments)
         self._rhs = None  # (R, b) of the last split (LoadShare.rhs): every robot's grasp wrench
-        self._own = self._own_grasp = None  # LoadShare.own_map at O / at the grasp (grasp time)
-        self._wrenches: SplitWrenches | None = None  # own grasp wrench at O (grasp time)
+        self._own = None  # LoadShare.own_map at O (grasp time)
+        # own grasp wrench at O and about the grasp, from one split (grasp time)
+        self._wrenches: SplitWrenches | None = None
+        self._w_cmd = None  # own grasp wrench (world axes, about the grasp) of the last split
         self.task.wrench_fn = self._grasp_wrench
         self._msg = ObjectMsg(sender=self.index, seq=0, step=0, t=0.0, mode=self.mode,
                               x=np.zeros(3), quat=np.array([1.0, 0, 0, 0]), twist=np.zeros(6),
                               wrench=np.zeros(6), tensions=np.zeros(self.share.n_members),
                               moments=np.zeros(self.share.n_moments))
+        self._pack = _fast.pose_pack()  # compiled payload fill (None: numpy)
+        self._rotate = _fast.rotate_wrench()  # compiled wrist wrench in world axes (None: numpy)
         self._t = 0.0
         self._x_d = mission.object_pos.copy()
 
@@ -370,16 +375,22 @@ class RobotAgent:
         msg.seq, msg.step = self.seq, step
         p = msg.payload  # [t, mode, t_exec, x, quat, twist, wrench, disturbance, command…]
         p[0], p[1] = t, self.mode
-        w = self.wrench_meas
-        np.concatenate((task.x, quat_of(task.R), task.twist, w, self._disturbance(w)),
-                       out=p[3:28])
+        w, pack = self.wrench_meas, self._pack
+        own = (task.twist, w, self._disturbance(w))
+        if pack is not None:  # compiled; else the numpy reference
+            pack(p, 3, task.x, task.R, own)
+        else:
+            np.concatenate((task.x, quat_of(task.R), *own), out=p[3:28])
         if self.leader and self.cmd is not None:
             c = self.cmd
             self.buffer.push(c)
             msg.command = True
             p[2] = c.t
-            np.concatenate((c.x, quat_of(c.R), c.v, c.a, c.j, c.tensions, c.moments),
-                           out=p[28:])
+            cmd = (c.v, c.a, c.j, c.tensions, c.moments)
+            if pack is not None:
+                pack(p, 28, c.x, c.R, cmd)
+            else:
+                np.concatenate((c.x, quat_of(c.R), *cmd), out=p[28:])
         self.seq += 1
         self.bus.publish(msg)
 
@@ -394,6 +405,36 @@ class RobotAgent:
             w_all[k] += m.disturbance
         return w_all
 
+    def _disturbances(self) -> np.ndarray:
+        """(N, 6) every grasp wrench's disturbance (world axes, about its grasp): own measured −
+        commanded (all measured before the first split), the others' as last reported."""
+        D = np.zeros((self.n, 6))
+        w = self.wrench_meas
+        D[self.index] = w if self._rhs is None else self._disturbance(w)
+        for k, m in self.peers.items():
+            D[k] = m.disturbance
+        return D
+
+    def _internal_correction(self, t_d, gain: float, dt: float | None):
+        """(t_corr, m_corr): the internal-force loop's correction to the desired tensions
+        ``t_d`` on the internal forces measured (:meth:`_measure_internal`), one loop step of
+        ``dt`` s; None until every peer reported.  Compiled when the kernel is on
+        (:func:`opspace._fast.internal_step`: measure and loop in one call), else this numpy
+        reference (``tests/test_kernel.py`` compares)."""
+        if len(self.peers) != self.n - 1:
+            return None
+        lp, nt = self.loop, self.share.n_members
+        if self._internal_step is None:
+            self._measure_internal()
+            t_cmd, m_corr = lp.command(t_d, self.tensions, self.internal_moments, gain=gain, dt=dt)
+            return t_cmd - t_d, m_corr
+        x, cmd = self._internal_step(self.share._G_int, self.task.R, self._disturbances(),
+                                     None if self._rhs is None else self._rhs[1][6:], t_d,
+                                     lp.integral, gain, lp.kf,
+                                     lp.ki * (lp.dt if dt is None else float(dt)), lp.limit)
+        self.tensions, self.internal_moments = x[:nt], x[nt:]
+        return cmd[:nt] - t_d, cmd[nt:]
+
     def _measure_internal(self) -> bool:
         """Internal forces of :meth:`_grasp_wrenches_now`; False until every peer reported.
 
@@ -401,12 +442,7 @@ class RobotAgent:
         commanded; the others' as reported), and the split's internal forces are its
         right-hand side's (``G G⁻¹ = I``): so ``[t; m] = b_int + G_int D`` (only ``D`` mapped;
         both at the split's orientation, this cycle's ``task.R`` before its compute)."""
-        D = np.zeros((self.n, 6))
-        w = self.wrench_meas
-        D[self.index] = w if self._rhs is None else self._disturbance(w)
-        for k, m in self.peers.items():
-            D[k] = m.disturbance
-        t, mi = self.share.internal(self.task.R, D)
+        t, mi = self.share.internal(self.task.R, self._disturbances())
         if self._rhs is not None:
             b, nt = self._rhs[1], self.share.n_members
             t += b[6:6 + nt]
@@ -431,10 +467,8 @@ class RobotAgent:
         t_d = s * m.tensions
         if not loop and self.cmd is not None:  # keep the last correction
             t_corr, m_corr = self.cmd.tensions, self.cmd.moments
-        elif self._measure_internal():
-            t_cmd, m_corr = self.loop.command(t_d, self.tensions, self.internal_moments, gain=s,
-                                              dt=loop_dt)
-            t_corr = t_cmd - t_d
+        elif (corr := self._internal_correction(t_d, s, loop_dt)) is not None:
+            t_corr, m_corr = corr
         else:
             t_corr, m_corr = np.zeros(self.share.n_members), np.zeros(self.share.n_moments)
         self.cmd = Command(T, x_d, R_d, v_d, a_d, j_d, t_corr, m_corr)
@@ -475,7 +509,8 @@ class RobotAgent:
         b, W = self._wrenches(task.R, task.twist, task.F_star, self.load_gain, self._t_cmd,
                               self._m_cmd)
         self._rhs = (task.R, b)  # every robot's split, if needed (bus rate): _commanded()
-        return W
+        self._w_cmd = W[6:]  # what it commands at its grasp: _disturbance
+        return W[:6]
 
     @property
     def wrench_meas(self) -> np.ndarray:
@@ -484,7 +519,9 @@ class RobotAgent:
         w = self._w
         if w is None:  # once per cycle, on first use
             f, m, R_f = self._wrist
-            w = self._w = np.concatenate((R_f @ f, R_f @ m))
+            rotate = self._rotate  # compiled (None: the numpy reference)
+            w = self._w = (np.concatenate((R_f @ f, R_f @ m)) if rotate is None
+                           else rotate(f, m, R_f))
         return w
 
     @property
@@ -497,8 +534,7 @@ class RobotAgent:
         """:attr:`disturbance` for the measured wrench ``w`` (6,)."""
         if self._rhs is None:
             return np.zeros(6)
-        R, b = self._rhs
-        return w - ((self._own_grasp @ b).reshape(2, 3) @ R.T).ravel()
+        return w - self._w_cmd
 
     def _commanded(self) -> np.ndarray:
         """(N, 6) the grasp wrenches of the last cycle's split (world axes, about the grasps)."""
@@ -563,8 +599,9 @@ class RobotAgent:
         grasp = GraspFrame.from_poses(p_f, R_f, m.object_pos, m.object_R)
         self.task.set_grasp(grasp)
         self._own = self.share.own_map(self.index, -grasp.R.T @ grasp.p)  # flange − O, load axes
-        self._wrenches = SplitWrenches(self.share, self._own)
-        self._own_grasp = self.share.own_map(self.index, np.zeros(3))  # about the grasp
+        # rows at O (the task's wrench), then about the grasp (the disturbance's reference)
+        self._wrenches = SplitWrenches(self.share, np.vstack(
+            (self._own, self.share.own_map(self.index, np.zeros(3)))))
         self.t_grasp = t
         self.mode = MODE_CARRY if self.fault is None else MODE_STOPPED
         self.stop_ref = (t, m.object_pos.copy(), m.object_R.copy(), np.zeros(6),
