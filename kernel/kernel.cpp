@@ -1555,6 +1555,45 @@ nb::tuple quintic_sample(nb::handle K, double tau, nb::handle R0)
                         np_vector(pva.segment<6>(12).transpose()));
 }
 
+// A double read from possibly unaligned bytes.
+inline double read_f8(const char * bytes, Index i)
+{
+  double x;
+  std::memcpy(&x, bytes + 8 * i, sizeof x);
+  return x;
+}
+
+// object_check's tests on `size` float64 values at `bytes` (read byte-wise) with their bounds.
+int payload_code(const char * bytes, Index size, const double * bounds, int n_modes,
+                 Index quat_at, Index quat_d_at)
+{
+  for (Index i = 0; i < size; ++i)
+    if (!(std::abs(read_f8(bytes, i)) <= bounds[i]))
+      return 1;
+  const double mode = read_f8(bytes, 1);
+  if (!(mode >= 0.0 && mode < n_modes && mode == std::floor(mode)))
+    return 2;
+  const double t = read_f8(bytes, 0), t_exec = read_f8(bytes, 2);
+  if (!(t >= 0.0 && t < 1e7 && t_exec >= 0.0 && t_exec < 1e7))
+    return 3;
+  auto unit = [bytes](Index k) {
+    const double w = read_f8(bytes, k), x = read_f8(bytes, k + 1), y = read_f8(bytes, k + 2),
+                 z = read_f8(bytes, k + 3);
+    return std::abs(w * w + x * x + y * y + z * z - 1.0) <= 1e-3;
+  };
+  if (!unit(quat_at))
+    return 4;
+  if (quat_d_at >= 0 && !unit(quat_d_at))
+    return 5;
+  return 0;
+}
+
+void check_layout(Index size, Index quat_at, Index quat_d_at)
+{
+  if (size < 3 || quat_at < 0 || quat_at + 4 > size || quat_d_at + 4 > size)
+    throw std::invalid_argument("payload too short for its layout");
+}
+
 // opspace.cooperation.bus.decode_object's test of an object message's payload, compiled (one
 // call instead of a dozen numpy ones per message received): 0 when every value is within its
 // field's bound, |a_i| ≤ bounds_i (which also rejects NaN and ±∞), the mode a[1] is one of
@@ -1566,32 +1605,83 @@ int object_check(nb::handle a, nb::handle bounds, int n_modes, Index quat_at, In
 {
   const Arr pa(a, "payload"), ba(bounds, "bounds");
   check_size(ba.size, pa.size, "bounds");
-  if (pa.size < 3 || quat_at < 0 || quat_at + 4 > pa.size || quat_d_at + 4 > pa.size)
-    throw std::invalid_argument("payload too short for its layout");
+  check_layout(pa.size, quat_at, quat_d_at);
+  return payload_code(reinterpret_cast<const char *>(pa.p), pa.size, ba.p, n_modes, quat_at,
+                      quat_d_at);
+}
+
+// opspace.cooperation.bus.decode_object's whole test of a raw object message, compiled (one call
+// on the bytes per message received): the header (little endian: magic "OPS1", version 1, kind 1,
+// sender < n_robots, flags, seq u32, step u64, wall_ns i64; 28 bytes), at most 4096 bytes and
+// exactly 28 + 8 × bounds' length (the bounds of its layout: `bounds_cmd` when the flags carry the
+// command, else `bounds`), then object_check's tests of the payload (quat_d only with a command).
+// Returns (sender, command, seq, step, wall_ns) when valid, else None (the numpy reference then
+// gives the reason).
+nb::object object_accept(nb::handle data, int n_robots, nb::handle bounds, nb::handle bounds_cmd,
+                         int n_modes, Index quat_at, Index quat_d_at)
+{
+  static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "the wire format is little endian");
+  const Arr bp(bounds, "bounds"), bc(bounds_cmd, "bounds_cmd");
+  check_layout(bp.size, quat_at, -1);
+  check_layout(bc.size, quat_at, quat_d_at);
+  Py_buffer view;
+  if (PyObject_GetBuffer(data.ptr(), &view, PyBUF_SIMPLE) != 0)
+  {
+    PyErr_Clear();
+    return nb::none();
+  }
+  struct Release
+  {
+    Py_buffer * v;
+    ~Release() { PyBuffer_Release(v); }
+  } release{&view};
+  const auto * b = static_cast<const unsigned char *>(view.buf);
+  constexpr Py_ssize_t header = 28;
+  if (view.len < header || view.len > 4096 || std::memcmp(b, "OPS1", 4) != 0 || b[4] != 1 || b[5] != 1
+      || b[6] >= n_robots)
+    return nb::none();
+  const bool command = (b[7] & 1) != 0;
+  const Arr & ba = command ? bc : bp;
+  if (view.len != header + 8 * ba.size)
+    return nb::none();
+  const char * payload = reinterpret_cast<const char *>(b) + header;
+  if (payload_code(payload, ba.size, ba.p, n_modes, quat_at, command ? quat_d_at : -1) != 0)
+    return nb::none();
+  uint32_t seq;
+  uint64_t step;
+  int64_t wall_ns;
+  std::memcpy(&seq, b + 8, 4);
+  std::memcpy(&step, b + 12, 8);
+  std::memcpy(&wall_ns, b + 20, 8);
+  return nb::make_tuple((int)b[6], command, seq, step, wall_ns);
+}
+
+// A follower's conversion of the leader's command in a received payload (opspace.cooperation.
+// decentralized.RobotAgent._listen: ObjectMsg.command_fields, then decentralized.matrix_of of
+// quat_d), compiled: with the command at `at` (x_d (3), quat_d (4) [w x y z], v_d, a_d, j_d (6
+// each), then n_members tensions and the moments to the end) and t_exec = payload[t_at], returns
+// (t_exec, x_d, R_d, v_d, a_d, j_d, tensions, moments), R_d the matrix of the normalised quat_d
+// (Eigen's), all fresh arrays. The values are read byte-wise (the payload may be unaligned).
+nb::tuple command_unpack(nb::handle payload, Index t_at, Index at, Index n_members)
+{
+  const Arr pa(payload, "payload");
+  if (t_at < 0 || t_at >= pa.size || at < 0 || n_members < 0
+      || at + 25 + n_members > pa.size)
+    throw std::invalid_argument("payload too short for a command");
   const char * bytes = reinterpret_cast<const char *>(pa.p);
-  auto at = [bytes](Index i) {
-    double x;
-    std::memcpy(&x, bytes + 8 * i, sizeof x);
-    return x;
+  auto vec = [bytes](Index from, Index n) {
+    double * o;
+    nb::object a = np_empty(n, -1, o);
+    std::memcpy(o, bytes + 8 * from, 8 * n);
+    return a;
   };
-  for (Index i = 0; i < pa.size; ++i)
-    if (!(std::abs(at(i)) <= ba.p[i]))
-      return 1;
-  const double mode = at(1);
-  if (!(mode >= 0.0 && mode < n_modes && mode == std::floor(mode)))
-    return 2;
-  const double t = at(0), t_exec = at(2);
-  if (!(t >= 0.0 && t < 1e7 && t_exec >= 0.0 && t_exec < 1e7))
-    return 3;
-  auto unit = [&at](Index k) {
-    const double w = at(k), x = at(k + 1), y = at(k + 2), z = at(k + 3);
-    return std::abs(w * w + x * x + y * y + z * z - 1.0) <= 1e-3;
-  };
-  if (!unit(quat_at))
-    return 4;
-  if (quat_d_at >= 0 && !unit(quat_d_at))
-    return 5;
-  return 0;
+  const Eigen::Quaterniond q(read_f8(bytes, at + 3), read_f8(bytes, at + 4),
+                             read_f8(bytes, at + 5), read_f8(bytes, at + 6));
+  const Index nt = at + 25;
+  return nb::make_tuple(read_f8(bytes, t_at), vec(at, 3),
+                        np_matrix(q.normalized().toRotationMatrix()), vec(at + 7, 6),
+                        vec(at + 13, 6), vec(at + 19, 6), vec(nt, n_members),
+                        vec(nt + n_members, pa.size - nt - n_members));
 }
 
 // The leader's internal-force step (opspace.cooperation.decentralized.RobotAgent: its measure of
@@ -1788,6 +1878,10 @@ NB_MODULE(_kernel, m)
   m.def("rotate_wrench", &rotate_wrench, nb::arg("f"), nb::arg("m"), nb::arg("R"));
   m.def("object_check", &object_check, nb::arg("payload"), nb::arg("bounds"),
         nb::arg("n_modes"), nb::arg("quat_at"), nb::arg("quat_d_at"));
+  m.def("object_accept", &object_accept, nb::arg("data"), nb::arg("n_robots"), nb::arg("bounds"),
+        nb::arg("bounds_cmd"), nb::arg("n_modes"), nb::arg("quat_at"), nb::arg("quat_d_at"));
+  m.def("command_unpack", &command_unpack, nb::arg("payload"), nb::arg("t_at"), nb::arg("at"),
+        nb::arg("n_members"));
 
   nb::class_<GraspShare>(m, "GraspShare",
                          "a held load's grasp wrenches through the virtual linkage (cooperation)")

@@ -750,6 +750,68 @@ def test_object_check_matches_the_numpy_reference():
         check(a[:8], bounds[:8], bus._N_MODES, bus._QUAT_AT, -1)
 
 
+def test_object_accept_and_command_unpack_match_the_reference():
+    """The compiled test of a whole raw message (bus.decode_object's gate) accepts exactly what
+    the reference decode (header checks in Python, payload in numpy) accepts, with the same
+    header fields, on valid messages and on each kind of broken header, size or payload, from
+    bytes, bytearray and memoryview; the compiled conversion of a received command equals
+    ObjectMsg.command_fields with decentralized.matrix_of (quat_d not exactly unit); a payload
+    too short for a command raises."""
+    from opspace.cooperation import bus
+    from opspace.cooperation.decentralized import matrix_of
+
+    accept, unpack = _fast.object_accept(), _fast.command_unpack()
+    assert accept is not None and unpack is not None
+    rng = np.random.default_rng(10)
+    n_robots, n_members, n_moments = 3, 3, 3
+    bounds = [bus._object_bounds(n_members, n_moments, c) for c in (False, True)]
+    args = (n_robots, *bounds, bus._N_MODES, bus._QUAT_AT, bus._QUAT_D_AT)
+    verdicts = set()
+    for command in (False, True):
+        m = bus.ObjectMsg(2, 7, 70, 0.07, bus.MODE_CARRY, rng.normal(size=3),
+                          np.array([0.5, 0.5, 0.5, 0.5]), rng.normal(size=6),
+                          rng.normal(size=6) * 10, rng.normal(size=6), command=command,
+                          x_d=rng.normal(size=3), quat_d=np.array([0.0, 0.6, 0.0, 0.8002]),
+                          v_d=rng.normal(size=6), a_d=rng.normal(size=6),
+                          j_d=rng.normal(size=6), tensions=rng.normal(size=n_members),
+                          moments=rng.normal(size=n_moments), t_exec=0.09, wall_ns=123456789)
+        good = bus.encode_object(m)
+        other = bus.encode_object(bus.ObjectMsg(  # another team's layout
+            2, 7, 70, 0.07, bus.MODE_CARRY, np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(6),
+            np.zeros(6), command=command, tensions=np.zeros(n_members + 1),
+            moments=np.zeros(n_moments)))
+        cases = [good, bytearray(good), memoryview(good), b"XPS1" + good[4:],
+                 good[:4] + b"\x02" + good[5:], good[:5] + b"\x0a" + good[6:],
+                 good[:6] + b"\x03" + good[7:], good[:6] + b"\x00" + good[7:],
+                 good[:7] + bytes([good[7] ^ 1]) + good[8:], good[:-1], good + b"\x00",
+                 good[:20], good + bytes(5000), other, [1, 2, 3]]
+        for i in (0, 1, 4, 11, 20, 30, 33, 40, 55):
+            p = m.payload.copy()
+            p[i] = {0: -1.0, 1: 2.5, 4: np.nan, 11: 1e9}.get(i, np.inf)
+            cases.append(good[:28] + p.tobytes())
+        for data in cases:
+            h = accept(data, *args)
+            try:
+                ref = bus.decode_object(data, n_robots, n_members, n_moments)
+            except bus.MalformedMessage:
+                assert h is None, data
+                verdicts.add(False)
+            else:
+                assert h == (ref.sender, ref.command, ref.seq, ref.step, ref.wall_ns), data
+                verdicts.add(True)
+        if command:
+            dec = bus.decode_object(good, n_robots, n_members, n_moments)  # unaligned view
+            fields = dec.command_fields()
+            got = unpack(dec.payload, 2, bus._SLICES["x_d"].start, n_members)
+            want = (fields[0], fields[1], matrix_of(fields[2]), *fields[3:])
+            assert len(got) == len(want) == 8 and got[0] == want[0]
+            for a, b in zip(got[1:], want[1:], strict=True):
+                close(a, b, 1e-10, "command")
+            with pytest.raises(ValueError):
+                unpack(dec.payload[:40], 2, bus._SLICES["x_d"].start, n_members)
+    assert verdicts == {False, True}
+
+
 @pytest.mark.parametrize("n", [2, 3])
 def test_internal_step_matches_the_numpy_reference(n):
     """The leader's compiled internal-force step (measure from the disturbances, then the PI

@@ -383,6 +383,26 @@ def object_check():
     return _kernel.object_check if enabled() else None
 
 
+def object_accept():
+    """The compiled test of a whole raw object message (``_kernel.object_accept(data, n_robots,
+    bounds, bounds_cmd, n_modes, quat_at, quat_d_at) -> (sender, command, seq, step, wall_ns)``
+    or None when invalid: header, size, then :func:`object_check`'s tests of the payload, read
+    from the bytes), or None when the kernel is off. The numpy reference:
+    :func:`opspace.cooperation.bus.decode_object` without it (``tests/test_kernel.py``
+    compares the two)."""
+    return _kernel.object_accept if enabled() else None
+
+
+def command_unpack():
+    """The compiled conversion of a received command (``_kernel.command_unpack(payload, t_at,
+    at, n_members) -> (t_exec, x_d, R_d, v_d, a_d, j_d, tensions, moments)``, fresh arrays),
+    or None when the kernel is off. The numpy reference:
+    :meth:`opspace.cooperation.bus.ObjectMsg.command_fields` with
+    :func:`opspace.cooperation.decentralized.matrix_of` of ``quat_d``
+    (``tests/test_kernel.py`` compares the two)."""
+    return _kernel.command_unpack if enabled() else None
+
+
 def internal_step():
     """The leader's compiled internal-force step (``_kernel.internal_step(G_int, R, D, b_int,
     t_d, z, gain, kf, ki_dt, limit) -> (x, cmd)``: the internal forces of the disturbances and

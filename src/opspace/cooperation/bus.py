@@ -276,9 +276,17 @@ def decode_object(data: bytes, n_robots: int, n_members: int, n_moments: int,
     ``n_members`` members and ``n_moments`` internal moments); MalformedMessage else.
 
     Checks: size, header, kind, sender, then the payload (:func:`check_object_payload`).
-    ``check``: the compiled payload test (:func:`opspace._fast.object_check`; an endpoint holds
-    it), which gates the numpy one: a payload it rejects goes through the numpy test for the
-    reason.  The message's fields are read-only views of ``data``."""
+    ``check``: the compiled test of the whole message (:func:`opspace._fast.object_accept`; an
+    endpoint holds it), which gates the reference one: a message it rejects goes through these
+    Python and numpy tests for the reason.  The message's fields are read-only views of
+    ``data``."""
+    if check is not None:
+        h = check(data, n_robots, _object_bounds(n_members, n_moments, False),
+                  _object_bounds(n_members, n_moments, True), _N_MODES, _QUAT_AT, _QUAT_D_AT)
+        if h is not None:
+            sender, command, seq, step, wall_ns = h
+            return ObjectMsg._of(sender, seq, step, command, wall_ns,
+                                 np.frombuffer(data, _F8, -1, HEADER.size), n_members)
     kind, sender, flags, seq, step, wall_ns = parse_header(data)
     if kind != KIND_OBJECT:
         raise MalformedMessage(f"kind {kind} is not an object message")
@@ -289,9 +297,7 @@ def decode_object(data: bytes, n_robots: int, n_members: int, n_moments: int,
         raise MalformedMessage(f"payload of {len(data) - HEADER.size} bytes, expected {8 * n}")
     a = np.frombuffer(data, _F8, -1, HEADER.size)  # a read-only view of the bytes (positional
     command = bool(flags & FLAG_COMMAND)  # arguments: half the call's cost)
-    bounds = _object_bounds(n_members, n_moments, command)
-    if check is None or check(a, bounds, _N_MODES, _QUAT_AT, _QUAT_D_AT if command else -1):
-        check_object_payload(a, bounds, command)
+    check_object_payload(a, _object_bounds(n_members, n_moments, command), command)
     return ObjectMsg._of(sender, seq, step, command, wall_ns, a, n_members)
 
 
@@ -430,7 +436,7 @@ class Endpoint(ABC):
         self.channel = channel
         self.stats = BusStats()
         self._last_seq = {}  # sender → last delivered seq
-        self._check = _fast.object_check()  # compiled payload test (None: the numpy one)
+        self._check = _fast.object_accept()  # compiled message test (None: the reference)
 
     @abstractmethod
     def publish(self, msg: ObjectMsg) -> None:

@@ -44,6 +44,7 @@ import pinocchio as pin
 
 from opspace import _fast
 from opspace.cooperation.bus import (
+    _SLICES,
     MODE_APPROACH,
     MODE_CARRY,
     MODE_STOPPED,
@@ -57,6 +58,7 @@ from opspace.cooperation.mission import Mission, make_robot_controller
 from opspace.errors import ConfigError
 from opspace.model import RobotModel
 
+_CMD_AT = _SLICES["x_d"].start  # where a message's command starts in its payload
 STOP_GAIN = 0.25  # motion gains are multiplied by this after a fault (compliant hold)
 
 
@@ -322,6 +324,7 @@ class RobotAgent:
                               moments=np.zeros(self.share.n_moments))
         self._pack = _fast.pose_pack()  # compiled payload fill (None: numpy)
         self._rotate = _fast.rotate_wrench()  # compiled wrist wrench in world axes (None: numpy)
+        self._unpack = _fast.command_unpack()  # compiled received command (None: numpy)
         self._t = 0.0
         self._x_d = mission.object_pos.copy()
 
@@ -332,9 +335,11 @@ class RobotAgent:
             self.peers[m.sender] = m
             self.heard[m.sender] = t
             if m.command and m.sender == self.mission.leader and not self.leader:
-                # (the decoded fields are read-only views of the message bytes: kept as they are)
-                t_exec, x_d, quat_d, v_d, a_d, j_d, tensions, moments = m.command_fields()
-                c = Command(t_exec, x_d, matrix_of(quat_d), v_d, a_d, j_d, tensions, moments)
+                if self._unpack is not None:  # compiled: fresh arrays
+                    c = Command(*self._unpack(m.payload, 2, _CMD_AT, m.n_members))
+                else:  # (the decoded fields: read-only views of the message bytes, kept)
+                    t_exec, x_d, quat_d, v_d, a_d, j_d, tensions, moments = m.command_fields()
+                    c = Command(t_exec, x_d, matrix_of(quat_d), v_d, a_d, j_d, tensions, moments)
                 self.buffer.push(c)
                 t_m = m.t
                 if t_m >= self.cmd_t:
