@@ -1615,8 +1615,8 @@ int object_check(nb::handle a, nb::handle bounds, int n_modes, Index quat_at, In
 // sender < n_robots, flags, seq u32, step u64, wall_ns i64; 28 bytes), at most 4096 bytes and
 // exactly 28 + 8 × bounds' length (the bounds of its layout: `bounds_cmd` when the flags carry the
 // command, else `bounds`), then object_check's tests of the payload (quat_d only with a command).
-// Returns (sender, command, seq, step, wall_ns) when valid, else None (the numpy reference then
-// gives the reason).
+// Returns (sender, command, seq, step, wall_ns, payload) when valid, payload a read-only aligned
+// copy of the values, else None (the numpy reference then gives the reason).
 nb::object object_accept(nb::handle data, int n_robots, nb::handle bounds, nb::handle bounds_cmd,
                          int n_modes, Index quat_at, Index quat_d_at)
 {
@@ -1653,7 +1653,11 @@ nb::object object_accept(nb::handle data, int n_robots, nb::handle bounds, nb::h
   std::memcpy(&seq, b + 8, 4);
   std::memcpy(&step, b + 12, 8);
   std::memcpy(&wall_ns, b + 20, 8);
-  return nb::make_tuple((int)b[6], command, seq, step, wall_ns);
+  double * out;
+  nb::object values = np_empty(ba.size, -1, out);
+  std::memcpy(out, payload, 8 * ba.size);
+  PyArray_CLEARFLAGS(reinterpret_cast<PyArrayObject *>(values.ptr()), NPY_ARRAY_WRITEABLE);
+  return nb::make_tuple((int)b[6], command, seq, step, wall_ns, values);
 }
 
 // A follower's conversion of the leader's command in a received payload (opspace.cooperation.

@@ -753,10 +753,10 @@ def test_object_check_matches_the_numpy_reference():
 def test_object_accept_and_command_unpack_match_the_reference():
     """The compiled test of a whole raw message (bus.decode_object's gate) accepts exactly what
     the reference decode (header checks in Python, payload in numpy) accepts, with the same
-    header fields, on valid messages and on each kind of broken header, size or payload, from
-    bytes, bytearray and memoryview; the compiled conversion of a received command equals
-    ObjectMsg.command_fields with decentralized.matrix_of (quat_d not exactly unit); a payload
-    too short for a command raises."""
+    header fields and payload (a read-only copy), on valid messages and on each kind of broken
+    header, size or payload, from bytes, bytearray and memoryview; the compiled conversion of a
+    received command equals ObjectMsg.command_fields with decentralized.matrix_of (quat_d not
+    exactly unit); a payload too short for a command raises."""
     from opspace.cooperation import bus
     from opspace.cooperation.decentralized import matrix_of
 
@@ -797,7 +797,8 @@ def test_object_accept_and_command_unpack_match_the_reference():
                 assert h is None, data
                 verdicts.add(False)
             else:
-                assert h == (ref.sender, ref.command, ref.seq, ref.step, ref.wall_ns), data
+                assert h[:5] == (ref.sender, ref.command, ref.seq, ref.step, ref.wall_ns), data
+                assert np.array_equal(h[5], ref.payload) and not h[5].flags.writeable
                 verdicts.add(True)
         if command:
             dec = bus.decode_object(good, n_robots, n_members, n_moments)  # unaligned view

@@ -109,7 +109,7 @@ class ObjectMsg:
     Every float lives in one flat ``payload`` (float64, the wire order: ``t, mode, t_exec``, the
     fields above, tensions, moments): the fields are views of it, assigning one fills its slice
     (a sender refills one message in place), encoding is one copy of it, and a decoded message's
-    payload is a read-only view of the bytes received (:func:`decode_object`).
+    payload is read-only, the values of the bytes received (:func:`decode_object`).
     """
 
     __slots__ = ("sender", "seq", "step", "command", "wall_ns", "payload", "n_members")
@@ -276,17 +276,13 @@ def decode_object(data: bytes, n_robots: int, n_members: int, n_moments: int,
     ``n_members`` members and ``n_moments`` internal moments); MalformedMessage else.
 
     Checks: size, header, kind, sender, then the payload (:func:`check_object_payload`).
-    ``check``: the compiled test of the whole message (:func:`opspace._fast.object_accept`; an
-    endpoint holds it), which gates the reference one: a message it rejects goes through these
-    Python and numpy tests for the reason.  The message's fields are read-only views of
-    ``data``."""
-    if check is not None:
-        h = check(data, n_robots, _object_bounds(n_members, n_moments, False),
-                  _object_bounds(n_members, n_moments, True), _N_MODES, _QUAT_AT, _QUAT_D_AT)
-        if h is not None:
-            sender, command, seq, step, wall_ns = h
-            return ObjectMsg._of(sender, seq, step, command, wall_ns,
-                                 np.frombuffer(data, _F8, -1, HEADER.size), n_members)
+    ``check``: the compiled test of the whole message (:func:`object_accepter` for this team;
+    an endpoint holds it), which gates the reference one: a message it rejects goes through
+    these Python and numpy tests for the reason.  The message's fields are read-only: views of
+    ``data`` (a read-only copy of its values when ``check`` accepted it)."""
+    if check is not None and (h := check(data)) is not None:
+        sender, command, seq, step, wall_ns, a = h
+        return ObjectMsg._of(sender, seq, step, command, wall_ns, a, n_members)
     kind, sender, flags, seq, step, wall_ns = parse_header(data)
     if kind != KIND_OBJECT:
         raise MalformedMessage(f"kind {kind} is not an object message")
@@ -299,6 +295,19 @@ def decode_object(data: bytes, n_robots: int, n_members: int, n_moments: int,
     command = bool(flags & FLAG_COMMAND)  # arguments: half the call's cost)
     check_object_payload(a, _object_bounds(n_members, n_moments, command), command)
     return ObjectMsg._of(sender, seq, step, command, wall_ns, a, n_members)
+
+
+def object_accepter(n_robots: int, n_members: int, n_moments: int):
+    """The compiled test of a whole raw object message for this team, ``check(data) ->
+    (sender, command, seq, step, wall_ns, payload)`` or None when invalid
+    (:func:`opspace._fast.object_accept` with the team's bounds), to pass to
+    :func:`decode_object`; None when the kernel is off."""
+    accept = _fast.object_accept()
+    if accept is None:
+        return None
+    n, b0 = int(n_robots), _object_bounds(n_members, n_moments, False)
+    b1 = _object_bounds(n_members, n_moments, True)
+    return lambda data: accept(data, n, b0, b1, _N_MODES, _QUAT_AT, _QUAT_D_AT)
 
 
 # -- plant ↔ robot process (lockstep simulation over Zenoh) --------------------------------------
@@ -436,7 +445,7 @@ class Endpoint(ABC):
         self.channel = channel
         self.stats = BusStats()
         self._last_seq = {}  # sender → last delivered seq
-        self._check = _fast.object_accept()  # compiled message test (None: the reference)
+        self._check = object_accepter(n_robots, n_members, n_moments)  # compiled (None: numpy)
 
     @abstractmethod
     def publish(self, msg: ObjectMsg) -> None:
@@ -522,8 +531,8 @@ class _InProcessEndpoint(Endpoint):
         data = encode_object(msg)
         ch, stats, seq = self.channel, self.stats, msg.seq
         lossy, delay = ch.loss > 0, ch.fixed_delay_steps  # (the draws only where they matter)
+        stats.sent += len(self._receivers)
         for k in self._receivers:
-            stats.sent += 1
             if lossy and ch.dropped(i, k, seq):
                 stats.dropped += 1
                 continue
@@ -535,8 +544,7 @@ class _InProcessEndpoint(Endpoint):
         q = self.bus._queues[self.index]
         out = []
         while q and q[0][0] <= step:
-            _, _, _, data = heapq.heappop(q)
-            m = self._accept(data)
+            m = self._accept(heapq.heappop(q)[3])
             if m is not None:
                 out.append(m)
         return out

@@ -583,7 +583,8 @@ class RobotAgent:
             else:
                 x_d, R_d, v_d, a_d, c = ref
                 t_corr, m_corr = c.tensions, c.moments
-            self._t_cmd = self.load_gain * self.mission.tensions + t_corr
+            s = self.load_gain  # (1 once ramped: the product would be a copy)
+            self._t_cmd = (s * self.mission.tensions if s != 1.0 else self.mission.tensions) + t_corr
             self._m_cmd = m_corr
         else:
             x_d, R_d, v_d, a_d, self._t_cmd, self._m_cmd = self._stop_command(t)
