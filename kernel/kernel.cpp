@@ -1660,6 +1660,31 @@ nb::object object_accept(nb::handle data, int n_robots, nb::handle bounds, nb::h
   return nb::make_tuple((int)b[6], command, seq, step, wall_ns, values);
 }
 
+// opspace.cooperation.bus's wire bytes of a message, compiled (one call per message sent): the
+// 28-byte header (magic "OPS1", version 1, kind, sender, flags u8, seq u32, step u64, wall_ns
+// i64, little endian) then the float64 payload as it is; as bus._header(…) + payload.tobytes().
+nb::bytes message_encode(int kind, int sender, int flags, uint32_t seq, uint64_t step,
+                         int64_t wall_ns, nb::handle payload)
+{
+  if (kind < 0 || kind > 255 || sender < 0 || sender > 255 || flags < 0 || flags > 255)
+    throw std::invalid_argument("kind, sender and flags must fit in a byte");
+  const Arr pa(payload, "payload");
+  PyObject * o = PyBytes_FromStringAndSize(nullptr, 28 + 8 * pa.size);
+  if (!o)
+    throw nb::python_error();
+  auto * b = reinterpret_cast<unsigned char *>(PyBytes_AS_STRING(o));
+  std::memcpy(b, "OPS1", 4);
+  b[4] = 1;
+  b[5] = (unsigned char)kind;
+  b[6] = (unsigned char)sender;
+  b[7] = (unsigned char)flags;
+  std::memcpy(b + 8, &seq, 4);
+  std::memcpy(b + 12, &step, 8);
+  std::memcpy(b + 20, &wall_ns, 8);
+  std::memcpy(b + 28, pa.p, 8 * pa.size);
+  return nb::steal<nb::bytes>(o);
+}
+
 // A follower's conversion of the leader's command in a received payload (opspace.cooperation.
 // decentralized.RobotAgent._listen: ObjectMsg.command_fields, then decentralized.matrix_of of
 // quat_d), compiled: with the command at `at` (x_d (3), quat_d (4) [w x y z], v_d, a_d, j_d (6
@@ -1884,6 +1909,8 @@ NB_MODULE(_kernel, m)
         nb::arg("n_modes"), nb::arg("quat_at"), nb::arg("quat_d_at"));
   m.def("object_accept", &object_accept, nb::arg("data"), nb::arg("n_robots"), nb::arg("bounds"),
         nb::arg("bounds_cmd"), nb::arg("n_modes"), nb::arg("quat_at"), nb::arg("quat_d_at"));
+  m.def("message_encode", &message_encode, nb::arg("kind"), nb::arg("sender"), nb::arg("flags"),
+        nb::arg("seq"), nb::arg("step"), nb::arg("wall_ns"), nb::arg("payload"));
   m.def("command_unpack", &command_unpack, nb::arg("payload"), nb::arg("t_at"), nb::arg("at"),
         nb::arg("n_members"));
 

@@ -756,7 +756,8 @@ def test_object_accept_and_command_unpack_match_the_reference():
     header fields and payload (a read-only copy), on valid messages and on each kind of broken
     header, size or payload, from bytes, bytearray and memoryview; the compiled conversion of a
     received command equals ObjectMsg.command_fields with decentralized.matrix_of (quat_d not
-    exactly unit); a payload too short for a command raises."""
+    exactly unit); a payload too short for a command raises; the compiled encoding gives the
+    reference's bytes."""
     from opspace.cooperation import bus
     from opspace.cooperation.decentralized import matrix_of
 
@@ -776,6 +777,10 @@ def test_object_accept_and_command_unpack_match_the_reference():
                           j_d=rng.normal(size=6), tensions=rng.normal(size=n_members),
                           moments=rng.normal(size=n_moments), t_exec=0.09, wall_ns=123456789)
         good = bus.encode_object(m)
+        for seq in (7, 2**32 + 5):  # the compiled encoding: the same bytes (seq wraps)
+            m.seq = seq
+            assert bus.encode_object(m, _fast.message_encode()) == bus.encode_object(m)
+        m.seq = 7
         other = bus.encode_object(bus.ObjectMsg(  # another team's layout
             2, 7, 70, 0.07, bus.MODE_CARRY, np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(6),
             np.zeros(6), command=command, tensions=np.zeros(n_members + 1),

@@ -393,6 +393,14 @@ def object_accept():
     return _kernel.object_accept if enabled() else None
 
 
+def message_encode():
+    """The compiled wire bytes of a message (``_kernel.message_encode(kind, sender, flags, seq,
+    step, wall_ns, payload) -> bytes``: the 28-byte header then the float64 payload), or None
+    when the kernel is off. The numpy reference: :func:`opspace.cooperation.bus.encode_object`
+    without it (``tests/test_kernel.py`` compares the bytes)."""
+    return _kernel.message_encode if enabled() else None
+
+
 def command_unpack():
     """The compiled conversion of a received command (``_kernel.command_unpack(payload, t_at,
     at, n_members) -> (t_exec, x_d, R_d, v_d, a_d, j_d, tensions, moments)``, fresh arrays),

@@ -198,10 +198,15 @@ def _header(kind: int, sender: int, flags: int, seq: int, step: int, wall_ns: in
     return HEADER.pack(MAGIC, VERSION, kind, sender, flags, seq & 0xFFFFFFFF, step, wall_ns)
 
 
-def encode_object(m: ObjectMsg) -> bytes:
-    """Wire bytes of ``m``: the header, then its payload as it is (one copy)."""
-    return _header(KIND_OBJECT, m.sender, FLAG_COMMAND if m.command else 0, m.seq, m.step,
-                   m.wall_ns or now_ns()) + m.payload.tobytes()
+def encode_object(m: ObjectMsg, encode=None) -> bytes:
+    """Wire bytes of ``m``: the header, then its payload as it is (one copy).  ``encode``: the
+    compiled encoding (:func:`opspace._fast.message_encode`; an endpoint holds it), else
+    :data:`HEADER` and numpy's bytes."""
+    flags, wall_ns = FLAG_COMMAND if m.command else 0, m.wall_ns or now_ns()
+    if encode is not None:
+        return encode(KIND_OBJECT, m.sender, flags, m.seq & 0xFFFFFFFF, m.step, wall_ns,
+                      m.payload)
+    return _header(KIND_OBJECT, m.sender, flags, m.seq, m.step, wall_ns) + m.payload.tobytes()
 
 
 def parse_header(data: bytes) -> tuple[int, int, int, int, int, int]:
@@ -446,6 +451,7 @@ class Endpoint(ABC):
         self.stats = BusStats()
         self._last_seq = {}  # sender → last delivered seq
         self._check = object_accepter(n_robots, n_members, n_moments)  # compiled (None: numpy)
+        self._encode = _fast.message_encode()  # compiled (None: HEADER and numpy)
 
     @abstractmethod
     def publish(self, msg: ObjectMsg) -> None:
@@ -528,7 +534,7 @@ class _InProcessEndpoint(Endpoint):
         bus, i = self.bus, self.index
         if not bus._alive[i]:
             return
-        data = encode_object(msg)
+        data = encode_object(msg, self._encode)
         ch, stats, seq = self.channel, self.stats, msg.seq
         lossy, delay = ch.loss > 0, ch.fixed_delay_steps  # (the draws only where they matter)
         stats.sent += len(self._receivers)

@@ -230,7 +230,7 @@ class ZenohEndpoint(Endpoint):
         self._max_seq = {j: -1 for j in range(n_robots) if j != index}
 
     def publish(self, msg: ObjectMsg) -> None:
-        data = encode_object(msg)
+        data = encode_object(msg, self._encode)
         for k in range(self.n_robots):
             if k != self.index:
                 self.stats.sent += 1
