@@ -109,7 +109,7 @@ class ObjectMsg:
     Every float lives in one flat ``payload`` (float64, the wire order: ``t, mode, t_exec``, the
     fields above, tensions, moments): the fields are views of it, assigning one fills its slice
     (a sender refills one message in place), encoding is one copy of it, and a decoded message's
-    payload is a read-only view of the bytes received (:func:`decode_object`).
+    payload is read-only, the values of the bytes received (:func:`decode_object`).
     """
 
     __slots__ = ("sender", "seq", "step", "command", "wall_ns", "payload", "n_members")
@@ -198,10 +198,15 @@ def _header(kind: int, sender: int, flags: int, seq: int, step: int, wall_ns: in
     return HEADER.pack(MAGIC, VERSION, kind, sender, flags, seq & 0xFFFFFFFF, step, wall_ns)
 
 
-def encode_object(m: ObjectMsg) -> bytes:
-    """Wire bytes of ``m``: the header, then its payload as it is (one copy)."""
-    return _header(KIND_OBJECT, m.sender, FLAG_COMMAND if m.command else 0, m.seq, m.step,
-                   m.wall_ns or now_ns()) + m.payload.tobytes()
+def encode_object(m: ObjectMsg, encode=None) -> bytes:
+    """Wire bytes of ``m``: the header, then its payload as it is (one copy).  ``encode``: the
+    compiled encoding (:func:`opspace._fast.message_encode`; an endpoint holds it), else
+    :data:`HEADER` and numpy's bytes."""
+    flags, wall_ns = FLAG_COMMAND if m.command else 0, m.wall_ns or now_ns()
+    if encode is not None:
+        return encode(KIND_OBJECT, m.sender, flags, m.seq & 0xFFFFFFFF, m.step, wall_ns,
+                      m.payload)
+    return _header(KIND_OBJECT, m.sender, flags, m.seq, m.step, wall_ns) + m.payload.tobytes()
 
 
 def parse_header(data: bytes) -> tuple[int, int, int, int, int, int]:
@@ -276,9 +281,13 @@ def decode_object(data: bytes, n_robots: int, n_members: int, n_moments: int,
     ``n_members`` members and ``n_moments`` internal moments); MalformedMessage else.
 
     Checks: size, header, kind, sender, then the payload (:func:`check_object_payload`).
-    ``check``: the compiled payload test (:func:`opspace._fast.object_check`; an endpoint holds
-    it), which gates the numpy one: a payload it rejects goes through the numpy test for the
-    reason.  The message's fields are read-only views of ``data``."""
+    ``check``: the compiled test of the whole message (:func:`object_accepter` for this team;
+    an endpoint holds it), which gates the reference one: a message it rejects goes through
+    these Python and numpy tests for the reason.  The message's fields are read-only: views of
+    ``data`` (a read-only copy of its values when ``check`` accepted it)."""
+    if check is not None and (h := check(data)) is not None:
+        sender, command, seq, step, wall_ns, a = h
+        return ObjectMsg._of(sender, seq, step, command, wall_ns, a, n_members)
     kind, sender, flags, seq, step, wall_ns = parse_header(data)
     if kind != KIND_OBJECT:
         raise MalformedMessage(f"kind {kind} is not an object message")
@@ -289,10 +298,21 @@ def decode_object(data: bytes, n_robots: int, n_members: int, n_moments: int,
         raise MalformedMessage(f"payload of {len(data) - HEADER.size} bytes, expected {8 * n}")
     a = np.frombuffer(data, _F8, -1, HEADER.size)  # a read-only view of the bytes (positional
     command = bool(flags & FLAG_COMMAND)  # arguments: half the call's cost)
-    bounds = _object_bounds(n_members, n_moments, command)
-    if check is None or check(a, bounds, _N_MODES, _QUAT_AT, _QUAT_D_AT if command else -1):
-        check_object_payload(a, bounds, command)
+    check_object_payload(a, _object_bounds(n_members, n_moments, command), command)
     return ObjectMsg._of(sender, seq, step, command, wall_ns, a, n_members)
+
+
+def object_accepter(n_robots: int, n_members: int, n_moments: int):
+    """The compiled test of a whole raw object message for this team, ``check(data) ->
+    (sender, command, seq, step, wall_ns, payload)`` or None when invalid
+    (:func:`opspace._fast.object_accept` with the team's bounds), to pass to
+    :func:`decode_object`; None when the kernel is off."""
+    accept = _fast.object_accept()
+    if accept is None:
+        return None
+    n, b0 = int(n_robots), _object_bounds(n_members, n_moments, False)
+    b1 = _object_bounds(n_members, n_moments, True)
+    return lambda data: accept(data, n, b0, b1, _N_MODES, _QUAT_AT, _QUAT_D_AT)
 
 
 # -- plant ↔ robot process (lockstep simulation over Zenoh) --------------------------------------
@@ -430,7 +450,8 @@ class Endpoint(ABC):
         self.channel = channel
         self.stats = BusStats()
         self._last_seq = {}  # sender → last delivered seq
-        self._check = _fast.object_check()  # compiled payload test (None: the numpy one)
+        self._check = object_accepter(n_robots, n_members, n_moments)  # compiled (None: numpy)
+        self._encode = _fast.message_encode()  # compiled (None: HEADER and numpy)
 
     @abstractmethod
     def publish(self, msg: ObjectMsg) -> None:
@@ -513,11 +534,11 @@ class _InProcessEndpoint(Endpoint):
         bus, i = self.bus, self.index
         if not bus._alive[i]:
             return
-        data = encode_object(msg)
+        data = encode_object(msg, self._encode)
         ch, stats, seq = self.channel, self.stats, msg.seq
         lossy, delay = ch.loss > 0, ch.fixed_delay_steps  # (the draws only where they matter)
+        stats.sent += len(self._receivers)
         for k in self._receivers:
-            stats.sent += 1
             if lossy and ch.dropped(i, k, seq):
                 stats.dropped += 1
                 continue
@@ -529,8 +550,7 @@ class _InProcessEndpoint(Endpoint):
         q = self.bus._queues[self.index]
         out = []
         while q and q[0][0] <= step:
-            _, _, _, data = heapq.heappop(q)
-            m = self._accept(data)
+            m = self._accept(heapq.heappop(q)[3])
             if m is not None:
                 out.append(m)
         return out
