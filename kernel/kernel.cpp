@@ -1563,7 +1563,13 @@ inline double read_f8(const char * bytes, Index i)
   return x;
 }
 
-// object_check's tests on `size` float64 values at `bytes` (read byte-wise) with their bounds.
+// The tests of an object message's payload (opspace.cooperation.bus.check_object_payload, the
+// reference) on `size` float64 values at `bytes` (read byte-wise: a payload inside a message need
+// not be 8-byte aligned): 0 when every value is within its field's bound, |a_i| ≤ bounds_i (which
+// also rejects NaN and ±∞), the mode a[1] is one of 0 … n_modes − 1, the time stamps a[0], a[2]
+// are in [0, 10⁷) s and the quaternion at quat_at (and at quat_d_at when ≥ 0) is a unit one
+// (||q|² − 1| ≤ 10⁻³); else the code of the first test that failed: 1 range, 2 mode, 3 time,
+// 4 quat, 5 quat_d.
 int payload_code(const char * bytes, Index size, const double * bounds, int n_modes,
                  Index quat_at, Index quat_d_at)
 {
@@ -1594,27 +1600,11 @@ void check_layout(Index size, Index quat_at, Index quat_d_at)
     throw std::invalid_argument("payload too short for its layout");
 }
 
-// opspace.cooperation.bus.decode_object's test of an object message's payload, compiled (one
-// call instead of a dozen numpy ones per message received): 0 when every value is within its
-// field's bound, |a_i| ≤ bounds_i (which also rejects NaN and ±∞), the mode a[1] is one of
-// 0 … n_modes − 1, the time stamps a[0], a[2] are in [0, 10⁷) s and the quaternion at quat_at
-// (and at quat_d_at when ≥ 0) is a unit one (||q|² − 1| ≤ 10⁻³); else the code of the first test
-// that failed, in that order: 1 range, 2 mode, 3 time, 4 quat, 5 quat_d. The values are read
-// byte-wise (a payload decoded from a message need not be 8-byte aligned).
-int object_check(nb::handle a, nb::handle bounds, int n_modes, Index quat_at, Index quat_d_at)
-{
-  const Arr pa(a, "payload"), ba(bounds, "bounds");
-  check_size(ba.size, pa.size, "bounds");
-  check_layout(pa.size, quat_at, quat_d_at);
-  return payload_code(reinterpret_cast<const char *>(pa.p), pa.size, ba.p, n_modes, quat_at,
-                      quat_d_at);
-}
-
 // opspace.cooperation.bus.decode_object's whole test of a raw object message, compiled (one call
 // on the bytes per message received): the header (little endian: magic "OPS1", version 1, kind 1,
 // sender < n_robots, flags, seq u32, step u64, wall_ns i64; 28 bytes), at most 4096 bytes and
 // exactly 28 + 8 × bounds' length (the bounds of its layout: `bounds_cmd` when the flags carry the
-// command, else `bounds`), then object_check's tests of the payload (quat_d only with a command).
+// command, else `bounds`), then payload_code's tests of the payload (quat_d only with a command).
 // Returns (sender, command, seq, step, wall_ns, payload) when valid, payload a read-only aligned
 // copy of the values, else None (the numpy reference then gives the reason).
 nb::object object_accept(nb::handle data, int n_robots, nb::handle bounds, nb::handle bounds_cmd,
@@ -1905,8 +1895,6 @@ NB_MODULE(_kernel, m)
   m.def("min_jerk_sample", &min_jerk_sample, nb::arg("t"), nb::arg("T"), nb::arg("p0"),
         nb::arg("d"), nb::arg("yaw0"), nb::arg("dyaw"), nb::arg("R0"));
   m.def("rotate_wrench", &rotate_wrench, nb::arg("f"), nb::arg("m"), nb::arg("R"));
-  m.def("object_check", &object_check, nb::arg("payload"), nb::arg("bounds"),
-        nb::arg("n_modes"), nb::arg("quat_at"), nb::arg("quat_d_at"));
   m.def("object_accept", &object_accept, nb::arg("data"), nb::arg("n_robots"), nb::arg("bounds"),
         nb::arg("bounds_cmd"), nb::arg("n_modes"), nb::arg("quat_at"), nb::arg("quat_d_at"));
   m.def("message_encode", &message_encode, nb::arg("kind"), nb::arg("sender"), nb::arg("flags"),

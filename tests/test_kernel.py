@@ -696,60 +696,6 @@ def test_quintic_sample_matches_the_numpy_reference():
         _fast.quintic_sampler()(K, 0.001, R0[:2])
 
 
-def test_object_check_matches_the_numpy_reference():
-    """The compiled test of an object message's payload (bus.decode_object) against the numpy
-    reference (bus.check_object_payload): the same verdict, and the same first failed test, on
-    valid payloads and on each kind of corruption, with and without a command, on payloads read
-    unaligned from message bytes; bad shapes raise."""
-    from opspace.cooperation import bus
-
-    check = _fast.object_check()
-    assert check is not None
-    reasons = {1: ("non-finite", "plausible range"), 2: ("unknown mode",),
-               3: ("implausible time",), 4: ("quat is not",), 5: ("quat_d is not",)}
-    rng = np.random.default_rng(9)
-    n_members, n_moments = 3, 3
-    seen = set()
-    for command in (False, True):
-        m = bus.ObjectMsg(1, 7, 70, 0.07, bus.MODE_CARRY, rng.normal(size=3),
-                          np.array([0.5, 0.5, 0.5, 0.5]), rng.normal(size=6),
-                          rng.normal(size=6) * 10, rng.normal(size=6), command=command,
-                          x_d=rng.normal(size=3), quat_d=np.array([0.0, 0.6, 0.0, 0.8]),
-                          v_d=rng.normal(size=6), a_d=rng.normal(size=6),
-                          j_d=rng.normal(size=6), tensions=rng.normal(size=n_members),
-                          moments=rng.normal(size=n_moments), t_exec=0.09)
-        bounds = bus._object_bounds(n_members, n_moments, command)
-        n = m.payload.size
-        cases = [(None, None)]
-        for i in range(n):
-            cases += [(i, np.nan), (i, np.inf), (i, 2 * bounds[i] if bounds[i] < 1e300
-                                                     else -np.inf)]
-        cases += [(1, 4.0), (1, 1.5), (1, -1.0), (0, -1e-3), (2, 2e7), (0, 1e7), (6, 0.51),
-                  (7, 0.0), (31, 0.3), (32, 0.61)]
-        for i, value in cases:
-            p = m.payload.copy()
-            if i is not None:
-                p[i] = value
-            data = bus.HEADER.pack(bus.MAGIC, bus.VERSION, bus.KIND_OBJECT, 1,
-                                   bus.FLAG_COMMAND if command else 0, 7, 70, 0) + p.tobytes()
-            a = np.frombuffer(data, dtype="<f8", offset=bus.HEADER.size)  # unaligned view
-            code = check(a, bounds, bus._N_MODES, bus._QUAT_AT,
-                         bus._QUAT_D_AT if command else -1)
-            try:
-                bus.check_object_payload(a, bounds, command)
-            except bus.MalformedMessage as e:
-                assert code in reasons, (i, value, code, e)
-                assert any(r in str(e) for r in reasons[code]), (i, value, code, e)
-            else:
-                assert code == 0, (i, value, code)
-            seen.add(code)
-    assert seen == {0, 1, 2, 3, 4, 5}
-    with pytest.raises(ValueError):
-        check(a, bounds[:-1], bus._N_MODES, bus._QUAT_AT, -1)
-    with pytest.raises(ValueError):
-        check(a[:8], bounds[:8], bus._N_MODES, bus._QUAT_AT, -1)
-
-
 def test_object_accept_and_command_unpack_match_the_reference():
     """The compiled test of a whole raw message (bus.decode_object's gate) accepts exactly what
     the reference decode (header checks in Python, payload in numpy) accepts, with the same
@@ -793,6 +739,11 @@ def test_object_accept_and_command_unpack_match_the_reference():
         for i in (0, 1, 4, 11, 20, 30, 33, 40, 55):
             p = m.payload.copy()
             p[i] = {0: -1.0, 1: 2.5, 4: np.nan, 11: 1e9}.get(i, np.inf)
+            cases.append(good[:28] + p.tobytes())
+        for i, value in ((2, 2e7), (1, 1.0 - 1e-9), (bus._QUAT_AT, 0.51), (bus._QUAT_AT, 0.5005)) \
+                + (((bus._QUAT_D_AT + 1, 0.61), (bus._QUAT_D_AT + 1, 0.6002)) if command else ()):
+            p = m.payload.copy()  # time stamp, fractional mode, quaternions off / just within unit
+            p[i] = value
             cases.append(good[:28] + p.tobytes())
         for data in cases:
             h = accept(data, *args)

@@ -374,22 +374,13 @@ def quintic_sampler():
     return _kernel.quintic_sample if enabled() else None
 
 
-def object_check():
-    """The compiled test of an object message's payload (``_kernel.object_check(payload, bounds,
-    n_modes, quat_at, quat_d_at) -> int``, 0 when valid, else the code of the first failed test:
-    1 range or non-finite, 2 mode, 3 time stamps, 4 quat, 5 quat_d), or None when the kernel is
-    off. The numpy reference: :func:`opspace.cooperation.bus.check_object_payload`
-    (``tests/test_kernel.py`` compares the two)."""
-    return _kernel.object_check if enabled() else None
-
-
 def object_accept():
     """The compiled test of a whole raw object message (``_kernel.object_accept(data, n_robots,
     bounds, bounds_cmd, n_modes, quat_at, quat_d_at) -> (sender, command, seq, step, wall_ns)``
-    or None when invalid: header, size, then :func:`object_check`'s tests of the payload, read
-    from the bytes), or None when the kernel is off. The numpy reference:
-    :func:`opspace.cooperation.bus.decode_object` without it (``tests/test_kernel.py``
-    compares the two)."""
+    or None when invalid: header, size, then the tests of
+    :func:`opspace.cooperation.bus.check_object_payload` on the payload, read from the bytes),
+    or None when the kernel is off. The numpy reference: :func:`opspace.cooperation.bus.
+    decode_object` without it (``tests/test_kernel.py`` compares the two)."""
     return _kernel.object_accept if enabled() else None
 
 

@@ -255,9 +255,9 @@ _QUAT_AT, _QUAT_D_AT = _SLICES["quat"].start, _SLICES["quat_d"].start
 
 def check_object_payload(a: np.ndarray, bounds: np.ndarray, command: bool) -> None:
     """The numpy test of an object message's payload ``a`` (the reference of the compiled
-    ``object_check``); MalformedMessage with the reason.  Every value finite and within its
-    field's plausible range ``bounds`` (one vectorised test), known mode, time stamps in
-    [0, 10⁷) s, unit quaternions (``||q|² − 1| ≤ 10⁻³``; not renormalised:
+    ``object_accept``'s payload tests); MalformedMessage with the reason.  Every value finite
+    and within its field's plausible range ``bounds`` (one vectorised test), known mode, time
+    stamps in [0, 10⁷) s, unit quaternions (``||q|² − 1| ≤ 10⁻³``; not renormalised:
     :func:`~opspace.cooperation.decentralized.matrix_of` normalises)."""
     # counting the fields within bounds: NaN compares False
     if np.count_nonzero(np.abs(a) <= bounds) != a.size:
