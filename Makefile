@@ -20,8 +20,19 @@ setup: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/opspace demo --out runs
 
+# Tests on both cores (one worker per file: module fixtures are shared within a file). The whole
+# suite runs with the compiled kernel; the dynamics, control, strips and cooperation tests then
+# run again on the numpy reference (OPSPACE_KERNEL=0), leaving out the kernel-vs-reference ones.
+PYTEST          := $(BIN)/python -m pytest -q -n 2 --dist loadfile
+REFERENCE_TESTS := tests/test_dynamics.py tests/test_control.py tests/test_robots.py \
+                   tests/test_humanoid.py tests/test_force.py tests/test_compliance.py \
+                   tests/test_strip.py tests/test_strip_geometry.py tests/test_avoid.py \
+                   tests/test_cooperation.py tests/test_augmented.py tests/test_virtual_linkage.py \
+                   tests/test_bus.py tests/test_validate.py
+
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(PYTEST)
+	OPSPACE_KERNEL=0 $(PYTEST) -m "not compiled" $(REFERENCE_TESTS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks examples

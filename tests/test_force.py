@@ -276,6 +276,7 @@ def test_approach_without_a_surface_ends_in_hold_not_pushing():
     assert task.x[2] > 0.80 + 0.10 - 0.01 - 0.003  # stopped after the search travel
 
 
+@pytest.mark.compiled
 def test_hybrid_task_kernel_path_equals_the_numpy_reference():
     """HybridTask.compute takes J, J̇q̇, F*_motion from the kernel's frame task when the model has
     the kernel; the numpy reference (kernel off) gives the same torques, errors and force law."""

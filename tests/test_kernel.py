@@ -17,8 +17,9 @@ from opspace.errors import ConfigError, StateError
 from opspace.model import RobotModel
 from opspace.tasks import OrientationTask, PoseTask, PositionTask, PostureTask
 
-pytestmark = pytest.mark.skipif(not _fast.enabled(),
-                                reason="opspace._kernel is not built, or OPSPACE_KERNEL=0")
+pytestmark = [pytest.mark.compiled,
+              pytest.mark.skipif(not _fast.enabled(),
+                                 reason="opspace._kernel is not built, or OPSPACE_KERNEL=0")]
 
 ARM = [f"joint{i}" for i in range(1, 7)]
 Q_ARM = robots.PUMA_POSTURES["qn"]

@@ -15,7 +15,8 @@ from opspace.strips.bench import _model_from_xml, humanoid_mjcf
 from opspace.strips.kinematics import BatchKinematics
 from opspace.strips.strip import ElasticStrip, JointTask, StripParams, internal_forces
 
-pytestmark = pytest.mark.skipif(not compiled.enabled(), reason="opspace._strips not built / off")
+pytestmark = [pytest.mark.compiled,
+              pytest.mark.skipif(not compiled.enabled(), reason="opspace._strips not built / off")]
 
 TOL = dict(rtol=1e-12, atol=1e-12)
 
