@@ -10,7 +10,7 @@ import json
 import sys
 from pathlib import Path
 
-from opspace.cooperation.bench import main, suite
+from opspace.bench.cooperation import main, suite
 
 if __name__ == "__main__":
     if "--out" in sys.argv:

@@ -1,7 +1,7 @@
 """Benchmark: the 24-DOF humanoid's controller cycle as a ratio to the Pinocchio floor.
 
 Everything is measured in this process, in this run, on this thread's CPU time (see
-:func:`opspace.scenarios.humanoid.bench`):
+:func:`opspace.bench.humanoid.suite`):
 
 - floor — ``pin.computeAllTerms`` + ``pin.computeMinverse`` on the humanoid's model, what any
   Pinocchio-based controller pays before computing a single task quantity;
@@ -35,10 +35,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", help="write the results here")
     args = p.parse_args(argv)
 
+    from opspace.bench.humanoid import suite
     from opspace.scenarios import humanoid
 
     number, repeat = (100, 3) if args.quick else (1000, 7)
-    res = humanoid.bench(number=number, repeat=repeat, hierarchy=args.hierarchy)
+    res = suite(number=number, repeat=repeat, hierarchy=args.hierarchy)
     print(f"humanoid ({res['dof']} DOF, {res['levels']} levels, "
           f"{res['self_collision_active_pairs']} self-collision pairs active), one process, "
           "thread CPU time")

@@ -150,7 +150,7 @@ def make_controller(model: RobotModel, q, frame: str):
     from opspace.tasks import PoseTask, PostureTask
 
     if "base_x" in model.dof_names and frame == "ee":
-        from opspace.scenarios.reach import make_controller as reach_controller
+        from opspace.recipes import reach_controller
 
         ctl, task = reach_controller(model)
     else:

@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 import sys
 
-from opspace.strips.bench import suite
+from opspace.bench.strips import suite
 
 
 def main() -> None:

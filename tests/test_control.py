@@ -192,7 +192,7 @@ def test_joint_space_level_torque_is_the_pseudo_inverse_form(robot):
     eigenvalue bound that makes the singularity-robust inverse keep every direction holds: the
     smallest eigenvalue of the unit-free ``A⁻¹`` is far above rcond."""
     from opspace.dynamics import DEFAULT_RCOND
-    from opspace.scenarios.humanoid import make_controller
+    from opspace.recipes import humanoid_controller as make_controller
 
     model = robots.stanford_platform() if robot == "platform" else robots.humanoid24()
     ctl = controller(model)[0] if robot == "platform" else make_controller(model)[0]

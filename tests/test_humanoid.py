@@ -12,6 +12,7 @@ from opspace import robots
 from opspace.behaviors import Gaze, SelfCollisionAvoidance, UprightTorso
 from opspace.behaviors.humanoid import segment_closest_points
 from opspace.errors import ConfigError, FrameNotFoundError
+from opspace.recipes import humanoid_controller
 from opspace.robots import humanoid as hm
 from opspace.scenarios import humanoid as scen
 from opspace.sim import Plant
@@ -257,7 +258,7 @@ def test_dynamic_consistency_at_every_level_in_the_plant(model):
     stay the same to round-off while the changed level's really changes."""
     acc = PlantAcc(model)
     for q, v in states(model, 3, seed=8):
-        ctl, parts = scen.make_controller(model)
+        ctl, parts = humanoid_controller(model)
         for task, site in ((parts["left"], hm.LEFT_HAND), (parts["right"], hm.RIGHT_HAND)):
             x, R = model.frame_pose(q, site)
             task.set_target(x + np.array([0.02, -0.01, 0.03]), R @ pin.exp3(np.array([0.05, 0, 0])))
@@ -296,7 +297,7 @@ def test_paper_hierarchy_posture_does_not_disturb_the_hands(model):
     (q, v), = states(model, 1, seed=9)
     accs = []
     for target, k in (((0.6, 0.3, 1.0), 9.0), ((0.4, -0.3, 1.4), 36.0), ((0.5, 0.0, 1.2), 64.0)):
-        ctl, parts = scen.make_controller(model, "paper")
+        ctl, parts = humanoid_controller(model, "paper")
         for task, site in ((parts["left"], hm.LEFT_HAND), (parts["right"], hm.RIGHT_HAND)):
             x, R = model.frame_pose(q, site)
             task.set_target(x + 0.02, R)
@@ -312,10 +313,10 @@ def test_paper_hierarchy_posture_does_not_disturb_the_hands(model):
 
 
 def test_hands_converge_in_closed_loop(model):
-    plant = Plant(hm.humanoid_scene(tuple(scen.BOX_START)))
+    plant = Plant(hm.humanoid_scene(tuple(hm.BOX_START)))
     port = plant.port(model)
     plant.reset("home")
-    ctl, parts = scen.make_controller(model)
+    ctl, parts = humanoid_controller(model)
     goals = []
     for task, site, dx in ((parts["left"], hm.LEFT_HAND, [0.05, -0.08, -0.06]),
                            (parts["right"], hm.RIGHT_HAND, [0.04, 0.08, 0.05])):
@@ -366,7 +367,7 @@ def test_scenario_runs_and_is_deterministic(tmp_path):
     assert (tmp_path / "run0" / "consistency.png").is_file()
     # the channels derived after the loop, against the hands' poses at the logged joint positions
     log, model = logs[0], robots.humanoid24()
-    qadr = Plant(hm.humanoid_scene(tuple(scen.BOX_START))).port(model).qadr
+    qadr = Plant(hm.humanoid_scene(tuple(hm.BOX_START))).port(model).qadr
     for i in (0, 137, len(log["time"]) - 1):
         for side, frame in (("left", hm.LEFT_HAND), ("right", hm.RIGHT_HAND)):
             x, _ = model.frame_pose(log["qpos"][i, qadr], frame)
@@ -413,7 +414,9 @@ def test_fast_setters_equal_the_checked_ones_and_the_plan_is_checked(model):
 
 
 def test_bench_measures_cycle_and_floor():
-    res = scen.bench(number=20, repeat=2)
+    from opspace.bench.humanoid import suite
+
+    res = suite(number=20, repeat=2)
     assert res["dof"] == 24 and res["levels"] == 4 and res["self_collision_active_pairs"] > 0
     assert all(res[k] > 0 for k in ("floor", "cycle", "cycle_reference", "plant_step", "loop"))
     assert res["ratio_cycle_to_floor"] == pytest.approx(res["cycle"] / res["floor"])
@@ -429,7 +432,7 @@ def test_scenario_paper_hierarchy_runs(tmp_path):
     assert m["hierarchy"] == "paper" and m["saturated_steps"] == 0
     assert (tmp_path / "scene.xml").is_file() and "dc_samples" not in m
     with pytest.raises(ConfigError):
-        scen.make_controller(robots.humanoid24(), "flat")
+        humanoid_controller(robots.humanoid24(), "flat")
 
 
 def test_self_collision_avoidance_keeps_the_forearms_apart_in_the_plant(model):
@@ -451,7 +454,7 @@ def test_self_collision_avoidance_keeps_the_forearms_apart_in_the_plant(model):
     for with_sca in (False, True):
         behaviours = [NominalPosture(model, crossed, k=25.0), JointLimitAvoidance(model)]
         ctl = WholeBodyController(model, [PostureTask(behaviours + [sca] * with_sca, kv=10.0)])
-        plant = Plant(hm.humanoid_scene(tuple(scen.BOX_START)))
+        plant = Plant(hm.humanoid_scene(tuple(hm.BOX_START)))
         port = plant.port(model)
         plant.reset("home")
         dmin, contacts = np.inf, 0

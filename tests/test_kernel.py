@@ -504,8 +504,8 @@ def humanoid_states(ref, rng, n):
 def test_humanoid_cycle(hierarchy):
     """The humanoid's whole cycle (stacked hands, pointing tasks, self-collision, upright torso
     and gaze potentials) in one kernel call against the numpy reference."""
+    from opspace.recipes import humanoid_controller as make_controller
     from opspace.robots import humanoid as hm
-    from opspace.scenarios.humanoid import make_controller
 
     ref = reference_model(robots.humanoid24_path())
     k = _fast.new_kernel(_fast.kernel_model(ref))

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from opspace import _fast, robots
+from opspace.bench.strips import _model_from_xml, humanoid_mjcf
 from opspace.errors import StateError
 from opspace.strips import Obstacles, compiled, protective_hull_from_mujoco
-from opspace.strips.bench import _model_from_xml, humanoid_mjcf
 from opspace.strips.kinematics import BatchKinematics
 from opspace.strips.strip import ElasticStrip, JointTask, StripParams, internal_forces
 

@@ -75,10 +75,10 @@ def test_base_session_moves_a_mocap_obstacle_and_checks_input(room):
 
 def test_reach_session_tracks_the_scenario_line_then_the_dragged_goal():
     from opspace.scenarios import reach
-    from opspace.viewer.sessions import ReachSession, live_factory
+    from opspace.viewer.sessions import ReachLive, live_factory
 
-    assert live_factory("reach") is ReachSession
-    s = ReachSession(None)
+    assert live_factory("reach") is ReachLive
+    s = ReachLive(None)
     for _ in range(300):
         s.step()
     assert s.time == pytest.approx(0.3)

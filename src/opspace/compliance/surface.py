@@ -13,50 +13,24 @@ import math
 
 import numpy as np
 
-from opspace import WholeBodyController
-from opspace.behaviors import BaseArmCoordination, JointLimitAvoidance
 from opspace.compliance.behaviors import SurfacePath, SurfaceWork
 from opspace.compliance.contact import SurfaceFriction
 from opspace.compliance.scenes import Scene
 from opspace.compliance.sensing import FTSensorModel
+from opspace.recipes import ARM, surface_controller
 from opspace.sim import Plant, Recorder
-from opspace.tasks import PostureTask
-from opspace.tasks.force import STATES, ForceTask, WristForceSensor
-
-ARM = [f"joint{i}" for i in range(1, 7)]
-
-#: Default hybrid-task gains: motion kp (1/s²), force k_f (1), k_i (1/s), active damping k_vf (1/s),
-#: friction feed-forward γ (see :class:`~opspace.tasks.force.HybridTask`).
-GAINS = dict(kp_pos=400.0, kp_rot=400.0, k_f=1.0, k_i=10.0, k_vf=30.0, contact_ff=0.8)
-FILTER_HZ = 40.0  # wrist sensor low-pass cut-off (Hz)
-
-
-def surface_controller(sc: Scene, push: float, dt: float, *, gains=None,
-                       approach_speed: float = 0.006, search_travel: float = 0.04,
-                       k_base: float = 36.0, k_arm: float = 25.0, kv_posture: float = 12.0):
-    """``(controller, task)`` for scene ``sc``'s robot pushing down with ``push`` N."""
-    model, tool = sc.model, sc.tool
-    g = dict(GAINS if gains is None else gains)
-    sensor = WristForceSensor(tool_mass=tool.mass, tool_com=tool.com_in_sensor(),
-                              cutoff_hz=FILTER_HZ, dt=dt)
-    task = ForceTask(tool.tip_site, sensor, push=push, approach_speed=approach_speed,
-                     search_travel=search_travel, **g)
-    if "base_x" in model.dof_names:
-        behaviours = [BaseArmCoordination(model, ARM, sc.q_arm_nominal, k_base=k_base,
-                                          k_arm=k_arm), JointLimitAvoidance(model)]
-    else:
-        behaviours = [JointLimitAvoidance(model)]
-    posture = PostureTask(behaviours, kv=kv_posture)
-    return WholeBodyController(model, [task, posture]), task
+from opspace.tasks.force import STATES
 
 
 class SurfaceRun:
-    """Scene + plant + controller + behaviour for one surface-work run of ``steps`` steps.
+    """Scene + plant + controller + behaviour for one surface-work run of ``duration`` s, one
+    servo period at a time (a :class:`~opspace.session.Session`).
 
-    :meth:`cycle` records, every step, what only the loop knows (:attr:`CHANNELS`); the channels
+    :meth:`step` records, every step, what only the loop knows (:attr:`CHANNELS`); the channels
     that follow exactly from the logged MuJoCo state (:attr:`DERIVED`: torques = ``ctrl`` × gear,
     base pose and arm posture from ``qpos``) are filled in by :meth:`log` after the run, in whole
-    arrays, instead of once per servo cycle."""
+    arrays, instead of once per servo cycle.  :meth:`metrics` are the force/path metrics
+    (:func:`surface_metrics`, the first ``settle`` s after each touchdown excluded)."""
 
     CHANNELS = [("tip_pos", (3,)), ("tip_target", (3,)), ("tip_yaw", ()), ("fn_plant", ()),
                 ("fn_sensed", ()), ("fn_desired", ()), ("state", ()), ("phase", ()),
@@ -64,10 +38,12 @@ class SurfaceRun:
     DERIVED = ("tau", "base_xy", "base_yaw", "arm_dev")
     PHASES = ("approach", "work", "lift", "done")
 
-    def __init__(self, sc: Scene, path: SurfacePath, push: float, steps: int, *, seed: int = 0,
-                 gains=None, channel_prefix: str = "", **controller_kw):
+    def __init__(self, sc: Scene, path: SurfacePath, push: float, duration: float, *, seed: int = 0,
+                 settle: float = 0.3, gains=None, channel_prefix: str = "", **controller_kw):
         self.sc = sc
         self.plant = Plant(sc.path)
+        self.dt = self.plant.dt
+        self.steps, self.settle = int(round(duration / self.dt)), float(settle)
         model = sc.model
         self.port = self.plant.port(model, sc.prefix)
         self.plant.reset("home")
@@ -81,7 +57,7 @@ class SurfaceRun:
         x0, R0 = model.frame_pose(self.port.q(), sc.tool.tip_site)
         self.path = path
         self.behaviour = SurfaceWork(self.task, path, R0, n_hover=x0[2], dt=self.plant.dt)
-        self.rec = Recorder(self.plant, steps)
+        self.rec = Recorder(self.plant, self.steps)
         self.cp = channel_prefix
         for name, shape in self.CHANNELS:
             self.rec.channel(self.cp + name, shape)
@@ -89,8 +65,9 @@ class SurfaceRun:
         self.has_base = "base_x" in model.dof_names
         self.arm_idx = np.array([model.dof_index(j) for j in ARM])
         self.site = self.plant.model.site(sc.prefix + sc.tool.tip_site).id
+        self.last: dict = {}
 
-    def cycle(self, i: int) -> None:  # noqa: ARG002
+    def step(self) -> None:
         b, task, port, d, k = self.behaviour, self.task, self.port, self.plant.data, self._keys
         b.update()
         tau = self.ctl.compute(port.q(), port.v(), self.ft.read())
@@ -106,13 +83,18 @@ class SurfaceRun:
             path_err = 0.0
         a = task.normal_axis
         fn_d = task.approach_dir * float(task.desired_force()[a]) if task.in_contact else 0.0
-        self.rec.record(**{
+        self.last = {
             k["tip_pos"]: d.site_xpos[self.site], k["tip_target"]: b.target,
             k["tip_yaw"]: tip_yaw, k["fn_plant"]: self.friction.last_normal,
             k["fn_sensed"]: task.approach_dir * float(task.wrench[a]), k["fn_desired"]: fn_d,
             k["state"]: task.state_index, k["phase"]: self.PHASES.index(b.phase),
             k["path_err"]: path_err, k["friction"]: self.friction.last_force,
-            k["saturated"]: self.ctl.saturated})
+            k["saturated"]: self.ctl.saturated}
+        self.rec.record(**self.last)
+        self.plant.step()
+
+    def record(self) -> dict:
+        return self.last
 
     def log(self) -> dict[str, np.ndarray]:
         """The recorded log with the :attr:`DERIVED` channels added (also to ``rec.arrays``, so
@@ -133,9 +115,9 @@ class SurfaceRun:
         arrays[cp + "arm_dev"] = np.linalg.norm(q_arm - self.sc.q_arm_nominal, axis=1)
         return {key: v[:n] for key, v in arrays.items()}
 
-    def metrics(self, log: dict, settle: float = 0.3) -> dict:
+    def metrics(self) -> dict:
         """Force and path metrics from the plant (see :func:`surface_metrics`)."""
-        return surface_metrics(log, self, settle, self.cp)
+        return surface_metrics(self.log(), self, self.settle, self.cp)
 
 
 def force_window(state: np.ndarray, phase: np.ndarray, dt: float, settle: float) -> np.ndarray:

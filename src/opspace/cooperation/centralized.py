@@ -21,9 +21,10 @@ import pinocchio as pin
 
 from opspace.cooperation.augmented import AugmentedObject
 from opspace.cooperation.grasp import GraspFrame, LoadShare, SplitWrenches
-from opspace.cooperation.mission import Mission, make_robot_controller
+from opspace.cooperation.mission import Mission
 from opspace.errors import StateError
 from opspace.model import RobotModel
+from opspace.recipes import carry_controller
 
 
 class InternalForceLoop:
@@ -96,7 +97,7 @@ class CentralizedController:
             raise StateError(f"{mission.n_robots} robots in the mission, {len(models)} models")
         self.mission, self.dt = mission, float(dt)
         self.n = mission.n_robots
-        self.ctls, self.tasks = zip(*(make_robot_controller(m, mission.gains) for m in models), strict=False)
+        self.ctls, self.tasks = zip(*(carry_controller(m, mission.gains) for m in models), strict=False)
         self.share = LoadShare(mission.load, mission.grasp_points)
         self.augmented = AugmentedObject(mission.load, self.n)
         g = mission.gains

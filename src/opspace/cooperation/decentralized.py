@@ -54,9 +54,10 @@ from opspace.cooperation.bus import (
 )
 from opspace.cooperation.centralized import InternalForceLoop
 from opspace.cooperation.grasp import GraspFrame, LoadShare, SplitWrenches, wrench_to_point
-from opspace.cooperation.mission import Mission, make_robot_controller
+from opspace.cooperation.mission import Mission
 from opspace.errors import ConfigError
 from opspace.model import RobotModel
+from opspace.recipes import carry_controller
 
 _CMD_AT = _SLICES["x_d"].start  # where a message's command starts in its payload
 STOP_GAIN = 0.25  # motion gains are multiplied by this after a fault (compliant hold)
@@ -271,7 +272,7 @@ class RobotAgent:
         self.index, self.mission, self.bus, self.dt = int(index), mission, endpoint, float(dt)
         self.n = mission.n_robots
         self.model = model or robots.stanford_platform()
-        self.ctl, self.task = make_robot_controller(self.model, mission.gains)
+        self.ctl, self.task = carry_controller(self.model, mission.gains)
         self.share = LoadShare(mission.load, mission.grasp_points)
         g = mission.gains
         self.loop = InternalForceLoop(self.share.n_members, self.share.n_moments, g.kf, g.ki, dt)

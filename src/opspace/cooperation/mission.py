@@ -15,18 +15,10 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from opspace import WholeBodyController
-from opspace.behaviors import BaseArmCoordination, JointLimitAvoidance
 from opspace.cooperation.augmented import RigidLoad
 from opspace.cooperation.bus import ChannelModel
-from opspace.cooperation.grasp import ObjectTask
 from opspace.cooperation.reference import Admittance, WaypointPath
 from opspace.errors import ConfigError
-from opspace.model import RobotModel
-from opspace.robots import PUMA_POSTURES
-from opspace.tasks import PostureTask
-
-ARM = [f"joint{i}" for i in range(1, 7)]
 
 
 @dataclass
@@ -43,19 +35,6 @@ class CarryGains:
     k_base: float = 49.0
     k_arm: float = 25.0
     kv_posture: float = 14.0
-
-
-def make_robot_controller(model: RobotModel, gains: CarryGains
-                          ) -> tuple[WholeBodyController, ObjectTask]:
-    """One platform's whole-body controller for carrying: the load's operational point (through
-    its grasp) as level 1, base/arm coordination and joint limits as the posture, applied as the
-    paper's eq. (8), ``Γ = J_oᵀ F + Nᵀ Γ_posture`` (``posture_mode="projected"``)."""
-    task = ObjectTask("flange", gains.kp_pos, gains.kp_rot, gains.kv_pos, gains.kv_rot)
-    q_arm = PUMA_POSTURES["qn"]
-    posture = PostureTask([BaseArmCoordination(model, ARM, q_arm, k_base=gains.k_base,
-                                               k_arm=gains.k_arm),
-                           JointLimitAvoidance(model)], kv=gains.kv_posture)
-    return WholeBodyController(model, [task, posture], posture_mode="projected"), task
 
 
 @dataclass

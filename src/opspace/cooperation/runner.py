@@ -16,7 +16,6 @@ they were (a drive's safe stop), so the others must bring the load to rest again
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,6 +31,7 @@ from opspace.cooperation.mission import Mission
 from opspace.cooperation.reference import WaypointPath
 from opspace.cooperation.scene import CarryScene, Grippers, object_state
 from opspace.errors import ConfigError
+from opspace.session import servo_loop
 from opspace.sim import Plant, Recorder
 
 T_GRASP = 0.2  # s: the grippers close
@@ -210,111 +210,149 @@ class Guidance:
     force_max: float = 60.0
 
 
+class TeamSession:
+    """One variant of a carrying team in the plant, one servo period at a time (a
+    :class:`~opspace.session.Session`): each :meth:`step` hands every robot's controller what it
+    senses, applies its torques (a dead robot's: its brakes), lets the person pull, logs the
+    load's state against the reference, steps the plant and releases a grasp overloaded.
+
+    ``team``: the controllers (default: built from ``variant`` — centralized, in-process agents or
+    Zenoh robot processes). Call :meth:`close` when done (it ends robot processes)."""
+
+    def __init__(self, scene: CarryScene, mission: Mission, variant: Variant, *, duration: float,
+                 guidance: Guidance | None = None, team=None):
+        self.scene, self.mission, self.variant = scene, mission, variant
+        self.plant = plant = Plant(scene.path)
+        self.dt = plant.dt
+        plant.reset("home")
+        self.n = n = scene.n_robots
+        self.model = model = robots.stanford_platform()
+        self.ports = [plant.port(model, f"platform{k}/") for k in range(1, n + 1)]
+        self.grip = Grippers(plant, n)
+        self.share = share = LoadShare(mission.load, mission.grasp_points)
+        mission.channel = variant.channel if variant.mode == "decentralized" else mission.channel
+        mission.sync = variant.sync
+        if team is None:
+            if variant.mode == "centralized":
+                team = CentralTeam(mission, [model] * n, plant.dt)
+            elif variant.bus == "inprocess":
+                team = LocalTeam(mission, [robots.stanford_platform() for _ in range(n)],
+                                 plant.dt, variant)
+            else:
+                from opspace.cooperation.zenoh_bus import ZenohTeam
+
+                team = ZenohTeam(mission, plant.dt, variant)
+        self.team = team
+        self.guided = guidance is not None
+        self.person = None
+        if guidance is not None:
+            self.person = SimulatedPerson(plant, WaypointPath(guidance.intention),
+                                          stiffness=guidance.stiffness, damping=guidance.damping,
+                                          force_max=guidance.force_max,
+                                          start=T_GRASP + mission.ramp_time)
+        self.ref = mission.reference()
+        self.steps = steps = int(round(duration / plant.dt))
+        self.rec = rec = Recorder(plant, steps)
+        nm = share.n_members
+        for name, shape in [("obj_pos", (3,)), ("obj_ref", (3,)), ("obj_err", ()),
+                            ("obj_rot_err", ()), ("tension", (nm,)), ("tension_d", (nm,)),
+                            ("internal_moment", ()), ("grasp_force", (n,)), ("human_force", (3,)),
+                            ("human_force_est", (3,)), ("human_target", (3,)),
+                            ("handle_pos", (3,)), ("cmd_age_ms", ()), ("mode", (n,)),
+                            ("obj_speed", ()), ("tau", (n, model.nv)),
+                            ("eq_active", (plant.model.neq,)),
+                            ("eq_data", (plant.model.neq, plant.model.eq_data.shape[1]))]:
+            rec.channel(name, shape)
+        self.brakes: dict[int, Brakes] = {}
+        self.killed_at = None
+        self.released_at = None
+        self.i = 0
+        self.last: dict = {}
+
+    def step(self) -> None:
+        plant, team, grip, mission, person = self.plant, self.team, self.grip, self.mission, \
+            self.person
+        ports, brakes, variant, ref, i = self.ports, self.brakes, self.variant, self.ref, self.i
+        t = plant.time
+        if i == int(round(T_GRASP / plant.dt)):
+            for k in range(self.n):
+                grip.close(k)
+            if person is not None:
+                person.active = True
+        if variant.kill and self.killed_at is None and t >= variant.kill[1]:
+            k = variant.kill[0]
+            team.kill(k)
+            brakes[k] = Brakes(plant, ports[k])
+            self.killed_at = t
+        closed = grip.closed()
+        obs = [Observation(p.q().copy(), p.v().copy(), *grip.readings(k), bool(closed[k]))
+               for k, p in enumerate(ports)]
+        taus = team.step(i, t, obs)
+        for k, (p, tau) in enumerate(zip(ports, taus, strict=False)):
+            if k in brakes or tau is None:
+                if k not in brakes:
+                    brakes[k] = Brakes(plant, p)
+                tau = brakes[k].torque()
+            p.apply(tau)
+        F_h = person.apply(t) if person is not None else np.zeros(3)
+        # log this step (state before stepping)
+        x, R, tw = object_state(plant)
+        W = grip.wrenches()
+        t_true, m_true = self.share.internal(R, W)
+        if ref is not None and team_grasp_time(team) is not None:
+            tg = team_grasp_time(team)
+            x_d, R_d, _, _ = ref.sample(t - tg - mission.ramp_time)
+        else:
+            x_d, R_d = team_reference(team, mission)
+        ramp = smoothstep((t - T_GRASP) / mission.ramp_time) if t >= T_GRASP else 0.0
+        est = team.human_estimate() if hasattr(team, "human_estimate") else np.zeros(6)
+        self.last = dict(obj_pos=x, obj_ref=x_d, obj_err=np.linalg.norm(x - x_d),
+                         obj_rot_err=np.linalg.norm(pin.log3(R @ R_d.T)), tension=t_true,
+                         tension_d=ramp * mission.tensions,
+                         internal_moment=np.linalg.norm(m_true) if m_true.size else 0.0,
+                         grasp_force=np.linalg.norm(W[:, :3], axis=1), human_force=F_h,
+                         human_force_est=est[:3],
+                         human_target=person.target if person else np.zeros(3),
+                         handle_pos=person.handle_state()[0] if person else np.zeros(3),
+                         cmd_age_ms=1e3 * team.cmd_age(), mode=team.modes(),
+                         obj_speed=np.linalg.norm(tw[:3]),
+                         tau=np.array([p.plant.data.ctrl[p.act] for p in ports]),
+                         eq_active=plant.data.eq_active, eq_data=plant.model.eq_data)
+        self.rec.record(**self.last)
+        plant.step()
+        if grip.enforce_limits(W) and self.released_at is None:
+            self.released_at = plant.time
+        self.i = i + 1
+
+    def record(self) -> dict:
+        return self.last
+
+    def metrics(self) -> dict:
+        return compute_metrics(self.rec.log(), self.mission, self.scene, self.variant, self.team,
+                               self.grip, self.model, killed_at=self.killed_at,
+                               released_at=self.released_at, guided=self.guided,
+                               force_limit=_force_limit(self.mission), dt=self.dt)
+
+    def close(self) -> None:
+        """End the team's controllers (robot processes, buses)."""
+        self.team.close()
+
+
 def run_variant(scene: CarryScene, mission: Mission, variant: Variant, *, duration: float,
                 guidance: Guidance | None = None, progress: bool = False, label: str = "",
                 team=None) -> dict:
-    """Run one variant; returns {"log": arrays, "metrics": {...}, "wall": s}."""
-    plant = Plant(scene.path)
-    plant.reset("home")
-    n = scene.n_robots
-    model = robots.stanford_platform()
-    ports = [plant.port(model, f"platform{k}/") for k in range(1, n + 1)]
-    grip = Grippers(plant, n)
-    share = LoadShare(mission.load, mission.grasp_points)
-    mission.channel = variant.channel if variant.mode == "decentralized" else mission.channel
-    mission.sync = variant.sync
-    if team is None:
-        if variant.mode == "centralized":
-            team = CentralTeam(mission, [model] * n, plant.dt)
-        elif variant.bus == "inprocess":
-            team = LocalTeam(mission, [robots.stanford_platform() for _ in range(n)], plant.dt,
-                             variant)
-        else:
-            from opspace.cooperation.zenoh_bus import ZenohTeam
-
-            team = ZenohTeam(mission, plant.dt, variant)
-    person = None
-    t_guide = T_GRASP + mission.ramp_time
-    if guidance is not None:
-        person = SimulatedPerson(plant, WaypointPath(guidance.intention), stiffness=guidance.stiffness,
-                                 damping=guidance.damping, force_max=guidance.force_max,
-                                 start=t_guide)
-    ref = mission.reference()
-    steps = int(round(duration / plant.dt))
-    rec = Recorder(plant, steps)
-    nm = share.n_members
-    for name, shape in [("obj_pos", (3,)), ("obj_ref", (3,)), ("obj_err", ()), ("obj_rot_err", ()),
-                        ("tension", (nm,)), ("tension_d", (nm,)), ("internal_moment", ()),
-                        ("grasp_force", (n,)), ("human_force", (3,)), ("human_force_est", (3,)),
-                        ("human_target", (3,)), ("handle_pos", (3,)), ("cmd_age_ms", ()),
-                        ("mode", (n,)), ("obj_speed", ()), ("tau", (n, model.nv)),
-                        ("eq_active", (plant.model.neq,)),
-                        ("eq_data", (plant.model.neq, plant.model.eq_data.shape[1]))]:
-        rec.channel(name, shape)
-    brakes: dict[int, Brakes] = {}
-    killed_at = None
-    released_at = None
-    t0 = time.perf_counter()
+    """Run one variant to its end (:class:`TeamSession` driven by
+    :func:`~opspace.session.servo_loop`); returns {"log": arrays, "metrics": {...}, "loop":
+    :class:`~opspace.session.LoopTime`, "plant", "recorder"}."""
+    s = TeamSession(scene, mission, variant, duration=duration, guidance=guidance, team=team)
     try:
-        for i in range(steps):
-            t = plant.time
-            if i == int(round(T_GRASP / plant.dt)):
-                for k in range(n):
-                    grip.close(k)
-                if person is not None:
-                    person.active = True
-            if variant.kill and killed_at is None and t >= variant.kill[1]:
-                k = variant.kill[0]
-                team.kill(k)
-                brakes[k] = Brakes(plant, ports[k])
-                killed_at = t
-            closed = grip.closed()
-            obs = [Observation(p.q().copy(), p.v().copy(), *grip.readings(k), bool(closed[k]))
-                   for k, p in enumerate(ports)]
-            taus = team.step(i, t, obs)
-            for k, (p, tau) in enumerate(zip(ports, taus, strict=False)):
-                if k in brakes or tau is None:
-                    if k not in brakes:
-                        brakes[k] = Brakes(plant, p)
-                    tau = brakes[k].torque()
-                p.apply(tau)
-            F_h = person.apply(t) if person is not None else np.zeros(3)
-            # log this step (state before stepping)
-            x, R, tw = object_state(plant)
-            W = grip.wrenches()
-            t_true, m_true = share.internal(R, W)
-            if ref is not None and team_grasp_time(team) is not None:
-                tg = team_grasp_time(team)
-                x_d, R_d, _, _ = ref.sample(t - tg - mission.ramp_time)
-            else:
-                x_d, R_d = team_reference(team, mission)
-            ramp = smoothstep((t - T_GRASP) / mission.ramp_time) if t >= T_GRASP else 0.0
-            est = team.human_estimate() if hasattr(team, "human_estimate") else np.zeros(6)
-            rec.record(obj_pos=x, obj_ref=x_d, obj_err=np.linalg.norm(x - x_d),
-                       obj_rot_err=np.linalg.norm(pin.log3(R @ R_d.T)), tension=t_true,
-                       tension_d=ramp * mission.tensions,
-                       internal_moment=np.linalg.norm(m_true) if m_true.size else 0.0,
-                       grasp_force=np.linalg.norm(W[:, :3], axis=1), human_force=F_h,
-                       human_force_est=est[:3],
-                       human_target=person.target if person else np.zeros(3),
-                       handle_pos=person.handle_state()[0] if person else np.zeros(3),
-                       cmd_age_ms=1e3 * team.cmd_age(), mode=team.modes(),
-                       obj_speed=np.linalg.norm(tw[:3]),
-                       tau=np.array([p.plant.data.ctrl[p.act] for p in ports]),
-                       eq_active=plant.data.eq_active, eq_data=plant.model.eq_data)
-            plant.step()
-            if grip.enforce_limits(W) and released_at is None:
-                released_at = plant.time
+        loop = servo_loop(s, s.steps, progress=progress, label=label or variant.name)
     finally:
-        team.close()
-    wall = time.perf_counter() - t0
-    log = rec.log()
-    metrics = compute_metrics(log, mission, scene, variant, team, grip, model,
-                              killed_at=killed_at, released_at=released_at,
-                              guided=guidance is not None, force_limit=_force_limit(mission))
-    metrics["wall_time_s"] = wall
-    metrics["realtime_factor"] = duration / wall if wall > 0 else float("inf")
-    return {"log": log, "metrics": metrics, "wall": wall, "plant": plant, "recorder": rec}
+        s.close()
+    metrics = s.metrics()
+    metrics["wall_time_s"] = float(loop)
+    return {"log": s.rec.log(), "metrics": metrics, "loop": loop, "plant": s.plant,
+            "recorder": s.rec}
 
 
 def _force_limit(mission: Mission) -> float | None:
@@ -342,9 +380,9 @@ def team_reference(team, mission: Mission):
 
 
 def compute_metrics(log, mission, scene, variant, team, grip, model, *, killed_at, released_at,
-                    guided, force_limit) -> dict:
+                    guided, force_limit, dt: float) -> dict:
+    """The variant's metrics from its log (``dt``: the servo period, s)."""
     t = log["time"]
-    dt = float(t[1] - t[0]) if len(t) > 1 else 0.001
     carry = t >= T_GRASP + mission.ramp_time
     if killed_at is not None:
         carry &= t < killed_at

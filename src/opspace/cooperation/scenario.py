@@ -111,12 +111,13 @@ def select_variants(opts: dict, seed: int, headline: str, *, rates=RATES_HZ,
 def _worker(args):
     scene, mission, variant, duration, guidance = args
     r = run_variant(scene, mission, variant, duration=duration, guidance=guidance)
-    return variant.name, r["log"], r["metrics"]
+    return variant.name, r["log"], r["metrics"], r["loop"]
 
 
 def run_variants(scene, mission, variants, duration, guidance=None, jobs: int = 1,
                  progress: bool = False) -> dict:
-    """{name: (log, metrics)} for every variant; in-process ones on ``jobs`` worker processes."""
+    """{name: (log, metrics, loop time)} for every variant; in-process ones on ``jobs`` worker
+    processes."""
     import copy
 
     results = {}
@@ -126,21 +127,21 @@ def run_variants(scene, mission, variants, duration, guidance=None, jobs: int = 
     if jobs > 1 and len(tasks) > 1:
         ctx = mp.get_context("spawn")
         with ctx.Pool(min(jobs, len(tasks))) as pool:
-            for i, (name, log, m) in enumerate(pool.imap(_worker, tasks)):
-                results[name] = (log, m)
+            for i, (name, log, m, loop) in enumerate(pool.imap(_worker, tasks)):
+                results[name] = (log, m, loop)
                 if progress:
                     print(f"  [{i + 1}/{len(variants)}] {name}: object rms "
                           f"{m['object_pos_rms_m'] * 1e3:.3f} mm", flush=True)
     else:
         for i, t in enumerate(tasks):
-            name, log, m = _worker(t)
-            results[name] = (log, m)
+            name, log, m, loop = _worker(t)
+            results[name] = (log, m, loop)
             if progress:
                 print(f"  [{i + 1}/{len(variants)}] {name}: object rms "
                       f"{m['object_pos_rms_m'] * 1e3:.3f} mm", flush=True)
     for v in remote:
-        name, log, m = _worker((scene, copy.deepcopy(mission), v, duration, guidance))
-        results[name] = (log, m)
+        name, log, m, loop = _worker((scene, copy.deepcopy(mission), v, duration, guidance))
+        results[name] = (log, m, loop)
         if progress:
             print(f"  [zenoh] {name}: object rms {m['object_pos_rms_m'] * 1e3:.3f} mm, bus p99 "
                   f"{m['bus_latency_ms_p99']} ms", flush=True)
@@ -165,7 +166,7 @@ def run_team_scenario(cfg, *, name: str, description: str, scene, mission, varia
     results = run_variants(scene, mission, variants, duration, guidance, jobs=jobs,
                            progress=cfg.progress)
     wall = time.perf_counter() - t0
-    log, head = results[headline]
+    log, head, head_loop = results[headline]
     plant = Plant(scene.path)
     steps = len(log["time"])
     rec = Recorder(plant, steps)
@@ -173,7 +174,7 @@ def run_team_scenario(cfg, *, name: str, description: str, scene, mission, varia
         if k not in rec.arrays:
             rec.channel(k, a.shape[1:], a.dtype)
         rec.arrays[k][:] = a
-    for vname, (vlog, _) in results.items():
+    for vname, (vlog, _, _) in results.items():
         rec.channel(f"err__{vname}", ())
         rec.arrays[f"err__{vname}"][:] = vlog["obj_err"][:steps]
         tshape = vlog["tension"].shape[1:]
@@ -182,12 +183,12 @@ def run_team_scenario(cfg, *, name: str, description: str, scene, mission, varia
     rec.n = steps
     metrics = dict(head)
     metrics["headline_variant"] = headline
-    metrics["variants"] = {k: m for k, (_, m) in results.items()}
+    metrics["variants"] = {k: m for k, (_, m, _) in results.items()}
     metrics["variant_table"] = [{"variant": k, **{c: m.get(c) for c in TABLE_KEYS if c in m}}
-                                for k, (_, m) in results.items()]
+                                for k, (_, m, _) in results.items()]
     if "centralized" in results:
         c = results["centralized"][1]
-        for k, (_, m) in results.items():
+        for k, (_, m, _) in results.items():
             if k != "centralized" and c["object_pos_rms_m"] > 0:
                 m["pos_rms_ratio_to_centralized"] = m["object_pos_rms_m"] / c["object_pos_rms_m"]
         ideal = [k for k in results if k.startswith("decentralized_1000hz_0ms")]
@@ -195,7 +196,6 @@ def run_team_scenario(cfg, *, name: str, description: str, scene, mission, varia
             metrics["decentralized_vs_centralized_pos_rms_ratio"] = \
                 results[ideal[0]][1]["object_pos_rms_m"] / max(c["object_pos_rms_m"], 1e-12)
     metrics["all_variants_wall_time_s"] = wall
-    metrics["realtime_factor"] = head.get("realtime_factor")
     metrics = plain(metrics)
     series_err = [{"key": f"err__{k}", "label": k.replace("decentralized_", "dec "),
                    "scale": 1e3} for k in results]
@@ -239,7 +239,8 @@ def run_team_scenario(cfg, *, name: str, description: str, scene, mission, varia
                   "model.eq_data and data.eq_active from log.npz 'eq_data' / 'eq_active'",
          **(params or {})}
     finish_run(cfg, plant=plant, recorder=rec, metrics=metrics, name=name,
-               description=description, params=p, plots=plots, wall_time=max(wall, 1e-9))
+               description=description, params=p, plots=plots, loops={"": head_loop},
+               variant_loops={k: loop for k, (_, _, loop) in results.items()})
     return metrics
 
 

@@ -253,6 +253,8 @@ def self_collision_pairs(mj: mujoco.MjModel | None = None) -> list[tuple[str, st
 # ------------------------------------------------------------------------------- the scene
 BOX_SIZE = (0.24, 0.30, 0.20)
 """Size (x, y, z) [m] of the manipulated box (a mocap body: the hands' targets, not a load)."""
+BOX_START = np.array([0.45, 0.0, 1.12])
+"""Where the box stands at the start (its centre, m): the ``humanoid`` scenario's scene."""
 
 
 @functools.lru_cache(maxsize=4)

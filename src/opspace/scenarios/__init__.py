@@ -1,7 +1,12 @@
 """The paper's demonstrations, one module each. ``SCENARIOS`` maps a name to its module.
 
-Each scenario module defines ``NAME``, ``DESCRIPTION`` (one paragraph), ``DURATION`` (s) and
-``run(cfg: RunConfig) -> dict`` (its metrics), and writes the standard run folder.
+Each scenario module defines ``NAME``, ``DESCRIPTION`` (one paragraph), ``DURATION`` (s),
+``session(cfg: RunConfig)`` — the scenario as a :class:`~opspace.session.Session` (``step``,
+``record``, ``metrics``, ``dt``; its ``steps`` the default number of steps of ``cfg``'s
+duration) — and ``run(cfg: RunConfig) -> dict``, which drives that session to its end with
+:func:`~opspace.session.servo_loop`, writes the standard run folder (``finish_run``) and returns
+its metrics.  (``iron`` and the cooperation scenarios run several sessions — base free and
+locked; the variants — and their ``session`` is the headline one.)
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ from types import ModuleType
 
 from opspace.errors import ConfigError
 from opspace.scenarios._run import RunConfig
+from opspace.session import Session
 
 #: name → module path; modules are imported on use so `opspace list` stays fast.
 _MODULES = {
@@ -45,4 +51,10 @@ def run(name: str, cfg: RunConfig) -> dict:
     return get(name).run(cfg)
 
 
-__all__ = ["RunConfig", "names", "get", "run"]
+def session(name: str, cfg: RunConfig) -> Session:
+    """Scenario ``name`` with ``cfg`` (seed, duration, options; ``cfg.out`` unused) as a
+    session, not yet stepped."""
+    return get(name).session(cfg)
+
+
+__all__ = ["RunConfig", "Session", "names", "get", "run", "session"]

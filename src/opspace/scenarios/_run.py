@@ -1,4 +1,7 @@
-"""What every scenario shares: the servo loop with its progress bar, and the run folder writer.
+"""What every scenario shares: its options (:class:`RunConfig`) and the run folder writer.
+
+A scenario's run is a :class:`~opspace.session.Session` driven by
+:func:`~opspace.session.servo_loop`; :func:`finish_run` writes what it did.
 
 A run folder holds ``scene.xml`` (the exact MJCF simulated), ``log.npz`` (time, MuJoCo qpos/qvel/
 ctrl of every step plus the scenario's channels), ``metrics.json``, ``meta.json``, PNG plots, an
@@ -8,14 +11,13 @@ MP4 rendered offscreen and ``report.html`` (DESIGN.md §5).
 from __future__ import annotations
 
 import json
-import time
-from collections.abc import Callable
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
+from opspace.session import LoopTime
 from opspace.sim.plant import Plant
 from opspace.sim.record import Recorder
 
@@ -32,56 +34,32 @@ class RunConfig:
     options: dict = field(default_factory=dict)  # scenario-specific switches (e.g. bus="zenoh")
 
 
-class LoopTime(float):
-    """The wall time (s) of a servo loop, with ``cpu_s``: the CPU time of the thread that ran it.
-
-    ``sim time / cpu_s`` is the real-time factor on one core, which a shared, loaded machine does
-    not distort (the wall-clock factor it does). A float, so it goes wherever a wall time went.
-    """
-
-    cpu_s: float
-
-    def __new__(cls, wall_s: float, cpu_s: float):
-        t = super().__new__(cls, wall_s)
-        t.cpu_s = float(cpu_s)
-        return t
-
-
-def servo_loop(plant: Plant, steps: int, cycle: Callable[[int], None], *, progress: bool = True,
-               label: str = "") -> LoopTime:
-    """Call ``cycle(i)`` then step the plant, ``steps`` times; returns the wall (and CPU) time.
-
-    ``cycle`` reads sensors, computes and applies torques and records; the plant steps once per
-    cycle at its timestep (1 kHz). A progress bar appears for loops lasting more than a second.
-    """
-    t0, c0 = time.perf_counter(), time.thread_time()
-    bar = tqdm(total=steps, desc=label, unit="step", delay=1.0, disable=not progress,
-               mininterval=0.5, leave=False)
-    chunk = max(1, steps // 200)
-    for i in range(steps):
-        cycle(i)
-        plant.step()
-        if (i + 1) % chunk == 0:
-            bar.update(chunk)
-    bar.close()
-    return LoopTime(time.perf_counter() - t0, time.thread_time() - c0)
-
-
 def finish_run(cfg: RunConfig, *, plant: Plant, recorder: Recorder, metrics: dict, name: str,
-               description: str, params: dict, plots: list[dict], wall_time: float) -> Path:
-    """Write the run folder (scene, log, metrics, meta, plots, video, report) and return it."""
+               description: str, params: dict, plots: list[dict],
+               loops: Mapping[str, LoopTime],
+               variant_loops: Mapping[str, LoopTime] | None = None) -> Path:
+    """Write the run folder (scene, log, metrics, meta, plots, video, report) and return it.
+
+    The only place real-time factors are computed: for each ``suffix → loop`` of ``loops``
+    (:func:`~opspace.session.servo_loop`'s times; suffix ``""`` is the run's own loop)
+    ``realtime_factor{_suffix}`` = simulated / wall time and ``realtime_factor_cpu{_suffix}`` =
+    simulated / thread CPU time; for each ``name → loop`` of ``variant_loops`` the same two keys
+    in ``metrics["variants"][name]``.  ``duration_s`` defaults to the recorded simulated time.
+    These keys are added to ``metrics`` itself (the caller's dict); the file holds its JSON form
+    (numpy numbers as Python numbers, non-finite numbers as null).
+    """
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     plant.save_xml(out / "scene.xml")
     recorder.save(out)
     sim_time = float(recorder.n * plant.dt)
-    metrics = {k: _plain(v) for k, v in metrics.items()}
     metrics.setdefault("duration_s", sim_time)
-    metrics.setdefault("realtime_factor", sim_time / wall_time if wall_time > 0 else float("inf"))
-    cpu = getattr(wall_time, "cpu_s", 0.0)
-    if cpu > 0:  # on one core, undistorted by the machine's load (see LoopTime)
-        metrics.setdefault("realtime_factor_cpu", sim_time / cpu)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    for suffix, loop in loops.items():
+        metrics.update(_realtime_factors(loop, f"_{suffix}" if suffix else ""))
+    for vname, loop in (variant_loops or {}).items():
+        metrics["variants"][vname].update(_realtime_factors(loop))
+    plain = {k: _plain(v) for k, v in metrics.items()}
+    (out / "metrics.json").write_text(json.dumps(plain, indent=2, sort_keys=True) + "\n")
     meta = {"scenario": name, "description": description,
             "parameters": {"seed": cfg.seed, "duration_s": sim_time, **params}, "plots": plots}
     (out / "meta.json").write_text(json.dumps(meta, indent=2, default=_plain) + "\n")
@@ -89,6 +67,13 @@ def finish_run(cfg: RunConfig, *, plant: Plant, recorder: Recorder, metrics: dic
 
     build_report(out, video=cfg.video)
     return out
+
+
+def _realtime_factors(loop: LoopTime, suffix: str = "") -> dict:
+    """Simulated / wall and simulated / thread CPU time of one servo loop."""
+    inf = float("inf")
+    return {f"realtime_factor{suffix}": loop.sim_s / loop if loop > 0 else inf,
+            f"realtime_factor_cpu{suffix}": loop.sim_s / loop.cpu_s if loop.cpu_s > 0 else inf}
 
 
 def _plain(v):

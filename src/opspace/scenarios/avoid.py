@@ -7,7 +7,7 @@ import numpy as np
 
 from opspace.errors import ConfigError
 from opspace.scenarios._run import RunConfig
-from opspace.strips.scenario import AvoidSpec, Mover, run_avoidance
+from opspace.strips.scenario import AvoidanceSession, AvoidSpec, Mover, run_avoidance
 from opspace.strips.strip import StripParams
 
 NAME = "avoid"
@@ -64,6 +64,13 @@ def _span(c, u, room, margin) -> tuple[float, float]:
     return float(lo), float(hi)
 
 
+def session(cfg: RunConfig, *, record: bool = True) -> AvoidanceSession:
+    """The scenario (``-o method=strip|plan|potential``) as a session; ``record=False``: no log
+    (a live session without end)."""
+    return AvoidanceSession(_spec_of(cfg), cfg.options.get("method", "strip"), seed=int(cfg.seed),
+                            duration=cfg.duration, record=record)
+
+
 def run(cfg: RunConfig) -> dict:
     return run_avoidance(cfg, _spec_of(cfg), cfg.options.get("method", "strip"))
 
@@ -73,7 +80,7 @@ def live(cfg: RunConfig):
     task=manipulation``, the obstacle) and the strip deforms (:mod:`opspace.viewer.sessions`)."""
     from opspace.viewer.sessions import AvoidanceLive
 
-    return AvoidanceLive(_spec_of(cfg), cfg)
+    return AvoidanceLive(session(cfg, record=False))
 
 
 def _spec_of(cfg: RunConfig) -> AvoidSpec:

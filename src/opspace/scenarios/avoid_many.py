@@ -6,7 +6,7 @@ import numpy as np
 
 from opspace.robots import Obstacle
 from opspace.scenarios._run import RunConfig
-from opspace.strips.scenario import AvoidSpec, Mover, run_avoidance
+from opspace.strips.scenario import AvoidanceSession, AvoidSpec, Mover, run_avoidance
 from opspace.strips.strip import StripParams
 
 NAME = "avoid-many"
@@ -44,6 +44,13 @@ def spec(seed: int = 0, duration: float = DURATION) -> AvoidSpec:
     return AvoidSpec(NAME, DESCRIPTION, start=(-2.7, 0.0, 0.0), goal=(2.7, 0.0, 0.0),
                      duration=duration, obstacles=obstacles, speed=0.4,
                      params=StripParams(max_configs=160))
+
+
+def session(cfg: RunConfig, *, record: bool = True) -> AvoidanceSession:
+    """The scenario (``-o method=strip|plan|potential``) as a session; ``record=False``: no log
+    (a live session without end)."""
+    return AvoidanceSession(spec(cfg.seed), cfg.options.get("method", "strip"), seed=int(cfg.seed),
+                            duration=cfg.duration, record=record)
 
 
 def run(cfg: RunConfig) -> dict:

@@ -5,7 +5,7 @@ monitoring."""
 from __future__ import annotations
 
 from opspace.scenarios._run import RunConfig
-from opspace.strips.scenario import AvoidSpec, Mover, run_avoidance
+from opspace.strips.scenario import AvoidanceSession, AvoidSpec, Mover, run_avoidance
 from opspace.strips.strip import StripParams
 
 NAME = "avoid-person"
@@ -33,6 +33,17 @@ def spec(seed: int = 0, *, crossing_x: float = 0.6, speed: float = 0.8, t_cross:
                      params=StripParams(predict=PREDICT))
 
 
-def run(cfg: RunConfig) -> dict:
+def _spec_of(cfg: RunConfig) -> AvoidSpec:
     kw = {k: float(cfg.options[k]) for k in ("crossing_x", "speed", "t_cross") if k in cfg.options}
-    return run_avoidance(cfg, spec(cfg.seed, **kw), cfg.options.get("method", "strip"))
+    return spec(cfg.seed, **kw)
+
+
+def session(cfg: RunConfig, *, record: bool = True) -> AvoidanceSession:
+    """The scenario (``-o method=strip|plan|potential``) as a session; ``record=False``: no log
+    (a live session without end)."""
+    return AvoidanceSession(_spec_of(cfg), cfg.options.get("method", "strip"), seed=int(cfg.seed),
+                            duration=cfg.duration, record=record)
+
+
+def run(cfg: RunConfig) -> dict:
+    return run_avoidance(cfg, _spec_of(cfg), cfg.options.get("method", "strip"))

@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from opspace.cooperation.mission import Mission
+from opspace.cooperation.runner import TeamSession
 from opspace.cooperation.scenario import (
     check_duration,
     parse_options,
@@ -53,7 +54,8 @@ def make_mission(scene, *, squeeze: float = 30.0, path=PATH) -> Mission:
                    path=wps)
 
 
-def run(cfg: RunConfig) -> dict:
+def _setup(cfg: RunConfig):
+    """(scene, mission, variants, headline, duration, jobs) of ``cfg``."""
     opts = parse_options(cfg.options, cfg.seed)
     if opts["bus"] == "zenoh" and "variants" not in cfg.options:
         opts["variants"] = "headline"
@@ -61,7 +63,19 @@ def run(cfg: RunConfig) -> dict:
     scene = carry_scene(2, mass=opts["mass"])
     mission = make_mission(scene, squeeze=opts["squeeze"])
     variants, headline = select_variants(opts, cfg.seed, HEADLINE)
+    return scene, mission, variants, headline, duration, opts["jobs"]
+
+
+def session(cfg: RunConfig) -> TeamSession:
+    """The headline variant (or the one ``-o rate=… latency=…`` names) as a session."""
+    scene, mission, variants, headline, duration, _ = _setup(cfg)
+    variant = next(v for v in variants if v.name == headline)
+    return TeamSession(scene, mission, variant, duration=duration)
+
+
+def run(cfg: RunConfig) -> dict:
+    scene, mission, variants, headline, duration, jobs = _setup(cfg)
     return run_team_scenario(cfg, name=NAME, description=DESCRIPTION, scene=scene,
                              mission=mission, variants=variants, headline=headline,
-                             duration=duration, jobs=opts["jobs"],
+                             duration=duration, jobs=jobs,
                              params={"path": PATH, "lift_m": LIFT, "options": cfg.options})

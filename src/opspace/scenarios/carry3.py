@@ -8,6 +8,7 @@ decentralized 1000 Hz / 0 ms and 100 Hz / 10 ms (headline) and 20 Hz / 50 ms.  O
 
 from __future__ import annotations
 
+from opspace.cooperation.runner import TeamSession
 from opspace.cooperation.scenario import (
     check_duration,
     parse_options,
@@ -34,7 +35,8 @@ DEFAULT = ("centralized,decentralized_1000hz_0ms,decentralized_100hz_10ms,"
            "decentralized_20hz_50ms")
 
 
-def run(cfg: RunConfig) -> dict:
+def _setup(cfg: RunConfig):
+    """(scene, mission, variants, headline, duration, jobs) of ``cfg``."""
     opts = parse_options(cfg.options, cfg.seed)
     if "variants" not in cfg.options:
         opts["variants"] = "headline" if opts["bus"] == "zenoh" else DEFAULT
@@ -45,7 +47,19 @@ def run(cfg: RunConfig) -> dict:
                            path=PATH)
     variants, headline = select_variants(opts, cfg.seed, HEADLINE, rates=RATES,
                                          latencies=LATENCIES)
+    return scene, mission, variants, headline, duration, opts["jobs"]
+
+
+def session(cfg: RunConfig) -> TeamSession:
+    """The headline variant (or the one ``-o rate=… latency=…`` names) as a session."""
+    scene, mission, variants, headline, duration, _ = _setup(cfg)
+    variant = next(v for v in variants if v.name == headline)
+    return TeamSession(scene, mission, variant, duration=duration)
+
+
+def run(cfg: RunConfig) -> dict:
+    scene, mission, variants, headline, duration, jobs = _setup(cfg)
     return run_team_scenario(cfg, name=NAME, description=DESCRIPTION, scene=scene,
                              mission=mission, variants=variants, headline=headline,
-                             duration=duration, jobs=opts["jobs"],
+                             duration=duration, jobs=jobs,
                              params={"path": PATH, "options": cfg.options})

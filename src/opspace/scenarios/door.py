@@ -7,15 +7,13 @@ import math
 import mujoco
 import numpy as np
 
-from opspace import WholeBodyController
-from opspace.behaviors import BaseArmCoordination, JointLimitAvoidance
 from opspace.compliance import scenes
 from opspace.compliance.door import PHASES, DoorOpening
 from opspace.compliance.sensing import FTSensorModel
-from opspace.scenarios._run import RunConfig, finish_run, servo_loop
+from opspace.recipes import ARM, DOOR, door_controller
+from opspace.scenarios._run import RunConfig, finish_run
+from opspace.session import servo_loop
 from opspace.sim import Plant, Recorder
-from opspace.tasks import PostureTask
-from opspace.tasks.force import HybridTask, WristForceSensor
 
 NAME = "door"
 DESCRIPTION = (
@@ -32,21 +30,11 @@ DESCRIPTION = (
     "the opening door. Interaction forces are the plant's (exact wrist wrench, tool weight "
     "removed).")
 DURATION = 16.0  # s
-ARM = [f"joint{i}" for i in range(1, 7)]
-K_BASE, K_ARM, KV_POSTURE = 36.0, 25.0, 12.0
-GAINS = dict(kp_pos=400.0, kp_rot=400.0, k_f=1.0, k_i=10.0, k_vf=30.0)
 TARGET_DEG = 90.0
-
-
-def make_controller(sc, dt):
-    model, tool = sc.model, sc.tool
-    sensor = WristForceSensor(tool_mass=tool.mass, tool_com=tool.com_in_sensor(), cutoff_hz=40.0,
-                              dt=dt)
-    task = HybridTask(tool.tip_site, sensor, name="door_grip", **GAINS)
-    posture = PostureTask([BaseArmCoordination(model, ARM, sc.q_arm_nominal, k_base=K_BASE,
-                                               k_arm=K_ARM), JointLimitAvoidance(model)],
-                          kv=KV_POSTURE)
-    return WholeBodyController(model, [task, posture]), task
+CHANNELS = [("tip_pos", (3,)), ("tip_target", (3,)), ("door_angle_est", ()), ("ft_ideal", (6,)),
+            ("ft_up", (3,)), ("grasp_pos", (3,)), ("grasped", ()), ("f_sensed", (6,)),
+            ("phase", ()), ("radius_est", ()), ("saturated", ())]
+"""Recorded each cycle: what only the loop knows; the rest follows from the log after the run."""
 
 
 def close_gripper(plant: Plant, eq_name: str, body1: str, body2: str) -> None:
@@ -89,82 +77,109 @@ def _derive(rec: Recorder, plant: Plant, port, sc, arm_idx, hinge: int, lever: i
     a["handle_dist"] = np.linalg.norm(a["tip_pos"] - a["grasp_pos"], axis=1)
 
 
-def run(cfg: RunConfig) -> dict:
-    sc = scenes.door_scene()
-    door = sc.info["door"]
-    model, tool, prefix = sc.model, sc.tool, sc.prefix
-    plant = Plant(sc.path)
-    port = plant.port(model, prefix)
-    plant.reset("home")
-    ctl, task = make_controller(sc, plant.dt)
-    ft = FTSensorModel(port, seed=cfg.seed)
-    rng = np.random.default_rng(cfg.seed + 1)
-    believed = sc.info["grasp_point"] + rng.normal(0.0, 0.002, 3)  # perception: ±2 mm
-    behaviour = DoorOpening(task, grasp_point=believed, grasp_R=sc.info["tip_R"],
-                            pull_dir=(0.0, -1.0), pregrasp_tip=sc.info["pregrasp_tip"],
-                            target_angle=math.radians(TARGET_DEG), dt=plant.dt)
-    m, d = plant.model, plant.data
-    hinge = m.joint("door_hinge").qposadr[0]
-    lever = m.joint("door_lever_hinge").qposadr[0]
-    duration = cfg.duration or DURATION
-    steps = int(round(duration / plant.dt))
-    rec = Recorder(plant, steps)
-    # recorded each cycle: what only the loop knows; the rest follows from the log after the run
-    for name, shape in [("tip_pos", (3,)), ("tip_target", (3,)), ("door_angle_est", ()),
-                        ("ft_ideal", (6,)), ("ft_up", (3,)), ("grasp_pos", (3,)),
-                        ("grasped", ()), ("f_sensed", (6,)), ("phase", ()),
-                        ("radius_est", ()), ("saturated", ())]:
-        rec.channel(name, shape)
-    arm_idx = np.array([model.dof_index(j) for j in ARM])
-    sid = m.site(prefix + "ft_site").id
-    grasp_site = m.site("door_grasp").id
-    tip_site = m.site(prefix + tool.tip_site).id
+class DoorSession:
+    """``door`` one servo period at a time (a :class:`~opspace.session.Session`): the behaviour
+    (:class:`~opspace.compliance.door.DoorOpening`) sets the hybrid task's targets, closes the
+    gripper when it asks, the controller runs on the sensed wrench."""
 
-    def cycle(i: int) -> None:
+    def __init__(self, seed: int = 0, duration: float | None = None):
+        self.sc = sc = scenes.door_scene()
+        self.door = sc.info["door"]
+        model, tool, prefix = sc.model, sc.tool, sc.prefix
+        self.model = model
+        self.plant = plant = Plant(sc.path)
+        self.dt = plant.dt
+        self.port = plant.port(model, prefix)
+        plant.reset("home")
+        self.ctl, self.task = door_controller(sc, plant.dt)
+        self.ft = FTSensorModel(self.port, seed=seed)
+        rng = np.random.default_rng(seed + 1)
+        self.believed = sc.info["grasp_point"] + rng.normal(0.0, 0.002, 3)  # perception: ±2 mm
+        self.behaviour = DoorOpening(self.task, grasp_point=self.believed,
+                                     grasp_R=sc.info["tip_R"], pull_dir=(0.0, -1.0),
+                                     pregrasp_tip=sc.info["pregrasp_tip"],
+                                     target_angle=math.radians(TARGET_DEG), dt=plant.dt)
+        m = plant.model
+        self.hinge = m.joint("door_hinge").qposadr[0]
+        self.lever = m.joint("door_lever_hinge").qposadr[0]
+        self.steps = int(round((duration or DURATION) / plant.dt))
+        self.rec = Recorder(plant, self.steps)
+        for name, shape in CHANNELS:
+            self.rec.channel(name, shape)
+        self.arm_idx = np.array([model.dof_index(j) for j in ARM])
+        self.sid = m.site(prefix + "ft_site").id
+        self.grasp_site = m.site("door_grasp").id
+        self.tip_site = m.site(prefix + tool.tip_site).id
+        self.last: dict = {}
+
+    def step(self) -> None:
+        plant, behaviour, task, ft, d = self.plant, self.behaviour, self.task, self.ft, self.plant.data
         behaviour.update()
         if behaviour.wants_grasp and not behaviour.is_grasped:
-            close_gripper(plant, sc.info["grasp_eq"], prefix + tool.name, "door_lever")
+            close_gripper(plant, self.sc.info["grasp_eq"], self.sc.prefix + self.sc.tool.name,
+                          "door_lever")
             behaviour.grasped()
-        tau = ctl.compute(port.q(), port.v(), ft.read())
-        port.apply(tau)
+        tau = self.ctl.compute(self.port.q(), self.port.v(), ft.read())
+        self.port.apply(tau)
         r = behaviour.radius_estimate
-        rec.record(tip_pos=d.site_xpos[tip_site], tip_target=task.x_d,
-                   door_angle_est=behaviour.angle_estimate,
-                   ft_ideal=ft.ideal(), ft_up=d.site_xmat[sid, 6:9],
-                   grasp_pos=d.site_xpos[grasp_site], grasped=behaviour.is_grasped,
-                   f_sensed=task.wrench, phase=PHASES.index(behaviour.phase),
-                   radius_est=r if math.isfinite(r) else 0.0, saturated=ctl.saturated)
+        self.last = dict(tip_pos=d.site_xpos[self.tip_site], tip_target=task.x_d,
+                         door_angle_est=behaviour.angle_estimate,
+                         ft_ideal=ft.ideal(), ft_up=d.site_xmat[self.sid, 6:9],
+                         grasp_pos=d.site_xpos[self.grasp_site], grasped=behaviour.is_grasped,
+                         f_sensed=task.wrench, phase=PHASES.index(behaviour.phase),
+                         radius_est=r if math.isfinite(r) else 0.0, saturated=self.ctl.saturated)
+        self.rec.record(**self.last)
+        plant.step()
 
-    wall = servo_loop(plant, steps, cycle, progress=cfg.progress, label=NAME)
-    _derive(rec, plant, port, sc, arm_idx, hinge, lever)
-    log = rec.log()
-    t = log["time"]
-    ang = np.degrees(log["door_angle"])
-    reached = np.flatnonzero(ang >= 80.0)
-    t_open = float(t[reached[0]]) if reached.size else float("nan")
-    t_unlatch = next((tt for tt, p in behaviour.events if p == "unlatch"), float("nan"))
-    latch_free = np.flatnonzero(log["door_angle"] > 0.02)
-    metrics = {
-        "door_angle_deg": float(ang[-1]),
-        "door_angle_max_deg": float(ang.max()),
-        "door_opened": bool(ang[-1] >= 80.0),
-        "time_to_80deg_s": t_open,
-        "unlatch_start_s": float(t_unlatch),
-        "latch_released_s": float(t[latch_free[0]]) if latch_free.size else float("nan"),
-        "interaction_force_peak_n": float(log["f_int"].max()),
-        "interaction_torque_peak_nm": float(log["t_int"].max()),
-        "door_radius_true_m": door.grasp_radius,
-        "door_radius_est_m": float(behaviour.radius_estimate),
-        "door_angle_est_final_deg": float(math.degrees(behaviour.angle_estimate)),
-        "grasp_slip_max_m": float(log["handle_dist"][log["phase"] >= PHASES.index("unlatch")]
-                                  .max()) if (log["phase"] >= 3).any() else float("nan"),
-        "base_travel_m": float(np.sum(np.linalg.norm(np.diff(log["base_xy"], axis=0), axis=1))),
-        "base_yaw_change_deg": float(np.degrees(log["base_yaw"][-1] - log["base_yaw"][0])),
-        "pull_blocked_s": float(behaviour.pull_blocked),
-        "max_torque_ratio": float(np.max(np.abs(log["tau"]) / model.limits.tau)),
-        "saturated_steps": int(log["saturated"].sum()),
-        "phase_final": behaviour.phase,
-    }
+    def record(self) -> dict:
+        return self.last
+
+    def log(self) -> dict:
+        """The log with the channels derived from it (:func:`_derive`)."""
+        _derive(self.rec, self.plant, self.port, self.sc, self.arm_idx, self.hinge, self.lever)
+        return self.rec.log()
+
+    def metrics(self) -> dict:
+        log, behaviour = self.log(), self.behaviour
+        t = log["time"]
+        ang = np.degrees(log["door_angle"])
+        reached = np.flatnonzero(ang >= 80.0)
+        t_open = float(t[reached[0]]) if reached.size else float("nan")
+        t_unlatch = next((tt for tt, p in behaviour.events if p == "unlatch"), float("nan"))
+        latch_free = np.flatnonzero(log["door_angle"] > 0.02)
+        return {
+            "door_angle_deg": float(ang[-1]),
+            "door_angle_max_deg": float(ang.max()),
+            "door_opened": bool(ang[-1] >= 80.0),
+            "time_to_80deg_s": t_open,
+            "unlatch_start_s": float(t_unlatch),
+            "latch_released_s": float(t[latch_free[0]]) if latch_free.size else float("nan"),
+            "interaction_force_peak_n": float(log["f_int"].max()),
+            "interaction_torque_peak_nm": float(log["t_int"].max()),
+            "door_radius_true_m": self.door.grasp_radius,
+            "door_radius_est_m": float(behaviour.radius_estimate),
+            "door_angle_est_final_deg": float(math.degrees(behaviour.angle_estimate)),
+            "grasp_slip_max_m": float(log["handle_dist"][log["phase"] >= PHASES.index("unlatch")]
+                                      .max()) if (log["phase"] >= 3).any() else float("nan"),
+            "base_travel_m": float(np.sum(np.linalg.norm(np.diff(log["base_xy"], axis=0),
+                                                         axis=1))),
+            "base_yaw_change_deg": float(np.degrees(log["base_yaw"][-1] - log["base_yaw"][0])),
+            "pull_blocked_s": float(behaviour.pull_blocked),
+            "max_torque_ratio": float(np.max(np.abs(log["tau"]) / self.model.limits.tau)),
+            "saturated_steps": int(log["saturated"].sum()),
+            "phase_final": behaviour.phase,
+        }
+
+
+def session(cfg: RunConfig) -> DoorSession:
+    return DoorSession(cfg.seed, cfg.duration)
+
+
+def run(cfg: RunConfig) -> dict:
+    s = session(cfg)
+    loop = servo_loop(s, s.steps, progress=cfg.progress, label=NAME)
+    metrics = s.metrics()
+    door, model, behaviour, believed, sc = s.door, s.model, s.behaviour, s.believed, s.sc
     plots = [
         {"file": "door_angle.png", "title": "Door angle (plant) and the robot's estimate",
          "ylabel": "deg", "series": [
@@ -195,17 +210,16 @@ def run(cfg: RunConfig) -> dict:
          "series": [{"key": "tau", "column": i, "label": n}
                     for i, n in enumerate(model.dof_names)]},
     ]
-    sim_time = steps * 0.001
-    metrics.setdefault("duration_s", sim_time)
-    metrics["realtime_factor"] = sim_time / wall if wall > 0 else float("inf")
-    finish_run(cfg, plant=plant, recorder=rec, metrics=metrics, name=NAME,
+    finish_run(cfg, plant=s.plant, recorder=s.rec, metrics=metrics, name=NAME,
                description=DESCRIPTION,
                params={"door_width_m": door.width, "door_mass_kg": door.mass,
                        "closer_nm_per_rad": door.stiffness, "hinge_damping": door.damping,
                        "unlatch_angle_rad": behaviour.unlatch_angle, "target_deg": TARGET_DEG,
-                       "speed_mps": behaviour.speed, **GAINS, "k_base": K_BASE, "k_arm": K_ARM,
+                       "speed_mps": behaviour.speed,
+                       **{k: DOOR[k] for k in ("kp_pos", "kp_rot", "k_f", "k_i", "k_vf", "k_base",
+                                               "k_arm")},
                        "grasp_point_error_m": float(np.linalg.norm(
                            believed - sc.info["grasp_point"])),
                        "events": behaviour.events},
-               plots=plots, wall_time=wall)
+               plots=plots, loops={"": loop})
     return metrics

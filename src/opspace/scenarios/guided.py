@@ -19,7 +19,7 @@ import numpy as np
 
 from opspace.cooperation.bus import ChannelModel
 from opspace.cooperation.mission import Mission
-from opspace.cooperation.runner import T_GRASP, Guidance, Variant
+from opspace.cooperation.runner import T_GRASP, Guidance, TeamSession, Variant
 from opspace.cooperation.scenario import check_duration, parse_options, run_team_scenario
 from opspace.cooperation.scene import carry_scene
 from opspace.errors import ConfigError
@@ -48,7 +48,9 @@ PERSON = {"stiffness": 150.0, "damping": 30.0, "force_max": 60.0}
 SQUEEZE = 20.0
 
 
-def run(cfg: RunConfig) -> dict:
+def _setup(cfg: RunConfig):
+    """(scene, mission, guidance, variants, duration, jobs) of ``cfg``; the first variant is
+    the headline."""
     opts = parse_options(cfg.options, cfg.seed)
     duration = check_duration(cfg, DURATION)
     scene = carry_scene(2, mass=opts["mass"], handle=HANDLE, stem="carry_2_handle")
@@ -81,6 +83,17 @@ def run(cfg: RunConfig) -> dict:
             if any(n not in by for n in names):
                 raise ConfigError(f"unknown variants {names}; known: {sorted(by)}")
             variants = [by[n] for n in names]
+    return scene, mission, guidance, variants, duration, opts["jobs"]
+
+
+def session(cfg: RunConfig) -> TeamSession:
+    """The headline variant (or the one ``-o rate=… latency=…`` names) as a session."""
+    scene, mission, guidance, variants, duration, _ = _setup(cfg)
+    return TeamSession(scene, mission, variants[0], duration=duration, guidance=guidance)
+
+
+def run(cfg: RunConfig) -> dict:
+    scene, mission, guidance, variants, duration, jobs = _setup(cfg)
     headline = variants[0].name
     lim = ADMITTANCE["force_limit"]
     plots = [
@@ -99,7 +112,7 @@ def run(cfg: RunConfig) -> dict:
     ]
     return run_team_scenario(cfg, name=NAME, description=DESCRIPTION, scene=scene,
                              mission=mission, variants=variants, headline=headline,
-                             duration=duration, guidance=guidance, jobs=opts["jobs"],
+                             duration=duration, guidance=guidance, jobs=jobs,
                              plots_extra=plots,
                              params={"handle_m": list(HANDLE), "intention": INTENTION,
                                      "admittance": ADMITTANCE, "person": PERSON,

@@ -41,14 +41,14 @@ import pinocchio as pin
 
 from opspace import WholeBodyController
 from opspace._validate import finite_array
-from opspace.behaviors import JointLimitAvoidance, NominalPosture
-from opspace.behaviors.humanoid import Gaze, SelfCollisionAvoidance, UprightTorso
-from opspace.errors import ConfigError, StateError
+from opspace.behaviors.humanoid import Gaze, UprightTorso
+from opspace.errors import StateError
 from opspace.model import RobotModel
+from opspace.recipes import HUMANOID, humanoid_controller
 from opspace.robots import humanoid as hm
-from opspace.scenarios._run import RunConfig, finish_run, servo_loop
+from opspace.scenarios._run import RunConfig, finish_run
+from opspace.session import servo_loop
 from opspace.sim import Plant, Recorder
-from opspace.tasks import PointingTask, PoseTask, PostureTask, TaskStack
 from opspace.trajectory import min_jerk_phase
 
 NAME = "humanoid"
@@ -63,18 +63,10 @@ DESCRIPTION = (
     "the run.")
 DURATION = 10.0
 
-# gains: bandwidths² (1/s²) and damping (1/s)
-KP_HANDS, KP_GAZE, KP_TORSO = 100.0, 100.0, 64.0
-K_NOMINAL, KV_POSTURE = 16.0, 8.0
-K_LIMITS, LIMIT_MARGIN = 200.0, 0.15
-K_SELF, D0_SELF = 400.0, 0.05
-K_UPRIGHT, K_GAZE = 36.0, 36.0  # the potentials of hierarchy=paper
-
 #: The box's path: (time [s], centre [m], yaw [rad], roll [rad]) waypoints after the grasp;
 #: minimum-jerk between consecutive waypoints.
-BOX_START = np.array([0.45, 0.0, 1.12])
 BOX_PATH = [
-    (2.6, BOX_START, 0.0, 0.0),
+    (2.6, hm.BOX_START, 0.0, 0.0),
     (4.6, np.array([0.40, 0.0, 1.32]), 0.0, 0.0),     # lift 0.2 m
     (6.8, np.array([0.42, 0.16, 1.25]), 0.45, 0.0),   # to the left, turned
     (9.0, np.array([0.45, -0.14, 1.18]), -0.35, 0.2),  # to the right, turned and tilted
@@ -216,41 +208,6 @@ def _check_plan(hand_plan, gaze_p, gaze_v, box_c, box_R, tol: float = 1e-6) -> N
             raise StateError(f"{name} holds a matrix that is not a rotation (|RᵀR − I| {orth:.3g})")
 
 
-def make_controller(model: RobotModel, hierarchy: str = "levels", q_nominal=None):
-    """The humanoid's controller and its parts.
-
-    Returns ``(controller, parts)`` with ``parts`` a dict: ``hands`` (:class:`TaskStack` of the
-    ``left``/``right`` :class:`PoseTask` s), ``gaze``, ``torso`` (:class:`PointingTask` s, level 2
-    and 3 — with ``hierarchy="paper"`` the :class:`Gaze` / :class:`UprightTorso` potentials
-    instead), ``posture`` (:class:`PostureTask`), ``nominal``, ``limits``, ``self_collision``.
-    """
-    q_nominal = hm.POSTURES["home"] if q_nominal is None else q_nominal
-    left = PoseTask(hm.LEFT_HAND, kp_pos=KP_HANDS, kp_rot=KP_HANDS, name="left_hand")
-    right = PoseTask(hm.RIGHT_HAND, kp_pos=KP_HANDS, kp_rot=KP_HANDS, name="right_hand")
-    hands = TaskStack([left, right], name="hands")
-    nominal = NominalPosture(model, q_nominal, k=K_NOMINAL)
-    limits = JointLimitAvoidance(model, margin=LIMIT_MARGIN, k=K_LIMITS)
-    self_collision = SelfCollisionAvoidance(model, d0=D0_SELF, k=K_SELF)
-    parts = {"hands": hands, "left": left, "right": right, "nominal": nominal, "limits": limits,
-             "self_collision": self_collision}
-    if hierarchy == "levels":
-        gaze = PointingTask(hm.HEAD, "x", kp=KP_GAZE, name="gaze")
-        gaze.set_target(point=BOX_START)
-        torso = PointingTask(hm.TORSO, "z", kp=KP_TORSO, name="torso")
-        torso.set_target(direction=(0.0, 0.0, 1.0))
-        posture = PostureTask([nominal, limits, self_collision], kv=KV_POSTURE)
-        tasks = [hands, gaze, torso, posture]
-    elif hierarchy == "paper":
-        gaze = Gaze(model, target=BOX_START, k=K_GAZE)
-        torso = UprightTorso(model, k=K_UPRIGHT)
-        posture = PostureTask([nominal, limits, self_collision, torso, gaze], kv=KV_POSTURE)
-        tasks = [hands, posture]
-    else:
-        raise ConfigError(f"hierarchy must be 'levels' or 'paper', got {hierarchy!r}")
-    parts.update(gaze=gaze, torso=torso, posture=posture)
-    return WholeBodyController(model, tasks), parts
-
-
 # ------------------------------------------------------------------ measured in the plant
 class PlantTaskAccelerations:
     """Task-point accelerations in a MuJoCo model (scratch data), for dynamic-consistency checks.
@@ -353,169 +310,208 @@ def consistency_residuals(ctl: WholeBodyController, parts: dict, acc: PlantTaskA
 
 
 # ------------------------------------------------------------------ the run
+class HumanoidSession:
+    """``humanoid`` one servo period at a time (a :class:`~opspace.session.Session`; the module
+    docstring says what each step does and logs). ``hierarchy``: ``"levels"`` or ``"paper"``."""
+
+    SCALARS = ("gaze_err", "torso_tilt", "posture_cost", "self_min_dist", "self_contacts",
+               "plant_constraints", "saturated")
+
+    def __init__(self, seed: int = 0, duration: float | None = None, hierarchy: str = "levels"):
+        self.hierarchy = hierarchy
+        self.model = model = hm.humanoid24()
+        scene = hm.humanoid_scene(tuple(hm.BOX_START))
+        self.ctl, self.parts = ctl, parts = humanoid_controller(model, hierarchy)
+        self.acc = acc = PlantTaskAccelerations(scene, model) if hierarchy == "levels" else None
+        # the plant last: Plant.save_xml writes MuJoCo's *last loaded* XML (the behaviours and the
+        # checker load MJCFs too)
+        self.plant = plant = Plant(scene)
+        self.dt = plant.dt
+        port = plant.port(model)
+        plant.reset("home")
+        q0 = port.q().copy()
+        gaze, torso = parts["gaze"], parts["torso"]
+        left, right, sca = parts["left"], parts["right"], parts["self_collision"]
+        self.plan = plan = BoxPlan([model.frame_pose(q0, f) for f in (hm.LEFT_HAND, hm.RIGHT_HAND)],
+                                   seed=seed)
+        box_mocap, gaze_mocap = plant.mocap_id("box"), plant.mocap_id("gaze_target")
+        # the logged gaze error and torso tilt: the pointing tasks' own angles (levels), or
+        # measured with the potentials' geometry (paper: gaze and torso are potentials there)
+        upright, gaze_meter = (None, None) if hierarchy == "levels" else (UprightTorso(model),
+                                                                          Gaze(model))
+        robot_geom = np.isin(plant.model.geom_bodyid, list(_robot_bodies(plant.model)))
+        self.inv_tau_limit = 1.0 / model.limits.tau
+
+        self.steps = steps = int(round((duration or DURATION) / plant.dt))
+        self.rec = rec = Recorder(plant, steps)  # what only the loop knows; the rest after it
+        for name, shape in [("tau", (model.nv,)), ("left_pose_err", (6,)),
+                            ("right_pose_err", (6,)), ("ranks", (len(ctl.tasks),))]:
+            rec.channel(name, shape)
+        self.scalars = scalars = np.zeros((steps, len(self.SCALARS)))  # one row write per step
+        self.n_dc = n_dc = (steps + DC_EVERY - 1) // DC_EVERY if acc is not None else 0
+        self.dc_time, self.dc_res = dc_time, dc_res = np.zeros(n_dc), np.zeros((n_dc, 3))
+        self.dc_eff = dc_eff = np.zeros((n_dc, 3))
+        self.dc_flags = dc_flags = np.zeros((n_dc, 2))
+        self.cycle_s = cycle_s = np.zeros(steps)  # controller CPU time per step (s)
+        behaviours = parts["posture"].behaviors
+        held = [0.0, 0.0]  # posture potential (J), closest self-collision pair (m)
+
+        # the plan at every servo step, sampled before the loop (whole arrays: a few ms)
+        t_plan = time.thread_time()
+        times = plant.time + plant.dt * np.arange(steps)
+        self.hand_plan = hand_plan = plan.hands(times)
+        gaze_p, gaze_v = plan.gaze_target(times)
+        self.box_c, box_R = box_c, box_R = plan.box(times)[::3]
+        _check_plan(hand_plan, gaze_p, gaze_v, box_c, box_R)  # once: the loop assigns unchecked
+        mocap_pos = np.stack([box_c, gaze_p], axis=1)  # (steps, 2, 3): the box, the gaze target
+        box_quat = np.zeros((steps, 4))
+        for quat, R in zip(box_quat, box_R.reshape(steps, 9), strict=True):
+            mujoco.mju_mat2Quat(quat, R)
+        self.plan_cpu_s = time.thread_time() - t_plan
+        mocap_rows = [box_mocap, gaze_mocap]
+        data_pos, data_quat = plant.data.mocap_pos, plant.data.mocap_quat
+        (lx, lxd, lxdd, lR, lw, lwd), (rx, rxd, rxdd, rR, rw, rwd) = hand_plan
+        levels = hierarchy == "levels"
+
+        def cycle(i: int) -> None:
+            left.assign_target(lx[i], lR[i], lxd[i], lw[i], lxdd[i], lwd[i])
+            right.assign_target(rx[i], rR[i], rxd[i], rw[i], rxdd[i], rwd[i])
+            g_p = gaze_p[i]
+            if levels:
+                gaze.assign_point(g_p, gaze_v[i])
+            else:
+                gaze.set_target(g_p)
+            data_pos[mocap_rows] = mocap_pos[i]
+            data_quat[box_mocap] = box_quat[i]
+            q, v = port.q(), port.v()
+            t0 = time.thread_time()
+            tau = ctl.compute(q, v)
+            cycle_s[i] = time.thread_time() - t0
+            port.apply(tau)
+            data = ctl.data  # updated at (q, v) by the controller
+            if gaze_meter is None:
+                gaze_err, tilt = gaze.angle, torso.angle
+            else:
+                gaze_meter.set_target(g_p)
+                gaze_err, tilt = gaze_meter.angle(data), upright.tilt(data)
+            if i % DIAG_EVERY == 0:  # the costlier diagnostics at 100 Hz, held in between
+                V_self, held[1] = sca.potential_and_min_distance(data)
+                held[0] = V_self + sum(b.potential(data) for b in behaviours if b is not sca)
+            pd = plant.data
+            self_contacts = 0
+            if pd.ncon:
+                con = pd.contact
+                self_contacts = int(np.count_nonzero(robot_geom[con.geom1] & robot_geom[con.geom2]))
+            scalars[i] = (gaze_err, tilt, held[0], held[1], self_contacts, pd.nefc, ctl.saturated)
+            rec.record(tau=tau, left_pose_err=left.error, right_pose_err=right.error,
+                       ranks=[lv.rank for lv in ctl.levels])
+            if acc is not None and i % DC_EVERY == 0:
+                r = consistency_residuals(ctl, parts, acc, q, v)
+                k = i // DC_EVERY
+                dc_time[k] = times[i]
+                dc_res[k] = [r["residual"][j] for j in (1, 2, 3)]
+                dc_eff[k] = [r["effect"][j] for j in (2, 3, 4)]
+                dc_flags[k] = [r["saturated"], r["contacts"]]
+                port.apply(tau)  # the command of this cycle (the check recomputed others)
+
+        self._cycle, self.i = cycle, 0
+
+    def step(self) -> None:
+        self._cycle(self.i)
+        self.plant.step()
+        self.i += 1
+
+    def record(self) -> dict:
+        n, a = self.rec.n, self.rec.arrays
+        if n == 0:
+            return {}
+        out = {k: a[k][n - 1] for k in ("tau", "left_pose_err", "right_pose_err", "ranks")}
+        out.update(zip(self.SCALARS, self.scalars[n - 1], strict=True))
+        return out
+
+    def metrics(self) -> dict:
+        """The run's metrics; adds the channels derived from the plan and the loop's records
+        (targets, positions, error norms, torque ratios, the scalars, ``dc_*``) to the log."""
+        rec, plant, n = self.rec, self.plant, self.rec.n
+        log = rec.log()
+        e_l, e_r = log["left_pose_err"], log["right_pose_err"]
+        (lx, *_), (rx, *_) = self.hand_plan
+
+        def norm(e):  # |e| per row, as the dot product ``e @ e`` of one vector rounds it
+            e = np.ascontiguousarray(e)
+            return np.sqrt((e[:, None, :] @ e[:, :, None])[:, 0, 0])
+
+        rec.arrays.update(  # the channels derived from the plan and the loop's records
+            tau_ratio=log["tau"] * self.inv_tau_limit, left_target=lx[:n], right_target=rx[:n],
+            left_pos=e_l[:, :3] + lx[:n], right_pos=e_r[:, :3] + rx[:n], box_pos=self.box_c[:n],
+            left_err=norm(e_l[:, :3]), right_err=norm(e_r[:, :3]), left_rot_err=norm(e_l[:, 3:]),
+            right_rot_err=norm(e_r[:, 3:]),
+            **dict(zip(self.SCALARS, self.scalars[:n].T, strict=True)))
+        log = rec.log()
+        dc_res, dc_eff, dc_flags = self.dc_res, self.dc_eff, self.dc_flags
+        if self.acc is not None:
+            rec.arrays.update(dc_time=self.dc_time, dc_residual=dc_res, dc_effect=dc_eff,
+                              dc_flags=dc_flags)
+        t = log["time"]
+        carry = t >= self.plan.path[0][0]  # while carrying the box (after the grasp)
+        rms = lambda x: float(np.sqrt(np.mean(np.asarray(x) ** 2))) if np.size(x) else 0.0  # noqa: E731
+        metrics = {
+            "hierarchy": self.hierarchy,
+            "left_hand_rms_err_m": rms(log["left_err"]),
+            "right_hand_rms_err_m": rms(log["right_err"]),
+            "hands_max_err_m": float(max(log["left_err"].max(), log["right_err"].max())),
+            "hands_carry_rms_err_m": rms(np.concatenate([log["left_err"][carry],
+                                                         log["right_err"][carry]])),
+            "hands_rot_rms_err_rad": rms(np.concatenate([log["left_rot_err"],
+                                                         log["right_rot_err"]])),
+            "hands_final_err_m": float(max(log["left_err"][-1], log["right_err"][-1])),
+            "gaze_rms_err_rad": rms(log["gaze_err"]),
+            "gaze_carry_rms_err_rad": rms(log["gaze_err"][carry]),
+            "torso_tilt_rms_rad": rms(log["torso_tilt"]),
+            "torso_tilt_max_rad": float(log["torso_tilt"].max()),
+            "posture_cost_mean_J": float(log["posture_cost"].mean()),
+            "posture_cost_final_J": float(log["posture_cost"][-1]),
+            "self_collision_min_distance_m": float(log["self_min_dist"].min()),
+            "self_contact_steps": int((log["self_contacts"] > 0).sum()),
+            "plant_constraint_steps": int((log["plant_constraints"] > 0).sum()),
+            "hands_rank_min": int(log["ranks"][:, 0].min()),
+            "max_torque_ratio": float(np.abs(log["tau_ratio"]).max()),
+            "saturated_steps": int(log["saturated"].sum()),
+            "controller_cycle_mean_us": float(np.mean(self.cycle_s[:n]) * 1e6),  # thread CPU
+            "plan_sampling_cpu_s": float(self.plan_cpu_s),
+            "duration_s": float(n * plant.dt),
+        }
+        if self.acc is not None:
+            for k in (1, 2, 3):
+                metrics[f"dc_residual_level{k}_max"] = float(dc_res[:, k - 1].max())
+            for j in (2, 3, 4):
+                metrics[f"dc_effect_level{j}_min"] = float(dc_eff[:, j - 2].min())
+            metrics["dc_samples"] = int(self.n_dc)
+            metrics["dc_saturated_samples"] = int(dc_flags[:, 0].sum())
+            metrics["dc_constrained_samples"] = int((dc_flags[:, 1] > 0).sum())
+        return metrics
+
+
+def session(cfg: RunConfig) -> HumanoidSession:
+    return HumanoidSession(cfg.seed, cfg.duration, str(cfg.options.get("hierarchy", "levels")))
+
+
 def run(cfg: RunConfig) -> dict:
-    hierarchy = str(cfg.options.get("hierarchy", "levels"))
-    model = hm.humanoid24()
-    scene = hm.humanoid_scene(tuple(BOX_START))
-    ctl, parts = make_controller(model, hierarchy)
-    acc = PlantTaskAccelerations(scene, model) if hierarchy == "levels" else None
-    # the plant last: Plant.save_xml writes MuJoCo's *last loaded* XML (the behaviours and the
-    # checker load MJCFs too)
-    plant = Plant(scene)
-    port = plant.port(model)
-    plant.reset("home")
-    q0 = port.q().copy()
-    gaze, torso = parts["gaze"], parts["torso"]
-    left, right, sca = parts["left"], parts["right"], parts["self_collision"]
-    plan = BoxPlan([model.frame_pose(q0, f) for f in (hm.LEFT_HAND, hm.RIGHT_HAND)], seed=cfg.seed)
-    box_mocap, gaze_mocap = plant.mocap_id("box"), plant.mocap_id("gaze_target")
-    # the logged gaze error and torso tilt: the pointing tasks' own angles (levels), or measured
-    # with the potentials' geometry (paper: gaze and torso are potentials there)
-    upright, gaze_meter = (None, None) if hierarchy == "levels" else (UprightTorso(model),
-                                                                      Gaze(model))
-    robot_geom = np.isin(plant.model.geom_bodyid, list(_robot_bodies(plant.model)))
-    inv_tau_limit = 1.0 / model.limits.tau
-
-    duration = cfg.duration or DURATION
-    steps = int(round(duration / plant.dt))
-    rec = Recorder(plant, steps)  # what only the loop knows; the rest is derived after it
-    for name, shape in [("tau", (model.nv,)), ("left_pose_err", (6,)), ("right_pose_err", (6,)),
-                        ("ranks", (len(ctl.tasks),))]:
-        rec.channel(name, shape)
-    scalar_names = ("gaze_err", "torso_tilt", "posture_cost", "self_min_dist", "self_contacts",
-                    "plant_constraints", "saturated")
-    scalars = np.zeros((steps, len(scalar_names)))  # one row write per step: log channels after
-    n_dc = (steps + DC_EVERY - 1) // DC_EVERY if acc is not None else 0
-    dc_time, dc_res, dc_eff = np.zeros(n_dc), np.zeros((n_dc, 3)), np.zeros((n_dc, 3))
-    dc_flags = np.zeros((n_dc, 2))
-    cycle_s = np.zeros(steps)  # controller CPU time per step (s)
-    behaviours = parts["posture"].behaviors
-    held = [0.0, 0.0]  # posture potential (J), closest self-collision pair (m)
-
-    # the plan at every servo step, sampled before the loop (whole arrays: a few ms)
-    t_plan = time.thread_time()
-    times = plant.time + plant.dt * np.arange(steps)
-    hand_plan = plan.hands(times)
-    gaze_p, gaze_v = plan.gaze_target(times)
-    box_c, box_R = plan.box(times)[::3]
-    _check_plan(hand_plan, gaze_p, gaze_v, box_c, box_R)  # once: the loop assigns unchecked
-    mocap_pos = np.stack([box_c, gaze_p], axis=1)  # (steps, 2, 3): the box, the gaze target
-    box_quat = np.zeros((steps, 4))
-    for quat, R in zip(box_quat, box_R.reshape(steps, 9), strict=True):
-        mujoco.mju_mat2Quat(quat, R)
-    plan_cpu_s = time.thread_time() - t_plan
-    mocap_rows = [box_mocap, gaze_mocap]
-    data_pos, data_quat = plant.data.mocap_pos, plant.data.mocap_quat
-    (lx, lxd, lxdd, lR, lw, lwd), (rx, rxd, rxdd, rR, rw, rwd) = hand_plan
-    levels = hierarchy == "levels"
-
-    def cycle(i: int) -> None:
-        left.assign_target(lx[i], lR[i], lxd[i], lw[i], lxdd[i], lwd[i])
-        right.assign_target(rx[i], rR[i], rxd[i], rw[i], rxdd[i], rwd[i])
-        g_p = gaze_p[i]
-        if levels:
-            gaze.assign_point(g_p, gaze_v[i])
-        else:
-            gaze.set_target(g_p)
-        data_pos[mocap_rows] = mocap_pos[i]
-        data_quat[box_mocap] = box_quat[i]
-        q, v = port.q(), port.v()
-        t0 = time.thread_time()
-        tau = ctl.compute(q, v)
-        cycle_s[i] = time.thread_time() - t0
-        port.apply(tau)
-        data = ctl.data  # updated at (q, v) by the controller
-        if gaze_meter is None:
-            gaze_err, tilt = gaze.angle, torso.angle
-        else:
-            gaze_meter.set_target(g_p)
-            gaze_err, tilt = gaze_meter.angle(data), upright.tilt(data)
-        if i % DIAG_EVERY == 0:  # the costlier diagnostics at 100 Hz, held in between
-            V_self, held[1] = sca.potential_and_min_distance(data)
-            held[0] = V_self + sum(b.potential(data) for b in behaviours if b is not sca)
-        pd = plant.data
-        self_contacts = 0
-        if pd.ncon:
-            con = pd.contact
-            self_contacts = int(np.count_nonzero(robot_geom[con.geom1] & robot_geom[con.geom2]))
-        scalars[i] = (gaze_err, tilt, held[0], held[1], self_contacts, pd.nefc, ctl.saturated)
-        rec.record(tau=tau, left_pose_err=left.error, right_pose_err=right.error,
-                   ranks=[lv.rank for lv in ctl.levels])
-        if acc is not None and i % DC_EVERY == 0:
-            r = consistency_residuals(ctl, parts, acc, q, v)
-            k = i // DC_EVERY
-            dc_time[k] = times[i]
-            dc_res[k] = [r["residual"][j] for j in (1, 2, 3)]
-            dc_eff[k] = [r["effect"][j] for j in (2, 3, 4)]
-            dc_flags[k] = [r["saturated"], r["contacts"]]
-            port.apply(tau)  # the command of this cycle (the check recomputed others)
-
-    wall = servo_loop(plant, steps, cycle, progress=cfg.progress, label=NAME)
-    log = rec.log()
-    n = rec.n
-    e_l, e_r = log["left_pose_err"], log["right_pose_err"]
-
-    def norm(e):  # |e| per row, as the dot product ``e @ e`` of one vector rounds it
-        e = np.ascontiguousarray(e)
-        return np.sqrt((e[:, None, :] @ e[:, :, None])[:, 0, 0])
-
-    rec.arrays.update(  # the channels derived from the plan and the loop's records
-        tau_ratio=log["tau"] * inv_tau_limit, left_target=lx[:n], right_target=rx[:n],
-        left_pos=e_l[:, :3] + lx[:n], right_pos=e_r[:, :3] + rx[:n], box_pos=box_c[:n],
-        left_err=norm(e_l[:, :3]), right_err=norm(e_r[:, :3]), left_rot_err=norm(e_l[:, 3:]),
-        right_rot_err=norm(e_r[:, 3:]), **dict(zip(scalar_names, scalars[:n].T, strict=True)))
-    log = rec.log()
-    if acc is not None:
-        rec.arrays.update(dc_time=dc_time, dc_residual=dc_res, dc_effect=dc_eff, dc_flags=dc_flags)
-    t = log["time"]
-    carry = t >= plan.path[0][0]  # while carrying the box (after the grasp)
-    rms = lambda x: float(np.sqrt(np.mean(np.asarray(x) ** 2))) if np.size(x) else 0.0  # noqa: E731
-    metrics = {
-        "hierarchy": hierarchy,
-        "left_hand_rms_err_m": rms(log["left_err"]),
-        "right_hand_rms_err_m": rms(log["right_err"]),
-        "hands_max_err_m": float(max(log["left_err"].max(), log["right_err"].max())),
-        "hands_carry_rms_err_m": rms(np.concatenate([log["left_err"][carry],
-                                                     log["right_err"][carry]])),
-        "hands_rot_rms_err_rad": rms(np.concatenate([log["left_rot_err"], log["right_rot_err"]])),
-        "hands_final_err_m": float(max(log["left_err"][-1], log["right_err"][-1])),
-        "gaze_rms_err_rad": rms(log["gaze_err"]),
-        "gaze_carry_rms_err_rad": rms(log["gaze_err"][carry]),
-        "torso_tilt_rms_rad": rms(log["torso_tilt"]),
-        "torso_tilt_max_rad": float(log["torso_tilt"].max()),
-        "posture_cost_mean_J": float(log["posture_cost"].mean()),
-        "posture_cost_final_J": float(log["posture_cost"][-1]),
-        "self_collision_min_distance_m": float(log["self_min_dist"].min()),
-        "self_contact_steps": int((log["self_contacts"] > 0).sum()),
-        "plant_constraint_steps": int((log["plant_constraints"] > 0).sum()),
-        "hands_rank_min": int(log["ranks"][:, 0].min()),
-        "max_torque_ratio": float(np.abs(log["tau_ratio"]).max()),
-        "saturated_steps": int(log["saturated"].sum()),
-        "controller_cycle_mean_us": float(np.mean(cycle_s[:rec.n]) * 1e6),  # thread CPU time
-        "plan_sampling_cpu_s": float(plan_cpu_s),
-        "duration_s": float(rec.n * plant.dt),
-        "realtime_factor": float(rec.n * plant.dt / wall) if wall > 0 else float("inf"),
-        "realtime_factor_cpu": float(rec.n * plant.dt / wall.cpu_s) if wall.cpu_s > 0 else
-        float("inf"),  # sim time / the loop thread's CPU time: on one core, load-independent
-    }
-    if acc is not None:
-        for k in (1, 2, 3):
-            metrics[f"dc_residual_level{k}_max"] = float(dc_res[:, k - 1].max())
-        for j in (2, 3, 4):
-            metrics[f"dc_effect_level{j}_min"] = float(dc_eff[:, j - 2].min())
-        metrics["dc_samples"] = int(n_dc)
-        metrics["dc_saturated_samples"] = int(dc_flags[:, 0].sum())
-        metrics["dc_constrained_samples"] = int((dc_flags[:, 1] > 0).sum())
+    s = session(cfg)
+    loop = servo_loop(s, s.steps, progress=cfg.progress, label=NAME)
+    metrics = s.metrics()
+    h, model, hierarchy = HUMANOID, s.model, s.hierarchy
     plots = _plots(model, hierarchy)
-    finish_run(cfg, plant=plant, recorder=rec, metrics=metrics, name=NAME,
+    finish_run(cfg, plant=s.plant, recorder=s.rec, metrics=metrics, name=NAME,
                description=DESCRIPTION,
-               params={"hierarchy": hierarchy, "kp_hands": KP_HANDS, "kp_gaze": KP_GAZE,
-                       "kp_torso": KP_TORSO, "k_nominal": K_NOMINAL, "kv_posture": KV_POSTURE,
-                       "k_limits": K_LIMITS, "limit_margin_rad": LIMIT_MARGIN,
-                       "k_self_collision": K_SELF, "d0_self_collision_m": D0_SELF,
+               params={"hierarchy": hierarchy, "kp_hands": h["kp_hands"], "kp_gaze": h["kp_gaze"],
+                       "kp_torso": h["kp_torso"], "k_nominal": h["k_nominal"],
+                       "kv_posture": h["kv_posture"], "k_limits": h["k_limits"],
+                       "limit_margin_rad": h["limit_margin"], "k_self_collision": h["k_self"],
+                       "d0_self_collision_m": h["d0_self"],
                        "box_size_m": list(hm.BOX_SIZE), "base": "pelvis fixed to the world",
                        "dof": model.nv},
-               plots=plots, wall_time=wall)
+               plots=plots, loops={"": loop})
     return metrics
 
 
@@ -541,7 +537,7 @@ def _plots(model: RobotModel, hierarchy: str) -> list[dict]:
         {"file": "self_collision.png", "title": "Closest self-collision pair distance",
          "ylabel": "distance (mm)",
          "series": [{"key": "self_min_dist", "label": "min over capsule pairs", "scale": 1e3}],
-         "hline": {"y": D0_SELF * 1e3, "label": "potential active below"}},
+         "hline": {"y": HUMANOID["d0_self"] * 1e3, "label": "potential active below"}},
         {"file": "posture_cost.png", "title": "Posture potential (lowest level)",
          "ylabel": "V (J)", "series": [{"key": "posture_cost", "label": "V_posture"}]},
         {"type": "xy", "file": "paths.png", "title": "Hands and box (top view)",
@@ -566,78 +562,3 @@ def _plots(model: RobotModel, hierarchy: str) -> list[dict]:
                         {"key": "dc_effect", "column": 1, "label": "torso itself (changed)", "style": "--"},
                         {"key": "dc_effect", "column": 2, "label": "posture qacc (changed)", "style": "--"}]})
     return plots
-
-
-# ------------------------------------------------------------------ benchmark
-def bench(number: int = 500, repeat: int = 5, hierarchy: str = "levels") -> dict:
-    """Controller cycle of the humanoid vs the Pinocchio floor, measured in this run (one process,
-    this thread's CPU time: :func:`opspace.bench.timeit`).
-
-    ``floor``: ``pin.computeAllTerms`` + ``pin.computeMinverse`` on the humanoid's model;
-    ``cycle``: :meth:`WholeBodyController.compute` of :func:`make_controller` (4 levels: hands
-    12-D, gaze 2-D, torso 2-D, posture 24-D) with the compiled kernel, at a state near the
-    carrying posture with the self-collision potential active (elbows in); ``update``: its
-    ``RobotData.update`` alone (A, A⁻¹, b + g: the kernel's floor) — the rest of the cycle is the
-    tasks, behaviours and the hierarchy; ``cycle_reference``: the same controller on the numpy
-    reference (a model built with the kernel off); ``plant_step``: one ``mj_step`` of the scene;
-    ``loop``: cycle + step. Times in µs (median over ``repeat`` of the mean over ``number``
-    calls); ``ratio_cycle_to_floor`` = cycle / floor, ``ratio_reference_to_floor`` =
-    cycle_reference / floor; ``realtime_factor_estimate`` = 1 ms / loop.
-    """
-    from opspace import _fast
-    from opspace.bench import timeit
-
-    model = hm.humanoid24()
-    pm = model.pin_model
-    pd = pm.createData()
-    rng = np.random.default_rng(0)
-    q = np.array(hm.POSTURES["home"]) + rng.uniform(-0.05, 0.05, model.nq)
-    q[model.dof_index("l_shoulder_roll")], q[model.dof_index("r_shoulder_roll")] = 0.05, -0.05
-    v = rng.uniform(-0.3, 0.3, model.nv)  # elbows in: upper arms within d0 of the abdomen
-
-    def controller(m: RobotModel) -> WholeBodyController:
-        ctl, parts = make_controller(m, hierarchy)
-        for task, f in ((parts["left"], hm.LEFT_HAND), (parts["right"], hm.RIGHT_HAND)):
-            x, R = m.frame_pose(q, f)
-            task.set_target(x + np.array([0.03, 0.0, 0.02]), R)
-        if hierarchy == "levels":
-            parts["gaze"].set_target(point=BOX_START)
-        return ctl
-
-    ctl = controller(model)
-    with _fast.disabled():
-        ref = controller(hm.humanoid24())
-    sca = SelfCollisionAvoidance(model, d0=D0_SELF, k=K_SELF)
-    active = int(np.sum(sca.distances(model.create_data().update(q)) < sca.d0))
-
-    def floor():
-        pin.computeAllTerms(pm, pd, q, v)
-        pin.computeMinverse(pm, pd, q)
-
-    plant = Plant(hm.humanoid_scene(tuple(BOX_START)))
-    port = plant.port(model)
-    plant.reset("home")
-    tau = ctl.compute(q, v)
-
-    def step():
-        port.set_state(q, v)
-        port.apply(tau)
-        plant.step()
-
-    def loop():
-        port.set_state(q, v)
-        port.apply(ctl.compute(q, v))
-        plant.step()
-
-    fns = (("floor", floor), ("cycle", lambda: ctl.compute(q, v)),
-           ("update", lambda: ctl.data.update(q, v)),
-           ("cycle_reference", lambda: ref.compute(q, v)), ("plant_step", step), ("loop", loop))
-    res = {name: timeit(fn, number=number, repeat=repeat) * 1e6 for name, fn in fns}
-    res["kernel"] = _fast.enabled()
-    res["ratio_cycle_to_floor"] = res["cycle"] / res["floor"]
-    res["ratio_reference_to_floor"] = res["cycle_reference"] / res["floor"]
-    res["realtime_factor_estimate"] = 1e3 / res["loop"]
-    res["levels"] = len(ctl.tasks)
-    res["dof"] = model.nv
-    res["self_collision_active_pairs"] = active
-    return res

@@ -9,9 +9,11 @@ import numpy as np
 
 from opspace.compliance import scenes
 from opspace.compliance.behaviors import SurfacePath
-from opspace.compliance.surface import FILTER_HZ, GAINS, SurfaceRun
+from opspace.compliance.surface import SurfaceRun
 from opspace.errors import ConfigError
-from opspace.scenarios._run import RunConfig, finish_run, servo_loop
+from opspace.recipes import FILTER_HZ, SURFACE
+from opspace.scenarios._run import RunConfig, finish_run
+from opspace.session import servo_loop
 
 NAME = "iron"
 DESCRIPTION = (
@@ -51,28 +53,43 @@ def _surface(cfg: RunConfig) -> str:
     return surface
 
 
-def _one(base: str, steps: int, cfg: RunConfig, cp: str = ""):
-    sc = scenes.ironing_scene(base=base, cloth=_surface(cfg) == "cloth")
-    path = SurfacePath(stroke_points(sc.info["area_center"]), speed=STROKE_SPEED, t_acc=RAMP)
-    r = SurfaceRun(sc, path, PUSH, steps, seed=cfg.seed, channel_prefix=cp)
-    wall = servo_loop(r.plant, steps, r.cycle, progress=cfg.progress, label=f"{NAME} ({base})")
-    log = r.log()
-    m = r.metrics(log, SETTLE)
-    m["stroke_path_rms_m"] = m["path_rms_m"]
-    m["stroke_path_max_m"] = m["path_max_m"]
-    return r, log, m, wall
+class IronSession(SurfaceRun):
+    """One configuration of ``iron`` one servo period at a time: the soleplate's strokes on the
+    Stanford platform (``base="free"``) or on the fixed-base PUMA (``base="locked"``; its channels
+    then prefixed ``locked_``). Its metrics add ``stroke_path_rms_m`` / ``stroke_path_max_m``."""
+
+    def __init__(self, base: str = "free", seed: int = 0, duration: float | None = None,
+                 surface: str = "cloth"):
+        sc = scenes.ironing_scene(base=base, cloth=surface == "cloth")
+        path = SurfacePath(stroke_points(sc.info["area_center"]), speed=STROKE_SPEED, t_acc=RAMP)
+        super().__init__(sc, path, PUSH, duration or DURATION, seed=seed, settle=SETTLE,
+                         channel_prefix="locked_" if base == "locked" else "")
+        self.base = base
+
+    def metrics(self) -> dict:
+        m = super().metrics()
+        m["stroke_path_rms_m"] = m["path_rms_m"]
+        m["stroke_path_max_m"] = m["path_max_m"]
+        return m
+
+
+def session(cfg: RunConfig, base: str = "free") -> IronSession:
+    """One configuration (``base`` free or locked) of the comparison ``run`` makes."""
+    return IronSession(base, cfg.seed, cfg.duration, _surface(cfg))
 
 
 def run(cfg: RunConfig) -> dict:
-    duration = cfg.duration or DURATION
-    steps = int(round(duration / 0.001))
     # the locked (fixed-base PUMA) run first; its own scene.xml + log.npz go to locked/
-    locked, log_l, m_l, wall_l = _one("locked", steps, cfg, cp="locked_")
+    locked = session(cfg, "locked")
+    loop_l = servo_loop(locked, locked.steps, progress=cfg.progress, label=f"{NAME} (locked)")
+    log_l, m_l = locked.log(), locked.metrics()
     out = Path(cfg.out)
     (out / "locked").mkdir(parents=True, exist_ok=True)
     locked.plant.save_xml(out / "locked" / "scene.xml")  # replayable on its own
     locked.rec.save(out / "locked")
-    free, log_f, m_f, wall_f = _one("free", steps, cfg)
+    free = session(cfg, "free")
+    loop_f = servo_loop(free, free.steps, progress=cfg.progress, label=f"{NAME} (free)")
+    log_f, m_f = free.log(), free.metrics()
     for k, v in log_l.items():  # the locked run's channels, aligned in time, for the plots
         if k.startswith("locked_"):
             free.rec.arrays[k] = v
@@ -83,9 +100,6 @@ def run(cfg: RunConfig) -> dict:
         a, b = m_f.get(k), m_l.get(k)
         if a is not None and b is not None and b > 0:
             metrics[f"{k}_ratio_platform_to_locked"] = a / b
-    metrics["realtime_factor_locked"] = duration / wall_l if wall_l > 0 else float("inf")
-    if getattr(wall_l, "cpu_s", 0.0) > 0:  # on one core (thread CPU time), as realtime_factor_cpu
-        metrics["realtime_factor_cpu_locked"] = duration / wall_l.cpu_s
     plots = [
         {"file": "normal_force.png", "title": "Soleplate normal force (plant): platform vs locked",
          "ylabel": "N", "series": [
@@ -117,9 +131,6 @@ def run(cfg: RunConfig) -> dict:
     for cp, lg in (("", log_f), ("locked_", log_l)):
         err = np.where(lg[cp + "state"] == 2, lg[cp + "fn_plant"] - lg[cp + "fn_desired"], np.nan)
         free.rec.arrays[cp + "fn_err"] = np.nan_to_num(err, nan=0.0)
-    sim_time = steps * 0.001
-    metrics.setdefault("duration_s", sim_time)
-    metrics["realtime_factor"] = sim_time / wall_f if wall_f > 0 else float("inf")
     finish_run(cfg, plant=free.plant, recorder=free.rec, metrics=metrics, name=NAME,
                description=DESCRIPTION,
                params={"push_n": PUSH, "stroke_area_m": list(scenes.IRON_AREA),
@@ -128,7 +139,7 @@ def run(cfg: RunConfig) -> dict:
                        "board_top_m": scenes.BOARD_TOP,
                        "surface": free.sc.info["surface"] + (" (soft)" if free.sc.info["surface"]
                                                              == "cloth" else " (stiff)"),
-                       **GAINS, "force_filter_hz": FILTER_HZ, "settle_excluded_s": SETTLE,
+                       **SURFACE, "force_filter_hz": FILTER_HZ, "settle_excluded_s": SETTLE,
                        "locked_run": "locked/ (scene.xml + log.npz)"},
-               plots=plots, wall_time=wall_f)
+               plots=plots, loops={"": loop_f, "locked": loop_l})
     return metrics

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from opspace import WholeBodyController, robots
-from opspace.behaviors import BaseArmCoordination, JointLimitAvoidance
-from opspace.model import RobotModel
-from opspace.scenarios._run import RunConfig, finish_run, servo_loop
+from opspace import robots
+from opspace.recipes import ARM, Q_ARM, REACH, reach_controller
+from opspace.scenarios._run import RunConfig, finish_run
+from opspace.session import servo_loop
 from opspace.sim import Plant, Recorder
-from opspace.tasks import PoseTask, PostureTask
 from opspace.trajectory import min_jerk
 
 NAME = "reach"
@@ -21,67 +20,90 @@ DESCRIPTION = (
     "consistent null space (macro/mini coordination), so the base carries the effector beyond "
     "the arm's reach while the effector task stays decoupled.")
 DURATION = 10.0
-ARM = [f"joint{i}" for i in range(1, 7)]
-Q_ARM = robots.PUMA_POSTURES["qn"]  # nominal PUMA posture (Corke's qn), rad
 MOVE = np.array([2.0, 0.8, 0.0])  # effector displacement (m)
 MOVE_TIME = 6.0  # s
+CHANNELS = [("tau", "nv"), ("ee_pos", (3,)), ("ee_target", (3,)), ("base_xy", (2,)),
+            ("ee_err", ()), ("ee_rot_err", ()), ("arm_dev", ()), ("saturated", ())]
 
 
-K_BASE, K_ARM, KV_POSTURE = 49.0, 25.0, 14.0  # posture bandwidths² (1/s²) and damping (1/s)
+class ReachSession:
+    """``reach`` one servo period at a time (a :class:`~opspace.session.Session`).
+
+    The effector target at the plant's time ``t`` is ``target(t)`` → position, velocity,
+    acceleration (m, m/s, m/s²); by default :meth:`line`: the minimum-jerk line ``MOVE`` in
+    ``MOVE_TIME`` from the effector's start (the live viewer passes a dragged goal's filter).
+    ``record=False`` keeps no log (only :meth:`record`'s latest sample): a session without end.
+    ``seed`` is unused (the scenario has no randomness).
+    """
+
+    def __init__(self, seed: int = 0, duration: float | None = None, *, record: bool = True,
+                 target=None):
+        self.model = model = robots.stanford_platform()
+        self.plant = plant = Plant(robots.platform_room(poses=[(-1.5, -0.6, 0.0)]))
+        self.dt = plant.dt
+        self.port = plant.port(model, "platform1/")
+        plant.reset("home")
+        self.ctl, self.task = reach_controller(model)
+        self.x0, self.R0 = model.frame_pose(self.port.q().copy(), "ee")
+        self.steps = int(round((duration or DURATION) / plant.dt))
+        self.rec = Recorder(plant, self.steps) if record else None
+        if self.rec is not None:
+            for name, shape in CHANNELS:
+                self.rec.channel(name, (model.nv,) if shape == "nv" else shape)
+        self.arm_idx = np.array([model.dof_index(j) for j in ARM])
+        self.target = self.line if target is None else target
+        self.last: dict = {}
+
+    def line(self, t: float):
+        """The scenario's effector targets at time ``t`` (s): position, velocity, acceleration
+        (m, m/s, m/s²) on the minimum-jerk line ``MOVE`` in ``MOVE_TIME``."""
+        return min_jerk(self.x0, self.x0 + MOVE, MOVE_TIME, t)
+
+    def step(self) -> None:
+        plant, task, port = self.plant, self.task, self.port
+        x_d, xd_d, xdd_d = self.target(plant.time)
+        task.set_target(x_d, self.R0, xd_d, None, xdd_d)
+        q, v = port.q(), port.v()
+        tau = self.ctl.compute(q, v)
+        port.apply(tau)
+        self.last = dict(tau=tau, ee_pos=task.position.error + x_d, ee_target=x_d, base_xy=q[:2],
+                         ee_err=np.linalg.norm(task.position.error),
+                         ee_rot_err=np.linalg.norm(task.orientation.error),
+                         arm_dev=np.linalg.norm(q[self.arm_idx] - Q_ARM),
+                         saturated=self.ctl.saturated)
+        if self.rec is not None:
+            self.rec.record(**self.last)
+        plant.step()
+
+    def record(self) -> dict:
+        return self.last
+
+    def metrics(self) -> dict:
+        log = self.rec.log()
+        base_xy = log["base_xy"]
+        shoulder_reach = np.linalg.norm(MOVE)  # the arm alone reaches < 0.9 m from its shoulder
+        return {
+            "ee_rms_err_m": float(np.sqrt(np.mean(log["ee_err"] ** 2))),
+            "ee_max_err_m": float(log["ee_err"].max()),
+            "ee_final_err_m": float(log["ee_err"][-1]),
+            "ee_rot_rms_err_rad": float(np.sqrt(np.mean(log["ee_rot_err"] ** 2))),
+            "max_torque_ratio": float(np.max(np.abs(log["tau"]) / self.model.limits.tau)),
+            "saturated_steps": int(log["saturated"].sum()),
+            "base_travel_m": float(np.sum(np.linalg.norm(np.diff(base_xy, axis=0), axis=1))),
+            "effector_travel_m": float(shoulder_reach),
+            "arm_posture_dev_final_rad": float(log["arm_dev"][-1]),
+        }
 
 
-def make_controller(model: RobotModel, kp: float = 100.0):
-    """The platform's controller: pose task first, base/arm coordination posture second."""
-    task = PoseTask("ee", kp_pos=kp, kp_rot=kp)
-    posture = PostureTask([BaseArmCoordination(model, ARM, Q_ARM, k_base=K_BASE, k_arm=K_ARM),
-                           JointLimitAvoidance(model)], kv=KV_POSTURE)
-    return WholeBodyController(model, [task, posture]), task
+def session(cfg: RunConfig) -> ReachSession:
+    return ReachSession(cfg.seed, cfg.duration)
 
 
 def run(cfg: RunConfig) -> dict:
-    model = robots.stanford_platform()
-    plant = Plant(robots.platform_room(poses=[(-1.5, -0.6, 0.0)]))
-    port = plant.port(model, "platform1/")
-    plant.reset("home")
-    q0 = port.q().copy()
-    ctl, task = make_controller(model)
-    x0, R0 = model.frame_pose(q0, "ee")
-    duration = cfg.duration or DURATION
-    steps = int(round(duration / plant.dt))
-    rec = Recorder(plant, steps)
-    for name, shape in [("tau", (model.nv,)), ("ee_pos", (3,)), ("ee_target", (3,)),
-                        ("base_xy", (2,)), ("ee_err", ()), ("ee_rot_err", ()), ("arm_dev", ()),
-                        ("saturated", ())]:
-        rec.channel(name, shape)
-    arm_idx = np.array([model.dof_index(j) for j in ARM])
-
-    def cycle(i: int) -> None:
-        t = plant.time
-        x_d, xd_d, xdd_d = min_jerk(x0, x0 + MOVE, MOVE_TIME, t)
-        task.set_target(x_d, R0, xd_d, None, xdd_d)
-        q, v = port.q(), port.v()
-        tau = ctl.compute(q, v)
-        port.apply(tau)
-        rec.record(tau=tau, ee_pos=task.position.error + x_d, ee_target=x_d, base_xy=q[:2],
-                   ee_err=np.linalg.norm(task.position.error),
-                   ee_rot_err=np.linalg.norm(task.orientation.error),
-                   arm_dev=np.linalg.norm(q[arm_idx] - Q_ARM), saturated=ctl.saturated)
-
-    wall = servo_loop(plant, steps, cycle, progress=cfg.progress, label=NAME)
-    log = rec.log()
-    base_xy = log["base_xy"]
-    shoulder_reach = np.linalg.norm(MOVE)  # the arm alone reaches < 0.9 m from its shoulder
-    metrics = {
-        "ee_rms_err_m": float(np.sqrt(np.mean(log["ee_err"] ** 2))),
-        "ee_max_err_m": float(log["ee_err"].max()),
-        "ee_final_err_m": float(log["ee_err"][-1]),
-        "ee_rot_rms_err_rad": float(np.sqrt(np.mean(log["ee_rot_err"] ** 2))),
-        "max_torque_ratio": float(np.max(np.abs(log["tau"]) / model.limits.tau)),
-        "saturated_steps": int(log["saturated"].sum()),
-        "base_travel_m": float(np.sum(np.linalg.norm(np.diff(base_xy, axis=0), axis=1))),
-        "effector_travel_m": float(shoulder_reach),
-        "arm_posture_dev_final_rad": float(log["arm_dev"][-1]),
-    }
+    s = session(cfg)
+    loop = servo_loop(s, s.steps, progress=cfg.progress, label=NAME)
+    metrics = s.metrics()
+    model = s.model
     plots = [
         {"file": "ee_error.png", "title": "Effector tracking error", "ylabel": "error (mm, mrad)",
          "series": [{"key": "ee_err", "label": "position (mm)", "scale": 1e3},
@@ -94,8 +116,10 @@ def run(cfg: RunConfig) -> dict:
         {"file": "torques.png", "title": "Joint torques / forces", "ylabel": "N·m, N",
          "series": [{"key": "tau", "column": i, "label": n} for i, n in enumerate(model.dof_names)]},
     ]
-    finish_run(cfg, plant=plant, recorder=rec, metrics=metrics, name=NAME, description=DESCRIPTION,
-               params={"kp": 100.0, "k_base": K_BASE, "k_arm": K_ARM, "kv_posture": KV_POSTURE,
+    finish_run(cfg, plant=s.plant, recorder=s.rec, metrics=metrics, name=NAME,
+               description=DESCRIPTION,
+               params={"kp": REACH["kp"], "k_base": REACH["k_base"],
+                       "k_arm": REACH["k_arm"], "kv_posture": REACH["kv_posture"],
                        "move_m": MOVE.tolist(), "move_time_s": MOVE_TIME},
-               plots=plots, wall_time=wall)
+               plots=plots, loops={"": loop})
     return metrics

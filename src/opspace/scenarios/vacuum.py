@@ -5,8 +5,10 @@ from __future__ import annotations
 from opspace.compliance import scenes
 from opspace.compliance.behaviors import SurfacePath
 from opspace.compliance.coverage import CoverageGrid, boustrophedon
-from opspace.compliance.surface import FILTER_HZ, GAINS, SurfaceRun
-from opspace.scenarios._run import RunConfig, finish_run, servo_loop
+from opspace.compliance.surface import SurfaceRun
+from opspace.recipes import FILTER_HZ, SURFACE
+from opspace.scenarios._run import RunConfig, finish_run
+from opspace.session import servo_loop
 
 NAME = "vacuum"
 DESCRIPTION = (
@@ -30,26 +32,45 @@ SETTLE = 0.3  # s after each touchdown excluded from the force-tracking error (t
 ACTIVE_N = 2.0  # N: the nozzle counts as cleaning above this plant contact force
 
 
+class VacuumSession(SurfaceRun):
+    """``vacuum`` one servo period at a time: the surface run on the floor's lanes, whose
+    :meth:`metrics` add the floor coverage (:attr:`grid`, from the logged nozzle footprint
+    wherever the plant's contact force exceeds ``ACTIVE_N``)."""
+
+    def __init__(self, seed: int = 0, duration: float | None = None):
+        sc = scenes.vacuum_scene(area=AREA, hover=HOVER)
+        self.half = sc.info["nozzle_half"]
+        self.points = boustrophedon(AREA, 2 * self.half[1], 2 * self.half[0])
+        path = SurfacePath(self.points, speed=LANE_SPEED, t_acc=RAMP)
+        super().__init__(sc, path, PUSH, duration or DURATION, seed=seed, settle=SETTLE)
+        self.grid: CoverageGrid | None = None
+
+    def metrics(self) -> dict:
+        metrics = super().metrics()
+        log = self.log()
+        half_d, half_w = self.half
+        self.grid = grid = CoverageGrid(AREA, cell=0.01)
+        grid.mark_path(log["tip_pos"][:, :2], log["tip_yaw"], half_d, half_w,
+                       active=log["fn_plant"] > ACTIVE_N, stride=5)
+        metrics["coverage"] = grid.coverage
+        metrics["coverage_time_s"] = metrics["work_time_s"]
+        return metrics
+
+
+def session(cfg: RunConfig) -> VacuumSession:
+    return VacuumSession(cfg.seed, cfg.duration)
+
+
 def run(cfg: RunConfig) -> dict:
-    sc = scenes.vacuum_scene(area=AREA, hover=HOVER)
-    half_d, half_w = sc.info["nozzle_half"]
-    points = boustrophedon(AREA, 2 * half_w, 2 * half_d)
-    path = SurfacePath(points, speed=LANE_SPEED, t_acc=RAMP)
-    duration = cfg.duration or DURATION
-    steps = int(round(duration / 0.001))
-    r = SurfaceRun(sc, path, PUSH, steps, seed=cfg.seed)
-    wall = servo_loop(r.plant, steps, r.cycle, progress=cfg.progress, label=NAME)
+    r = session(cfg)
+    loop = servo_loop(r, r.steps, progress=cfg.progress, label=NAME)
+    metrics = r.metrics()
     log = r.log()
-    metrics = r.metrics(log, SETTLE)
-    grid = CoverageGrid(AREA, cell=0.01)
-    grid.mark_path(log["tip_pos"][:, :2], log["tip_yaw"], half_d, half_w,
-                   active=log["fn_plant"] > ACTIVE_N, stride=5)
-    metrics["coverage"] = grid.coverage
-    metrics["coverage_time_s"] = metrics["work_time_s"]
     out = cfg.out
     out.mkdir(parents=True, exist_ok=True)
-    grid.save_png(out / "coverage_map.png", paths=[(log["tip_pos"][:, :2], "nozzle"),
-                                                   (log["base_xy"], "base")])
+    r.grid.save_png(out / "coverage_map.png", paths=[(log["tip_pos"][:, :2], "nozzle"),
+                                                     (log["base_xy"], "base")])
+    sc, path, points = r.sc, r.path, r.points
     model = sc.model
     plots = [
         {"file": "normal_force.png", "title": "Nozzle normal force (plant) vs desired",
@@ -73,15 +94,12 @@ def run(cfg: RunConfig) -> dict:
          "series": [{"key": "tau", "column": i, "label": n}
                     for i, n in enumerate(model.dof_names)]},
     ]
-    sim_time = steps * 0.001
-    metrics.setdefault("duration_s", sim_time)
-    metrics["realtime_factor"] = sim_time / wall if wall > 0 else float("inf")
     finish_run(cfg, plant=r.plant, recorder=r.rec, metrics=metrics, name=NAME,
                description=DESCRIPTION,
                params={"push_n": PUSH, "area_m": list(AREA), "lane_speed_mps": LANE_SPEED,
                        "lanes": int(len(points) // 2), "path_length_m": path.length,
                        "tool": sc.tool.notes, "contact": sc.info["contact"], "mu": sc.info["mu"],
-                       **GAINS, "force_filter_hz": FILTER_HZ, "settle_excluded_s": SETTLE,
+                       **SURFACE, "force_filter_hz": FILTER_HZ, "settle_excluded_s": SETTLE,
                        "coverage_cell_m": 0.01, "coverage_active_n": ACTIVE_N},
-               plots=plots, wall_time=wall)
+               plots=plots, loops={"": loop})
     return metrics

@@ -28,28 +28,24 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from opspace import WholeBodyController, robots
-from opspace.behaviors import JointLimitAvoidance, NominalPosture
-from opspace.behaviors.obstacles import ObstacleAvoidance
+from opspace import robots
 from opspace.errors import ConfigError, FrameNotFoundError, StateError
-from opspace.scenarios._run import RunConfig, finish_run, servo_loop
+from opspace.recipes import ARM, Q_ARM, avoidance_controller
+from opspace.scenarios._run import RunConfig, finish_run
+from opspace.session import servo_loop
 from opspace.sim import Plant, Recorder
 from opspace.strips.clearance import strip_clearance
-from opspace.strips.execution import STATES, ConfigurationTask, JointPD, SpeedSeparation, StripExecutor
+from opspace.strips.execution import STATES, JointPD, SpeedSeparation, StripExecutor
 from opspace.strips.hull import protective_hull_from_mujoco
 from opspace.strips.kinematics import BatchKinematics
 from opspace.strips.perception import ClearanceMonitor, Perception
 from opspace.strips.planner import RRTConnect, straight_line
 from opspace.strips.strip import ElasticStrip, FrameTask, JointTask, StripParams
-from opspace.tasks import PoseTask, PostureTask
 
 __all__ = ["Mover", "AvoidSpec", "AvoidanceSession", "Follower", "run_avoidance", "METHODS",
            "platform_strip"]
 
 METHODS = ("strip", "plan", "potential")
-ARM = [f"joint{i}" for i in range(1, 7)]
-BASE = ["base_x", "base_y", "base_yaw"]
-Q_ARM = robots.PUMA_POSTURES["qn"]
 
 
 @dataclass
@@ -152,14 +148,15 @@ class Follower:
 
 
 class AvoidanceSession:
-    """One avoidance run as a steppable object (the batch run and the live viewer share it).
+    """One avoidance run, one servo period at a time (a :class:`~opspace.session.Session`; the
+    batch run, the live viewer and ``opspace eval`` share it).
 
-    :meth:`cycle` is one servo period before ``plant.step()``: move the world (scripted movers, or
-    what a person drags), advance the strip executor (which perceives the obstacles and updates
-    the strip every ``update_every`` cycles), set the whole-body controller's targets, apply its
-    torques and record.  :meth:`step` is ``cycle`` + ``plant.step()``.  :func:`run_avoidance`
-    drives it through :func:`~opspace.scenarios._run.servo_loop` and writes the run folder;
-    ``opspace view avoid`` drives it paced to real time.
+    :meth:`step` is one servo period: move the world (scripted movers, or what a person drags),
+    advance the strip executor (which perceives the obstacles and updates the strip every
+    ``update_every`` cycles), set the whole-body controller's targets, apply its torques, record,
+    then ``plant.step()``.  :func:`run_avoidance` drives it through
+    :func:`~opspace.session.servo_loop` and writes the run folder; ``opspace view avoid`` drives
+    it paced to real time.
 
     A person may take over any obstacle, person or the other platform with :meth:`drag`: from
     then on the scripted :class:`Mover` is ignored and the thing follows the dragged point
@@ -185,6 +182,7 @@ class AvoidanceSession:
         people = [(p.name, tuple(p.at(0.0))) for p in spec.people]
         self.plant = plant = Plant(robots.platform_room(poses=poses, obstacles=obst, people=people,
                                                         room_size=spec.room_size))
+        self.dt = plant.dt
         self.port = plant.port(model, "platform1/")
         plant.reset("home")
         m, d = plant.model, plant.data
@@ -231,19 +229,8 @@ class AvoidanceSession:
         if not self.modify:  # baselines never modify the plan nor stop on its failures
             executor.planner = None
         self.manip = spec.task == "manipulation"
-        q_nom = np.r_[spec.start, Q_ARM]
-        k_post = np.zeros(model.nv)
-        k_post[3:] = 25.0
-        if self.manip:  # effector task first; the posture tracks the strip's configuration
-            k_post[:3] = 25.0
-            self.base_task = PoseTask("ee", kp_pos=100.0, kp_rot=100.0, name="effector")
-            self.avoid = ObstacleAvoidance(kin, k_r=400.0, d0=0.25)
-        else:  # transport: the base follows the strip, the arm holds its posture
-            self.base_task = ConfigurationTask(model, BASE, kp=100.0, name="base")
-            self.avoid = ObstacleAvoidance(kin, k_r=400.0, d0=0.25, dofs=np.arange(3, 9))
-        self.nominal = NominalPosture(model, q_nom, k_post)
-        posture = PostureTask([self.nominal, self.avoid, JointLimitAvoidance(model)], kv=14.0)
-        self.ctl = WholeBodyController(model, [self.base_task, posture], posture_mode="projected")
+        self.ctl, self.base_task, self.avoid, self.nominal = avoidance_controller(
+            model, kin, np.r_[spec.start, Q_ARM], manipulation=self.manip)
 
         self.duration = float(duration or spec.duration)
         self.steps = int(round(self.duration / plant.dt))
@@ -334,9 +321,9 @@ class AvoidanceSession:
             self.executor.ssm = replace(self._ssm0, v_human=v_h)
 
     # ---------------------------------------------------------------- one servo period
-    def cycle(self, i: int) -> None:
-        """Servo period ``i`` (before ``plant.step()``): world, strip, controller, record."""
-        plant, ex, kin, model = self.plant, self.executor, self.kin, self.model
+    def step(self) -> None:
+        """One servo period: world, strip, controller, record, ``plant.step()``."""
+        plant, ex, kin, model, i = self.plant, self.executor, self.kin, self.model, self.i
         t = plant.time
         self._move_world(t)
         if self.p2 is not None:
@@ -396,12 +383,11 @@ class AvoidanceSession:
             ee_line_dev=_line_dev(model, q, self.ee_line) if self.manip else 0.0)
         if self.rec is not None:
             self.rec.record(**self.last)
-
-    def step(self) -> None:
-        """One servo period and one plant step (the live viewer's unit)."""
-        self.cycle(self.i)
-        self.plant.step()
+        plant.step()
         self.i += 1
+
+    def record(self) -> dict:
+        return self.last
 
     def _potential_field(self, q_ref) -> None:
         obs = self._perceive()
@@ -424,7 +410,7 @@ class AvoidanceSession:
         return _metrics(self.rec.log(), self.spec, self.executor, self.update_ms, self.reached_t,
                         self.params, self.monitor, self.plant.data)
 
-    def write(self, cfg: RunConfig, metrics: dict, wall: float) -> dict:
+    def write(self, cfg: RunConfig, metrics: dict, loop) -> dict:
         """Write the run folder at ``cfg.out`` (with the hull's tightness in ``metrics``)."""
         kin, spec, params, rec = self.kin, self.spec, self.params, self.rec
         tight = kin.hull.tightness(n_samples=4000, seed=0)
@@ -449,7 +435,7 @@ class AvoidanceSession:
                            "d_min_m": params.d_min, "spacing_m": params.spacing,
                            "strip_rate_hz": 1.0 / (self.executor.update_every * self.plant.dt),
                            "hull_spheres": kin.P, "ssm": spec.ssm},
-                   plots=plots, wall_time=wall)
+                   plots=plots, loops={"": loop})
         return metrics
 
 
@@ -463,10 +449,9 @@ def run_avoidance(cfg: RunConfig, spec: AvoidSpec, method: str = "strip", *,
                   report: bool = True) -> dict:
     """Simulate ``spec`` with ``method`` and write the run folder at ``cfg.out``; return metrics."""
     s = AvoidanceSession(spec, method, seed=int(cfg.seed), duration=cfg.duration)
-    wall = servo_loop(s.plant, s.steps, s.cycle, progress=cfg.progress,
-                      label=f"{spec.name}:{method}")
+    loop = servo_loop(s, s.steps, progress=cfg.progress, label=f"{spec.name}:{method}")
     metrics = s.metrics()
-    return s.write(cfg, metrics, wall) if report else metrics
+    return s.write(cfg, metrics, loop) if report else metrics
 
 
 def _time_to_goal(log, goal, tol: float = 0.05) -> float:

@@ -4,9 +4,10 @@
 
 1. ``opspace.scenarios.<name>.live`` if the scenario module defines one (``avoid``: an
    :class:`AvoidanceLive`);
-2. else an adapter of this module (:class:`ReachSession` for ``reach``; :class:`AvoidanceLive`
-   on the scenario's own spec for ``avoid-person`` and ``avoid-many``), built from the
-   scenario's own pieces (its controller, trajectory and constants), not a copy of them;
+2. else an adapter of this module (:class:`ReachLive` for ``reach``; :class:`AvoidanceLive`
+   for ``avoid-person`` and ``avoid-many``) around the scenario's own
+   :class:`~opspace.session.Session` (``module.session(cfg)``: the same plant, controller and
+   trajectory ``opspace run`` steps), paced by the viewer;
 3. else ``None``: the viewer then simulates the scenario headless and replays the run folder.
 
 A target that is not a scenario name may be an importable module (``mypkg.my_scenario``) with a
@@ -22,6 +23,7 @@ from collections.abc import Callable
 import numpy as np
 
 from opspace.errors import ConfigError
+from opspace.recipes import Q_ARM
 from opspace.viewer.live import (
     Arrows,
     Draggable,
@@ -73,43 +75,37 @@ def live_factory(target: str, module=None) -> LiveFactory | None:
 # --------------------------------------------------------------------------------------------
 
 
-class ReachSession(LiveSession):
-    """``reach`` live: the scenario's effector line, then a goal a person drags.
+class ReachLive(LiveSession):
+    """``reach`` live: the scenario's session, its effector line, then a goal a person drags.
 
     Until the goal gizmo is first moved, the effector target follows the scenario's own
-    minimum-jerk line (``reach.MOVE`` in ``reach.MOVE_TIME``); afterwards it follows the dragged
-    goal through a critically damped third-order filter (pole ``GOAL_BANDWIDTH`` rad/s, so the
-    target's acceleration stays continuous).  The controller is ``reach.make_controller``: pose
-    task first, base/arm coordination posture in its null space — drag the goal beyond the arm's
-    reach and the base follows.  Draws the effector and target frames, the planned line and the
-    effector's operational force ``F = J̄ᵀ Γ`` (= ``Λ F* + μ + p`` of the pose task).
+    minimum-jerk line (:meth:`~opspace.scenarios.reach.ReachSession.line`); afterwards it follows
+    the dragged goal through a critically damped third-order filter (pole ``GOAL_BANDWIDTH``
+    rad/s, so the target's acceleration stays continuous).  The controller is the scenario's
+    (:func:`opspace.recipes.reach_controller`): pose task first, base/arm coordination posture in
+    its null space — drag the goal beyond the arm's reach and the base follows.  Draws the
+    effector and target frames, the planned line and the effector's operational force
+    ``F = J̄ᵀ Γ`` (= ``Λ F* + μ + p`` of the pose task).
     """
 
     GOAL_BANDWIDTH = 2.0  # rad/s
     ROOM_MARGIN = 0.55  # m kept between the goal and the walls
 
     def __init__(self, cfg):
-        from opspace import robots
         from opspace.scenarios import reach
-        from opspace.sim import Plant
 
         self.reach = reach
-        self.model = robots.stanford_platform()
-        plant = Plant(robots.platform_room(poses=[(-1.5, -0.6, 0.0)]))
-        super().__init__(plant, name=reach.NAME, description=reach.DESCRIPTION,
-                         control_dt=plant.dt)
-        self.port = plant.port(self.model, "platform1/")
-        plant.reset("home")
-        self.ctl, self.task = reach.make_controller(self.model)
-        q0 = self.port.q().copy()
-        self.x0, self.R0 = self.model.frame_pose(q0, "ee")
-        self.x0 = np.asarray(self.x0, float).copy()
-        self.arm_idx = np.array([self.model.dof_index(j) for j in reach.ARM])
+        self.s = s = reach.ReachSession(int(getattr(cfg, "seed", 0) or 0), record=False,
+                                        target=self._target)
+        super().__init__(s.plant, name=reach.NAME, description=reach.DESCRIPTION,
+                         control_dt=s.dt)
+        self.model, self.port, self.task = s.model, s.port, s.task
+        self.x0, self.R0 = np.asarray(s.x0, float).copy(), s.R0
+        self.arm_idx = s.arm_idx
         self.goal: np.ndarray | None = None
         self.xd = self.x0.copy()
         self.vd = np.zeros(3)
         self.ad = np.zeros(3)
-        self.tau = np.zeros(self.model.nv)
         self._force_cache: tuple[float, np.ndarray] | None = None
         self._data = self.model.create_data()
         self.plots = [
@@ -123,12 +119,15 @@ class ReachSession(LiveSession):
         lx, ly = 8.0, 6.0  # platform_room's default room size (m)
         self._lim = np.array([lx / 2 - self.ROOM_MARGIN, ly / 2 - self.ROOM_MARGIN])
 
+    @property
+    def tau(self) -> np.ndarray:
+        """The last command (N·m, N)."""
+        return self.s.last.get("tau", np.zeros(self.model.nv))
+
     # ---- stepping
     def _target(self, t: float):
         if self.goal is None:
-            from opspace.trajectory import min_jerk
-
-            x, v, a = min_jerk(self.x0, self.x0 + self.reach.MOVE, self.reach.MOVE_TIME, t)
+            x, v, a = self.s.line(t)
             self.xd, self.vd, self.ad = (np.asarray(z, float).copy() for z in (x, v, a))
         else:
             w, dt = self.GOAL_BANDWIDTH, self.control_dt
@@ -139,12 +138,7 @@ class ReachSession(LiveSession):
         return self.xd, self.vd, self.ad
 
     def step(self) -> None:
-        x_d, xd_d, xdd_d = self._target(self.plant.time)
-        self.task.set_target(x_d, self.R0, xd_d, None, xdd_d)
-        q, v = self.port.q(), self.port.v()
-        self.tau = self.ctl.compute(q, v)
-        self.port.apply(self.tau)
-        self.plant.step()
+        self.s.step()
 
     # ---- dragging
     def obstacles(self) -> list[Draggable]:
@@ -199,7 +193,7 @@ class ReachSession(LiveSession):
             "ee_rot_err_mrad": 1e3 * float(np.linalg.norm(self.task.orientation.error)),
             "force_n": float(np.linalg.norm(F[:3])),
             "force_z_n": float(F[2]),
-            "arm_dev_rad": float(np.linalg.norm(q[self.arm_idx] - self.reach.Q_ARM)),
+            "arm_dev_rad": float(np.linalg.norm(q[self.arm_idx] - Q_ARM)),
             "torque_ratio": float(np.max(np.abs(self.tau) / self.model.limits.tau)),
         }
 
@@ -235,14 +229,11 @@ class AvoidanceLive(LiveSession):
 
     SHOWN_CONFIGURATIONS = 10
 
-    def __init__(self, spec, cfg=None):
-        from opspace.strips.scenario import AvoidanceSession
-
-        opts = getattr(cfg, "options", None) or {}
-        self.s = AvoidanceSession(spec, opts.get("method", "strip"),
-                                  seed=int(getattr(cfg, "seed", 0) or 0), record=False)
-        super().__init__(self.s.plant, name=spec.name, description=spec.description,
-                         control_dt=self.s.plant.dt)
+    def __init__(self, session):
+        self.s = session
+        spec = session.spec
+        super().__init__(session.plant, name=spec.name, description=spec.description,
+                         control_dt=session.dt)
         a, b = (np.asarray(p[:2], float) for p in (spec.start, spec.goal))
         self._a, self._u = a, (b - a) / max(float(np.linalg.norm(b - a)), 1e-9)
         task = "effector" if self.s.manip else "base"
@@ -366,14 +357,14 @@ class AvoidanceLive(LiveSession):
 def _avoid_person(cfg):
     from opspace.scenarios import avoid_person
 
-    return AvoidanceLive(avoid_person.spec(getattr(cfg, "seed", 0)), cfg)
+    return AvoidanceLive(avoid_person.session(cfg, record=False))
 
 
 def _avoid_many(cfg):
     from opspace.scenarios import avoid_many
 
-    return AvoidanceLive(avoid_many.spec(getattr(cfg, "seed", 0)), cfg)
+    return AvoidanceLive(avoid_many.session(cfg, record=False))
 
 
-ADAPTERS: dict[str, LiveFactory] = {"reach": ReachSession, "avoid-person": _avoid_person,
+ADAPTERS: dict[str, LiveFactory] = {"reach": ReachLive, "avoid-person": _avoid_person,
                                     "avoid-many": _avoid_many}

@@ -4,8 +4,8 @@ bus round trip between two processes at 1 kHz.
 What is compared (the issue's target: team cycle ≤ 2 × Σ the robots' own cycles):
 
 - a robot's **own cycle** is what that robot computes alone, per servo step, for the same kind
-  of task at its grasp: its whole-body controller (:func:`~opspace.cooperation.mission.
-  make_robot_controller`: the 6-D operational point O of the load reached through its grasp as
+  of task at its grasp: its whole-body controller (:func:`~opspace.recipes.
+  carry_controller`: the 6-D operational point O of the load reached through its grasp as
   level 1, base/arm coordination and joint limits as the posture) at a fixed target, with no
   load share, no messages and no object level;
 - the **team's cycle** is everything the team computes per servo step, object level included:
@@ -120,7 +120,7 @@ def cycle_suite(n: int, number: int = 300, repeat: int = 5) -> dict:
     from opspace.behaviors import BaseArmCoordination, JointLimitAvoidance
     from opspace.cooperation.augmented import AugmentedObject
     from opspace.cooperation.centralized import CentralizedController
-    from opspace.cooperation.mission import ARM, make_robot_controller
+    from opspace.recipes import ARM, carry_controller
     from opspace.robots import PUMA_POSTURES
     from opspace.tasks import PoseTask, PostureTask
 
@@ -146,7 +146,7 @@ def cycle_suite(n: int, number: int = 300, repeat: int = 5) -> dict:
     # level 1) alone, at a fixed target, without the team's logic
     own_ctls = []
     for a, o in zip(team.agents, obs, strict=True):
-        ctl, task = make_robot_controller(model, g)
+        ctl, task = carry_controller(model, g)
         task.set_grasp(a.task.grasp)
         task.set_target(a.task.x_d, a.task.R_d)
         task.set_wrench(np.zeros(6))
@@ -273,7 +273,7 @@ def zenoh_rtt(samples: int = 3000, size: int = 512, rate_hz: float = 1000.0) -> 
     a, b = f"tcp/127.0.0.1:{p0}", f"tcp/127.0.0.1:{p1}"
     node = Node(prefix, "bench", a, [])
     node.announce()
-    child = subprocess.Popen([sys.executable, "-m", "opspace.cooperation.bench", "echo", prefix,
+    child = subprocess.Popen([sys.executable, "-m", "opspace.bench.cooperation", "echo", prefix,
                               b, a], stdout=subprocess.DEVNULL)
     try:
         t0 = time.monotonic()
@@ -341,7 +341,7 @@ def zenoh_rtt_realtime(samples: int) -> dict:
     """:func:`zenoh_rtt` in a child process whose two processes run under ``SCHED_FIFO``
     priority 1 (as a robot computer would run its controller): the same bus, without the waits
     for a CPU that other processes on the machine cause.  ``{"error": …}`` where not permitted."""
-    r = subprocess.run([sys.executable, "-m", "opspace.cooperation.bench", "rtt-realtime",
+    r = subprocess.run([sys.executable, "-m", "opspace.bench.cooperation", "rtt-realtime",
                         str(samples)], capture_output=True, text=True, timeout=300)
     if r.returncode != 0:
         return {"error": (r.stderr.strip().splitlines() or ["failed"])[-1]}

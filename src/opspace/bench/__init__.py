@@ -1,5 +1,10 @@
 """``opspace bench``: timings as ratios to baselines measured in the same run, same process.
 
+The benchmarks, in one place and imported by nothing but the command line (lazily) and the
+scripts of ``benchmarks/``: this module (the operational-space suite, :func:`timeit`,
+:func:`main`), :mod:`opspace.bench.strips` (the strip update), :mod:`opspace.bench.cooperation`
+(team cycles, bus round trips), :mod:`opspace.bench.humanoid` (the humanoid's cycle).
+
 Baselines for the operational-space computation of the 9-DOF Stanford platform's effector:
 
 - **floor** — what any Pinocchio-based Python controller pays: ``computeAllTerms`` +
@@ -44,7 +49,7 @@ def operational_space_suite(number: int = 2000, repeat: int = 7) -> dict:
 
     from opspace import WholeBodyController, robots
     from opspace.dynamics import operational_space
-    from opspace.scenarios.reach import make_controller
+    from opspace.recipes import reach_controller
 
     model = robots.stanford_platform()
     pm = model.pin_model
@@ -99,7 +104,7 @@ def operational_space_suite(number: int = 2000, repeat: int = 7) -> dict:
     def ours():
         return operational_space(data, q, v, "ee")
 
-    ctl, task = make_controller(model)
+    ctl, task = reach_controller(model)
     x, R = model.frame_pose(q, "ee")
     task.set_target(x + 0.05, R)
     assert isinstance(ctl, WholeBodyController)
@@ -143,7 +148,7 @@ def main(quick: bool = False, out: str | None = None, suites: tuple[str, ...] = 
         payload["core"] = {k: {"us": t * 1e6, "ratio_to_floor": t / res["floor"]}
                            for k, t in res.items()}
     if "strips" in suites:
-        from opspace.strips.bench import suite as strip_suite
+        from opspace.bench.strips import suite as strip_suite
 
         res = strip_suite(quick=quick)
         for robot in ("platform", "humanoid27"):
@@ -154,16 +159,16 @@ def main(quick: bool = False, out: str | None = None, suites: tuple[str, ...] = 
                                          "speedup", "rate_hz"])
         payload["strips"] = res
     if "cooperation" in suites:
-        from opspace.cooperation.bench import suite as coop_suite
+        from opspace.bench.cooperation import suite as coop_suite
 
         res = coop_suite(quick=quick)
         print("\nCooperation")
         print(json.dumps(res, indent=1, default=float))
         payload["cooperation"] = res
     if "humanoid" in suites:
-        from opspace.scenarios.humanoid import bench as humanoid_bench
+        from opspace.bench.humanoid import suite as humanoid_suite
 
-        res = humanoid_bench(number=100 if quick else 500, repeat=3 if quick else 5)
+        res = humanoid_suite(number=100 if quick else 500, repeat=3 if quick else 5)
         print("\n24-DOF humanoid controller cycle (4 levels) vs its Pinocchio floor")
         print(json.dumps(res, indent=1, default=float))
         payload["humanoid"] = res
