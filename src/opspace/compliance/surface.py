@@ -94,7 +94,7 @@ class SurfaceRun:
         self.plant.step()
 
     def record(self) -> dict:
-        return self.last
+        return self.rec.sample(self.last)
 
     def log(self) -> dict[str, np.ndarray]:
         """The recorded log with the :attr:`DERIVED` channels added (also to ``rec.arrays``, so

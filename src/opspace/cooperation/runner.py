@@ -325,7 +325,7 @@ class TeamSession:
         self.i = i + 1
 
     def record(self) -> dict:
-        return self.last
+        return self.rec.sample(self.last)
 
     def metrics(self) -> dict:
         return compute_metrics(self.rec.log(), self.mission, self.scene, self.variant, self.team,

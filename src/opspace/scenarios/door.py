@@ -132,7 +132,7 @@ class DoorSession:
         plant.step()
 
     def record(self) -> dict:
-        return self.last
+        return self.rec.sample(self.last)
 
     def log(self) -> dict:
         """The log with the channels derived from it (:func:`_derive`)."""

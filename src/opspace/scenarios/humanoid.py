@@ -422,11 +422,9 @@ class HumanoidSession:
         self.i += 1
 
     def record(self) -> dict:
-        n, a = self.rec.n, self.rec.arrays
-        if n == 0:
-            return {}
-        out = {k: a[k][n - 1] for k in ("tau", "left_pose_err", "right_pose_err", "ranks")}
-        out.update(zip(self.SCALARS, self.scalars[n - 1], strict=True))
+        out = self.rec.sample(("tau", "left_pose_err", "right_pose_err", "ranks"))
+        if out:
+            out.update(zip(self.SCALARS, self.scalars[self.rec.n - 1], strict=True))
         return out
 
     def metrics(self) -> dict:

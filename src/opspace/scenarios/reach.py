@@ -76,7 +76,7 @@ class ReachSession:
         plant.step()
 
     def record(self) -> dict:
-        return self.last
+        return self.last if self.rec is None else self.rec.sample(self.last)
 
     def metrics(self) -> dict:
         log = self.rec.log()

@@ -50,6 +50,12 @@ class Recorder:
             a[k][i] = val
         self.n = i + 1
 
+    def sample(self, keys) -> dict:
+        """The last recorded sample of the channels ``keys``: name → row (a view; empty before
+        the first record)."""
+        i = self.n - 1
+        return {k: self.arrays[k][i] for k in keys} if i >= 0 else {}
+
     def log(self) -> dict[str, np.ndarray]:
         """The recorded samples (trimmed to the number recorded)."""
         return {k: v[:self.n] for k, v in self.arrays.items()}

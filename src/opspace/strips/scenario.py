@@ -387,7 +387,7 @@ class AvoidanceSession:
         self.i += 1
 
     def record(self) -> dict:
-        return self.last
+        return self.last if self.rec is None else self.rec.sample(self.last)
 
     def _potential_field(self, q_ref) -> None:
         obs = self._perceive()
