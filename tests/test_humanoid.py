@@ -12,7 +12,7 @@ from opspace import robots
 from opspace.behaviors import Gaze, SelfCollisionAvoidance, UprightTorso
 from opspace.behaviors.humanoid import segment_closest_points
 from opspace.errors import ConfigError, FrameNotFoundError
-from opspace.recipes import humanoid_controller
+from opspace.recipes import HUMANOID, humanoid_controller
 from opspace.robots import humanoid as hm
 from opspace.scenarios import humanoid as scen
 from opspace.sim import Plant
@@ -302,8 +302,8 @@ def test_paper_hierarchy_posture_does_not_disturb_the_hands(model):
             x, R = model.frame_pose(q, site)
             task.set_target(x + 0.02, R)
         parts["gaze"].set_target(target)
-        parts["gaze"].K *= k / scen.K_GAZE  # bandwidths² k (1/s²)
-        parts["torso"].K *= k / scen.K_UPRIGHT
+        parts["gaze"].K *= k / HUMANOID["k_gaze"]  # bandwidths² k (1/s²)
+        parts["torso"].K *= k / HUMANOID["k_upright"]
         tau = ctl.compute(q, v)
         assert not ctl.saturated
         accs.append(acc(q, v, tau))
