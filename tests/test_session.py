@@ -94,17 +94,23 @@ def test_servo_loop_times_and_finish_run_reports_realtime_factors(tmp_path):
     assert metrics["realtime_factor"] == written["realtime_factor"]  # the caller's dict too
 
 
-def test_eval_trial_is_a_pure_function_of_its_arguments():
-    from opspace.strips import evaluation
+def test_an_eval_trial_is_a_pure_function_of_scenario_seed_and_trial(tmp_path):
+    """``opspace eval``'s unit: the trial's spec from (scenario, seed, trial), its session driven
+    to the end (``run_avoidance``); twice the same metrics, another trial another crossing."""
+    from opspace.strips.evaluation import trial_spec
+    from opspace.strips.scenario import run_avoidance
 
-    a = evaluation.trial("avoid", 5, 2, "plan", duration=0.6)
-    b = evaluation.trial("avoid", 5, 2, "plan", duration=0.6)
+    def unit(trial):
+        spec, drawn = trial_spec("avoid", 5, trial, duration=0.6)
+        cfg = _cfg(tmp_path, seed=5 + trial)
+        return drawn, run_avoidance(cfg, spec, "plan", report=False)
+
     timing = ("strip_update_ms", "strip_update_cpu_ms")
+    (da, a), (db, b) = unit(2), unit(2)
+    assert da == db
     keys = [k for k in a if not k.startswith(timing)]
     assert keys == [k for k in b if not k.startswith(timing)]
     for k in keys:
         assert a[k] == b[k] or (isinstance(a[k], float) and math.isnan(a[k]) and math.isnan(b[k]))
-    # the trial's drawn crossing is its own: another trial index draws another one
-    c = evaluation.trial("avoid", 5, 3, "plan", duration=0.6)
-    assert (c["crossing_x"], c["speed2"]) != (a["crossing_x"], a["speed2"])
-    assert a["trial"] == 2 and a["method"] == "plan"
+    dc, _ = unit(3)
+    assert (dc["crossing_x"], dc["speed2"]) != (da["crossing_x"], da["speed2"])

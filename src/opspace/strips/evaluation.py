@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from opspace.errors import ConfigError
-from opspace.session import servo_loop
-from opspace.strips.scenario import METHODS, AvoidanceSession, Mover
+from opspace.scenarios._run import RunConfig
+from opspace.strips.scenario import METHODS, Mover, run_avoidance
 
-__all__ = ["main", "trial_spec", "trial_session", "trial", "evaluate", "summarise", "write_summary"]
+__all__ = ["main", "trial_spec", "evaluate", "summarise", "write_summary"]
 
 LABELS = {"strip": "elastic strip", "plan": "plan unmodified", "potential": "potential field"}
 #: simulated seconds per trial (long enough for detours, stops and replanning)
@@ -73,31 +73,16 @@ def _inside_room(mv: Mover, room, margin: float = 0.6) -> Mover:
     return Mover(mv.name, [t0 + lo * (t1 - t0), t0 + hi * (t1 - t0)], pts)
 
 
-def trial_session(scenario: str, seed: int, trial: int, method: str = "strip",
-                  duration: float | None = None) -> AvoidanceSession:
-    """Trial ``trial`` of the evaluation ``(scenario, seed)`` with ``method``, as a session."""
-    sp, _ = trial_spec(scenario, seed, trial, duration)
-    return AvoidanceSession(sp, method, seed=seed + trial, duration=duration)
-
-
-def trial(scenario: str, seed: int, trial: int, method: str = "strip",
-          duration: float | None = None) -> dict:
-    """One row of the evaluation: the metrics of trial ``trial`` with ``method`` and the trial's
-    drawn parameters — a pure function of its arguments (a worker process may run any trial)."""
-    s = trial_session(scenario, seed, trial, method, duration)
-    servo_loop(s, s.steps, progress=False)
-    _, kw = trial_spec(scenario, seed, trial, duration)
-    return {"trial": trial, "method": method, **kw, **s.metrics()}
-
-
-def evaluate(scenario: str, trials: int, seed: int, duration: float | None = None,
-             methods=METHODS) -> list[dict]:
-    """Every trial × method of the evaluation ``(scenario, seed)``, one after the other."""
+def evaluate(scenario: str, trials: int, seed: int, out: Path, duration: float | None = None,
+             methods=METHODS, progress: bool = False) -> list[dict]:
     rows = []
     for i in range(trials):
+        sp, kw = trial_spec(scenario, seed, i, duration)
         for mth in methods:
-            m = trial(scenario, seed, i, mth, duration)
-            rows.append(m)
+            cfg = RunConfig(out=out / f"trial{i:03d}_{mth}", seed=seed + i, video=False,
+                            progress=progress, duration=duration)
+            m = run_avoidance(cfg, sp, mth, report=False)
+            rows.append({"trial": i, "method": mth, **kw, **m})
             print(f"trial {i} {mth:9s} goal={m['goal_reached']} contacts={m['contacts']} "
                   f"clear={m['min_clearance_m']:.3f} ratio={m['path_length_ratio']:.2f}",
                   flush=True)
@@ -163,7 +148,7 @@ def main(args) -> int:
     out = Path(args.out or f"runs/eval-{args.scenario}")
     out.mkdir(parents=True, exist_ok=True)
     duration = getattr(args, "duration", None) or EVAL_DURATION.get(args.scenario)
-    rows = evaluate(args.scenario, trials, int(args.seed), duration)
+    rows = evaluate(args.scenario, trials, int(args.seed), out, duration)
     print(write_summary(rows, out, f"{args.scenario}: {trials} trials, seed {args.seed}"))
     return 0
 

@@ -407,15 +407,17 @@ class AvoidanceSession:
     def metrics(self) -> dict:
         if self.rec is None:
             raise StateError("metrics need the per-step log: build the session with record=True")
-        return _metrics(self.rec.log(), self.spec, self.executor, self.update_ms, self.reached_t,
-                        self.params, self.monitor, self.plant.data)
+        m = _metrics(self.rec.log(), self.spec, self.executor, self.update_ms, self.reached_t,
+                     self.params, self.monitor, self.plant.data)
+        m["hull_spheres"] = int(self.kin.P)
+        # volume(hull ∪ links) / volume(links), Monte Carlo with a fixed seed
+        m["hull_volume_ratio"] = float(self.kin.hull.tightness(n_samples=4000, seed=0).ratio)
+        return m
 
     def write(self, cfg: RunConfig, metrics: dict, loop) -> dict:
-        """Write the run folder at ``cfg.out`` (with the hull's tightness in ``metrics``)."""
+        """Write the run folder at ``cfg.out`` with ``metrics`` (:meth:`metrics`); ``loop``: the
+        servo loop's times (:func:`~opspace.session.servo_loop`)."""
         kin, spec, params, rec = self.kin, self.spec, self.params, self.rec
-        tight = kin.hull.tightness(n_samples=4000, seed=0)
-        metrics["hull_spheres"] = int(kin.P)
-        metrics["hull_volume_ratio"] = float(tight.ratio)  # volume(hull ∪ links) / volume(links)
         out = Path(cfg.out)
         out.mkdir(parents=True, exist_ok=True)
         rec.arrays["plan_xy"] = self.plan_xy
