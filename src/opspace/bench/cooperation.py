@@ -81,37 +81,21 @@ def _paired(fns: dict, number: int, repeat: int) -> dict:
 
 
 def _team(n: int, rate_hz: float = 1000.0):
-    """A grasped team of n platforms at a carrying state (plant run for 0.8 s)."""
-    from opspace import robots
+    """A grasped team of n platforms at a carrying state: the ``carry`` mission's in-process
+    team (:class:`~opspace.cooperation.runner.TeamSession`) stepped for 0.8 s."""
     from opspace.cooperation.bus import ChannelModel
-    from opspace.cooperation.runner import LocalTeam, Observation, Variant
-    from opspace.cooperation.scene import Grippers, carry_scene
+    from opspace.cooperation.runner import Observation, TeamSession, Variant
+    from opspace.cooperation.scene import carry_scene
     from opspace.scenarios.carry import make_mission
-    from opspace.sim import Plant
 
     sc = carry_scene(n, mass=8.0 if n == 2 else 9.0)
     mission = make_mission(sc)
-    mission.channel = ChannelModel(rate_hz, 0.0)
-    plant = Plant(sc.path)
-    plant.reset("home")
-    model = robots.stanford_platform()
-    ports = [plant.port(model, f"platform{k}/") for k in range(1, n + 1)]
-    grip = Grippers(plant, n)
-    team = LocalTeam(mission, [robots.stanford_platform() for _ in range(n)], plant.dt,
-                     Variant("b", channel=mission.channel))
-    step = 0
-    for step in range(800):
-        if step == 200:
-            for k in range(n):
-                grip.close(k)
-        obs = [Observation(p.q().copy(), p.v().copy(), *grip.readings(k),
-                           bool(grip.closed()[k])) for k, p in enumerate(ports)]
-        for p, tau in zip(ports, team.step(step, plant.time, obs), strict=False):
-            p.apply(tau)
-        plant.step()
-    obs = [Observation(p.q().copy(), p.v().copy(), *grip.readings(k), True)
-           for k, p in enumerate(ports)]
-    return sc, mission, model, team, obs, step + 1, plant.time
+    s = TeamSession(sc, mission, Variant("b", channel=ChannelModel(rate_hz, 0.0)), duration=0.8)
+    for _ in range(s.steps):
+        s.step()
+    obs = [Observation(p.q().copy(), p.v().copy(), *s.grip.readings(k), True)
+           for k, p in enumerate(s.ports)]
+    return sc, mission, s.model, s.team, obs, s.steps, s.plant.time
 
 
 def cycle_suite(n: int, number: int = 300, repeat: int = 5) -> dict:
