@@ -9,31 +9,33 @@ draw.  A person dragging an obstacle's gizmo in the browser calls
 :meth:`~LiveSession.move_obstacle`.  Everything runs in one thread (the viewer's), so a session
 needs no locks.
 
-Writing one (the scenario's ``run`` and ``live`` should share their controller code)::
+Writing one (wrap the scenario's own :class:`~opspace.session.Session` — its ``session(cfg)``, as
+:mod:`opspace.viewer.sessions` does — so that ``run`` and ``live`` step the same code)::
 
     from opspace.viewer.live import LiveSession, Visuals, StripVisual, Spheres, PlotGroup
 
-    class AvoidSession(LiveSession):
+    class AvoidLive(LiveSession):
         def __init__(self, cfg):
-            plant = Plant(scene_path)            # the MuJoCo plant the viewer draws
-            super().__init__(plant, name=NAME, description=DESCRIPTION, control_dt=plant.dt)
-            self.ctl, self.strip = ..., ...
+            self.s = my_scenario.session(cfg)    # the Session `opspace run` steps
+            super().__init__(self.s.plant, name=NAME, description=DESCRIPTION,
+                             control_dt=self.s.dt)  # the plant the viewer draws, its clock
             self.plots = [PlotGroup("Clearance", "m", ["clearance_m"], ["min clearance"]),
                           PlotGroup("Task error", "mm", ["ee_err_mm"], ["effector"])]
 
         def step(self):                          # one control period: sense, control, plant.step()
-            ...
-            self.plant.step()
+            self.s.step()
 
         def visuals(self):
-            return Visuals(strips=[StripVisual("platform1", points=self.strip.points,
-                                               radii=self.strip.bubble_radii)])
+            strip = self.s.strip
+            return Visuals(strips=[StripVisual("platform1", points=strip.points,
+                                               radii=strip.bubble_radii)])
 
         def signals(self):
-            return {"clearance_m": self.clearance, "ee_err_mm": 1e3 * self.err}
+            r = self.s.record()                  # what the period logged
+            return {"clearance_m": r["clearance"], "ee_err_mm": 1e3 * r["ee_err"]}
 
-    def live(cfg: RunConfig) -> AvoidSession:
-        return AvoidSession(cfg)
+    def live(cfg: RunConfig) -> AvoidLive:
+        return AvoidLive(cfg)
 
 Protocol (all lengths m, forces N, times s, world frame of the MuJoCo scene):
 
