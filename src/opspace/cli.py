@@ -1,4 +1,4 @@
-"""``opspace`` command line: list, run, replay, demo, bench."""
+"""``opspace`` command line: list, robots, run, replay, demo, eval, view, bench."""
 
 from __future__ import annotations
 
@@ -18,6 +18,23 @@ def _cmd_list(args) -> int:
         mod = scenarios.get(name)
         first = re.split(r"\.\s+(?=[A-Z])", mod.DESCRIPTION.strip(), maxsplit=1)[0].rstrip(".")
         print(f"{name:<14} {first}.")
+    return 0
+
+
+def _cmd_robots(args) -> int:
+    from opspace.robots import catalog
+
+    print(f"{'name':<10} {'nq':>3} {'nv':>3} {'frames':>6}  {'effector':<22} {'backend':<7} source")
+    for name in args.names or catalog.names():
+        e = catalog.entry(name)
+        try:
+            m = catalog.load(name)
+        except OpspaceError as err:  # e.g. example-robot-data not installed
+            print(f"{e.name:<10} {'-':>3} {'-':>3} {'-':>6}  {e.effector:<22} {'-':<7} "
+                  f"{e.source}: {err}")
+            continue
+        print(f"{e.name:<10} {m.nq:>3} {m.nv:>3} {len(m.frame_names):>6}  {e.effector:<22} "
+              f"{catalog.backend_of(m):<7} {e.source}: {e.description}")
     return 0
 
 
@@ -85,6 +102,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     sub.add_parser("list", help="list the scenarios").set_defaults(fn=_cmd_list)
+
+    rb = sub.add_parser("robots", help="list the robots robots.load(NAME) knows, with nq/nv/frames")
+    rb.add_argument("names", nargs="*", help="only these robots")
+    rb.set_defaults(fn=_cmd_robots)
 
     r = sub.add_parser("run", help="run a scenario and write its run folder")
     r.add_argument("scenario")

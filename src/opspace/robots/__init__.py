@@ -8,13 +8,17 @@ file the MuJoCo plant simulates (``model.mjcf_path``).
 ``puma560()``                fixed-base PUMA 560, joints ``joint1``…``joint6``
 ``stanford_platform()``      9 DOF: ``base_x, base_y, base_yaw, joint1``…``joint6``
 ``two_platform_room(...)``   path of a room MJCF with ``platform1/…`` and ``platform2/…``
+``load(name)``               any robot of :mod:`opspace.robots.catalog` by name: the three above
+                             and URDF arms of ``example-robot-data`` (``panda``, ``ur5``, …)
 ===========================  ======================================================================
 
 Every robot has the sites ``ee`` (operational point, at the PUMA flange frame F_6) and
 ``ft_site`` with the wrist force/torque sensors ``ft_force`` / ``ft_torque``.
 """
 
+from opspace.robots import catalog
 from opspace.robots._assets import ASSETS_DIR, asset_path, cache_dir
+from opspace.robots.catalog import load
 from opspace.robots.humanoid import humanoid24, humanoid24_path, humanoid_scene  # noqa: F401
 from opspace.robots.platform import (
     BASE_JOINT_NAMES,
@@ -52,5 +56,5 @@ __all__ = [
     "stanford_platform_xml", "PLATFORM_JOINT_NAMES", "BASE_JOINT_NAMES",
     "EE_SITE", "FT_SITE", "FT_FORCE_SENSOR", "FT_TORQUE_SENSOR", "FLANGE_BODY",
     "two_platform_room", "platform_room", "platform_room_spec", "add_obstacle", "add_person", "Obstacle",
-    "write_spec",
+    "write_spec", "catalog", "load",
 ]

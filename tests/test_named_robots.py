@@ -1,0 +1,142 @@
+"""Robots by name: every robot of the catalogue loads, and its operational-space quantities
+satisfy their defining identities against computations that do not go through opspace.
+
+Independent references, from Python Pinocchio on the same ``pin_model`` (never the opspace data
+cache nor the compiled kernel):
+
+- ``A`` from the kinetic energy ``T(q, v) = ½ vᵀ A v`` (``pin.computeKineticEnergy``: a sum
+  over the bodies' spatial velocities and inertias, no CRBA), by polarisation
+  ``A_ij = T(e_i + e_j) − T(e_i) − T(e_j)`` (Pinocchio 4 counts the rotor inertias
+  ``½ Σ armature v²`` in T);
+- ``J`` by central finite differences of the frame placement along ``pin.integrate``;
+- ``g`` and ``b + g`` by RNEA; ``J̇ q̇`` from Pinocchio's classical frame acceleration at q̈ = 0;
+- the forward dynamics (ABA) under the operational-space torque: the task decouples.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from opspace import robots
+from opspace.cli import main as cli_main
+from opspace.dynamics import operational_space
+from opspace.errors import ConfigError
+
+NAMES = robots.catalog.names()
+
+
+def _state(model, seed=3):
+    """A random configuration inside the joint limits and a random velocity."""
+    rng = np.random.default_rng(seed)
+    pm = model.pin_model
+    lo = np.where(np.isfinite(model.limits.q_lower), model.limits.q_lower, -np.pi)
+    hi = np.where(np.isfinite(model.limits.q_upper), model.limits.q_upper, np.pi)
+    q = pin.randomConfiguration(pm, np.maximum(lo, -np.pi), np.minimum(hi, np.pi))
+    return q, rng.uniform(-0.5, 0.5, model.nv)
+
+
+def _mass_matrix_from_kinetic_energy(model, q):
+    pm = model.pin_model
+    pd = pm.createData()
+    nv = model.nv
+
+    def T(v):
+        return pin.computeKineticEnergy(pm, pd, q, v)
+
+    E = np.eye(nv)
+    Tii = np.array([T(E[i]) for i in range(nv)])
+    A = np.diag(2.0 * Tii)
+    for i in range(nv):
+        for j in range(i + 1, nv):
+            A[i, j] = A[j, i] = T(E[i] + E[j]) - Tii[i] - Tii[j]
+    return A
+
+
+def _jacobian_fd(model, q, frame, h=1e-6):
+    pm = model.pin_model
+    pd = pm.createData()
+    fid = model.frame_id(frame)  # first frame of that name, as opspace picks it
+
+    def placement(dq):
+        qq = pin.integrate(pm, q, dq)
+        pin.framesForwardKinematics(pm, pd, qq)
+        return pd.oMf[fid].copy()
+
+    J = np.zeros((6, model.nv))
+    for k in range(model.nv):
+        e = np.zeros(model.nv)
+        e[k] = h
+        Mp, Mm = placement(e), placement(-e)
+        J[:3, k] = (Mp.translation - Mm.translation) / (2 * h)
+        J[3:, k] = pin.log3(Mp.rotation @ Mm.rotation.T) / (2 * h)  # world-axes rotation
+    return J
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_named_robot_operational_space(name, record_property):
+    model = robots.load(name)
+    e = robots.catalog.entry(name)
+    record_property("backend", robots.catalog.backend_of(model))
+    assert model.nv >= 5 and e.effector in model.frame_names
+    q, v = _state(model)
+    os_ = operational_space(model, q, v, e.effector)
+    pm = model.pin_model
+    pd = pm.createData()
+
+    A = _mass_matrix_from_kinetic_energy(model, q)
+    J = _jacobian_fd(model, q, e.effector)
+    np.testing.assert_allclose(os_.J, J, atol=1e-6 * (1 + np.abs(J).max()))
+    Ainv = np.linalg.inv(A)
+    Lambda_inv = J @ Ainv @ J.T
+    scale = np.abs(Lambda_inv).max()
+    np.testing.assert_allclose(os_.Lambda_inv, Lambda_inv, atol=1e-6 * scale)
+
+    # a generalized inverse, exact on the kept rank: J J̄ is the identity on the kept task
+    # directions and annihilates the dropped ones; Λ Λ⁻¹ Λ = Λ
+    P = os_.J @ os_.Jbar
+    np.testing.assert_allclose(P @ P, P, atol=1e-8)
+    assert np.isclose(np.trace(P), os_.rank, atol=1e-8)
+    if os_.rank == 6:
+        np.testing.assert_allclose(P, np.eye(6), atol=1e-8)
+    np.testing.assert_allclose(os_.Lambda @ Lambda_inv @ os_.Lambda, os_.Lambda,
+                               atol=1e-6 * np.abs(os_.Lambda).max())
+    # dynamic consistency: a null-space torque Nᵀ Γ0 produces no task acceleration
+    G0 = np.random.default_rng(7).normal(size=model.nv)
+    np.testing.assert_allclose(J @ Ainv @ (os_.N.T @ G0), 0.0,
+                               atol=1e-7 * np.abs(J @ Ainv @ G0).max())
+
+    # p = J̄ᵀ g, with g by RNEA
+    g = pin.rnea(pm, pd, q, np.zeros(model.nv), np.zeros(model.nv))
+    np.testing.assert_allclose(os_.p, os_.Jbar.T @ g, atol=1e-6 * (1 + np.abs(g).max()))
+
+    # decoupling through the forward dynamics: Γ = Jᵀ(Λ a* + μ + p) gives ẍ = a* on the kept
+    # directions (Pinocchio's ABA, an algorithm opspace never uses)
+    a_star = np.random.default_rng(11).normal(size=6)
+    tau = os_.J.T @ (os_.Lambda @ a_star + os_.mu + os_.p)
+    ddq = pin.aba(pm, pd, q, v, tau)
+    pin.forwardKinematics(pm, pd, q, v, np.zeros(model.nv))
+    fid = model.frame_id(e.effector)
+    Jdot_v = pin.getFrameClassicalAcceleration(pm, pd, fid, pin.LOCAL_WORLD_ALIGNED).vector
+    xdd = J @ ddq + Jdot_v
+    np.testing.assert_allclose(P @ xdd, P @ a_star, atol=1e-5 * (1 + np.abs(a_star).max()))
+
+
+def test_names_aliases_and_errors():
+    assert robots.load("puma").nv == robots.load("puma560").nv == 6
+    with pytest.raises(ConfigError, match="unknown robot 'nope'.*panda"):
+        robots.load("nope")
+    with pytest.raises(ConfigError, match="takes no options"):
+        robots.load("platform", floating_base=True)
+    free = robots.load("ur5", floating_base=True)
+    assert (free.nq, free.nv) == (13, 12)
+
+
+def test_cli_lists_every_robot_with_its_sizes(capsys):
+    assert cli_main(["robots"]) == 0
+    out = capsys.readouterr().out
+    rows = {line.split()[0]: line.split() for line in out.splitlines()[1:] if line.strip()}
+    assert set(rows) == set(NAMES)
+    panda = robots.load("panda")
+    assert rows["panda"][1:4] == [str(panda.nq), str(panda.nv), str(len(panda.frame_names))]
