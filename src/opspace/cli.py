@@ -58,7 +58,7 @@ def _cmd_run(args) -> int:
 def _cmd_replay(args) -> int:
     from opspace.report import render_video
 
-    path = render_video(Path(args.dir), out=args.out)
+    path = render_video(Path(args.dir), out=args.out, source=args.source)
     print(f"video: {path.resolve()}")
     return 0
 
@@ -121,9 +121,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(fn=_cmd_run)
 
-    rp = sub.add_parser("replay", help="render a run folder's log.npz into a video (no simulation)")
+    rp = sub.add_parser("replay", help="render a run folder's log.npz or log.mcap into a video "
+                                       "(no simulation)")
     rp.add_argument("dir")
     rp.add_argument("--out", help="output MP4 (default DIR/video.mp4)")
+    rp.add_argument("--source", choices=["auto", "npz", "mcap"], default="auto",
+                    help="the log to render (auto: log.npz if present, else log.mcap)")
     rp.set_defaults(fn=_cmd_replay)
 
     d = sub.add_parser("demo", help="run every scenario and write an index page")

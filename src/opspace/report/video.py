@@ -108,13 +108,25 @@ def _checked(log: Mapping[str, np.ndarray], key: str, shape: tuple[int, ...]) ->
     return a
 
 
-def load_run(run_dir: str | os.PathLike) -> RunLog:
-    """Load ``scene.xml`` and the state arrays of ``log.npz``, checking every shape.
+def load_run(run_dir: str | os.PathLike, source: str = "auto") -> RunLog:
+    """Load ``scene.xml`` and the state arrays of ``log.npz`` (``source="npz"``) or of
+    ``log.mcap`` (``"mcap"``: :func:`opspace.report.mcap.read_state`), checking every shape;
+    ``"auto"`` takes log.npz if there is one, else log.mcap.
 
-    Raises ModelLoadError (scene), ConfigError (missing log) or StateError (bad arrays).
+    Raises ModelLoadError (scene), ConfigError (missing log, bad source) or StateError (bad
+    arrays).
     """
+    if source not in ("auto", "npz", "mcap"):
+        raise ConfigError(f"source must be 'auto', 'npz' or 'mcap', got {source!r}")
     model = load_model(run_dir)
-    log = load_log(run_dir)
+    if source == "auto":
+        source = "npz" if (Path(run_dir) / "log.npz").is_file() else "mcap"
+    if source == "mcap":
+        from opspace.report.mcap import MCAP_NAME, read_state
+
+        log = read_state(Path(run_dir) / MCAP_NAME, model)
+    else:
+        log = load_log(run_dir)
     for key in ("time", "qpos"):
         if key not in log:
             raise StateError(f"log.npz has no '{key}' array (has: {sorted(log)})")
@@ -437,17 +449,19 @@ def render_video(
     camera: CameraSpec = None,
     max_seconds: float | None = None,
     speed: float = 1.0,
+    source: str = "auto",
 ) -> Path:
     """Replay ``run_dir`` (scene.xml + log.npz) into an H.264 MP4 (yuv420p); nothing re-simulated.
 
     Frames as in :func:`frame_indices` (``speed`` > 1 plays faster than real time;
     ``max_seconds`` [s of run time] cuts the video).  ``width``/``height`` [px] are rounded down
     to even numbers (yuv420p needs them).  ``camera``: see :func:`resolve_camera`.  ``out``
-    defaults to ``run_dir/video.mp4``.  Returns the MP4 path.
+    defaults to ``run_dir/video.mp4``.  ``source``: the log to replay (see :func:`load_run`).
+    Returns the MP4 path.
     """
     import imageio_ffmpeg
 
-    run = load_run(run_dir)
+    run = load_run(run_dir, source)
     idx = frame_indices(run.time, fps, max_seconds, speed)
     out = Path(run_dir) / VIDEO_NAME if out is None else Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -1,8 +1,9 @@
 """What every scenario shares: the servo loop with its progress bar, and the run folder writer.
 
 A run folder holds ``scene.xml`` (the exact MJCF simulated), ``log.npz`` (time, MuJoCo qpos/qvel/
-ctrl of every step plus the scenario's channels), ``metrics.json``, ``meta.json``, PNG plots, an
-MP4 rendered offscreen and ``report.html`` (DESIGN.md §5).
+ctrl of every step plus the scenario's channels), ``log.mcap`` (the same log in Foxglove's
+schemas, :mod:`opspace.report.mcap`), ``metrics.json``, ``meta.json``, PNG plots, an MP4
+rendered offscreen and ``report.html`` (DESIGN.md §5).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from opspace.report.mcap import write_mcap
 from opspace.sim.plant import Plant
 from opspace.sim.record import Recorder
 
@@ -74,6 +76,7 @@ def finish_run(cfg: RunConfig, *, plant: Plant, recorder: Recorder, metrics: dic
     out.mkdir(parents=True, exist_ok=True)
     plant.save_xml(out / "scene.xml")
     recorder.save(out)
+    write_mcap(out, recorder.log(), plant.model)  # log.mcap: the same log, for Foxglove
     sim_time = float(recorder.n * plant.dt)
     metrics = {k: _plain(v) for k, v in metrics.items()}
     metrics.setdefault("duration_s", sim_time)
