@@ -140,6 +140,16 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--trials", type=int, default=20)
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--out", help="output folder (default runs/eval-SCENARIO)")
+    e.add_argument("--duration", type=float, help="simulated seconds per trial (default: the "
+                                                   "scenario's eval duration)")
+    e.add_argument("--workers", type=int, default=1,
+                   help="trials at a time: local processes, or CPUs of a local Ray (default 1)")
+    e.add_argument("--ray", metavar="ADDRESS",
+                   help="run the trials as Ray tasks: 'local' (start Ray here), 'auto' (the "
+                        "running cluster) or a cluster address (pip install 'opspace[ray]')")
+    e.add_argument("--resume", action="store_true",
+                   help="keep the trials already in the output folder, run only the others")
+    e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(fn=_cmd_eval)
 
     w = sub.add_parser("view", help="live browser viewer of a scenario, or replay of a run folder")

@@ -7,13 +7,26 @@ cut to the room, :func:`_inside_room`), and runs
 the ``avoid`` scenario (30 s simulated) three times: with the elastic strip, executing the plan
 unmodified, and with a purely reactive potential field (no strip). Per method: success rate
 (goal reached with no contact), minimum clearance (MuJoCo geometry), path-length ratio to the
-plan, time to goal. Writes ``trials.json``, ``summary.json``, ``summary.md`` and
-``comparison.png`` into the output folder.
+plan, time to goal, with a Wilson 95 % interval on the success rate. Writes ``trials.json``,
+``summary.json``, ``summary.md`` and ``comparison.png`` into the output folder.
+
+**Dispatch.** The unit of work is one (trial, method): :func:`run_trial`, whose result depends
+only on ``(scenario, seed, trial, method, duration)``. Units run one after another
+(``--workers 1``), in ``K`` local processes (``--workers K``, :mod:`concurrent.futures`) or as
+Ray tasks (``--ray local|auto|ADDRESS``, one CPU each); each finished unit is written at once to
+``trials/NNNN_METHOD.json``, so ``--resume`` reruns only what is missing, and ``trials.json`` is
+assembled from those files in (trial, method) order: the same bytes whichever way the trials
+ran. Wall and CPU times of the machine (the strip's update times, each unit's run time) are kept
+out of ``trials.json``, in ``timings.json``.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import os
+import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +35,8 @@ from opspace.errors import ConfigError
 from opspace.scenarios._run import RunConfig
 from opspace.strips.scenario import METHODS, Mover, run_avoidance
 
-__all__ = ["main", "trial_spec", "evaluate", "summarise", "write_summary"]
+__all__ = ["main", "trial_spec", "run_trial", "evaluate", "summarise", "wilson_interval",
+           "write_summary"]
 
 LABELS = {"strip": "elastic strip", "plan": "plan unmodified", "potential": "potential field"}
 #: simulated seconds per trial (long enough for detours, stops and replanning)
@@ -73,20 +87,151 @@ def _inside_room(mv: Mover, room, margin: float = 0.6) -> Mover:
     return Mover(mv.name, [t0 + lo * (t1 - t0), t0 + hi * (t1 - t0)], pts)
 
 
+#: metrics that measure the machine (wall / CPU time), not the trial: kept out of trials.json
+MACHINE_KEYS = ("strip_update_ms_p50", "strip_update_ms_p99", "strip_update_cpu_ms_p50",
+                "strip_update_cpu_ms_p99")
+UNITS_DIR = "trials"
+
+
+def run_trial(scenario: str, seed: int, trial: int, method: str,
+              duration: float | None = None) -> tuple[dict, dict]:
+    """One trial of one method: ``(row, timing)``. ``row`` depends only on the arguments;
+    ``timing`` holds :data:`MACHINE_KEYS` and the unit's wall / CPU time (s)."""
+    t0, c0 = time.perf_counter(), time.thread_time()
+    sp, kw = trial_spec(scenario, seed, trial, duration)
+    cfg = RunConfig(out=Path(os.devnull), seed=seed + trial, video=False, progress=False,
+                    duration=duration)
+    m = run_avoidance(cfg, sp, method, report=False)
+    row = {"trial": trial, "method": method, **kw,
+           **{k: v for k, v in m.items() if k not in MACHINE_KEYS}}
+    timing = {k: m[k] for k in MACHINE_KEYS if k in m}
+    timing.update(wall_s=time.perf_counter() - t0, cpu_s=time.thread_time() - c0)
+    return row, timing
+
+
+def _unit_path(out: Path, trial: int, method: str) -> Path:
+    return out / UNITS_DIR / f"{trial:04d}_{method}.json"
+
+
+def _campaign(scenario, seed, duration) -> dict:
+    return {"scenario": scenario, "seed": int(seed), "duration_s": duration}
+
+
+def _load_unit(path: Path, campaign: dict) -> tuple[dict, dict] | None:
+    try:
+        u = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None  # absent or half-written: run it again
+    if u.get("campaign") != campaign:
+        raise ConfigError(f"{path} belongs to another campaign ({u.get('campaign')}, not "
+                          f"{campaign}); use another --out or drop --resume")
+    return u["row"], u["timing"]
+
+
+def _save_unit(path: Path, campaign: dict, row: dict, timing: dict) -> None:
+    tmp = path.with_suffix(".part")
+    tmp.write_text(json.dumps({"campaign": campaign, "row": row, "timing": timing},
+                              default=float) + "\n")
+    os.replace(tmp, path)  # a unit file is complete or absent
+
+
+def _sequential(units, args) -> Iterator[tuple[tuple, tuple]]:
+    for u in units:
+        yield u, run_trial(*args(u))
+
+
+def _processes(units, args, workers: int) -> Iterator[tuple[tuple, tuple]]:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    ctx = multiprocessing.get_context("spawn")  # fresh interpreters: no state forked from here
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futures = {pool.submit(run_trial, *args(u)): u for u in units}
+        for f in as_completed(futures):
+            yield futures[f], f.result()
+
+
+def _ray(units, args, address: str, workers: int) -> Iterator[tuple[tuple, tuple]]:
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError('--ray needs Ray: pip install "opspace[ray]"') from None
+    if not ray.is_initialized():
+        os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no reporting home
+        if address == "local":
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
+    task = ray.remote(num_cpus=1)(run_trial)
+    pending = {task.remote(*args(u)): u for u in units}
+    while pending:
+        (ref,), _ = ray.wait(list(pending), num_returns=1)
+        yield pending.pop(ref), ray.get(ref)
+
+
 def evaluate(scenario: str, trials: int, seed: int, out: Path, duration: float | None = None,
-             methods=METHODS, progress: bool = False) -> list[dict]:
-    rows = []
-    for i in range(trials):
-        sp, kw = trial_spec(scenario, seed, i, duration)
-        for mth in methods:
-            cfg = RunConfig(out=out / f"trial{i:03d}_{mth}", seed=seed + i, video=False,
-                            progress=progress, duration=duration)
-            m = run_avoidance(cfg, sp, mth, report=False)
-            rows.append({"trial": i, "method": mth, **kw, **m})
-            print(f"trial {i} {mth:9s} goal={m['goal_reached']} contacts={m['contacts']} "
-                  f"clear={m['min_clearance_m']:.3f} ratio={m['path_length_ratio']:.2f}",
-                  flush=True)
-    return rows
+             methods=METHODS, progress: bool = False, *, workers: int = 1,
+             ray: str | None = None, resume: bool = False) -> tuple[list[dict], list[dict]]:
+    """Run every (trial, method) not already in ``out/trials/`` (all of them unless ``resume``)
+    and return ``(rows, timings)`` of the whole campaign in (trial, method) order.
+
+    ``workers``: local processes (1: in this process); ``ray``: ``"local"`` (start Ray here with
+    ``workers`` CPUs), ``"auto"`` (the running cluster) or a cluster address; ``None``: no Ray.
+    """
+    from tqdm import tqdm
+
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    out = Path(out)
+    (out / UNITS_DIR).mkdir(parents=True, exist_ok=True)
+    campaign = _campaign(scenario, seed, duration)
+    units = [(i, m) for i in range(trials) for m in methods]
+    done = {}
+    for u in units:
+        p = _unit_path(out, *u)
+        if not resume:
+            p.unlink(missing_ok=True)
+        elif (r := _load_unit(p, campaign)) is not None:
+            done[u] = r
+    todo = [u for u in units if u not in done]
+
+    def args(u):
+        return scenario, int(seed), u[0], u[1], duration
+
+    if ray is not None:
+        results = _ray(todo, args, ray, workers)
+    elif workers > 1 and len(todo) > 1:
+        results = _processes(todo, args, workers)
+    else:
+        results = _sequential(todo, args)
+    bar = tqdm(total=len(units), initial=len(done), unit="trial", disable=not progress,
+               desc=f"eval {scenario}", smoothing=0.1)
+    try:
+        for u, (row, timing) in results:
+            _save_unit(_unit_path(out, *u), campaign, row, timing)
+            done[u] = (row, timing)
+            bar.update(1)
+            if progress:
+                bar.write(f"trial {u[0]} {u[1]:9s} goal={row['goal_reached']} "
+                          f"contacts={row['contacts']} clear={row['min_clearance_m']:.3f} "
+                          f"ratio={row['path_length_ratio']:.2f}")
+    finally:
+        bar.close()
+    # a unit's JSON round trip is what makes trials.json identical however it was computed
+    rows = [json.loads(json.dumps(done[u][0], default=float)) for u in units]
+    return rows, [done[u][1] for u in units]
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (95 % for the default ``z``):
+    ``(p̂ + z²/2n ± z √(p̂(1−p̂)/n + z²/4n²)) / (1 + z²/n)``."""
+    if n <= 0 or not 0 <= successes <= n:
+        raise ConfigError(f"need 0 <= successes <= n, n > 0; got {successes}/{n}")
+    p = successes / n
+    den = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def summarise(rows: list[dict]) -> dict:
@@ -103,6 +248,7 @@ def summarise(rows: list[dict]) -> dict:
                     "min": float(v.min()) if v.size else None}
 
         out[mth] = {"trials": len(rs), "success_rate": len(ok) / len(rs),
+                    "success_ci95": list(wilson_interval(len(ok), len(rs))),
                     "contact_trials": sum(r["contacts"] > 0 for r in rs),
                     "min_clearance_m": stat("min_clearance_m"),
                     "path_length_ratio": stat("path_length_ratio", ok or rs),
@@ -145,31 +291,54 @@ def main(args) -> int:
     trials = int(args.trials)
     if trials < 1:
         raise ConfigError(f"--trials must be >= 1, got {trials}")
+    if args.scenario not in EVAL_DURATION:
+        raise ConfigError(f"eval supports {', '.join(EVAL_DURATION)}; got {args.scenario!r}")
+    workers = int(getattr(args, "workers", 1))
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
     out = Path(args.out or f"runs/eval-{args.scenario}")
     out.mkdir(parents=True, exist_ok=True)
     duration = getattr(args, "duration", None) or EVAL_DURATION.get(args.scenario)
-    rows = evaluate(args.scenario, trials, int(args.seed), out, duration)
-    print(write_summary(rows, out, f"{args.scenario}: {trials} trials, seed {args.seed}"))
+    ray = getattr(args, "ray", None)
+    t0 = time.perf_counter()
+    rows, timings = evaluate(args.scenario, trials, int(args.seed), out, duration,
+                             progress=not getattr(args, "quiet", False), workers=workers,
+                             ray=ray, resume=bool(getattr(args, "resume", False)))
+    wall = time.perf_counter() - t0
+    how = f"ray {ray}" if ray else f"{workers} worker{'s' if workers > 1 else ''}"
+    print(write_summary(rows, out, f"{args.scenario}: {trials} trials, seed {args.seed}",
+                        timings=timings, wall_s=wall, dispatch=how))
     return 0
 
 
-def write_summary(rows: list[dict], out: Path, title: str) -> str:
-    """trials.json, summary.json, summary.md and comparison.png of ``rows`` in ``out``; returns
-    the markdown table."""
-    summary = summarise(rows)
+def write_summary(rows: list[dict], out: Path, title: str, *, timings: list[dict] | None = None,
+                  wall_s: float | None = None, dispatch: str | None = None) -> str:
+    """trials.json, summary.json, summary.md and comparison.png of ``rows`` in ``out`` (and
+    timings.json of ``timings``, one per row); returns the markdown table."""
+    timings = timings or [{} for _ in rows]
+    summary = summarise([{**t, **r} for r, t in zip(rows, timings, strict=True)])
     (out / "trials.json").write_text(json.dumps(rows, indent=1, default=float) + "\n")
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     lines = [f"# eval {title}", "",
-             "| method | success | contact trials | min clearance (m) | path ratio | time to goal (s) |",
+             "| method | success (95 % CI) | contact trials | min clearance (m) | path ratio "
+             "| time to goal (s) |",
              "|---|---|---|---|---|---|"]
 
     def f(x):
         return "–" if x is None else f"{x:.3f}"
 
     for m, s in summary.items():
-        lines.append(f"| {LABELS.get(m, m)} | {s['success_rate']:.2f} | {s['contact_trials']} | "
+        lo, hi = s["success_ci95"]
+        lines.append(f"| {LABELS.get(m, m)} | {s['success_rate']:.2f} [{lo:.2f}, {hi:.2f}] | "
+                     f"{s['contact_trials']} | "
                      f"{f(s['min_clearance_m']['min'])} (mean {f(s['min_clearance_m']['mean'])}) | "
                      f"{f(s['path_length_ratio']['mean'])} | {f(s['time_to_goal_s']['mean'])} |")
+    unit_wall = [t["wall_s"] for t in timings if "wall_s" in t]
+    if wall_s is not None and unit_wall:
+        busy = float(np.sum(unit_wall))
+        lines += ["", f"{len(rows)} runs ({dispatch}): {wall_s:.1f} s wall, {busy:.1f} s in the "
+                      f"runs themselves ({busy / wall_s:.2f} runs at a time on average)"]
+    (out / "timings.json").write_text(json.dumps(timings, indent=1, default=float) + "\n")
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     _plot(summary, out / "comparison.png")
     return "\n".join(lines)
