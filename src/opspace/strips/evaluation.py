@@ -96,7 +96,8 @@ UNITS_DIR = "trials"
 def run_trial(scenario: str, seed: int, trial: int, method: str,
               duration: float | None = None) -> tuple[dict, dict]:
     """One trial of one method: ``(row, timing)``. ``row`` depends only on the arguments;
-    ``timing`` holds :data:`MACHINE_KEYS` and the unit's wall / CPU time (s)."""
+    ``timing`` holds :data:`MACHINE_KEYS`, the unit's wall and thread CPU time (s), and the pid
+    and CPU time (s) of the process that ran it, at its end (start-up included)."""
     t0, c0 = time.perf_counter(), time.thread_time()
     sp, kw = trial_spec(scenario, seed, trial, duration)
     cfg = RunConfig(out=Path(os.devnull), seed=seed + trial, video=False, progress=False,
@@ -105,7 +106,8 @@ def run_trial(scenario: str, seed: int, trial: int, method: str,
     row = {"trial": trial, "method": method, **kw,
            **{k: v for k, v in m.items() if k not in MACHINE_KEYS}}
     timing = {k: m[k] for k in MACHINE_KEYS if k in m}
-    timing.update(wall_s=time.perf_counter() - t0, cpu_s=time.thread_time() - c0)
+    timing.update(wall_s=time.perf_counter() - t0, cpu_s=time.thread_time() - c0,
+                  pid=os.getpid(), process_cpu_s=time.process_time())
     return row, timing
 
 
@@ -145,10 +147,13 @@ def _processes(units, args, workers: int) -> Iterator[tuple[tuple, tuple]]:
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     ctx = multiprocessing.get_context("spawn")  # fresh interpreters: no state forked from here
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    try:
         futures = {pool.submit(run_trial, *args(u)): u for u in units}
         for f in as_completed(futures):
             yield futures[f], f.result()
+    finally:  # on an error or an interrupt, drop the trials not started
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _ray(units, args, address: str, workers: int) -> Iterator[tuple[tuple, tuple]]:
@@ -164,9 +169,14 @@ def _ray(units, args, address: str, workers: int) -> Iterator[tuple[tuple, tuple
             ray.init(address=address, log_to_driver=False)
     task = ray.remote(num_cpus=1)(run_trial)
     pending = {task.remote(*args(u)): u for u in units}
-    while pending:
-        (ref,), _ = ray.wait(list(pending), num_returns=1)
-        yield pending.pop(ref), ray.get(ref)
+    try:
+        while pending:
+            (ref,), _ = ray.wait(list(pending), num_returns=1)
+            u = pending.pop(ref)
+            yield u, ray.get(ref)
+    finally:
+        for ref in pending:
+            ray.cancel(ref)
 
 
 def evaluate(scenario: str, trials: int, seed: int, out: Path, duration: float | None = None,
