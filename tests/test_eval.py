@@ -77,6 +77,9 @@ def test_resume_runs_only_missing_trials(sequential, tmp_path, monkeypatch):
     assert cli_main([*ARGS, "--out", str(tmp_path), "--resume"]) == 0
     assert ran == [(0, "plan"), (1, "strip"), (1, "plan"), (1, "potential")]
     assert (tmp_path / "trials.json").read_bytes() == (sequential / "trials.json").read_bytes()
+    kept = [t.get("resumed", False) for t in json.loads((tmp_path / "timings.json").read_text())]
+    assert kept == [True, False, True, False, False, False]
+    assert "4 runs (1 worker, 2 kept from before)" in (tmp_path / "summary.md").read_text()
     # another campaign's trials are never mixed in
     with pytest.raises(ConfigError, match="another campaign"):
         evaluation.evaluate("avoid", 2, 4, tmp_path, 0.2, resume=True)

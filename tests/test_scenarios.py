@@ -20,7 +20,7 @@ def reach_run(tmp_path_factory):
 
 def test_run_folder_is_complete(reach_run):
     out, metrics = reach_run
-    for name in ("scene.xml", "log.npz", "metrics.json", "meta.json", "report.html"):
+    for name in ("scene.xml", "log.npz", "log.mcap", "metrics.json", "meta.json", "report.html"):
         assert (out / name).is_file(), name
     saved = json.loads((out / "metrics.json").read_text())
     assert saved["ee_rms_err_m"] == pytest.approx(metrics["ee_rms_err_m"])
@@ -50,6 +50,7 @@ def test_same_seed_same_log(reach_run, tmp_path):
     assert set(a.files) == set(b.files)
     for k in a.files:
         np.testing.assert_array_equal(a[k], b[k])
+    assert (out / "log.mcap").read_bytes() == (tmp_path / "log.mcap").read_bytes()
 
 
 def test_cli_reports_errors_by_type(capsys):

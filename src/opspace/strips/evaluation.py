@@ -202,7 +202,7 @@ def evaluate(scenario: str, trials: int, seed: int, out: Path, duration: float |
         if not resume:
             p.unlink(missing_ok=True)
         elif (r := _load_unit(p, campaign)) is not None:
-            done[u] = r
+            done[u] = (r[0], {**r[1], "resumed": True})  # run by an earlier invocation
     todo = [u for u in units if u not in done]
 
     def args(u):
@@ -343,11 +343,13 @@ def write_summary(rows: list[dict], out: Path, title: str, *, timings: list[dict
                      f"{s['contact_trials']} | "
                      f"{f(s['min_clearance_m']['min'])} (mean {f(s['min_clearance_m']['mean'])}) | "
                      f"{f(s['path_length_ratio']['mean'])} | {f(s['time_to_goal_s']['mean'])} |")
-    unit_wall = [t["wall_s"] for t in timings if "wall_s" in t]
+    unit_wall = [t["wall_s"] for t in timings if "wall_s" in t and not t.get("resumed")]
     if wall_s is not None and unit_wall:
         busy = float(np.sum(unit_wall))
-        lines += ["", f"{len(rows)} runs ({dispatch}): {wall_s:.1f} s wall, {busy:.1f} s in the "
-                      f"runs themselves ({busy / wall_s:.2f} runs at a time on average)"]
+        kept = len(rows) - len(unit_wall)
+        lines += ["", f"{len(unit_wall)} runs ({dispatch}{f', {kept} kept from before' if kept else ''}"
+                      f"): {wall_s:.1f} s wall, {busy:.1f} s in the runs themselves "
+                      f"({busy / wall_s:.2f} runs at a time on average)"]
     (out / "timings.json").write_text(json.dumps(timings, indent=1, default=float) + "\n")
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     _plot(summary, out / "comparison.png")
