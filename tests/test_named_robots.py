@@ -30,6 +30,7 @@ NAMES = robots.catalog.names()
 def _state(model, seed=3):
     """A random configuration inside the joint limits and a random velocity."""
     rng = np.random.default_rng(seed)
+    pin.seed(seed)  # randomConfiguration draws from Pinocchio's own generator
     pm = model.pin_model
     lo = np.where(np.isfinite(model.limits.q_lower), model.limits.q_lower, -np.pi)
     hi = np.where(np.isfinite(model.limits.q_upper), model.limits.q_upper, np.pi)
@@ -74,13 +75,15 @@ def _jacobian_fd(model, q, frame, h=1e-6):
     return J
 
 
+@pytest.mark.parametrize("seed", [3, 4])
 @pytest.mark.parametrize("name", NAMES)
-def test_named_robot_operational_space(name, record_property):
+def test_named_robot_operational_space(name, seed, record_property):
+    """At random states (so101, a 5-DOF arm, keeps rank 5 of the 6-D frame task)."""
     model = robots.load(name)
     e = robots.catalog.entry(name)
     record_property("backend", robots.catalog.backend_of(model))
     assert model.nv >= 5 and e.effector in model.frame_names
-    q, v = _state(model)
+    q, v = _state(model, seed)
     os_ = operational_space(model, q, v, e.effector)
     pm = model.pin_model
     pd = pm.createData()
@@ -102,9 +105,10 @@ def test_named_robot_operational_space(name, record_property):
         np.testing.assert_allclose(P, np.eye(6), atol=1e-8)
     np.testing.assert_allclose(os_.Lambda @ Lambda_inv @ os_.Lambda, os_.Lambda,
                                atol=1e-6 * np.abs(os_.Lambda).max())
-    # dynamic consistency: a null-space torque Nᵀ Γ0 produces no task acceleration
+    # dynamic consistency: a null-space torque Nᵀ Γ0 produces no acceleration along the kept
+    # task directions (J A⁻¹ Nᵀ = (I − P) J A⁻¹, zero at full rank)
     G0 = np.random.default_rng(7).normal(size=model.nv)
-    np.testing.assert_allclose(J @ Ainv @ (os_.N.T @ G0), 0.0,
+    np.testing.assert_allclose(P @ J @ Ainv @ (os_.N.T @ G0), 0.0,
                                atol=1e-7 * np.abs(J @ Ainv @ G0).max())
 
     # p = J̄ᵀ g, with g by RNEA
