@@ -251,7 +251,7 @@ def summarise(rows: list[dict]) -> dict:
         ok = [r for r in rs if r["goal_reached"]]
 
         def stat(key, sel=rs):
-            v = np.array([r[key] for r in sel if r[key] is not None], float)
+            v = np.array([r[key] for r in sel if r.get(key) is not None], float)
             v = v[np.isfinite(v)]
             return {"mean": float(v.mean()) if v.size else None,
                     "std": float(v.std()) if v.size else None,
@@ -285,13 +285,15 @@ def _plot(summary: dict, path: Path) -> None:
             v = summary[m][key]
             if isinstance(v, dict):
                 vals.append(v["mean"] if v["mean"] is not None else np.nan)
-                errs.append(v["std"] if v["std"] is not None else 0.0)
-            else:
+                sd = v["std"] if v["std"] is not None else 0.0
+                errs.append((sd, sd))
+            else:  # the success rate: its Wilson 95 % interval
+                lo, hi = summary[m]["success_ci95"]
                 vals.append(v)
-                errs.append(0.0)
-        ax.bar(range(len(ms)), vals, yerr=errs, color=COLORS[:len(ms)], capsize=3)
+                errs.append((v - lo, hi - v))
+        ax.bar(range(len(ms)), vals, yerr=np.array(errs).T, color=COLORS[:len(ms)], capsize=3)
         ax.set_xticks(range(len(ms)), [LABELS.get(m, m) for m in ms], rotation=20, fontsize=7)
-        ax.set_title(title, fontsize=9)
+        ax.set_title(title + (" (95 % CI)" if key == "success_rate" else " (± sd)"), fontsize=9)
         ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
