@@ -1,4 +1,4 @@
-"""``opspace`` command line: list, run, replay, demo, bench."""
+"""``opspace`` command line: list, robots, run, replay, demo, eval, view, bench."""
 
 from __future__ import annotations
 
@@ -18,6 +18,23 @@ def _cmd_list(args) -> int:
         mod = scenarios.get(name)
         first = re.split(r"\.\s+(?=[A-Z])", mod.DESCRIPTION.strip(), maxsplit=1)[0].rstrip(".")
         print(f"{name:<14} {first}.")
+    return 0
+
+
+def _cmd_robots(args) -> int:
+    from opspace.robots import catalog
+
+    print(f"{'name':<10} {'nq':>3} {'nv':>3} {'frames':>6}  {'effector':<22} {'backend':<7} source")
+    for name in args.names or catalog.names():
+        e = catalog.entry(name)
+        try:
+            m = catalog.load(name)
+        except OpspaceError as err:  # e.g. example-robot-data not installed
+            print(f"{e.name:<10} {'-':>3} {'-':>3} {'-':>6}  {e.effector:<22} {'-':<7} "
+                  f"{e.source}: {err}")
+            continue
+        print(f"{e.name:<10} {m.nq:>3} {m.nv:>3} {len(m.frame_names):>6}  {e.effector:<22} "
+              f"{catalog.backend_of(m):<7} {e.source}: {e.description}")
     return 0
 
 
@@ -41,7 +58,7 @@ def _cmd_run(args) -> int:
 def _cmd_replay(args) -> int:
     from opspace.report import render_video
 
-    path = render_video(Path(args.dir), out=args.out)
+    path = render_video(Path(args.dir), out=args.out, source=args.source)
     print(f"video: {path.resolve()}")
     return 0
 
@@ -86,6 +103,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("list", help="list the scenarios").set_defaults(fn=_cmd_list)
 
+    rb = sub.add_parser("robots", help="list the robots robots.load(NAME) knows, with nq/nv/frames")
+    rb.add_argument("names", nargs="*", help="only these robots")
+    rb.set_defaults(fn=_cmd_robots)
+
     r = sub.add_parser("run", help="run a scenario and write its run folder")
     r.add_argument("scenario")
     r.add_argument("--out", help="run folder (default runs/SCENARIO)")
@@ -100,9 +121,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(fn=_cmd_run)
 
-    rp = sub.add_parser("replay", help="render a run folder's log.npz into a video (no simulation)")
+    rp = sub.add_parser("replay", help="render a run folder's log.npz or log.mcap into a video "
+                                       "(no simulation)")
     rp.add_argument("dir")
     rp.add_argument("--out", help="output MP4 (default DIR/video.mp4)")
+    rp.add_argument("--source", choices=["auto", "npz", "mcap"], default="auto",
+                    help="the log to render (auto: log.npz if present, else log.mcap)")
     rp.set_defaults(fn=_cmd_replay)
 
     d = sub.add_parser("demo", help="run every scenario and write an index page")
@@ -116,6 +140,16 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--trials", type=int, default=20)
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--out", help="output folder (default runs/eval-SCENARIO)")
+    e.add_argument("--duration", type=float, help="simulated seconds per trial (default: the "
+                                                   "scenario's eval duration)")
+    e.add_argument("--workers", type=int, default=1,
+                   help="trials at a time: local processes, or CPUs of a local Ray (default 1)")
+    e.add_argument("--ray", metavar="ADDRESS",
+                   help="run the trials as Ray tasks: 'local' (start Ray here), 'auto' (the "
+                        "running cluster) or a cluster address (pip install 'opspace[ray]')")
+    e.add_argument("--resume", action="store_true",
+                   help="keep the trials already in the output folder, run only the others")
+    e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(fn=_cmd_eval)
 
     w = sub.add_parser("view", help="live browser viewer of a scenario, or replay of a run folder")
