@@ -4,10 +4,9 @@
 
 - **floor**: ``pin.computeAllTerms`` + ``pin.computeMinverse`` called from Python on the same model
   (what any Pinocchio-based Python controller pays, no task quantities at all);
-- **reference**: the readable numpy code (model built with the kernel switched off);
-- **kernel**: the same calls through ``opspace._fast``. Once model.py / dynamics.py / control.py use
-  the kernel, these rows are the public API itself (``operational_space(data, …)``,
-  ``ctl.compute(q, v)``); before that, the exact sequence of calls they will make.
+- **reference**: the readable numpy code (``backend="reference"``);
+- **kernel**: the same public calls on a ``backend="compiled"`` model (``operational_space(data,
+  …)``, ``ctl.compute(q, v)``), and the kernel's own parts.
 
 Default robot: the 9-DOF Stanford platform and the reach scenario's controller (pose task +
 base/arm coordination and joint-limit posture), as in ``opspace bench``. The functions are timed
@@ -23,7 +22,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from opspace import _fast
+from opspace import backend
 from opspace.dynamics import operational_space
 from opspace.model import RobotModel
 
@@ -50,7 +49,7 @@ def main(argv=None) -> int:
     ap.add_argument("--clock", choices=["wall", "cpu"], default="wall",
                     help="cpu: this thread's CPU time (less sensitive to a loaded machine)")
     args = ap.parse_args(argv)
-    if not _fast.available():
+    if not backend.available():
         print("opspace._kernel is not built: nothing to compare")
         return 1
 
@@ -60,11 +59,8 @@ def main(argv=None) -> int:
         from opspace import robots
 
         path = robots.stanford_platform_path()
-    with _fast.disabled():
-        ref = RobotModel.from_mjcf(path)
-    model = RobotModel.from_mjcf(path)  # with the kernel if model.py uses it
-    integrated = getattr(model, "kernel_model", None) is not None
-    km = model.kernel_model if integrated else _fast.kernel_model(ref)
+    ref = RobotModel.from_mjcf(path, backend="reference")
+    model = RobotModel.from_mjcf(path, backend="compiled")
 
     rng = np.random.default_rng(0)
     q = ref.neutral() + rng.uniform(-0.3, 0.3, ref.nq)
@@ -77,62 +73,36 @@ def main(argv=None) -> int:
         pin.computeAllTerms(pm, pd, q, v)
         pin.computeMinverse(pm, pd, q)
 
-    data_ref = ref.create_data()
-    ctl_ref = make_controller(ref, q, args.frame)
-    if integrated:
-        data_k = model.create_data()
-        ctl_k = make_controller(model, q, args.frame)
-        k = data_k._kernel
-
-        def kernel_os():
-            return operational_space(data_k, q, v, args.frame)
-
-        def kernel_cycle():
-            return ctl_k.compute(q, v)
-    else:  # the calls the integrated RobotData.update / operational_space / compute will make
-        k = _fast.new_kernel(km)
-        ctl_k = make_controller(ref, q, args.frame)
-        data_ref.update(q, v)
-        k.update(q, v)
-        _fast.controller_compute(ctl_k, k, data_ref)  # first cycle: the evaluators' self-check
-        assert all(getattr(t, "_opspace_kernel_ok", True) for t in ctl_k.tasks)
-
-        def kernel_os():
-            data_ref.q, data_ref.v = _fast.update(k, q, v, ref.nq, ref.nv)
-            return _fast.operational_space(k, fid, None, 1e-3)
-
-        def kernel_cycle():
-            data_ref.q, data_ref.v = _fast.update(k, q, v, ref.nq, ref.nv)
-            return _fast.controller_compute(ctl_k, k, data_ref)
+    data_ref, data_k = ref.create_data(), model.create_data()
+    ctl_ref, ctl_k = make_controller(ref, q, args.frame), make_controller(model, q, args.frame)
+    k = data_k.kernel
 
     # same results (the tests check this thoroughly; here a guard against benchmarking nonsense)
-    o_ref, o_k = operational_space(data_ref, q, v, args.frame), kernel_os()
+    o_ref, o_k = (operational_space(d, q, v, args.frame) for d in (data_ref, data_k))
     assert np.allclose(o_k.Lambda, o_ref.Lambda, rtol=1e-9, atol=1e-9 * np.abs(o_ref.Lambda).max())
-    tau_ref, tau_k = ctl_ref.compute(q, v), kernel_cycle()
+    tau_ref, tau_k = ctl_ref.compute(q, v), ctl_k.compute(q, v)
     assert np.allclose(tau_k, tau_ref, rtol=1e-9, atol=1e-9 * np.abs(tau_ref).max())
 
-    plan = (ctl_k._kernel_plan or _fast.build_plan(ctl_k, k, data_ref))[0]
+    plan = ctl_k._plan  # noqa: SLF001 - the kernel's part of the cycle, alone
     fns = {
         "floor": floor,
         "operational_space reference": lambda: operational_space(data_ref, q, v, args.frame),
-        "operational_space kernel": kernel_os,
+        "operational_space kernel": lambda: operational_space(data_k, q, v, args.frame),
+        "operational_space(RobotModel) kernel": lambda: operational_space(model, q, v, args.frame),
         "controller_cycle reference": lambda: ctl_ref.compute(q, v),
-        "controller_cycle kernel": kernel_cycle,
+        "controller_cycle kernel": lambda: ctl_k.compute(q, v),
         "  kernel: update": lambda: k.update(q, v),
-        "  kernel: operational_space only": lambda: k.operational_space(fid, _fast.rows_list(None), 1e-3),
+        "  kernel: operational_space only": lambda: k.operational_space(fid, [0, 1, 2, 3, 4, 5],
+                                                                        1e-3),
         "  kernel: cycle only (tasks + hierarchy)": lambda: k.cycle(plan, None, ctl_k.rcond,
                                                                    ctl_k.tau_limit, False),
     }
-    for i, t in enumerate(ctl_k.tasks):
-        fns[f"    of which level {i} ({t.name}) alone"] = lambda i=i: k.evaluate(plan, i)
     clock = time.perf_counter if args.clock == "wall" else time.thread_time
     res = rounds(fns, args.number, args.repeat, clock)
     med = {n: float(np.median(t)) for n, t in res.items()}
     best = {n: float(np.min(t)) for n, t in res.items()}
     f_med, f_best = med["floor"], best["floor"]
-    print(f"{ref.name}: nq={ref.nq}, nv={ref.nv}, frame {args.frame!r}; "
-          f"{'integrated API' if integrated else 'kernel via opspace._fast (not yet integrated)'}; "
-          f"{args.clock} clock")
+    print(f"{ref.name}: nq={ref.nq}, nv={ref.nv}, frame {args.frame!r}; {args.clock} clock")
     print(f"{'what':<44}{'median µs':>11}{'× floor':>9}{'best µs':>10}{'× floor':>9}")
     for n in fns:
         print(f"{n:<44}{med[n] * 1e6:>11.2f}{med[n] / f_med:>9.2f}"

@@ -3,19 +3,20 @@
 // A C++ transcription of the readable numpy reference: RobotData.update and its accessors
 // (src/opspace/model.py), inverse_inertia_robust and task_space (src/opspace/dynamics.py),
 // WholeBodyController.compute (src/opspace/control.py) as one call on a Plan of the task
-// hierarchy, with the (J, J̇ q̇, F*) of the frame, pointing and stacked tasks (src/opspace/tasks)
-// and the gradients of the posture behaviours, humanoid ones included (nominal posture, joint
-// limits, base/arm coordination, capsule self-collision, upright torso, gaze:
-// src/opspace/behaviors). Same formulas; it only removes the cost of many small numpy calls.
-// Python side: src/opspace/_fast.py.
+// hierarchy. The tasks and posture behaviours that have a compiled form hand it a typed spec of
+// themselves (frame, pointing tasks; nominal posture, joint limits, base/arm coordination,
+// capsule self-collision, upright torso, gaze) holding views of their own arrays; the others run
+// their Python code from the cycle. Same formulas; it only removes the cost of many small numpy
+// calls. Python side: src/opspace/backend.py; the seam: docs/architecture.md.
 //
 // Pinocchio objects cannot cross from eigenpy/boost.python to nanobind, so the kernel builds its
-// own pinocchio::Model from the same MJCF file (same parser of the same libpinocchio as the `pin`
-// package) and takes the armature from Python (which reads it with MuJoCo).
+// own pinocchio::Model from the same MJCF or URDF file (same parser of the same libpinocchio as
+// the `pin` package) and takes the armature from Python (which reads it with MuJoCo).
 //
 // Arrays: inputs are float64 numpy arrays (anything else is converted by numpy); outputs are fresh
 // C-ordered numpy arrays made with the NumPy C API (nanobind's generic ndarray export costs ~0.3 µs
-// per array, more than most of the arithmetic here), or read-only views of the kernel's buffers.
+// per array, more than most of the arithmetic here), read-only views of the kernel's buffers, or
+// the arrays a task's spec views (filled in place).
 
 #include <nanobind/nanobind.h>
 #include <nanobind/stl/string.h>
@@ -25,6 +26,7 @@
 #include <numpy/arrayobject.h>
 
 #include <pinocchio/parsers/mjcf.hpp>
+#include <pinocchio/parsers/urdf.hpp>
 
 #include <pinocchio/algorithm/cholesky.hpp>
 #include <pinocchio/algorithm/compute-all-terms.hpp>
@@ -285,14 +287,34 @@ struct LevelWork
 } // namespace
 
 // ------------------------------------------------------------------------------ the model
-// The constant part: a pinocchio::Model from the MJCF file, shared by the Kernels of a robot.
+// The constant part: a pinocchio::Model from the robot's MJCF or URDF file, shared by the Kernels
+// of a robot.
 struct KernelModel
 {
   pin::Model model;
 
-  KernelModel(const std::string & mjcf_path, nb::handle armature)
+  static KernelModel from_mjcf(const std::string & path, nb::handle armature)
   {
-    pin::mjcf::buildModel(mjcf_path, model);
+    KernelModel km;
+    pin::mjcf::buildModel(path, km.model);
+    km.set_armature(armature);
+    return km;
+  }
+
+  // floating_base: a free-flyer root joint, as pinocchio.buildModelFromUrdf(path, JointModelFreeFlyer())
+  static KernelModel from_urdf(const std::string & path, bool floating_base, nb::handle armature)
+  {
+    KernelModel km;
+    if (floating_base)
+      pin::urdf::buildModel(path, pin::JointModelFreeFlyer(), km.model);
+    else
+      pin::urdf::buildModel(path, km.model);
+    km.set_armature(armature);
+    return km;
+  }
+
+  void set_armature(nb::handle armature)
+  {
     const Arr arm(armature, "armature");
     check_size(arm.size, model.nv, "armature");
     model.armature = arm.vec();
@@ -307,96 +329,127 @@ struct KernelModel
   }
 };
 
-// ------------------------------------------------------------------------------ the plan
-// A controller's task hierarchy, described once by opspace._fast (Plan) and evaluated every cycle
-// by Kernel::cycle: the tasks' and behaviours' targets and gains are read from their Python
-// objects each cycle (attributes, as set_target leaves them), their constant geometry (frame ids,
-// capsules, joint indices) once. Tasks the kernel does not know run their own compute().
+// ------------------------------------------------------------------------------ the state
+// What a compiled task or behaviour may read: the kernel's quantities at its current (q, v).
+// Kernel (below) is a State with the work buffers of the cycle.
+class State
+{
+public:
+  explicit State(const KernelModel & km)
+  : model_(km.model)
+  , data_(model_)
+  {
+    q_ = pin::neutral(model_);
+    v_.setZero(model_.nv);
+    J6_.setZero(6, model_.nv);
+  }
+
+  const pin::Model & model() const { return model_; }
+  const Vec & q() const { return q_; }
+  const Vec & v() const { return v_; }
+  const pin::Data::MatrixXs & M() const { return data_.M; } // A(q), both triangles
+
+  void check_frame(int fid) const
+  {
+    if (fid < 0 || fid >= (int)model_.nframes)
+      throw std::out_of_range(
+        "frame id " + std::to_string(fid) + " not in [0, " + std::to_string(model_.nframes)
+        + ")");
+  }
+  // The frame's Jacobian (6 × nv, [linear; angular], LOCAL_WORLD_ALIGNED), in a buffer that the
+  // next call overwrites.
+  const pin::Data::Matrix6x & jacobian(int fid)
+  {
+    check_frame(fid);
+    J6_.setZero();
+    pin::getFrameJacobian(model_, data_, (pin::FrameIndex)fid, pin::LOCAL_WORLD_ALIGNED, J6_);
+    return J6_;
+  }
+  pin::SE3 pose(int fid) const
+  {
+    check_frame(fid);
+    const auto & f = model_.frames[(size_t)fid];
+    return data_.oMi[f.parentJoint] * f.placement;
+  }
+  // J̇ q̇ of the frame: its classical acceleration at q̈ = 0 ([linear; angular], world axes)
+  Vec6 jdot_v(int fid) const
+  {
+    check_frame(fid);
+    return pin::getFrameClassicalAcceleration(
+             model_, data_, (pin::FrameIndex)fid, pin::LOCAL_WORLD_ALIGNED)
+      .toVector();
+  }
+  // Raise the controller's typed error (opspace.errors.ConfigError) "name: what".
+  [[noreturn]] void fail(const std::string & name, const std::string & what) const
+  {
+    PyErr_SetString(config_error_.is_valid() ? config_error_.ptr() : PyExc_ValueError,
+                    (name + ": " + what).c_str());
+    throw nb::python_error();
+  }
+
+protected:
+  const pin::Model & model_;
+  pin::Data data_;
+  Vec q_, v_;
+  pin::Data::Matrix6x J6_;
+  nb::handle config_error_;
+};
+
+// ------------------------------------------------------------------------------ the seam
+// A task or behaviour with a compiled form describes itself once with a spec (its
+// compiled(data) method, src/opspace/tasks and src/opspace/behaviors): constant geometry (frame
+// ids, joint indices, capsules) copied, and *views* of the numpy arrays the object owns for its
+// targets, gains and outputs. Every cycle the kernel evaluates the specs (reading those arrays,
+// filling the output ones: error, angle, gradient, torque); it reads no Python attribute and
+// writes nothing onto the objects. A task or behaviour without a compiled form is a Python
+// callable in the plan (its own compute(data) / gradient(data)), called from the cycle.
+//
+// A new compiled task is one struct deriving from TaskSpec (its check and evaluate) with one
+// nb::class_ line in NB_MODULE, and the Python task's compiled() that builds it; a behaviour
+// likewise derives from BehaviourSpec. See docs/architecture.md.
 namespace {
 
-PyObject * intern(const char * s) { return PyUnicode_InternFromString(s); } // never released
-PyObject * const S_x_d = intern("x_d"), * const S_xd_d = intern("xd_d"),
-                 * const S_xdd_d = intern("xdd_d"), * const S_kp = intern("kp"),
-                 * const S_kv = intern("kv"), * const S_R_d = intern("R_d"),
-                 * const S_w_d = intern("w_d"), * const S_wd_d = intern("wd_d"),
-                 * const S_error = intern("error"), * const S_point = intern("point"),
-                 * const S_velocity = intern("velocity"), * const S_direction = intern("direction"),
-                 * const S_angle = intern("angle"), * const S_torque = intern("torque"),
-                 * const S_q_nominal = intern("q_nominal"), * const S_stiffness = intern("stiffness"),
-                 * const S_upper_on = intern("upper_on"), * const S_lower_on = intern("lower_on"),
-                 * const S_u = intern("u"), * const S_r_nominal = intern("r_nominal"),
-                 * const S_h_nominal = intern("h_nominal"), * const S_K_base = intern("K_base"),
-                 * const S_K_heading = intern("K_heading"), * const S_K = intern("K"),
-                 * const S_target = intern("target"), * const S_up = intern("up"),
-                 * const S_d0 = intern("d0"), * const S_name = intern("name");
-
-nb::object get(nb::handle o, PyObject * name)
+// A float64 C-contiguous array owned by a task or behaviour, viewed in place (never copied).
+struct View
 {
-  PyObject * r = PyObject_GetAttr(o.ptr(), name);
-  if (!r)
-    throw nb::python_error();
-  return nb::steal(r);
-}
+  nb::object ref;
+  double * p = nullptr;
+  Index size = 0;
 
-void set(nb::handle o, PyObject * name, const nb::object & value)
-{
-  if (PyObject_SetAttr(o.ptr(), name, value.ptr()) < 0)
-    throw nb::python_error();
-}
-
-double get_double(nb::handle o, PyObject * name)
-{
-  nb::object r = get(o, name);
-  const double x = PyFloat_AsDouble(r.ptr());
-  if (x == -1.0 && PyErr_Occurred())
-    throw nb::python_error();
-  return x;
-}
-
-Eigen::Vector3d get_vec3(nb::handle o, PyObject * name, const char * what)
-{
-  const Arr a(get(o, name), what);
-  check_size(a.size, 3, what);
-  return Eigen::Vector3d(a.p[0], a.p[1], a.p[2]);
-}
-
-// A task part of a level: a frame task (position 0, orientation 1, pose 2), a pointing task, or a
-// task the kernel does not know (its compute()).
-struct Part
-{
-  enum Kind { Frame, Pointing, Python } kind = Python;
-  nb::object task, pos, ori, compute;
-  int fid = -1, which = 0, axis = 0, p0 = 1, p1 = 2;
-  RowMat J;
-  Vec jdv, F, e;
+  View() = default;
+  // want < 0: any size; output: the kernel writes it (must be writeable)
+  View(nb::handle h, const char * what, Index want, bool output = false)
+  {
+    PyObject * o = h.ptr();
+    auto * a = reinterpret_cast<PyArrayObject *>(o);
+    if (
+      !PyArray_Check(o) || PyArray_TYPE(a) != NPY_DOUBLE || !PyArray_IS_C_CONTIGUOUS(a)
+      || !PyArray_ISALIGNED(a) || (output && !PyArray_ISWRITEABLE(a)))
+      throw nb::type_error(
+        (std::string(what) + " must be a C-contiguous float64 numpy array"
+         + (output ? " (writeable)" : "") + " that the object owns")
+          .c_str());
+    size = (Index)PyArray_SIZE(a);
+    if (want >= 0 && size != want)
+      throw std::invalid_argument(
+        std::string(what) + " must have " + std::to_string(want) + " entries, got "
+        + std::to_string(size));
+    ref = nb::borrow(h);
+    p = static_cast<double *>(PyArray_DATA(a));
+  }
+  double operator[](Index i) const { return p[i]; }
+  Eigen::Map<Vec> vec() const { return {p, size}; }
+  Eigen::Map<const Eigen::Vector3d> v3() const { return Eigen::Map<const Eigen::Vector3d>(p); }
+  Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> m3() const
+  {
+    return Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(p);
+  }
 };
 
-// A posture behaviour: its gradient ∇V (N·m) computed here, or by its own gradient(data).
-struct Behaviour
-{
-  enum Kind { Nominal, Limits, Coordination, SelfCollision, Upright, Gaze, Python } kind = Python;
-  nb::object obj, arm, gradient;
-  int f0 = -1, f1 = -1, axis = 0;
-  std::vector<int64_t> iq, iv;
-  // SelfCollision: per capsule its frame and end points (frame coordinates, m); per pair the two
-  // capsules, r_1 + r_2 and the bounding-sphere radii sum (m)
-  std::vector<int> frames, pi, pj;
-  std::vector<Eigen::Vector3d> a_local, b_local;
-  Vec radius_sum, bound_sum;
-};
-
-struct Level
-{
-  bool posture = false, stack = false;
-  nb::object task, hook; // hook: None or hook(F, Λ, sensors) -> F (unified motion/force)
-  std::vector<Part> parts;
-  std::vector<Behaviour> behaviours;
-};
-
-std::vector<int> int_list(nb::handle h, const char * what)
+std::vector<int64_t> indices(nb::handle h, const char * what)
 {
   const IdxArr a(h, what);
-  return std::vector<int>(a.p, a.p + a.size);
+  return std::vector<int64_t>(a.p, a.p + a.size);
 }
 
 std::vector<Eigen::Vector3d> points(nb::handle h, const char * what)
@@ -410,95 +463,10 @@ std::vector<Eigen::Vector3d> points(nb::handle h, const char * what)
   return out;
 }
 
-Part make_part(nb::handle d)
+void check_axis(int axis)
 {
-  nb::sequence t = nb::borrow<nb::sequence>(d);
-  const std::string kind = nb::cast<std::string>(t[0]);
-  Part p;
-  p.task = nb::borrow(t[1]);
-  if (kind == "frame")
-  {
-    p.kind = Part::Frame;
-    p.pos = nb::borrow(t[2]);
-    p.ori = nb::borrow(t[3]);
-    p.fid = nb::cast<int>(t[4]);
-    p.which = nb::cast<int>(t[5]);
-    if (p.which < 0 || p.which > 2)
-      throw std::invalid_argument("frame part: which must be 0, 1 or 2");
-  }
-  else if (kind == "pointing")
-  {
-    p.kind = Part::Pointing;
-    p.fid = nb::cast<int>(t[2]);
-    p.axis = nb::cast<int>(t[3]);
-    if (p.axis < 0 || p.axis > 2)
-      throw std::invalid_argument("pointing part: axis must be 0, 1 or 2");
-    p.p0 = p.axis == 0 ? 1 : 0;
-    p.p1 = p.axis == 2 ? 1 : 2;
-  }
-  else if (kind == "python")
-    p.compute = nb::borrow(t[2]);
-  else
-    throw std::invalid_argument("unknown part kind " + kind);
-  return p;
-}
-
-Behaviour make_behaviour(nb::handle d)
-{
-  nb::sequence t = nb::borrow<nb::sequence>(d);
-  const std::string kind = nb::cast<std::string>(t[0]);
-  Behaviour b;
-  b.obj = nb::borrow(t[1]);
-  if (kind == "nominal")
-    b.kind = Behaviour::Nominal;
-  else if (kind == "limits")
-  {
-    b.kind = Behaviour::Limits;
-    const IdxArr iq(t[2], "iq"), iv(t[3], "iv");
-    if (iq.size != iv.size)
-      throw std::invalid_argument("joint limits: iq and iv must have equal lengths");
-    b.iq.assign(iq.p, iq.p + iq.size);
-    b.iv.assign(iv.p, iv.p + iv.size);
-  }
-  else if (kind == "coordination")
-  {
-    b.kind = Behaviour::Coordination;
-    b.arm = nb::borrow(t[2]);
-    b.f0 = nb::cast<int>(t[3]);
-    b.f1 = nb::cast<int>(t[4]);
-  }
-  else if (kind == "self_collision")
-  {
-    b.kind = Behaviour::SelfCollision;
-    b.frames = int_list(t[2], "frames");
-    b.a_local = points(t[3], "a_local");
-    b.b_local = points(t[4], "b_local");
-    b.pi = int_list(t[5], "i");
-    b.pj = int_list(t[6], "j");
-    const Arr rs(t[7], "radius_sum"), bs(t[8], "bound_sum");
-    b.radius_sum = rs.vec();
-    b.bound_sum = bs.vec();
-    const size_t G = b.frames.size(), P = b.pi.size();
-    if (b.a_local.size() != G || b.b_local.size() != G || b.pj.size() != P
-        || (size_t)rs.size != P || (size_t)bs.size != P)
-      throw std::invalid_argument("self-collision: inconsistent capsule/pair arrays");
-    for (size_t p = 0; p < P; ++p)
-      if (b.pi[p] < 0 || (size_t)b.pi[p] >= G || b.pj[p] < 0 || (size_t)b.pj[p] >= G)
-        throw std::out_of_range("self-collision: capsule index out of range");
-  }
-  else if (kind == "upright" || kind == "gaze")
-  {
-    b.kind = kind == "upright" ? Behaviour::Upright : Behaviour::Gaze;
-    b.f0 = nb::cast<int>(t[2]);
-    b.axis = nb::cast<int>(t[3]);
-    if (b.axis < 0 || b.axis > 2)
-      throw std::invalid_argument("axis must be 0, 1 or 2");
-  }
-  else if (kind == "python")
-    b.gradient = nb::borrow(t[2]);
-  else
-    throw std::invalid_argument("unknown behaviour kind " + kind);
-  return b;
+  if (axis < 0 || axis > 2)
+    throw std::invalid_argument("axis must be 0, 1 or 2");
 }
 
 // Closest points of the segments [p1, q1], [p2, q2]: behaviors/humanoid.py
@@ -536,57 +504,619 @@ void segment_closest(const Eigen::Vector3d & p1, const Eigen::Vector3d & q1,
 
 } // namespace
 
-// The hierarchy: levels in priority order; `watched` (owner, attribute, items) are the lists the
-// plan was built from (controller.tasks, a stack's tasks, a posture's behaviours): when one
-// changes the plan is stale and Kernel::cycle returns None (opspace._fast then rebuilds it).
+// A task's compiled form: (J, J̇ q̇, F*) of its rows at the state, as its compute(data) returns
+// them, its outputs written into its own arrays.
+struct TaskSpec
+{
+  std::string name;
+  explicit TaskSpec(std::string name_)
+  : name(std::move(name_))
+  {
+  }
+  virtual ~TaskSpec() = default;
+  virtual void check(const State & s) const = 0; // frame ids, sizes: once, when a plan is made
+  virtual void evaluate(State & s, RowMat & J, Vec & jdv, Vec & F) const = 0;
+};
+
+// A posture behaviour's compiled form: grad += ∇V(q), as its gradient(data) returns it.
+struct BehaviourSpec
+{
+  virtual ~BehaviourSpec() = default;
+  virtual void check(const State & s) const = 0;
+  virtual void add_gradient(State & s, Vec & grad) const = 0;
+};
+
+// The frame law of tasks/frame.py at frame fid: e = [x − x_d; log3(R R_dᵀ)],
+// F* = [ẍ_d; ω̇_d] − k_p e − k_v (twist − [ẋ_d; ω_d]). which: 0 position (rows 0–2 of e, F are
+// set), 1 orientation (rows 3–5), 2 pose (all six); targets of unused rows are ignored.
+// Returns the 6-D Jacobian (the state's buffer) in J6 and J̇ q̇.
+Vec6 frame_law(State & s, int fid, int which, const Eigen::Vector3d & x_d,
+               const Eigen::Vector3d & xd_d, const Eigen::Vector3d & xdd_d, double kp, double kv,
+               const Eigen::Matrix3d & R_d, const Eigen::Vector3d & w_d,
+               const Eigen::Vector3d & wd_d, double kp_rot, double kv_rot, Vec6 & e, Vec6 & F,
+               const pin::Data::Matrix6x *& J6)
+{
+  J6 = &s.jacobian(fid);
+  const pin::SE3 oMf = s.pose(fid);
+  const Vec6 twist = *J6 * s.v();
+  if (which != 1)
+  {
+    e.head<3>() = oMf.translation() - x_d;
+    F.head<3>() = xdd_d - kp * e.head<3>() - kv * (twist.head<3>() - xd_d);
+  }
+  if (which != 0)
+  {
+    e.tail<3>() = pin::log3(Eigen::Matrix3d(oMf.rotation() * R_d.transpose()));
+    F.tail<3>() = wd_d - kp_rot * e.tail<3>() - kv_rot * (twist.tail<3>() - w_d);
+  }
+  return s.jdot_v(fid);
+}
+
+// Frame task (tasks/frame.py): position (which = 0), orientation (1) or pose (2) of a frame.
+// gains_pos = [k_p, k_v] of the position rows, gains_rot of the orientation rows; error (3 or 6)
+// is filled.
+struct FrameTaskSpec : TaskSpec
+{
+  int frame = -1, which = 0;
+  View x_d, xd_d, xdd_d, gains_pos, R_d, w_d, wd_d, gains_rot, error;
+
+  FrameTaskSpec(std::string name_, int frame_, int which_, nb::handle x_d_, nb::handle xd_d_,
+                nb::handle xdd_d_, nb::handle gains_pos_, nb::handle R_d_, nb::handle w_d_,
+                nb::handle wd_d_, nb::handle gains_rot_, nb::handle error_)
+  : TaskSpec(std::move(name_))
+  , frame(frame_)
+  , which(which_)
+  {
+    if (which < 0 || which > 2)
+      throw std::invalid_argument("which must be 0 (position), 1 (orientation) or 2 (pose)");
+    if (which != 1)
+    {
+      x_d = View(x_d_, "x_d", 3);
+      xd_d = View(xd_d_, "xd_d", 3);
+      xdd_d = View(xdd_d_, "xdd_d", 3);
+      gains_pos = View(gains_pos_, "gains_pos", 2);
+    }
+    if (which != 0)
+    {
+      R_d = View(R_d_, "R_d", 9);
+      w_d = View(w_d_, "w_d", 3);
+      wd_d = View(wd_d_, "wd_d", 3);
+      gains_rot = View(gains_rot_, "gains_rot", 2);
+    }
+    error = View(error_, "error", which == 2 ? 6 : 3, true);
+  }
+
+  void check(const State & s) const override { s.check_frame(frame); }
+
+  void evaluate(State & s, RowMat & J, Vec & jdv, Vec & F) const override
+  {
+    Eigen::Vector3d x = Eigen::Vector3d::Zero(), xd = x, xdd = x, wv = x, wd = x;
+    Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
+    double kp = 0, kv = 0, kp_rot = 0, kv_rot = 0;
+    if (which != 1)
+    {
+      x = x_d.v3(), xd = xd_d.v3(), xdd = xdd_d.v3();
+      kp = gains_pos[0], kv = gains_pos[1];
+    }
+    if (which != 0)
+    {
+      R = R_d.m3();
+      wv = w_d.v3(), wd = wd_d.v3();
+      kp_rot = gains_rot[0], kv_rot = gains_rot[1];
+    }
+    Vec6 e, F6;
+    const pin::Data::Matrix6x * J6;
+    const Vec6 jdv6 = frame_law(s, frame, which, x, xd, xdd, kp, kv, R, wv, wd, kp_rot, kv_rot,
+                                e, F6, J6);
+    const Index r0 = which == 1 ? 3 : 0, m = which == 2 ? 6 : 3;
+    J = J6->middleRows(r0, m);
+    jdv = jdv6.segment(r0, m);
+    F = F6.segment(r0, m);
+    error.vec() = e.segment(r0, m);
+  }
+};
+
+// Pointing task (tasks/pointing.py): the axis `axis` of a frame towards a point (aim[0] > 0) or
+// a direction; gains = [k_p, k_v]; error (2) and angle (1) are filled.
+// J = Yᵀ J_ω, J̇ q̇ = Yᵀ (J̇ q̇)_ω, e = −Yᵀ φ, F* = −k_p e − k_v Yᵀ (ω − ω_d),
+// ω_d = d̂ × (ṗ_t − ṗ) / ρ for a target point.
+struct PointingSpec : TaskSpec
+{
+  int frame = -1, axis = 0, p0 = 1, p1 = 2;
+  View point, velocity, direction, aim, gains, error, angle;
+
+  PointingSpec(std::string name_, int frame_, int axis_, nb::handle point_, nb::handle velocity_,
+               nb::handle direction_, nb::handle aim_, nb::handle gains_, nb::handle error_,
+               nb::handle angle_)
+  : TaskSpec(std::move(name_))
+  , frame(frame_)
+  , axis(axis_)
+  , point(point_, "point", 3)
+  , velocity(velocity_, "velocity", 3)
+  , direction(direction_, "direction", 3)
+  , aim(aim_, "aim", 1)
+  , gains(gains_, "gains", 2)
+  , error(error_, "error", 2, true)
+  , angle(angle_, "angle", 1, true)
+  {
+    check_axis(axis);
+    p0 = axis == 0 ? 1 : 0;
+    p1 = axis == 2 ? 1 : 2;
+  }
+
+  void check(const State & s) const override { s.check_frame(frame); }
+
+  void evaluate(State & s, RowMat & J, Vec & jdv, Vec & F) const override
+  {
+    constexpr double tiny = 1e-12;
+    const pin::Data::Matrix6x & J6 = s.jacobian(frame);
+    const pin::SE3 oMf = s.pose(frame);
+    const Eigen::Matrix3d & R = oMf.rotation();
+    const Eigen::Vector3d u = R.col(axis);
+    Eigen::Matrix<double, 3, 2> Y;
+    Y.col(0) = R.col(p0);
+    Y.col(1) = R.col(p1);
+    const Vec6 twist = J6 * s.v();
+    Eigen::Vector3d w = twist.tail<3>(), d;
+    if (!(aim[0] > 0.0))
+      d = direction.v3();
+    else
+    {
+      const Eigen::Vector3d r = point.v3() - oMf.translation();
+      const double rho = std::sqrt(r.dot(r));
+      if (rho < 1e-6)
+        s.fail(name, "target point is at the frame origin");
+      d = r / rho;
+      w -= d.cross(velocity.v3() - twist.head<3>()) / rho; // relative to the line of sight
+    }
+    const Eigen::Vector3d cr = u.cross(d);
+    const double sn = std::sqrt(cr.dot(cr)), c = u.dot(d), a = std::atan2(sn, c);
+    Eigen::Vector3d phi;
+    if (sn > tiny)
+      phi = cr * (a / sn);
+    else if (c > 0)
+      phi.setZero();
+    else // opposite: turn about the first perpendicular axis
+      phi = Y.col(0) * M_PI;
+    const Eigen::Vector2d e = -(Y.transpose() * phi);
+    F = -gains[0] * e - gains[1] * (Y.transpose() * w);
+    J.noalias() = Y.transpose() * J6.bottomRows<3>();
+    jdv = Y.transpose() * s.jdot_v(frame).tail<3>();
+    error.vec() = e;
+    angle.p[0] = a;
+  }
+};
+
+// NominalPosture (behaviors/posture.py): ∇V = s ⊙ (q ⊖ q_nom).
+struct NominalSpec : BehaviourSpec
+{
+  View q_nominal, stiffness;
+  mutable Vec dq;
+  NominalSpec(nb::handle q_nominal_, nb::handle stiffness_)
+  : q_nominal(q_nominal_, "q_nominal", -1)
+  , stiffness(stiffness_, "stiffness", -1)
+  {
+  }
+  void check(const State & s) const override
+  {
+    check_size(q_nominal.size, s.model().nq, "q_nominal");
+    check_size(stiffness.size, s.model().nv, "stiffness");
+  }
+  void add_gradient(State & s, Vec & grad) const override
+  {
+    dq.resize(s.model().nv);
+    pin::difference(s.model(), q_nominal.vec(), s.q(), dq);
+    grad.array() += stiffness.vec().array() * dq.array();
+  }
+};
+
+// JointLimitAvoidance: ∇V_iv = s ⊙ [max(0, q_iq − upper_on) − max(0, lower_on − q_iq)].
+struct LimitsSpec : BehaviourSpec
+{
+  std::vector<int64_t> iq, iv;
+  View upper_on, lower_on, stiffness;
+  LimitsSpec(nb::handle iq_, nb::handle iv_, nb::handle upper_on_, nb::handle lower_on_,
+             nb::handle stiffness_)
+  : iq(indices(iq_, "iq"))
+  , iv(indices(iv_, "iv"))
+  , upper_on(upper_on_, "upper_on", (Index)iq.size())
+  , lower_on(lower_on_, "lower_on", (Index)iq.size())
+  , stiffness(stiffness_, "stiffness", (Index)iq.size())
+  {
+    if (iq.size() != iv.size())
+      throw std::invalid_argument("joint limits: iq and iv must have equal lengths");
+  }
+  void check(const State & s) const override
+  {
+    for (size_t i = 0; i < iq.size(); ++i)
+      if (iq[i] < 0 || iq[i] >= s.model().nq || iv[i] < 0 || iv[i] >= s.model().nv)
+        throw std::out_of_range("joint-limit index out of range");
+  }
+  void add_gradient(State & s, Vec & grad) const override
+  {
+    for (size_t i = 0; i < iq.size(); ++i)
+    {
+      const double qi = s.q()[iq[i]];
+      const double over = std::max(0.0, qi - upper_on[(Index)i]),
+                   under = std::max(0.0, lower_on[(Index)i] - qi);
+      grad[iv[i]] += stiffness[(Index)i] * (over - under);
+    }
+  }
+};
+
+// BaseArmCoordination (behaviors/posture.py): with r = [R_bᵀ (p_e − p_b)]_xy, h = [R_bᵀ R_e u]_xy,
+// ∇V = K_b (∂r/∂q)ᵀ (r − r_nom) + K_h (∂h/∂q)ᵀ (h − h_nom) + the arm's NominalPosture,
+// ∂r/∂q = [R_bᵀ (J_e,lin − J_b,lin + [p_e − p_b]× J_b,ang)]_xy,
+// ∂h/∂q = [−R_bᵀ [R_e u]× (J_e,ang − J_b,ang)]_xy. K = [K_b, K_h].
+struct CoordinationSpec : BehaviourSpec
+{
+  int base_frame = -1, effector_frame = -1;
+  View u, r_nominal, h_nominal, K;
+  nb::object arm_obj;
+  NominalSpec * arm = nullptr;
+  mutable pin::Data::Matrix6x Jb;
+  mutable pin::Data::Matrix3x D3, H3;
+  CoordinationSpec(int base_frame_, int effector_frame_, nb::handle u_, nb::handle r_nominal_,
+                   nb::handle h_nominal_, nb::handle K_, nb::handle arm_)
+  : base_frame(base_frame_)
+  , effector_frame(effector_frame_)
+  , u(u_, "u", 3)
+  , r_nominal(r_nominal_, "r_nominal", 2)
+  , h_nominal(h_nominal_, "h_nominal", 2)
+  , K(K_, "K", 2)
+  , arm_obj(nb::borrow(arm_))
+  , arm(nb::cast<NominalSpec *>(arm_))
+  {
+  }
+  void check(const State & s) const override
+  {
+    s.check_frame(base_frame);
+    s.check_frame(effector_frame);
+    arm->check(s);
+  }
+  void add_gradient(State & s, Vec & grad) const override
+  {
+    Jb = s.jacobian(base_frame);
+    const pin::Data::Matrix6x & Je = s.jacobian(effector_frame);
+    D3.resize(3, Je.cols());
+    H3.resize(3, Je.cols());
+    const pin::SE3 oMb = s.pose(base_frame), oMe = s.pose(effector_frame);
+    const Eigen::Matrix3d RbT = oMb.rotation().transpose();
+    const Eigen::Vector3d d = oMe.translation() - oMb.translation(), w = oMe.rotation() * u.v3();
+    D3.noalias() = RbT * (Je.topRows<3>() - Jb.topRows<3>() + pin::skew(d) * Jb.bottomRows<3>());
+    H3.noalias() = -RbT * (pin::skew(w) * (Je.bottomRows<3>() - Jb.bottomRows<3>()));
+    const Eigen::Vector2d er = (RbT * d).head<2>() - Eigen::Vector2d(r_nominal[0], r_nominal[1]);
+    const Eigen::Vector2d eh = (RbT * w).head<2>() - Eigen::Vector2d(h_nominal[0], h_nominal[1]);
+    grad.noalias() += K[0] * (D3.topRows<2>().transpose() * er);
+    grad.noalias() += K[1] * (H3.topRows<2>().transpose() * eh);
+    arm->add_gradient(s, grad);
+  }
+};
+
+// SelfCollisionAvoidance (behaviors/humanoid.py): per capsule its frame and end points (frame
+// coordinates, m); per pair the two capsules, r_1 + r_2 and the bounding-sphere radii sum (m);
+// d0 (1) and the pairs' stiffness K_p (P) viewed. For each pair within reach of d0 (bounding
+// spheres), d = ‖c_1 − c_2‖ − r_1 − r_2 from the capsules' closest axis points; with d < d0,
+// n = (c_1 − c_2)/‖c_1 − c_2‖ and w = K_p (d0 − d) (N): the wrenches ±[w n; w (c − o) × n] on
+// the two bodies, and ∇V −= Σ_bodies J_bodyᵀ W_body.
+struct SelfCollisionSpec : BehaviourSpec
+{
+  std::string name;
+  std::vector<int> frames, pi, pj;
+  std::vector<Eigen::Vector3d> a_local, b_local;
+  Vec radius_sum, bound_sum;
+  View d0, stiffness;
+  mutable std::vector<Eigen::Vector3d> A, B, o;
+  mutable std::vector<Vec6> W;
+  mutable std::vector<char> used;
+
+  SelfCollisionSpec(std::string name_, nb::handle frames_, nb::handle a_local_,
+                    nb::handle b_local_, nb::handle i_, nb::handle j_, nb::handle radius_sum_,
+                    nb::handle bound_sum_, nb::handle d0_, nb::handle stiffness_)
+  : name(std::move(name_))
+  , a_local(points(a_local_, "a_local"))
+  , b_local(points(b_local_, "b_local"))
+  , d0(d0_, "d0", 1)
+  {
+    for (int64_t f : indices(frames_, "frames"))
+      frames.push_back((int)f);
+    for (int64_t x : indices(i_, "i"))
+      pi.push_back((int)x);
+    for (int64_t x : indices(j_, "j"))
+      pj.push_back((int)x);
+    const Arr rs(radius_sum_, "radius_sum"), bs(bound_sum_, "bound_sum");
+    radius_sum = rs.vec();
+    bound_sum = bs.vec();
+    const size_t G = frames.size(), P = pi.size();
+    stiffness = View(stiffness_, "stiffness", (Index)P);
+    if (a_local.size() != G || b_local.size() != G || pj.size() != P || (size_t)rs.size != P
+        || (size_t)bs.size != P)
+      throw std::invalid_argument("self-collision: inconsistent capsule/pair arrays");
+    for (size_t p = 0; p < P; ++p)
+      if (pi[p] < 0 || (size_t)pi[p] >= G || pj[p] < 0 || (size_t)pj[p] >= G)
+        throw std::out_of_range("self-collision: capsule index out of range");
+  }
+  void check(const State & s) const override
+  {
+    for (int f : frames)
+      s.check_frame(f);
+  }
+  // The capsules' end points A, B and their bodies' origins o in the world (m).
+  void capsule_points(const State & s) const
+  {
+    const size_t G = frames.size();
+    A.resize(G);
+    B.resize(G);
+    o.resize(G);
+    for (size_t g = 0; g < G; ++g)
+    {
+      const pin::SE3 oMf = s.pose(frames[g]);
+      o[g] = oMf.translation();
+      A[g] = oMf.rotation() * a_local[g] + o[g];
+      B[g] = oMf.rotation() * b_local[g] + o[g];
+    }
+  }
+  // SelfCollisionAvoidance.distances: ‖c_1 − c_2‖ − r_1 − r_2 (m) of every pair.
+  nb::object distances(const State & s) const
+  {
+    check(s);
+    capsule_points(s);
+    const size_t P = pi.size();
+    double * out;
+    nb::object d = np_empty((Index)P, -1, out);
+    Eigen::Vector3d c1, c2;
+    for (size_t p = 0; p < P; ++p)
+    {
+      segment_closest(A[pi[p]], B[pi[p]], A[pj[p]], B[pj[p]], c1, c2);
+      const Eigen::Vector3d e = c1 - c2;
+      out[p] = std::sqrt(e.dot(e)) - radius_sum[(Index)p];
+    }
+    return d;
+  }
+  void add_gradient(State & s, Vec & grad) const override
+  {
+    const double d_0 = d0[0];
+    const size_t G = frames.size(), P = pi.size();
+    capsule_points(s);
+    W.assign(G, Vec6::Zero());
+    used.assign(G, 0);
+    Eigen::Vector3d c1, c2;
+    for (size_t p = 0; p < P; ++p)
+    {
+      const int i = pi[p], j = pj[p];
+      const Eigen::Vector3d delta = (A[i] + B[i]) - (A[j] + B[j]);
+      const double reach = 2.0 * (bound_sum[(Index)p] + d_0);
+      if (!(delta.dot(delta) < reach * reach))
+        continue;
+      segment_closest(A[i], B[i], A[j], B[j], c1, c2);
+      const Eigen::Vector3d e = c1 - c2;
+      const double dist = std::sqrt(e.dot(e)), d = dist - radius_sum[(Index)p];
+      if (!(d < d_0))
+        continue;
+      const Eigen::Vector3d n = dist > 1e-12 ? Eigen::Vector3d(e / std::max(dist, 1e-12))
+                                             : Eigen::Vector3d(0.0, 0.0, 1.0);
+      const double wk = stiffness[(Index)p] * (d_0 - d);
+      W[i].head<3>() += wk * n;
+      W[i].tail<3>() += wk * (c1 - o[i]).cross(n);
+      W[j].head<3>() -= wk * n;
+      W[j].tail<3>() -= wk * (c2 - o[j]).cross(n);
+      used[i] = used[j] = 1;
+    }
+    for (size_t g = 0; g < G; ++g)
+      if (used[g])
+        grad.noalias() -= s.jacobian(frames[g]).transpose() * W[g];
+  }
+};
+
+// UprightTorso: ∇V = −K J_ωᵀ (u × e_up), u = R e_axis; up (3), K (1).
+struct UprightSpec : BehaviourSpec
+{
+  int frame = -1, axis = 0;
+  View up, K;
+  UprightSpec(int frame_, int axis_, nb::handle up_, nb::handle K_)
+  : frame(frame_)
+  , axis(axis_)
+  , up(up_, "up", 3)
+  , K(K_, "K", 1)
+  {
+    check_axis(axis);
+  }
+  void check(const State & s) const override { s.check_frame(frame); }
+  void add_gradient(State & s, Vec & grad) const override
+  {
+    const Eigen::Vector3d u = s.pose(frame).rotation().col(axis);
+    grad.noalias() -= K[0] * (s.jacobian(frame).bottomRows<3>().transpose() * u.cross(up.v3()));
+  }
+};
+
+// Gaze: ∇V = −K [J_ωᵀ (u × d̂) − J_vᵀ (I − d̂ d̂ᵀ) u / ρ]; target (3), K (1).
+struct GazeSpec : BehaviourSpec
+{
+  std::string name;
+  int frame = -1, axis = 0;
+  View target, K;
+  GazeSpec(std::string name_, int frame_, int axis_, nb::handle target_, nb::handle K_)
+  : name(std::move(name_))
+  , frame(frame_)
+  , axis(axis_)
+  , target(target_, "target", 3)
+  , K(K_, "K", 1)
+  {
+    check_axis(axis);
+  }
+  void check(const State & s) const override { s.check_frame(frame); }
+  void add_gradient(State & s, Vec & grad) const override
+  {
+    const pin::SE3 oMf = s.pose(frame);
+    const Eigen::Vector3d r = target.v3() - oMf.translation(), u = oMf.rotation().col(axis);
+    const double rho = r.norm();
+    if (rho < 1e-6)
+      s.fail(name, "target is at the eye point");
+    const Eigen::Vector3d d = r / rho, w_lin = (u - d * d.dot(u)) / rho;
+    const pin::Data::Matrix6x & J6 = s.jacobian(frame);
+    grad.noalias() -= K[0] * (J6.bottomRows<3>().transpose() * u.cross(d));
+    grad.noalias() += K[0] * (J6.topRows<3>().transpose() * w_lin);
+  }
+};
+
+// The posture task (tasks/posture.py), a joint-space level: ∇V = Σ_b ∇V_b (in the behaviours'
+// order), Γ_posture = −∇V − k_v ⊙ diag(A) ⊙ q̇ with k_v (1 or nv) viewed; gradient (nv) and
+// torque (nv) are filled. behaviours: BehaviourSpec objects or Python callables returning ∇V_b.
+struct PostureSpec
+{
+  std::string name;
+  View kv, gradient, torque;
+  std::vector<nb::object> behaviours;
+  PostureSpec(std::string name_, nb::handle kv_, nb::handle gradient_, nb::handle torque_,
+              nb::sequence behaviours_)
+  : name(std::move(name_))
+  , kv(kv_, "kv", -1)
+  , gradient(gradient_, "gradient", -1, true)
+  , torque(torque_, "torque", -1, true)
+  {
+    for (nb::handle b : behaviours_)
+      behaviours.push_back(nb::borrow(b));
+  }
+  template<class F>
+  void for_each_object(F && f)
+  {
+    for (nb::object & o : behaviours)
+      f(o);
+  }
+};
+
+// One operational-space priority level: its parts (TaskSpec objects, or Python callables
+// returning (J, J̇ q̇, F*)) stacked, and hook(F, Λ, sensors) -> F or None.
+struct TaskLevel
+{
+  std::vector<nb::object> parts;
+  nb::object hook;
+  TaskLevel(nb::sequence parts_, nb::handle hook_)
+  : hook(nb::borrow(hook_))
+  {
+    for (nb::handle p : parts_)
+      parts.push_back(nb::borrow(p));
+    if (parts.empty())
+      throw std::invalid_argument("a level needs at least one task");
+  }
+  template<class F>
+  void for_each_object(F && f)
+  {
+    for (nb::object & o : parts)
+      f(o);
+    f(hook);
+  }
+};
+
+namespace {
+
+// A part of a level, resolved once: its spec or callable, and its last (J, J̇ q̇, F*).
+struct Part
+{
+  const TaskSpec * spec = nullptr; // else `compute`, a Python callable
+  nb::handle compute;
+  RowMat J;
+  Vec jdv, F;
+};
+
+struct Behaviour
+{
+  const BehaviourSpec * spec = nullptr; // else `gradient`, a Python callable
+  nb::handle gradient;
+};
+
+struct Level
+{
+  PostureSpec * posture = nullptr; // else a TaskLevel
+  nb::handle hook;                 // None or hook(F, Λ, sensors) -> F (unified motion/force)
+  std::vector<Part> parts;
+  std::vector<Behaviour> behaviours;
+};
+
+} // namespace
+
+// A controller's hierarchy for the kernel (built by opspace.control from the tasks' compiled
+// forms): levels in priority order (TaskLevel or PostureSpec), checked once against the model
+// (frame ids, array sizes). `watch`: the Python lists the plan was built from (the controller's
+// tasks, a stack's tasks, a posture's behaviours); when one's contents change the plan is stale
+// and Kernel::cycle returns None (the controller then builds a new one).
 struct Plan
 {
   std::vector<Level> levels;
+  std::vector<nb::object> held; // the level objects (they hold the specs, which hold the views)
   bool last_posture = false;
   nb::object config_error;
   struct Watch
   {
-    nb::object owner;
-    PyObject * name;
+    nb::object list;
     std::vector<PyObject *> items;
   };
   std::vector<Watch> watched;
 
-  Plan(nb::sequence levels_desc, nb::sequence watch, bool last_is_posture, nb::handle error_type)
-  : last_posture(last_is_posture)
-  , config_error(nb::borrow(error_type))
+  Plan(const KernelModel & km, nb::sequence levels_, nb::sequence watch, nb::handle error_type)
+  : config_error(nb::borrow(error_type))
   {
-    for (nb::handle ld : levels_desc)
+    const State s(km); // for the checks
+    const Index nv = km.model.nv;
+    for (nb::handle lo : levels_)
     {
-      nb::sequence t = nb::borrow<nb::sequence>(ld);
+      held.push_back(nb::borrow(lo));
       Level L;
-      const std::string kind = nb::cast<std::string>(t[0]);
-      L.task = nb::borrow(t[1]);
-      L.hook = nb::borrow(t[2]);
-      L.stack = nb::cast<bool>(t[4]);
-      if (kind == "posture")
+      if (nb::isinstance<PostureSpec>(lo))
       {
-        L.posture = true;
-        for (nb::handle b : nb::borrow<nb::sequence>(t[3]))
-          L.behaviours.push_back(make_behaviour(b));
+        PostureSpec * p = nb::cast<PostureSpec *>(lo);
+        L.posture = p;
+        L.hook = nb::none();
+        if (p->kv.size != 1)
+          check_size(p->kv.size, nv, "posture kv");
+        check_size(p->gradient.size, nv, "posture gradient");
+        check_size(p->torque.size, nv, "posture torque");
+        for (const nb::object & bo : p->behaviours)
+        {
+          Behaviour b;
+          if (nb::isinstance<BehaviourSpec>(bo))
+          {
+            b.spec = nb::cast<BehaviourSpec *>(bo);
+            b.spec->check(s);
+          }
+          else if (PyCallable_Check(bo.ptr()))
+            b.gradient = bo;
+          else
+            throw nb::type_error("a posture's behaviour must be a behaviour spec or a callable");
+          L.behaviours.push_back(b);
+        }
       }
-      else if (kind == "tasks")
+      else if (nb::isinstance<TaskLevel>(lo))
       {
-        for (nb::handle p : nb::borrow<nb::sequence>(t[3]))
-          L.parts.push_back(make_part(p));
-        if (L.parts.empty())
-          throw std::invalid_argument("a level needs at least one task");
+        TaskLevel * t = nb::cast<TaskLevel *>(lo);
+        L.hook = t->hook;
+        for (const nb::object & po : t->parts)
+        {
+          Part p;
+          if (nb::isinstance<TaskSpec>(po))
+          {
+            p.spec = nb::cast<TaskSpec *>(po);
+            p.spec->check(s);
+          }
+          else if (PyCallable_Check(po.ptr()))
+            p.compute = po;
+          else
+            throw nb::type_error("a level's part must be a task spec or a callable");
+          L.parts.push_back(std::move(p));
+        }
       }
       else
-        throw std::invalid_argument("unknown level kind " + kind);
+        throw nb::type_error("a plan's level must be a TaskLevel or a PostureSpec");
       levels.push_back(std::move(L));
     }
-    for (nb::handle wd : watch)
+    last_posture = !levels.empty() && levels.back().posture != nullptr;
+    for (nb::handle l : watch)
     {
-      nb::sequence t = nb::borrow<nb::sequence>(wd);
-      Watch w{nb::borrow(t[0]), intern(nb::cast<std::string>(t[1]).c_str()), {}};
-      for (nb::handle item : nb::borrow<nb::sequence>(t[2]))
-        w.items.push_back(item.ptr());
+      if (!PyList_Check(l.ptr()))
+        throw nb::type_error("watch: lists only");
+      Watch w{nb::borrow(l), {}};
+      for (Py_ssize_t i = 0; i < PyList_GET_SIZE(l.ptr()); ++i)
+        w.items.push_back(PyList_GET_ITEM(l.ptr(), i));
       watched.push_back(std::move(w));
     }
   }
@@ -596,11 +1126,10 @@ struct Plan
   {
     for (const Watch & w : watched)
     {
-      if (!w.owner.is_valid())
+      if (!w.list.is_valid())
         return false; // cleared by the garbage collector
-      nb::object list = get(w.owner, w.name);
-      PyObject * l = list.ptr();
-      if (!PyList_Check(l) || (size_t)PyList_GET_SIZE(l) != w.items.size())
+      PyObject * l = w.list.ptr();
+      if ((size_t)PyList_GET_SIZE(l) != w.items.size())
         return false;
       for (size_t i = 0; i < w.items.size(); ++i)
         if (PyList_GET_ITEM(l, (Py_ssize_t)i) != w.items[i])
@@ -609,70 +1138,40 @@ struct Plan
     return true;
   }
 
-  // Every Python object the plan holds (for the garbage collector: a plan refers to the
+  // Every Python object the plan holds (for the garbage collector: a force hook may refer to the
   // controller, whose attribute holds the plan).
   template<class F>
   void for_each_object(F && f)
   {
     f(config_error);
-    for (Level & L : levels)
-    {
-      f(L.task);
-      f(L.hook);
-      for (Part & p : L.parts)
-      {
-        f(p.task);
-        f(p.pos);
-        f(p.ori);
-        f(p.compute);
-      }
-      for (Behaviour & b : L.behaviours)
-      {
-        f(b.obj);
-        f(b.arm);
-        f(b.gradient);
-      }
-    }
+    for (nb::object & o : held)
+      f(o);
     for (Watch & w : watched)
-      f(w.owner);
-  }
-
-  [[noreturn]] void fail(nb::handle task, const std::string & what) const
-  {
-    const std::string name = nb::cast<std::string>(nb::str(get(task, S_name)));
-    PyErr_SetString(config_error.ptr(), (name + ": " + what).c_str());
-    throw nb::python_error();
+      f(w.list);
   }
 };
 
 // ------------------------------------------------------------------------------ the kernel
 // The per-state part (one per RobotData): pinocchio::Data and every work buffer.
-class Kernel
+class Kernel : public State
 {
 public:
   explicit Kernel(const KernelModel & km)
-  : model_(km.model)
-  , data_(model_)
+  : State(km)
   {
     const Index nv = model_.nv;
-    q_ = pin::neutral(model_);
-    v_.setZero(nv);
     b_.setZero(nv);
     acc_.setZero(nv);
     Gamma_.setZero(nv);
     tmp_.setZero(nv);
     I_.setIdentity(nv, nv);
-    J6_.setZero(6, nv);
-    Jb_.setZero(6, nv);
-    D3_.setZero(3, nv);
-    H3_.setZero(3, nv);
     compute();
   }
 
   int nq() const { return model_.nq; }
   int nv() const { return model_.nv; }
 
-  // RobotData.update. q and v must be float64 numpy arrays (TypeError otherwise: _fast then
+  // RobotData.update. q and v must be float64 numpy arrays (TypeError otherwise: the backend then
   // validates and converts them as the reference does).
   void update(nb::handle q, nb::handle v)
   {
@@ -694,15 +1193,11 @@ public:
   nb::object Minv() { return np_view(data_.Minv.data(), model_.nv, model_.nv, nb::find(this)); }
   nb::object nle() { return np_view(data_.nle.data(), model_.nv, -1, nb::find(this)); }
   nb::object g() { return np_view(data_.g.data(), model_.nv, -1, nb::find(this)); }
-  nb::object q() { return np_view(q_.data(), model_.nq, -1, nb::find(this)); }
-  nb::object v() { return np_view(v_.data(), model_.nv, -1, nb::find(this)); }
+  nb::object q_view() { return np_view(q_.data(), model_.nq, -1, nb::find(this)); }
+  nb::object v_view() { return np_view(v_.data(), model_.nv, -1, nb::find(this)); }
 
   // Frames: Jacobian (6 × nv, [linear; angular], LOCAL_WORLD_ALIGNED), pose, J̇ q̇ ----------------
-  nb::object frame_jacobian(int fid)
-  {
-    jacobian6(fid);
-    return np_matrix(J6_);
-  }
+  nb::object frame_jacobian(int fid) { return np_matrix(jacobian(fid)); }
   nb::tuple frame_pose(int fid) const
   {
     const pin::SE3 oMf = pose(fid);
@@ -714,7 +1209,7 @@ public:
   // (indices into [linear; angular]) of frame fid's 6-D task.
   nb::tuple operational_space(int fid, const std::vector<int> & rows, double rcond)
   {
-    jacobian6(fid);
+    jacobian(fid);
     const Vec6 jdv6 = jdot_v(fid);
     const Index m = (Index)rows.size();
     os_J_.resize(m, model_.nv);
@@ -757,6 +1252,7 @@ public:
   {
     if (!plan.current())
       return nb::none();
+    config_error_ = plan.config_error;
     const Index nv = model_.nv;
     const Arr lim(tau_limit, "tau_limit");
     check_size(lim.size, nv, "tau_limit");
@@ -783,7 +1279,7 @@ public:
     {
       Level & L = plan.levels[k];
       LevelWork & w = work_[k];
-      evaluate_level(plan, L, w);
+      evaluate_level(L, w);
       if (project_last && k == K - 1)
       {
         tmp_ = w.torque + data_.nle;
@@ -865,40 +1361,8 @@ public:
     return nb::make_tuple(np_vector(tmp_), np_vector(Gamma_), ranks, dims, saturated);
   }
 
-  // SelfCollisionAvoidance.distances: the surface distance ‖c_1 − c_2‖ − r_1 − r_2 (m) of every
-  // capsule pair, from the behaviour's description (as in a Plan: opspace._fast).
-  nb::object capsule_distances(nb::handle desc)
-  {
-    const Behaviour b = make_behaviour(desc);
-    if (b.kind != Behaviour::SelfCollision)
-      throw std::invalid_argument("capsule_distances needs a self-collision description");
-    capsule_points(b);
-    const size_t P = b.pi.size();
-    double * out;
-    nb::object d = np_empty((Index)P, -1, out);
-    Eigen::Vector3d c1, c2;
-    for (size_t p = 0; p < P; ++p)
-    {
-      const int i = b.pi[p], j = b.pj[p];
-      segment_closest(sc_A_[i], sc_B_[i], sc_A_[j], sc_B_[j], c1, c2);
-      const Eigen::Vector3d e = c1 - c2;
-      out[p] = std::sqrt(e.dot(e)) - b.radius_sum[(Index)p];
-    }
-    return d;
-  }
-
-  // (J, J̇ q̇, F*) of level i of the plan at the kernel's state, as task.compute(data) returns
-  // them, with the same attributes left on the tasks (error, torque, angle).
-  nb::tuple evaluate(Plan & plan, size_t i)
-  {
-    if (i >= plan.levels.size())
-      throw std::out_of_range("level index out of range");
-    LevelWork & w = eval_work_;
-    evaluate_level(plan, plan.levels[i], w);
-    if (w.identity && plan.levels[i].posture)
-      return nb::make_tuple(np_matrix(I_), np_vector(Vec::Zero(model_.nv)), np_vector(w.Fs));
-    return nb::make_tuple(np_matrix(w.J), np_vector(w.jdv), np_vector(w.Fs));
-  }
+  // SelfCollisionAvoidance.distances at the kernel's state, from its compiled form.
+  nb::object capsule_distances(const SelfCollisionSpec & s) const { return s.distances(*this); }
 
 private:
   // dst (+)= s · a b: a coefficient-based product when a has few rows (a task level of 2 or 3
@@ -951,12 +1415,12 @@ private:
   }
 
   // ---------------------------------------------------------------- evaluating a plan's level
-  void evaluate_level(const Plan & plan, Level & L, LevelWork & w)
+  void evaluate_level(Level & L, LevelWork & w)
   {
     const Index nv = model_.nv;
     if (L.posture)
     {
-      posture(plan, L, w);
+      posture(L, w);
       w.identity = true;
       w.m = nv;
       return;
@@ -964,10 +1428,8 @@ private:
     Index m = 0;
     for (Part & p : L.parts)
     {
-      if (p.kind == Part::Frame)
-        frame_part(p);
-      else if (p.kind == Part::Pointing)
-        pointing_part(plan, p);
+      if (p.spec)
+        p.spec->evaluate(*this, p.J, p.jdv, p.F);
       else
         python_part(p, nv);
       m += p.J.rows();
@@ -980,7 +1442,7 @@ private:
       w.jdv = p.jdv;
       w.Fs = p.F;
       // J = I (a task running its own compute() that is a posture): a joint-space level
-      w.identity = p.kind == Part::Python && m == nv && (p.J.array() == I_.array()).all();
+      w.identity = !p.spec && m == nv && (p.J.array() == I_.array()).all();
     }
     else
     {
@@ -998,44 +1460,6 @@ private:
       }
       w.identity = false;
     }
-    if (L.stack)
-    { // TaskStack.error: the tasks' errors, stacked
-      Index n = 0;
-      for (const Part & p : L.parts)
-        n += p.e.size();
-      double * pe;
-      nb::object e = np_empty(n, -1, pe);
-      for (const Part & p : L.parts)
-      {
-        std::copy(p.e.data(), p.e.data() + p.e.size(), pe);
-        pe += p.e.size();
-      }
-      set(L.task, S_error, e);
-    }
-  }
-
-  // Frame task (tasks/frame.py): F* = ẍ_d − k_p e − k_v (ẋ − ẋ_d), e = [x − x_d; log3(R R_dᵀ)],
-  // at frame fid (J6_ is left holding its Jacobian). which: 0 position (rows 0–2 of e, F are
-  // set), 1 orientation (rows 3–5), 2 pose (all six). Returns J̇ q̇ (6).
-  Vec6 frame_law(int fid, int which, const Eigen::Vector3d & x_d, const Eigen::Vector3d & xd_d,
-                 const Eigen::Vector3d & xdd_d, double kp, double kv, const Eigen::Matrix3d & R_d,
-                 const Eigen::Vector3d & w_d, const Eigen::Vector3d & wd_d, double kp_rot,
-                 double kv_rot, Vec6 & e, Vec6 & F)
-  {
-    jacobian6(fid);
-    const pin::SE3 oMf = pose(fid);
-    const Vec6 twist = J6_ * v_;
-    if (which != 1)
-    {
-      e.head<3>() = oMf.translation() - x_d;
-      F.head<3>() = xdd_d - kp * e.head<3>() - kv * (twist.head<3>() - xd_d);
-    }
-    if (which != 0)
-    {
-      e.tail<3>() = pin::log3(Eigen::Matrix3d(oMf.rotation() * R_d.transpose()));
-      F.tail<3>() = wd_d - kp_rot * e.tail<3>() - kv_rot * (twist.tail<3>() - w_d);
-    }
-    return jdot_v(fid);
   }
 
  public:
@@ -1065,101 +1489,16 @@ private:
       w = vec3(w_d, "w_d"), wd = vec3(wd_d, "wd_d");
     }
     Vec6 e, F;
-    const Vec6 jdv6 = frame_law(fid, which, x, xd, xdd, kp, kv, R, w, wd, kp_rot, kv_rot,
-                                e, F);
+    const pin::Data::Matrix6x * J6;
+    const Vec6 jdv6 = frame_law(*this, fid, which, x, xd, xdd, kp, kv, R, w, wd, kp_rot, kv_rot,
+                                e, F, J6);
     const Index r0 = which == 1 ? 3 : 0, m = which == 2 ? 6 : 3;
-    return nb::make_tuple(np_matrix(J6_.middleRows(r0, m)), np_vector(jdv6.segment(r0, m)),
+    return nb::make_tuple(np_matrix(J6->middleRows(r0, m)), np_vector(jdv6.segment(r0, m)),
                           np_vector(F.segment(r0, m)), np_vector(e.segment(r0, m)));
   }
 
  private:
-  void frame_part(Part & p)
-  {
-    Eigen::Vector3d x = Eigen::Vector3d::Zero(), xd = x, xdd = x, wv = x, wd = x;
-    Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
-    double kp = 0, kv = 0, kp_rot = 0, kv_rot = 0;
-    if (p.which != 1)
-    {
-      x = get_vec3(p.pos, S_x_d, "x_d"), xd = get_vec3(p.pos, S_xd_d, "xd_d");
-      xdd = get_vec3(p.pos, S_xdd_d, "xdd_d");
-      kp = get_double(p.pos, S_kp), kv = get_double(p.pos, S_kv);
-    }
-    if (p.which != 0)
-    {
-      const Arr Ra(get(p.ori, S_R_d), "R_d", 2, 2);
-      if (Ra.rows != 3 || Ra.cols != 3)
-        throw std::invalid_argument("R_d must be 3 × 3");
-      R = Ra.mat();
-      wv = get_vec3(p.ori, S_w_d, "w_d"), wd = get_vec3(p.ori, S_wd_d, "wd_d");
-      kp_rot = get_double(p.ori, S_kp), kv_rot = get_double(p.ori, S_kv);
-    }
-    Vec6 e, F;
-    const Vec6 jdv6 = frame_law(p.fid, p.which, x, xd, xdd, kp, kv, R, wv, wd, kp_rot, kv_rot, e, F);
-    const Index r0 = p.which == 1 ? 3 : 0, m = p.which == 2 ? 6 : 3;
-    p.J = J6_.middleRows(r0, m);
-    p.jdv = jdv6.segment(r0, m);
-    p.F = F.segment(r0, m);
-    p.e = e.segment(r0, m);
-    if (p.which == 0)
-      set(p.pos, S_error, np_vector(p.e));
-    else if (p.which == 1)
-      set(p.ori, S_error, np_vector(p.e));
-    else
-    {
-      set(p.pos, S_error, np_vector(e.head<3>()));
-      set(p.ori, S_error, np_vector(e.tail<3>()));
-      set(p.task, S_error, np_vector(p.e));
-    }
-  }
-
-  // Pointing task (tasks/pointing.py): J = Yᵀ J_ω, J̇ q̇ = Yᵀ (J̇ q̇)_ω, e = −Yᵀ φ,
-  // F* = −k_p e − k_v Yᵀ (ω − ω_d), ω_d = d̂ × (ṗ_t − ṗ) / ρ for a target point.
-  void pointing_part(const Plan & plan, Part & p)
-  {
-    constexpr double tiny = 1e-12;
-    jacobian6(p.fid);
-    const pin::SE3 oMf = pose(p.fid);
-    const Eigen::Matrix3d & R = oMf.rotation();
-    const Eigen::Vector3d u = R.col(p.axis);
-    Eigen::Matrix<double, 3, 2> Y;
-    Y.col(0) = R.col(p.p0);
-    Y.col(1) = R.col(p.p1);
-    const Vec6 twist = J6_ * v_;
-    Eigen::Vector3d w = twist.tail<3>(), d;
-    nb::object point = get(p.task, S_point);
-    if (point.is_none())
-      d = get_vec3(p.task, S_direction, "direction");
-    else
-    {
-      const Arr pt(point, "point");
-      check_size(pt.size, 3, "point");
-      const Eigen::Vector3d r = Eigen::Vector3d(pt.p) - oMf.translation();
-      const double rho = std::sqrt(r.dot(r));
-      if (rho < 1e-6)
-        plan.fail(p.task, "target point is at the frame origin");
-      d = r / rho;
-      const Eigen::Vector3d vel = get_vec3(p.task, S_velocity, "velocity");
-      w -= d.cross(vel - twist.head<3>()) / rho; // relative to the line of sight
-    }
-    const Eigen::Vector3d cr = u.cross(d);
-    const double s = std::sqrt(cr.dot(cr)), c = u.dot(d), angle = std::atan2(s, c);
-    Eigen::Vector3d phi;
-    if (s > tiny)
-      phi = cr * (angle / s);
-    else if (c > 0)
-      phi.setZero();
-    else // opposite: turn about the first perpendicular axis
-      phi = Y.col(0) * M_PI;
-    const double kp = get_double(p.task, S_kp), kv = get_double(p.task, S_kv);
-    p.e = -(Y.transpose() * phi);
-    p.F = -kp * p.e - kv * (Y.transpose() * w);
-    p.J.noalias() = Y.transpose() * J6_.bottomRows<3>();
-    p.jdv = Y.transpose() * jdot_v(p.fid).tail<3>();
-    set(p.task, S_error, np_vector(p.e));
-    set(p.task, S_angle, nb::steal(PyFloat_FromDouble(angle)));
-  }
-
-  // A task the kernel does not know: its own compute() -> (J, J̇ q̇, F*); its error for a stack.
+  // A task without a compiled form: its own compute() -> (J, J̇ q̇, F*).
   void python_part(Part & p, Index nv)
   {
     nb::object res = p.compute();
@@ -1173,180 +1512,35 @@ private:
     p.J = Ja.mat();
     p.jdv = ja.vec();
     p.F = fa.vec();
-    PyObject * err = PyObject_GetAttr(p.task.ptr(), S_error);
-    if (!err)
-    {
-      PyErr_Clear();
-      p.e.resize(0);
-      return;
-    }
-    nb::object eo = nb::steal(err);
-    const Arr ea(eo, "error", 0, 1);
-    p.e = ea.vec();
   }
 
   // Posture task (tasks/posture.py): ∇V = Σ_b ∇V_b (in the behaviours' order),
   // Γ_posture = −∇V − k_v ⊙ diag(A) ⊙ q̇, F* = A⁻¹ Γ_posture (J = I, J̇ q̇ = 0).
-  void posture(const Plan & plan, const Level & L, LevelWork & w)
+  void posture(const Level & L, LevelWork & w)
   {
     const Index nv = model_.nv;
+    const PostureSpec & s = *L.posture;
     grad_.setZero(nv);
     for (const Behaviour & b : L.behaviours)
     {
-      switch (b.kind)
-      {
-      case Behaviour::Nominal:
-        nominal_gradient(b.obj);
-        break;
-      case Behaviour::Limits:
-        limits_gradient(b);
-        break;
-      case Behaviour::Coordination:
-      {
-        const Arr u(get(b.obj, S_u), "u"), r_nom(get(b.obj, S_r_nominal), "r_nominal"),
-          h_nom(get(b.obj, S_h_nominal), "h_nominal");
-        check_size(u.size, 3, "u");
-        check_size(r_nom.size, 2, "r_nominal");
-        check_size(h_nom.size, 2, "h_nominal");
-        base_arm_gradient(b.f0, b.f1, u.vec(), r_nom.vec(), h_nom.vec(),
-                          get_double(b.obj, S_K_base), get_double(b.obj, S_K_heading));
-        nominal_gradient(b.arm);
-        break;
-      }
-      case Behaviour::SelfCollision:
-        self_collision_gradient(b);
-        break;
-      case Behaviour::Upright:
-      { // ∇V = −K J_ωᵀ (u × e_up)
-        const Eigen::Vector3d up = get_vec3(b.obj, S_up, "up");
-        const Eigen::Vector3d u = pose(b.f0).rotation().col(b.axis);
-        jacobian6(b.f0);
-        grad_.noalias() -= get_double(b.obj, S_K) * (J6_.bottomRows<3>().transpose() * u.cross(up));
-        break;
-      }
-      case Behaviour::Gaze:
-      { // ∇V = −K [J_ωᵀ (u × d̂) − J_vᵀ (I − d̂ d̂ᵀ) u / ρ]
-        const Eigen::Vector3d target = get_vec3(b.obj, S_target, "target");
-        const pin::SE3 oMf = pose(b.f0);
-        const Eigen::Vector3d r = target - oMf.translation(), u = oMf.rotation().col(b.axis);
-        const double rho = r.norm();
-        if (rho < 1e-6)
-          plan.fail(b.obj, "target is at the eye point");
-        const Eigen::Vector3d d = r / rho, w_lin = (u - d * d.dot(u)) / rho;
-        jacobian6(b.f0);
-        const double K = get_double(b.obj, S_K);
-        grad_.noalias() -= K * (J6_.bottomRows<3>().transpose() * u.cross(d));
-        grad_.noalias() += K * (J6_.topRows<3>().transpose() * w_lin);
-        break;
-      }
-      case Behaviour::Python:
+      if (b.spec)
+        b.spec->add_gradient(*this, grad_);
+      else
       {
         const Arr g(b.gradient(), "gradient");
         check_size(g.size, nv, "gradient");
         grad_ += g.vec();
-        break;
-      }
       }
     }
-    const Arr kva(get(L.task, S_kv), "kv", 0, 1);
-    if (kva.size != 1)
-      check_size(kva.size, nv, "kv");
     w.torque.resize(nv);
     for (Index i = 0; i < nv; ++i)
-      w.torque[i] = -grad_[i] - kva.p[kva.size == 1 ? 0 : i] * data_.M(i, i) * v_[i];
+      w.torque[i] = -grad_[i] - s.kv[s.kv.size == 1 ? 0 : i] * data_.M(i, i) * v_[i];
     w.Fs.noalias() = data_.Minv * w.torque;
     w.jdv.setZero(nv);
-    set(L.task, S_error, np_vector(grad_));
-    set(L.task, S_torque, np_vector(w.torque));
+    s.gradient.vec() = grad_;
+    s.torque.vec() = w.torque;
   }
 
-  // NominalPosture: ∇V = s ⊙ (q ⊖ q_nom)
-  void nominal_gradient(nb::handle obj)
-  {
-    const Arr qn(get(obj, S_q_nominal), "q_nominal"), s(get(obj, S_stiffness), "stiffness");
-    check_size(qn.size, model_.nq, "q_nominal");
-    check_size(s.size, model_.nv, "stiffness");
-    pin::difference(model_, qn.vec(), q_, tmp_);
-    grad_.array() += s.vec().array() * tmp_.array();
-  }
-
-  // JointLimitAvoidance: ∇V_iv = s ⊙ [max(0, q_iq − upper_on) − max(0, lower_on − q_iq)]
-  void limits_gradient(const Behaviour & b)
-  {
-    const Arr up(get(b.obj, S_upper_on), "upper_on"), lo(get(b.obj, S_lower_on), "lower_on"),
-      s(get(b.obj, S_stiffness), "stiffness", 0, 1);
-    const Index n = (Index)b.iq.size();
-    if (up.size != n || lo.size != n || (s.size != n && s.size != 1))
-      throw std::invalid_argument("joint-limit arrays must have equal lengths");
-    for (Index i = 0; i < n; ++i)
-    {
-      const int64_t iq = b.iq[(size_t)i], iv = b.iv[(size_t)i];
-      if (iq < 0 || iq >= model_.nq || iv < 0 || iv >= model_.nv)
-        throw std::out_of_range("joint-limit index out of range");
-      const double qi = q_[iq];
-      const double over = std::max(0.0, qi - up.p[i]), under = std::max(0.0, lo.p[i] - qi);
-      grad_[iv] += s.p[s.size == 1 ? 0 : i] * (over - under);
-    }
-  }
-
-  // The capsules' end points A, B and their bodies' origins o in the world (m).
-  void capsule_points(const Behaviour & b)
-  {
-    const size_t G = b.frames.size();
-    sc_A_.resize(G);
-    sc_B_.resize(G);
-    sc_o_.resize(G);
-    for (size_t g = 0; g < G; ++g)
-    {
-      const pin::SE3 oMf = pose(b.frames[g]);
-      sc_o_[g] = oMf.translation();
-      sc_A_[g] = oMf.rotation() * b.a_local[g] + sc_o_[g];
-      sc_B_[g] = oMf.rotation() * b.b_local[g] + sc_o_[g];
-    }
-  }
-
-  // SelfCollisionAvoidance (behaviors/humanoid.py): for each pair within reach of d0 (bounding
-  // spheres), d = ‖c_1 − c_2‖ − r_1 − r_2 from the capsules' closest axis points; with d < d0,
-  // n = (c_1 − c_2)/‖c_1 − c_2‖ and w = K_p (d0 − d) (N): the wrenches ±[w n; w (c − o) × n]
-  // on the two bodies, and ∇V −= Σ_bodies J_bodyᵀ W_body.
-  void self_collision_gradient(const Behaviour & b)
-  {
-    const double d0 = get_double(b.obj, S_d0);
-    const Arr K(get(b.obj, S_stiffness), "stiffness");
-    const size_t G = b.frames.size(), P = b.pi.size();
-    check_size(K.size, (Index)P, "stiffness");
-    capsule_points(b);
-    sc_W_.assign(G, Vec6::Zero());
-    sc_used_.assign(G, 0);
-    Eigen::Vector3d c1, c2;
-    for (size_t p = 0; p < P; ++p)
-    {
-      const int i = b.pi[p], j = b.pj[p];
-      const Eigen::Vector3d delta = (sc_A_[i] + sc_B_[i]) - (sc_A_[j] + sc_B_[j]);
-      const double reach = 2.0 * (b.bound_sum[(Index)p] + d0);
-      if (!(delta.dot(delta) < reach * reach))
-        continue;
-      segment_closest(sc_A_[i], sc_B_[i], sc_A_[j], sc_B_[j], c1, c2);
-      const Eigen::Vector3d e = c1 - c2;
-      const double dist = std::sqrt(e.dot(e)), d = dist - b.radius_sum[(Index)p];
-      if (!(d < d0))
-        continue;
-      const Eigen::Vector3d n = dist > 1e-12 ? Eigen::Vector3d(e / std::max(dist, 1e-12))
-                                             : Eigen::Vector3d(0.0, 0.0, 1.0);
-      const double wk = K.p[p] * (d0 - d);
-      sc_W_[i].head<3>() += wk * n;
-      sc_W_[i].tail<3>() += wk * (c1 - sc_o_[i]).cross(n);
-      sc_W_[j].head<3>() -= wk * n;
-      sc_W_[j].tail<3>() -= wk * (c2 - sc_o_[j]).cross(n);
-      sc_used_[i] = sc_used_[j] = 1;
-    }
-    for (size_t g = 0; g < G; ++g)
-      if (sc_used_[g])
-      {
-        jacobian6(b.frames[g]);
-        grad_.noalias() -= J6_.transpose() * sc_W_[g];
-      }
-  }
   static bool is_float64(nb::handle h)
   {
     return PyArray_Check(h.ptr())
@@ -1377,53 +1571,6 @@ private:
     data_.Minv.triangularView<Eigen::StrictlyLower>() = data_.Minv.transpose();
   }
 
-  // grad_ += the geometric terms of BaseArmCoordination (behaviors/posture.py): with
-  // r = [R_bᵀ (p_e − p_b)]_xy, h = [R_bᵀ R_e u]_xy, K_b (∂r/∂q)ᵀ (r − r_nom) + K_h (∂h/∂q)ᵀ (h − h_nom),
-  // ∂r/∂q = [R_bᵀ (J_e,lin − J_b,lin + [p_e − p_b]× J_b,ang)]_xy, ∂h/∂q = [−R_bᵀ [R_e u]× (J_e,ang − J_b,ang)]_xy.
-  void base_arm_gradient(int fb, int fe, const Eigen::Vector3d & u, const Eigen::Vector2d & r_nom,
-                         const Eigen::Vector2d & h_nom, double K_base, double K_heading)
-  {
-    jacobian6(fb);
-    Jb_ = J6_;
-    jacobian6(fe);
-    const auto & Je = J6_;
-    const pin::SE3 oMb = pose(fb), oMe = pose(fe);
-    const Eigen::Matrix3d RbT = oMb.rotation().transpose();
-    const Eigen::Vector3d d = oMe.translation() - oMb.translation(), w = oMe.rotation() * u;
-    D3_.noalias() = RbT * (Je.topRows<3>() - Jb_.topRows<3>() + pin::skew(d) * Jb_.bottomRows<3>());
-    H3_.noalias() = -RbT * (pin::skew(w) * (Je.bottomRows<3>() - Jb_.bottomRows<3>()));
-    const Eigen::Vector2d er = (RbT * d).head<2>() - r_nom, eh = (RbT * w).head<2>() - h_nom;
-    grad_.noalias() += K_base * (D3_.topRows<2>().transpose() * er);
-    grad_.noalias() += K_heading * (H3_.topRows<2>().transpose() * eh);
-  }
-
-  void check_frame(int fid) const
-  {
-    if (fid < 0 || fid >= (int)model_.nframes)
-      throw std::out_of_range(
-        "frame id " + std::to_string(fid) + " not in [0, " + std::to_string(model_.nframes)
-        + ")");
-  }
-  void jacobian6(int fid)
-  {
-    check_frame(fid);
-    J6_.setZero();
-    pin::getFrameJacobian(model_, data_, (pin::FrameIndex)fid, pin::LOCAL_WORLD_ALIGNED, J6_);
-  }
-  pin::SE3 pose(int fid) const
-  {
-    check_frame(fid);
-    const auto & f = model_.frames[(size_t)fid];
-    return data_.oMi[f.parentJoint] * f.placement;
-  }
-  Vec6 jdot_v(int fid) const
-  {
-    check_frame(fid);
-    return pin::getFrameClassicalAcceleration(
-             model_, data_, (pin::FrameIndex)fid, pin::LOCAL_WORLD_ALIGNED)
-      .toVector();
-  }
-
   nb::tuple task_space_impl(double rcond)
   {
     const RowMat & J = os_J_;
@@ -1448,22 +1595,15 @@ private:
 
   static void symmetrize(Mat & A) { A = (0.5 * (A + A.transpose())).eval(); }
 
-  const pin::Model & model_;
-  pin::Data data_;
-  Vec q_, v_, b_, acc_, Gamma_, tmp_, grad_;
+  Vec b_, acc_, Gamma_, tmp_, grad_;
   Mat I_;
   std::vector<size_t> ops_;
   RowMat JJ_;
   Vec nul_, small_;
-  pin::Data::Matrix6x J6_, Jb_;
-  pin::Data::Matrix3x D3_, H3_;
   RowMat os_J_;
   Vec os_jdv_;
-  LevelWork os_, eval_work_;
+  LevelWork os_;
   std::vector<LevelWork> work_;
-  std::vector<Eigen::Vector3d> sc_A_, sc_B_, sc_o_;
-  std::vector<Vec6> sc_W_;
-  std::vector<char> sc_used_;
 };
 
 // ------------------------------------------------------------------------------ cooperation
@@ -1843,48 +1983,107 @@ nb::object rotate_wrench(nb::handle f, nb::handle m, nb::handle R)
   return np_vector(w);
 }
 
-// A Plan takes part in Python's garbage collection (it holds the controller that holds it).
-int plan_traverse(PyObject * self, visitproc visit, void * arg)
+// Plans and task levels take part in Python's garbage collection (a force hook may refer to the
+// controller that holds the plan).
+template<class T>
+int gc_traverse(PyObject * self, visitproc visit, void * arg)
 {
   Py_VISIT(Py_TYPE(self));
   if (!nb::inst_ready(self))
     return 0;
   int r = 0;
-  nb::inst_ptr<Plan>(self)->for_each_object([&](nb::object & o) {
+  nb::inst_ptr<T>(self)->for_each_object([&](nb::object & o) {
     if (!r && o.is_valid())
       r = visit(o.ptr(), arg);
   });
   return r;
 }
 
-int plan_clear(PyObject * self)
+template<class T>
+int gc_clear(PyObject * self)
 {
-  nb::inst_ptr<Plan>(self)->for_each_object([](nb::object & o) { o = nb::object(); });
+  nb::inst_ptr<T>(self)->for_each_object([](nb::object & o) { o = nb::object(); });
   return 0;
 }
 
-PyType_Slot plan_slots[] = {{Py_tp_traverse, (void *)plan_traverse},
-                            {Py_tp_clear, (void *)plan_clear},
+PyType_Slot plan_slots[] = {{Py_tp_traverse, (void *)gc_traverse<Plan>},
+                            {Py_tp_clear, (void *)gc_clear<Plan>},
                             {0, nullptr}};
+PyType_Slot level_slots[] = {{Py_tp_traverse, (void *)gc_traverse<TaskLevel>},
+                             {Py_tp_clear, (void *)gc_clear<TaskLevel>},
+                             {0, nullptr}};
+PyType_Slot posture_slots[] = {{Py_tp_traverse, (void *)gc_traverse<PostureSpec>},
+                               {Py_tp_clear, (void *)gc_clear<PostureSpec>},
+                               {0, nullptr}};
 
 NB_MODULE(_kernel, m)
 {
   if (PyArray_ImportNumPyAPI() < 0)
     throw nb::python_error();
   m.doc() = "opspace compiled kernel: model quantities, operational space, prioritized control "
-            "(see opspace._fast)";
+            "(see opspace.backend)";
   m.attr("PINOCCHIO_VERSION") = PINOCCHIO_VERSION;
 
-  nb::class_<KernelModel>(m, "Model", "pinocchio::Model of an MJCF file, armature set")
-    .def(nb::init<const std::string &, nb::handle>(), nb::arg("mjcf_path"), nb::arg("armature"))
+  nb::class_<KernelModel>(m, "Model", "pinocchio::Model of an MJCF or URDF file, armature set")
+    .def_static("from_mjcf", &KernelModel::from_mjcf, nb::arg("path"), nb::arg("armature"))
+    .def_static("from_urdf", &KernelModel::from_urdf, nb::arg("path"), nb::arg("floating_base"),
+                nb::arg("armature"))
     .def_prop_ro("nq", [](const KernelModel & km) { return km.model.nq; })
     .def_prop_ro("nv", [](const KernelModel & km) { return km.model.nv; })
     .def("frame_names", &KernelModel::frame_names);
 
-  nb::class_<Plan>(m, "Plan", "a controller's task hierarchy, described by opspace._fast",
+  // The seam: the compiled forms of tasks and behaviours (docs/architecture.md).
+  nb::class_<TaskSpec>(m, "TaskSpec", "base of the compiled forms of tasks");
+  nb::class_<BehaviourSpec>(m, "BehaviourSpec", "base of the compiled forms of behaviours");
+  nb::class_<FrameTaskSpec, TaskSpec>(m, "FrameTaskSpec", "a frame task (position, orientation or pose)")
+    .def(nb::init<std::string, int, int, nb::handle, nb::handle, nb::handle, nb::handle,
+                  nb::handle, nb::handle, nb::handle, nb::handle, nb::handle>(),
+         nb::arg("name"), nb::arg("frame"), nb::arg("which"), nb::arg("x_d").none(),
+         nb::arg("xd_d").none(), nb::arg("xdd_d").none(), nb::arg("gains_pos").none(),
+         nb::arg("R_d").none(), nb::arg("w_d").none(), nb::arg("wd_d").none(),
+         nb::arg("gains_rot").none(), nb::arg("error"));
+  nb::class_<PointingSpec, TaskSpec>(m, "PointingSpec", "a pointing task")
+    .def(nb::init<std::string, int, int, nb::handle, nb::handle, nb::handle, nb::handle,
+                  nb::handle, nb::handle, nb::handle>(),
+         nb::arg("name"), nb::arg("frame"), nb::arg("axis"), nb::arg("point"),
+         nb::arg("velocity"), nb::arg("direction"), nb::arg("aim"), nb::arg("gains"),
+         nb::arg("error"), nb::arg("angle"));
+  nb::class_<NominalSpec, BehaviourSpec>(m, "NominalSpec", "a nominal-posture potential")
+    .def(nb::init<nb::handle, nb::handle>(), nb::arg("q_nominal"), nb::arg("stiffness"));
+  nb::class_<LimitsSpec, BehaviourSpec>(m, "LimitsSpec", "a joint-limit potential")
+    .def(nb::init<nb::handle, nb::handle, nb::handle, nb::handle, nb::handle>(), nb::arg("iq"),
+         nb::arg("iv"), nb::arg("upper_on"), nb::arg("lower_on"), nb::arg("stiffness"));
+  nb::class_<CoordinationSpec, BehaviourSpec>(m, "CoordinationSpec",
+                                              "a base/arm coordination potential")
+    .def(nb::init<int, int, nb::handle, nb::handle, nb::handle, nb::handle, nb::handle>(),
+         nb::arg("base_frame"), nb::arg("effector_frame"), nb::arg("u"), nb::arg("r_nominal"),
+         nb::arg("h_nominal"), nb::arg("K"), nb::arg("arm"));
+  nb::class_<SelfCollisionSpec, BehaviourSpec>(m, "SelfCollisionSpec",
+                                               "a capsule self-collision potential")
+    .def(nb::init<std::string, nb::handle, nb::handle, nb::handle, nb::handle, nb::handle,
+                  nb::handle, nb::handle, nb::handle, nb::handle>(),
+         nb::arg("name"), nb::arg("frames"), nb::arg("a_local"), nb::arg("b_local"), nb::arg("i"),
+         nb::arg("j"), nb::arg("radius_sum"), nb::arg("bound_sum"), nb::arg("d0"),
+         nb::arg("stiffness"));
+  nb::class_<UprightSpec, BehaviourSpec>(m, "UprightSpec", "an upright-axis potential")
+    .def(nb::init<int, int, nb::handle, nb::handle>(), nb::arg("frame"), nb::arg("axis"),
+         nb::arg("up"), nb::arg("K"));
+  nb::class_<GazeSpec, BehaviourSpec>(m, "GazeSpec", "a gaze potential")
+    .def(nb::init<std::string, int, int, nb::handle, nb::handle>(), nb::arg("name"),
+         nb::arg("frame"), nb::arg("axis"), nb::arg("target"), nb::arg("K"));
+  nb::class_<PostureSpec>(m, "PostureSpec", "the posture task: its behaviours' potentials",
+                          nb::type_slots(posture_slots))
+    .def(nb::init<std::string, nb::handle, nb::handle, nb::handle, nb::sequence>(),
+         nb::arg("name"), nb::arg("kv"), nb::arg("gradient"), nb::arg("torque"),
+         nb::arg("behaviours"))
+    .def_ro("behaviours", &PostureSpec::behaviours);
+  nb::class_<TaskLevel>(m, "TaskLevel", "one operational-space priority level",
+                        nb::type_slots(level_slots))
+    .def(nb::init<nb::sequence, nb::handle>(), nb::arg("parts"), nb::arg("hook").none());
+  nb::class_<Plan>(m, "Plan", "a controller's task hierarchy (opspace.control)",
                    nb::type_slots(plan_slots))
-    .def(nb::init<nb::sequence, nb::sequence, bool, nb::handle>(), nb::arg("levels"),
-         nb::arg("watch"), nb::arg("last_is_posture"), nb::arg("config_error"));
+    .def(nb::init<const KernelModel &, nb::sequence, nb::sequence, nb::handle>(),
+         nb::arg("model"), nb::arg("levels"), nb::arg("watch"), nb::arg("config_error"));
 
   m.def("quintic_sample", &quintic_sample, nb::arg("K"), nb::arg("tau"), nb::arg("R0"));
   m.def("internal_step", &internal_step, nb::arg("G_int"), nb::arg("R"), nb::arg("D"),
@@ -1918,8 +2117,8 @@ NB_MODULE(_kernel, m)
     .def_prop_ro("Minv", &Kernel::Minv)
     .def_prop_ro("nle", &Kernel::nle)
     .def_prop_ro("g", &Kernel::g)
-    .def_prop_ro("q", &Kernel::q)
-    .def_prop_ro("v", &Kernel::v)
+    .def_prop_ro("q", &Kernel::q_view)
+    .def_prop_ro("v", &Kernel::v_view)
     .def("frame_jacobian", &Kernel::frame_jacobian, nb::arg("fid"))
     .def("frame_pose", &Kernel::frame_pose, nb::arg("fid"))
     .def("frame_Jdot_v", &Kernel::frame_Jdot_v, nb::arg("fid"))
@@ -1931,6 +2130,5 @@ NB_MODULE(_kernel, m)
     .def("task_space", &Kernel::task_space, nb::arg("J"), nb::arg("Jdot_v"), nb::arg("rcond"))
     .def("cycle", &Kernel::cycle, nb::arg("plan"), nb::arg("sensors").none(), nb::arg("rcond"),
          nb::arg("tau_limit"), nb::arg("projected"))
-    .def("evaluate", &Kernel::evaluate, nb::arg("plan"), nb::arg("level"))
-    .def("capsule_distances", &Kernel::capsule_distances, nb::arg("description"));
+    .def("capsule_distances", &Kernel::capsule_distances, nb::arg("spec"));
 }

@@ -15,7 +15,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from opspace import WholeBodyController, _fast
+from opspace import WholeBodyController, backend
 from opspace.behaviors import JointLimitAvoidance
 from opspace.compliance import scenes
 from opspace.compliance.behaviors import SurfacePath
@@ -280,14 +280,14 @@ def test_hybrid_task_kernel_path_equals_the_numpy_reference():
     """HybridTask.compute takes J, J̇q̇, F*_motion from the kernel's frame task when the model has
     the kernel; the numpy reference (kernel off) gives the same torques, errors and force law."""
     sc = scenes.table_scene(IRON)
-    with _fast.disabled():
-        ref_model = RobotModel.from_mjcf(sc.model.mjcf_path)
-    if sc.model.create_data()._kernel is None:
-        pytest.skip("compiled kernel not available")
+    if not backend.available():
+        pytest.skip("compiled kernel not built")
+    ref_model = RobotModel.from_mjcf(sc.model.mjcf_path, backend="reference")
+    fast_model = RobotModel.from_mjcf(sc.model.mjcf_path, backend="compiled")
     a = 0.4
     Rt = np.array([[np.cos(a), 0, np.sin(a)], [0, 1.0, 0], [-np.sin(a), 0, np.cos(a)]])
     out = []
-    for model in (sc.model, ref_model):
+    for model in (fast_model, ref_model):
         sensor = WristForceSensor(tool_mass=IRON.mass, tool_com=IRON.com_in_sensor())
         task = HybridTask(IRON.tip_site, sensor, k_f=1.2, k_i=5.0, k_vf=25.0, contact_ff=0.5)
         task.set_task_frame(Rt, [2, 3])

@@ -1,24 +1,23 @@
-"""The compiled kernel (opspace._kernel via opspace._fast) against the numpy reference.
+"""The compiled backend against the numpy reference, through the public API.
 
-The reference is the readable numpy code of model.py, dynamics.py and control.py, run on models
-built with the kernel switched off (``_fast.disabled()``); the kernel side is driven directly
-through ``opspace._fast``, so these tests mean the same before and after model.py / control.py
-use the kernel. Tolerance: 1e-9 relative (to the largest entry). No timings are asserted here
-(``benchmarks/bench_kernel.py`` measures them).
+Every robot is loaded twice from the same file, ``backend="reference"`` (the readable numpy code
+of model.py, dynamics.py, control.py and the tasks' ``compute`` / behaviours' ``gradient``) and
+``backend="compiled"`` (kernel/kernel.cpp, fed by the tasks' and behaviours' compiled forms);
+the same task objects serve both controllers. Tolerance: 1e-9 relative (to the largest entry),
+1e-10 for the humanoid's cycle. No timings are asserted here (``opspace bench`` measures them).
 """
 
 import numpy as np
 import pytest
 
-from opspace import WholeBodyController, _fast, robots
+from opspace import WholeBodyController, _fast, backend, robots
 from opspace.behaviors import BaseArmCoordination, JointLimitAvoidance, NominalPosture
 from opspace.dynamics import inverse_inertia_robust, operational_space, task_space
-from opspace.errors import ConfigError, StateError
+from opspace.errors import BackendError, ConfigError, StateError
 from opspace.model import RobotModel
-from opspace.tasks import OrientationTask, PoseTask, PositionTask, PostureTask
+from opspace.tasks import OrientationTask, PoseTask, PositionTask, PostureTask, Task
 
-pytestmark = pytest.mark.skipif(not _fast.enabled(),
-                                reason="opspace._kernel is not built, or OPSPACE_KERNEL=0")
+pytestmark = pytest.mark.skipif(not backend.available(), reason="opspace._kernel is not built")
 
 ARM = [f"joint{i}" for i in range(1, 7)]
 Q_ARM = robots.PUMA_POSTURES["qn"]
@@ -33,12 +32,12 @@ def close(a, b, rtol=RTOL, what=""):
     assert err <= rtol * scale, f"{what}: max |Δ| = {err:.3g} > {rtol:g} × {scale:.3g}"
 
 
-def close_dynamics(k, data):
-    """The kernel's A, A⁻¹, b + g and g equal the numpy reference's at the same state."""
-    close(k.M, data.M, what="M")
-    close(k.Minv, data.Minv, what="Minv")
-    close(k.nle, data.nle, what="nle")
-    close(k.g, data.g, what="g")
+def close_dynamics(fast, ref):
+    """A, A⁻¹, b + g and g of two RobotData at the same state are equal."""
+    close(fast.M, ref.M, what="M")
+    close(fast.Minv, ref.Minv, what="Minv")
+    close(fast.nle, ref.nle, what="nle")
+    close(fast.g, ref.g, what="g")
 
 
 def span_projector(X):
@@ -49,21 +48,20 @@ def span_projector(X):
     return Q @ Q.T
 
 
-def reference_model(path) -> RobotModel:
-    with _fast.disabled():
-        return RobotModel.from_mjcf(path)
+def pair(path):
+    """(reference model, compiled model) of one MJCF file."""
+    ref = RobotModel.from_mjcf(path, backend="reference")
+    fast = RobotModel.from_mjcf(path, backend="compiled")
+    assert (ref.backend, fast.backend) == ("reference", "compiled")
+    assert ref.kernel_model is None and fast.kernel_model is not None
+    return ref, fast
 
 
 @pytest.fixture(scope="module", params=["platform", "puma", "humanoid"])
 def robot(request):
-    """(numpy-reference model, kernel model) of one robot."""
-    path = {"platform": robots.stanford_platform_path, "puma": robots.puma560_path,
-            "humanoid": robots.humanoid24_path}[request.param]()
-    ref = reference_model(path)
-    assert ref.kernel_model is None if hasattr(ref, "kernel_model") else True
-    km = _fast.kernel_model(ref)
-    assert km is not None, "the kernel's model disagrees with Pinocchio's Python model"
-    return ref, km
+    """(numpy-reference model, compiled model) of one robot."""
+    return pair({"platform": robots.stanford_platform_path, "puma": robots.puma560_path,
+                 "humanoid": robots.humanoid24_path}[request.param]())
 
 
 def random_state(model, rng, spread=0.9):
@@ -77,61 +75,87 @@ def effector(model) -> str:
     return "ee" if "ee" in model.frame_names else "right_hand"
 
 
+# ------------------------------------------------------------------------------------ backend
+def test_backend_choice_per_model(monkeypatch):
+    path = robots.puma560_path()
+    assert backend.resolve(None) == backend.default()
+    with backend.use("reference"):
+        assert RobotModel.from_mjcf(path).backend == "reference"
+        assert RobotModel.from_mjcf(path, backend="compiled").backend == "compiled"
+    with pytest.raises(BackendError, match="must be one of"):
+        RobotModel.from_mjcf(path, backend="fast")
+    data = RobotModel.from_mjcf(path, backend="reference").create_data()
+    assert data.backend == "reference" and data.kernel is None
+    # not built: an explicit choice names how to build it; the default falls back
+    monkeypatch.setattr(backend, "_kernel", None)
+    assert not backend.available() and backend.default() == "reference"
+    with pytest.raises(BackendError, match="make setup"):
+        RobotModel.from_mjcf(path, backend="compiled")
+    assert RobotModel.from_mjcf(path).backend == "reference"
+
+
+def test_model_without_a_file_cannot_be_compiled():
+    ref = RobotModel.from_mjcf(robots.puma560_path(), backend="reference")
+    with pytest.raises(BackendError, match="MJCF or URDF"):
+        RobotModel(ref.pin_model, name="bare", source=ref.source, dof_names=ref.dof_names,
+                   limits=ref.limits, backend="compiled")
+
+
 # ------------------------------------------------------------------------------------ model
 def test_frames_match_python_pinocchio(robot):
-    ref, km = robot
+    ref, fast = robot
+    km = fast.kernel_model
     assert (km.nq, km.nv) == (ref.nq, ref.nv)
     assert km.frame_names() == [f.name for f in ref.pin_model.frames]
 
 
 def test_model_quantities(robot):
-    ref, km = robot
-    k = _fast.new_kernel(km)
-    data = ref.create_data()
+    ref, fast = robot
+    dc, dr = fast.create_data(), ref.create_data()
     rng = np.random.default_rng(0)
     fids = sorted({ref.frame_id(effector(ref)), len(ref.frame_names) - 1, 1})
     for _ in range(10):
         q, v = random_state(ref, rng)
-        data.update(q, v)
-        k.update(q, v)
-        close_dynamics(k, data)
-        close(k.q, q, what="q")
-        close(k.v, v, what="v")
+        dr.update(q, v)
+        dc.update(q, v)
+        close_dynamics(dc, dr)
+        close(dc.kernel.q, q, what="q")
+        close(dc.kernel.v, v, what="v")
         for fid in fids:
-            close(k.frame_jacobian(fid), data.jacobian(fid), what=f"J[{fid}]")
-            close(k.frame_Jdot_v(fid), data.frame_Jdot_v(fid), what=f"Jdot_v[{fid}]")
-            p, R = k.frame_pose(fid)
-            p0, R0 = data.frame_pose(fid)
+            close(dc.jacobian(fid), dr.jacobian(fid), what=f"J[{fid}]")
+            close(dc.frame_Jdot_v(fid), dr.frame_Jdot_v(fid), what=f"Jdot_v[{fid}]")
+            p, R = dc.frame_pose(fid)
+            p0, R0 = dr.frame_pose(fid)
             close(p, p0, what="p")
             close(R, R0, what="R")
 
 
 def test_views_are_read_only_and_follow_updates(robot):
-    ref, km = robot
-    k = _fast.new_kernel(km)
-    M = k.M
+    ref, fast = robot
+    data = fast.create_data()
+    M = data.M
     assert not M.flags.writeable
     with pytest.raises(ValueError):
         M[0, 0] = 1.0
     q, v = random_state(ref, np.random.default_rng(1))
-    k.update(q, v)
+    data.update(q, v)
     close(M, ref.mass_matrix(q), what="view after update")
 
 
 def test_bad_state_raises_the_reference_errors(robot):
-    ref, km = robot
-    k = _fast.new_kernel(km)
+    ref, fast = robot
+    data = fast.create_data()
     q, v = random_state(ref, np.random.default_rng(2))
     bad = q.copy()
     bad[1] = np.nan
     with pytest.raises(StateError, match=r"q has non-finite entries at indices \[1\]"):
-        _fast.update(k, bad, v, ref.nq, ref.nv)
+        data.update(bad, v)
     with pytest.raises(StateError, match="v must have shape"):
-        _fast.update(k, q, v[:-1], ref.nq, ref.nv)
+        data.update(q, v[:-1])
     # lists and integer arrays are converted, as np.asarray does in the reference
-    q2, v2 = _fast.update(k, list(q), np.zeros(ref.nv, dtype=int), ref.nq, ref.nv)
-    assert isinstance(q2, np.ndarray) and q2.dtype == float and v2.dtype == float
-    close(k.M, ref.mass_matrix(q), what="M after converted input")
+    data.update(list(q), np.zeros(ref.nv, dtype=int))
+    assert isinstance(data.q, np.ndarray) and data.q.dtype == float and data.v.dtype == float
+    close(data.M, ref.mass_matrix(q), what="M after converted input")
 
 
 # ------------------------------------------------------------------------------------ dynamics
@@ -176,29 +200,40 @@ def compare_os(f, o, what):
 @pytest.mark.parametrize("rows", [None, slice(0, 3), slice(3, 6), [0, 1, 2, 5], [],
                                   np.array([True, False, True, False, False, True])])
 def test_operational_space(robot, rows):
-    ref, km = robot
-    k = _fast.new_kernel(km)
-    data = ref.create_data()
-    fid = ref.frame_id(effector(ref))
+    ref, fast = robot
+    dc, dr = fast.create_data(), ref.create_data()
     rng = np.random.default_rng(3)
     for _ in range(8):
         q, v = random_state(ref, rng)
-        o = operational_space(data, q, v, effector(ref), rows=rows)
-        k.update(q, v)
-        compare_os(_fast.operational_space(k, fid, rows, 1e-3), o, f"rows={rows}")
+        compare_os(operational_space(dc, q, v, effector(ref), rows=rows),
+                   operational_space(dr, q, v, effector(ref), rows=rows), f"rows={rows}")
+
+
+def test_operational_space_of_a_model_uses_its_own_data(robot):
+    """``operational_space(model, …)`` updates the model's one RobotData (no allocation per
+    call) and gives what a RobotData of one's own gives."""
+    ref, fast = robot
+    rng = np.random.default_rng(31)
+    for model in (ref, fast):
+        data = model.data
+        assert model.data is data
+        for _ in range(3):
+            q, v = random_state(ref, rng)
+            o = operational_space(model, q, v, effector(ref))
+            assert model.data is data and np.array_equal(data.q, q)
+            compare_os(o, operational_space(model.create_data(), q, v, effector(ref)), "model")
 
 
 def test_task_space_arbitrary_jacobian(robot):
-    ref, km = robot
-    k = _fast.new_kernel(km)
-    data = ref.create_data()
+    ref, fast = robot
+    dc, dr = fast.create_data(), ref.create_data()
     rng = np.random.default_rng(4)
     for m in (1, 4, ref.nv):
         q, v = random_state(ref, rng)
-        data.update(q, v)
-        k.update(q, v)
+        dr.update(q, v)
+        dc.update(q, v)
         J, Jdv = rng.normal(size=(m, ref.nv)), rng.normal(size=m)
-        compare_os(_fast.task_space(k, J, Jdv, 1e-3), task_space(data, J, Jdv, 1e-3), f"m={m}")
+        compare_os(task_space(dc, J, Jdv, 1e-3), task_space(dr, J, Jdv, 1e-3), f"m={m}")
 
 
 PUMA_SINGULAR = ([0.3, -0.6, 0.4, 0.5, 0.0, 0.2],  # wrist: q5 = 0
@@ -222,72 +257,64 @@ def puma_singular_states(model):
 def test_singular_configurations():
     """Rank-deficient tasks: ranks, Λ and the dropped directions match the reference."""
     for path in (robots.puma560_path(), robots.stanford_platform_path()):
-        ref = reference_model(path)
-        k = _fast.new_kernel(_fast.kernel_model(ref))
-        data = ref.create_data()
-        fid = ref.frame_id("ee")
+        ref, fast = pair(path)
+        dc, dr = fast.create_data(), ref.create_data()
         rng = np.random.default_rng(5)
         n_singular = 0
         for q in puma_singular_states(ref):
             v = rng.normal(size=ref.nv)
             for rcond in (1e-3, 1e-2, 0.3):
-                o = operational_space(data, q, v, "ee", rcond=rcond)
-                k.update(q, v)
-                f = _fast.operational_space(k, fid, None, rcond)
-                compare_os(f, o, f"{path.name} rcond={rcond}")
+                o = operational_space(dr, q, v, "ee", rcond=rcond)
+                compare_os(operational_space(dc, q, v, "ee", rcond=rcond), o,
+                           f"{path.name} rcond={rcond}")
                 n_singular += o.rank < 6
         assert n_singular > 0  # the cases above really are singular
 
 
 def test_zero_and_degenerate_jacobians(robot):
-    ref, km = robot
-    k = _fast.new_kernel(km)
-    data = ref.create_data()
+    ref, fast = robot
+    dc, dr = fast.create_data(), ref.create_data()
     q, v = random_state(ref, np.random.default_rng(6))
-    data.update(q, v)
-    k.update(q, v)
+    dr.update(q, v)
+    dc.update(q, v)
     J = np.zeros((3, ref.nv))
     J[1, 0] = 1.0  # one row only: rank 1 of 3, with two rows exactly zero
     for Jt in (np.zeros((2, ref.nv)), J, np.vstack([J[1], J[1], 2 * J[1]])):
         Jdv = np.ones(Jt.shape[0])
-        compare_os(_fast.task_space(k, Jt, Jdv, 1e-3), task_space(data, Jt, Jdv, 1e-3),
+        compare_os(task_space(dc, Jt, Jdv, 1e-3), task_space(dr, Jt, Jdv, 1e-3),
                    f"J={Jt[:, :2].tolist()}")
 
 
 @pytest.mark.parametrize("frame", ["head", "r_foot", "waist_pitch", "chest"])
 def test_frames_with_fewer_joints_than_task_rows(frame):
     """Frames moved by 1–5 joints (humanoid): rank-deficient 6-D tasks, some rows of J exactly 0."""
-    ref = reference_model(robots.humanoid24_path())
-    k = _fast.new_kernel(_fast.kernel_model(ref))
-    data = ref.create_data()
+    ref, fast = pair(robots.humanoid24_path())
+    dc, dr = fast.create_data(), ref.create_data()
     rng = np.random.default_rng(12)
     for _ in range(5):
         q, v = random_state(ref, rng)
-        o = operational_space(data, q, v, frame)
-        k.update(q, v)
-        f = _fast.operational_space(k, ref.frame_id(frame), None, 1e-3)
+        o = operational_space(dr, q, v, frame)
         assert o.rank < 6
-        compare_os(f, o, frame)
+        compare_os(operational_space(dc, q, v, frame), o, frame)
 
 
 @pytest.mark.parametrize("m", [1, 3, 6])
 def test_robust_inverse_threshold_cases(m):
     """Λ⁻¹ = J A⁻¹ Jᵀ with chosen eigenvalues: all kept, some below rcond, all exactly zero."""
-    ref = reference_model(robots.puma560_path())
-    k = _fast.new_kernel(_fast.kernel_model(ref))
+    ref, fast = pair(robots.puma560_path())
     q = np.array(PUMA_SINGULAR[0]) + 0.3
-    data = ref.create_data().update(q)
-    k.update(q, np.zeros(ref.nv))
+    dr = ref.create_data().update(q)
+    dc = fast.create_data().update(q)
     rng = np.random.default_rng(7 + m)
-    w, V = np.linalg.eigh(data.M)
+    w, V = np.linalg.eigh(dr.M)
     A_half = (V * np.sqrt(w)) @ V.T  # J = L^½ Q A^½ gives J A⁻¹ Jᵀ = L for orthonormal rows Q
     Q = np.linalg.qr(rng.normal(size=(ref.nv, ref.nv)))[0][:m]
     for s in ([1.0] * m, np.geomspace(1.0, 1e-7, m), [0.0] * m, [3.0] + [0.0] * (m - 1)):
         U = np.linalg.qr(rng.normal(size=(m, m)))[0]
         L_half = (U * np.sqrt(np.asarray(s, float))) @ U.T
         J = L_half @ Q @ A_half
-        o = task_space(data, J, np.ones(m))
-        f = _fast.task_space(k, J, np.ones(m), 1e-3)
+        o = task_space(dr, J, np.ones(m))
+        f = task_space(dc, J, np.ones(m), 1e-3)
         compare_os(f, o, f"s={np.round(s, 8).tolist()}")
         assert f.rank == inverse_inertia_robust(o.Lambda_inv)[1]
 
@@ -312,6 +339,12 @@ def controllers(model, mode):
             WholeBodyController(model, three, posture_mode=mode)]
 
 
+def twin(ctl, model):
+    """The same controller (class, options and the very same task objects) on ``model``."""
+    return type(ctl)(model, ctl.tasks, posture_mode=ctl.posture_mode, tau_limit=ctl.tau_limit,
+                     rcond=ctl.rcond)
+
+
 def set_targets(ctl, model, q, rng):
     x, R = model.frame_pose(q, effector(model))
     for t in ctl.tasks:
@@ -325,116 +358,178 @@ def set_targets(ctl, model, q, rng):
             t.set_target(R, rng.normal(size=3), rng.normal(size=3))
 
 
-def kernel_cycle(ctl, k, data, q, v, sensors=None):
-    """One kernel controller cycle at (q, v): what WholeBodyController.compute does with it."""
-    data.update(q, v)  # the reference data serves the tasks that run their own compute()
-    k.update(q, v)
-    return _fast.controller_compute(ctl, k, data, sensors)
+def outputs(ctl, objs=()):
+    """What a cycle leaves: levels, Γ, saturation and every task's (and ``objs``') error."""
+    return (list(ctl.levels), ctl.tau_unclipped.copy(), ctl.saturated,
+            [np.copy(t.error) for t in (*ctl.tasks, *objs)])
+
+
+def compare_cycles(ctl_ref, ctl_fast, q, v, sensors=None, rtol=RTOL, objs=(), what=""):
+    """One cycle of each controller at (q, v) (shared tasks): equal torques, Γ, levels, errors."""
+    tau_ref = ctl_ref.compute(q, v, sensors)
+    levels, G, sat, errors = outputs(ctl_ref, objs)
+    tau = ctl_fast.compute(q, v, sensors)
+    close(ctl_fast.tau_unclipped, G, rtol, what=f"{what} Γ")
+    close(tau, tau_ref, rtol, what=f"{what} τ")
+    assert ctl_fast.levels == levels
+    assert ctl_fast.saturated == sat
+    for t, e in zip((*ctl_fast.tasks, *objs), errors, strict=True):
+        close(t.error, e, rtol, what=f"{t.name}.error")
+    return tau
 
 
 @pytest.mark.parametrize("mode", ["priority", "projected"])
 def test_prioritized_torques(robot, mode):
-    ref, km = robot
+    ref, fast = robot
     rng = np.random.default_rng(8)
     for ctl in controllers(ref, mode):
-        k = _fast.new_kernel(km)
-        data = ref.create_data()
+        ctl_fast = twin(ctl, fast)
         for _ in range(6):
             q, v = random_state(ref, rng, spread=0.7)
             set_targets(ctl, ref, q, rng)
-            tau_ref = ctl.compute(q, v)
-            levels_ref = list(ctl.levels)
-            G_ref, sat_ref = ctl.tau_unclipped.copy(), ctl.saturated
-            errors_ref = [np.copy(t.error) for t in ctl.tasks]
-            tau = kernel_cycle(ctl, k, data, q, v)
-            close(ctl.tau_unclipped, G_ref, what=f"{mode}: Γ")
-            close(tau, tau_ref, what=f"{mode}: τ")
-            assert ctl.levels == levels_ref
-            assert ctl.saturated == sat_ref
-            for t, e in zip(ctl.tasks, errors_ref, strict=True):
-                close(t.error, e, what=f"{t.name}.error")
-        # the kernel evaluated every standard task itself (no fall-back to task.compute)
-        for t in ctl.tasks:
-            assert t._opspace_kernel_ok is True, (
-                f"{type(t).__name__}: the kernel's evaluator no longer matches its compute(); "
-                "update kernel/kernel.cpp + opspace/_fast.py (or drop it from _fast)")
+            compare_cycles(ctl, ctl_fast, q, v, what=mode)
+        # every level ran from its compiled form (no Python part in the plan)
+        assert all(not callable(p) for lv in ctl_fast.compiled_forms for p in lv)
 
 
 def test_prioritized_at_singular_states():
-    ref = reference_model(robots.puma560_path())
-    k = _fast.new_kernel(_fast.kernel_model(ref))
-    data = ref.create_data()
+    ref, fast = pair(robots.puma560_path())
     rng = np.random.default_rng(9)
     for ctl in controllers(ref, "priority"):
+        ctl_fast = twin(ctl, fast)
         for q in puma_singular_states(ref):
             v = rng.normal(size=ref.nv)
             set_targets(ctl, ref, q, rng)
-            tau_ref = ctl.compute(q, v)
-            levels_ref, G_ref = list(ctl.levels), ctl.tau_unclipped.copy()
-            tau = kernel_cycle(ctl, k, data, q, v)
-            close(ctl.tau_unclipped, G_ref, what="Γ (singular)")
-            close(tau, tau_ref, what="τ (singular)")
-            assert ctl.levels == levels_ref
+            compare_cycles(ctl, ctl_fast, q, v, what="singular")
 
 
 class _ForceTask(PositionTask):
-    """A subclass (runs its own compute()) with a force hook, as unified motion/force tasks."""
+    """A subclass with a force hook, as unified motion/force tasks (its compiled form stays)."""
 
     def blend_force(self, F, Lambda, sensors):
         return 0.5 * F + Lambda @ sensors["f"]
 
 
-class _NoisyPose(PoseTask):
-    pass
+class _ScaledPose(PoseTask):
+    """A user's subclass that changes compute() (and not compiled()): its own code must run."""
+
+    def compute(self, data):
+        J, Jdv, F = super().compute(data)
+        return J, Jdv, 0.5 * F
 
 
-def test_force_hook_and_unknown_tasks():
-    ref = reference_model(robots.stanford_platform_path())
-    k = _fast.new_kernel(_fast.kernel_model(ref))
-    data = ref.create_data()
+class _Damped(Task):
+    """A Python-only task, as a user writes one: damp the effector's linear velocity,
+    F* = −k ẋ (m/s²), error = ẋ (m/s)."""
+
+    dim = 3
+
+    def __init__(self, frame, k=5.0):
+        self.frame, self.k, self.name = frame, k, "damped"
+        self.error = np.zeros(3)
+
+    def compute(self, data):
+        J = data.jacobian(self.frame)[:3]
+        self.error[:] = J @ data.v
+        return J, data.frame_Jdot_v(self.frame)[:3], -self.k * self.error
+
+
+def test_force_hook_subclasses_and_python_tasks_in_the_compiled_cycle():
+    """A force hook, a subclass whose compute() changed (it runs, not the parent's compiled
+    form), a compute() replaced on the object, and a Python-only task: the compiled cycle
+    gives the reference's torques with all of them."""
+    ref, fast = pair(robots.stanford_platform_path())
     rng = np.random.default_rng(10)
     posture = PostureTask([NominalPosture(ref, ref.neutral(), k=9.0)], kv=4.0)
-    ctl = WholeBodyController(ref, [_ForceTask("ee"), _NoisyPose("ee"), posture])
+    patched = PositionTask("ee", kp=30.0, name="patched")
+    original = patched.compute
+    patched.compute = lambda d: tuple(np.asarray(a) * s for a, s in
+                                      zip(original(d), (1, 1, 2), strict=True))
+    ctl = WholeBodyController(ref, [_ForceTask("ee"), _ScaledPose("ee"), patched,
+                                    _Damped("flange"), posture])
+    ctl_fast = twin(ctl, fast)
     for _ in range(4):
         q, v = random_state(ref, rng)
         x, R = ref.frame_pose(q, "ee")
         ctl.tasks[0].set_target(x + 0.01)
         ctl.tasks[1].set_target(x, R)
-        sensors = {"f": rng.normal(size=3)}
-        tau_ref = ctl.compute(q, v, sensors)
-        G_ref = ctl.tau_unclipped.copy()
-        tau = kernel_cycle(ctl, k, data, q, v, sensors)
-        close(ctl.tau_unclipped, G_ref, what="Γ with force hook")
-        close(tau, tau_ref, what="τ with force hook")
+        patched.set_target(x - 0.02)
+        compare_cycles(ctl, ctl_fast, q, v, {"f": rng.normal(size=3)}, what="hooks")
+    kinds = [[callable(p) for p in lv] for lv in ctl_fast.compiled_forms]
+    assert kinds == [[False], [True], [True], [True], [False]], kinds
 
 
-def test_a_task_that_changed_falls_back_to_its_own_compute():
-    """The first kernel evaluation of a task is checked against task.compute(): a mismatch warns
-    and that task then always runs its own code, so the torques stay the reference's."""
-    ref = reference_model(robots.puma560_path())
-    k = _fast.new_kernel(_fast.kernel_model(ref))
-    data = ref.create_data()
-    pose = PoseTask("ee")
-    original = pose.compute
-    pose.compute = lambda d: tuple(np.asarray(a) * s for a, s in zip(original(d), (1, 1, 2), strict=True))
-    ctl = WholeBodyController(ref, [pose, PostureTask([JointLimitAvoidance(ref)], kv=5.0)])
+def test_worked_example_the_pointing_task():
+    """docs/architecture.md's worked example: PointingTask's compiled form (PointingSpec) in
+    the compiled cycle equals its compute() — towards a moving point, along a direction, and
+    with the axis pointing exactly away (the degenerate branch) — and fills the task's own
+    error and angle."""
+    from opspace.robots import humanoid as hm
+    from opspace.tasks import PointingTask
+
+    ref, fast = pair(robots.humanoid24_path())
+    gaze = PointingTask(hm.HEAD, "x", kp=40.0, name="gaze")
+    posture = PostureTask([NominalPosture(ref, ref.neutral(), k=4.0)], kv=3.0)
+    ctl = WholeBodyController(ref, [gaze, posture])
+    ctl_fast = twin(ctl, fast)
+    rng = np.random.default_rng(18)
+    error = gaze.error
+    for i, (q, v) in enumerate(humanoid_states(ref, rng, 6)):
+        if i % 3 == 0:
+            gaze.set_target(point=rng.normal([0.8, 0.0, 1.3], 0.2), velocity=rng.normal(size=3))
+        elif i % 3 == 1:
+            gaze.set_target(direction=rng.normal(size=3))
+        else:
+            gaze.set_target(direction=-ref.frame_pose(q, hm.HEAD)[1][:, 0])
+        ctl.compute(q, v)
+        angle_ref = gaze.angle
+        compare_cycles(ctl, ctl_fast, q, v, rtol=1e-10, what=f"pointing {i}")
+        close(gaze.angle, angle_ref, 1e-12, "angle")
+        if i % 3 == 2:
+            assert gaze.angle == pytest.approx(np.pi)
+    assert gaze.error is error
+    assert type(ctl_fast.compiled_forms[0][0]).__name__ == "PointingSpec"
+
+
+def test_custom_force_command_of_a_controller_subclass():
+    class Soft(WholeBodyController):
+        @staticmethod
+        def _force_command(task, F, Lambda, sensors):
+            return 0.8 * F
+
+    ref, fast = pair(robots.puma560_path())
+    posture = PostureTask([JointLimitAvoidance(ref)], kv=5.0)
+    ctl = Soft(ref, [PoseTask("ee"), posture])
+    ctl_fast = twin(ctl, fast)
     q, v = random_state(ref, np.random.default_rng(11))
     x, R = ref.frame_pose(q, "ee")
-    pose.set_target(x + 0.02, R)
-    tau_ref = ctl.compute(q, v)
-    with pytest.warns(RuntimeWarning, match="differs from its compute"):
-        tau = kernel_cycle(ctl, k, data, q, v)
-    assert pose._opspace_kernel_ok is False
-    close(tau, tau_ref, what="τ after fall-back")
-    close(kernel_cycle(ctl, k, data, q, v), tau_ref, what="τ, second cycle")
+    ctl.tasks[0].set_target(x + 0.02, R)
+    compare_cycles(ctl, ctl_fast, q, v, what="custom force command")
 
 
-def test_switch_off():
-    path = robots.puma560_path()
-    with _fast.disabled():
-        assert not _fast.enabled()
-        assert _fast.kernel_model(reference_model(path)) is None
-    assert _fast.enabled()
+def test_targets_gains_and_outputs_are_the_tasks_own_arrays():
+    """set_target and gain changes reach the compiled cycle through the views (no rebuild of the
+    plan), and the kernel fills the task's own error array in place."""
+    ref, fast = pair(robots.puma560_path())
+    pose = PoseTask("ee", kp_pos=50.0, kp_rot=40.0)
+    ctl = WholeBodyController(ref, [pose, PostureTask([JointLimitAvoidance(ref)], kv=5.0)])
+    ctl_fast = twin(ctl, fast)
+    error = pose.error
+    q, v = random_state(ref, np.random.default_rng(12))
+    x, R = ref.frame_pose(q, "ee")
+    for dx, kp in ((0.01, 50.0), (0.05, 80.0), (-0.03, 10.0)):
+        pose.set_target(x + dx, R)
+        pose.position.kp = kp
+        pose.orientation.kv = 0.1 * kp
+        compare_cycles(ctl, ctl_fast, q, v, what=f"kp={kp}")
+        forms = ctl_fast.compiled_forms
+    assert pose.error is error and pose.position.error.base is error
+    assert ctl_fast.compiled_forms is forms
+    close(error[:3], ref.frame_pose(q, "ee")[0] - (x - 0.03), 1e-12, "error = x − x_d")
+    with pytest.raises(StateError):
+        pose.position.x_d = [1.0, 2.0]
+    with pytest.raises(ConfigError):
+        pose.position.kp = -1.0
 
 
 FLOATING_MJCF = """<mujoco model="floating">
@@ -463,30 +558,25 @@ def test_free_flyer_and_ball_joints(tmp_path):
 
     path = tmp_path / "floating.xml"
     path.write_text(FLOATING_MJCF)
-    ref = reference_model(path)
+    ref, fast = pair(path)
     assert ref.nq == ref.nv + 2
-    km = _fast.kernel_model(ref)
-    assert km is not None
-    k = _fast.new_kernel(km)
-    data = ref.create_data()
+    dc, dr = fast.create_data(), ref.create_data()
     fid = ref.frame_id("tip")
     q_nom = pin.randomConfiguration(ref.pin_model, -np.ones(ref.nq), np.ones(ref.nq))
     ctl = WholeBodyController(ref, [PositionTask("tip"), PostureTask(
         [NominalPosture(ref, q_nom, k=4.0), JointLimitAvoidance(ref)], kv=2.0)])
+    ctl_fast = twin(ctl, fast)
     rng = np.random.default_rng(13)
     for _ in range(5):
         q = pin.randomConfiguration(ref.pin_model, -np.ones(ref.nq), np.ones(ref.nq))
         v = rng.normal(size=ref.nv)
-        data.update(q, v)
-        k.update(q, v)
-        close_dynamics(k, data)
-        close(k.frame_Jdot_v(fid), data.frame_Jdot_v(fid), what="Jdot_v")
-        compare_os(_fast.operational_space(k, fid, None, 1e-3),
-                   operational_space(data, q, v, "tip"), "tip")
+        dr.update(q, v)
+        dc.update(q, v)
+        close_dynamics(dc, dr)
+        close(dc.frame_Jdot_v(fid), dr.frame_Jdot_v(fid), what="Jdot_v")
+        compare_os(operational_space(dc, q, v, "tip"), operational_space(dr, q, v, "tip"), "tip")
         ctl.tasks[0].set_target(ref.frame_pose(q, "tip")[0] + 0.1)
-        tau_ref = ctl.compute(q, v)
-        close(kernel_cycle(ctl, k, data, q, v), tau_ref, what="τ")
-    assert all(t._opspace_kernel_ok for t in ctl.tasks)
+        compare_cycles(ctl, ctl_fast, q, v, what="floating")
 
 
 # ------------------------------------------------------------------------------------ humanoid
@@ -507,12 +597,12 @@ def test_humanoid_cycle(hierarchy):
     from opspace.robots import humanoid as hm
     from opspace.scenarios.humanoid import make_controller
 
-    ref = reference_model(robots.humanoid24_path())
-    k = _fast.new_kernel(_fast.kernel_model(ref))
-    data = ref.create_data()
+    ref, fast = pair(robots.humanoid24_path())
     ctl, parts = make_controller(ref, hierarchy)
+    ctl_fast = twin(ctl, fast)
     sca = parts["self_collision"]
     rng = np.random.default_rng(14)
+    data = ref.create_data()
     active = 0
     for i, (q, v) in enumerate(humanoid_states(ref, rng, 6)):
         for task, f in ((parts["left"], hm.LEFT_HAND), (parts["right"], hm.RIGHT_HAND)):
@@ -528,20 +618,13 @@ def test_humanoid_cycle(hierarchy):
         else:
             parts["gaze"].set_target(rng.normal([0.5, 0.0, 1.1], 0.1))
         active += int(np.sum(sca.distances(data.update(q)) < sca.d0))
-        tau_ref = ctl.compute(q, v)
-        levels_ref, G_ref = list(ctl.levels), ctl.tau_unclipped.copy()
-        objs = [*ctl.tasks, parts["left"].position, parts["left"].orientation, parts["right"]]
-        errors_ref = [np.copy(t.error) for t in objs]
+        ctl.compute(q, v)
         angles_ref = [t.angle for t in ctl.tasks if hasattr(t, "angle")]
-        tau = kernel_cycle(ctl, k, data, q, v)
-        close(ctl.tau_unclipped, G_ref, rtol=1e-10, what=f"{hierarchy}: Γ")
-        close(tau, tau_ref, rtol=1e-10, what=f"{hierarchy}: τ")
-        assert ctl.levels == levels_ref
-        for t, e in zip(objs, errors_ref, strict=True):
-            close(t.error, e, rtol=1e-10, what=f"{t.name}.error")
+        objs = (parts["left"].position, parts["left"].orientation, parts["right"])
+        compare_cycles(ctl, ctl_fast, q, v, rtol=1e-10, objs=objs, what=hierarchy)
         close([t.angle for t in ctl.tasks if hasattr(t, "angle")], angles_ref, what="angles")
     assert active >= 6, "the states should exercise the self-collision potential"
-    assert all(t._opspace_kernel_ok is True for t in ctl.tasks)
+    assert all(not callable(p) for lv in ctl_fast.compiled_forms for p in lv)
     assert ctl.tasks[-1].torque.shape == (ref.nv,)
 
 
@@ -550,27 +633,24 @@ def test_self_collision_gradient_with_overlapping_capsules():
     code, with a large d0 (most pairs active, some overlapping)."""
     from opspace.behaviors import SelfCollisionAvoidance
 
-    ref = reference_model(robots.humanoid24_path())
-    k = _fast.new_kernel(_fast.kernel_model(ref))
+    ref, fast = pair(robots.humanoid24_path())
     data = ref.create_data()
     sca = SelfCollisionAvoidance(ref, d0=0.3, k=400.0)
     ctl = WholeBodyController(ref, [PostureTask([sca], kv=0.0)])
+    ctl_fast = twin(ctl, fast)
     rng = np.random.default_rng(15)
     overlap = 0
     for q, v in humanoid_states(ref, rng, 5):
         q = q + rng.uniform(-0.6, 0.6, ref.nq)
         overlap += int(np.sum(sca.distances(data.update(q)) < 0))
-        tau_ref = ctl.compute(q, v)
         grad_ref = sca.gradient(data.update(q, v))
-        tau = kernel_cycle(ctl, k, data, q, v)
-        close(ctl.tasks[0].error, grad_ref, rtol=1e-10, what="∇V self-collision")
-        close(tau, tau_ref, rtol=1e-10, what="τ")
+        compare_cycles(ctl, ctl_fast, q, v, rtol=1e-10, what="self-collision")
+        close(ctl_fast.tasks[0].error, grad_ref, rtol=1e-10, what="∇V self-collision")
     assert overlap > 0
-    assert ctl.tasks[0]._opspace_kernel_ok is True
 
 
 class _Repel:
-    """A behaviour the kernel does not know (its own gradient)."""
+    """A behaviour without a compiled form (its own gradient), as a user writes one."""
 
     name = "repel"
 
@@ -582,59 +662,61 @@ class _Repel:
 
 
 def test_plan_follows_changed_task_lists_and_unknown_parts():
-    """Unknown behaviours and tasks inside a stack run their own code from the kernel; replacing
+    """Unknown behaviours and tasks inside a stack run their own code from the kernel; changing
     a controller's, a stack's or a posture's list rebuilds the plan."""
     from opspace.robots import humanoid as hm
     from opspace.tasks import PointingTask, TaskStack
 
-    ref = reference_model(robots.humanoid24_path())
-    k = _fast.new_kernel(_fast.kernel_model(ref))
-    data = ref.create_data()
-    left, right = PoseTask(hm.LEFT_HAND), _NoisyPose(hm.RIGHT_HAND)
+    ref, fast = pair(robots.humanoid24_path())
+    left, right = PoseTask(hm.LEFT_HAND), _ScaledPose(hm.RIGHT_HAND)
     stack = TaskStack([left, right], name="hands")
     gaze = PointingTask(hm.HEAD, "x", kp=50.0, name="gaze")
     gaze.set_target(point=(1.0, 0.2, 1.4))
     posture = PostureTask([NominalPosture(ref, ref.neutral(), k=9.0), _Repel(ref.nv)], kv=4.0)
     ctl = WholeBodyController(ref, [stack, gaze, posture])
+    ctl_fast = twin(ctl, fast)
     rng = np.random.default_rng(16)
+    plans = []
     changes = [lambda: posture.behaviors.append(JointLimitAvoidance(ref)),
                lambda: stack.tasks.pop(),
-               lambda: setattr(ctl, "tasks", [stack, posture]),
+               lambda: [setattr(c, "tasks", [stack, posture]) for c in (ctl, ctl_fast)],
                lambda: None]
     for change, (q, v) in zip(changes, humanoid_states(ref, rng, 4), strict=True):
         for t, f in ((left, hm.LEFT_HAND), (right, hm.RIGHT_HAND)):
             x, R = ref.frame_pose(q, f)
             t.set_target(x + 0.02, R)
         stack.dim = sum(t.dim for t in stack.tasks)
-        tau_ref = ctl.compute(q, v)
-        levels_ref = list(ctl.levels)
-        tau = kernel_cycle(ctl, k, data, q, v)
-        close(tau, tau_ref, rtol=1e-10, what="τ")
+        compare_cycles(ctl, ctl_fast, q, v, rtol=1e-10, what="changed lists")
         close(stack.error, np.concatenate([t.error for t in stack.tasks]), what="stack error")
-        assert ctl.levels == levels_ref
+        plans.append(ctl_fast.compiled_forms)
         change()
+    assert len({id(p) for p in plans[:3]}) == 3 and plans[3] is not plans[2]
     with pytest.raises(ConfigError, match="frame origin"):  # the reference's error, typed
         gaze.set_target(point=ref.frame_pose(q, hm.HEAD)[0])
-        ctl.tasks = [gaze]
-        kernel_cycle(ctl, k, data, q, v)
+        ctl_fast.tasks = [gaze]
+        ctl_fast.compute(q, v)
 
 
 def test_capsule_distances():
     """SelfCollisionAvoidance.distances in the kernel against its numpy closest points."""
     from opspace.behaviors import SelfCollisionAvoidance
 
-    ref = reference_model(robots.humanoid24_path())
-    k = _fast.new_kernel(_fast.kernel_model(ref))
-    data = ref.create_data()
+    ref, fast = pair(robots.humanoid24_path())
+    dc, dr = fast.create_data(), ref.create_data()
     sca = SelfCollisionAvoidance(ref)
     rng = np.random.default_rng(17)
     for q, v in humanoid_states(ref, rng, 4):
         q = q + rng.uniform(-0.6, 0.6, ref.nq)
-        k.update(q, v)
-        d_ref = sca.distances(data.update(q, v))
-        close(_fast.capsule_distances(k, sca), d_ref, rtol=1e-12, what="capsule distances")
+        close(sca.distances(dc.update(q, v)), sca.distances(dr.update(q, v)), rtol=1e-12,
+              what="capsule distances")
 
 
+# ------------------------------------------------------------------------------------ cooperation
+# The compiled cooperation helpers (opspace._fast) follow the default backend.
+coop = pytest.mark.skipif(not _fast.enabled(), reason="the default backend is the reference")
+
+
+@coop
 @pytest.mark.parametrize("n", [2, 3])
 def test_grasp_share_matches_the_numpy_reference(n):
     """The compiled split of a held load (_kernel.GraspShare: LoadShare.rhs and the grasp
@@ -666,6 +748,7 @@ def test_grasp_share_matches_the_numpy_reference(n):
         fast._fast.wrench(R[:2], twist, F_star, 1.0, t, mi)
 
 
+@coop
 def test_quintic_sample_matches_the_numpy_reference():
     """The compiled evaluation of a command segment (CommandBuffer.at between two samples)
     against the buffer's numpy evaluation, at times across the segment; bad shapes raise."""
@@ -696,6 +779,7 @@ def test_quintic_sample_matches_the_numpy_reference():
         _fast.quintic_sampler()(K, 0.001, R0[:2])
 
 
+@coop
 def test_object_accept_and_command_unpack_match_the_reference():
     """The compiled test of a whole raw message (bus.decode_object's gate) accepts exactly what
     the reference decode (header checks in Python, payload in numpy) accepts, with the same
@@ -769,6 +853,7 @@ def test_object_accept_and_command_unpack_match_the_reference():
     assert verdicts == {False, True}
 
 
+@coop
 @pytest.mark.parametrize("n", [2, 3])
 def test_internal_step_matches_the_numpy_reference(n):
     """The leader's compiled internal-force step (measure from the disturbances, then the PI
@@ -808,6 +893,7 @@ def test_internal_step_matches_the_numpy_reference(n):
         step(share._G_int, R, D, b[:5], t_d, z, 1.0, 1.0, 0.1, 1.0)
 
 
+@coop
 def test_pose_pack_matches_the_numpy_reference():
     """The compiled fill of a message payload (pose, quaternion, vectors in place) against
     np.concatenate with decentralized.quat_of, for rotations on each branch of the quaternion
@@ -835,6 +921,7 @@ def test_pose_pack_matches_the_numpy_reference():
         pack(out, 0, x[:2], R, vs)
 
 
+@coop
 def test_min_jerk_sample_and_rotate_wrench_match_the_numpy_reference():
     """The compiled minimum-jerk segment (WaypointPath.sample_jerk) against the path's numpy
     evaluation at times before, across and after every segment (rest at the waypoints), with a

@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from opspace import _fast, robots
+from opspace import backend, robots
 from opspace.errors import StateError
 from opspace.strips import Obstacles, compiled, protective_hull_from_mujoco
 from opspace.strips.bench import _model_from_xml, humanoid_mjcf
@@ -57,7 +57,7 @@ def _obstacles(rng, pts, n_each=6, human=True, moving=False):
 def _pair(model, kin, Q, params, **kw):
     """The same strip with the kernel and with the numpy reference."""
     fast = ElasticStrip(kin, Q, params, **kw)
-    with _fast.disabled():
+    with backend.use("reference"):
         ref = ElasticStrip(kin, Q, params, **kw)
     assert fast._kernel is not None and ref._kernel is None
     return fast, ref
@@ -180,7 +180,7 @@ def test_obstacle_avoidance_behaviour_kernel_equals_reference(robot, d0_human):
     rng = np.random.default_rng(3)
     mask = np.arange(3, kin.nv) if kin.nv > 3 else None
     fast = ObstacleAvoidance(kin, k_r=400.0, d0=0.3, d0_human=d0_human, dofs=mask)
-    with _fast.disabled():
+    with backend.use("reference"):
         ref = ObstacleAvoidance(kin, k_r=400.0, d0=0.3, d0_human=d0_human, dofs=mask)
     assert fast._kernel is not None and ref._kernel is None
     active = 0

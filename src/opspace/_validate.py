@@ -49,3 +49,54 @@ def rotation_matrix(x, name: str, tol: float = 1e-6) -> np.ndarray:
     if det <= 0.0 or orth > tol:
         raise StateError(f"{name} is not a rotation matrix (det {det:.3g})")
     return R
+
+
+class HeldArray:
+    """A float64 array attribute an object keeps for good: assigning to it checks the value (shape,
+    finite: StateError) and copies it into the same array, so that views of the array — the
+    compiled kernel's (``docs/architecture.md``) — stay valid. The first assignment (in the
+    object's ``__init__``) creates the array; ``shape`` None takes that value's shape.
+    """
+
+    def __init__(self, shape: tuple[int, ...] | None = None):
+        self.shape = shape
+
+    def __set_name__(self, owner, name: str) -> None:
+        self.name, self.slot = name, "_held_" + name
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            return self
+        try:
+            return obj.__dict__[self.slot]
+        except KeyError:
+            raise AttributeError(self.name) from None
+
+    def __set__(self, obj, value) -> None:
+        held = obj.__dict__.get(self.slot)
+        what = f"{getattr(obj, 'name', type(obj).__name__)}.{self.name}"
+        if held is None:
+            shape = self.shape if self.shape is not None else np.shape(value)
+            obj.__dict__[self.slot] = np.array(finite_array(value, tuple(shape), what), dtype=float)
+        else:
+            held[...] = finite_array(value, held.shape, what)
+
+
+def held_entry(array: str, i: int, doc: str) -> property:
+    """A non-negative scalar parameter kept as entry ``i`` of the object's float64 array
+    attribute ``array`` (which the compiled kernel views): reads as a float; assigning checks
+    it (finite, ≥ 0: ConfigError) and writes it in place."""
+
+    def get(self) -> float:
+        return float(getattr(self, array)[i])
+
+    def put(self, value) -> None:
+        value = float(value)
+        if not (math.isfinite(value) and value >= 0):
+            from opspace.errors import ConfigError
+
+            raise ConfigError(f"{getattr(self, 'name', type(self).__name__)}: must be finite and "
+                              f"≥ 0, got {value}")
+        getattr(self, array)[i] = value
+
+    return property(get, put, doc=doc)

@@ -38,7 +38,8 @@ def timeit(fn: Callable[[], object], *, number: int, repeat: int,
 
 
 def operational_space_suite(number: int = 2000, repeat: int = 7) -> dict:
-    """Floor, naive, MuJoCo style, ``operational_space`` and a full controller cycle (9 DOF)."""
+    """Floor, naive, MuJoCo style, ``operational_space`` (given a RobotData, and given the
+    RobotModel) and a full controller cycle (9 DOF)."""
     import mujoco
     import pinocchio as pin
 
@@ -99,6 +100,9 @@ def operational_space_suite(number: int = 2000, repeat: int = 7) -> dict:
     def ours():
         return operational_space(data, q, v, "ee")
 
+    def ours_model():  # the README's first call: the model's own data, no RobotData in sight
+        return operational_space(model, q, v, "ee")
+
     ctl, task = make_controller(model)
     x, R = model.frame_pose(q, "ee")
     task.set_target(x + 0.05, R)
@@ -109,7 +113,8 @@ def operational_space_suite(number: int = 2000, repeat: int = 7) -> dict:
 
     res = {}
     for name, fn in [("floor", floor), ("naive_numpy", naive), ("mujoco_style", mujoco_style),
-                     ("operational_space", ours), ("controller_cycle", cycle)]:
+                     ("operational_space", ours), ("operational_space(RobotModel)", ours_model),
+                     ("controller_cycle", cycle)]:
         res[name] = timeit(fn, number=number, repeat=repeat)
     return res
 
@@ -118,9 +123,9 @@ def _print_core(res: dict) -> None:
     floor = res["floor"]
     print("Operational space of the 9-DOF Stanford platform effector (one process, one run, "
           "thread CPU time)")
-    print(f"{'what':<22}{'time (µs)':>12}{'ratio to floor':>18}")
+    print(f"{'what':<30}{'time (µs)':>12}{'ratio to floor':>18}")
     for k, t in res.items():
-        print(f"{k:<22}{t * 1e6:>12.2f}{t / floor:>18.2f}")
+        print(f"{k:<30}{t * 1e6:>12.2f}{t / floor:>18.2f}")
 
 
 def _print_rows(title: str, rows: list[dict], keys: list[str]) -> None:

@@ -30,20 +30,27 @@ With ``posture_mode="projected"`` a final :class:`~opspace.tasks.PostureTask` is
 the paper's eq. (8): ``Γ += N_{K−1}ᵀ (Γ_posture + b + g)``, ``Γ_posture = −∇V − D q̇``.
 
 The controller sees only ``q``, ``q̇`` and sensor readings, like a real robot's.
+
+With the compiled backend (the model's, :mod:`opspace.backend`) the same recursion runs in one
+kernel call per cycle on a plan of the hierarchy, built from the tasks' compiled forms
+(``task.compiled(data)``; a task without one runs its own ``compute`` from the cycle) and rebuilt
+when a task list changes (see ``docs/architecture.md``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
-from opspace import _fast
+from opspace import backend
 from opspace.dynamics import DEFAULT_RCOND, inverse_inertia_robust
 from opspace.errors import ConfigError
 from opspace.model import RobotModel
-from opspace.tasks.base import Task
+from opspace.tasks.base import Task, compiled_form
 from opspace.tasks.posture import PostureTask
+from opspace.tasks.stack import TaskStack
 
 
 @dataclass
@@ -76,7 +83,7 @@ class WholeBodyController:
             raise ConfigError(f"posture_mode must be 'priority' or 'projected', got {posture_mode!r}")
         self.model = model
         self.data = model.create_data()
-        self.tasks = list(tasks)
+        self._tasks = list(tasks)
         self.posture_mode = posture_mode
         lim = model.limits.tau if tau_limit is None else np.asarray(tau_limit, dtype=float)
         if lim.shape != (model.nv,) or np.any(~(lim > 0)):
@@ -87,14 +94,30 @@ class WholeBodyController:
         self.saturated = False  # True when the last command was clipped to the torque limits
         self.tau_unclipped = np.zeros(model.nv)
         self._I = np.eye(model.nv)
-        self._kernel_plan = None  # (opspace._fast Plan, data) of the compiled cycle
-        self._kernel_levels = None
+        self._plan = None  # the compiled backend's plan of the hierarchy
+        #: With the compiled backend, per level what the kernel evaluates: the parts of a task
+        #: level or the behaviours of a posture, each a compiled form (a spec) or the callable of
+        #: one that runs its own code. None until the first compiled cycle.
+        self.compiled_forms: list[list] | None = None
+        self._plan_levels = None  # (ranks, dims) behind self.levels
+
+    @property
+    def tasks(self) -> list[Task]:
+        """The hierarchy, highest priority first: a list the controller keeps (change it in place;
+        assigning replaces its contents)."""
+        return self._tasks
+
+    @tasks.setter
+    def tasks(self, tasks) -> None:
+        if not tasks:
+            raise ConfigError("WholeBodyController needs at least one task")
+        self._tasks[:] = list(tasks)
 
     def compute(self, q, v, sensors: dict | None = None) -> np.ndarray:
         """Joint torques (nv,) for state ``(q, q̇)`` and sensor readings; finite, within limits."""
         data = self.data.update(q, v)
-        if data._kernel is not None:  # the same recursion, compiled (opspace._fast)
-            return _fast.controller_compute(self, data._kernel, data, sensors)
+        if data.kernel is not None:
+            return self._compute_compiled(data, sensors)
         Minv, nle = data.Minv, data.nle
         nv = self.model.nv
         Gamma = np.zeros(nv)
@@ -149,3 +172,52 @@ class WholeBodyController:
         """Hook for unified motion/force tasks (they override ``task.blend_force``)."""
         blend = getattr(task, "blend_force", None)
         return F if blend is None else blend(F, Lambda, sensors)
+
+    # ------------------------------------------------------------------ compiled backend
+    def _compute_compiled(self, data, sensors) -> np.ndarray:
+        """:meth:`compute` after ``data.update`` with the compiled backend: one kernel call on
+        the plan (made on the first cycle and again when a task list changed). Sets ``levels``,
+        ``tau_unclipped`` and ``saturated`` as the reference does."""
+        projected = self.posture_mode == "projected"
+        out = None
+        if self._plan is not None:
+            out = data.kernel.cycle(self._plan, sensors, self.rcond, self.tau_limit, projected)
+        if out is None:  # no plan yet, or a task list changed
+            self._plan, self._plan_levels = self._compiled_plan(data), None
+            out = data.kernel.cycle(self._plan, sensors, self.rcond, self.tau_limit, projected)
+        tau, Gamma, ranks, dims, saturated = out
+        if self._plan_levels != (ranks, dims):  # LevelInfo objects only when they change
+            self._plan_levels = (ranks, dims)
+            self.levels = [LevelInfo(t.name, r, m) for t, r, m in zip(self.tasks, ranks, dims,
+                                                                       strict=True)]
+        self.tau_unclipped = Gamma
+        self.saturated = saturated
+        return tau
+
+    def _compiled_plan(self, data):
+        """The kernel's plan of the hierarchy: per level the task's compiled form (a part, a
+        stack's parts or a posture) or its own ``compute`` bound to ``data``, and its force hook;
+        watching the task lists it was made from."""
+        spec = backend.spec
+        custom = type(self)._force_command is not WholeBodyController._force_command
+        levels, watch, forms = [], [self.tasks], []
+        for task in self.tasks:
+            if isinstance(task, TaskStack):
+                watch.append(task.tasks)
+            elif isinstance(task, PostureTask):
+                watch.append(task.behaviors)
+            form = compiled_form(task, data)
+            if isinstance(form, spec.PostureSpec):
+                levels.append(form)
+                forms.append(form.behaviours)
+                continue
+            if custom:
+                hook = partial(self._force_command, task)
+            else:
+                hook = getattr(task, "blend_force", None)
+            parts = form if isinstance(form, list) else [partial(task.compute, data)] \
+                if form is None else [form]
+            levels.append(spec.TaskLevel(parts, hook))
+            forms.append(parts)
+        self.compiled_forms = forms
+        return spec.Plan(self.model.kernel_model, levels, watch, ConfigError)

@@ -21,7 +21,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from opspace import _fast
 from opspace.model import RobotData, RobotModel
 
 #: Relative eigenvalue threshold below which a task direction is treated as singular.
@@ -90,9 +89,8 @@ def task_space(data: RobotData, J: np.ndarray, Jdot_v: np.ndarray,
 
     ``J`` (m × nv) and ``J̇ q̇`` (m,) in the task's coordinates; ``data`` must be updated.
     """
-    k = getattr(data, "_kernel", None)
-    if k is not None:  # the same formulas, compiled (opspace._fast)
-        return _fast.task_space(k, J, Jdot_v, rcond)
+    if data.kernel is not None:  # the compiled backend: the same formulas
+        return OperationalSpace(*data.kernel.task_space(J, Jdot_v, rcond))
     Minv = data.Minv
     JMinv = J @ Minv
     Lambda_inv = JMinv @ J.T
@@ -114,17 +112,29 @@ def operational_space(model: RobotModel | RobotData, q, v, frame: str,
     """Λ, J̄, N, μ, p of the frame ``frame`` at state ``(q, v)`` (see module docstring).
 
     ``rows`` selects task coordinates of the 6-D frame task ``[linear; angular]`` (e.g.
-    ``slice(0, 3)`` for position only). ``model`` may be a :class:`RobotModel` (a private cache is
-    used) or a :class:`RobotData` that is updated in place.
+    ``slice(0, 3)`` for position only). ``model`` may be a :class:`RobotModel` (its own
+    :attr:`~opspace.model.RobotModel.data` is updated: as fast as a RobotData of one's own, not for
+    concurrent use) or a :class:`RobotData` that is updated in place.
     """
-    data = model.create_data() if isinstance(model, RobotModel) else model
+    data = model.data if isinstance(model, RobotModel) else model
     data.update(q, v)
-    k = getattr(data, "_kernel", None)
-    if k is not None:  # the same formulas, compiled (opspace._fast)
+    if data.kernel is not None:  # the compiled backend: the same formulas
         fid = frame if isinstance(frame, int) else data.model.frame_id(frame)
-        return _fast.operational_space(k, fid, rows, rcond)
+        return OperationalSpace(*data.kernel.operational_space(fid, _rows(rows), rcond))
     J = data.jacobian(frame)
     Jdot_v = data.frame_Jdot_v(frame)
     if rows is not None:
         J, Jdot_v = J[rows], Jdot_v[rows]
     return task_space(data, np.ascontiguousarray(J), np.ascontiguousarray(Jdot_v), rcond)
+
+
+_ALL_ROWS = [0, 1, 2, 3, 4, 5]
+
+
+def _rows(rows) -> list[int]:
+    """Row selection of a 6-D frame task (None, a slice, indices or a mask) as a list of indices."""
+    if rows is None:
+        return _ALL_ROWS
+    if isinstance(rows, slice):
+        return list(range(6)[rows])
+    return [int(r) for r in np.arange(6)[rows]]

@@ -28,3 +28,8 @@ class ConfigError(OpspaceError, ValueError):
 
 class PathBlockedError(OpspaceError):
     """An elastic strip cannot keep a connected collision-free tunnel."""
+
+
+class BackendError(OpspaceError):
+    """The chosen backend cannot be used: the compiled kernel is not built, or cannot represent
+    this model (see :mod:`opspace.backend`)."""

@@ -4,7 +4,11 @@ One MJCF (or URDF) file is the single source: Pinocchio builds the controller's 
 the MuJoCo plant simulates the same file. As in Pinocchio and MuJoCo, the model never changes
 after loading; everything that depends on ``(q, v)`` lives in ``RobotData``.
 
-Conventions (DESIGN.md §5): Jacobians are 6 × nv with rows ``[linear; angular]``, expressed in
+Each model has a backend (:mod:`opspace.backend`): ``"reference"``, the numpy code below, or
+``"compiled"``, the kernel's copy of the model, built from the same file; its ``RobotData`` then
+reads every quantity from the kernel (``RobotData.kernel``).
+
+Conventions: Jacobians are 6 × nv with rows ``[linear; angular]``, expressed in
 world axes at the frame's origin (Pinocchio's ``LOCAL_WORLD_ALIGNED``). SI units throughout:
 metres, radians, kilograms, newtons, newton-metres.
 """
@@ -17,9 +21,9 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from opspace import _fast
+from opspace import backend as _backend
 from opspace._validate import finite_vector
-from opspace.errors import FrameNotFoundError, ModelLoadError
+from opspace.errors import BackendError, FrameNotFoundError, ModelLoadError
 
 _WORLD = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -37,16 +41,24 @@ class RobotModel:
     """Constant description of a robot: kinematic tree, inertias, armature, limits, names.
 
     Build with :meth:`from_mjcf` or :meth:`from_urdf`. The convenience methods
-    (:meth:`mass_matrix`, :meth:`gravity`, …) use an internal :class:`RobotData`; a controller
-    keeps its own ``RobotData`` (see :meth:`create_data`) and calls :meth:`RobotData.update`.
+    (:meth:`mass_matrix`, :meth:`gravity`, …) and :func:`opspace.dynamics.operational_space`
+    given a model use its own :attr:`data`; a controller keeps its own ``RobotData`` (see
+    :meth:`create_data`) and calls :meth:`RobotData.update`.
+
+    ``backend``: ``"compiled"``, ``"reference"`` or None (:func:`opspace.backend.default`).
+    The compiled backend needs the robot's file (``mjcf_path`` or ``urdf_path``); None falls back
+    to the reference (with a warning) where the kernel cannot represent the model, an explicit
+    ``"compiled"`` raises BackendError.
     """
 
     def __init__(self, pin_model: pin.Model, *, name: str, source: Path, dof_names: list[str],
-                 limits: Limits, mjcf_path: Path | None = None):
+                 limits: Limits, mjcf_path: Path | None = None, urdf_path: Path | None = None,
+                 floating_base: bool = False, backend: str | None = None):
         self.pin_model = pin_model
         self.name = name
         self.source = source
         self.mjcf_path = mjcf_path
+        self.urdf_path = urdf_path
         self.nq = int(pin_model.nq)
         self.nv = int(pin_model.nv)
         self.dof_names = list(dof_names)
@@ -55,17 +67,39 @@ class RobotModel:
         self._frame_ids = {}
         for i, f in enumerate(pin_model.frames):  # first occurrence wins (names may repeat)
             self._frame_ids.setdefault(f.name, i)
-        # The compiled kernel's copy of this model (opspace._fast), or None: numpy reference.
-        self.kernel_model = _fast.kernel_model(self)
+        explicit = backend is not None
+        self.backend = _backend.resolve(backend)
+        #: The compiled kernel's copy of this model (``_kernel.Model``), or None: numpy reference.
+        self.kernel_model = None
+        if self.backend == "compiled":
+            try:
+                self.kernel_model = _backend.compile_model(
+                    pin_model, mjcf=mjcf_path, urdf=urdf_path, floating_base=floating_base)
+            except BackendError as e:
+                if explicit:
+                    raise
+                import warnings
+
+                warnings.warn(f"{name}: {e}; using the reference backend", RuntimeWarning,
+                              stacklevel=3)
+                self.backend = "reference"
         self._data = self.create_data()
+
+    @property
+    def data(self) -> RobotData:
+        """The model's own :class:`RobotData`, shared by its one-shot methods and by
+        :func:`opspace.dynamics.operational_space` given the model (one per model: not for
+        concurrent use; a controller keeps its own, :meth:`create_data`)."""
+        return self._data
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_mjcf(cls, path: str | Path) -> RobotModel:
+    def from_mjcf(cls, path: str | Path, *, backend: str | None = None) -> RobotModel:
         """Load a robot from an MJCF file (the same file the MuJoCo plant simulates).
 
         Joint names, armature, position limits and actuator torque limits are read with MuJoCo
         from the same file, so the controller's model and the plant cannot disagree.
+        ``backend``: ``"compiled"``, ``"reference"`` or None (:func:`opspace.backend.default`).
         """
         import mujoco
 
@@ -106,14 +140,17 @@ class RobotModel:
                                             np.max(np.abs(mj.jnt_actfrcrange[j])))
         pm.armature = np.asarray(mj.dof_armature, dtype=float).copy()
         return cls(pm, name=mj.names[:mj.names.find(b"\0")].decode() or path.stem, source=path,
-                   dof_names=dof_names, limits=Limits(q_lo, q_hi, tau), mjcf_path=path)
+                   dof_names=dof_names, limits=Limits(q_lo, q_hi, tau), mjcf_path=path,
+                   backend=backend)
 
     @classmethod
-    def from_urdf(cls, path: str | Path, *, floating_base: bool = False) -> RobotModel:
+    def from_urdf(cls, path: str | Path, *, floating_base: bool = False,
+                  backend: str | None = None) -> RobotModel:
         """Load a robot from a URDF file (e.g. those of ``example-robot-data``).
 
         ``floating_base=True`` adds a free-flyer root joint (nq = nv + 1 for its quaternion).
-        Torque limits come from the URDF ``effort`` attributes.
+        Torque limits come from the URDF ``effort`` attributes. ``backend`` as :meth:`from_mjcf`:
+        the kernel parses the same file with the same Pinocchio parser.
         """
         path = _existing(path)
         try:
@@ -132,7 +169,8 @@ class RobotModel:
         tau = np.where(pm.effortLimit > 0, pm.effortLimit, np.inf)
         return cls(pm, name=pm.name or path.stem, source=path, dof_names=dof_names,
                    limits=Limits(np.array(q_lo, float), np.array(q_hi, float),
-                                 np.array(tau, float)))
+                                 np.array(tau, float)),
+                   urdf_path=path, floating_base=floating_base, backend=backend)
 
     def create_data(self) -> RobotData:
         """A fresh per-state cache for this model (one per controller / thread)."""
@@ -192,6 +230,8 @@ class RobotData:
 
     :meth:`update` runs Pinocchio's ``computeAllTerms`` once (A, b + g, joint Jacobians, frame
     placements) plus the gravity vector and, on request, ``A⁻¹``; the accessors then only read.
+    With the compiled backend (``backend == "compiled"``) the same quantities come from
+    :attr:`kernel`, the kernel's per-state data (``_kernel.Kernel``), and ``pin_data`` is unused.
     """
 
     model: RobotModel
@@ -209,15 +249,17 @@ class RobotData:
         self._upper_T = (self._lower[1], self._lower[0])
         self._Minv_valid = False
         self._acc_valid = False
-        km = getattr(m, "kernel_model", None)  # with the kernel, pin_data is not updated
-        self._kernel = None if km is None else _fast.new_kernel(km)
+        self.backend = m.backend
+        #: The compiled kernel's per-state data, or None (reference backend).
+        self.kernel = None if m.kernel_model is None else _backend.new_kernel(m.kernel_model)
+        self._kernel = self.kernel
 
     def update(self, q, v=None) -> RobotData:
         """Set the state and compute A, b + g, g, Jacobians and placements at it."""
         m = self.model
         if self._kernel is not None:
-            self.q, self.v = _fast.update(self._kernel, q, self._zero_v if v is None else v,
-                                          m.nq, m.nv)
+            self.q, self.v = _backend.update(self._kernel, q, self._zero_v if v is None else v,
+                                             m.nq, m.nv)
             return self
         self.q = finite_vector(q, m.nq, "q")
         self.v = self._zero_v if v is None else finite_vector(v, m.nv, "v")

@@ -10,9 +10,18 @@ from opspace.model import RobotData, RobotModel
 
 
 class Behavior(ABC):
-    """A posture potential ``V(q)`` (J) with its gradient ``∇V`` (nv,) in N·m or N."""
+    """A posture potential ``V(q)`` (J) with its gradient ``∇V`` (nv,) in N·m or N.
+
+    A behaviour with a compiled form also defines ``compiled(data)``: the kernel's typed
+    description of itself (``opspace.backend.spec``) holding views of its own arrays; without one
+    (the default, None) the compiled cycle calls ``gradient`` (see ``docs/architecture.md``).
+    """
 
     name: str = "behavior"
+
+    def compiled(self, data: RobotData):  # noqa: ARG002 - the default: no compiled form
+        """The kernel's description of this behaviour, or None (``gradient`` runs)."""
+        return None
 
     @abstractmethod
     def potential(self, data: RobotData) -> float:

@@ -23,11 +23,12 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from opspace._validate import finite_vector
+from opspace import backend
+from opspace._validate import HeldArray, finite_vector, held_entry
 from opspace.behaviors.base import Behavior, joint_inertia
 from opspace.errors import ConfigError, FrameNotFoundError, ModelLoadError
 from opspace.model import RobotData, RobotModel
-from opspace.tasks.pointing import axis_index, cross
+from opspace.tasks.pointing import axis_index
 
 _TINY = 1e-12
 
@@ -50,6 +51,7 @@ class UprightTorso(Behavior):
     """
 
     name = "upright_torso"
+    up = HeldArray((3,))  # unit, world
 
     def __init__(self, model: RobotModel, frame: str = "chest", axis: str = "z", k: float = 25.0,
                  joint: str = "waist_pitch", up=(0.0, 0.0, 1.0)):
@@ -59,12 +61,14 @@ class UprightTorso(Behavior):
         if np.linalg.norm(up) < _TINY:
             raise ConfigError(f"{self.name}: 'up' must be a non-zero vector")
         self.up = up / np.linalg.norm(up)
-        self.K = _gain(model, k, joint, self.name)
+        self._K = np.array([_gain(model, k, joint, self.name)])
+
+    K = held_entry("_K", 0, "``K = k A_jj`` (N·m/rad)")
 
     def tilt(self, data: RobotData) -> float:
         """Angle between the axis and the vertical (rad)."""
         u = data.frame_pose(self.frame)[1][:, self.axis]
-        return float(np.arctan2(np.linalg.norm(cross(u, self.up)), u @ self.up))
+        return float(np.arctan2(np.linalg.norm(np.cross(u, self.up)), u @ self.up))
 
     def potential(self, data: RobotData) -> float:
         u = data.frame_pose(self.frame)[1][:, self.axis]
@@ -73,7 +77,10 @@ class UprightTorso(Behavior):
     def gradient(self, data: RobotData) -> np.ndarray:
         u = data.frame_pose(self.frame)[1][:, self.axis]
         Jw = data.jacobian(self.frame)[3:]
-        return -self.K * (cross(u, self.up) @ Jw)
+        return -self.K * (np.cross(u, self.up) @ Jw)
+
+    def compiled(self, data: RobotData):
+        return backend.spec.UprightSpec(self.frame, self.axis, self.up, self._K)
 
 
 class Gaze(Behavior):
@@ -87,16 +94,19 @@ class Gaze(Behavior):
     """
 
     name = "gaze"
+    target = HeldArray((3,))  # m, world
 
     def __init__(self, model: RobotModel, frame: str = "head", axis: str = "x", k: float = 25.0,
                  joint: str = "neck_pitch", target=(1.0, 0.0, 1.5)):
         self.frame = model.frame_id(frame)
         self.axis = axis_index(axis, self.name)
-        self.K = _gain(model, k, joint, self.name)
+        self._K = np.array([_gain(model, k, joint, self.name)])
         self.set_target(target)
 
+    K = held_entry("_K", 0, "``K = k A_jj`` (N·m/rad)")
+
     def set_target(self, target) -> None:
-        self.target = finite_vector(target, 3, f"{self.name}.target")
+        self.target = target
 
     def _geometry(self, data: RobotData):
         p, R = data.frame_pose(self.frame)
@@ -109,7 +119,7 @@ class Gaze(Behavior):
     def angle(self, data: RobotData) -> float:
         """Angle between the gaze axis and the line of sight (rad)."""
         u, d, _ = self._geometry(data)
-        return float(np.arctan2(np.linalg.norm(cross(u, d)), u @ d))
+        return float(np.arctan2(np.linalg.norm(np.cross(u, d)), u @ d))
 
     def potential(self, data: RobotData) -> float:
         u, d, _ = self._geometry(data)
@@ -119,7 +129,10 @@ class Gaze(Behavior):
         u, d, rho = self._geometry(data)
         J = data.jacobian(self.frame)
         w_lin = (u - d * (d @ u)) / rho
-        return -self.K * (cross(u, d) @ J[3:] - w_lin @ J[:3])
+        return -self.K * (np.cross(u, d) @ J[3:] - w_lin @ J[:3])
+
+    def compiled(self, data: RobotData):
+        return backend.spec.GazeSpec(self.name, self.frame, self.axis, self.target, self._K)
 
 
 # ----------------------------------------------------------------------------- self-collision
@@ -167,6 +180,7 @@ class SelfCollisionAvoidance(Behavior):
     """
 
     name = "self_collision"
+    stiffness = HeldArray()  # (P,) K_p (N/m)
 
     def __init__(self, model: RobotModel, pairs: list[tuple[str, str]] | None = None,
                  d0: float = 0.05, k: float = 400.0):
@@ -218,7 +232,7 @@ class SelfCollisionAvoidance(Behavior):
         mass = np.array([g[4] for g in geoms])
         self.i, self.j = ij[:, 0], ij[:, 1]
         self.radius_sum = radius[self.i] + radius[self.j]
-        self.d0 = float(d0)
+        self._d0 = np.array([float(d0)])
         self.k = float(k)
         self.stiffness = self.k * np.minimum(mass[self.i], mass[self.j])  # K_p (N/m)
         self.nv = model.nv
@@ -226,6 +240,9 @@ class SelfCollisionAvoidance(Behavior):
         self._ab_local = np.stack([self.a_local, self.b_local], axis=1)  # (G, 2, 3)
         half = 0.5 * np.linalg.norm(self.b_local - self.a_local, axis=1)
         self._bound_sum = (half + radius)[self.i] + (half + radius)[self.j]
+        self._spec = None  # the compiled form, made on first use
+
+    d0 = held_entry("_d0", 0, "influence distance ``d_0`` (m)")
 
     def _endpoints(self, data: RobotData):
         """Capsule end points A, B (G, 3) and body origins o (G, 3) in the world (m)."""
@@ -259,12 +276,9 @@ class SelfCollisionAvoidance(Behavior):
 
     def distances(self, data: RobotData) -> np.ndarray:
         """Surface distance of every pair (P,) (m); negative when the capsules overlap.
-        (Computed in the compiled kernel when ``data`` has one.)"""
-        k = getattr(data, "_kernel", None)
-        if k is not None:
-            from opspace import _fast
-
-            return _fast.capsule_distances(k, self)
+        (Computed by the kernel with the compiled backend.)"""
+        if data.kernel is not None:
+            return data.kernel.capsule_distances(self.compiled(data))
         return self.closest(data)[1]
 
     def min_distance(self, data: RobotData, horizon: float = 0.3) -> float:
@@ -296,16 +310,17 @@ class SelfCollisionAvoidance(Behavior):
         w = (self.stiffness[p] * (self.d0 - d[act]))[:, None]  # K_p (d0 − d_p) (N)
         # ∂d/∂q = Σ_bodies ± [n; (c − o) × n]ᵀ J_body: one wrench per body, one J per body
         gi, gj = self.i[p], self.j[p]
-        rows = np.concatenate([np.hstack([w * n, w * _cross_rows(c1[act] - o[gi], n)]),
-                               -np.hstack([w * n, w * _cross_rows(c2[act] - o[gj], n)])])
+        rows = np.concatenate([np.hstack([w * n, w * np.cross(c1[act] - o[gi], n)]),
+                               -np.hstack([w * n, w * np.cross(c2[act] - o[gj], n)])])
         bodies = np.concatenate([gi, gj])
         for g in np.unique(bodies):
             W = rows[bodies == g].sum(axis=0)
             grad -= W @ data.jacobian(self._frame_list[g])
         return grad
 
-
-def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise ``a × b`` of (K, 3) arrays (cheaper than ``np.cross`` for small K)."""
-    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
+    def compiled(self, data: RobotData):  # noqa: ARG002 - the same for every data
+        if self._spec is None:
+            self._spec = backend.spec.SelfCollisionSpec(
+                self.name, self.frames, self.a_local, self.b_local, self.i, self.j,
+                self.radius_sum, self._bound_sum, self._d0, self.stiffness)
+        return self._spec

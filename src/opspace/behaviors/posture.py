@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from opspace import backend
 from opspace._math import skew
-from opspace._validate import finite_vector
+from opspace._validate import HeldArray, finite_vector, held_entry
 from opspace.behaviors.base import Behavior, joint_inertia
 from opspace.errors import ConfigError
 from opspace.model import RobotData, RobotModel
@@ -21,6 +22,8 @@ class NominalPosture(Behavior):
     """
 
     name = "nominal_posture"
+    q_nominal = HeldArray()  # (nq,)
+    stiffness = HeldArray()  # (nv,) N·m/rad, N/m
 
     def __init__(self, model: RobotModel, q_nominal, k: float | np.ndarray = 25.0):
         self.model = model
@@ -40,6 +43,9 @@ class NominalPosture(Behavior):
 
     def gradient(self, data: RobotData) -> np.ndarray:
         return self.stiffness * self._err(data)
+
+    def compiled(self, data: RobotData):
+        return backend.spec.NominalSpec(self.q_nominal, self.stiffness)
 
 
 class BaseArmCoordination(Behavior):
@@ -62,6 +68,11 @@ class BaseArmCoordination(Behavior):
     """
 
     name = "base_arm_coordination"
+    K_base = held_entry("K", 0, "``K_b`` (N/m)")
+    K_heading = held_entry("K", 1, "``K_h`` (N·m)")
+    u = HeldArray((3,))  # the effector axis whose heading is kept
+    r_nominal = HeldArray((2,))  # m
+    h_nominal = HeldArray((2,))
 
     def __init__(self, model: RobotModel, arm_joints: list[str], q_arm_nominal, *,
                  k_base: float = 4.0, k_arm: float = 16.0, base_frame: str = "base",
@@ -84,8 +95,8 @@ class BaseArmCoordination(Behavior):
         self.r_nominal, self.h_nominal = self._rh(data)
         A = model.mass_matrix(q_nom)
         base_dofs = [i for i in range(model.nv) if i not in set(idx)]
-        self.K_base = k_base * (float(A[0, 0]) if base_dofs else 0.0)
-        self.K_heading = k_base * (float(A[base_dofs[-1], base_dofs[-1]]) if base_dofs else 0.0)
+        self.K = np.array([k_base * (float(A[0, 0]) if base_dofs else 0.0),  # [K_b, K_h]
+                           k_base * (float(A[base_dofs[-1], base_dofs[-1]]) if base_dofs else 0.0)])
 
     def _rh(self, data: RobotData) -> tuple[np.ndarray, np.ndarray]:
         pb, Rb = data.frame_pose(self.base_frame)
@@ -109,6 +120,11 @@ class BaseArmCoordination(Behavior):
         eh = (Rb.T @ w)[:2] - self.h_nominal
         return self.K_base * (dr.T @ er) + self.K_heading * (dh.T @ eh) + self.arm.gradient(data)
 
+    def compiled(self, data: RobotData):
+        return backend.spec.CoordinationSpec(self.base_frame, self.effector_frame, self.u,
+                                             self.r_nominal, self.h_nominal, self.K,
+                                             self.arm.compiled(data))
+
 
 class JointLimitAvoidance(Behavior):
     """Quadratic barrier inside each joint's range: with the activation band ``margin`` (rad/m),
@@ -120,6 +136,9 @@ class JointLimitAvoidance(Behavior):
     """
 
     name = "joint_limits"
+    upper_on = HeldArray()  # (n,) rad or m: the barrier's activation points
+    lower_on = HeldArray()
+    stiffness = HeldArray()  # (n,) N·m/rad, N/m
 
     def __init__(self, model: RobotModel, margin: float = 0.15, k: float = 200.0):
         if margin <= 0 or k < 0:
@@ -153,3 +172,7 @@ class JointLimitAvoidance(Behavior):
         g = np.zeros(self.nv)
         g[self.iv] = self.stiffness * (up - lo)
         return g
+
+    def compiled(self, data: RobotData):
+        return backend.spec.LimitsSpec(self.iq, self.iv, self.upper_on, self.lower_on,
+                                       self.stiffness)

@@ -579,12 +579,12 @@ def bench(number: int = 500, repeat: int = 5, hierarchy: str = "levels") -> dict
     carrying posture with the self-collision potential active (elbows in); ``update``: its
     ``RobotData.update`` alone (A, A⁻¹, b + g: the kernel's floor) — the rest of the cycle is the
     tasks, behaviours and the hierarchy; ``cycle_reference``: the same controller on the numpy
-    reference (a model built with the kernel off); ``plant_step``: one ``mj_step`` of the scene;
+    reference (a model built with the reference backend); ``plant_step``: one ``mj_step`` of the scene;
     ``loop``: cycle + step. Times in µs (median over ``repeat`` of the mean over ``number``
     calls); ``ratio_cycle_to_floor`` = cycle / floor, ``ratio_reference_to_floor`` =
     cycle_reference / floor; ``realtime_factor_estimate`` = 1 ms / loop.
     """
-    from opspace import _fast
+    from opspace import backend
     from opspace.bench import timeit
 
     model = hm.humanoid24()
@@ -605,7 +605,7 @@ def bench(number: int = 500, repeat: int = 5, hierarchy: str = "levels") -> dict
         return ctl
 
     ctl = controller(model)
-    with _fast.disabled():
+    with backend.use("reference"):
         ref = controller(hm.humanoid24())
     sca = SelfCollisionAvoidance(model, d0=D0_SELF, k=K_SELF)
     active = int(np.sum(sca.distances(model.create_data().update(q)) < sca.d0))
@@ -633,7 +633,7 @@ def bench(number: int = 500, repeat: int = 5, hierarchy: str = "levels") -> dict
            ("update", lambda: ctl.data.update(q, v)),
            ("cycle_reference", lambda: ref.compute(q, v)), ("plant_step", step), ("loop", loop))
     res = {name: timeit(fn, number=number, repeat=repeat) * 1e6 for name, fn in fns}
-    res["kernel"] = _fast.enabled()
+    res["kernel"] = model.backend == "compiled"
     res["ratio_cycle_to_floor"] = res["cycle"] / res["floor"]
     res["ratio_reference_to_floor"] = res["cycle_reference"] / res["floor"]
     res["realtime_factor_estimate"] = 1e3 / res["loop"]

@@ -22,7 +22,7 @@ import time
 import mujoco
 import numpy as np
 
-from opspace import _fast
+from opspace import backend
 from opspace.model import RobotModel
 from opspace.strips import compiled
 from opspace.strips.geometry import Obstacles
@@ -136,7 +136,7 @@ def _both(make):
     """(strip with the compiled kernel or None if not built, the same strip on the numpy
     reference)."""
     fast = make() if compiled.enabled() else None
-    with _fast.disabled():
+    with backend.use("reference"):
         ref = make()
     return fast, ref
 

@@ -10,9 +10,8 @@ in the same order (``tests/test_strips_kernel.py`` compares the two to ~1e-12).
 The kernel gets the kinematic tree as the constant arrays of :class:`BatchKinematics` (read from
 the controller's Pinocchio model): no Pinocchio object crosses to nanobind, and both agree exactly.
 
-On/off: the same switch as the operational-space kernel, :func:`opspace._fast.enabled`
-(``OPSPACE_KERNEL=0``, ``_fast.set_enabled``, ``with _fast.disabled():``), read when a strip is
-made.
+On/off: the default backend (:func:`opspace.backend.default`: ``OPSPACE_KERNEL=0``,
+``with backend.use("reference"):``), read when a strip is made.
 """
 
 from __future__ import annotations
@@ -21,13 +20,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from opspace import _fast
+from opspace import backend
 from opspace.errors import StateError
-
-try:
-    from opspace import _strips
-except ImportError:  # not built: the numpy reference is used
-    _strips = None
 
 if TYPE_CHECKING:
     from opspace.strips.geometry import Obstacles
@@ -37,8 +31,8 @@ __all__ = ["enabled", "strip_kernel", "evaluate"]
 
 
 def enabled() -> bool:
-    """True when ``opspace._strips`` is built and the kernels are switched on."""
-    return _strips is not None and _fast.enabled()
+    """True when ``opspace._strips`` is built and the default backend is compiled."""
+    return backend.strips_kernel() is not None
 
 
 def strip_kernel(kin: BatchKinematics, params, Winv, max_step, c_posture: float, q_posture,
@@ -46,7 +40,8 @@ def strip_kernel(kin: BatchKinematics, params, Winv, max_step, c_posture: float,
     """A ``_strips.Strip`` for the kinematics ``kin`` and one strip's constants, or None when the
     kernel is off. ``c_posture = α k_posture``; ``q_posture`` (nq,) with NaN entries replaced (the
     ``posture_mask`` (nq,) bool says which coordinates are attracted); None: no posture term."""
-    if not enabled():
+    _strips = backend.strips_kernel()
+    if _strips is None:
         return None
     groups = kin._point_groups
     k = _strips.Strip(kin.parent.astype(np.int64), kin.R_place, kin.t_place, kin.revolute,

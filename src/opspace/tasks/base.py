@@ -6,6 +6,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
+from opspace._validate import held_entry
 from opspace.errors import ConfigError
 from opspace.model import RobotData
 
@@ -17,6 +18,11 @@ class Task(ABC):
     ``(J, Jdot_v, F_star)`` with shapes ``(dim, nv)``, ``(dim,)``, ``(dim,)``; ``F*`` is the desired
     task acceleration of the decoupled system ``ẍ = F*`` (m/s², rad/s²). After ``compute`` the task
     exposes ``error`` (its position-level error, for logging).
+
+    A task with a compiled form also defines ``compiled(data)``: the kernel's typed description of
+    itself (``opspace.backend.spec``), holding views of the task's own arrays, which the kernel
+    then evaluates instead of calling ``compute`` (see ``docs/architecture.md``). Without one (the
+    default, None) the compiled cycle calls ``compute``.
     """
 
     dim: int
@@ -26,9 +32,30 @@ class Task(ABC):
     def compute(self, data: RobotData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         ...
 
+    def compiled(self, data: RobotData):  # noqa: ARG002 - the default: no compiled form
+        """The kernel's description of this task, or None (``compute`` runs)."""
+        return None
+
     def sensed_force(self, sensors) -> np.ndarray | None:  # noqa: ARG002 - hook for force tasks
         """Force-controlled tasks override this; motion tasks return None."""
         return None
+
+
+def compiled_form(obj, data: RobotData, own: str = "compute"):
+    """``obj.compiled(data)``, or None when ``obj`` has no compiled form — or when its ``own``
+    method (``compute`` for a task, ``gradient`` for a behaviour) was redefined below the class
+    that defines ``compiled``, or on the object itself: then its own code is what it means, and it
+    runs inside the compiled cycle."""
+    compiled = getattr(obj, "compiled", None)
+    if compiled is None or own in vars(obj):
+        return None
+    mro = type(obj).__mro__
+    defines_compiled = next((c for c in mro if "compiled" in vars(c)), None)
+    defines_own = next((c for c in mro if own in vars(c)), None)
+    if defines_own is not None and defines_own is not defines_compiled and \
+            issubclass(defines_own, defines_compiled):
+        return None
+    return compiled(data)
 
 
 def gains(kp: float, kv: float | None, name: str) -> tuple[float, float]:
@@ -38,3 +65,9 @@ def gains(kp: float, kv: float | None, name: str) -> tuple[float, float]:
     if not (np.isfinite(kp) and kp >= 0 and np.isfinite(kv) and kv >= 0):
         raise ConfigError(f"{name}: gains must be finite and non-negative, got kp={kp}, kv={kv}")
     return kp, kv
+
+
+def gain(i: int, doc: str) -> property:
+    """A PD gain kept in the task's ``gains`` array at index ``i`` (the compiled form views that
+    array): reads as a float; set it with a finite value ≥ 0 (ConfigError otherwise)."""
+    return held_entry("gains", i, doc)

@@ -388,13 +388,13 @@ class HybridTask(Task):
     def compute(self, data: RobotData):
         """``(J, J̇q̇, Ω F*_motion)`` at the operational point; stores what blend_force needs.
 
-        With the compiled kernel, ``(J, J̇q̇, F*_motion, e)`` come from its frame task (the same
-        eq. 2, see :mod:`opspace._fast`); otherwise from the numpy reference below."""
+        With the compiled backend, ``(J, J̇q̇, F*_motion, e)`` come from the kernel's frame task
+        (the same eq. 2); otherwise from the numpy reference below."""
         if self._sid is None:
             self._fid = data.model.frame_id(self.frame)
             self._sid = data.model.frame_id(self.sensor_frame)
         fid, tgt = self._fid, self._tgt
-        k = getattr(data, "_kernel", None)
+        k = data.kernel
         if k is not None:
             J, Jdv, F, e = k.frame_task(fid, 2, tgt[0:3], tgt[3:6], tgt[9:12], self.kp_pos,
                                         self.kv_pos, self.R_d, tgt[6:9], tgt[12:15],

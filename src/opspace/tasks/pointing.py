@@ -6,10 +6,11 @@ import math
 
 import numpy as np
 
-from opspace._validate import finite_vector
+from opspace import backend
+from opspace._validate import HeldArray, finite_vector
 from opspace.errors import ConfigError
 from opspace.model import RobotData
-from opspace.tasks.base import Task, gains
+from opspace.tasks.base import Task, gain, gains
 
 AXES = {"x": 0, "y": 1, "z": 2}
 _TINY = 1e-12
@@ -20,13 +21,6 @@ def axis_index(axis: str, name: str) -> int:
     if axis not in AXES:
         raise ConfigError(f"{name}: axis must be 'x', 'y' or 'z', got {axis!r}")
     return AXES[axis]
-
-
-def cross(a, b) -> np.ndarray:
-    """``a × b`` of two 3-vectors (``np.cross`` costs ~40 µs per call on small arrays)."""
-    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
-    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 class PointingTask(Task):
@@ -45,6 +39,10 @@ class PointingTask(Task):
     """
 
     dim = 2
+    velocity = HeldArray((3,))  # of the target point (m/s)
+    direction = HeldArray((3,))  # unit
+    kp = gain(0, "stiffness (1/s²)")
+    kv = gain(1, "damping (1/s)")
 
     def __init__(self, frame: str, axis: str = "x", kp: float = 100.0, kv: float | None = None,
                  name: str = "pointing"):
@@ -52,39 +50,58 @@ class PointingTask(Task):
         ax = axis_index(axis, name)
         self.axis = ax
         self.perp = [i for i in range(3) if i != ax]
-        self.kp, self.kv = gains(kp, kv, name)
-        self.point: np.ndarray | None = None
+        self.gains = np.array(gains(kp, kv, name))
+        self._point = np.zeros(3)  # the target point (m) while aim[0] = 1
+        self._aim = np.zeros(1)  # 1: at a point, 0: along a direction
         self.velocity = np.zeros(3)
         self.direction = np.array([1.0, 0.0, 0.0])
         self.error = np.zeros(2)
-        self.angle = 0.0
+        self._angle = np.zeros(1)
         self._fid: int | None = None
+
+    @property
+    def point(self) -> np.ndarray | None:
+        """The target point (m, world), or None when the target is a direction."""
+        return self._point if self._aim[0] > 0.0 else None
+
+    @property
+    def angle(self) -> float:
+        """∠(u, d̂) (rad) at the last evaluation."""
+        return float(self._angle[0])
 
     def set_target(self, point=None, velocity=None, direction=None) -> None:
         if (point is None) == (direction is None):
             raise ConfigError(f"{self.name}: give exactly one of point= or direction=")
         if point is not None:
-            self.point = finite_vector(point, 3, f"{self.name}.point")
-            self.velocity = (np.zeros(3) if velocity is None
-                             else finite_vector(velocity, 3, f"{self.name}.velocity"))
+            self._point[:] = finite_vector(point, 3, f"{self.name}.point")
+            self.velocity = np.zeros(3) if velocity is None else velocity
+            self._aim[0] = 1.0
         else:
             d = finite_vector(direction, 3, f"{self.name}.direction")
             nd = np.linalg.norm(d)
             if nd < _TINY:
                 raise ConfigError(f"{self.name}: direction must be non-zero")
-            self.point, self.direction, self.velocity = None, d / nd, np.zeros(3)
+            self.direction = d / nd
+            self.velocity = np.zeros(3)
+            self._aim[0] = 0.0
 
     def assign_point(self, point, velocity) -> None:
-        """Servo-loop setter: the target point (m) and its velocity (m/s), world frame, taken as
-        they are, without :meth:`set_target`'s checks. For trajectories validated once before the
-        loop (finite float64 (3,) arrays); the task keeps references to them."""
-        self.point, self.velocity = point, velocity
+        """Servo-loop setter: the target point (m) and its velocity (m/s), world frame, copied in
+        as they are, without :meth:`set_target`'s checks. For trajectories validated once before
+        the loop (finite float64 (3,) arrays)."""
+        np.copyto(self._point, point)
+        np.copyto(self.velocity, velocity)
+        self._aim[0] = 1.0
 
-    def compute(self, data: RobotData):
+    def frame_id(self, data: RobotData) -> int:
         if self._fid is None:
             self._fid = data.model.frame_id(self.frame)
-        J6 = data.jacobian(self._fid)
-        p, R = data.frame_pose(self._fid)
+        return self._fid
+
+    def compute(self, data: RobotData):
+        fid = self.frame_id(data)
+        J6 = data.jacobian(fid)
+        p, R = data.frame_pose(fid)
         u = R[:, self.axis]
         Y = R[:, self.perp]
         twist = J6 @ data.v
@@ -97,16 +114,21 @@ class PointingTask(Task):
             if rho < 1e-6:
                 raise ConfigError(f"{self.name}: target point is at the frame origin")
             d = r / rho
-            w = w - cross(d, self.velocity - twist[:3]) / rho  # relative to the line of sight
-        cr = cross(u, d)
+            w = w - np.cross(d, self.velocity - twist[:3]) / rho  # relative to the line of sight
+        cr = np.cross(u, d)
         s, c = math.sqrt(float(cr @ cr)), float(u @ d)
-        self.angle = math.atan2(s, c)
+        self._angle[0] = angle = math.atan2(s, c)
         if s > _TINY:
-            phi = cr * (self.angle / s)
+            phi = cr * (angle / s)
         elif c > 0:
             phi = np.zeros(3)
         else:  # opposite: turn about the first perpendicular axis
             phi = Y[:, 0] * np.pi
-        self.error = -(phi @ Y)
+        self.error[:] = -(phi @ Y)
         F = -self.kp * self.error - self.kv * (w @ Y)
-        return Y.T @ J6[3:], data.frame_Jdot_v(self._fid)[3:] @ Y, F
+        return Y.T @ J6[3:], data.frame_Jdot_v(fid)[3:] @ Y, F
+
+    def compiled(self, data: RobotData):
+        return backend.spec.PointingSpec(self.name, self.frame_id(data), self.axis, self._point,
+                                         self.velocity, self.direction, self._aim, self.gains,
+                                         self.error, self._angle)
