@@ -1,7 +1,7 @@
 """Posture behaviours: potential functions on the configuration, acting in the null space.
 
 Each behaviour is a potential energy ``V(q)`` (J) with its gradient ``∇V`` (N·m per rad, N per
-m), so that ``Γ_posture = −∇(V_posture + V_joint-limits + V_obstacle + …) − D q̇`` (DESIGN.md §2).
+m), so that ``Γ_posture = −∇(V_posture + V_joint-limits + V_obstacle + …) − D q̇``.
 Projected through ``Nᵀ`` the posture then settles exactly at the constrained minimum of ``V``
 on the self-motion manifold (``Nᵀ ∇V = 0 ⇔ ∇V ∈ range(Jᵀ)``).
 

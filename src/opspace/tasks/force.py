@@ -11,7 +11,7 @@ directions ``[x, y, z, θx, θy, θz]`` is either a motion direction or a force 
 
 (the last two in the task frame; ``F_s`` the sensed wrench the robot applies to the environment,
 ``Λ_ff`` the diagonal of ``Λ`` in the task frame along the force directions, so that ``k_vf`` is
-a bandwidth in 1/s and ``k_vf Λ_ff`` the active damping in N·s/m / N·m·s/rad; (3) is DESIGN.md's
+a bandwidth in 1/s and ``k_vf Λ_ff`` the active damping in N·s/m / N·m·s/rad; (3) is the design's
 ``F_d − k_f (F_s − F_d) − k_vf ẋ`` with an optional integral term). An optional term
 ``γ Ω F_s`` (``contact_ff``, default 0) feeds the sensed contact wrench along the motion
 directions (sliding friction) forward; with γ = 0 the law is exactly (1).
