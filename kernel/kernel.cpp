@@ -176,7 +176,7 @@ void check_size(Index got, Index want, const char * name)
       + std::to_string(got));
 }
 
-// A finite state vector, as opspace._validate.finite_vector (ValueError; _fast makes it a
+// A finite state vector, as opspace._validate.finite_vector (ValueError; the backend makes it a
 // StateError with the reference's message).
 void check_finite(const Eigen::Ref<const Vec> & x, const char * name)
 {

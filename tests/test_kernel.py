@@ -3,8 +3,8 @@
 Every robot is loaded twice from the same file, ``backend="reference"`` (the readable numpy code
 of model.py, dynamics.py, control.py and the tasks' ``compute`` / behaviours' ``gradient``) and
 ``backend="compiled"`` (kernel/kernel.cpp, fed by the tasks' and behaviours' compiled forms);
-the same task objects serve both controllers. Tolerance: 1e-9 relative (to the largest entry),
-1e-10 for the humanoid's cycle. No timings are asserted here (``opspace bench`` measures them).
+the same task objects serve both controllers. Tolerance: 1e-10 relative (to the largest entry).
+No timings are asserted here (``opspace bench`` measures them).
 """
 
 import numpy as np
@@ -21,7 +21,7 @@ pytestmark = pytest.mark.skipif(not backend.available(), reason="opspace._kernel
 
 ARM = [f"joint{i}" for i in range(1, 7)]
 Q_ARM = robots.PUMA_POSTURES["qn"]
-RTOL = 1e-9
+RTOL = 1e-10
 
 
 def close(a, b, rtol=RTOL, what=""):

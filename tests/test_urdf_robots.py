@@ -1,7 +1,7 @@
 """URDF robots on the compiled path: held-out external robots (``example-robot-data``) and a
 branched URDF written here, each loaded with ``backend="compiled"`` and ``backend="reference"``
 from the same file; model quantities, operational space and whole controller cycles agree to
-1e-9 (relative to the largest entry) on random states.
+1e-10 (relative to the largest entry) on random states.
 """
 
 from importlib import metadata
@@ -19,7 +19,7 @@ from opspace.tasks import PoseTask, PostureTask
 
 pytestmark = pytest.mark.skipif(not backend.available(), reason="opspace._kernel is not built")
 
-RTOL = 1e-9
+RTOL = 1e-10
 
 
 def _erd_robots() -> Path | None:
