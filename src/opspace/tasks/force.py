@@ -11,7 +11,7 @@ directions ``[x, y, z, θx, θy, θz]`` is either a motion direction or a force 
 
 (the last two in the task frame; ``F_s`` the sensed wrench the robot applies to the environment,
 ``Λ_ff`` the diagonal of ``Λ`` in the task frame along the force directions, so that ``k_vf`` is
-a bandwidth in 1/s and ``k_vf Λ_ff`` the active damping in N·s/m / N·m·s/rad; (3) is DESIGN.md's
+a bandwidth in 1/s and ``k_vf Λ_ff`` the active damping in N·s/m / N·m·s/rad; (3) is the design's
 ``F_d − k_f (F_s − F_d) − k_vf ẋ`` with an optional integral term). An optional term
 ``γ Ω F_s`` (``contact_ff``, default 0) feeds the sensed contact wrench along the motion
 directions (sliding friction) forward; with γ = 0 the law is exactly (1).
@@ -388,13 +388,13 @@ class HybridTask(Task):
     def compute(self, data: RobotData):
         """``(J, J̇q̇, Ω F*_motion)`` at the operational point; stores what blend_force needs.
 
-        With the compiled kernel, ``(J, J̇q̇, F*_motion, e)`` come from its frame task (the same
-        eq. 2, see :mod:`opspace._fast`); otherwise from the numpy reference below."""
+        With the compiled backend, ``(J, J̇q̇, F*_motion, e)`` come from the kernel's frame task
+        (the same eq. 2); otherwise from the numpy reference below."""
         if self._sid is None:
             self._fid = data.model.frame_id(self.frame)
             self._sid = data.model.frame_id(self.sensor_frame)
         fid, tgt = self._fid, self._tgt
-        k = getattr(data, "_kernel", None)
+        k = data.kernel
         if k is not None:
             J, Jdv, F, e = k.frame_task(fid, 2, tgt[0:3], tgt[3:6], tgt[9:12], self.kp_pos,
                                         self.kv_pos, self.R_d, tgt[6:9], tgt[12:15],
