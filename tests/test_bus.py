@@ -93,6 +93,85 @@ def test_malformed_messages_are_rejected(make):
         decode_object(make(data), 2, N_MEMBERS, N_MOMENTS)
 
 
+def _team_message(command: bool, n_members: int = 3, n_moments: int = 3) -> ObjectMsg:
+    """A valid message of robot 2 in a team of 3 robots (3 members, 3 internal moments)."""
+    rng = np.random.default_rng(10)
+    return ObjectMsg(2, 7, 70, 0.07, 1, rng.normal(size=3), np.array([0.5, 0.5, 0.5, 0.5]),
+                     rng.normal(size=6), rng.normal(size=6) * 10, rng.normal(size=6),
+                     command=command, x_d=rng.normal(size=3),
+                     quat_d=np.array([0.0, 0.6, 0.0, 0.8002]), v_d=rng.normal(size=6),
+                     a_d=rng.normal(size=6), j_d=rng.normal(size=6),
+                     tensions=rng.normal(size=n_members), moments=rng.normal(size=n_moments),
+                     t_exec=0.09, wall_ns=123456789)
+
+
+def _with(good: bytes, **values) -> bytes:
+    """``good`` with payload values replaced (index → value, keys ``i<index>``)."""
+    b = good
+    for k, v in values.items():
+        b = _corrupt(b, int(k[1:]), v)
+    return b
+
+
+@pytest.mark.parametrize("command", [False, True])
+def test_decode_accepts_exactly_the_valid_messages_and_says_why_not(command):
+    """The wire format's rules, case by case: each kind of broken header, size or payload is
+    rejected with its reason; a valid message is accepted from bytes, bytearray or memoryview
+    with the sender's header fields and values (read-only); the command's fields and the
+    internal forces are bounded only in a message that carries a command; a quaternion just
+    within the unit tolerance (|q|² = 1.0005) passes, one beyond it (1.0101) does not."""
+    m = _team_message(command)
+    good = encode_object(m)
+    qd = 32  # quat_d's x (0.6): |q_d|² = 0.36 + 0.8002² = 1.00032
+    cases = [
+        (good, None), (bytearray(good), None), (memoryview(good), None),
+        (good[:6] + b"\x00" + good[7:], None),  # sender 0: another member of the team
+        (b"XPS1" + good[4:], "bad magic"), (good[:4] + b"\x02" + good[5:], "unsupported version"),
+        (good[:5] + b"\x0a" + good[6:], "not an object message"),
+        (good[:6] + b"\x03" + good[7:], "not in a team of 3"),
+        (good[:-1], "payload of"), (good + b"\x00", "payload of"),
+        (good[:20], "shorter than its header"), (good + bytes(5000), "exceeds"),
+        (encode_object(_team_message(command, n_members=4)), "payload of"),  # another layout
+        ([1, 2, 3], "must be bytes"),
+        (_with(good, i0=-1.0), "time stamp"), (_with(good, i2=2e7), "time stamp"),
+        (_with(good, i1=2.5), "unknown mode"), (_with(good, i1=1.0 - 1e-9), "unknown mode"),
+        (_with(good, i4=np.nan), "non-finite"), (_with(good, i20=np.inf), "non-finite"),
+        (_with(good, i11=1e9), "plausible range"),  # a twist of 10⁹ m/s
+        (_with(good, i6=0.51), "quat is not a unit quaternion"), (_with(good, i6=0.5005), None),
+    ]
+    for i in (30, 33, 40, 55):  # x_d, quat_d, v_d, a tension: never non-finite
+        cases.append((_with(good, **{f"i{i}": np.inf}), "non-finite"))
+    # a_d of 2·10⁴ m/s², a tension of 2·10⁵ N: implausible in a command, unused otherwise
+    cases += [(_with(good, i41=2e4), "plausible range" if command else None),
+              (_with(good, i53=2e5), "plausible range" if command else None)]
+    if command:
+        cases += [(_with(good, **{f"i{qd}": 0.61}), "quat_d is not a unit quaternion"),
+                  (_with(good, **{f"i{qd}": 0.6002}), None)]
+    for data, reason in cases:
+        if reason is not None:
+            with pytest.raises(MalformedMessage, match=reason):
+                decode_object(data, 3, 3, 3)
+            continue
+        d = decode_object(data, 3, 3, 3)
+        assert (d.seq, d.step, d.command, d.wall_ns) == (7, 70, command, 123456789)
+        assert d.sender in (0, 2) and not d.payload.flags.writeable
+        np.testing.assert_array_equal(d.payload, np.frombuffer(bytes(data)[HEADER.size:], "<f8"))
+
+
+def test_sequence_numbers_wrap_and_a_command_decodes_to_its_rotation():
+    """The header's seq is the sender's modulo 2³²; a command's quat_d (the unit quaternion of a
+    rotation R_d, ``_math.quat_of``) decodes back to R_d (``_math.matrix_of``)."""
+    import pinocchio as pin
+
+    from opspace._math import matrix_of, quat_of
+
+    R_d = pin.exp3(np.array([0.3, -1.1, 2.0]))
+    m = _msg(seq=2**32 + 5, command=True, quat_d=quat_of(R_d))
+    d = decode_object(encode_object(m), 2, N_MEMBERS, N_MOMENTS)
+    assert d.seq == 5
+    np.testing.assert_allclose(matrix_of(d.command_fields()[2]), R_d, atol=1e-15)
+
+
 def test_endpoint_drops_and_counts_malformed_and_stale():
     bus = InProcessBus(2, ChannelModel(1000, 0.0), N_MEMBERS, N_MOMENTS)
     tx, rx = bus.endpoint(0), bus.endpoint(1)

@@ -267,25 +267,58 @@ def test_waypoint_path_derivatives_by_finite_differences():
         np.testing.assert_allclose((ap - am) / (2 * h), j, atol=1e-6)
 
 
-def test_quaternion_conversions_match_pinocchio():
-    """quat_of / matrix_of (plain floats, on the bus path) against pinocchio's (Eigen's)
-    conversions, over random rotations and the four half-turns (the other branch of the
-    matrix → quaternion conversion); a quaternion a little off unit is normalised first."""
+def test_rotation_helpers_rotate_vectors_as_their_quaternions_do():
+    """_math.quat_of / matrix_of (the bus's pose on the wire) against the quaternion's own
+    action on vectors, ``q ⊗ [0; v] ⊗ q̄ = [0; R v]`` (Hamilton product written out here), over
+    random rotations and the half-turns (the other branches of matrix → quaternion): unit
+    quaternions, ``matrix_of(quat_of(R)) = R``; a quaternion a little off unit is normalised
+    first; ``yaw_matrix(ψ) = exp([0, 0, ψ])``."""
     import pinocchio as pin
 
-    from opspace.cooperation.decentralized import matrix_of, quat_of
+    from opspace._math import matrix_of, quat_of, yaw_matrix
+
+    def hamilton(p, q):
+        w1, v1, w2, v2 = p[0], p[1:], q[0], q[1:]
+        return np.concatenate([[w1 * w2 - v1 @ v2], w1 * v2 + w2 * v1 + np.cross(v1, v2)])
 
     rng = np.random.default_rng(7)
-    Rs = [pin.exp3(rng.normal(size=3) * rng.uniform(0, 3.1)) for _ in range(300)]
+    Rs = [pin.exp3(rng.normal(size=3) * rng.uniform(0, 3.1)) for _ in range(100)]
     Rs += [pin.exp3(np.pi * e) for e in np.eye(3)] + [np.eye(3)]
     for R in Rs:
-        q = pin.Quaternion(R)
-        np.testing.assert_allclose(quat_of(R), [q.w, q.x, q.y, q.z], atol=1e-15)
-        np.testing.assert_allclose(matrix_of(quat_of(R)), R, atol=1e-15)
-    for qv in rng.normal(size=(50, 4)):
-        qv *= (1 + 1e-4) / np.linalg.norm(qv)
-        ref = pin.Quaternion(*qv.tolist()).normalized().toRotationMatrix()
-        np.testing.assert_allclose(matrix_of(qv), ref, atol=1e-15)
+        q = quat_of(R)
+        assert abs(q @ q - 1.0) < 1e-14
+        conj = q * [1.0, -1.0, -1.0, -1.0]
+        for v in np.eye(3):
+            np.testing.assert_allclose(hamilton(hamilton(q, np.r_[0.0, v]), conj),
+                                       np.r_[0.0, R @ v], atol=1e-14)
+        np.testing.assert_allclose(matrix_of(q), R, atol=1e-14)
+        np.testing.assert_allclose(matrix_of(q * (1 + 1e-4)), R, atol=1e-14)
+    for psi in (-2.0, 0.3, 3.0):
+        np.testing.assert_allclose(yaw_matrix(psi), pin.exp3(np.array([0.0, 0.0, psi])),
+                                   atol=1e-15)
+
+
+def test_internal_force_loop_is_the_clipped_pi_law():
+    """InternalForceLoop.command against its law written out here: with ``e = [t_d − t; −m]``,
+    the integral ``z ← clip(z + k_i dt e, ±limit)`` only once the gain reaches 1 (no wind-up
+    while the load is taken up), command ``[t_d; 0] + gain k_f e + z``; the clip is reached."""
+    from opspace.cooperation.centralized import InternalForceLoop
+
+    nt, nm, kf, ki, limit = 3, 3, 2.0, 40.0, 3.0
+    loop = InternalForceLoop(nt, nm, kf, ki, 0.001, limit=limit)
+    rng = np.random.default_rng(31)
+    z = np.zeros(nt + nm)
+    for gain in (0.3, 0.9, 1.0, 1.0, 1.0, 1.0, 1.0):
+        t_d, t, m = rng.normal(size=nt) * 10, rng.normal(size=nt) * 10, rng.normal(size=nm)
+        e = np.concatenate([t_d - t, -m])
+        if gain >= 1.0:
+            z = np.clip(z + ki * 0.01 * e, -limit, limit)
+        want = gain * kf * e + z
+        want[:nt] += t_d
+        t_cmd, m_cmd = loop.command(t_d, t, m, gain=gain, dt=0.01)
+        np.testing.assert_allclose(np.concatenate([t_cmd, m_cmd]), want, atol=1e-12)
+        np.testing.assert_allclose(loop.integral, z, atol=1e-12)
+    assert np.abs(z).max() == limit
 
 
 def test_centralized_estimate_is_the_mean_of_each_robots_own(scene2):

@@ -328,3 +328,30 @@ def test_load_share_split_and_internal_in_world_axes(n):
     for i, s in enumerate(pts):
         np.testing.assert_allclose(share.own_map(i, s) @ b, np.concatenate(
             [w_b[i, :3], w_b[i, 3:] + np.cross(s, w_b[i, :3])]), atol=1e-9)
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_split_wrenches_at_the_centre_of_mass_sum_to_the_loads_own_wrench(n):
+    """SplitWrenches with every robot's LoadShare.own_map stacked (a centralized controller's
+    rows): each block is that grasp's wrench of the split (world axes) moved to the centre of
+    mass, and the blocks sum to the load's Newton–Euler wrench gain (Λ_L F* + μ_L + p_L)."""
+    from opspace.cooperation import LoadShare, RigidLoad
+    from opspace.cooperation.grasp import SplitWrenches, wrench_to_point
+
+    rng = np.random.default_rng(20 + n)
+    pts = rng.normal(size=(n, 3)) * 0.4
+    share = LoadShare(RigidLoad.box(7.0, (0.4, 0.3, 0.1)), pts)
+    R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    R *= np.sign(np.linalg.det(R))
+    twist, F_star, gain = rng.normal(size=6), rng.normal(size=6) * 3, 0.7
+    t, mi = rng.normal(size=share.n_members) * 10, rng.normal(size=share.n_moments)
+    rows = np.vstack([share.own_map(i, s) for i, s in enumerate(pts)])
+    b, W = SplitWrenches(share, rows)(R, twist, F_star, gain, t, mi)
+    np.testing.assert_array_equal(b, share.rhs(R, twist, F_star, gain, t, mi))
+    w = share.split_rhs(R, b)  # about each grasp, world axes
+    for i in range(n):
+        np.testing.assert_allclose(W[6 * i:6 * i + 6], wrench_to_point(w[i], R @ pts[i], 0.0),
+                                   atol=1e-9)
+    ld = share.load.dynamics(R, twist[3:])
+    np.testing.assert_allclose(W.reshape(n, 6).sum(axis=0),
+                               gain * (ld.Lambda @ F_star + ld.mu + ld.p), atol=1e-9)

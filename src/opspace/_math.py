@@ -1,10 +1,34 @@
-"""Small shared vector helpers."""
+"""Small shared vector and rotation helpers (the one place for them; Pinocchio's ``exp3`` /
+``log3`` are used directly where a rotation vector is wanted)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+import pinocchio as pin
 
 
 def skew(v) -> np.ndarray:
     """``[v]×`` (3 × 3), so that ``skew(a) @ b == np.cross(a, b)``."""
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def yaw_matrix(yaw: float) -> np.ndarray:
+    """``Rz(yaw)`` (3 × 3): the rotation by ``yaw`` (rad) about the world's vertical axis."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array(((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0)))
+
+
+def quat_of(R) -> np.ndarray:
+    """The unit quaternion ``[w x y z]`` (4,) of the rotation matrix ``R`` (3 × 3)
+    (``pin.Quaternion(R)``; of the two, the one Eigen picks)."""
+    x, y, z, w = pin.Quaternion(np.asarray(R, dtype=float)).coeffs()
+    return np.array((w, x, y, z))
+
+
+def matrix_of(quat) -> np.ndarray:
+    """The rotation matrix (3 × 3) of the quaternion ``[w x y z]``, normalised first (a
+    quaternion read from a message is unit only to its sender's rounding)."""
+    w, x, y, z = np.asarray(quat, dtype=float).tolist()
+    return pin.Quaternion(w, x, y, z).normalized().toRotationMatrix()

@@ -32,15 +32,12 @@ from functools import cached_property, lru_cache
 
 import numpy as np
 
-from opspace import _fast
 from opspace.errors import ConfigError, OpspaceError
 
 MAGIC = b"OPS1"
 VERSION = 1
 HEADER = struct.Struct("<4sBBBBIQq")
 MAX_MESSAGE_BYTES = 4096
-#: Plausibility bounds (SI): positions (m), velocities (m/s, rad/s), accelerations, wrenches (N).
-MAX_POSITION, MAX_VELOCITY, MAX_ACCEL, MAX_WRENCH = 1e3, 1e2, 1e4, 1e5
 
 KIND_OBJECT = 1
 KIND_STATE = 10  # plant → robot process
@@ -50,6 +47,16 @@ KIND_TORQUE = 11  # robot process → plant
 MODE_APPROACH, MODE_CARRY, MODE_STOPPING, MODE_STOPPED = 0, 1, 2, 3
 
 FLAG_COMMAND = 1  # the message carries the leader's object-level command
+
+# -- the limits of a valid object message (the one place they are defined) ---------------------
+#: Plausible magnitudes (SI): positions (m), velocities (m/s, rad/s), accelerations (m/s²,
+#: rad/s²), jerks (m/s³, rad/s³), wrenches and internal forces (N, N·m).
+MAX_POSITION, MAX_VELOCITY, MAX_ACCEL, MAX_WRENCH = 1e3, 1e2, 1e4, 1e5
+MAX_JERK = 1e2 * MAX_ACCEL
+MAX_QUAT_COMPONENT = 2.0  # a quaternion's component (before the unit test below)
+MAX_TIME = 1e7  # s: time stamps t, t_exec in [0, MAX_TIME)
+QUAT_TOLERANCE = 1e-3  # a unit quaternion: ||q|² − 1| ≤ QUAT_TOLERANCE
+MODES = (MODE_APPROACH, MODE_CARRY, MODE_STOPPING, MODE_STOPPED)
 
 
 class MalformedMessage(OpspaceError, ValueError):
@@ -61,15 +68,20 @@ def now_ns() -> int:
     return time.clock_gettime_ns(time.CLOCK_MONOTONIC)
 
 
-# payload layout of an object message (float64, little endian): scalars then fields
-_LAYOUT = (("x", 3), ("quat", 4), ("twist", 6), ("wrench", 6), ("disturbance", 6), ("x_d", 3),
-           ("quat_d", 4), ("v_d", 6), ("a_d", 6), ("j_d", 6))
+# payload layout of an object message (float64, little endian): the scalars t, mode, t_exec,
+# then (field, size, plausible magnitude); the leader's command starts at x_d; the tensions and
+# internal moments (bounded by MAX_WRENCH in a command) follow
+_LAYOUT = (("x", 3, MAX_POSITION), ("quat", 4, MAX_QUAT_COMPONENT), ("twist", 6, MAX_VELOCITY),
+           ("wrench", 6, MAX_WRENCH), ("disturbance", 6, MAX_WRENCH), ("x_d", 3, MAX_POSITION),
+           ("quat_d", 4, MAX_QUAT_COMPONENT), ("v_d", 6, MAX_VELOCITY), ("a_d", 6, MAX_ACCEL),
+           ("j_d", 6, MAX_JERK))
 _SLICES = {}
 _o = 3  # t, mode, t_exec
-for _name, _size in _LAYOUT:
+for _name, _size, _ in _LAYOUT:
     _SLICES[_name] = slice(_o, _o + _size)
     _o += _size
 _FIXED = _o  # tensions, then internal moments, follow
+COMMAND_AT = _SLICES["x_d"].start  # where the leader's command starts in a payload
 del _o, _name, _size
 
 
@@ -183,29 +195,14 @@ def object_fields(n_members: int, n_moments: int) -> int:
     return _FIXED + n_members + n_moments
 
 
-def _check_quat(qq: float, name: str) -> None:
-    """``qq`` = |q|² of a quaternion that must be a unit one."""
-    if abs(qq - 1.0) > 1e-3:
-        raise MalformedMessage(f"{name} is not a unit quaternion (|q|² = {qq:.4g})")
-
-
-def _check_bound(a: np.ndarray, bound: float, name: str) -> None:
-    if np.abs(a).max(initial=0.0) > bound:
-        raise MalformedMessage(f"{name} out of the plausible range ±{bound:g}")
-
-
 def _header(kind: int, sender: int, flags: int, seq: int, step: int, wall_ns: int) -> bytes:
     return HEADER.pack(MAGIC, VERSION, kind, sender, flags, seq & 0xFFFFFFFF, step, wall_ns)
 
 
-def encode_object(m: ObjectMsg, encode=None) -> bytes:
-    """Wire bytes of ``m``: the header, then its payload as it is (one copy).  ``encode``: the
-    compiled encoding (:func:`opspace._fast.message_encode`; an endpoint holds it), else
-    :data:`HEADER` and numpy's bytes."""
+def encode_object(m: ObjectMsg) -> bytes:
+    """Wire bytes of ``m``: the :data:`HEADER` (``seq`` modulo 2³², ``wall_ns`` now unless set),
+    then its payload as it is (float64, little endian)."""
     flags, wall_ns = FLAG_COMMAND if m.command else 0, m.wall_ns or now_ns()
-    if encode is not None:
-        return encode(KIND_OBJECT, m.sender, flags, m.seq & 0xFFFFFFFF, m.step, wall_ns,
-                      m.payload)
     return _header(KIND_OBJECT, m.sender, flags, m.seq, m.step, wall_ns) + m.payload.tobytes()
 
 
@@ -235,59 +232,56 @@ def _payload(data: bytes, n: int) -> np.ndarray:
 
 
 @lru_cache(maxsize=16)
-def _object_bounds(n_members: int, n_moments: int, command: bool) -> np.ndarray:
-    """Per-field plausible magnitude of an object message's payload (the largest finite float
-    where a field has no bound, so that the one test ``|a| ≤ bound`` also rejects NaN and ±∞)."""
-    free = np.finfo(np.float64).max
-    b = np.full(object_fields(n_members, n_moments), free)
-    b[3:6], b[6:10], b[10:16], b[16:28] = MAX_POSITION, 2.0, MAX_VELOCITY, MAX_WRENCH
+def object_bounds(n_members: int, n_moments: int, command: bool) -> np.ndarray:
+    """Per-value plausible magnitude of an object message's payload (read-only), from
+    :data:`_LAYOUT`: the command's fields and the internal forces are bounded only when the
+    message carries a command; elsewhere (the scalars, which have tests of their own, and an
+    unused command) the largest finite float, so that the one test ``|a| ≤ bound`` also
+    rejects NaN and ±∞ everywhere."""
+    b = np.full(object_fields(n_members, n_moments), np.finfo(np.float64).max)
+    for name, _, bound in _LAYOUT:
+        if command or _SLICES[name].start < COMMAND_AT:
+            b[_SLICES[name]] = bound
     if command:
-        b[28:31], b[31:35], b[35:41] = MAX_POSITION, 2.0, MAX_VELOCITY
-        b[41:47], b[47:53], b[53:] = MAX_ACCEL, 1e2 * MAX_ACCEL, MAX_WRENCH
+        b[_FIXED:] = MAX_WRENCH
     b.flags.writeable = False
     return b
 
 
-_N_MODES = 4  # MODE_APPROACH … MODE_STOPPED
-_F8 = np.dtype("<f8")
-_QUAT_AT, _QUAT_D_AT = _SLICES["quat"].start, _SLICES["quat_d"].start
+def _check_unit_quaternion(q: np.ndarray, name: str) -> None:
+    qq = float(q @ q)
+    if abs(qq - 1.0) > QUAT_TOLERANCE:
+        raise MalformedMessage(f"{name} is not a unit quaternion (|q|² = {qq:.4g})")
 
 
 def check_object_payload(a: np.ndarray, bounds: np.ndarray, command: bool) -> None:
-    """The numpy test of an object message's payload ``a`` (the reference of the compiled
-    ``object_accept``'s payload tests); MalformedMessage with the reason.  Every value finite
-    and within its field's plausible range ``bounds`` (one vectorised test), known mode, time
-    stamps in [0, 10⁷) s, unit quaternions (``||q|² − 1| ≤ 10⁻³``; not renormalised:
-    :func:`~opspace.cooperation.decentralized.matrix_of` normalises)."""
-    # counting the fields within bounds: NaN compares False
-    if np.count_nonzero(np.abs(a) <= bounds) != a.size:
-        if not np.all(np.isfinite(a)):
+    """The test of an object message's payload ``a``; MalformedMessage with the reason.
+
+    Every value finite and within its field's plausible magnitude, ``|a_i| ≤ bounds_i``
+    (:func:`object_bounds`); a known mode (:data:`MODES`); time stamps ``t``, ``t_exec`` in
+    ``[0, MAX_TIME)`` s; unit quaternions, ``||q|² − 1| ≤ QUAT_TOLERANCE`` (``quat``, and
+    ``quat_d`` with a command; not renormalised here: :func:`opspace._math.matrix_of`
+    normalises)."""
+    if not (np.abs(a) <= bounds).all():  # NaN compares False
+        if not np.isfinite(a).all():
             raise MalformedMessage("payload has non-finite values")
         raise MalformedMessage("a field is out of its plausible range")
-    t, mode, t_exec, _, _, _, w, x, y, z = a[:10].tolist()
-    if mode not in (MODE_APPROACH, MODE_CARRY, MODE_STOPPING, MODE_STOPPED):
+    t, mode, t_exec = a[:3].tolist()
+    if mode not in MODES:
         raise MalformedMessage(f"unknown mode {mode}")
-    if not (0.0 <= t < 1e7 and 0.0 <= t_exec < 1e7):
+    if not (0.0 <= t < MAX_TIME and 0.0 <= t_exec < MAX_TIME):
         raise MalformedMessage(f"implausible time stamp {t} / {t_exec}")
-    _check_quat(w * w + x * x + y * y + z * z, "quat")
+    _check_unit_quaternion(a[_SLICES["quat"]], "quat")
     if command:
-        w, x, y, z = a[_SLICES["quat_d"]].tolist()
-        _check_quat(w * w + x * x + y * y + z * z, "quat_d")
+        _check_unit_quaternion(a[_SLICES["quat_d"]], "quat_d")
 
 
-def decode_object(data: bytes, n_robots: int, n_members: int, n_moments: int,
-                  check=None) -> ObjectMsg:
+def decode_object(data: bytes, n_robots: int, n_members: int, n_moments: int) -> ObjectMsg:
     """Validated :class:`ObjectMsg` from bytes (team of ``n_robots``, virtual linkage of
     ``n_members`` members and ``n_moments`` internal moments); MalformedMessage else.
 
-    Checks: size, header, kind, sender, then the payload (:func:`check_object_payload`).
-    ``check``: the compiled test of the whole message (:func:`object_accepter` for this team;
-    an endpoint holds it), which gates the reference one: a message it rejects goes through
-    these Python and numpy tests for the reason.  The message's fields are read-only: views of
-    ``data`` (a read-only copy of its values when ``check`` accepted it)."""
-    if check is not None and (h := check(data)) is not None:
-        sender, command, seq, step, wall_ns, a = h
-        return ObjectMsg._of(sender, seq, step, command, wall_ns, a, n_members)
+    Checks: size, header (:func:`parse_header`), kind, sender, then the payload
+    (:func:`check_object_payload`).  The message's fields are read-only views of ``data``."""
     kind, sender, flags, seq, step, wall_ns = parse_header(data)
     if kind != KIND_OBJECT:
         raise MalformedMessage(f"kind {kind} is not an object message")
@@ -296,23 +290,11 @@ def decode_object(data: bytes, n_robots: int, n_members: int, n_moments: int,
     n = object_fields(n_members, n_moments)
     if len(data) != HEADER.size + 8 * n:
         raise MalformedMessage(f"payload of {len(data) - HEADER.size} bytes, expected {8 * n}")
-    a = np.frombuffer(data, _F8, -1, HEADER.size)  # a read-only view of the bytes (positional
-    command = bool(flags & FLAG_COMMAND)  # arguments: half the call's cost)
-    check_object_payload(a, _object_bounds(n_members, n_moments, command), command)
+    a = np.frombuffer(data, dtype="<f8", offset=HEADER.size)
+    a.flags.writeable = False  # (a view of a bytearray would not be)
+    command = bool(flags & FLAG_COMMAND)
+    check_object_payload(a, object_bounds(n_members, n_moments, command), command)
     return ObjectMsg._of(sender, seq, step, command, wall_ns, a, n_members)
-
-
-def object_accepter(n_robots: int, n_members: int, n_moments: int):
-    """The compiled test of a whole raw object message for this team, ``check(data) ->
-    (sender, command, seq, step, wall_ns, payload)`` or None when invalid
-    (:func:`opspace._fast.object_accept` with the team's bounds), to pass to
-    :func:`decode_object`; None when the kernel is off."""
-    accept = _fast.object_accept()
-    if accept is None:
-        return None
-    n, b0 = int(n_robots), _object_bounds(n_members, n_moments, False)
-    b1 = _object_bounds(n_members, n_moments, True)
-    return lambda data: accept(data, n, b0, b1, _N_MODES, _QUAT_AT, _QUAT_D_AT)
 
 
 # -- plant ↔ robot process (lockstep simulation over Zenoh) --------------------------------------
@@ -332,21 +314,6 @@ def decode_state(data: bytes, nv: int):
     a = _payload(data, 2 + 2 * nv + 6)
     return (robot, step, float(a[0]), a[2:2 + nv], a[2 + nv:2 + 2 * nv],
             a[2 + 2 * nv:5 + 2 * nv], a[5 + 2 * nv:8 + 2 * nv], bool(a[1] > 0.5), flags)
-
-
-def encode_torque(robot: int, step: int, tau) -> bytes:
-    return _header(KIND_TORQUE, robot, 0, step & 0xFFFFFFFF, step, now_ns()) + \
-        np.asarray(tau, "<f8").tobytes()
-
-
-def decode_torque(data: bytes, nv: int, bound: float = 1e4):
-    """(robot, step, tau) from a robot's torque message."""
-    kind, robot, _, _, step, wall = parse_header(data)
-    if kind != KIND_TORQUE:
-        raise MalformedMessage(f"kind {kind} is not a torque message")
-    tau = _payload(data, nv)
-    _check_bound(tau, bound, "tau")
-    return robot, step, tau, wall
 
 
 # -- the simulated channel ------------------------------------------------------------------------
@@ -450,8 +417,6 @@ class Endpoint(ABC):
         self.channel = channel
         self.stats = BusStats()
         self._last_seq = {}  # sender → last delivered seq
-        self._check = object_accepter(n_robots, n_members, n_moments)  # compiled (None: numpy)
-        self._encode = _fast.message_encode()  # compiled (None: HEADER and numpy)
 
     @abstractmethod
     def publish(self, msg: ObjectMsg) -> None:
@@ -471,7 +436,7 @@ class Endpoint(ABC):
     def _accept(self, data: bytes) -> ObjectMsg | None:
         """Validate one raw message; count and drop it if malformed or stale."""
         try:
-            m = decode_object(data, self.n_robots, self.n_members, self.n_moments, self._check)
+            m = decode_object(data, self.n_robots, self.n_members, self.n_moments)
         except MalformedMessage:
             self.stats.malformed += 1
             return None
@@ -534,7 +499,7 @@ class _InProcessEndpoint(Endpoint):
         bus, i = self.bus, self.index
         if not bus._alive[i]:
             return
-        data = encode_object(msg, self._encode)
+        data = encode_object(msg)
         ch, stats, seq = self.channel, self.stats, msg.seq
         lossy, delay = ch.loss > 0, ch.fixed_delay_steps  # (the draws only where they matter)
         stats.sent += len(self._receivers)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from opspace.cooperation.augmented import AugmentedObject
+from opspace.cooperation.augmented import AugmentedObject, cross3
 from opspace.cooperation.grasp import GraspFrame, LoadShare, SplitWrenches
 from opspace.cooperation.mission import Mission, make_robot_controller
 from opspace.errors import StateError
@@ -27,15 +27,15 @@ from opspace.model import RobotModel
 
 
 class InternalForceLoop:
-    """PI regulation of internal tensions and moments on their desired values."""
+    """PI regulation of the internal forces (tensions N, internal moments N·m) on their desired
+    values; ``integral`` (n_members + n_moments,) is the loop's integral term, clipped to
+    ±``limit``."""
 
     def __init__(self, n_members: int, n_moments: int, kf: float, ki: float, dt: float,
                  limit: float = 200.0):
         self.kf, self.ki, self.dt, self.limit = float(kf), float(ki), float(dt), float(limit)
         self.n_members = int(n_members)
         self.integral = np.zeros(n_members + n_moments)  # [tensions (N); moments (N·m)]
-        self._err = np.zeros(n_members + n_moments)
-        self._err_t, self._err_m = self._err[:n_members], self._err[n_members:]  # views
 
     @property
     def int_t(self) -> np.ndarray:
@@ -46,24 +46,21 @@ class InternalForceLoop:
         return self.integral[self.n_members:]
 
     def reset(self) -> None:
-        self.integral[:] = 0.0
+        self.integral = np.zeros_like(self.integral)
 
     def command(self, t_d, t_meas, m_meas, gain: float = 1.0, dt: float | None = None):
         """(t_cmd, m_cmd).  ``gain`` ∈ [0, 1] scales the proportional term while the load is
         taken up (ramp); the integrator runs only once ``gain`` = 1 (no wind-up in the ramp).
-        ``dt``: time since the last call (default the servo period).
+        ``dt``: time since the last call (s; default the servo period).
 
-        ``t_cmd = t_d + gain k_f (t_d − t) + k_i ∫ (t_d − t)``, ``m_cmd = −gain k_f m + k_i ∫ −m``
-        (integrals clipped to ±``limit``)."""
-        nt, e, z = self.n_members, self._err, self.integral
-        np.subtract(t_d, t_meas, out=self._err_t)
-        np.negative(m_meas, out=self._err_m)
+        With the error ``e = [t_d − t; −m]``: the integral ``z ← clip(z + k_i dt e, ±limit)``,
+        ``[t_cmd; m_cmd] = [t_d; 0] + gain k_f e + z``."""
+        nt = self.n_members
+        e = np.concatenate((t_d - t_meas, -m_meas))
         if gain >= 1.0:
-            z += (self.ki * (self.dt if dt is None else float(dt))) * e
-            np.minimum(z, self.limit, out=z)  # clipped (np.clip costs twice as much)
-            np.maximum(z, -self.limit, out=z)
-        cmd = (gain * self.kf) * e
-        cmd += z
+            step = self.ki * (self.dt if dt is None else float(dt))
+            self.integral = np.clip(self.integral + step * e, -self.limit, self.limit)
+        cmd = gain * self.kf * e + self.integral
         cmd[:nt] += t_d
         return cmd[:nt], cmd[nt:]
 
@@ -105,7 +102,6 @@ class CentralizedController:
         kvp = 2 * np.sqrt(g.kp_pos) if g.kv_pos is None else g.kv_pos
         kvr = 2 * np.sqrt(g.kp_rot) if g.kv_rot is None else g.kv_rot
         self.kv = np.array([kvp] * 3 + [kvr] * 3)
-        self._kp, self._kv = self.kp.tolist(), self.kv.tolist()  # F* per coordinate, in floats
         self._kin = [(m.pin_model, m.pin_model.createData(), m.frame_id("flange")) for m in models]
         self.grasped = False
         self.load_gain = 0.0  # 0 → 1 during the ramp after the grasp
@@ -148,34 +144,25 @@ class CentralizedController:
         self.a_d = np.zeros(6) if a_d is None else np.asarray(a_d, float)
 
     def estimate(self, qs, vs):
-        """The load's pose and twist from all robots' kinematics: (x, R, twist, flange
-        rotations (N, 3, 3)).
+        """The load's pose and twist from all robots' kinematics: (x (3,) m, R (3 × 3),
+        twist (6,) [m/s; rad/s], flange rotations (N, 3, 3)).
 
         Each robot k sees the load through its grasp: ``x_k = p_f + R_f p_fO``, ``R_k = R_f R_fO``,
-        ``v_k = v_f + ω_f × (x_k − p_f)``; the estimate is their mean (positions and twists
-        averaged, rotations by :func:`mean_rotation`).  3-vectors in plain floats."""
+        ``v_k = v_f + ω_f × (x_k − p_f)``, ``ω_k = ω_f``; the estimate is their mean (positions
+        and twists averaged, rotations by :func:`mean_rotation`)."""
         n = self.n
-        x0 = x1 = x2 = v0 = v1 = v2 = w0 = w1 = w2 = 0.0
+        xs, twists = np.empty((n, 3)), np.empty((n, 6))
         Rs, R_fs = np.empty((n, 3, 3)), np.empty((n, 3, 3))
         for k in range(n):
             pm, pd, fid = self._kin[k]
             pin.forwardKinematics(pm, pd, qs[k], vs[k])
             oMf = pin.updateFramePlacement(pm, pd, fid)
-            oMo = oMf * self._grasps[k]
-            f0, f1, f2 = oMf.translation.tolist()
-            o0, o1, o2 = oMo.translation.tolist()
-            tw = pin.getFrameVelocity(pm, pd, fid, _LWA)
-            l0, l1, l2 = tw.linear.tolist()
-            a0, a1, a2 = tw.angular.tolist()
-            r0, r1, r2 = o0 - f0, o1 - f1, o2 - f2
-            x0, x1, x2 = x0 + o0, x1 + o1, x2 + o2
-            v0 += l0 + a1 * r2 - a2 * r1
-            v1 += l1 + a2 * r0 - a0 * r2
-            v2 += l2 + a0 * r1 - a1 * r0
-            w0, w1, w2 = w0 + a0, w1 + a1, w2 + a2
-            Rs[k], R_fs[k] = oMo.rotation, oMf.rotation
-        return (np.array((x0 / n, x1 / n, x2 / n)), mean_rotation(Rs),
-                np.array((v0 / n, v1 / n, v2 / n, w0 / n, w1 / n, w2 / n)), R_fs)
+            oMo = oMf * self._grasps[k]  # the load's frame seen through robot k's grasp
+            tw = pin.getFrameVelocity(pm, pd, fid, _LWA)  # the flange's [v_f; ω_f], world axes
+            xs[k], Rs[k], R_fs[k] = oMo.translation, oMo.rotation, oMf.rotation
+            twists[k, :3] = tw.linear + cross3(tw.angular, xs[k] - oMf.translation)
+            twists[k, 3:] = tw.angular
+        return xs.mean(axis=0), mean_rotation(Rs), twists.mean(axis=0), R_fs
 
     def compute(self, qs, vs, wrist) -> list[np.ndarray]:
         """Torques (one (nv,) per robot). ``wrist``: per robot (ft_force, ft_torque) readings
@@ -191,14 +178,12 @@ class CentralizedController:
                 out.append(self.ctls[k].compute(q, v))
             return out
         x, R, tw, R_fs = self.estimate(qs, vs)
-        e = (x - self.x_d).tolist() + pin.log3(R @ self.R_d.T).tolist()
-        F_star = np.array([a - kp * ek - kv * (w - wd) for a, kp, ek, kv, w, wd in
-                           zip(self.a_d.tolist(), self._kp, e, self._kv, tw.tolist(),
-                               self.v_d.tolist(), strict=True)])
-        error = np.array(e)
-        # wrist sensors (flange axes) → world axes, one stacked product: rows f_k, m_k
-        meas = self.measured = np.matmul(R_fs, np.array(wrist).transpose(0, 2, 1)
-                                         ).transpose(0, 2, 1).reshape(self.n, 6)
+        # the object servo at O: F* = ẍ_d − k_p e − k_v (ẋ − ẋ_d), e = [x − x_d; log(R R_dᵀ)]
+        error = np.concatenate((x - self.x_d, pin.log3(R @ self.R_d.T)))
+        F_star = self.a_d - self.kp * error - self.kv * (tw - self.v_d)
+        # wrist sensors (flange axes) → world axes: [R_f f; R_f m] per robot
+        meas = self.measured = np.array([np.concatenate((R_f @ f, R_f @ m))
+                                         for R_f, (f, m) in zip(R_fs, wrist, strict=True)])
         t_meas, m_meas = self.share.internal(R, meas)
         g = self.load_gain
         t_cmd, m_cmd = self.loop.command(g * self.tensions_d, t_meas, m_meas, gain=g)

@@ -36,15 +36,14 @@ fought).  It reports MODE_STOPPING / MODE_STOPPED so that the others stop too.
 
 from __future__ import annotations
 
-import math
 from functools import lru_cache
 
 import numpy as np
 import pinocchio as pin
 
-from opspace import _fast
+from opspace._math import matrix_of, quat_of
 from opspace.cooperation.bus import (
-    _SLICES,
+    COMMAND_AT,
     MODE_APPROACH,
     MODE_CARRY,
     MODE_STOPPED,
@@ -58,50 +57,7 @@ from opspace.cooperation.mission import Mission, make_robot_controller
 from opspace.errors import ConfigError
 from opspace.model import RobotModel
 
-_CMD_AT = _SLICES["x_d"].start  # where a message's command starts in its payload
 STOP_GAIN = 0.25  # motion gains are multiplied by this after a fault (compliant hold)
-
-
-def quat_of(R) -> np.ndarray:
-    """Unit quaternion [w x y z] of the rotation matrix ``R`` (3 × 3), in plain floats (~2× cheaper
-    than going through ``pin.Quaternion``): Eigen's method, in its order of operations (the same
-    bits as ``pin.Quaternion(R)`` in tests)."""
-    m00, m01, m02, m10, m11, m12, m20, m21, m22 = np.asarray(R, float).ravel().tolist()
-    t = m00 + (m11 + m22)
-    if t > 0.0:
-        t = math.sqrt(t + 1.0)
-        w = 0.5 * t
-        t = 0.5 / t
-        return np.array((w, (m21 - m12) * t, (m02 - m20) * t, (m10 - m01) * t))
-    m = ((m00, m01, m02), (m10, m11, m12), (m20, m21, m22))
-    i = 0
-    if m11 > m00:
-        i = 1
-    if m22 > m[i][i]:
-        i = 2
-    j, k = (i + 1) % 3, (i + 2) % 3
-    t = math.sqrt(m[i][i] - m[j][j] - m[k][k] + 1.0)
-    v = [0.0, 0.0, 0.0]
-    v[i] = 0.5 * t
-    t = 0.5 / t
-    v[j] = (m[j][i] + m[i][j]) * t
-    v[k] = (m[k][i] + m[i][k]) * t
-    return np.array(((m[k][j] - m[j][k]) * t, v[0], v[1], v[2]))
-
-
-def matrix_of(quat) -> np.ndarray:
-    """Rotation matrix (3 × 3) of the quaternion [w x y z] (normalised first), in plain floats
-    (Eigen's ``normalized().toRotationMatrix()``, in its order of operations)."""
-    w, x, y, z = np.asarray(quat, float).tolist()
-    n = math.sqrt((x * x + z * z) + (y * y + w * w))
-    w, x, y, z = w / n, x / n, y / n, z / n
-    tx, ty, tz = 2.0 * x, 2.0 * y, 2.0 * z
-    twx, twy, twz = tx * w, ty * w, tz * w
-    txx, txy, txz = tx * x, ty * x, tz * x
-    tyy, tyz, tzz = ty * y, tz * y, tz * z
-    return np.array((1.0 - (tyy + tzz), txy - twz, txz + twy,
-                     txy + twz, 1.0 - (txx + tzz), tyz - twx,
-                     txz - twy, tyz + twx, 1.0 - (txx + tyy))).reshape(3, 3)
 
 
 def smoothstep(s: float) -> float:
@@ -198,8 +154,7 @@ class CommandBuffer:
     def __init__(self, keep: int = 8):
         self.samples: list[Command] = []
         self.keep = keep
-        self._seg = None  # (c0, c1, coefficients) of the last segment used
-        self._sample = _fast.quintic_sampler()  # compiled evaluation (None: the numpy below)
+        self._seg = None  # (c0, c1, K) of the last segment used (K: :meth:`at`)
 
     def push(self, c: Command) -> None:
         if self.samples and c.t <= self.samples[-1].t:
@@ -212,7 +167,13 @@ class CommandBuffer:
         return self.samples[-1] if self.samples else None
 
     def at(self, t: float):
-        """(x, R, v, a, sample in force) at ``t``; None when empty."""
+        """(x (3,) m, R (3 × 3), v (6,), a (6,), sample in force) at ``t`` (s); None when empty.
+
+        Between samples ``c_0``, ``c_1`` (τ = t − t_0 s): the quintic :func:`_quintic` of the
+        position and of the rotation vector ``φ`` relative to ``R_0`` (``φ_1 = log(R_1 R_0ᵀ)``),
+        its coefficients ``K`` (6 × 18: position | velocity | acceleration, rows the powers
+        ``τ⁰ … τ⁵``) built once per segment: ``[x; φ | v | a] = [1 τ … τ⁵] K``,
+        ``R = exp(φ) R_0``."""
         ss = self.samples
         if not ss:
             return None
@@ -246,10 +207,7 @@ class CommandBuffer:
             K[:4, 12:] = k[2:] * _D2
             seg = self._seg = (c0, c1, K)
         tau = t - c0.t
-        if self._sample is not None:
-            return (*self._sample(seg[2], tau, c0.R), c0)
-        t2 = tau * tau
-        pva = np.array([1.0, tau, t2, t2 * tau, t2 * t2, t2 * t2 * tau]) @ seg[2]
+        pva = tau ** np.arange(6.0) @ seg[2]  # [x; φ | v | a] = [1 τ … τ⁵] K
         return pva[:3], pin.exp3(pva[3:6]) @ c0.R, pva[6:12], pva[12:], c0
 
 
@@ -275,7 +233,6 @@ class RobotAgent:
         self.share = LoadShare(mission.load, mission.grasp_points)
         g = mission.gains
         self.loop = InternalForceLoop(self.share.n_members, self.share.n_moments, g.kf, g.ki, dt)
-        self._internal_step = _fast.internal_step()  # compiled (None: the numpy reference)
         self.kp0 = (self.task.kp_pos, self.task.kv_pos, self.task.kp_rot, self.task.kv_rot)
         self.leader = self.index == mission.leader
         self.reference = mission.reference() if self.leader else None
@@ -322,9 +279,6 @@ class RobotAgent:
                               x=np.zeros(3), quat=np.array([1.0, 0, 0, 0]), twist=np.zeros(6),
                               wrench=np.zeros(6), tensions=np.zeros(self.share.n_members),
                               moments=np.zeros(self.share.n_moments))
-        self._pack = _fast.pose_pack()  # compiled payload fill (None: numpy)
-        self._rotate = _fast.rotate_wrench()  # compiled wrist wrench in world axes (None: numpy)
-        self._unpack = _fast.command_unpack()  # compiled received command (None: numpy)
         self._t = 0.0
         self._x_d = mission.object_pos.copy()
 
@@ -335,11 +289,9 @@ class RobotAgent:
             self.peers[m.sender] = m
             self.heard[m.sender] = t
             if m.command and m.sender == self.mission.leader and not self.leader:
-                if self._unpack is not None:  # compiled: fresh arrays
-                    c = Command(*self._unpack(m.payload, 2, _CMD_AT, m.n_members))
-                else:  # (the decoded fields: read-only views of the message bytes, kept)
-                    t_exec, x_d, quat_d, v_d, a_d, j_d, tensions, moments = m.command_fields()
-                    c = Command(t_exec, x_d, matrix_of(quat_d), v_d, a_d, j_d, tensions, moments)
+                # (the decoded fields: read-only views of the message bytes, kept)
+                t_exec, x_d, quat_d, v_d, a_d, j_d, tensions, moments = m.command_fields()
+                c = Command(t_exec, x_d, matrix_of(quat_d), v_d, a_d, j_d, tensions, moments)
                 self.buffer.push(c)
                 t_m = m.t
                 if t_m >= self.cmd_t:
@@ -380,22 +332,16 @@ class RobotAgent:
         msg.seq, msg.step = self.seq, step
         p = msg.payload  # [t, mode, t_exec, x, quat, twist, wrench, disturbance, command…]
         p[0], p[1] = t, self.mode
-        w, pack = self.wrench_meas, self._pack
-        own = (task.twist, w, self._disturbance(w))
-        if pack is not None:  # compiled; else the numpy reference
-            pack(p, 3, task.x, task.R, own)
-        else:
-            np.concatenate((task.x, quat_of(task.R), *own), out=p[3:28])
+        w = self.wrench_meas
+        np.concatenate((task.x, quat_of(task.R), task.twist, w, self._disturbance(w)),
+                       out=p[3:COMMAND_AT])
         if self.leader and self.cmd is not None:
             c = self.cmd
             self.buffer.push(c)
             msg.command = True
             p[2] = c.t
-            cmd = (c.v, c.a, c.j, c.tensions, c.moments)
-            if pack is not None:
-                pack(p, 28, c.x, c.R, cmd)
-            else:
-                np.concatenate((c.x, quat_of(c.R), *cmd), out=p[28:])
+            np.concatenate((c.x, quat_of(c.R), c.v, c.a, c.j, c.tensions, c.moments),
+                           out=p[COMMAND_AT:])
         self.seq += 1
         self.bus.publish(msg)
 
@@ -423,22 +369,13 @@ class RobotAgent:
     def _internal_correction(self, t_d, gain: float, dt: float | None):
         """(t_corr, m_corr): the internal-force loop's correction to the desired tensions
         ``t_d`` on the internal forces measured (:meth:`_measure_internal`), one loop step of
-        ``dt`` s; None until every peer reported.  Compiled when the kernel is on
-        (:func:`opspace._fast.internal_step`: measure and loop in one call), else this numpy
-        reference (``tests/test_kernel.py`` compares)."""
+        ``dt`` s (:meth:`InternalForceLoop.command`); None until every peer reported."""
         if len(self.peers) != self.n - 1:
             return None
-        lp, nt = self.loop, self.share.n_members
-        if self._internal_step is None:
-            self._measure_internal()
-            t_cmd, m_corr = lp.command(t_d, self.tensions, self.internal_moments, gain=gain, dt=dt)
-            return t_cmd - t_d, m_corr
-        x, cmd = self._internal_step(self.share._G_int, self.task.R, self._disturbances(),
-                                     None if self._rhs is None else self._rhs[1][6:], t_d,
-                                     lp.integral, gain, lp.kf,
-                                     lp.ki * (lp.dt if dt is None else float(dt)), lp.limit)
-        self.tensions, self.internal_moments = x[:nt], x[nt:]
-        return cmd[:nt] - t_d, cmd[nt:]
+        self._measure_internal()
+        t_cmd, m_corr = self.loop.command(t_d, self.tensions, self.internal_moments, gain=gain,
+                                          dt=dt)
+        return t_cmd - t_d, m_corr
 
     def _measure_internal(self) -> bool:
         """Internal forces of :meth:`_grasp_wrenches_now`; False until every peer reported.
@@ -522,11 +459,9 @@ class RobotAgent:
         """(6,) the grasp wrench on the load this robot's wrist sensor measures (this cycle's
         reading), world axes: the sensor's axes are the flange's, rotated by ``R_f`` (N, N·m)."""
         w = self._w
-        if w is None:  # once per cycle, on first use
+        if w is None:  # once per cycle, on first use: [R_f f; R_f m]
             f, m, R_f = self._wrist
-            rotate = self._rotate  # compiled (None: the numpy reference)
-            w = self._w = (np.concatenate((R_f @ f, R_f @ m)) if rotate is None
-                           else rotate(f, m, R_f))
+            w = self._w = np.concatenate((R_f @ f, R_f @ m))
         return w
 
     @property

@@ -24,7 +24,6 @@ from collections.abc import Callable
 import numpy as np
 import pinocchio as pin
 
-from opspace import _fast
 from opspace._math import skew
 from opspace._validate import finite_array, finite_vector
 from opspace.cooperation.augmented import RigidLoad, cross3, object_point_jacobian
@@ -184,36 +183,23 @@ class LoadShare:
         order = np.concatenate([np.r_[3 * i:3 * i + 3, 3 * n + 3 * i:3 * n + 3 * i + 3]
                                 for i in range(n)])
         self._G_int = np.array(self.linkage.G[6:])[:, order]
-        # rhs works in plain floats (3-vectors: cheaper than numpy calls): m, p_L = −m g, I_c
-        self._m = float(load.mass)
-        self._p_L = tuple((-load.mass * load.gravity).tolist())
-        self._I_c = tuple(load.inertia.ravel().tolist())
+        self._p_L = -load.mass * load.gravity  # p_L = −m g (N, world axes): holds up the load
 
     def rhs(self, R, twist, F_star, gain, tensions, internal_moments=None) -> np.ndarray:
         """The right-hand side ``b = [F; M; t; m_int]`` (load axes) of the split, for the load's
         own wrench ``W_L = gain (Λ_L F* + μ_L + p_L)`` at its centre of mass and the internal
         forces ``tensions`` (N), ``internal_moments`` (N·m, load axes; None = 0).
 
-        In load axes (``α_b = Rᵀ α*``, ``ω_b = Rᵀ ω``): ``F = gain Rᵀ (m a* + p_L)``,
-        ``M = gain (I_c α_b + ω_b × I_c ω_b)`` (N, N·m; ``p_L = −m g``)."""
-        r0, r1, r2, r3, r4, r5, r6, r7, r8 = R.ravel().tolist()
-        a0, a1, a2, e0, e1, e2 = F_star.tolist()
-        _, _, _, w0, w1, w2 = twist.tolist()
-        m, (p0, p1, p2) = self._m, self._p_L
-        i0, i1, i2, i3, i4, i5, i6, i7, i8 = self._I_c
-        u0, u1, u2 = m * a0 + p0, m * a1 + p1, m * a2 + p2
-        e0, e1, e2 = (r0 * e0 + r3 * e1 + r6 * e2, r1 * e0 + r4 * e1 + r7 * e2,
-                      r2 * e0 + r5 * e1 + r8 * e2)  # α_b
-        w0, w1, w2 = (r0 * w0 + r3 * w1 + r6 * w2, r1 * w0 + r4 * w1 + r7 * w2,
-                      r2 * w0 + r5 * w1 + r8 * w2)  # ω_b
-        h0, h1, h2 = (i0 * w0 + i1 * w1 + i2 * w2, i3 * w0 + i4 * w1 + i5 * w2,
-                      i6 * w0 + i7 * w1 + i8 * w2)  # I_c ω_b
+        With the load's orientation ``R``, twist ``[v; ω]`` (world axes) and ``F* = [a*; α*]``
+        (m/s², rad/s²), in load axes (``α_b = Rᵀ α*``, ``ω_b = Rᵀ ω``):
+        ``F = gain Rᵀ (m a* + p_L)`` (N, ``p_L = −m g``),
+        ``M = gain (I_c α_b + ω_b × I_c ω_b)`` (N·m, ``I_c`` the inertia about the centre of
+        mass, load axes)."""
+        load = self.load
+        alpha_b, omega_b = R.T @ F_star[3:], R.T @ twist[3:]
         b = np.empty(6 + self.n_members + self.n_moments)
-        b[:6] = (gain * (r0 * u0 + r3 * u1 + r6 * u2), gain * (r1 * u0 + r4 * u1 + r7 * u2),
-                 gain * (r2 * u0 + r5 * u1 + r8 * u2),
-                 gain * (i0 * e0 + i1 * e1 + i2 * e2 + w1 * h2 - w2 * h1),
-                 gain * (i3 * e0 + i4 * e1 + i5 * e2 + w2 * h0 - w0 * h2),
-                 gain * (i6 * e0 + i7 * e1 + i8 * e2 + w0 * h1 - w1 * h0))
+        b[:3] = gain * (R.T @ (load.mass * F_star[:3] + self._p_L))
+        b[3:6] = gain * (load.inertia @ alpha_b + cross3(omega_b, load.inertia @ omega_b))
         b[6:6 + self.n_members] = tensions
         b[6 + self.n_members:] = 0.0 if internal_moments is None else internal_moments
         return b
@@ -268,22 +254,16 @@ class LoadShare:
 class SplitWrenches:
     """Grasp wrenches of a split, per servo cycle: ``(b, W)`` with ``b`` the right-hand side
     :meth:`LoadShare.rhs` and ``W`` every 3-row block of ``rows @ b`` rotated by the load's
-    ``R`` (world axes). ``rows`` (3 k × len(b)): e.g. one robot's :meth:`LoadShare.own_map`
-    (its grasp wrench at O), or a centralized controller's maps of every robot stacked.
-
-    Compiled when the kernel is on (:func:`opspace._fast.grasp_share`: one call instead of a
-    dozen small numpy ones), else this numpy reference (``tests/test_kernel.py`` compares)."""
+    ``R`` into world axes (N, N·m). ``rows`` (3 k × len(b)): e.g. one robot's
+    :meth:`LoadShare.own_map` (its grasp wrench at O), or a centralized controller's maps of
+    every robot stacked."""
 
     def __init__(self, share: LoadShare, rows):
         self.share = share
         self.rows = finite_array(rows, (np.shape(rows)[0], 6 + share.n_members + share.n_moments),
                                  "rows")
-        self._fast = _fast.grasp_share(self.rows, share.load.mass, -share.load.mass *
-                                       share.load.gravity, share.load.inertia)
 
     def __call__(self, R, twist, F_star, gain: float, tensions, internal_moments):
-        if self._fast is not None:
-            return self._fast.wrench(R, twist, F_star, gain, tensions, internal_moments)
         b = self.share.rhs(R, twist, F_star, gain, tensions, internal_moments)
         return b, ((self.rows @ b).reshape(-1, 3) @ R.T).ravel()
 

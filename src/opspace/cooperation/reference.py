@@ -18,13 +18,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from opspace import _fast
+from opspace._math import yaw_matrix
 from opspace._validate import finite_vector
-from opspace.cooperation.scene import yaw_matrix
 from opspace.errors import ConfigError
 
 
-def _min_jerk_scalar(t: float, T: float) -> tuple[float, float, float, float]:
+def min_jerk(t: float, T: float) -> tuple[float, float, float, float]:
+    """The rest-to-rest minimum-jerk profile ``s(t)`` over ``T`` s and its time derivatives
+    ``(s, ṡ, s̈, s⃛)`` (1, 1/s, 1/s², 1/s³) at ``t`` s: with ``τ = clip(t / T, 0, 1)``,
+    ``s = τ³ (10 − 15 τ + 6 τ²)``, ``ṡ = 30 τ² (1 − τ)² / T``, ``s̈ = 60 τ (1 − 3 τ + 2 τ²) / T²``,
+    ``s⃛ = 60 (1 − 6 τ + 6 τ²) / T³`` inside the segment, the derivatives 0 outside it."""
     tau = min(max(t / T, 0.0), 1.0)
     s = tau**3 * (10 - 15 * tau + 6 * tau**2)
     inside = 0 < tau < 1
@@ -48,30 +51,31 @@ class WaypointPath:
         self.waypoints = wps
         self.R0 = np.eye(3) if R0 is None else np.asarray(R0, float)
         self.t_end = ts[-1]
-        # per segment: (t0, t1, p0, [Δp; 0, 0, Δyaw], Δp, yaw0, Δyaw), built once
+        # per segment: (t0, t1, p0, yaw0, d) with d = [Δp; 0, 0, Δyaw] its displacement (6,)
         self._segments = []
         for (t0, p0, y0), (t1, p1, y1) in zip(wps, wps[1:], strict=False):
-            d = np.empty(6)  # the segment's displacement: its derivatives scale it
-            d[:3], d[3:5], d[5] = p1 - p0, 0.0, y1 - y0
-            self._segments.append((t0, t1, p0, d, d[:3].copy(), y0, y1 - y0))
-        self._sample = _fast.min_jerk_sample()  # compiled segment (None: the numpy below)
+            d = np.concatenate((p1 - p0, (0.0, 0.0, y1 - y0)))
+            self._segments.append((t0, t1, p0, y0, d))
 
     def sample(self, t: float):
         """(x (3,), R (3,3), twist (6,), acceleration (6,)) at time ``t`` (s)."""
         return self.sample_jerk(t)[:4]
 
     def sample_jerk(self, t: float):
-        """(x, R, twist, acceleration, jerk (6,)) at time ``t`` (s)."""
+        """(x (3,) m, R (3 × 3), twist (6,) [m/s; rad/s], acceleration (6,), jerk (6,)) at time
+        ``t`` (s).  In the segment from waypoint ``(t_0, p_0, ψ_0)`` to ``(t_1, p_1, ψ_1)``, with
+        ``d = [p_1 − p_0; 0, 0, ψ_1 − ψ_0]`` and ``s`` the :func:`min_jerk` profile over
+        ``t_1 − t_0``: ``x = p_0 + s d[:3]``, ``R = Rz(ψ_0 + s d[5]) R0``, twist ``ṡ d``,
+        acceleration ``s̈ d``, jerk ``s⃛ d``; at rest before the first and after the last."""
         wps = self.waypoints
         if t <= wps[0][0]:
             p, yaw = wps[0][1], wps[0][2]
             return p.copy(), yaw_matrix(yaw) @ self.R0, np.zeros(6), np.zeros(6), np.zeros(6)
-        for t0, t1, p0, d, dp, y0, dy in self._segments:
+        for t0, t1, p0, y0, d in self._segments:
             if t < t1:
-                if self._sample is not None:
-                    return self._sample(t - t0, t1 - t0, p0, d, y0, dy, self.R0)
-                s, ds, dds, ddds = _min_jerk_scalar(t - t0, t1 - t0)
-                return p0 + s * dp, yaw_matrix(y0 + s * dy) @ self.R0, ds * d, dds * d, ddds * d
+                s, ds, dds, ddds = min_jerk(t - t0, t1 - t0)
+                return (p0 + s * d[:3], yaw_matrix(y0 + s * d[5]) @ self.R0, ds * d, dds * d,
+                        ddds * d)
         p, yaw = wps[-1][1], wps[-1][2]
         return p.copy(), yaw_matrix(yaw) @ self.R0, np.zeros(6), np.zeros(6), np.zeros(6)
 
@@ -132,7 +136,7 @@ class Admittance:
         self.R = yaw_matrix(self.v[5] * dt) @ self.R
         self.t += dt
         if self.lift != 0.0:  # the held height: scripted lift
-            s, ds, dds, _ = _min_jerk_scalar(self.t - self.lift_start, self.lift_time)
+            s, ds, dds, _ = min_jerk(self.t - self.lift_start, self.lift_time)
             self.x[2] = self.z0 + self.lift * s
             self.v[2], a[2] = self.lift * ds, self.lift * dds
         self.a = a

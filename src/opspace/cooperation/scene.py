@@ -21,7 +21,6 @@ wrench *applied to the load*, in ``ft_site`` axes, moment about the flange origi
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,6 +28,7 @@ import mujoco
 import numpy as np
 
 from opspace import robots
+from opspace._math import yaw_matrix
 from opspace.cooperation.augmented import RigidLoad
 from opspace.errors import ConfigError
 from opspace.sim.plant import Plant
@@ -41,12 +41,6 @@ GRIPPER = 0.05
 WELD_SOLREF = (0.004, 1.0)
 #: Wrist links that touch the load (contacts excluded: they are the gripper).
 GRIPPER_LINKS = ("link6", "link5", "link4")
-
-
-def yaw_matrix(yaw: float) -> np.ndarray:
-    """``Rz(yaw)`` (3 × 3), yaw in rad."""
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array((c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)).reshape(3, 3)
 
 
 @dataclass

@@ -230,7 +230,7 @@ class ZenohEndpoint(Endpoint):
         self._max_seq = {j: -1 for j in range(n_robots) if j != index}
 
     def publish(self, msg: ObjectMsg) -> None:
-        data = encode_object(msg, self._encode)
+        data = encode_object(msg)
         for k in range(self.n_robots):
             if k != self.index:
                 self.stats.sent += 1
@@ -243,7 +243,7 @@ class ZenohEndpoint(Endpoint):
                 self.other(key, data, arrival)
             return
         try:  # validated in full before it may count as "received" (lockstep bookkeeping)
-            m = decode_object(data, self.n_robots, self.n_members, self.n_moments, self._check)
+            m = decode_object(data, self.n_robots, self.n_members, self.n_moments)
             if m.sender == self.index:
                 raise MalformedMessage("a message from this robot itself")
         except MalformedMessage:
@@ -348,7 +348,8 @@ def robot_main(argv=None) -> int:
     a = p.parse_args(argv)
     scheduling = request_realtime()  # first: Zenoh's threads inherit it
     from opspace import robots
-    from opspace.cooperation.decentralized import RobotAgent, quat_of
+    from opspace._math import quat_of
+    from opspace.cooperation.decentralized import RobotAgent
     from opspace.cooperation.grasp import LoadShare
     from opspace.cooperation.mission import Mission
 
@@ -519,7 +520,7 @@ class ZenohTeam:
         return None if tg < 0 else float(tg)
 
     def reference(self):
-        from opspace.cooperation.decentralized import matrix_of
+        from opspace._math import matrix_of
 
         tel = self.telemetry[self.mission.leader]
         return tel[1:4].copy(), matrix_of(tel[4:8])
