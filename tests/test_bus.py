@@ -43,10 +43,11 @@ def test_roundtrip_is_exact():
     assert d.t_exec == 0.05
 
 
-def test_message_is_one_payload_and_decodes_to_views_of_the_bytes():
+def test_message_is_one_payload_and_decodes_to_a_read_only_copy():
     """A message's fields are slices of its one payload (assigning a field fills it, in wire
-    order); a decoded message re-encodes to the very same bytes and its fields are read-only
-    views of them (a receiver cannot alter what it got)."""
+    order); a decoded message re-encodes to the very same bytes; its fields are read-only
+    views of one copy of the values received (a receiver cannot alter what it got, nor does a
+    buffer reused for the next message)."""
     m = _msg(sender=1, seq=3, step=9, command=True, t_exec=0.02, wall_ns=12345,
              tensions=np.array([-30.0]), moments=np.arange(5.0))
     m.twist = np.arange(6.0)
@@ -58,7 +59,11 @@ def test_message_is_one_payload_and_decodes_to_views_of_the_bytes():
     assert len(data) == HEADER.size + 8 * m.payload.size
     d = decode_object(data, 2, N_MEMBERS, N_MOMENTS)
     assert encode_object(d) == data and d.wall_ns == 12345 and d.mode == 2
-    assert np.shares_memory(d.twist, np.frombuffer(data, np.uint8))
+    assert np.shares_memory(d.twist, d.payload) and d.payload.flags.aligned
+    buf = bytearray(data)
+    d = decode_object(buf, 2, N_MEMBERS, N_MOMENTS)
+    buf[HEADER.size + 8 * 10:] = bytes(len(buf) - HEADER.size - 8 * 10)
+    np.testing.assert_array_equal(d.twist, np.arange(6.0))
     for a, b in zip(d.command_fields(), (d.t_exec, d.x_d, d.quat_d, d.v_d, d.a_d, d.j_d,
                                          d.tensions, d.moments), strict=True):
         np.testing.assert_array_equal(a, b)

@@ -23,8 +23,8 @@ def yaw_matrix(yaw: float) -> np.ndarray:
 def quat_of(R) -> np.ndarray:
     """The unit quaternion ``[w x y z]`` (4,) of the rotation matrix ``R`` (3 × 3)
     (``pin.Quaternion(R)``; of the two, the one Eigen picks)."""
-    x, y, z, w = pin.Quaternion(np.asarray(R, dtype=float)).coeffs()
-    return np.array((w, x, y, z))
+    q = pin.Quaternion(np.asarray(R, dtype=float))
+    return np.array((q.w, q.x, q.y, q.z))
 
 
 def matrix_of(quat) -> np.ndarray:

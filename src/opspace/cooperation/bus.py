@@ -7,7 +7,7 @@ object-level command (desired load pose, twist, acceleration and internal forces
 
 Wire format (little endian): a 28-byte header ``magic "OPS1", version u8, kind u8, sender u8,
 flags u8, seq u32, step u64, wall_ns i64`` then ``float64`` fields whose number is fixed by the
-kind and the team size.  :func:`decode` validates everything — size, magic, version, kind,
+kind and the team size.  :func:`decode_object` validates everything — size, magic, version, kind,
 sender, finite values, unit quaternions, plausible magnitudes — and raises
 :class:`MalformedMessage`; endpoints count and drop such messages (a controller never sees them).
 
@@ -121,7 +121,7 @@ class ObjectMsg:
     Every float lives in one flat ``payload`` (float64, the wire order: ``t, mode, t_exec``, the
     fields above, tensions, moments): the fields are views of it, assigning one fills its slice
     (a sender refills one message in place), encoding is one copy of it, and a decoded message's
-    payload is read-only, the values of the bytes received (:func:`decode_object`).
+    payload is a read-only copy of the values received (:func:`decode_object`).
     """
 
     __slots__ = ("sender", "seq", "step", "command", "wall_ns", "payload", "n_members")
@@ -249,7 +249,8 @@ def object_bounds(n_members: int, n_moments: int, command: bool) -> np.ndarray:
 
 
 def _check_unit_quaternion(q: np.ndarray, name: str) -> None:
-    qq = float(q @ q)
+    w, x, y, z = q.tolist()
+    qq = w * w + x * x + y * y + z * z
     if abs(qq - 1.0) > QUAT_TOLERANCE:
         raise MalformedMessage(f"{name} is not a unit quaternion (|q|² = {qq:.4g})")
 
@@ -281,7 +282,8 @@ def decode_object(data: bytes, n_robots: int, n_members: int, n_moments: int) ->
     ``n_members`` members and ``n_moments`` internal moments); MalformedMessage else.
 
     Checks: size, header (:func:`parse_header`), kind, sender, then the payload
-    (:func:`check_object_payload`).  The message's fields are read-only views of ``data``."""
+    (:func:`check_object_payload`).  The message's payload is a read-only copy of the values
+    received (aligned, and unaffected by what later happens to ``data``)."""
     kind, sender, flags, seq, step, wall_ns = parse_header(data)
     if kind != KIND_OBJECT:
         raise MalformedMessage(f"kind {kind} is not an object message")
@@ -290,8 +292,8 @@ def decode_object(data: bytes, n_robots: int, n_members: int, n_moments: int) ->
     n = object_fields(n_members, n_moments)
     if len(data) != HEADER.size + 8 * n:
         raise MalformedMessage(f"payload of {len(data) - HEADER.size} bytes, expected {8 * n}")
-    a = np.frombuffer(data, dtype="<f8", offset=HEADER.size)
-    a.flags.writeable = False  # (a view of a bytearray would not be)
+    a = np.frombuffer(data, dtype="<f8", offset=HEADER.size).copy()
+    a.flags.writeable = False
     command = bool(flags & FLAG_COMMAND)
     check_object_payload(a, object_bounds(n_members, n_moments, command), command)
     return ObjectMsg._of(sender, seq, step, command, wall_ns, a, n_members)

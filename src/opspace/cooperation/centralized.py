@@ -59,7 +59,7 @@ class InternalForceLoop:
         e = np.concatenate((t_d - t_meas, -m_meas))
         if gain >= 1.0:
             step = self.ki * (self.dt if dt is None else float(dt))
-            self.integral = np.clip(self.integral + step * e, -self.limit, self.limit)
+            self.integral = (self.integral + step * e).clip(-self.limit, self.limit)
         cmd = gain * self.kf * e + self.integral
         cmd[:nt] += t_d
         return cmd[:nt], cmd[nt:]

@@ -289,7 +289,7 @@ class RobotAgent:
             self.peers[m.sender] = m
             self.heard[m.sender] = t
             if m.command and m.sender == self.mission.leader and not self.leader:
-                # (the decoded fields: read-only views of the message bytes, kept)
+                # (the decoded fields: read-only views of the message's payload, kept)
                 t_exec, x_d, quat_d, v_d, a_d, j_d, tensions, moments = m.command_fields()
                 c = Command(t_exec, x_d, matrix_of(quat_d), v_d, a_d, j_d, tensions, moments)
                 self.buffer.push(c)
