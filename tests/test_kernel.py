@@ -17,8 +17,9 @@ from opspace.errors import ConfigError, StateError
 from opspace.model import RobotModel
 from opspace.tasks import OrientationTask, PoseTask, PositionTask, PostureTask
 
-pytestmark = pytest.mark.skipif(not _fast.enabled(),
-                                reason="opspace._kernel is not built, or OPSPACE_KERNEL=0")
+pytestmark = [pytest.mark.compiled,
+              pytest.mark.skipif(not _fast.enabled(),
+                                 reason="opspace._kernel is not built, or OPSPACE_KERNEL=0")]
 
 ARM = [f"joint{i}" for i in range(1, 7)]
 Q_ARM = robots.PUMA_POSTURES["qn"]
@@ -504,8 +505,8 @@ def humanoid_states(ref, rng, n):
 def test_humanoid_cycle(hierarchy):
     """The humanoid's whole cycle (stacked hands, pointing tasks, self-collision, upright torso
     and gaze potentials) in one kernel call against the numpy reference."""
+    from opspace.recipes import humanoid_controller as make_controller
     from opspace.robots import humanoid as hm
-    from opspace.scenarios.humanoid import make_controller
 
     ref = reference_model(robots.humanoid24_path())
     k = _fast.new_kernel(_fast.kernel_model(ref))

@@ -5,8 +5,8 @@ What is compared (the target: team cycle ≤ 3 × Σ the robots' own cycles — 
 controller cycles are compiled, the team's object level, load split and messages are numpy):
 
 - a robot's **own cycle** is what that robot computes alone, per servo step, for the same kind
-  of task at its grasp: its whole-body controller (:func:`~opspace.cooperation.mission.
-  make_robot_controller`: the 6-D operational point O of the load reached through its grasp as
+  of task at its grasp: its whole-body controller (:func:`~opspace.recipes.
+  carry_controller`: the 6-D operational point O of the load reached through its grasp as
   level 1, base/arm coordination and joint limits as the posture) at a fixed target, with no
   load share, no messages and no object level;
 - the **team's cycle** is everything the team computes per servo step, object level included:
@@ -82,37 +82,21 @@ def _paired(fns: dict, number: int, repeat: int) -> dict:
 
 
 def _team(n: int, rate_hz: float = 1000.0):
-    """A grasped team of n platforms at a carrying state (plant run for 0.8 s)."""
-    from opspace import robots
+    """A grasped team of n platforms at a carrying state: the ``carry`` mission's in-process
+    team (:class:`~opspace.cooperation.runner.TeamSession`) stepped for 0.8 s."""
     from opspace.cooperation.bus import ChannelModel
-    from opspace.cooperation.runner import LocalTeam, Observation, Variant
-    from opspace.cooperation.scene import Grippers, carry_scene
+    from opspace.cooperation.runner import Observation, TeamSession, Variant
+    from opspace.cooperation.scene import carry_scene
     from opspace.scenarios.carry import make_mission
-    from opspace.sim import Plant
 
     sc = carry_scene(n, mass=8.0 if n == 2 else 9.0)
     mission = make_mission(sc)
-    mission.channel = ChannelModel(rate_hz, 0.0)
-    plant = Plant(sc.path)
-    plant.reset("home")
-    model = robots.stanford_platform()
-    ports = [plant.port(model, f"platform{k}/") for k in range(1, n + 1)]
-    grip = Grippers(plant, n)
-    team = LocalTeam(mission, [robots.stanford_platform() for _ in range(n)], plant.dt,
-                     Variant("b", channel=mission.channel))
-    step = 0
-    for step in range(800):
-        if step == 200:
-            for k in range(n):
-                grip.close(k)
-        obs = [Observation(p.q().copy(), p.v().copy(), *grip.readings(k),
-                           bool(grip.closed()[k])) for k, p in enumerate(ports)]
-        for p, tau in zip(ports, team.step(step, plant.time, obs), strict=False):
-            p.apply(tau)
-        plant.step()
-    obs = [Observation(p.q().copy(), p.v().copy(), *grip.readings(k), True)
-           for k, p in enumerate(ports)]
-    return sc, mission, model, team, obs, step + 1, plant.time
+    s = TeamSession(sc, mission, Variant("b", channel=ChannelModel(rate_hz, 0.0)), duration=0.8)
+    for _ in range(s.steps):
+        s.step()
+    obs = [Observation(p.q().copy(), p.v().copy(), *s.grip.readings(k), True)
+           for k, p in enumerate(s.ports)]
+    return sc, mission, s.model, s.team, obs, s.steps, s.plant.time
 
 
 def cycle_suite(n: int, number: int = 300, repeat: int = 5) -> dict:
@@ -121,7 +105,7 @@ def cycle_suite(n: int, number: int = 300, repeat: int = 5) -> dict:
     from opspace.behaviors import BaseArmCoordination, JointLimitAvoidance
     from opspace.cooperation.augmented import AugmentedObject
     from opspace.cooperation.centralized import CentralizedController
-    from opspace.cooperation.mission import ARM, make_robot_controller
+    from opspace.recipes import ARM, carry_controller
     from opspace.robots import PUMA_POSTURES
     from opspace.tasks import PoseTask, PostureTask
 
@@ -147,7 +131,7 @@ def cycle_suite(n: int, number: int = 300, repeat: int = 5) -> dict:
     # level 1) alone, at a fixed target, without the team's logic
     own_ctls = []
     for a, o in zip(team.agents, obs, strict=True):
-        ctl, task = make_robot_controller(model, g)
+        ctl, task = carry_controller(model, g)
         task.set_grasp(a.task.grasp)
         task.set_target(a.task.x_d, a.task.R_d)
         task.set_wrench(np.zeros(6))
@@ -274,7 +258,7 @@ def zenoh_rtt(samples: int = 3000, size: int = 512, rate_hz: float = 1000.0) -> 
     a, b = f"tcp/127.0.0.1:{p0}", f"tcp/127.0.0.1:{p1}"
     node = Node(prefix, "bench", a, [])
     node.announce()
-    child = subprocess.Popen([sys.executable, "-m", "opspace.cooperation.bench", "echo", prefix,
+    child = subprocess.Popen([sys.executable, "-m", "opspace.bench.cooperation", "echo", prefix,
                               b, a], stdout=subprocess.DEVNULL)
     try:
         t0 = time.monotonic()
@@ -342,7 +326,7 @@ def zenoh_rtt_realtime(samples: int) -> dict:
     """:func:`zenoh_rtt` in a child process whose two processes run under ``SCHED_FIFO``
     priority 1 (as a robot computer would run its controller): the same bus, without the waits
     for a CPU that other processes on the machine cause.  ``{"error": …}`` where not permitted."""
-    r = subprocess.run([sys.executable, "-m", "opspace.cooperation.bench", "rtt-realtime",
+    r = subprocess.run([sys.executable, "-m", "opspace.bench.cooperation", "rtt-realtime",
                         str(samples)], capture_output=True, text=True, timeout=300)
     if r.returncode != 0:
         return {"error": (r.stderr.strip().splitlines() or ["failed"])[-1]}
