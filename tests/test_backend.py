@@ -112,5 +112,4 @@ def test_only_the_backend_imports_the_kernels():
         name = _module_name(path)
         if _imports(path, name) & {"opspace._kernel", "opspace._strips"}:
             importers.add(name)
-    # opspace._fast: the cooperation helpers, until they return to numpy
-    assert importers <= {"opspace.backend", "opspace._fast"}, importers
+    assert importers <= {"opspace.backend"}, importers
