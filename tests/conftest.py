@@ -17,11 +17,11 @@ def pytest_sessionstart(session):
     """With ``CI`` set and the kernel not switched off, both compiled modules must load."""
     if not os.environ.get("CI") or not _kernel_requested():
         return
-    from opspace import _fast
-    from opspace.strips import compiled
+    from opspace import backend
 
-    missing = [name for name, ok in (("opspace._kernel", _fast.available()),
-                                     ("opspace._strips", compiled.enabled())) if not ok]
+    missing = [name for name, ok in (("opspace._kernel", backend.available()),
+                                     ("opspace._strips", backend.strips_kernel() is not None))
+               if not ok]
     if missing:
         pytest.exit(f"CI is set but the compiled kernel is missing ({', '.join(missing)}): "
                     "`make setup` builds it (g++, cmake, ninja-build); OPSPACE_KERNEL=0 selects "
