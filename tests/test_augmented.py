@@ -107,7 +107,8 @@ def test_from_tasks_reuses_the_robots_own_cycles(platform):
     """Λ_⊕ and μ_⊕ + p_⊕ taken from the robots' carrying controllers (what their own servo
     cycles computed at O) equal the direct computation of :meth:`AugmentedObject.effector`."""
     from opspace.cooperation.grasp import GraspFrame
-    from opspace.cooperation.mission import CarryGains, make_robot_controller
+    from opspace.cooperation.mission import CarryGains
+    from opspace.recipes import carry_controller
 
     rng = np.random.default_rng(21)
     load = RigidLoad.box(8.0, (0.4, 0.2, 0.02))
@@ -118,7 +119,7 @@ def test_from_tasks_reuses_the_robots_own_cycles(platform):
     R_obj *= np.sign(np.linalg.det(R_obj))
     tasks = []
     for d in datas:
-        ctl, task = make_robot_controller(platform, CarryGains())
+        ctl, task = carry_controller(platform, CarryGains())
         p_f, R_f = d.frame_pose(fid)
         task.set_grasp(GraspFrame.from_poses(p_f, R_f, p_obj, R_obj))
         task.set_target(p_obj + rng.normal(size=3) * 0.01, R_obj, rng.normal(size=6) * 0.1)
