@@ -33,7 +33,7 @@ def suite(number: int = 500, repeat: int = 5, hierarchy: str = "levels") -> dict
     calls); ``ratio_cycle_to_floor`` = cycle / floor, ``ratio_reference_to_floor`` =
     cycle_reference / floor; ``realtime_factor_estimate`` = 1 ms / loop.
     """
-    from opspace import _fast
+    from opspace import backend
 
     model = hm.humanoid24()
     pm = model.pin_model
@@ -53,7 +53,7 @@ def suite(number: int = 500, repeat: int = 5, hierarchy: str = "levels") -> dict
         return ctl
 
     ctl = controller(model)
-    with _fast.disabled():
+    with backend.use("reference"):
         ref = controller(hm.humanoid24())
     sca = SelfCollisionAvoidance(model, d0=HUMANOID["d0_self"], k=HUMANOID["k_self"])
     active = int(np.sum(sca.distances(model.create_data().update(q)) < sca.d0))
@@ -81,7 +81,7 @@ def suite(number: int = 500, repeat: int = 5, hierarchy: str = "levels") -> dict
            ("update", lambda: ctl.data.update(q, v)),
            ("cycle_reference", lambda: ref.compute(q, v)), ("plant_step", step), ("loop", loop))
     res = {name: timeit(fn, number=number, repeat=repeat) * 1e6 for name, fn in fns}
-    res["kernel"] = _fast.enabled()
+    res["kernel"] = model.backend == "compiled"
     res["ratio_cycle_to_floor"] = res["cycle"] / res["floor"]
     res["ratio_reference_to_floor"] = res["cycle_reference"] / res["floor"]
     res["realtime_factor_estimate"] = 1e3 / res["loop"]

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from opspace.session import LoopTime
 from opspace.report.mcap import write_mcap
+from opspace.session import LoopTime
 from opspace.sim.plant import Plant
 from opspace.sim.record import Recorder
 
