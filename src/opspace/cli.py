@@ -165,7 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="benchmarks, as ratios to baselines measured in the same run")
     b.add_argument("--quick", action="store_true", help="fewer repetitions")
     b.add_argument("--out", help="also write the results as JSON")
-    b.add_argument("--suite", action="append", choices=["core", "strips", "cooperation", "humanoid"],
+    b.add_argument("--suite", action="append", choices=["core", "strips", "cooperation", "humanoid", "envs"],
                    help="run only these suites (repeatable; default all)")
     b.set_defaults(fn=_cmd_bench)
     return p

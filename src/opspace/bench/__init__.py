@@ -3,7 +3,8 @@
 The benchmarks, in one place and imported by nothing but the command line (lazily) and the
 scripts of ``benchmarks/``: this module (the operational-space suite, :func:`timeit`,
 :func:`main`), :mod:`opspace.bench.strips` (the strip update), :mod:`opspace.bench.cooperation`
-(team cycles, bus round trips), :mod:`opspace.bench.humanoid` (the humanoid's cycle).
+(team cycles, bus round trips), :mod:`opspace.bench.humanoid` (the humanoid's cycle),
+:mod:`opspace.bench.envs` (Gymnasium environment steps per second).
 
 Baselines for the operational-space computation of the 9-DOF Stanford platform's effector:
 
@@ -140,7 +141,7 @@ def _print_rows(title: str, rows: list[dict], keys: list[str]) -> None:
         print("".join(f"{r[k]:>16.3f}" if isinstance(r[k], float) else f"{r[k]:>16}" for k in keys))
 
 
-SUITES = ("core", "strips", "cooperation", "humanoid")
+SUITES = ("core", "strips", "cooperation", "humanoid", "envs")
 
 
 def main(quick: bool = False, out: str | None = None, suites: tuple[str, ...] = SUITES) -> int:
@@ -177,6 +178,13 @@ def main(quick: bool = False, out: str | None = None, suites: tuple[str, ...] = 
         print("\n24-DOF humanoid controller cycle (4 levels) vs its Pinocchio floor")
         print(json.dumps(res, indent=1, default=float))
         payload["humanoid"] = res
+    if "envs" in suites:
+        from opspace.bench.envs import suite as env_suite
+
+        res = env_suite(quick=quick)
+        print("\nGymnasium environments at 20 Hz (thread CPU time; overhead vs the bare session)")
+        print(json.dumps(res, indent=1, default=float))
+        payload["envs"] = res
     if out:
         Path(out).write_text(json.dumps(payload, indent=2, default=float) + "\n")
     return 0
