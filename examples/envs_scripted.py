@@ -22,7 +22,7 @@ print(f"Reach: {'success' if terminated else 'timeout'} after {info['time']:.2f}
       f"effector {1e3 * info['distance']:.1f} mm from the goal")
 iio.imwrite("reach.png", env.render())
 
-env = gym.make("opspace/Vacuum-v0", duration=15.0, render_mode="rgb_array")
+env = gym.make("opspace/Vacuum-v0", duration=60.0, render_mode="rgb_array")
 obs, _ = env.reset(seed=1)
 lanes, k, done = env.unwrapped.s.points, 0, False  # the scenario's lane way points (m)
 while not done:

@@ -13,7 +13,8 @@ import opspace.envs  # noqa: F401 - registers the environments
 from opspace.envs.reach import MAX_STEP, SUCCESS
 
 IDS = list(opspace.envs.ENV_IDS)
-SHORT = {"opspace/Reach-v0": dict(duration=1.0), "opspace/Vacuum-v0": dict(duration=1.0)}
+SHORT = {"opspace/Reach-v0": dict(duration=1.0), "opspace/Vacuum-v0": dict(duration=1.0),
+         "opspace/Avoid-v0": dict(duration=1.0)}
 
 
 @pytest.mark.parametrize("env_id", IDS)
@@ -109,3 +110,17 @@ def test_bad_action_is_typed_error():
     env.reset(seed=0)
     with pytest.raises(ConfigError, match="action"):
         env.step(np.array([np.nan, 0.0, 0.0]))
+
+
+def test_avoid_offset_moves_the_base():
+    """A steady +y offset command: the offset saturates at MAX_OFFSET and the base, driven only
+    through its reference by the whole-body controller, settles near the plan (y = 0) + offset."""
+    from opspace.envs.avoid import MAX_OFFSET
+    env = gym.make("opspace/Avoid-v0", duration=2.5).unwrapped
+    obs, _ = env.reset(seed=0)
+    assert abs(obs["q"][1]) < 1e-3
+    for _ in range(40):
+        obs, r, term, trunc, info = env.step(np.array([0.0, 0.05]))
+    assert obs["offset"][1] == MAX_OFFSET
+    assert abs(env.s.port.q()[1] - MAX_OFFSET) < 0.15
+    assert not info["contact"]
