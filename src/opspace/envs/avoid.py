@@ -6,6 +6,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
+from opspace import robots
 from opspace.envs._base import SessionEnv, box
 from opspace.scenarios.avoid import spec
 from opspace.strips.scenario import AvoidanceSession
@@ -61,7 +62,7 @@ class AvoidEnv(SessionEnv):
                          width=width, height=height)
         self.action_space = box(2, -MAX_STEP, MAX_STEP)
         self.observation_space = gym.spaces.Dict(
-            {"q": box(9), "v": box(9), "task_error": box(2), "wrench": box(6),
+            {**self.joint_spaces(robots.stanford_platform()), "task_error": box(2), "wrench": box(6),
              "clearance": box(1), "obstacle": box(2), "goal_error": box(2),
              "offset": box(2, -MAX_OFFSET, MAX_OFFSET)})
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
+from opspace import robots
 from opspace.envs._base import SessionEnv, box
 from opspace.scenarios.reach import ReachSession
 
@@ -41,9 +42,8 @@ class ReachEnv(SessionEnv):
         super().__init__(policy_hz=policy_hz, duration=duration, render_mode=render_mode,
                          width=width, height=height)
         self.action_space = box(3, -MAX_STEP, MAX_STEP)
-        probe = ReachSession(record=False)
         self.observation_space = gym.spaces.Dict(
-            {**self.joint_spaces(probe.model), "task_error": box(3), "goal_error": box(3),
+            {**self.joint_spaces(robots.stanford_platform()), "task_error": box(3), "goal_error": box(3),
              "target_goal": box(3), "wrench": box(6)})
 
     def _make_session(self, seed: int):
