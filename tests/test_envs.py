@@ -19,8 +19,8 @@ SHORT = {"opspace/Reach-v0": dict(duration=1.0), "opspace/Vacuum-v0": dict(durat
 
 @pytest.mark.parametrize("env_id", IDS)
 def test_check_env(env_id):
-    env = gym.make(env_id, **SHORT[env_id]).unwrapped
-    check_env(env, skip_render_check=True)
+    env = gym.make(env_id, **SHORT[env_id], render_mode="rgb_array", width=64, height=48)
+    check_env(env.unwrapped)  # its render check included
     env.close()
 
 
