@@ -1,5 +1,6 @@
 """Scripted policies: Reach moves the effector target toward the goal; Vacuum steers the nozzle
-along the scenario's back-and-forth lanes, pushing with 20 N. Saves a frame of each.
+along the scenario's back-and-forth lanes, pushing with 20 N (both save a frame); Avoid shifts
+the base off its plan to pass behind the crossing platform.
 
     MUJOCO_GL=egl .venv/bin/python examples/envs_scripted.py
 """
@@ -35,3 +36,17 @@ while not done:
 print(f"Vacuum: {100 * info['coverage']:.1f} % of the floor cleaned in {info['time']:.1f} s, "
       f"normal force {obs['normal_force'][0]:.1f} N (desired 20 N)")
 iio.imwrite("vacuum.png", env.render())
+
+env = gym.make("opspace/Avoid-v0")  # zero actions (the plan alone) collide with platform 2
+obs, _ = env.reset(seed=0)
+side, done = 0.0, False
+while not done:  # once platform 2 is near, shift the base 1.2 m to pass behind it, then return
+    rel = obs["obstacle"]
+    if side == 0.0 and np.all(np.abs(rel) < 2.0):
+        side = np.sign(rel[1]) or -1.0
+    want = side * 1.2 if rel[0] > -0.8 else 0.0
+    obs, reward, terminated, truncated, info = env.step(
+        [0.0, np.clip(want - obs["offset"][1], -0.05, 0.05)])
+    done = terminated or truncated
+print(f"Avoid: {'success' if info['success'] else 'failure'} at {info['time']:.1f} s, "
+      f"contact {info['contact']}")

@@ -13,6 +13,7 @@ from opspace.strips.scenario import AvoidanceSession
 
 MAX_STEP = 0.05  # m: largest change of the base offset per policy step (per axis)
 MAX_OFFSET = 1.2  # m: the offset from the plan stays within ±MAX_OFFSET per axis
+GOAL_TOL = 0.05  # m: success once the base is this close to the goal (and at rest)
 D_SAFE = 0.3  # m: clearance below which the reward is penalised
 CROSSING_X = (-0.5, 1.5)  # m: where platform 2 crosses the line, sampled from the reset seed
 T_CROSS = (7.0, 10.0)  # s: when (platform 1 passes x = 0.6 m at about 7 s)
@@ -51,8 +52,8 @@ class AvoidEnv(SessionEnv):
     (2, m): platform 2's base − platform 1's; ``goal_error`` (2, m); ``offset`` (2, m).
 
     **Reward** per step: 10 × the progress towards the goal (m) − 10 × max(0, ``D_SAFE`` −
-    clearance) (m). **Termination**: a contact with an obstacle (failure) or the plan finished
-    with the base within 5 cm of the goal (success, ``info["success"]``); **truncation** after
+    clearance) (m). **Termination**: a contact with an obstacle (failure) or the base at rest
+    within ``GOAL_TOL`` (5 cm) of the goal (success, ``info["success"]``); **truncation** after
     ``duration`` s (default 18 s).
     """
 
@@ -91,8 +92,10 @@ class AvoidEnv(SessionEnv):
                 "offset": s.pf_offset[:2].copy()}
 
     def success(self) -> bool:
-        return (self.s.executor.state == "done" and not self.contact
-                and float(np.linalg.norm(self.goal - self.s.port.q()[:2])) < 0.05)
+        """At the goal (within ``GOAL_TOL``), nearly at rest (< 0.05 m/s), no contact so far."""
+        port = self.s.port
+        return (not self.contact and float(np.linalg.norm(self.goal - port.q()[:2])) < GOAL_TOL
+                and float(np.linalg.norm(port.v()[:2])) < 0.05)
 
     def _reward(self):
         d = float(np.linalg.norm(self.goal - self.s.port.q()[:2]))
