@@ -1,9 +1,11 @@
 """Scripted policies: Reach moves the effector target toward the goal; Vacuum steers the nozzle
-along the scenario's back-and-forth lanes, pushing with 20 N (both save a frame); Avoid shifts
+along the scenario's back-and-forth lanes, pushing with 20 N (both save a frame in runs/); Avoid shifts
 the base off its plan to pass behind the crossing platform.
 
     MUJOCO_GL=egl .venv/bin/python examples/envs_scripted.py
 """
+
+from pathlib import Path
 
 import gymnasium as gym
 import imageio.v3 as iio
@@ -11,6 +13,9 @@ import numpy as np
 
 import opspace.envs  # noqa: F401 - registers the environments
 from opspace.envs import reach
+
+out = Path("runs")
+out.mkdir(exist_ok=True)
 
 env = gym.make("opspace/Reach-v0", render_mode="rgb_array")
 obs, _ = env.reset(seed=1)
@@ -21,7 +26,7 @@ while not done:  # the target steps toward the goal, at most 5 cm per policy ste
     done = terminated or truncated
 print(f"Reach: {'success' if terminated else 'timeout'} after {info['time']:.2f} s, "
       f"effector {1e3 * info['distance']:.1f} mm from the goal")
-iio.imwrite("reach.png", env.render())
+iio.imwrite(out / "env_reach.png", env.render())
 
 env = gym.make("opspace/Vacuum-v0", duration=60.0, render_mode="rgb_array")
 obs, _ = env.reset(seed=1)
@@ -35,7 +40,7 @@ while not done:
     done = terminated or truncated
 print(f"Vacuum: {100 * info['coverage']:.1f} % of the floor cleaned in {info['time']:.1f} s, "
       f"normal force {obs['normal_force'][0]:.1f} N (desired 20 N)")
-iio.imwrite("vacuum.png", env.render())
+iio.imwrite(out / "env_vacuum.png", env.render())
 
 env = gym.make("opspace/Avoid-v0")  # zero actions (the plan alone) collide with platform 2
 obs, _ = env.reset(seed=0)
