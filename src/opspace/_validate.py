@@ -16,9 +16,23 @@ def _all_finite(a: np.ndarray) -> bool:
     return math.isfinite(sum(a.ravel().tolist())) or bool(np.isfinite(a).all())
 
 
+def _as_float(x, name: str) -> np.ndarray:
+    """``x`` as a float64 array; StateError naming ``name`` unless it holds numbers (booleans,
+    integers, floats: not strings, ragged lists or objects)."""
+    if isinstance(x, np.ndarray) and x.dtype == np.float64:
+        return x
+    try:
+        a = np.asarray(x)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.dtype.kind not in "biuf":
+        raise StateError(f"{name} must be an array of numbers, got {x!r:.60}")
+    return a.astype(np.float64, copy=False)
+
+
 def finite_vector(x, n: int, name: str) -> np.ndarray:
     """Return ``x`` as a float64 vector of length ``n``; raise StateError naming ``name``."""
-    a = np.asarray(x, dtype=np.float64)
+    a = _as_float(x, name)
     if a.shape != (n,):
         raise StateError(f"{name} must have shape ({n},), got {a.shape}")
     if not math.isfinite(sum(a.tolist())) and not np.isfinite(a).all():  # see _all_finite
@@ -29,7 +43,7 @@ def finite_vector(x, n: int, name: str) -> np.ndarray:
 
 def finite_array(x, shape: tuple[int, ...], name: str) -> np.ndarray:
     """Return ``x`` as a float64 array of ``shape``; raise StateError naming ``name``."""
-    a = np.asarray(x, dtype=np.float64)
+    a = _as_float(x, name)
     if a.shape != shape:
         raise StateError(f"{name} must have shape {shape}, got {a.shape}")
     if not _all_finite(a):
@@ -100,3 +114,92 @@ def held_entry(array: str, i: int, doc: str) -> property:
         getattr(self, array)[i] = value
 
     return property(get, put, doc=doc)
+
+
+def _range_text(lo, hi, lo_open: bool, hi_open: bool) -> str:
+    left = "" if lo is None else f"{lo} {'<' if lo_open else '≤'} "
+    right = "" if hi is None else f" {'<' if hi_open else '≤'} {hi}"
+    return f"{left}x{right}" if (left or right) else "finite"
+
+
+def number(x, name: str, lo=None, hi=None, *, lo_open: bool = False, hi_open: bool = False,
+           integer: bool = False) -> float | int:
+    """Return the scalar parameter ``x`` (a number, or a string from the command line) as a float
+    (``integer``: an int), checked finite and in [lo, hi] (``lo_open``/``hi_open``: strict);
+    raise ConfigError naming ``name`` and the valid range otherwise. The one check every public
+    constructor, setter and option of opspace uses for a scalar."""
+    from opspace.errors import ConfigError
+
+    rng = _range_text(lo, hi, lo_open, hi_open)
+    kind = "an integer" if integer else "a number"
+    if isinstance(x, bool) or (isinstance(x, str) and not x.strip()):
+        raise ConfigError(f"{name} must be {kind} ({rng}), got {x!r}")
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be {kind} ({rng}), got {x!r}") from None
+    if integer:
+        if not (math.isfinite(v) and v == int(v)):
+            raise ConfigError(f"{name} must be {kind} ({rng}), got {x!r}")
+        v = int(v)
+    bad = (not math.isfinite(v) or (lo is not None and (v <= lo if lo_open else v < lo))
+           or (hi is not None and (v >= hi if hi_open else v > hi)))
+    if bad:
+        raise ConfigError(f"{name} must be {kind} with {rng}, got {x!r}")
+    return v
+
+
+def choice(x, name: str, choices) -> str:
+    """Return ``x`` if it is one of ``choices``; raise ConfigError naming ``name`` otherwise."""
+    from opspace.errors import ConfigError
+
+    if x not in tuple(choices):
+        raise ConfigError(f"{name} must be one of {', '.join(map(str, choices))}; got {x!r}")
+    return x
+
+
+def index(i, n: int, name: str) -> int:
+    """Return ``i`` as an index in [0, n); raise ConfigError naming ``name`` otherwise (an
+    integer frame/joint id, a row of a task)."""
+    from opspace.errors import ConfigError
+
+    if isinstance(i, bool) or not isinstance(i, (int, np.integer)):
+        raise ConfigError(f"{name} must be an integer in [0, {n}), got {i!r}")
+    if not 0 <= int(i) < n:
+        raise ConfigError(f"{name} must be in [0, {n}), got {int(i)}")
+    return int(i)
+
+
+class Num:
+    """An option's schema: a number checked by :func:`number` (the same keyword arguments)."""
+
+    def __init__(self, lo=None, hi=None, *, lo_open=False, hi_open=False, integer=False):
+        self.kw = dict(lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, integer=integer)
+
+    def __call__(self, x, name: str):
+        return number(x, name, **self.kw)
+
+
+class OneOf:
+    """An option's schema: one of the given strings."""
+
+    def __init__(self, *choices: str):
+        self.choices = choices
+
+    def __call__(self, x, name: str):
+        return choice(x, name, self.choices)
+
+
+def options(given: dict, schema: dict, where: str) -> dict:
+    """Check the options ``given`` (``key → value``, strings from ``-o key=value`` or typed
+    values) against ``schema`` (``key → Num(...) | OneOf(...) | str``): unknown keys and bad
+    values raise ConfigError naming ``where``, the key and the valid range. Returns the given
+    options parsed (numbers as numbers); keys not given are absent."""
+    from opspace.errors import ConfigError
+
+    unknown = sorted(set(given) - set(schema))
+    if unknown:
+        known = ", ".join(sorted(schema)) or "none"
+        raise ConfigError(f"{where}: unknown option(s) {', '.join(unknown)}; known: {known}")
+    return {k: (str(v) if schema[k] is str else schema[k](v, f"{where}: option {k}"))
+            for k, v in given.items()}

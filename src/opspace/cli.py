@@ -8,7 +8,65 @@ import re
 import sys
 from pathlib import Path
 
+from opspace._validate import number
 from opspace.errors import ConfigError, OpspaceError
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (``opspace: error: …``, exit 2): no usage dump."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _num(name: str, lo=None, hi=None, **kw):
+    """An argparse ``type``: :func:`opspace._validate.number` for option ``name`` (its message,
+    with the valid range, is argparse's)."""
+
+    def parse(text):
+        try:
+            return number(text, name, lo, hi, **kw)
+        except ConfigError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+
+    parse.__name__ = name
+    return parse
+
+
+_SEED = _num("--seed", 0, 2**32 - 1, integer=True)
+_DURATION = _num("--duration (s)", 0.0, 1e6, lo_open=True)
+
+
+def _key_values(pairs, flag: str = "-o") -> dict:
+    """``KEY=VALUE`` strings → dict; ConfigError naming the malformed one."""
+    out = {}
+    for kv in pairs or []:
+        key, eq, value = kv.partition("=")
+        if not eq or not key.strip():
+            raise ConfigError(f"{flag} {kv!r}: expected KEY=VALUE")
+        out[key.strip()] = value
+    return out
+
+
+def _writable_path(path, flag: str, *, is_file: bool = False) -> Path:
+    """Check, before anything runs, that ``path`` can be created or written: no ancestor is a
+    regular file, the nearest existing ancestor is a writable directory (``is_file``: ``path``
+    itself is not a directory). ConfigError naming ``flag`` otherwise."""
+    import os
+
+    path = Path(path)
+    if is_file and path.is_dir():
+        raise ConfigError(f"{flag} {path}: is a directory, expected a file")
+    if not is_file and path.exists() and not path.is_dir():
+        raise ConfigError(f"{flag} {path}: exists and is not a directory")
+    parent = path.parent if (is_file or not path.exists()) else path
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ConfigError(f"{flag} {path}: {parent} is a file, not a directory")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(f"{flag} {path}: {parent} is not writable")
+    return path
 
 
 def _cmd_list(args) -> int:
@@ -41,14 +99,15 @@ def _cmd_robots(args) -> int:
 def _cmd_run(args) -> int:
     from opspace import scenarios
 
-    out = Path(args.out) if args.out else Path("runs") / args.scenario
-    options = dict(kv.split("=", 1) for kv in args.option or [])
+    out = _writable_path(args.out if args.out else Path("runs") / args.scenario, "--out")
+    options = _key_values(args.option)
     if args.bus is not None:  # --bus X is -o bus=X (the cooperation scenarios' option)
         if options.get("bus", args.bus) != args.bus:
             raise ConfigError(f"--bus {args.bus} contradicts -o bus={options['bus']}")
         options["bus"] = args.bus
     cfg = scenarios.RunConfig(out=out, seed=args.seed, duration=args.duration,
                               progress=not args.quiet, video=not args.no_video, options=options)
+    scenarios.check(args.scenario, cfg)  # bad options fail before anything is simulated
     metrics = scenarios.run(args.scenario, cfg)
     print(json.dumps(metrics, indent=2, sort_keys=True))
     print(f"report: {(out / 'report.html').resolve()}")
@@ -58,6 +117,10 @@ def _cmd_run(args) -> int:
 def _cmd_replay(args) -> int:
     from opspace.report import render_video
 
+    if not (Path(args.dir) / "scene.xml").is_file():
+        raise ConfigError(f"replay {args.dir}: not a run folder (no scene.xml)")
+    if args.out is not None:
+        _writable_path(args.out, "--out", is_file=True)
     path = render_video(Path(args.dir), out=args.out, source=args.source)
     print(f"video: {path.resolve()}")
     return 0
@@ -67,8 +130,10 @@ def _cmd_demo(args) -> int:
     from opspace import scenarios
     from opspace.report import write_index
 
-    root = Path(args.out)
+    root = _writable_path(args.out, "--out")
     names = args.scenarios or scenarios.names()
+    for name in names:
+        scenarios.get(name)  # unknown names fail before anything runs
     for name in names:
         print(f"== {name}", flush=True)
         cfg = scenarios.RunConfig(out=root / name, seed=args.seed, progress=True)
@@ -81,6 +146,8 @@ def _cmd_demo(args) -> int:
 def _cmd_eval(args) -> int:
     from opspace.strips.evaluation import main as eval_main
 
+    if args.out:
+        _writable_path(args.out, "--out")
     return eval_main(args)
 
 
@@ -94,12 +161,14 @@ def _cmd_bench(args) -> int:
     from opspace.bench import SUITES
     from opspace.bench import main as bench_main
 
+    if args.out:
+        _writable_path(args.out, "--out", is_file=True)
     return bench_main(quick=args.quick, out=args.out, suites=tuple(args.suite or SUITES))
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="opspace", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
+    p = _Parser(prog="opspace", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     sub.add_parser("list", help="list the scenarios").set_defaults(fn=_cmd_list)
 
@@ -110,8 +179,8 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run a scenario and write its run folder")
     r.add_argument("scenario")
     r.add_argument("--out", help="run folder (default runs/SCENARIO)")
-    r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+    r.add_argument("--seed", type=_SEED, default=0)
+    r.add_argument("--duration", type=_DURATION, help="simulated seconds (default: the scenario's)")
     r.add_argument("--option", "-o", action="append", metavar="KEY=VALUE",
                    help="scenario option, e.g. -o bus=zenoh")
     r.add_argument("--bus", choices=["inprocess", "zenoh"],
@@ -131,18 +200,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("demo", help="run every scenario and write an index page")
     d.add_argument("--out", default="runs")
-    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--seed", type=_SEED, default=0)
     d.add_argument("scenarios", nargs="*")
     d.set_defaults(fn=_cmd_demo)
 
     e = sub.add_parser("eval", help="randomised evaluation of a scenario against baselines")
     e.add_argument("scenario")
-    e.add_argument("--trials", type=int, default=20)
-    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--trials", type=_num("--trials", 1, 10**6, integer=True), default=20)
+    e.add_argument("--seed", type=_SEED, default=0)
     e.add_argument("--out", help="output folder (default runs/eval-SCENARIO)")
-    e.add_argument("--duration", type=float, help="simulated seconds per trial (default: the "
+    e.add_argument("--duration", type=_DURATION, help="simulated seconds per trial (default: the "
                                                    "scenario's eval duration)")
-    e.add_argument("--workers", type=int, default=1,
+    e.add_argument("--workers", type=_num("--workers", 1, 1024, integer=True), default=1,
                    help="trials at a time: local processes, or CPUs of a local Ray (default 1)")
     e.add_argument("--ray", metavar="ADDRESS",
                    help="run the trials as Ray tasks: 'local' (start Ray here), 'auto' (the "
@@ -155,9 +224,9 @@ def build_parser() -> argparse.ArgumentParser:
     w = sub.add_parser("view", help="live browser viewer of a scenario, or replay of a run folder")
     w.add_argument("target", help="a scenario name or a run folder")
     w.add_argument("--host", default="127.0.0.1")
-    w.add_argument("--port", type=int, default=8080)
-    w.add_argument("--seed", type=int, default=0)
-    w.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    w.add_argument("--port", type=_num("--port", 1, 65535, integer=True), default=8080)
+    w.add_argument("--seed", type=_SEED, default=0)
+    w.add_argument("--duration", type=_DURATION, help="stop after this many simulated seconds")
     w.add_argument("--option", "-o", action="append", metavar="KEY=VALUE",
                    help="scenario option, e.g. -o task=manipulation")
     w.set_defaults(fn=_cmd_view)

@@ -45,8 +45,9 @@ from functools import partial
 import numpy as np
 
 from opspace import backend
+from opspace._validate import _all_finite, number
 from opspace.dynamics import DEFAULT_RCOND, inverse_inertia_robust
-from opspace.errors import ConfigError
+from opspace.errors import ConfigError, StateError
 from opspace.model import RobotModel
 from opspace.tasks.base import Task, compiled_form
 from opspace.tasks.posture import PostureTask
@@ -89,12 +90,14 @@ class WholeBodyController:
         if lim.shape != (model.nv,) or np.any(~(lim > 0)):
             raise ConfigError(f"tau_limit must be (nv,)={model.nv} positive values, got {lim}")
         self.tau_limit = lim
-        self.rcond = float(rcond)
+        self.rcond = number(rcond, "WholeBodyController: rcond", 0.0, 1.0, lo_open=True,
+                            hi_open=True)
         self.levels: list[LevelInfo] = []
         self.saturated = False  # True when the last command was clipped to the torque limits
         self.tau_unclipped = np.zeros(model.nv)
         self._I = np.eye(model.nv)
         self._plan = None  # the compiled backend's plan of the hierarchy
+        self._held_tasks: list = []  # the tasks whose unset targets were held (hold())
         #: With the compiled backend, per level what the kernel evaluates: the parts of a task
         #: level or the behaviours of a posture, each a compiled form (a spec) or the callable of
         #: one that runs its own code. None until the first compiled cycle.
@@ -116,8 +119,29 @@ class WholeBodyController:
     def compute(self, q, v, sensors: dict | None = None) -> np.ndarray:
         """Joint torques (nv,) for state ``(q, q̇)`` and sensor readings; finite, within limits."""
         data = self.data.update(q, v)
+        if self._held_tasks != self._tasks:  # identity per element: a task new to the list
+            self._hold_targets(data)
         if data.kernel is not None:
-            return self._compute_compiled(data, sensors)
+            tau = self._compute_compiled(data, sensors)
+        else:
+            tau = self._compute_reference(data, sensors)
+        if not _all_finite(tau):  # a finite state so large its dynamics overflow (v ~ 1e200)
+            raise StateError(f"state beyond physical plausibility: max |q| = "
+                             f"{np.abs(data.q).max():.3g}, max |v| = {np.abs(data.v).max():.3g} "
+                             f"give non-finite torques")
+        return tau
+
+    def _hold_targets(self, data) -> None:
+        """Before a task's first cycle, a task whose target was never set holds the current
+        value (:meth:`~opspace.tasks.base.Task.hold`)."""
+        for task in self._tasks:
+            hold = getattr(task, "hold", None)
+            if hold is not None and not any(task is t for t in self._held_tasks):
+                hold(data)
+        self._held_tasks = list(self._tasks)
+
+    def _compute_reference(self, data, sensors) -> np.ndarray:
+        """:meth:`compute` after ``data.update`` with the reference backend: the recursion."""
         Minv, nle = data.Minv, data.nle
         nv = self.model.nv
         Gamma = np.zeros(nv)

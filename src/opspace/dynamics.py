@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from opspace.errors import ConfigError
 from opspace.model import RobotData, RobotModel
 
 #: Relative eigenvalue threshold below which a task direction is treated as singular.
@@ -89,6 +90,7 @@ def task_space(data: RobotData, J: np.ndarray, Jdot_v: np.ndarray,
 
     ``J`` (m × nv) and ``J̇ q̇`` (m,) in the task's coordinates; ``data`` must be updated.
     """
+    _check_rcond(rcond)
     if data.kernel is not None:  # the compiled backend: the same formulas
         return OperationalSpace(*data.kernel.task_space(J, Jdot_v, rcond))
     Minv = data.Minv
@@ -116,15 +118,17 @@ def operational_space(model: RobotModel | RobotData, q, v, frame: str,
     :attr:`~opspace.model.RobotModel.data` is updated: as fast as a RobotData of one's own, not for
     concurrent use) or a :class:`RobotData` that is updated in place.
     """
+    _check_rcond(rcond)
     data = model.data if isinstance(model, RobotModel) else model
     data.update(q, v)
     if data.kernel is not None:  # the compiled backend: the same formulas
-        fid = frame if isinstance(frame, int) else data.model.frame_id(frame)
+        fid = data.model.frame_id(frame)
         return OperationalSpace(*data.kernel.operational_space(fid, _rows(rows), rcond))
     J = data.jacobian(frame)
     Jdot_v = data.frame_Jdot_v(frame)
     if rows is not None:
-        J, Jdot_v = J[rows], Jdot_v[rows]
+        idx = _rows(rows)
+        J, Jdot_v = J[idx], Jdot_v[idx]
     return task_space(data, np.ascontiguousarray(J), np.ascontiguousarray(Jdot_v), rcond)
 
 
@@ -136,5 +140,19 @@ def _rows(rows) -> list[int]:
     if rows is None:
         return _ALL_ROWS
     if isinstance(rows, slice):
-        return list(range(6)[rows])
-    return [int(r) for r in np.arange(6)[rows]]
+        idx = list(range(6)[rows])
+    else:
+        try:
+            idx = [int(r) for r in np.arange(6)[np.asarray(rows)]]
+        except (IndexError, TypeError, ValueError):
+            raise ConfigError(f"rows must select rows of a 6-D frame task (indices in [0, 6) or "
+                              f"a 6-mask), got {rows!r}") from None
+    if not idx:
+        raise ConfigError(f"rows selects no row of the 6-D frame task: {rows!r}")
+    return idx
+
+
+def _check_rcond(rcond) -> None:
+    """rcond is a threshold on unit-free eigenvalues: in (0, 1) (NaN would drop every task)."""
+    if not 0.0 < rcond < 1.0:
+        raise ConfigError(f"rcond must be a number with 0 < rcond < 1, got {rcond!r}")

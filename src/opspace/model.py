@@ -22,8 +22,8 @@ import numpy as np
 import pinocchio as pin
 
 from opspace import backend as _backend
-from opspace._validate import finite_vector
-from opspace.errors import BackendError, FrameNotFoundError, ModelLoadError
+from opspace._validate import finite_vector, index
+from opspace.errors import BackendError, FrameNotFoundError, ModelLoadError, StateError
 
 _WORLD = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -57,6 +57,7 @@ class RobotModel:
         self.pin_model = pin_model
         self.name = name
         self.source = source
+        _check_mass_matrix(pin_model, name)
         self.mjcf_path = mjcf_path
         self.urdf_path = urdf_path
         self.nq = int(pin_model.nq)
@@ -177,11 +178,14 @@ class RobotModel:
         return RobotData(self)
 
     # ------------------------------------------------------------------ names
-    def frame_id(self, frame: str) -> int:
-        """Pinocchio frame index of ``frame`` (an MJCF site/body or URDF link name)."""
+    def frame_id(self, frame: str | int) -> int:
+        """Pinocchio frame index of ``frame`` (an MJCF site/body or URDF link name; an integer
+        index is checked to be one of the model's frames: ConfigError otherwise)."""
         try:
             return self._frame_ids[frame]
         except KeyError:
+            if isinstance(frame, (int, np.integer)) and not isinstance(frame, bool):
+                return index(frame, self.pin_model.nframes, f"frame index of robot {self.name!r}")
             raise FrameNotFoundError(
                 f"frame {frame!r} not in robot {self.name!r}; known frames: "
                 f"{sorted(set(self.frame_names))}") from None
@@ -253,10 +257,13 @@ class RobotData:
         #: The compiled kernel's per-state data, or None (reference backend).
         self.kernel = None if m.kernel_model is None else _backend.new_kernel(m.kernel_model)
         self._kernel = self.kernel
+        self._unit = _unit_slices(m.pin_model)  # quaternions (cos, sin pairs) in q
 
     def update(self, q, v=None) -> RobotData:
         """Set the state and compute A, b + g, g, Jacobians and placements at it."""
         m = self.model
+        if self._unit:
+            _check_units(finite_vector(q, m.nq, "q"), self._unit, m)
         if self._kernel is not None:
             self.q, self.v = _backend.update(self._kernel, q, self._zero_v if v is None else v,
                                              m.nq, m.nv)
@@ -302,14 +309,15 @@ class RobotData:
 
     def jacobian(self, frame: str | int) -> np.ndarray:
         """Frame Jacobian at the current state (6 × nv): [linear; angular], world axes."""
-        fid = frame if isinstance(frame, int) else self.model.frame_id(frame)
+        fid = self.model.frame_id(frame)
         if self._kernel is not None:
             return self._kernel.frame_jacobian(fid)
-        return pin.getFrameJacobian(self.model.pin_model, self.pin_data, fid, _WORLD)
+        J = pin.getFrameJacobian(self.model.pin_model, self.pin_data, fid, _WORLD)
+        return J if J.ndim == 2 else J.reshape(6, -1)  # Pinocchio gives (6,) for nv = 1
 
     def frame_pose(self, frame: str | int) -> tuple[np.ndarray, np.ndarray]:
         """(position (3,), rotation (3 × 3)) of the frame in the world at the current state."""
-        fid = frame if isinstance(frame, int) else self.model.frame_id(frame)
+        fid = self.model.frame_id(frame)
         if self._kernel is not None:
             return self._kernel.frame_pose(fid)
         oMf = self.pin_data.oMf[fid]
@@ -323,12 +331,12 @@ class RobotData:
         """``J̇ q̇`` (6,) of the frame: its classical acceleration when ``q̈ = 0`` (m/s², rad/s²)."""
         if self._kernel is not None:
             return self._kernel.frame_Jdot_v(
-                frame if isinstance(frame, int) else self.model.frame_id(frame))
+                self.model.frame_id(frame))
         pm, pd = self.model.pin_model, self.pin_data
         if not self._acc_valid:
             pin.forwardKinematics(pm, pd, self.q, self.v, self._zero_v)
             self._acc_valid = True
-        fid = frame if isinstance(frame, int) else self.model.frame_id(frame)
+        fid = self.model.frame_id(frame)
         return pin.getFrameClassicalAcceleration(pm, pd, fid, _WORLD).vector
 
 
@@ -337,3 +345,56 @@ def _existing(path: str | Path) -> Path:
     if not p.is_file():
         raise ModelLoadError(f"robot description not found: {p}")
     return p
+
+
+def _check_mass_matrix(pm: pin.Model, name: str) -> None:
+    """ModelLoadError when the joint-space mass matrix ``A`` (with armature) is singular or badly
+    conditioned at the neutral configuration (smallest / largest eigenvalue < 1e-12): a moving
+    link with no mass and no inertia — Λ, J̄, N, μ, p would all be non-finite. Names the
+    joints of the directions without inertia and the links they move."""
+    if pm.nv == 0:
+        return
+    d = pm.createData()
+    M = pin.crba(pm, d, pin.neutral(pm))
+    M = np.triu(M) + np.triu(M, 1).T
+    w, U = np.linalg.eigh(M)
+    if np.all(np.isfinite(w)) and w[0] > 1e-12 * max(w[-1], 1e-300):
+        return
+    bad = np.flatnonzero(np.abs(U[:, 0]) > 0.3) if np.all(np.isfinite(U)) else np.arange(pm.nv)
+    joints = sorted({j for j in range(1, pm.njoints) for i in bad.tolist()
+                     if pm.joints[j].idx_v <= i < pm.joints[j].idx_v + pm.joints[j].nv})
+    links = [f.name for f in pm.frames if f.type == pin.FrameType.BODY and f.parentJoint in joints]
+    raise ModelLoadError(
+        f"robot {name!r}: the mass matrix is singular (smallest eigenvalue {w[0]:.3g}, largest "
+        f"{w[-1]:.3g}): joint(s) {[pm.names[j] for j in joints]} move link(s) {links} with no "
+        f"mass or inertia; give the link(s) an <inertial> (or the joint an armature)")
+
+
+#: tolerance on the norm of a quaternion (or a (cos, sin) pair) in q
+UNIT_TOL = 1e-3
+
+
+def _unit_slices(pm: pin.Model) -> list[tuple[str, int, int]]:
+    """(joint name, start, stop) of the entries of q that must form a unit vector: a free or
+    spherical joint's quaternion, a planar or unbounded revolute joint's (cos, sin)."""
+    out = []
+    for j in range(1, pm.njoints):
+        jm = pm.joints[j]
+        short, iq = jm.shortname(), jm.idx_q
+        if short == "JointModelFreeFlyer":
+            out.append((pm.names[j], iq + 3, iq + 7))
+        elif short == "JointModelSpherical":
+            out.append((pm.names[j], iq, iq + 4))
+        elif short == "JointModelPlanar":
+            out.append((pm.names[j], iq + 2, iq + 4))
+        elif jm.nq == 2 and jm.nv == 1:  # revolute unbounded: (cos θ, sin θ)
+            out.append((pm.names[j], iq, iq + 2))
+    return out
+
+
+def _check_units(q: np.ndarray, slices, model) -> None:
+    for joint, a, b in slices:
+        n = float(np.linalg.norm(q[a:b]))
+        if abs(n - 1.0) > UNIT_TOL:
+            raise StateError(f"q[{a}:{b}] (joint {joint!r} of {model.name!r}) must be a unit "
+                             f"quaternion / (cos, sin) pair (norm 1 ± {UNIT_TOL}), norm {n:.3g}")

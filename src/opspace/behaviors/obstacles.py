@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from opspace._validate import number
 from opspace.behaviors.base import Behavior
-from opspace.errors import ConfigError
 from opspace.model import RobotData
 
 
@@ -31,8 +31,10 @@ class ObstacleAvoidance(Behavior):
 
     def __init__(self, kin, *, k_r: float = 400.0, d0: float = 0.3, d0_human: float | None = None,
                  dofs=None):
-        if not (k_r > 0 and d0 > 0):
-            raise ConfigError(f"{self.name}: k_r and d0 must be > 0")
+        k_r = number(k_r, f"{self.name}: k_r (1/s²)", 0.0, 1e8, lo_open=True)
+        d0 = number(d0, f"{self.name}: d0 (m)", 0.0, 1e3, lo_open=True)
+        if d0_human is not None:
+            d0_human = number(d0_human, f"{self.name}: d0_human (m)", 0.0, 1e3, lo_open=True)
         from opspace.strips.geometry import Obstacles
 
         self.kin, self.k_r, self.d0 = kin, float(k_r), float(d0)

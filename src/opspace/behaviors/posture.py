@@ -7,7 +7,7 @@ import pinocchio as pin
 
 from opspace import backend
 from opspace._math import skew
-from opspace._validate import HeldArray, finite_vector, held_entry
+from opspace._validate import HeldArray, finite_vector, held_entry, number
 from opspace.behaviors.base import Behavior, joint_inertia
 from opspace.errors import ConfigError
 from opspace.model import RobotData, RobotModel
@@ -77,8 +77,8 @@ class BaseArmCoordination(Behavior):
     def __init__(self, model: RobotModel, arm_joints: list[str], q_arm_nominal, *,
                  k_base: float = 4.0, k_arm: float = 16.0, base_frame: str = "base",
                  effector_frame: str = "ee"):
-        if not (k_base >= 0 and k_arm >= 0):
-            raise ConfigError(f"{self.name}: gains must be ≥ 0, got {k_base}, {k_arm}")
+        k_base = number(k_base, f"{self.name}: k_base (1/s²)", 0.0, 1e8)
+        k_arm = number(k_arm, f"{self.name}: k_arm (1/s²)", 0.0, 1e8)
         idx = [model.dof_index(j) for j in arm_joints]
         q_nom = model.neutral()
         q_nom[idx] = finite_vector(q_arm_nominal, len(idx), "q_arm_nominal")
@@ -141,8 +141,8 @@ class JointLimitAvoidance(Behavior):
     stiffness = HeldArray()  # (n,) N·m/rad, N/m
 
     def __init__(self, model: RobotModel, margin: float = 0.15, k: float = 200.0):
-        if margin <= 0 or k < 0:
-            raise ConfigError(f"{self.name}: margin must be > 0 and k ≥ 0")
+        margin = number(margin, f"{self.name}: margin (rad, m)", 0.0, 1e3, lo_open=True)
+        k = number(k, f"{self.name}: k (1/s²)", 0.0, 1e8)
         pm = model.pin_model
         iq, iv = [], []
         for j in range(1, pm.njoints):

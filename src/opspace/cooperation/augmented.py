@@ -177,7 +177,7 @@ class AugmentedObject:
                  ) -> OperationalSpace:
         """Robot ``data`` (already updated) seen at the object point ``p_frame + r`` (r in world
         axes, m): ``Λ_i, μ_i, p_i, J_o,i`` (an :class:`~opspace.dynamics.OperationalSpace`)."""
-        fid = frame if isinstance(frame, int) else data.model.frame_id(frame)
+        fid = data.model.frame_id(frame)
         J = data.jacobian(fid)
         omega = J[3:] @ data.v
         Jo, a = object_point_jacobian(J, data.frame_Jdot_v(fid), finite_vector(r, 3, "r"), omega)

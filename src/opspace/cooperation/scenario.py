@@ -20,6 +20,8 @@ import time
 
 import numpy as np
 
+from opspace._validate import Num, OneOf
+from opspace._validate import options as check_options
 from opspace.cooperation.bus import ChannelModel
 from opspace.cooperation.runner import Guidance, Variant, run_variant
 from opspace.errors import ConfigError
@@ -51,29 +53,23 @@ def standard_variants(seed: int, *, bus: str = "inprocess", rates=RATES_HZ,
     return out
 
 
+#: the cooperation scenarios' ``-o key=value`` options and their valid values
+TEAM_OPTIONS = {"bus": OneOf("inprocess", "zenoh"), "variants": str,
+                "rate": Num(0.0, 1e4, lo_open=True), "latency": Num(0.0, 10.0),
+                "jitter": Num(0.0, 10.0), "loss": Num(0.0, 1.0, hi_open=True),
+                "jobs": Num(1, 256, integer=True), "squeeze": Num(0.0, 1e4),
+                "mass": Num(0.0, 1e3, lo_open=True)}
+
+
 def parse_options(options: dict, seed: int) -> dict:
     """Scenario options (strings from ``-o key=value``): ``bus`` (inprocess | zenoh),
     ``variants`` (all | headline | comma-separated names), ``rate`` (Hz) and ``latency`` (s) for
     a single custom decentralized variant, ``jitter`` (s), ``loss`` (0–1), ``jobs``."""
-    known = {"bus", "variants", "rate", "latency", "jitter", "loss", "jobs", "squeeze", "mass"}
-    unknown = set(options) - known
-    if unknown:
-        raise ConfigError(f"unknown scenario options {sorted(unknown)}; known: {sorted(known)}")
-    bus = options.get("bus", "inprocess")
-    if bus not in ("inprocess", "zenoh"):
-        raise ConfigError(f"bus must be 'inprocess' or 'zenoh', got {bus!r}")
-
-    def num(key, default):
-        try:
-            return float(options.get(key, default))
-        except ValueError:
-            raise ConfigError(f"option {key} must be a number, got {options[key]!r}") from None
-
-    out = {"bus": bus, "variants": options.get("variants", "all"), "jitter": num("jitter", 0.0),
-           "loss": num("loss", 0.0), "jobs": int(num("jobs", min(2, os.cpu_count() or 1))),
-           "squeeze": num("squeeze", 30.0), "mass": num("mass", 8.0)}
-    if "rate" in options or "latency" in options:
-        out["custom"] = (num("rate", 100.0), num("latency", 0.010))
+    given = check_options(options, TEAM_OPTIONS, "team scenario")
+    out = {"bus": "inprocess", "variants": "all", "jitter": 0.0, "loss": 0.0,
+           "jobs": min(2, os.cpu_count() or 1), "squeeze": 30.0, "mass": 8.0, **given}
+    if "rate" in given or "latency" in given:
+        out["custom"] = (given.get("rate", 100.0), given.get("latency", 0.010))
     return out
 
 

@@ -1,6 +1,7 @@
 """The paper's demonstrations, one module each. ``SCENARIOS`` maps a name to its module.
 
-Each scenario module defines ``NAME``, ``DESCRIPTION`` (one paragraph), ``DURATION`` (s),
+Each scenario module defines ``NAME``, ``DESCRIPTION`` (one paragraph), ``DURATION`` (s), ``OPTIONS``
+(``-o key=value`` schema: ``key → _validate.Num(...) | OneOf(...) | str``, checked before a run),
 ``session(cfg: RunConfig)`` — the scenario as a :class:`~opspace.session.Session` (``step``,
 ``record``, ``metrics``, ``dt``; its ``steps`` the default number of steps of ``cfg``'s
 duration) — and ``run(cfg: RunConfig) -> dict``, which drives that session to its end with
@@ -15,6 +16,7 @@ import importlib
 import importlib.util
 from types import ModuleType
 
+from opspace._validate import options
 from opspace.errors import ConfigError
 from opspace.scenarios._run import RunConfig
 from opspace.session import Session
@@ -46,15 +48,23 @@ def get(name: str) -> ModuleType:
     return importlib.import_module(_MODULES[name])
 
 
+def check(name: str, cfg: RunConfig) -> ModuleType:
+    """The module of scenario ``name`` once ``cfg.options`` passed its ``OPTIONS`` schema
+    (unknown keys, bad values: ConfigError naming the option and its valid range)."""
+    mod = get(name)
+    options(cfg.options, mod.OPTIONS, name)
+    return mod
+
+
 def run(name: str, cfg: RunConfig) -> dict:
     """Run scenario ``name`` with ``cfg``; returns its metrics (the run folder is ``cfg.out``)."""
-    return get(name).run(cfg)
+    return check(name, cfg).run(cfg)
 
 
 def session(name: str, cfg: RunConfig) -> Session:
     """Scenario ``name`` with ``cfg`` (seed, duration, options; ``cfg.out`` unused) as a
     session, not yet stepped."""
-    return get(name).session(cfg)
+    return check(name, cfg).session(cfg)
 
 
-__all__ = ["RunConfig", "Session", "names", "get", "run", "session"]
+__all__ = ["RunConfig", "Session", "names", "get", "check", "run", "session"]

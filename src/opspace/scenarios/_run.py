@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from opspace._validate import number
 from opspace.report.mcap import write_mcap
 from opspace.session import LoopTime
 from opspace.sim.plant import Plant
@@ -34,6 +35,11 @@ class RunConfig:
     progress: bool = True
     video: bool = True
     options: dict = field(default_factory=dict)  # scenario-specific switches (e.g. bus="zenoh")
+
+    def __post_init__(self):
+        self.seed = number(self.seed, "seed", 0, 2**32 - 1, integer=True)
+        if self.duration is not None:
+            self.duration = number(self.duration, "duration (s)", 0.0, 1e6, lo_open=True)
 
 
 def finish_run(cfg: RunConfig, *, plant: Plant, recorder: Recorder, metrics: dict, name: str,

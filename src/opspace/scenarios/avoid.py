@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from opspace._validate import Num, OneOf, number
 from opspace.errors import ConfigError
 from opspace.scenarios._run import RunConfig
-from opspace.strips.scenario import AvoidanceSession, AvoidSpec, Mover, run_avoidance
+from opspace.strips.scenario import METHODS, AvoidanceSession, AvoidSpec, Mover, run_avoidance
 from opspace.strips.strip import StripParams
 
 NAME = "avoid"
@@ -22,6 +23,10 @@ DESCRIPTION = (
     "as a joint-space task, arm posture and obstacle potential in the null space). When platform "
     "2 has passed, the internal forces pull the strip back to the straight line.")
 DURATION = 18.0
+#: ``-o key=value`` options and their valid values (checked before a run)
+OPTIONS = {"method": OneOf(*METHODS), "task": OneOf("transport", "manipulation"),
+           "crossing_x": Num(-4.0, 4.0), "speed2": Num(0.0, 5.0, lo_open=True),
+           "t_cross": Num(0.0, 1e4), "angle": Num(-10.0, 10.0)}
 #: s: the strip meets platform 2 where it will be (it crosses at constant velocity); over 8
 #: randomised crossings this raised the worst clearance from 0.17 to 0.44 m (StripParams.predict)
 PREDICT = 4.0
@@ -37,6 +42,7 @@ def spec(seed: int = 0, *, crossing_x: float = 0.6, speed2: float = 0.3, t_cross
     (s), at ``speed2`` (m/s), heading ``angle`` (rad; π/2 = straight across towards +y, π =
     head-on towards platform 1); it waits at the room's edge (``WALL_MARGIN`` from the wall)
     until its crossing starts and stops at the opposite edge."""
+    speed2 = number(speed2, "avoid: platform 2's speed (m/s)", 0.0, 5.0, lo_open=True)
     u = np.array([np.cos(angle), np.sin(angle)])
     c = np.array([crossing_x, 0.0])
     s0, s1 = _span(c, u, ROOM, WALL_MARGIN)  # from the room's edge to the other edge through c

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from opspace._validate import OneOf
 from opspace.robots import Obstacle
 from opspace.scenarios._run import RunConfig
-from opspace.strips.scenario import AvoidanceSession, AvoidSpec, Mover, run_avoidance
+from opspace.strips.scenario import METHODS, AvoidanceSession, AvoidSpec, Mover, run_avoidance
 from opspace.strips.strip import StripParams
 
 NAME = "avoid-many"
@@ -18,6 +19,8 @@ DESCRIPTION = (
     "The strip is deformed by all of them at 200 Hz; configurations are inserted and removed to "
     "keep the tunnel connected; a failure stops the robot and asks RRT-Connect for a new path.")
 DURATION = 40.0
+#: ``-o key=value`` options and their valid values (checked before a run)
+OPTIONS = {"method": OneOf(*METHODS)}
 N_OBSTACLES = 12
 
 

@@ -4,8 +4,9 @@ monitoring."""
 
 from __future__ import annotations
 
+from opspace._validate import Num, OneOf, number
 from opspace.scenarios._run import RunConfig
-from opspace.strips.scenario import AvoidanceSession, AvoidSpec, Mover, run_avoidance
+from opspace.strips.scenario import METHODS, AvoidanceSession, AvoidSpec, Mover, run_avoidance
 from opspace.strips.strip import StripParams
 
 NAME = "avoid-person"
@@ -18,6 +19,9 @@ DESCRIPTION = (
     "over the robot's reaction and stopping time, the robot's reaction distance and its stopping "
     "distance at its braking deceleration.")
 DURATION = 24.0
+#: ``-o key=value`` options and their valid values (checked before a run)
+OPTIONS = {"method": OneOf(*METHODS), "crossing_x": Num(-4.0, 4.0),
+           "speed": Num(0.0, 5.0, lo_open=True), "t_cross": Num(0.0, 1e4)}
 #: s: the strip meets the person where she will be (walking straight across): over 6 randomised
 #: crossings the path ratio fell from 1.29–1.54 to 1.00–1.20 (StripParams.predict)
 PREDICT = 4.0
@@ -25,6 +29,7 @@ PREDICT = 4.0
 
 def spec(seed: int = 0, *, crossing_x: float = 0.6, speed: float = 0.8, t_cross: float = 4.5,
          duration: float = DURATION) -> AvoidSpec:
+    speed = number(speed, "avoid-person: the person's speed (m/s)", 0.0, 5.0, lo_open=True)
     y0, y1 = -2.6, 2.6
     person = Mover("person1", [t_cross + y0 / speed, t_cross + y1 / speed],
                    [[crossing_x, y0], [crossing_x, y1]])

@@ -20,6 +20,7 @@ import numpy as np
 from opspace.cooperation.mission import Mission
 from opspace.cooperation.runner import TeamSession
 from opspace.cooperation.scenario import (
+    TEAM_OPTIONS,
     check_duration,
     parse_options,
     run_team_scenario,
@@ -39,6 +40,7 @@ DESCRIPTION = (
     "1996): each robot servoes the load through its own grasp at 1 kHz and only object-level "
     "messages pass between the robots, at 1000/100/20 Hz with 0/10/50 ms latency.")
 DURATION = 6.5
+OPTIONS = TEAM_OPTIONS  # -o key=value: the cooperation scenarios' options
 HEADLINE = "decentralized_100hz_10ms"
 LIFT = 0.10  # m
 PATH = [(0.0, (0.0, 0.0, 0.0), 0.0), (1.0, (0.0, 0.0, LIFT), 0.0),

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from opspace.cooperation.runner import TeamSession
 from opspace.cooperation.scenario import (
+    TEAM_OPTIONS,
     check_duration,
     parse_options,
     run_team_scenario,
@@ -27,6 +28,7 @@ DESCRIPTION = (
     "while turning it 0.3 rad — centralized, and decentralized with object-level messages at "
     "1000/100/20 Hz.")
 DURATION = 5.5
+OPTIONS = TEAM_OPTIONS  # -o key=value: the cooperation scenarios' options
 HEADLINE = "decentralized_100hz_10ms"
 PATH = [(0.0, (0.0, 0.0, 0.0), 0.0), (1.0, (0.0, 0.0, 0.10), 0.0),
         (4.0, (0.5, 0.0, 0.10), 0.3)]

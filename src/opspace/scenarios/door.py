@@ -30,6 +30,8 @@ DESCRIPTION = (
     "the opening door. Interaction forces are the plant's (exact wrist wrench, tool weight "
     "removed).")
 DURATION = 16.0  # s
+#: ``-o key=value`` options and their valid values (checked before a run)
+OPTIONS = {}
 TARGET_DEG = 90.0
 CHANNELS = [("tip_pos", (3,)), ("tip_target", (3,)), ("door_angle_est", ()), ("ft_ideal", (6,)),
             ("ft_up", (3,)), ("grasp_pos", (3,)), ("grasped", ()), ("f_sensed", (6,)),

@@ -20,7 +20,7 @@ import numpy as np
 from opspace.cooperation.bus import ChannelModel
 from opspace.cooperation.mission import Mission
 from opspace.cooperation.runner import T_GRASP, Guidance, TeamSession, Variant
-from opspace.cooperation.scenario import check_duration, parse_options, run_team_scenario
+from opspace.cooperation.scenario import TEAM_OPTIONS, check_duration, parse_options, run_team_scenario
 from opspace.cooperation.scene import carry_scene
 from opspace.errors import ConfigError
 from opspace.scenarios._run import RunConfig
@@ -35,6 +35,7 @@ DESCRIPTION = (
     "holds the person's force under 40 N: the person moves ~200 kg of robots and load with a "
     "few newtons.")
 DURATION = 11.0
+OPTIONS = TEAM_OPTIONS  # -o key=value: the cooperation scenarios' options
 HEADLINE = "decentralized_100hz_10ms"
 HANDLE = (0.0, 0.30, 0.0)  # m, in the load's frame: the side facing +y
 #: The person's intention for the handle: (time from the start of the guidance, s; displacement

@@ -40,7 +40,7 @@ import numpy as np
 import pinocchio as pin
 
 from opspace import WholeBodyController
-from opspace._validate import finite_array
+from opspace._validate import OneOf, finite_array
 from opspace.behaviors.humanoid import Gaze, UprightTorso
 from opspace.errors import StateError
 from opspace.model import RobotModel
@@ -62,6 +62,8 @@ DESCRIPTION = (
     "posture behaviours; dynamic consistency of every level is measured in the plant during "
     "the run.")
 DURATION = 10.0
+#: ``-o key=value`` options and their valid values (checked before a run)
+OPTIONS = {"hierarchy": OneOf("levels", "paper")}
 
 #: The box's path: (time [s], centre [m], yaw [rad], roll [rad]) waypoints after the grasp;
 #: minimum-jerk between consecutive waypoints.

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from opspace._validate import OneOf
 from opspace.compliance import scenes
 from opspace.compliance.behaviors import SurfacePath
 from opspace.compliance.surface import SurfaceRun
@@ -31,6 +32,8 @@ PUSH = 30.0  # N
 STROKE_SPEED = 0.15  # m/s
 RAMP = 0.5  # s
 DURATION = 32.0  # s (each configuration)
+#: ``-o key=value`` options and their valid values (checked before a run)
+OPTIONS = {"surface": OneOf("cloth", "board")}
 SETTLE = 0.3  # s after each touchdown excluded from the force-tracking error
 KEYS = ("normal_force_rms_err_n", "normal_force_peak_n", "normal_force_peak_working_n",
         "path_rms_m")

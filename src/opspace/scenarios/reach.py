@@ -20,6 +20,8 @@ DESCRIPTION = (
     "consistent null space (macro/mini coordination), so the base carries the effector beyond "
     "the arm's reach while the effector task stays decoupled.")
 DURATION = 10.0
+#: ``-o key=value`` options and their valid values (checked before a run)
+OPTIONS = {}
 MOVE = np.array([2.0, 0.8, 0.0])  # effector displacement (m)
 MOVE_TIME = 6.0  # s
 CHANNELS = [("tau", "nv"), ("ee_pos", (3,)), ("ee_target", (3,)), ("base_xy", (2,)),

@@ -28,6 +28,8 @@ LANE_SPEED = 0.30  # m/s
 RAMP = 0.6  # s
 HOVER = 0.012  # m above the floor at the start
 DURATION = 57.0  # s: tare 0.15 + approach ~2 + path ~52 + lift 1.3
+#: ``-o key=value`` options and their valid values (checked before a run)
+OPTIONS = {}
 SETTLE = 0.3  # s after each touchdown excluded from the force-tracking error (the ramp-in)
 ACTIVE_N = 2.0  # N: the nozzle counts as cleaning above this plant contact force
 

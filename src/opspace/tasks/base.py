@@ -36,6 +36,11 @@ class Task(ABC):
         """The kernel's description of this task, or None (``compute`` runs)."""
         return None
 
+    def hold(self, data: RobotData) -> None:  # noqa: ARG002, B027 - a hook, no-op by default
+        """Called by the controller before the task's first cycle, with ``data`` updated: a task
+        whose target was never set takes the current value as its target (it holds still rather
+        than aiming at a default such as the world origin)."""
+
     def sensed_force(self, sensors) -> np.ndarray | None:  # noqa: ARG002 - hook for force tasks
         """Force-controlled tasks override this; motion tasks return None."""
         return None

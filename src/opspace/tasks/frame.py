@@ -21,7 +21,9 @@ _POSITION, _ORIENTATION, _POSE = 0, 1, 2  # FrameTaskSpec.which
 
 
 class PositionTask(Task):
-    """Position of ``frame`` (3-D, m). ``set_target(x_d, xd_d, xdd_d)`` in world coordinates."""
+    """Position of ``frame`` (3-D, m). ``set_target(x_d, xd_d, xdd_d)`` in world coordinates;
+    until it is called the task holds the position the frame has at the controller's first
+    cycle (:meth:`hold`)."""
 
     dim = 3
     x_d = HeldArray((3,))  # m
@@ -37,11 +39,17 @@ class PositionTask(Task):
         self.x_d = self.xd_d = self.xdd_d = np.zeros(3)
         self.error = np.zeros(3)  # x − x_d (m), filled by compute
         self._fid: int | None = None
+        self.target_set = False  # set_target called (else hold() takes the current position)
 
     def set_target(self, x_d, xd_d=None, xdd_d=None) -> None:
         self.x_d = x_d
         self.xd_d = np.zeros(3) if xd_d is None else xd_d
         self.xdd_d = np.zeros(3) if xdd_d is None else xdd_d
+        self.target_set = True
+
+    def hold(self, data: RobotData) -> None:
+        if not self.target_set:
+            self.set_target(data.frame_pose(self.frame_id(data))[0].copy())
 
     def frame_id(self, data: RobotData) -> int:
         if self._fid is None:
@@ -64,7 +72,8 @@ class PositionTask(Task):
 
 
 class OrientationTask(Task):
-    """Orientation of ``frame`` (3-D, rad). ``set_target(R_d, w_d, wd_d)``, world axes."""
+    """Orientation of ``frame`` (3-D, rad). ``set_target(R_d, w_d, wd_d)``, world axes; until it
+    is called the task holds the orientation of the controller's first cycle (:meth:`hold`)."""
 
     dim = 3
     R_d = HeldArray((3, 3))
@@ -81,11 +90,19 @@ class OrientationTask(Task):
         self.w_d = self.wd_d = np.zeros(3)
         self.error = np.zeros(3)  # log(R R_dᵀ) (rad), filled by compute
         self._fid: int | None = None
+        self.target_set = False  # set_target called (else hold() takes the current orientation)
 
     def set_target(self, R_d, w_d=None, wd_d=None) -> None:
         self.R_d = rotation_matrix(R_d, f"{self.name}.R_d")
         self.w_d = np.zeros(3) if w_d is None else w_d
         self.wd_d = np.zeros(3) if wd_d is None else wd_d
+        self.target_set = True
+
+    def hold(self, data: RobotData) -> None:
+        if not self.target_set:
+            R = data.frame_pose(self.frame_id(data))[1]
+            U, _, Vt = np.linalg.svd(R)  # the nearest rotation: exact up to round-off
+            self.set_target(U @ Vt)
 
     def frame_id(self, data: RobotData) -> int:
         if self._fid is None:
@@ -110,7 +127,8 @@ class OrientationTask(Task):
 class PoseTask(Task):
     """Position and orientation of ``frame`` (6-D: [linear; angular]).
 
-    ``error`` (6,) = ``[position.error; orientation.error]`` (the two are views of it)."""
+    ``error`` (6,) = ``[position.error; orientation.error]`` (the two are views of it). Until a
+    target is set, it holds the pose of the controller's first cycle (:meth:`hold`)."""
 
     dim = 6
 
@@ -126,6 +144,10 @@ class PoseTask(Task):
         self.position.set_target(x_d, xd_d, xdd_d)
         self.orientation.set_target(R_d, w_d, wd_d)
 
+    def hold(self, data: RobotData) -> None:
+        self.position.hold(data)
+        self.orientation.hold(data)
+
     def assign_target(self, x_d, R_d, xd_d, w_d, xdd_d, wd_d) -> None:
         """Servo-loop setter: the target (m, rad; world axes) and its velocities and accelerations
         (m/s, rad/s; m/s², rad/s²) copied in as they are, without :meth:`set_target`'s checks.
@@ -135,6 +157,7 @@ class PoseTask(Task):
         for held, value in ((pos.x_d, x_d), (pos.xd_d, xd_d), (pos.xdd_d, xdd_d),
                             (ori.R_d, R_d), (ori.w_d, w_d), (ori.wd_d, wd_d)):
             np.copyto(held, value)
+        pos.target_set = ori.target_set = True
 
     def compute(self, data: RobotData):
         pos, ori = self.position, self.orientation

@@ -41,6 +41,10 @@ class TaskStack(Task):
         """The tasks' errors, stacked (after their evaluation)."""
         return np.concatenate([np.atleast_1d(t.error) for t in self.tasks])
 
+    def hold(self, data: RobotData) -> None:
+        for t in self.tasks:
+            t.hold(data)
+
     def compute(self, data: RobotData):
         parts = [t.compute(data) for t in self.tasks]
         return (np.vstack([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
