@@ -68,10 +68,7 @@ def test_options_rejects_unknown_keys_and_bad_values():
 # ------------------------------------------------------------------------ the command line
 def _cli_fails(capsys, argv, *words):
     """``opspace ARGV`` exits 2 with one line on stderr naming ``words``, no traceback."""
-    try:
-        rc = cli.main(argv)
-    except SystemExit as e:  # argparse's errors
-        rc = e.code
+    rc = cli.main(argv)
     err = capsys.readouterr().err
     assert rc == 2, (argv, err)
     lines = err.strip().splitlines()
@@ -395,9 +392,19 @@ def _readme_python_blocks() -> list[str]:
     return re.findall(r"```python\n(.*?)```", text, flags=re.S)
 
 
-def test_readme_code_runs_as_is_and_gives_unsaturated_torques():
+def test_readme_code_runs_as_is_and_gives_unsaturated_torques(monkeypatch):
+    """Every python block of the README runs as it is written (a scenario session it opens is cut
+    to 0.2 s of simulated time: the full runs are test_scenarios'); the "Use it" block's first
+    command is finite and well inside the actuator limits (its task holds the current pose)."""
     blocks = _readme_python_blocks()
     assert blocks, "README has no python block"
+    session = scenarios.session
+
+    def short(name, cfg):
+        cfg.duration = 0.2
+        return session(name, cfg)
+
+    monkeypatch.setattr(scenarios, "session", short)
     for code in blocks:
         ns: dict = {}
         exec(compile(code, "README.md", "exec"), ns)  # noqa: S102 - the README's own code

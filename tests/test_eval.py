@@ -97,4 +97,4 @@ def test_bad_arguments(tmp_path, capsys):
     assert cli_main(["eval", "avoid", "--trials", "0", "--out", str(tmp_path)]) == 2
     assert cli_main(["eval", "avoid", "--trials", "1", "--workers", "0", "--duration", "0.01",
                      "--out", str(tmp_path)]) == 2
-    assert "--workers must be >= 1" in capsys.readouterr().err
+    assert "--workers must be an integer with 1 ≤ x" in capsys.readouterr().err

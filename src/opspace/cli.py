@@ -241,7 +241,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    """Run ``opspace ARGV``; returns the exit code (2, with one line on stderr, for bad input)."""
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as e:  # argparse: --help (0) or a bad argument (2, its one-line error)
+        return int(e.code or 0)
     try:
         return args.fn(args)
     except OpspaceError as e:
