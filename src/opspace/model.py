@@ -66,6 +66,7 @@ class RobotModel:
         self.limits = limits
         self.frame_names = [f.name for f in pin_model.frames]
         self._frame_ids = {}
+        self._nframes = len(self.frame_names)
         for i, f in enumerate(pin_model.frames):  # first occurrence wins (names may repeat)
             self._frame_ids.setdefault(f.name, i)
         explicit = backend is not None
@@ -181,9 +182,11 @@ class RobotModel:
     def frame_id(self, frame: str | int) -> int:
         """Pinocchio frame index of ``frame`` (an MJCF site/body or URDF link name; an integer
         index is checked to be one of the model's frames: ConfigError otherwise)."""
+        if type(frame) is int and 0 <= frame < self._nframes:  # the servo loop's case: cheap
+            return frame
         try:
             return self._frame_ids[frame]
-        except KeyError:
+        except (KeyError, TypeError):
             if isinstance(frame, (int, np.integer)) and not isinstance(frame, bool):
                 return index(frame, self.pin_model.nframes, f"frame index of robot {self.name!r}")
             raise FrameNotFoundError(
