@@ -356,6 +356,11 @@ def test_huge_finite_states_give_finite_torques_or_a_state_error(platform, scale
     q = platform.neutral()
     v = np.full(platform.nv, scale)
     try:
+        os_ = operational_space(platform, q, v, "ee")
+        assert np.isfinite(os_.mu).all() and np.isfinite(os_.p).all()
+    except StateError as e:
+        assert "plausibility" in str(e)
+    try:
         tau = ctl.compute(q, v)
     except StateError as e:
         assert "plausibility" in str(e)

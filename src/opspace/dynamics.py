@@ -21,7 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from opspace.errors import ConfigError
+from opspace._validate import _all_finite
+from opspace.errors import ConfigError, StateError
 from opspace.model import RobotData, RobotModel
 
 #: Relative eigenvalue threshold below which a task direction is treated as singular.
@@ -123,13 +124,18 @@ def operational_space(model: RobotModel | RobotData, q, v, frame: str,
     data.update(q, v)
     if data.kernel is not None:  # the compiled backend: the same formulas
         fid = data.model.frame_id(frame)
-        return OperationalSpace(*data.kernel.operational_space(fid, _rows(rows), rcond))
-    J = data.jacobian(frame)
-    Jdot_v = data.frame_Jdot_v(frame)
-    if rows is not None:
-        idx = _rows(rows)
-        J, Jdot_v = J[idx], Jdot_v[idx]
-    return task_space(data, np.ascontiguousarray(J), np.ascontiguousarray(Jdot_v), rcond)
+        out = OperationalSpace(*data.kernel.operational_space(fid, _rows(rows), rcond))
+    else:
+        J = data.jacobian(frame)
+        Jdot_v = data.frame_Jdot_v(frame)
+        if rows is not None:
+            idx = _rows(rows)
+            J, Jdot_v = J[idx], Jdot_v[idx]
+        out = task_space(data, np.ascontiguousarray(J), np.ascontiguousarray(Jdot_v), rcond)
+    if not (_all_finite(out.mu) and _all_finite(out.p)):  # finite state, overflowing dynamics
+        raise StateError(f"state beyond physical plausibility (max |v| = "
+                         f"{np.abs(data.v).max():.3g}): non-finite μ or p")
+    return out
 
 
 _ALL_ROWS = [0, 1, 2, 3, 4, 5]
