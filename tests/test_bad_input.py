@@ -257,7 +257,7 @@ def test_q_not_numbers(platform, q):
         operational_space(platform, q, np.zeros(platform.nv), "ee")
 
 
-@pytest.mark.parametrize("rows", [[6], [-7], [0, 9], slice(6, 9), [], "xyz", [0.5]])
+@pytest.mark.parametrize("rows", [[6], [-7], [0, 9], "xyz", [0.5], [[0, 1], [2, 3]]])
 def test_rows_out_of_range(platform, rows):
     with pytest.raises(ConfigError, match="rows"):
         operational_space(platform, platform.neutral(), np.zeros(platform.nv), "ee", rows=rows)

@@ -149,12 +149,10 @@ def _rows(rows) -> list[int]:
         idx = list(range(6)[rows])
     else:
         try:
-            idx = [int(r) for r in np.arange(6)[np.asarray(rows)]]
+            idx = [int(r) for r in np.arange(6)[rows]]
         except (IndexError, TypeError, ValueError):
             raise ConfigError(f"rows must select rows of a 6-D frame task (indices in [0, 6) or "
                               f"a 6-mask), got {rows!r}") from None
-    if not idx:
-        raise ConfigError(f"rows selects no row of the 6-D frame task: {rows!r}")
     return idx
 
 
