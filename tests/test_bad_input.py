@@ -162,9 +162,18 @@ def test_every_scenario_declares_its_options():
 
 
 @pytest.mark.parametrize("opt", ["foo", "=1", ""])
-def test_cli_option_without_equals(capsys, monkeypatch, opt):
+@pytest.mark.parametrize("command", [["run", "carry"], ["view", "avoid"]])
+def test_cli_option_without_equals(capsys, monkeypatch, command, opt):
     _never_simulate(monkeypatch)
-    _cli_fails(capsys, ["run", "carry", "-o", opt], "KEY=VALUE")
+    _cli_fails(capsys, [*command, "-o", opt], "KEY=VALUE")
+
+
+@pytest.mark.parametrize("name", ["reach", "avoid", "avoid-person", "avoid-many"])
+def test_cli_view_checks_options_before_starting(capsys, monkeypatch, name):
+    import opspace.viewer
+
+    monkeypatch.setattr(opspace.viewer, "main", lambda args: pytest.fail("viewer started"))
+    _cli_fails(capsys, ["view", name, "-o", "foo=1"], "unknown option", "foo")
 
 
 def test_cli_out_under_a_regular_file_fails_before_simulating(capsys, monkeypatch, tmp_path):

@@ -152,8 +152,15 @@ def _cmd_eval(args) -> int:
 
 
 def _cmd_view(args) -> int:
+    from opspace import scenarios
     from opspace.viewer import main as view_main
 
+    options = _key_values(args.option)  # checked here, before the viewer starts
+    if args.target in scenarios.names():
+        scenarios.check(args.target, scenarios.RunConfig(out=Path("unused"), seed=args.seed,
+                                                         duration=args.duration, options=options))
+    elif options:
+        raise ConfigError(f"-o options apply to a scenario, not to the run folder {args.target}")
     return view_main(args)
 
 
