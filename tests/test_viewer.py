@@ -245,7 +245,9 @@ def test_live_viewer_paces_draws_records_and_saves(tmp_path):
                    out_dir=tmp_path)
     try:
         th = threading.Thread(target=v.run, daemon=True)
-        v.commands.put(("record", None))
+        v.commands.put(("record", None, False))  # "stop" while not recording: nothing
+        v.commands.put(("record", None, True))
+        v.commands.put(("record", None, True))  # a second "start" (a late click): nothing
         th.start()
         t0 = time.perf_counter()
         while not v.duration_reached and time.perf_counter() - t0 < 30:
@@ -257,7 +259,7 @@ def test_live_viewer_paces_draws_records_and_saves(tmp_path):
         names = set(v.layer._nodes)
         assert {"/visuals/strip/band/points", "/visuals/strip/band/bubbles",
                 "/visuals/strip/band/tunnel", "/visuals/strip/band/configurations"} <= names
-        v.commands.put(("record", None))  # stop and save
+        v.commands.put(("record", None, False))  # stop and save
         v.commands.put(("snapshot", None))
         t0 = time.perf_counter()
         while len(v.saved) < 3 and time.perf_counter() - t0 < 30:
@@ -324,3 +326,29 @@ def test_clearance_probe_measures_robot_to_obstacle_distance(room):
     LiveSession(room, name="t").move_obstacle("obstacle1", [-1.0, 0.6, 0.25])
     d1 = probe.signals(room.data)["viewer_clearance_platform1"]
     assert d1 == pytest.approx(0.1, abs=0.02) and d1 < d0
+
+
+def test_robot_toggle_hides_exactly_that_robots_bodies(room):
+    from opspace.viewer.scene import MjScene
+
+    m = room.model
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        scene = MjScene(server, m)
+
+        def bodies(prefix, visible):  # drawn bodies named prefix/... with that visibility
+            return {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b)
+                    for b, node in scene._body_nodes.items()
+                    if node.visible == visible
+                    and (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or "").startswith(prefix)}
+
+        p1 = bodies("platform1/", True)
+        assert len(p1) >= 3 and not bodies("", False)
+        scene.set_robot_visible("platform1/", False)
+        assert bodies("platform1/", False) == p1 and not bodies("platform1/", True)
+        assert not bodies("platform2/", False) and not bodies("person", False) \
+            and not bodies("obstacle", False)
+        scene.set_robot_visible("platform1/", True)
+        assert bodies("platform1/", True) == p1 and not bodies("", False)
+    finally:
+        server.stop()

@@ -15,6 +15,7 @@ saved and its static HTML embed renders offline.  Report and index pages load wi
 
 from __future__ import annotations
 
+import base64
 import json
 import os
 import re
@@ -38,6 +39,13 @@ ROBOT1_RGB = np.array([0, 114, 178])  # opspace.viewer.scene.ROBOT_COLORS[0]
 ROBOT2_RGB = np.array([230, 159, 0])  # opspace.viewer.scene.ROBOT_COLORS[1]
 CANVAS = "canvas[data-engine^=three]"  # the 3D view (the plots are canvases too)
 REPORTED = ("reach", "avoid")  # short runs whose report pages and index are loaded
+# viser's "Software WebGL rendering detected" notification (viser/client/src/BrowserWarning.tsx,
+# id webgl-software-rendering) would cover the top left of the view: hidden on every page
+HIDE_WEBGL_NOTICE = """document.addEventListener("DOMContentLoaded", () => {
+  const s = document.createElement("style");
+  s.textContent = "#webgl-software-rendering { display: none !important; }";
+  document.head.appendChild(s);
+});"""
 
 
 def _missing() -> str | None:
@@ -68,6 +76,7 @@ def browser(tmp_path_factory):
         ctx = p.chromium.launch_persistent_context(
             str(tmp_path_factory.mktemp("chromium-profile")), executable_path=CHROMIUM,
             headless=True, args=CHROME_ARGS, viewport=VIEWPORT)
+        ctx.add_init_script(HIDE_WEBGL_NOTICE)
         try:
             yield ctx
         finally:
@@ -185,37 +194,150 @@ def _wait_vec(page, pattern: str, ok, what: str, timeout: float = 60.0, i: int =
 
 
 def _canvas_pixels(page) -> np.ndarray:
+    """The 3D canvas's last rendered frame (RGB, int), read from the page: viser's WebGL canvas
+    keeps its drawing buffer (``preserveDrawingBuffer``), so no compositor screenshot is needed
+    (those wait for a new frame of the whole page, seconds on a loaded machine) and nothing the
+    page overlays (notifications, menus) is in it."""
     from io import BytesIO
 
     from PIL import Image
 
-    box = page.locator(CANVAS).first.bounding_box(timeout=60_000)
-    # a page screenshot clipped to the canvas: no "element stable" wait (the scene animates)
-    png = page.screenshot(clip=box, timeout=90_000, animations="allow")
-    return np.asarray(Image.open(BytesIO(png)).convert("RGB"), dtype=int)
+    url = page.locator(CANVAS).first.evaluate("c => c.toDataURL('image/png')", timeout=60_000)
+    png = base64.b64decode(url.split(",", 1)[1])
+    rgba = np.asarray(Image.open(BytesIO(png)).convert("RGBA"), dtype=float)
+    # a transparent pixel shows the page behind it: composite over the page's white
+    alpha = rgba[..., 3:] / 255.0
+    return np.rint(rgba[..., :3] * alpha + 255.0 * (1.0 - alpha)).astype(int)
 
 
-def _assert_renders(page, colors=None, timeout=60.0) -> np.ndarray:
-    """Screenshots of the canvas until it is non-blank and shows each of ``colors`` (name → RGB;
-    default platform 1's); returns the last."""
-    colors = colors or {"robot platform1": ROBOT1_RGB}
+def _still_frame(page, timeout: float = 60.0) -> np.ndarray:
+    """The canvas once two reads 1.2 s apart (longer than viser's 1 s render heartbeat) agree."""
     end = time.time() + timeout
-    info = ""
+    last = _canvas_pixels(page)
+    while True:
+        time.sleep(1.2)
+        img = _canvas_pixels(page)
+        if np.array_equal(img, last) or time.time() > end:
+            return img
+        last = img
+
+
+def _frame_after(page, before: np.ndarray, timeout: float = 30.0) -> np.ndarray:
+    """The canvas once it differs from ``before`` and holds still; after ``timeout`` whatever it
+    shows (unchanged, if the change never came: the decision that follows then says so)."""
+    end = time.time() + timeout
     while True:
         img = _canvas_pixels(page)
-        flat = img.reshape(-1, 3)
-        distinct = len(np.unique(flat[:: max(1, len(flat) // 20000)], axis=0))
-        near = {k: int((np.linalg.norm(flat - c, axis=1) < 60).sum()) for k, c in colors.items()}
-        info = f"std {flat.std():.1f}, {distinct} colours, pixels near {near}"
-        if flat.std() > 8 and distinct > 50 and min(near.values()) > 150:
-            return img
+        if not np.array_equal(img, before):
+            return _still_frame(page)
         if time.time() > end:
-            raise AssertionError(f"the canvas does not show the scene: {info}")
-        time.sleep(2.0)
+            return img
+        time.sleep(0.3)
+
+
+def _hue_sat(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Hue (deg) and HSV saturation of RGB pixels (..., 3).  Shading a colour (scaling it) keeps
+    both, so every lit or shadowed part of a robot has its colour's hue."""
+    x = np.asarray(img, float) / 255.0
+    mx, mn = x.max(-1), x.min(-1)
+    d = np.where(mx > mn, mx - mn, 1.0)
+    r, g, b = np.moveaxis(x, -1, 0)
+    h = np.where(mx == r, (g - b) / d % 6, np.where(mx == g, (b - r) / d + 2, (r - g) / d + 4))
+    return 60.0 * h, np.where(mx > 0, (mx - mn) / np.maximum(mx, 1e-9), 0.0)
+
+
+#: a pixel has a robot's colour when its saturation is > MIN_SAT and its hue within HUE_TOL of
+#: the colour's (value > MIN_VALUE: black has no hue)
+MIN_SAT, HUE_TOL, MIN_VALUE = 0.25, 15.0, 0.08
+
+
+def _of_color(img: np.ndarray, rgb) -> np.ndarray:
+    """Mask of the pixels of ``img`` (..., 3) that have the hue of ``rgb``."""
+    h, s = _hue_sat(img)
+    h0 = _hue_sat(np.asarray(rgb, float))[0]
+    dh = np.abs((h - h0 + 180.0) % 360.0 - 180.0)
+    return (s > MIN_SAT) & (np.asarray(img).max(-1) > 255 * MIN_VALUE) & (dh < HUE_TOL)
+
+
+def _colourful(img: np.ndarray) -> np.ndarray:
+    h, s = _hue_sat(img)
+    return (s > MIN_SAT) & (np.asarray(img).max(-1) > 255 * MIN_VALUE)
+
+
+#: a robot is drawn when hiding it changes at least MIN_ROBOT_PIXELS pixels of its hue, and
+#: these are at least PURITY of the changed pixels that have any colour (the rest is its shadow,
+#: dark or specular parts, its label).  Drawn, platform 1 changes ~4000 such pixels and
+#: platform 2 ~800 (see the report); not drawn, hiding it changes nothing: 0
+MIN_ROBOT_PIXELS, PURITY = 100, 0.8
+
+
+def _region(shown: np.ndarray, hidden: np.ndarray, rgb) -> dict[str, int]:
+    """What hiding something changed between the frames ``shown`` and ``hidden``: changed
+    pixels, the coloured ones among them and those of the hue of ``rgb`` (colours of ``shown``)."""
+    changed = np.abs(shown - hidden).max(-1) > 8
+    px = shown[changed]
+    return {"changed": int(changed.sum()), "coloured": int(_colourful(px).sum()),
+            "of_colour": int(_of_color(px, rgb).sum())}
+
+
+def _drawn(region: dict[str, int]) -> bool:
+    return (region["of_colour"] >= MIN_ROBOT_PIXELS
+            and region["of_colour"] >= PURITY * region["coloured"])
+
+
+def _check_robot(page, name: str, rgb, shown: np.ndarray) -> tuple[dict[str, int], np.ndarray]:
+    """Hide the robot ``name`` (its "Show" checkbox), read the canvas, show it again.  Asserts
+    it was drawn (:func:`_drawn`) and that showing it again restores ``shown`` (paused, the page
+    draws the same frame again); returns the changed region and the frame without the robot."""
+    box = page.get_by_role("checkbox", name=f"Robot {name}", exact=True)
+    box.uncheck(timeout=90_000)
+    hidden = _frame_after(page, shown)
+    region = _region(shown, hidden, rgb)
+    assert _drawn(region), f"robot {name} is not drawn: hiding it changed {region}"
+    box.check(timeout=90_000)
+    again = _region(shown, _frame_after(page, hidden), rgb)
+    assert not _drawn(again), f"showing robot {name} again did not restore the frame: {again}"
+    print(f"robot {name}: hiding it changed {region} (drawn needs of_colour >= "
+          f"{MIN_ROBOT_PIXELS} and >= {PURITY} x coloured); shown again: {again}")
+    return region, hidden
+
+
+#: a recording's page (it plays, so no frame is still) shows the scene when at least
+#: MIN_SCENE of its pixels differ from the page's background and MIN_ROBOT_PIXELS have each
+#: robot's colour
+MIN_SCENE = 0.2
+
+
+def _scene(img: np.ndarray, background, colors: dict) -> tuple[float, dict[str, int]]:
+    """(fraction of the pixels that differ from ``background``, pixels of each of ``colors``)."""
+    scene = float((np.abs(img - np.asarray(background)).max(-1) > 8).mean())
+    return scene, {k: int(_of_color(img, c).sum()) for k, c in colors.items()}
+
+
+def _shows_scene(scene: float, counts: dict[str, int]) -> bool:
+    return scene >= MIN_SCENE and min(counts.values()) >= MIN_ROBOT_PIXELS
+
+
+def _assert_scene(page, colors: dict, timeout: float = 60.0) -> None:
+    bg = page.evaluate("() => getComputedStyle(document.body).backgroundColor")
+    bg_rgb = [int(x) for x in re.findall(r"\d+", bg)[:3]]
+    end = time.time() + timeout
+    while True:
+        scene, counts = _scene(_canvas_pixels(page), bg_rgb, colors)
+        if _shows_scene(scene, counts):
+            print(f"recording: {scene:.2f} of the canvas differs from the background {bg} "
+                  f"(needs {MIN_SCENE}); pixels of each robot's colour {counts} "
+                  f"(needs {MIN_ROBOT_PIXELS})")
+            return
+        assert time.time() < end, (f"the canvas does not show the scene: {scene:.2f} differs "
+                                   f"from the background {bg}, robots' colours {counts}")
+        time.sleep(1.0)
 
 
 def _open(browser, url: str):
     page = browser.new_page()
+    page.on("websocket", lambda ws: ws.on(
+        "close", lambda _ws: print(f"{time.strftime('%H:%M:%S')} websocket closed: {ws.url}")))
     page.goto(url, timeout=60_000)
     page.wait_for_selector(CANVAS, timeout=60_000)
     return page
@@ -229,10 +351,30 @@ def _sim_time(page) -> float:
     return float(_wait_text(page, r"t = (\d+\.\d+) s").group(1))
 
 
+def _press(page, name: str, shows: str, timeout: float = 150.0, again: float = 20.0) -> None:
+    """Click the button ``name`` until the page shows /``shows``/ (now or after a click).  On a
+    loaded machine a click can be lost (or come late): if nothing shows within ``again`` s and
+    the button is still there, it is clicked again.  Only for buttons that say what they do
+    (Play, Pause, Start/Stop recording: the viewer applies what the label said when clicked, so
+    a late click and a second one do the same) or where a second click is harmless."""
+    end = time.time() + timeout
+    button = page.get_by_role("button", name=name, exact=True)
+    while not re.search(shows, _text(page)):
+        assert time.time() < end, f"page never showed /{shows}/ after {name!r}:\n{_text(page)[:2000]}"
+        if button.is_visible():
+            button.click(timeout=90_000, no_wait_after=True)
+        try:
+            _wait_text(page, shows, timeout=again)
+        except AssertionError:
+            pass
+
+
 def _pause(page) -> None:
-    if re.search(r"· playing", _text(page)):
-        _click(page, "Pause")
-    _wait_text(page, r"· paused")
+    _press(page, "Pause", r"· paused")
+
+
+def _play(page) -> None:
+    _press(page, "Play", r"· playing")
 
 
 # --------------------------------------------------------------------------------------------
@@ -271,7 +413,6 @@ def test_live_avoid_renders_both_platforms_and_runs(avoid_page):
     t0 = _sim_time(page)
     _wait_text(page, r"behind real time by (\d+\.\d+) s")
     _strip(page)
-    _assert_renders(page, {"robot platform1": ROBOT1_RGB, "robot platform2": ROBOT2_RGB})
     end = time.time() + 30
     while _sim_time(page) <= t0 + 0.2:
         assert time.time() < end, "simulated time does not advance"
@@ -280,13 +421,34 @@ def test_live_avoid_renders_both_platforms_and_runs(avoid_page):
     # strip and its status are unchanged) so the page stays responsive for the next tests
     _open_folder(page, "Show", page.get_by_role("checkbox", name="Bubbles (tunnel)"))
     page.get_by_role("checkbox", name="Bubbles (tunnel)").uncheck(timeout=90_000)
+    # paused at t = 0 the page draws one frame, the same every run: each platform is drawn iff
+    # hiding it changes a region of its colour
+    _pause(page)
+    _press(page, "Reset scenario", r"t = 0\.000 s")
+    shown = _still_frame(page)
+    _check_robot(page, "platform1", ROBOT1_RGB, shown)
+    _, without2 = _check_robot(page, "platform2", ROBOT2_RGB, shown)
+    # what hiding platform 2 changed is not platform 1 (the hue test tells the robots apart)
+    other = _region(shown, without2, ROBOT1_RGB)
+    assert not _drawn(other), other
+    # played, the canvas follows the simulation: platform 1 (and its strip) move
+    _play(page)
+    end = time.time() + 60
+    while _sim_time(page) < 0.5:
+        assert time.time() < end, "simulated time does not advance after Play"
+        time.sleep(0.3)
+    _pause(page)
+    later = _frame_after(page, shown)
+    moved = _region(later, shown, ROBOT1_RGB)
+    print(f"t = 0 -> {_sim_time(page):.3f} s: changed {moved}")
+    assert moved["of_colour"] >= MIN_ROBOT_PIXELS, f"the canvas did not follow the simulation: {moved}"
+    _play(page)
 
 
 def test_dragging_platform2_deforms_the_strip(avoid_page, avoid_server):
     page = avoid_page
     _pause(page)
-    _click(page, "Reset scenario")
-    _wait_text(page, r"t = 0\.000 s")
+    _press(page, "Reset scenario", r"t = 0\.000 s")
     n0, dev0 = _strip(page)
     assert n0 > 10 and dev0 < 1e-3, (n0, dev0)  # the plan: a straight line
     # platform 2 dragged beside platform 1's path, 2.6 m ahead of it: through the gizmo's API
@@ -300,7 +462,7 @@ def test_dragging_platform2_deforms_the_strip(avoid_page, avoid_server):
         assert time.time() < end, f"platform 2 not sent to {goal}: {m.group(0)}"
         time.sleep(0.3)
     p2_0 = _vec(_wait_text(page, r"platform2 \(obstacle\) at " + _VEC))
-    _click(page, "Play")
+    _play(page)
     # left to its script, the strip stays straight until t = 1.5 s
     # (tests/test_viewer.py::test_avoid_session_drag_*); dragged, the strip bends
     end = time.time() + 90
@@ -323,24 +485,26 @@ def test_pause_and_step_controls(avoid_page):
     for label, span in (("100 ms", 0.1), ("10 ms", 0.01)):
         ta = _sim_time(page)
         _click(page, label)
-        end = time.time() + 30
-        while abs(_sim_time(page) - ta - span) > 0.0015:
-            assert time.time() < end, f"{label} did not advance {span} s from {ta}"
+        clicked, end = time.time(), time.time() + 90
+        while abs((t := _sim_time(page)) - ta - span) > 0.0015:
+            assert time.time() < end and t < ta + span + 0.0015, \
+                f"{label} did not advance {span} s from {ta}: t = {t} s"
+            if t == ta and time.time() > clicked + 20:  # nothing happened: the click was lost
+                _click(page, label)
+                clicked = time.time()
             time.sleep(0.3)
-    _click(page, "Play")
-    _wait_text(page, r"· playing")
+    _play(page)
 
 
 def test_live_recording_saves_viser_and_a_playable_html(browser, avoid_page, avoid_server):
     page = avoid_page
     _sim_time(page)
-    page.get_by_text("Record / export").click(timeout=90_000, no_wait_after=True)
-    _click(page, "Start recording (.viser)")
-    _wait_text(page, r"Recording…")
+    start = page.get_by_role("button", name="Start recording (.viser)", exact=True)
+    _open_folder(page, "Record / export", start)
+    _press(page, "Start recording (.viser)", r"Recording…")
     time.sleep(2.0)
     _pause(page)  # paused, the server and this page idle: the CPU goes to the embed below
-    _click(page, "Stop recording and save")
-    _wait_text(page, r"Saved .*\.viser", timeout=60)
+    _press(page, "Stop recording and save", r"Saved .*\.viser")
     page.goto("about:blank")  # the live page's last use: stop its rendering
     out = avoid_server.cwd / "runs" / "view-avoid"
     vis = sorted(out.glob("avoid-*.viser"))
@@ -351,7 +515,7 @@ def test_live_recording_saves_viser_and_a_playable_html(browser, avoid_page, avo
     try:  # the static HTML embed plays offline, from a file:// URL
         page.goto(htmls[-1].resolve().as_uri(), timeout=60_000)
         page.wait_for_selector(CANVAS, timeout=60_000)
-        _assert_renders(page)
+        _assert_scene(page, {"platform1": ROBOT1_RGB, "platform2": ROBOT2_RGB})
     finally:
         page.close()
 
@@ -419,7 +583,9 @@ def test_replay_of_a_run_folder_renders(browser, small_run, tmp_path):
     try:
         page = _open(browser, srv.url)
         _wait_text(page, r"t = \d+\.\d+ s\*?\*? of")
-        _assert_renders(page)
+        _pause(page)
+        _open_folder(page, "Show", page.get_by_role("checkbox", name="Robot platform1"))
+        _check_robot(page, "platform1", ROBOT1_RGB, _still_frame(page))
         meta = json.loads((small_run / "reach" / "meta.json").read_text())
         assert meta["scenario"] in _text(page)
     finally:
@@ -432,4 +598,66 @@ def test_missing_browser_message_names_the_package(monkeypatch):
     monkeypatch.setattr(sys.modules[__name__], "CHROMIUM", "/nonexistent/chromium")
     assert "apt-get install chromium" in (_missing() or "")
 
+
+# --------------------------------------------------------------------------------------------
+# the decisions above, on frames drawn here (no browser)
+# --------------------------------------------------------------------------------------------
+
+
+def _synthetic_frames():
+    """A floor with platform 1 (a shaded blue block casting a grey shadow, 60 × 40 px) and
+    platform 2 (a shaded orange block, 30 × 20 px): the frame and the frames without each."""
+    h, w = 200, 300
+    floor = np.broadcast_to(np.array([226, 224, 218]), (h, w, 3)).astype(int)
+    shade = np.linspace(0.3, 0.9, 60)[None, :, None]  # lit to dark across the block
+
+    def block(img, rgb, y, x, bh, bw):
+        img = img.copy()
+        img[y + bh:y + bh + 8, x + 6:x + bw + 6] = (150, 150, 146)  # shadow on the floor
+        img[y:y + bh, x:x + bw] = np.rint(np.asarray(rgb) * shade[:, :bw]).astype(int)
+        return img
+
+    with1 = block(floor, ROBOT1_RGB, 40, 30, 40, 60)
+    without2 = with1
+    shown = block(with1, ROBOT2_RGB, 120, 200, 20, 30)
+    without1 = block(floor, ROBOT2_RGB, 120, 200, 20, 30)
+    return shown, without1, without2
+
+
+def test_hue_and_saturation_match_colorsys():
+    import colorsys
+
+    rng = np.random.default_rng(3)
+    px = rng.integers(0, 256, (500, 3))
+    h, s = _hue_sat(px)
+    ref = np.array([colorsys.rgb_to_hsv(*(c / 255.0)) for c in px])
+    dh = np.abs((h - 360.0 * ref[:, 0] + 180.0) % 360.0 - 180.0)
+    assert np.all(dh[ref[:, 1] > 0] < 1e-9) and np.allclose(s, ref[:, 1])
+    # shading (scaling) a robot's colour keeps its hue: all of its shades are "of its colour"
+    shades = np.rint(np.outer(np.linspace(0.3, 1.0, 30), ROBOT1_RGB)).astype(int)
+    assert _of_color(shades, ROBOT1_RGB).all() and not _of_color(shades, ROBOT2_RGB).any()
+
+
+def test_robot_decision_fails_for_a_blank_canvas_a_missing_robot_and_a_still_scene():
+    shown, without1, without2 = _synthetic_frames()
+    r1, r2 = _region(shown, without1, ROBOT1_RGB), _region(shown, without2, ROBOT2_RGB)
+    assert _drawn(r1) and _drawn(r2), (r1, r2)
+    assert r1["of_colour"] == 60 * 40 and r2["of_colour"] == 30 * 20  # the blocks, exactly
+    blank = np.full_like(shown, 255)
+    assert not _drawn(_region(blank, blank, ROBOT1_RGB))  # blank canvas: hiding changes nothing
+    # a robot that is not drawn: hiding it leaves the frame as it is
+    assert not _drawn(_region(without1, without1, ROBOT1_RGB))
+    # hiding platform 2 changed something, but not of platform 1's colour
+    assert not _drawn(_region(shown, without2, ROBOT1_RGB))
+    # a robot a few pixels large is not "drawn"
+    speck = without1.copy()
+    speck[10:15, 10:15] = ROBOT1_RGB
+    assert not _drawn(_region(speck, without1, ROBOT1_RGB))
+    # the simulation does not advance: the frame after playing is the frame before
+    assert _region(shown, shown.copy(), ROBOT1_RGB)["of_colour"] < MIN_ROBOT_PIXELS
+    # a recording's page: the scene differs from the white background, blank does not
+    colors = {"platform1": ROBOT1_RGB, "platform2": ROBOT2_RGB}
+    assert _shows_scene(*_scene(shown, (255, 255, 255), colors))
+    assert not _shows_scene(*_scene(blank, (255, 255, 255), colors))
+    assert not _shows_scene(*_scene(without1, (255, 255, 255), colors))  # platform 1 missing
 

@@ -304,6 +304,10 @@ class _ViewerBase:
                      ("hulls", "Protective hulls (robot geoms)", False)]
             if strips:
                 items[4:4] = [("strips", "Elastic strip", True), ("bubbles", "Bubbles (tunnel)", True)]
+            # one per robot: hide a robot to see what it covers (and, in the browser tests, to
+            # tell its pixels from the rest of the scene)
+            items += [(f"robot:{p}", f"Robot {p.rstrip('/')}".rstrip(), True)
+                      for p in self.scene.prefixes]
             self.toggles = {}
             for key, label, default in items:
                 cb = gui.add_checkbox(label, default)
@@ -320,6 +324,8 @@ class _ViewerBase:
             self.scene.set_labels_visible(value)
         elif key == "hulls":
             self.show_hulls = value
+        elif key.startswith("robot:"):
+            self.scene.set_robot_visible(key.removeprefix("robot:"), value)
         elif key in self.layer.show:
             self.layer.show[key] = value
 
@@ -329,7 +335,8 @@ class _ViewerBase:
         gui = self.server.gui
         with gui.add_folder("Record / export", expand_by_default=False):
             self.rec_button = gui.add_button("Start recording (.viser)", icon=None)
-            self.rec_button.on_click(lambda ev: self.commands.put(("record", ev.client)))
+            self.rec_button.on_click(lambda ev: self.commands.put(  # start or stop, as it says
+                ("record", ev.client, self.rec_button.label.startswith("Start"))))
             snap = gui.add_button("Save HTML snapshot")
             snap.on_click(lambda ev: self.commands.put(("snapshot", ev.client)))
             self.saved_md = gui.add_markdown("Recordings are saved beside the run: "
@@ -338,8 +345,11 @@ class _ViewerBase:
     def _stamp(self) -> str:
         return time.strftime("%Y%m%d-%H%M%S")
 
-    def toggle_recording(self, client=None) -> list[Path]:
-        """Start, or stop and save, a recording; returns the files written (on stop)."""
+    def toggle_recording(self, client=None, start: bool | None = None) -> list[Path]:
+        """Start, or stop and save, a recording; returns the files written (on stop).
+        ``start`` True (False): only start (stop); ``None``: either."""
+        if start is not None and start != (self.recorder is None):
+            return []
         if self.recorder is None:
             self.recorder = self.server.get_scene_serializer()
             self._rec_started = time.perf_counter()
@@ -476,7 +486,10 @@ class LiveViewer(_ViewerBase):
         gui = self.server.gui
         with gui.add_folder("Simulation", expand_by_default=True):
             self.play_button = gui.add_button("Pause")
-            self.play_button.on_click(lambda _ev: self.commands.put(("play",)))
+            # the button says what it does; a click sends that, not "toggle", so a click the
+            # loop has not applied yet and a second one (a lagging page) do the same
+            self.play_button.on_click(lambda _ev: self.commands.put(
+                ("play", self.play_button.label == "Play")))
             row = gui.add_button_group("Step", ["1 period", "10 ms", "100 ms"])
             row.on_click(lambda ev: self.commands.put(("step", ev.target.value)))
             self.speed_slider = gui.add_slider("Speed ×", 0.1, 4.0, 0.05, 1.0)
@@ -533,8 +546,10 @@ class LiveViewer(_ViewerBase):
     # ---- commands
     def _apply(self, cmd) -> None:
         kind = cmd[0]
-        if kind == "play":
-            self.playing = not self.playing
+        if kind == "play":  # ("play", True | False): play or pause
+            if cmd[1] == self.playing:
+                return
+            self.playing = cmd[1]
             self.play_button.label = "Pause" if self.playing else "Play"
             self._anchor()
         elif kind == "step":
@@ -566,7 +581,7 @@ class LiveViewer(_ViewerBase):
         elif kind == "camera":
             self.reset_camera()
         elif kind == "record":
-            self.toggle_recording(cmd[1])
+            self.toggle_recording(*cmd[1:])
         elif kind == "snapshot":
             self.save_snapshot(cmd[1])
 
@@ -771,7 +786,8 @@ class ReplayViewer(_ViewerBase):
         gui = self.server.gui
         with gui.add_folder("Replay", expand_by_default=True):
             self.play_button = gui.add_button("Pause")
-            self.play_button.on_click(lambda _ev: self.commands.put(("play",)))
+            self.play_button.on_click(lambda _ev: self.commands.put(
+                ("play", self.play_button.label == "Play")))  # as LiveViewer's
             span = max(self.t_end - self.t0, 1e-3)
             step = max(span / 2000.0, 1e-3)
             self.slider = gui.add_slider("Time (s)", 0.0, round(span, 3), round(step, 4), 0.0)
@@ -849,8 +865,8 @@ class ReplayViewer(_ViewerBase):
 
     def _apply(self, cmd) -> None:
         kind = cmd[0]
-        if kind == "play":
-            self.playing = not self.playing
+        if kind == "play":  # ("play", True | False): play or pause
+            self.playing = cmd[1]
             if self.playing and self.k >= len(self.rlog.time) - 1:
                 self.k = 0
             self.play_button.label = "Pause" if self.playing else "Play"
@@ -868,7 +884,7 @@ class ReplayViewer(_ViewerBase):
         elif kind == "camera":
             self.reset_camera()
         elif kind == "record":
-            self.toggle_recording(cmd[1])
+            self.toggle_recording(*cmd[1:])
         elif kind == "snapshot":
             self.save_snapshot(cmd[1])
 

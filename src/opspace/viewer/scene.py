@@ -257,6 +257,12 @@ class MjScene:
             node.position = tuple(float(x) for x in data.xpos[b])
             node.wxyz = tuple(float(x) for x in data.xquat[b])
 
+    def set_robot_visible(self, prefix: str, visible: bool) -> None:
+        """Show or hide every body of the robot ``prefix`` (its geoms and label)."""
+        for b, node in self._body_nodes.items():
+            if self.roles[b].kind == "robot" and self.roles[b].group == prefix:
+                node.visible = visible
+
     def set_labels_visible(self, visible: bool) -> None:
         for h in self.labels:
             h.visible = visible
