@@ -5,12 +5,16 @@ Needs Debian's ``chromium`` (``apt-get install chromium``) and the ``playwright`
 tests skip, naming what to install — unless ``CI`` is set, where they fail.
 
 ``opspace view avoid`` is started once in a subprocess on a free port (and ``opspace view DIR``
-once for the replay); the page is checked as a person would: the canvas renders both platforms
-(non-blank screenshot with each robot's colour), the clock runs, pause / step work, and dragging
+once for the replay); the page is checked as a person would: the canvas draws each platform
+(paused, hiding a platform with its "Show" checkbox changes a region of its colour, and nothing
+when it is not drawn), the clock runs and the canvas follows it, pause / step work, and dragging
 platform 2 through the server API that the transform gizmo uses — the
 ``TransformControlsUpdateMessage`` the browser sends while a gizmo is dragged — bends the elastic
 strip (its configurations, as the session reports them in the status panel).  A recording is
-saved and its static HTML embed renders offline.  Report and index pages load with every image.
+saved and its static HTML embed renders offline (the scene differs from the page's background
+and shows each platform's colour).  Report and index pages load with every image.  The decisions
+are also run on frames drawn here, where a blank canvas, a missing robot and a still scene must
+fail them.
 """
 
 from __future__ import annotations
@@ -38,6 +42,10 @@ VIEWPORT = {"width": 800, "height": 560}
 ROBOT1_RGB = np.array([0, 114, 178])  # opspace.viewer.scene.ROBOT_COLORS[0]
 ROBOT2_RGB = np.array([230, 159, 0])  # opspace.viewer.scene.ROBOT_COLORS[1]
 CANVAS = "canvas[data-engine^=three]"  # the 3D view (the plots are canvases too)
+# viser's client lowers its resolution while frames are slow (adaptive device pixel ratio), which
+# would change the canvas between two frames of one comparison on a loaded machine: fixed by its
+# fixedDpr URL parameter, at half resolution (a quarter of the software renderer's work)
+FIXED_DPR = "?fixedDpr=0.5"
 REPORTED = ("reach", "avoid")  # short runs whose report pages and index are loaded
 # viser's "Software WebGL rendering detected" notification (viser/client/src/BrowserWarning.tsx,
 # id webgl-software-rendering) would cover the top left of the view: hidden on every page
@@ -266,8 +274,9 @@ def _colourful(img: np.ndarray) -> np.ndarray:
 
 #: a robot is drawn when hiding it changes at least MIN_ROBOT_PIXELS pixels of its hue, and
 #: these are at least PURITY of the changed pixels that have any colour (the rest is its shadow,
-#: dark or specular parts, its label).  Drawn, platform 1 changes ~4000 such pixels and
-#: platform 2 ~800 (see the report); not drawn, hiding it changes nothing: 0
+#: dark or specular parts, its label).  Drawn (avoid at t = 0, half resolution), platform 1
+#: changes ~1150 such pixels, platform 2 ~1700, all but a few % of the coloured ones; not
+#: drawn, hiding it changes nothing: 0
 MIN_ROBOT_PIXELS, PURITY = 100, 0.8
 
 
@@ -336,9 +345,7 @@ def _assert_scene(page, colors: dict, timeout: float = 60.0) -> None:
 
 def _open(browser, url: str):
     page = browser.new_page()
-    page.on("websocket", lambda ws: ws.on(
-        "close", lambda _ws: print(f"{time.strftime('%H:%M:%S')} websocket closed: {ws.url}")))
-    page.goto(url, timeout=60_000)
+    page.goto(url + FIXED_DPR, timeout=60_000)
     page.wait_for_selector(CANVAS, timeout=60_000)
     return page
 
@@ -417,13 +424,13 @@ def test_live_avoid_renders_both_platforms_and_runs(avoid_page):
     while _sim_time(page) <= t0 + 0.2:
         assert time.time() < end, "simulated time does not advance"
         time.sleep(0.5)
+    # paused at t = 0 the page draws one frame, the same every run: each platform is drawn iff
+    # hiding it changes a region of its colour
+    _pause(page)
     # translucent bubbles are costly for a software renderer: hide them (display only; the
     # strip and its status are unchanged) so the page stays responsive for the next tests
     _open_folder(page, "Show", page.get_by_role("checkbox", name="Bubbles (tunnel)"))
     page.get_by_role("checkbox", name="Bubbles (tunnel)").uncheck(timeout=90_000)
-    # paused at t = 0 the page draws one frame, the same every run: each platform is drawn iff
-    # hiding it changes a region of its colour
-    _pause(page)
     _press(page, "Reset scenario", r"t = 0\.000 s")
     shown = _still_frame(page)
     _check_robot(page, "platform1", ROBOT1_RGB, shown)
@@ -513,7 +520,9 @@ def test_live_recording_saves_viser_and_a_playable_html(browser, avoid_page, avo
     assert vis[-1].stat().st_size > 1000
     page = browser.new_page()
     try:  # the static HTML embed plays offline, from a file:// URL
-        page.goto(htmls[-1].resolve().as_uri(), timeout=60_000)
+        # full resolution: a recording plays (platform 2 may be small or far) and is read a
+        # few times only, never compared frame to frame
+        page.goto(htmls[-1].resolve().as_uri() + "?fixedDpr=1", timeout=60_000)
         page.wait_for_selector(CANVAS, timeout=60_000)
         _assert_scene(page, {"platform1": ROBOT1_RGB, "platform2": ROBOT2_RGB})
     finally:
