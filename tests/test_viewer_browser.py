@@ -437,6 +437,7 @@ def test_live_avoid_renders_both_platforms_and_runs(avoid_page):
     _, without2 = _check_robot(page, "platform2", ROBOT2_RGB, shown)
     # what hiding platform 2 changed is not platform 1 (the hue test tells the robots apart)
     other = _region(shown, without2, ROBOT1_RGB)
+    print(f"hiding platform 2, of platform 1's colour: {other}")
     assert not _drawn(other), other
     # played, the canvas follows the simulation: platform 1 (and its strip) move
     _play(page)
