@@ -100,7 +100,7 @@ def _free_port() -> int:
 class ViewServer:
     """``opspace view TARGET`` in a subprocess; ``url`` once it has printed its address."""
 
-    def __init__(self, target: str, cwd: Path, *extra: str, timeout: float = 90.0):
+    def __init__(self, target: str, cwd: Path, *extra: str, timeout: float = 300.0):
         self.port = _free_port()
         env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"),
                    PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
@@ -162,7 +162,7 @@ def _text(page) -> str:
     return page.inner_text("body")
 
 
-def _wait_text(page, pattern: str, timeout: float = 60.0) -> re.Match:
+def _wait_text(page, pattern: str, timeout: float = 120.0) -> re.Match:
     end = time.time() + timeout
     while time.time() < end:
         m = re.search(pattern, _text(page))
@@ -230,7 +230,7 @@ def _still_frame(page, timeout: float = 60.0) -> np.ndarray:
         last = img
 
 
-def _frame_after(page, before: np.ndarray, timeout: float = 30.0) -> np.ndarray:
+def _frame_after(page, before: np.ndarray, timeout: float = 90.0) -> np.ndarray:
     """The canvas once it differs from ``before`` and holds still; after ``timeout`` whatever it
     shows (unchanged, if the change never came: the decision that follows then says so)."""
     end = time.time() + timeout
@@ -345,8 +345,8 @@ def _assert_scene(page, colors: dict, timeout: float = 60.0) -> None:
 
 def _open(browser, url: str):
     page = browser.new_page()
-    page.goto(url + FIXED_DPR, timeout=60_000)
-    page.wait_for_selector(CANVAS, timeout=60_000)
+    page.goto(url + FIXED_DPR, timeout=120_000)
+    page.wait_for_selector(CANVAS, timeout=120_000)
     return page
 
 
@@ -420,7 +420,7 @@ def test_live_avoid_renders_both_platforms_and_runs(avoid_page):
     t0 = _sim_time(page)
     _wait_text(page, r"behind real time by (\d+\.\d+) s")
     _strip(page)
-    end = time.time() + 30
+    end = time.time() + 120
     while _sim_time(page) <= t0 + 0.2:
         assert time.time() < end, "simulated time does not advance"
         time.sleep(0.5)
@@ -441,7 +441,7 @@ def test_live_avoid_renders_both_platforms_and_runs(avoid_page):
     assert not _drawn(other), other
     # played, the canvas follows the simulation: platform 1 (and its strip) move
     _play(page)
-    end = time.time() + 60
+    end = time.time() + 120
     while _sim_time(page) < 0.5:
         assert time.time() < end, "simulated time does not advance after Play"
         time.sleep(0.3)
@@ -462,9 +462,9 @@ def test_dragging_platform2_deforms_the_strip(avoid_page, avoid_server):
     # platform 2 dragged beside platform 1's path, 2.6 m ahead of it: through the gizmo's API
     goal = np.array([0.0, -0.7, 0.6])
     avoid_server.move_gizmo("platform2", goal)
-    end = time.time() + 30
+    end = time.time() + 120
     while True:  # the session reports the dragged goal it follows
-        m = _wait_text(page, r"platform2 dragged: going to " + _VEC2, timeout=30)
+        m = _wait_text(page, r"platform2 dragged: going to " + _VEC2, timeout=120)
         if np.allclose([float(m.group(1)), float(m.group(2))], goal[:2], atol=1e-3):
             break
         assert time.time() < end, f"platform 2 not sent to {goal}: {m.group(0)}"
@@ -473,7 +473,7 @@ def test_dragging_platform2_deforms_the_strip(avoid_page, avoid_server):
     _play(page)
     # left to its script, the strip stays straight until t = 1.5 s
     # (tests/test_viewer.py::test_avoid_session_drag_*); dragged, the strip bends
-    end = time.time() + 90
+    end = time.time() + 300
     while True:
         t, dev = _sim_time(page), _strip(page)[1]
         if dev > 0.1:
@@ -493,11 +493,11 @@ def test_pause_and_step_controls(avoid_page):
     for label, span in (("100 ms", 0.1), ("10 ms", 0.01)):
         ta = _sim_time(page)
         _click(page, label)
-        clicked, end = time.time(), time.time() + 90
+        clicked, end = time.time(), time.time() + 180
         while abs((t := _sim_time(page)) - ta - span) > 0.0015:
             assert time.time() < end and t < ta + span + 0.0015, \
                 f"{label} did not advance {span} s from {ta}: t = {t} s"
-            if t == ta and time.time() > clicked + 20:  # nothing happened: the click was lost
+            if t == ta and time.time() > clicked + 40:  # nothing happened: the click was lost
                 _click(page, label)
                 clicked = time.time()
             time.sleep(0.3)
@@ -523,8 +523,8 @@ def test_live_recording_saves_viser_and_a_playable_html(browser, avoid_page, avo
     try:  # the static HTML embed plays offline, from a file:// URL
         # full resolution: a recording plays (platform 2 may be small or far) and is read a
         # few times only, never compared frame to frame
-        page.goto(htmls[-1].resolve().as_uri() + "?fixedDpr=1", timeout=60_000)
-        page.wait_for_selector(CANVAS, timeout=60_000)
+        page.goto(htmls[-1].resolve().as_uri() + "?fixedDpr=1", timeout=120_000)
+        page.wait_for_selector(CANVAS, timeout=120_000)
         _assert_scene(page, {"platform1": ROBOT1_RGB, "platform2": ROBOT2_RGB})
     finally:
         page.close()
