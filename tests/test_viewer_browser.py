@@ -439,10 +439,10 @@ def test_live_avoid_renders_both_platforms_and_runs(avoid_page):
     other = _region(shown, without2, ROBOT1_RGB)
     print(f"hiding platform 2, of platform 1's colour: {other}")
     assert not _drawn(other), other
-    # played, the canvas follows the simulation: platform 1 (and its strip) move
+    # played, the canvas follows the simulation: platform 1 (and its strip) move, 1 m by t = 2 s
     _play(page)
     end = time.time() + 120
-    while _sim_time(page) < 0.5:
+    while _sim_time(page) < 2.0:
         assert time.time() < end, "simulated time does not advance after Play"
         time.sleep(0.3)
     _pause(page)
