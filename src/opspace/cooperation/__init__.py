@@ -1,4 +1,4 @@
-"""Cooperation between several robots (DESIGN.md §2): the augmented object (closed-chain
+"""Cooperation between several robots: the augmented object (closed-chain
 dynamics at the load's operational point), the virtual linkage (internal forces), the
 centralized controller, the decentralized robot agents and the message bus between robots
 (in-process, deterministic; or Zenoh, one process per robot).

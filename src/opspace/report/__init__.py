@@ -1,6 +1,6 @@
 """From a finished run folder to things a person looks at: plots, video, HTML report, index.
 
-A run folder (DESIGN.md §5) holds ``scene.xml``, ``log.npz``, ``metrics.json`` and
+A run folder (docs/architecture.md) holds ``scene.xml``, ``log.npz``, ``metrics.json`` and
 ``meta.json``.  This package reads only those files; it never re-simulates::
 
     from opspace.report import build_report, write_index

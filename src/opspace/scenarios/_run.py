@@ -6,7 +6,7 @@ A scenario's run is a :class:`~opspace.session.Session` driven by
 A run folder holds ``scene.xml`` (the exact MJCF simulated), ``log.npz`` (time, MuJoCo qpos/qvel/
 ctrl of every step plus the scenario's channels), ``log.mcap`` (the same log in Foxglove's
 schemas, :mod:`opspace.report.mcap`), ``metrics.json``, ``meta.json``, PNG plots, an MP4
-rendered offscreen and ``report.html`` (DESIGN.md §5).
+rendered offscreen and ``report.html`` (docs/architecture.md).
 """
 
 from __future__ import annotations
