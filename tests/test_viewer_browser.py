@@ -481,9 +481,12 @@ def test_dragging_platform2_deforms_the_strip(avoid_page, avoid_server):
         assert time.time() < end and t < 1.5, f"the strip did not bend: {dev:.4f} m at t = {t} s"
         time.sleep(0.2)
     assert t < 1.5, t
-    p2 = _vec(_wait_text(page, r"platform2 \(obstacle\) at " + _VEC))
-    # on its way to where it was dragged
-    assert np.linalg.norm(p2[:2] - goal[:2]) < np.linalg.norm(p2_0[:2] - goal[:2]) - 0.1, p2
+    # on its way to where it was dragged (the simulation plays on: on a starved machine the strip
+    # can bend before platform 2 has covered 0.1 m, so wait for it rather than read it once)
+    d0 = np.linalg.norm(p2_0[:2] - goal[:2])
+    _wait_vec(page, r"platform2 \(obstacle\) at " + _VEC,
+              lambda p2: np.linalg.norm(p2[:2] - goal[:2]) < d0 - 0.1,
+              "platform 2 not on its way to where it was dragged", timeout=120)
     _pause(page)
 
 
