@@ -112,7 +112,8 @@ def test_cli_seed(capsys, monkeypatch, command, value):
     (["view", "reach", "--port", "70000"], ["--port", "65535"]),
     (["run", "nosuch"], ["unknown scenario"]),
     (["demo", "nosuch"], ["unknown scenario"]),
-    (["run", "reach", "--bus", "zenoh"], ["bus", "known: none"]),
+    (["run", "door", "--bus", "zenoh"], ["bus", "known: none"]),
+    (["run", "reach", "-o", "robot=kinova"], ["robot", "panda"]),
 ])
 def test_cli_other_arguments(capsys, monkeypatch, argv, words):
     _never_simulate(monkeypatch)

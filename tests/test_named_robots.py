@@ -144,3 +144,63 @@ def test_cli_lists_every_robot_with_its_sizes(capsys):
     assert set(rows) == set(NAMES)
     panda = robots.load("panda")
     assert rows["panda"][1:4] == [str(panda.nq), str(panda.nv), str(len(panda.frame_names))]
+
+
+# ------------------------------------------------------------------ simulated URDF arms
+SIMULATED = robots.catalog.simulated()
+
+
+def test_the_simulated_urdf_arms_are_the_ones_with_a_home_posture():
+    assert "panda" in SIMULATED and "ur5" in SIMULATED
+    for name in SIMULATED:
+        e = robots.catalog.entry(name)
+        model = robots.load(name)
+        home = np.array(e.home)
+        assert home.shape == (model.nq,)
+        assert np.all(home >= model.limits.q_lower) and np.all(home <= model.limits.q_upper)
+
+
+@pytest.mark.parametrize("name", SIMULATED)
+def test_mujoco_plant_of_a_urdf_arm_has_pinocchios_dynamics(name):
+    """MuJoCo's own URDF import vs Pinocchio's: the same mass matrix (MuJoCo's CRBA vs the
+    kinetic-energy polarisation), the same bias forces ``b + g`` (MuJoCo's RNE vs Pinocchio's
+    RNEA), up to the 6–7 significant digits MuJoCo's XML keeps; one motor per joint."""
+    import mujoco
+
+    model = robots.load(name)
+    plant = robots.catalog.plant(name)
+    m, d = plant.model, plant.data
+    assert m.nu == model.nv and plant.dt == 0.001
+    port = plant.port(model)
+    np.testing.assert_allclose(port.q(), robots.catalog.entry(name).home)
+    q, v = _state(model, seed=5)
+    port.set_state(q, v)
+    mujoco.mj_forward(m, d)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, M, d.qM) if hasattr(d, "qM") else mujoco.mj_fullM(m, d, M)
+    A = _mass_matrix_from_kinetic_energy(model, q)
+    np.testing.assert_allclose(M, A, atol=1e-5 * np.abs(A).max())
+    pd = model.pin_model.createData()
+    b = pin.rnea(model.pin_model, pd, q, v, np.zeros(model.nv))
+    np.testing.assert_allclose(d.qfrc_bias[port.vadr], b, atol=1e-5 * max(1.0, np.abs(b).max()))
+
+
+def test_reach_on_the_panda_tracks_its_line_with_unsaturated_torques():
+    """``opspace run reach -o robot=panda``'s session: the effector follows the 0.245 m minimum-
+    jerk line to a fraction of a millimetre (the plant is MuJoCo, the controller Pinocchio) and
+    ends on the line's end, torques stay finite and below the URDF's effort limits."""
+    from opspace.scenarios import reach
+
+    s = reach.ReachSession(duration=7.0, robot="panda")
+    end = s.x0 + reach.ARM_MOVE
+    taus = []
+    for _ in range(s.steps):
+        s.step()
+        taus.append(s.last["tau"])
+    m = s.metrics()
+    assert m["ee_max_err_m"] < 1e-3 and m["saturated_steps"] == 0
+    tau = np.array(taus)
+    assert np.isfinite(tau).all() and np.all(np.abs(tau) < s.model.limits.tau)
+    # where the plant's joints put the flange (forward kinematics of MuJoCo's q): the line's end
+    x = s.model.frame_pose(s.port.q().copy(), "panda_hand_tcp")[0]
+    np.testing.assert_allclose(x, end, atol=1e-3)

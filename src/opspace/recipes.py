@@ -5,7 +5,7 @@ One function per controller, shared by the scenarios (``opspace run``), the live
 shown is what runs.  Gains are bandwidths² (1/s²) and damping (1/s) unless noted.
 
 ==========================  ======================================================================
-:func:`reach_controller`    ``reach``: pose task, then base/arm coordination + joint limits
+:func:`reach_controller`    ``reach``: pose task, then base/arm coordination (or posture) + limits
 :func:`surface_controller`  ``vacuum``, ``iron``: force/motion task at the tool, macro/mini posture
 :func:`door_controller`     ``door``: hybrid task at the gripper, base/arm coordination posture
 :func:`humanoid_controller` ``humanoid``: hands, gaze, torso, posture potentials (4 levels)
@@ -40,13 +40,18 @@ REACH = dict(kp=100.0, k_base=49.0, k_arm=25.0, kv_posture=14.0)
 """``reach``: pose-task stiffness (1/s²), posture bandwidths² (base, arm) and damping."""
 
 
-def reach_controller(model: RobotModel, kp: float = REACH["kp"]):
-    """``(controller, pose task)``: the effector's pose task first (``F = Λ F* + μ + p``), the
-    base/arm coordination posture and joint-limit avoidance in its null space (macro/mini)."""
-    task = PoseTask("ee", kp_pos=kp, kp_rot=kp)
-    posture = PostureTask([BaseArmCoordination(model, ARM, Q_ARM, k_base=REACH["k_base"],
-                                               k_arm=REACH["k_arm"]),
-                           JointLimitAvoidance(model)], kv=REACH["kv_posture"])
+def reach_controller(model: RobotModel, kp: float = REACH["kp"], *, effector: str = "ee",
+                     q_nominal=None):
+    """``(controller, pose task)``: the effector's pose task first (``F = Λ F* + μ + p``), then in
+    its null space joint-limit avoidance and, on the Stanford platform, the base/arm coordination
+    posture (macro/mini); on a fixed-base arm (``q_nominal`` given: its nominal posture, rad) the
+    nominal-posture potential ``V = ½ Σ k_arm A_ii (q − q_nominal)_i²`` instead."""
+    task = PoseTask(effector, kp_pos=kp, kp_rot=kp)
+    if q_nominal is None:
+        hold = BaseArmCoordination(model, ARM, Q_ARM, k_base=REACH["k_base"], k_arm=REACH["k_arm"])
+    else:
+        hold = NominalPosture(model, q_nominal, k=REACH["k_arm"])
+    posture = PostureTask([hold, JointLimitAvoidance(model)], kv=REACH["kv_posture"])
     return WholeBodyController(model, [task, posture]), task
 
 

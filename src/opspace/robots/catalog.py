@@ -9,8 +9,10 @@ Each entry names its operational point (``effector``: the frame a task controls)
     panda = robots.load("panda")                 # a RobotModel, fixed base, nq = nv = 9
     robots.entry("panda").effector               # "panda_hand_tcp"
 
-The URDF models are kinematics and dynamics only (Pinocchio; meshes are not loaded): they have
-no MuJoCo plant, so the scenarios, which simulate, keep to the MJCF robots. ``load`` passes its
+The URDF models are kinematics and dynamics (Pinocchio; meshes are not loaded). Those with a
+``home`` posture (:func:`simulated`) also have a MuJoCo plant from the same URDF
+(:func:`plant`), so ``opspace run reach -o robot=panda`` simulates them; the other scenarios
+keep to the MJCF robots. ``load`` passes its
 keyword arguments on to :meth:`RobotModel.from_urdf`; the MJCF robots take none (ConfigError).
 """
 
@@ -39,6 +41,7 @@ class NamedRobot:
     source: str  # "opspace" (shipped MJCF) or "example-robot-data" (URDF)
     urdf: str | None = None  # path inside example-robot-data's robots/ folder
     build: Callable[[], RobotModel] | None = None  # shipped robots: the builder
+    home: tuple[float, ...] | None = None  # a posture away from singularities and limits (rad, m)
 
 
 def _own(name, description, effector, builder_name) -> NamedRobot:
@@ -50,8 +53,11 @@ def _own(name, description, effector, builder_name) -> NamedRobot:
     return NamedRobot(name, description, effector, "opspace", build=build)
 
 
-def _erd(name, description, effector, urdf) -> NamedRobot:
-    return NamedRobot(name, description, effector, ERD_DISTRIBUTION, urdf=urdf)
+def _erd(name, description, effector, urdf, home=None) -> NamedRobot:
+    return NamedRobot(name, description, effector, ERD_DISTRIBUTION, urdf=urdf, home=home)
+
+
+_UR_HOME = (0.0, -1.571, 1.571, -1.571, -1.571, 0.0)  # upper arm up, forearm and tool level
 
 
 CATALOG: dict[str, NamedRobot] = {r.name: r for r in [
@@ -60,13 +66,19 @@ CATALOG: dict[str, NamedRobot] = {r.name: r for r in [
          "stanford_platform"),
     _own("humanoid", "24-DOF humanoid on a stand (de Leva segments)", "right_hand", "humanoid24"),
     _erd("panda", "Franka Emika Panda, 7 DOF + 2 finger slides", "panda_hand_tcp",
-         "panda_description/urdf/panda.urdf"),
-    _erd("ur3", "Universal Robots UR3 (6 DOF)", "tool0", "ur_description/urdf/ur3_robot.urdf"),
-    _erd("ur5", "Universal Robots UR5 (6 DOF)", "tool0", "ur_description/urdf/ur5_robot.urdf"),
-    _erd("ur10", "Universal Robots UR10 (6 DOF)", "tool0", "ur_description/urdf/ur10_robot.urdf"),
+         "panda_description/urdf/panda.urdf",
+         home=(0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.02, 0.02)),  # Franka's "ready"
+    _erd("ur3", "Universal Robots UR3 (6 DOF)", "tool0", "ur_description/urdf/ur3_robot.urdf",
+         home=_UR_HOME),
+    _erd("ur5", "Universal Robots UR5 (6 DOF)", "tool0", "ur_description/urdf/ur5_robot.urdf",
+         home=_UR_HOME),
+    _erd("ur10", "Universal Robots UR10 (6 DOF)", "tool0", "ur_description/urdf/ur10_robot.urdf",
+         home=_UR_HOME),
     _erd("kinova", "Kinova Jaco 2, j2s6s200 (6 DOF)", "j2s6s200_end_effector",
          "kinova_description/robots/kinova.urdf"),
     _erd("xarm7", "UFactory xArm 7 (7 DOF)", "link_eef", "xarm_description/urdf/xarm7.urdf"),
+    # (no home, not simulated: its URDF declares joint damping up to 10 N·m·s/rad and friction
+    # 1 N·m, which MuJoCo simulates and the rigid-body model leaves out: reach tracked to 26 mm)
     _erd("z1", "Unitree Z1 arm, 6 DOF + gripper", "gripperStator", "z1_description/urdf/z1.urdf"),
     _erd("so101", "SO-101 hobby arm, 5 DOF + gripper", "gripper_frame_link",
          "so_arm_description/urdf/so101.urdf"),
@@ -116,6 +128,27 @@ def urdf_path(name: str) -> Path:
     if e.urdf is None:
         raise ConfigError(f"robot {e.name!r} is the project's own MJCF, not a URDF")
     return example_robot_data_dir() / e.urdf
+
+
+def simulated() -> list[str]:
+    """The URDF robots :func:`plant` can simulate (those with a ``home`` posture to start at)."""
+    return [r.name for r in CATALOG.values() if r.urdf is not None and r.home is not None]
+
+
+def plant(name: str):
+    """A MuJoCo :class:`~opspace.sim.Plant` of the URDF robot ``name``, at rest in its ``home``
+    posture (see :meth:`Plant.from_urdf`: rigid-body dynamics, meshes drawn, no contact)."""
+    from opspace.sim import Plant
+
+    e = entry(name)
+    if e.name not in simulated():
+        raise ConfigError(f"robot {e.name!r} has no simulated plant; these do: "
+                          f"{', '.join(simulated())}")
+    p = Plant.from_urdf(urdf_path(e.name),
+                        package_dirs={ERD_DISTRIBUTION: example_robot_data_dir().parent})
+    p.data.qpos[:] = e.home
+    p.forward()
+    return p
 
 
 def backend_of(model: RobotModel) -> str:

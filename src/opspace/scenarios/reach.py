@@ -1,11 +1,17 @@
-"""``reach``: the effector leaves the arm's workspace; the base follows through the posture."""
+"""``reach``: the effector leaves the arm's workspace; the base follows through the posture.
+
+``-o robot=NAME`` runs the same controller on a fixed-base URDF arm of ``example-robot-data``
+(:func:`opspace.robots.catalog.simulated`): a shorter line ``ARM_MOVE`` inside its workspace.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
 from opspace import robots
+from opspace._validate import OneOf
 from opspace.recipes import ARM, Q_ARM, REACH, reach_controller
+from opspace.robots import catalog
 from opspace.scenarios._run import RunConfig, finish_run
 from opspace.session import servo_loop
 from opspace.sim import Plant, Recorder
@@ -21,8 +27,9 @@ DESCRIPTION = (
     "the arm's reach while the effector task stays decoupled.")
 DURATION = 10.0
 #: ``-o key=value`` options and their valid values (checked before a run)
-OPTIONS = {}
+OPTIONS = {"robot": OneOf("platform", *catalog.simulated())}
 MOVE = np.array([2.0, 0.8, 0.0])  # effector displacement (m)
+ARM_MOVE = np.array([0.1, 0.2, -0.1])  # a fixed-base arm's effector displacement (m)
 MOVE_TIME = 6.0  # s
 CHANNELS = [("tau", "nv"), ("ee_pos", (3,)), ("ee_target", (3,)), ("base_xy", (2,)),
             ("ee_err", ()), ("ee_rot_err", ()), ("arm_dev", ()), ("saturated", ())]
@@ -39,27 +46,38 @@ class ReachSession:
     """
 
     def __init__(self, seed: int = 0, duration: float | None = None, *, record: bool = True,
-                 target=None):
-        self.model = model = robots.stanford_platform()
-        self.plant = plant = Plant(robots.platform_room(poses=[(-1.5, -0.6, 0.0)]))
+                 target=None, robot: str = "platform"):
+        if robot == "platform":
+            self.model = model = robots.stanford_platform()
+            self.plant = plant = Plant(robots.platform_room(poses=[(-1.5, -0.6, 0.0)]))
+            self.port = plant.port(model, "platform1/")
+            plant.reset("home")
+            self.ctl, self.task = reach_controller(model)
+            self.arm_idx = np.array([model.dof_index(j) for j in ARM])
+            self.q_arm, self.move = Q_ARM, MOVE
+        else:  # a fixed-base URDF arm, started at rest in its home posture
+            e = catalog.entry(robot)
+            self.model = model = catalog.load(e.name)
+            self.plant = plant = catalog.plant(e.name)
+            self.port = plant.port(model)
+            self.ctl, self.task = reach_controller(model, effector=e.effector, q_nominal=e.home)
+            self.arm_idx, self.q_arm, self.move = np.arange(model.nv), np.array(e.home), ARM_MOVE
+        self.mobile = robot == "platform"
         self.dt = plant.dt
-        self.port = plant.port(model, "platform1/")
-        plant.reset("home")
-        self.ctl, self.task = reach_controller(model)
-        self.x0, self.R0 = model.frame_pose(self.port.q().copy(), "ee")
+        self.x0, self.R0 = model.frame_pose(self.port.q().copy(), self.task.position.frame)
         self.steps = int(round((duration or DURATION) / plant.dt))
         self.rec = Recorder(plant, self.steps) if record else None
         if self.rec is not None:
             for name, shape in CHANNELS:
                 self.rec.channel(name, (model.nv,) if shape == "nv" else shape)
-        self.arm_idx = np.array([model.dof_index(j) for j in ARM])
         self.target = self.line if target is None else target
         self.last: dict = {}
 
     def line(self, t: float):
         """The scenario's effector targets at time ``t`` (s): position, velocity, acceleration
-        (m, m/s, m/s²) on the minimum-jerk line ``MOVE`` in ``MOVE_TIME``."""
-        return min_jerk(self.x0, self.x0 + MOVE, MOVE_TIME, t)
+        (m, m/s, m/s²) on the minimum-jerk line ``MOVE`` (an arm's ``ARM_MOVE``) in
+        ``MOVE_TIME``."""
+        return min_jerk(self.x0, self.x0 + self.move, MOVE_TIME, t)
 
     def step(self) -> None:
         plant, task, port = self.plant, self.task, self.port
@@ -68,10 +86,11 @@ class ReachSession:
         q, v = port.q(), port.v()
         tau = self.ctl.compute(q, v)
         port.apply(tau)
-        self.last = dict(tau=tau, ee_pos=task.position.error + x_d, ee_target=x_d, base_xy=q[:2],
+        self.last = dict(tau=tau, ee_pos=task.position.error + x_d, ee_target=x_d,
+                         base_xy=q[:2] if self.mobile else np.zeros(2),
                          ee_err=np.linalg.norm(task.position.error),
                          ee_rot_err=np.linalg.norm(task.orientation.error),
-                         arm_dev=np.linalg.norm(q[self.arm_idx] - Q_ARM),
+                         arm_dev=np.linalg.norm(q[self.arm_idx] - self.q_arm),
                          saturated=self.ctl.saturated)
         if self.rec is not None:
             self.rec.record(**self.last)
@@ -83,7 +102,6 @@ class ReachSession:
     def metrics(self) -> dict:
         log = self.rec.log()
         base_xy = log["base_xy"]
-        shoulder_reach = np.linalg.norm(MOVE)  # the arm alone reaches < 0.9 m from its shoulder
         return {
             "ee_rms_err_m": float(np.sqrt(np.mean(log["ee_err"] ** 2))),
             "ee_max_err_m": float(log["ee_err"].max()),
@@ -92,13 +110,13 @@ class ReachSession:
             "max_torque_ratio": float(np.max(np.abs(log["tau"]) / self.model.limits.tau)),
             "saturated_steps": int(log["saturated"].sum()),
             "base_travel_m": float(np.sum(np.linalg.norm(np.diff(base_xy, axis=0), axis=1))),
-            "effector_travel_m": float(shoulder_reach),
+            "effector_travel_m": float(np.linalg.norm(self.move)),
             "arm_posture_dev_final_rad": float(log["arm_dev"][-1]),
         }
 
 
 def session(cfg: RunConfig) -> ReachSession:
-    return ReachSession(cfg.seed, cfg.duration)
+    return ReachSession(cfg.seed, cfg.duration, robot=cfg.options.get("robot", "platform"))
 
 
 def run(cfg: RunConfig) -> dict:
@@ -122,6 +140,7 @@ def run(cfg: RunConfig) -> dict:
                description=DESCRIPTION,
                params={"kp": REACH["kp"], "k_base": REACH["k_base"],
                        "k_arm": REACH["k_arm"], "kv_posture": REACH["kv_posture"],
-                       "move_m": MOVE.tolist(), "move_time_s": MOVE_TIME},
+                       "move_m": s.move.tolist(), "move_time_s": MOVE_TIME,
+                       "robot": cfg.options.get("robot", "platform")},
                plots=plots, loops={"": loop})
     return metrics

@@ -40,6 +40,54 @@ class Plant:
             mujoco.mj_saveLastXML(str(Path(tmp) / "scene.xml"), self.model)
             self.xml = (Path(tmp) / "scene.xml").read_text()
 
+    @classmethod
+    def from_urdf(cls, path: str | Path, *, package_dirs: dict[str, Path] | None = None,
+                  dt: float = 0.001) -> Plant:
+        """A plant simulating the URDF robot at ``path``: MuJoCo's own URDF import (the same
+        links, joints, inertias, limits and joint damping that Pinocchio reads), one motor per
+        hinge/slide joint (gear 1, ``ctrl`` = τ), a floor and a light, timestep ``dt`` (s).
+
+        The URDF's collision meshes are drawn but collide with nothing (``contype = 0``): the
+        arm is simulated as its rigid-body dynamics, without self-contact. ``package_dirs``
+        maps ``package://NAME/…`` mesh URIs to folders (missing meshes: ModelLoadError).
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise ModelLoadError(f"URDF not found: {path}")
+        try:
+            spec = mujoco.MjSpec.from_file(str(path))
+        except Exception as e:  # MuJoCo raises ValueError (parse) or its own errors
+            raise ModelLoadError(f"MuJoCo cannot parse URDF {path}: {e}") from e
+        dirs = package_dirs or {}
+        for mesh in spec.meshes:
+            uri = mesh.file
+            if uri.startswith("package://"):
+                package, _, rest = uri[len("package://"):].partition("/")
+                if package not in dirs:
+                    raise ModelLoadError(f"URDF {path.name}: mesh {uri!r} is in package "
+                                         f"{package!r}, not in package_dirs")
+                mesh.file = str(Path(dirs[package]) / rest)
+            elif not Path(uri).is_absolute():
+                mesh.file = str(path.parent / uri)
+        for geom in spec.geoms:
+            geom.contype = geom.conaffinity = 0
+        for joint in spec.joints:
+            if joint.type in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
+                motor = spec.add_actuator()
+                motor.name, motor.target = joint.name, joint.name
+                motor.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        spec.option.timestep = dt
+        spec.compiler.discardvisual = False  # it would drop the drawn-only geoms
+        spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE,
+                                size=[3.0, 3.0, 0.05], rgba=[0.8, 0.8, 0.8, 1.0],
+                                contype=0, conaffinity=0)
+        spec.worldbody.add_light(pos=[0.0, 0.0, 3.0], dir=[0.0, 0.0, -1.0])
+        try:
+            spec.compile()
+        except ValueError as e:
+            raise ModelLoadError(f"MuJoCo cannot compile URDF {path}: {e}") from e
+        return cls(spec.to_xml())
+
     # ------------------------------------------------------------------ scene
     def save_xml(self, path: str | Path) -> Path:
         """Write the exact MJCF that was compiled into this plant (``scene.xml``)."""
