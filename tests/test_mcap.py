@@ -160,6 +160,41 @@ def test_strip_and_obstacles_as_scene_entities(tmp_path):
     np.testing.assert_array_equal(st["mocap_pos"][15], log["mocap_pos"][10])
 
 
+def test_protective_hull_at_the_robot_and_along_the_strip(tmp_path):
+    """The hull's spheres: locked to their body's frame (local centres, diameters 2 r), and at
+    each configuration of a logged strip, where a rotation about z by the configuration's angle
+    puts them (``p = x_b + R_z(θ) c``, computed here by hand)."""
+    xml = """<mujoco><worldbody>
+      <body name="link" pos="0.5 0 0.1"><joint name="yaw" type="hinge" axis="0 0 1"/>
+        <geom type="box" size="0.3 0.05 0.05" pos="0.3 0 0"/></body>
+    </worldbody></mujoco>"""
+    (tmp_path / "scene.xml").write_text(xml)
+    model = mujoco.MjModel.from_xml_string(xml)
+    T, link = 10, mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "link")
+    centres, radii = np.array([[0.1, 0.0, 0.0], [0.5, 0.0, 0.02]]), np.array([0.07, 0.09])
+    thetas = np.array([0.0, np.pi / 2, np.pi])
+    log = {"time": np.arange(T) * 0.001, "qpos": np.zeros((T, 1)), "qvel": np.zeros((T, 1)),
+           "ctrl": np.zeros((T, 0)), "hull_body": np.array([link, link]),
+           "hull_centres": centres, "hull_radii": radii, "strip_qpos_adr": np.array([0]),
+           "strip_q_0": thetas[:, None], "strip_xy_0": np.zeros((3, 2))}
+    path = write_mcap(tmp_path, log, model)
+    msgs = {t: m for t, _, m in decoded_messages(path, ["/scene/hull", "/scene/strip"])}
+    (locked,) = msgs["/scene/hull"].entities
+    assert locked.frame_id == "link" and locked.frame_locked
+    got = [(s.pose.position.x, s.pose.position.y, s.pose.position.z, s.size.x)
+           for s in locked.spheres]
+    np.testing.assert_allclose(got, np.c_[centres, 2 * radii])
+    strip = {e.id: e for e in msgs["/scene/strip"].entities}
+    spheres = strip["strip_hull_0"].spheres
+    assert len(spheres) == len(thetas) * len(radii)
+    want = []
+    for th in thetas:
+        R = np.array([[np.cos(th), -np.sin(th), 0], [np.sin(th), np.cos(th), 0], [0, 0, 1]])
+        want += [np.array([0.5, 0.0, 0.1]) + R @ c for c in centres]
+    np.testing.assert_allclose([(s.pose.position.x, s.pose.position.y, s.pose.position.z)
+                                for s in spheres], want, atol=1e-12)
+
+
 def test_replay_renders_the_same_frames_from_mcap_and_npz(reach_run):
     a, b = load_run(reach_run, source="npz"), load_run(reach_run, source="mcap")
     np.testing.assert_allclose(b.time, a.time, rtol=0, atol=0.5e-9)  # MCAP times are integer ns

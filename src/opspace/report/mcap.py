@@ -24,7 +24,12 @@ topic                  schema                    content, rate
 ``/scene/obstacles``   ``foxglove.SceneUpdate``  once: the mocap bodies (obstacles; ``person*``
                                                  are people), locked to their frames
 ``/scene/strip``       ``foxglove.SceneUpdate``  once: the plan and the logged elastic-strip
-                                                 configurations (base path, ``strip_xy_k``)
+                                                 configurations (base path, ``strip_xy_k``); the
+                                                 protective hull's spheres at every
+                                                 configuration of each logged strip
+                                                 (``strip_q_k``, ``strip_hull_k``)
+``/scene/hull``        ``foxglove.SceneUpdate``  once: the robot's protective hull, its spheres
+                                                 locked to the frames of their bodies
 ``/scene/targets``     ``foxglove.SceneUpdate``  at ``scene_rate`` Hz: a sphere at each 3-D
                                                  ``*_target`` / ``*_ref`` channel (world, m)
 ``/events``            ``foxglove.Log``          each event of ``events.json`` (tunnel broken,
@@ -193,6 +198,49 @@ def _strip_entities(fg, log, t0):
     return ents
 
 
+def _hull_entities(fg, model, log, qpos0, t0):
+    """The protective hull (``hull_body``, ``hull_centres``, ``hull_radii``): one frame-locked
+    entity per body carrying spheres, and the hull at every configuration of each strip
+    ``strip_q_k`` (its joints at ``qpos[strip_qpos_adr]``, the rest of the scene at ``qpos0``)."""
+    if not all(k in log for k in ("hull_body", "hull_centres", "hull_radii")):
+        return [], []
+    body = np.asarray(log["hull_body"], int)
+    c, r = np.asarray(log["hull_centres"], float), np.asarray(log["hull_radii"], float)
+    col = _color(fg, (0.2, 0.8, 0.3, 0.25))
+    unit = (1, 0, 0, 0)
+
+    def sphere(p, radius):
+        return fg.SpherePrimitive(pose=_pose(fg, p, unit), color=col,
+                                  size=fg.Vector3(x=2 * radius, y=2 * radius, z=2 * radius))
+
+    locked = []
+    for b in np.unique(body):
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(b)) or f"body{b}"
+        m = body == b
+        locked.append(fg.SceneEntity(
+            timestamp=fg.Timestamp(0, 0), frame_id=name, id=f"hull/{name}", frame_locked=True,
+            spheres=[sphere(p, radius) for p, radius in zip(c[m], r[m], strict=True)],
+            metadata=[fg.KeyValuePair(key="kind", value="protective hull")]))
+    along = []
+    adr = np.asarray(log.get("strip_qpos_adr", []), int)
+    d = mujoco.MjData(model)
+    for k in sorted(k for k in log if k.startswith("strip_q_")):
+        Q = np.asarray(log[k], float)
+        if not adr.size or Q.ndim != 2 or Q.shape[1] != adr.size:
+            continue
+        spheres = []
+        for q in Q:  # world centres p = x_b + R_b c of every sphere, configuration by configuration
+            d.qpos[:] = qpos0
+            d.qpos[adr] = q
+            mujoco.mj_kinematics(model, d)
+            p = d.xpos[body] + np.einsum("pij,pj->pi", d.xmat[body].reshape(-1, 3, 3), c)
+            spheres += [sphere(x, radius) for x, radius in zip(p, r, strict=True)]
+        along.append(fg.SceneEntity(
+            timestamp=t0, frame_id="world", id=k.replace("strip_q_", "strip_hull_"),
+            spheres=spheres, metadata=[fg.KeyValuePair(key="kind", value="strip hull")]))
+    return locked, along
+
+
 def _target_keys(log, keys):
     return [k for k in keys if (k.endswith("_target") or k.endswith("_ref"))
             and np.asarray(log[k]).shape[1:] == (3,)]
@@ -311,7 +359,11 @@ def write_mcap(run_dir: str | Path, log: Mapping[str, np.ndarray], model: mujoco
             fg.SceneUpdate(entities=robots_), log_time=t_first)
         ch.SceneUpdateChannel("/scene/obstacles", context=ctx).log(
             fg.SceneUpdate(entities=obstacles), log_time=t_first)
-        strip = _strip_entities(fg, log, t0)
+        hull, strip_hulls = _hull_entities(fg, model, log, qpos[0] if T else model.qpos0, t0)
+        if hull:
+            ch.SceneUpdateChannel("/scene/hull", context=ctx).log(
+                fg.SceneUpdate(entities=hull), log_time=t_first)
+        strip = _strip_entities(fg, log, t0) + strip_hulls
         if strip:
             ch.SceneUpdateChannel("/scene/strip", context=ctx).log(
                 fg.SceneUpdate(entities=strip), log_time=t_first)

@@ -368,7 +368,7 @@ class AvoidanceSession:
         if i % 5 == 0:
             self.clear_now = self.monitor.distance(d)
         if self.rec is not None and i % self.snap_every == 0 and self.modify:
-            self.snapshots.append(self.strip.Q[:, :2].copy())
+            self.snapshots.append(self.strip.Q.copy())
         st = ex.status
         if self.reached_t is None and ex.state == "done":
             self.reached_t = t
@@ -422,8 +422,15 @@ class AvoidanceSession:
         out.mkdir(parents=True, exist_ok=True)
         rec.arrays["plan_xy"] = self.plan_xy
         snaps = self.snapshots[:6]
-        for k, s in enumerate(snaps):
-            rec.arrays[f"strip_xy_{k}"] = s
+        for k, Q in enumerate(snaps):  # the strip's configurations (K, nq) at six times
+            rec.arrays[f"strip_xy_{k}"] = Q[:, :2]
+            rec.arrays[f"strip_q_{k}"] = Q
+        # what log.mcap needs to draw the protective hull, at the robot and along each strip
+        hull = kin.hull
+        rec.arrays["hull_body"] = hull.body_ids[hull.body_index]  # MuJoCo body of each sphere
+        rec.arrays["hull_centres"] = hull.local_centres  # (P, 3) m, in that body's frame
+        rec.arrays["hull_radii"] = hull.radii  # (P,) m
+        rec.arrays["strip_qpos_adr"] = self.port.qadr  # where a strip configuration goes in qpos
         plots = _plots(rec.log(), spec, snaps, self.plan_xy, params, self.modify)
         if self.update_ms:
             _timing_plot(out, np.asarray(self.update_ms))
