@@ -19,7 +19,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from opspace import robots
+from opspace import backend, robots
 from opspace.cli import main as cli_main
 from opspace.dynamics import operational_space
 from opspace.errors import ConfigError
@@ -82,6 +82,9 @@ def test_named_robot_operational_space(name, seed, record_property):
     model = robots.load(name)
     e = robots.catalog.entry(name)
     record_property("backend", robots.catalog.backend_of(model))
+    # on the compiled backend (the default where the kernel is built: CI, tests/conftest.py),
+    # every named robot runs on the kernel
+    assert (model.kernel_model is not None) == (backend.default() == "compiled")
     assert model.nv >= 5 and e.effector in model.frame_names
     q, v = _state(model, seed)
     os_ = operational_space(model, q, v, e.effector)
