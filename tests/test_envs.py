@@ -14,7 +14,7 @@ from opspace.envs.reach import MAX_STEP, SUCCESS
 
 IDS = list(opspace.envs.ENV_IDS)
 SHORT = {"opspace/Reach-v0": dict(duration=1.0), "opspace/Vacuum-v0": dict(duration=1.0),
-         "opspace/Avoid-v0": dict(duration=1.0)}
+         "opspace/Avoid-v0": dict(duration=1.0), "opspace/Carry-v0": dict(duration=0.5)}
 
 
 @pytest.mark.parametrize("env_id", IDS)
@@ -124,3 +124,27 @@ def test_avoid_offset_moves_the_base():
     assert obs["offset"][1] == MAX_OFFSET
     assert abs(env.s.port.q()[1] - MAX_OFFSET) < 0.15
     assert not info["contact"]
+
+
+def test_scripted_lead_brings_the_carried_load_to_its_goal():
+    """Lead the handle to where it is when the load is at its goal (target − handle = goal −
+    load, within the action bound): the two platforms carry the load there (its centre from the plant's free-joint state, not from the env), neither grasp lets
+    go, and the internal force stays at the team's 20 N squeeze (tension ≈ −20 N)."""
+    from opspace.envs.carry import GOAL_TOL
+    from opspace.envs.carry import MAX_STEP as LEAD_STEP
+
+    env = gym.make("opspace/Carry-v0", duration=8.0).unwrapped
+    obs, _ = env.reset(seed=1)
+    d0 = np.linalg.norm(obs["goal_error"])
+    assert d0 > 0.45
+    terminated = truncated = False
+    tensions = []
+    while not (terminated or truncated):
+        obs, r, terminated, truncated, info = env.step(
+            np.clip(obs["goal_error"] - obs["handle_error"], -LEAD_STEP, LEAD_STEP))
+        tensions.append(obs["tension"][0])
+    pos = env.s.plant.data.xpos[env.s.plant.body_id("object")]
+    assert terminated and info["success"] and not info["released"]
+    assert np.linalg.norm(env.goal - pos[:2]) < GOAL_TOL
+    assert abs(np.median(tensions) + 20.0) < 5.0
+    env.close()

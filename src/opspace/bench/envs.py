@@ -46,4 +46,5 @@ def env_rate(env_id: str, policy_steps: int = 40, **kwargs) -> dict:
 def suite(quick: bool = False) -> dict:
     steps = 10 if quick else 40
     return {env_id: env_rate(env_id, steps)
-            for env_id in ("opspace/Reach-v0", "opspace/Vacuum-v0", "opspace/Avoid-v0")}
+            for env_id in ("opspace/Reach-v0", "opspace/Vacuum-v0", "opspace/Avoid-v0",
+                           "opspace/Carry-v0")}

@@ -6,6 +6,8 @@ Importing :mod:`opspace.envs` registers them (``gymnasium.make("opspace/Reach-v0
   (m) to reach a goal beyond the arm's reach.
 - ``opspace/Vacuum-v0`` (:class:`~opspace.envs.vacuum.VacuumEnv`): nozzle displacements in the
   floor plane (m) and the desired normal force (N) to vacuum a floor area.
+- ``opspace/Carry-v0`` (:class:`~opspace.envs.carry.CarryEnv`): the handle target (m) of a
+  person leading a load that two platforms carry, to a goal on the floor.
 - ``opspace/Avoid-v0`` (:class:`~opspace.envs.avoid.AvoidEnv`): offsets of the base reference
   from the plan (m) to keep clear of a crossing platform.
 
@@ -20,14 +22,16 @@ from __future__ import annotations
 import gymnasium as gym
 
 from opspace.envs.avoid import AvoidEnv
+from opspace.envs.carry import CarryEnv
 from opspace.envs.reach import ReachEnv
 from opspace.envs.vacuum import VacuumEnv
 
-__all__ = ["AvoidEnv", "ReachEnv", "VacuumEnv", "ENV_IDS"]
+__all__ = ["AvoidEnv", "CarryEnv", "ReachEnv", "VacuumEnv", "ENV_IDS"]
 
 ENV_IDS = {"opspace/Reach-v0": "opspace.envs.reach:ReachEnv",
            "opspace/Vacuum-v0": "opspace.envs.vacuum:VacuumEnv",
-           "opspace/Avoid-v0": "opspace.envs.avoid:AvoidEnv"}
+           "opspace/Avoid-v0": "opspace.envs.avoid:AvoidEnv",
+           "opspace/Carry-v0": "opspace.envs.carry:CarryEnv"}
 
 for _id, _entry in ENV_IDS.items():
     if _id not in gym.registry:

@@ -90,8 +90,7 @@ class SessionEnv(gym.Env):
             step()
             self._substep(k)
         self.servo_steps += self.n_substeps
-        q = self.s.port.q()
-        if not np.all(np.isfinite(q)):
+        if not np.all(np.isfinite(self.s.plant.data.qpos)):
             raise StateError("the plant state became non-finite")
         reward, terminated = self._reward()
         truncated = self.servo_steps >= self.s.steps and not terminated
