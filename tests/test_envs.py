@@ -128,8 +128,9 @@ def test_avoid_offset_moves_the_base():
 
 def test_scripted_lead_brings_the_carried_load_to_its_goal():
     """Lead the handle to where it is when the load is at its goal (target − handle = goal −
-    load, within the action bound): the two platforms carry the load there (its centre from the plant's free-joint state, not from the env), neither grasp lets
-    go, and the internal force stays at the team's 20 N squeeze (tension ≈ −20 N)."""
+    load, within the action bound): the two platforms carry the load there (its centre from the
+    plant's free-joint state, not from the env), neither grasp lets go, and the internal force
+    stays at the team's 20 N squeeze (tension ≈ −20 N)."""
     from opspace.envs.carry import GOAL_TOL
     from opspace.envs.carry import MAX_STEP as LEAD_STEP
 
