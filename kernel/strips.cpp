@@ -426,11 +426,14 @@ struct Strip
   // (Δq[:, cols] = targets − Q[:, cols], Δq[-1] = 0, clamped to 4 max_step). With velocity
   // (N, 3) and speed > 0, obstacle k is met by configuration j where it will be when the robot
   // gets there: translated by velocity_k t_j, t_j = min(along_j / speed, horizon), along_j the
-  // path length of the fastest control point from the robot (strip_clearance's ``t``).
+  // path length of the fastest control point from the robot (strip_clearance's ``t``); with
+  // turn_lo / turn_hi (N, 3) the motion of obstacle k's reference point c_k (its bounding-sphere
+  // centre) reflects at its learned turning points (clearance.predicted_shift).
   nb::tuple update(nb::handle Q_, nb::handle rest_, nb::handle sc, nb::handle sr, nb::handle ca,
                    nb::handle cab, nb::handle cinv, nb::handle cr, nb::handle cperp, nb::handle bc,
                    nb::handle bR, nb::handle bh, nb::handle hu, nb::handle task_cols,
-                   nb::handle targets, nb::handle velocity, double speed, double horizon)
+                   nb::handle targets, nb::handle velocity, double speed, double horizon,
+                   nb::handle turn_lo, nb::handle turn_hi)
   {
     In Qa(Q_, "Q", NPY_DOUBLE, {-1, nq});
     const npy_intp n = Qa.n();
@@ -506,12 +509,49 @@ struct Strip
       for (npy_intp j = 1; j < n; ++j)
         along += seg[j - 1], tj[j] = std::min(along / speed, horizon);
     }
-    // the query point p of configuration j against obstacle k: p − velocity_k t_j
+    const double *tlo = nullptr, *thi = nullptr;
+    nb::object tlo_ref, thi_ref;
+    if (vel && !turn_lo.is_none())
+    {
+      In a(turn_lo, "turn_lo", NPY_DOUBLE, {N, 3});
+      tlo_ref = a.ref, tlo = a.d();
+    }
+    if (vel && !turn_hi.is_none())
+    {
+      In a(turn_hi, "turn_hi", NPY_DOUBLE, {N, 3});
+      thi_ref = a.ref, thi = a.d();
+    }
+    // the position x of a point that started at c, reflected at lo <= c <= hi (clearance._reflect)
+    auto reflect = [](double x, double c, double lo, double hi) {
+      if (std::isfinite(lo) && std::isfinite(hi) && hi - lo > 1e-9 && c >= lo && c <= hi)
+      {
+        const double L2 = 2.0 * (hi - lo);
+        double y = std::fmod(x - lo, L2);
+        if (y < 0.0)
+          y += L2;
+        return lo + std::min(y, L2 - y);
+      }
+      if (x > hi && c <= hi)
+        return 2.0 * hi - x;
+      if (x < lo && c >= lo)
+        return 2.0 * lo - x;
+      return x;
+    };
+    // the query point p of configuration j against obstacle k: p − s_k(t_j), the shift
+    // velocity_k t_j (reflected at the turning points, if any)
     auto query = [&](const double * p, npy_intp j, npy_intp k, double * q) -> const double * {
       if (!vel || tj[j] == 0.0)
         return p;
       for (int u = 0; u < 3; ++u)
-        q[u] = p[u] - vel[3 * k + u] * tj[j];
+      {
+        double s = vel[3 * k + u] * tj[j];
+        if (tlo || thi)
+        {
+          const double c = bsph[4 * k + u];
+          s = reflect(c + s, c, tlo ? tlo[3 * k + u] : -kInf, thi ? thi[3 * k + u] : kInf) - c;
+        }
+        q[u] = p[u] - s;
+      }
       return q;
     };
 
@@ -778,5 +818,6 @@ NB_MODULE(_strips, m)
          nb::arg("capsule_inv_l2"), nb::arg("capsule_radii"), nb::arg("capsule_perp"),
          nb::arg("box_centres"), nb::arg("box_rotations"), nb::arg("box_half_sizes"),
          nb::arg("human"), nb::arg("task_cols").none(), nb::arg("targets").none(),
-         nb::arg("velocity").none(), nb::arg("speed"), nb::arg("horizon"));
+         nb::arg("velocity").none(), nb::arg("speed"), nb::arg("horizon"),
+         nb::arg("turn_lo").none() = nb::none(), nb::arg("turn_hi").none() = nb::none());
 }

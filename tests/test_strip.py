@@ -19,6 +19,7 @@ from opspace.strips.strip import (
     FrameTask,
     JointTask,
     StripParams,
+    chord_targets,
     internal_forces,
     internal_potential,
 )
@@ -226,6 +227,74 @@ def test_strip_without_obstacles_converges_to_the_straight_line(model, kin):
     assert np.abs(strip.Q[:, 1]).max() < 0.01  # m
     assert np.abs(strip.Q[:, 2]).max() < 0.02  # rad
     np.testing.assert_array_equal(strip.Q[:, 3:], np.tile(Q_ARM, (strip.n, 1)))
+
+
+def test_chord_targets_are_the_minimum_of_the_internal_potential(model, kin):
+    """On a translating base (yaw constant) the chord between anchors, spaced by the rest
+    lengths, has V_int = 0 (internal_potential, the spring law) and anchors stay put."""
+    strip = transport_strip(model, kin)
+    n = strip.n
+    rng = np.random.default_rng(3)
+    Q = strip.Q.copy()
+    Q[1:-1, 1] += rng.uniform(-0.3, 0.3, n - 2)
+    Q[1:-1, 0] += rng.uniform(-0.05, 0.05, n - 2)
+    anchored = np.zeros(n, bool)
+    anchored[[n // 3, n // 2]] = True
+    T = chord_targets(Q, strip.rest, anchored)
+    np.testing.assert_array_equal(T[anchored], Q[anchored])
+    np.testing.assert_array_equal(T[[0, -1]], Q[[0, -1]])
+    V = internal_potential(kin.points(T), strip.rest, strip.params.k_c)
+    V_bent = internal_potential(kin.points(Q), strip.rest, strip.params.k_c)
+    free = ~anchored
+    free[[0, -1]] = False
+    assert V[free].max() < 1e-20 < V_bent[free].max()
+
+
+def test_straightening_converges_at_its_rate_without_overshoot(model, kin):
+    """Without obstacles, a strip bent by 0.25 m straightens at least as fast as (1 − β)^k
+    (β = straighten, the contraction's rate per update) and monotonically; the internal forces
+    alone are far slower."""
+    beta = 0.03
+    out = {}
+    for b in (0.0, beta):
+        strip = transport_strip(model, kin, StripParams(straighten=b))
+        n = strip.n
+        strip.Q[1:-1, 1] += 0.25 * np.sin(np.linspace(0, np.pi, n)[1:-1])
+        dev = [np.abs(strip.Q[:, 1]).max()]
+        for _ in range(150):
+            assert strip.update(Obstacles()).ok
+            dev.append(np.abs(strip.Q[:, 1]).max())
+        out[b] = np.array(dev)
+    d = out[beta]
+    k = np.arange(d.size)
+    assert np.all(d <= 0.25 * (1 - beta) ** k + 1e-9)
+    assert np.all(np.diff(d) <= 1e-12)  # no oscillation
+    assert d[-1] < 0.01 < 0.1 < out[0.0][-1]
+
+
+def test_straightening_leaves_configurations_in_an_influence_zone_alone(model, kin):
+    """The explicit contraction moves only configurations out of every influence zone: one
+    update with and without it differ nowhere else, and a strip bent by an obstacle keeps its
+    clearance."""
+    obs = Obstacles(sphere_centres=[[0.0, 0.75, 0.5]], sphere_radii=[0.3])
+    a = transport_strip(model, kin, StripParams(straighten=0.05))
+    b = transport_strip(model, kin)
+    for _ in range(300):
+        a.update(obs)
+        b.update(obs)
+    worst = [nearest_obstacle(kin.points(s.Q).reshape(-1, 3), np.tile(kin.radii, s.n),
+                              obs).distance.min() for s in (a, b)]
+    assert worst[0] >= worst[1] - 0.01
+    b = a.copy()
+    b.params = StripParams()
+    Q0 = a.Q.copy()
+    a.update(obs)
+    b.update(obs)
+    cl = a.last_clearance()
+    near = np.any(cl.potential > 0.0, axis=1)
+    assert near.any() and (~near[1:-1]).any()
+    np.testing.assert_array_equal(a.Q[near], b.Q[near])
+    assert np.abs(a.Q[~near] - Q0[~near]).max() > 0.0
 
 
 def test_strip_never_reaches_a_static_obstacle(model, kin):
@@ -468,3 +537,76 @@ def test_local_minimum_is_reported(model, kin):
     obs2 = Obstacles(sphere_centres=[[0.0, 0.75, 0.5]], sphere_radii=[0.3])
     fails = [strip2.update(obs2).failure for _ in range(300)]
     assert "local_minimum" in fails
+
+
+# ---------------------------------------------------------------------------------------------
+# obstacles that turn back: learned turning points, reflected prediction
+# ---------------------------------------------------------------------------------------------
+
+
+def _beat(y0, lo, hi, speed, t_end):
+    """A Mover going back and forth between lo and hi (m, along y) at speed (m/s), at y0 when
+    t = 0 moving towards hi: the world's own piecewise-linear motion (avoid-many's kind)."""
+    from opspace.strips.scenario import Mover
+
+    T = (hi - lo) / speed
+    t0 = -(y0 - lo) / speed  # when it left lo
+    times = t0 + T * np.arange(int(np.ceil((t_end - t0) / T)) + 2)
+    ys = np.where(np.arange(times.size) % 2 == 0, lo, hi)
+    return Mover("obstacle0", times, np.c_[np.full(times.size, 0.4), ys])
+
+
+def test_predicted_shift_is_the_triangle_wave_between_learned_turning_points():
+    """With its turning points known, the prediction of an obstacle going back and forth is
+    where it really is (the world's piecewise-linear Mover) for every horizon; without, the
+    straight line v t; with only the far one, its mirror image there."""
+    from opspace.strips.clearance import predicted_shift
+
+    lo, hi, v, y0 = -0.6, 0.5, 0.25, 0.1
+    mv = _beat(y0, lo, hi, v, 30.0)
+    c = np.array([[0.4, y0, 0.5]])
+    t = np.linspace(0.0, 25.0, 2001)
+    base = dict(sphere_centres=c, sphere_radii=[0.1], velocity=[[0.0, v, 0.0]])
+    full = Obstacles(**base, turn_lo=[[-np.inf, lo, -np.inf]], turn_hi=[[np.inf, hi, np.inf]])
+    truth = np.array([mv.at(tt) for tt in t])
+    pred = c[0] + predicted_shift(full, np.zeros(t.size, int), t)
+    np.testing.assert_allclose(pred[:, 1], truth[:, 1], atol=1e-9)
+    np.testing.assert_array_equal(pred[:, [0, 2]], np.tile(c[0, [0, 2]], (t.size, 1)))
+    free = predicted_shift(Obstacles(**base), np.zeros(t.size, int), t)
+    np.testing.assert_allclose(free[:, 1], v * t, atol=1e-12)
+    one = Obstacles(**base, turn_hi=[[np.inf, hi, np.inf]])
+    y1 = y0 + predicted_shift(one, np.zeros(t.size, int), t)[:, 1]
+    np.testing.assert_allclose(y1, np.where(y0 + v * t > hi, 2 * hi - y0 - v * t, y0 + v * t),
+                               atol=1e-12)
+
+
+def test_perception_learns_where_an_obstacle_turns_back():
+    """Perception, fed a mocap sphere going back and forth as the scenario moves it, records
+    its turning points within the distance it moves in one velocity window, and only after it
+    has turned there."""
+    from opspace.strips.perception import Perception
+
+    xml = """<mujoco><worldbody><body name="obstacle0" mocap="true" pos="0.4 0 0.5">
+      <geom type="sphere" size="0.1"/></body></worldbody></mujoco>"""
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    lo, hi, v = -0.6, 0.5, 0.25
+    mv = _beat(0.1, lo, hi, v, 12.0)
+    per = Perception(m, obstacle_prefixes=("obstacle",))
+    seen = []
+    for i in range(12000):
+        d.time = i * 1e-3
+        d.mocap_pos[0, :2] = mv.at(d.time)
+        mujoco.mj_kinematics(m, d)
+        if i % 5 == 0:
+            o = per(d)
+            seen.append((d.time, o.turn_lo, o.turn_hi))
+    tol = v * per.window + 1e-9
+    for tt, tlo, thi in seen:
+        t_hi = (hi - 0.1) / v  # first time at hi; at lo after another (hi − lo)/v
+        if tt < t_hi:
+            assert tlo is None or not np.isfinite(tlo).any()
+            assert thi is None or not np.isfinite(thi).any()
+    _, tlo, thi = seen[-1]
+    assert hi - tol <= thi[0, 1] <= hi and lo <= tlo[0, 1] <= lo + tol
+    assert not np.isfinite(tlo[0, [0, 2]]).any() and not np.isfinite(thi[0, [0, 2]]).any()

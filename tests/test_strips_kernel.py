@@ -35,9 +35,11 @@ def robot(request):
     return _kin(request.param)
 
 
-def _obstacles(rng, pts, n_each=6, human=True, moving=False):
+def _obstacles(rng, pts, n_each=6, human=True, moving=False, turns=False):
     """Obstacles of every kind placed near random control points (many within d0, some
-    penetrating), a third of them tagged human; with ``moving`` random velocities (m/s)."""
+    penetrating), a third of them tagged human; with ``moving`` random velocities (m/s); with
+    ``turns`` turning points within 0.3 m of each reference point (some axes without, some on
+    the wrong side)."""
     def near(k):
         return pts[rng.integers(0, pts.shape[0], k)] + rng.normal(0.0, 0.25, (k, 3))
 
@@ -45,13 +47,28 @@ def _obstacles(rng, pts, n_each=6, human=True, moving=False):
     rot *= np.sign(np.linalg.det(rot))[:, None, None]
     ca = near(n_each)
     N = 3 * n_each
-    return Obstacles(sphere_centres=near(n_each), sphere_radii=rng.uniform(0.02, 0.2, n_each),
+    o = Obstacles(sphere_centres=near(n_each), sphere_radii=rng.uniform(0.02, 0.2, n_each),
                      capsule_a=ca, capsule_b=ca + rng.normal(0.0, 0.3, (n_each, 3)),
                      capsule_radii=rng.uniform(0.02, 0.15, n_each),
                      box_centres=near(n_each), box_rotations=rot,
                      box_half_sizes=rng.uniform(0.02, 0.3, (n_each, 3)),
                      human=(rng.random(N) < 0.33) if human else np.zeros(N, bool),
                      velocity=rng.normal(0.0, 0.3, (N, 3)) if moving else None)
+    if turns:
+        from dataclasses import replace
+
+        from opspace.strips.clearance import obstacle_bounds
+
+        c = obstacle_bounds(o)[0]
+        lo = c - rng.uniform(0.0, 0.3, (N, 3))
+        hi = c + rng.uniform(0.0, 0.3, (N, 3))
+        lo[rng.random((N, 3)) < 0.2] = -np.inf
+        hi[rng.random((N, 3)) < 0.2] = np.inf
+        wrong = rng.random((N, 3)) < 0.1  # the obstacle has left its learned range
+        lo[wrong] = c[wrong] + 0.1
+        hi[wrong] = np.maximum(hi[wrong], lo[wrong])
+        o = replace(o, turn_lo=lo, turn_hi=hi)
+    return o
 
 
 def _pair(model, kin, Q, params, **kw):
@@ -63,11 +80,12 @@ def _pair(model, kin, Q, params, **kw):
     return fast, ref
 
 
-@pytest.mark.parametrize("human", [False, True])
-def test_kernel_evaluation_equals_numpy_reference(robot, human):
-    """(With people, the obstacles also move and the strip meets them where they will be.)"""
+@pytest.mark.parametrize("human,turns", [(False, False), (True, False), (True, True)])
+def test_kernel_evaluation_equals_numpy_reference(robot, human, turns):
+    """(With people, the obstacles also move and the strip meets them where they will be; with
+    turns, reflected at their learned turning points.)"""
     model, kin = robot
-    rng = np.random.default_rng(7 + human)
+    rng = np.random.default_rng(7 + human + 2 * turns)
     nq = model.nq
     q_posture = rng.uniform(-1, 1, nq)
     q_posture[0] = np.nan
@@ -83,7 +101,8 @@ def test_kernel_evaluation_equals_numpy_reference(robot, human):
         rest = rng.uniform(0.0, 0.4, (K - 1, kin.P))
         rest[1, :3] = 0.0  # degenerate rest pair: r = 1/2
         fast.rest, ref.rest = rest.copy(), rest.copy()
-        obs = _obstacles(rng, kin.points(Q).reshape(-1, 3), human=human, moving=human)
+        obs = _obstacles(rng, kin.points(Q).reshape(-1, 3), human=human, moving=human,
+                         turns=turns)
         a, b = fast.evaluate(obs), ref._evaluate_numpy(obs)
         for x, y in [(a.st.points, b.st.points), (a.st.R, b.st.R), (a.st.o, b.st.o),
                      (a.st.axis, b.st.axis), (a.cl.distance, b.cl.distance),

@@ -17,7 +17,11 @@ Moving obstacles (``t`` given, ``Obstacles.velocity`` non-zero): configuration j
 where it will be when the robot gets there, translated by ``v_k t_j`` (``t_j`` the arrival time
 of the robot at configuration j, s) — evaluated as the distance of the query point
 ``x − v_k t_j`` to the obstacle as sensed (same distance and gradient, translation invariance).
-So a strip bends behind a crossing obstacle instead of being pushed along ahead of it.
+So a strip bends behind a crossing obstacle instead of being pushed along ahead of it. Where an
+obstacle was seen to turn back (``Obstacles.turn_lo/turn_hi``, learned by
+:class:`~opspace.strips.perception.Perception`), its predicted motion reflects there
+(:func:`predicted_shift`): an obstacle going back and forth between two turning points is
+predicted as the triangle wave it is.
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ import numpy as np
 
 from opspace.strips.geometry import Obstacles, _distance_matrix, _eval_kind, _kinds, _rows
 
-__all__ = ["StripClearance", "obstacle_bounds", "strip_clearance"]
+__all__ = ["StripClearance", "obstacle_bounds", "predicted_shift", "strip_clearance"]
 
 
 class StripClearance(NamedTuple):
@@ -51,6 +55,34 @@ def obstacle_bounds(o: Obstacles) -> tuple[np.ndarray, np.ndarray]:
                         o.capsule_radii + 0.5 * np.linalg.norm(o.capsule_b - o.capsule_a, axis=1),
                         np.linalg.norm(o.box_half_sizes, axis=1)])
     return c, r
+
+
+def _reflect(x, c, lo, hi):
+    """Position x of a point that started at c, reflected at the turning points lo ≤ c ≤ hi
+    (per axis; ±inf: none): between two it is the triangle wave ``lo + min(y, 2L − y)``,
+    ``y = (x − lo) mod 2L``, ``L = hi − lo``; with one, the mirror image beyond it. A turning
+    point on the wrong side of c (the obstacle has left its learned range) is ignored."""
+    both = np.isfinite(lo) & np.isfinite(hi) & (hi - lo > 1e-9) & (c >= lo) & (c <= hi)
+    L2 = np.where(both, 2.0 * (hi - lo), 1.0)
+    y = np.mod(x - np.where(both, lo, 0.0), L2)
+    out = np.where(both, np.where(both, lo, 0.0) + np.minimum(y, L2 - y), x)
+    out = np.where(~both & (x > hi) & (c <= hi), 2.0 * hi - x, out)
+    return np.where(~both & (x < lo) & (c >= lo), 2.0 * lo - x, out)
+
+
+def predicted_shift(o: Obstacles, k, t) -> np.ndarray:
+    """Displacement (…, 3) (m) of obstacle(s) k after t (s), broadcast together: ``v_k t``, or
+    with learned turning points the reflected motion of the obstacle's reference point c_k
+    (:func:`obstacle_bounds` centre), ``reflect(c_k + v_k t) − c_k``."""
+    k = np.asarray(k)
+    t = np.asarray(t, dtype=float)[..., None]
+    v = o.velocity[k]
+    if not o.turns:
+        return v * t
+    c = obstacle_bounds(o)[0][k]
+    lo = o.turn_lo[k] if o.turn_lo is not None else np.full_like(c, -np.inf)
+    hi = o.turn_hi[k] if o.turn_hi is not None else np.full_like(c, np.inf)
+    return _reflect(c + v * t, c, lo, hi) - c
 
 
 def strip_clearance(points, group_centres, group_lo, group_hi, group_radius, radii,
@@ -95,7 +127,7 @@ def strip_clearance(points, group_centres, group_lo, group_hi, group_radius, rad
     obs = np.repeat(oo, counts)
     pf = points.reshape(-1, 3)
     if shift:
-        pf = pf[flat] - obstacles.velocity[obs] * np.asarray(t, dtype=float)[flat // P, None]
+        pf = pf[flat] - predicted_shift(obstacles, obs, np.asarray(t, dtype=float)[flat // P])
         X = (pf[:, 0], pf[:, 1], pf[:, 2])
     else:
         X = (pf[flat, 0], pf[flat, 1], pf[flat, 2])
@@ -151,13 +183,13 @@ def strip_clearance(points, group_centres, group_lo, group_hi, group_radius, rad
 
 
 def _moving_distance_matrix(x: np.ndarray, t: np.ndarray, o: Obstacles) -> np.ndarray:
-    """(N, M) distances of the points x (M, 3) at times t (M,) to the obstacles translated by
-    ``velocity · t``: of ``x − v_k t`` to obstacle k as sensed."""
+    """(N, M) distances of the points x (M, 3) at times t (M,) to the obstacles where they will
+    be: of ``x − s_k(t)`` to obstacle k as sensed (s_k: :func:`predicted_shift`)."""
     D = np.empty((o.n, x.shape[0]))
     X = _rows(x)
     for kind, lo, hi in _kinds(o):
         if hi > lo:
-            v = o.velocity[lo:hi]
-            Xk = tuple(X[c] - v[:, c, None] * t[None, :] for c in range(3))
+            s = predicted_shift(o, np.arange(lo, hi)[:, None], t[None, :])  # (n_kind, M, 3)
+            Xk = tuple(X[c] - s[..., c] for c in range(3))
             D[lo:hi] = _eval_kind(kind, o, Xk, None, False)[0]
     return D

@@ -68,12 +68,13 @@ def evaluate(k, Q: np.ndarray, rest: np.ndarray, o: Obstacles, task_cols=None,
     length, connected, need, crowded, any in_collision, any need, any crowded, number broken,
     Q + Δq, max |Δq|) (see :class:`opspace.strips.strip.StripEvaluation`); with ``task_cols``
     (int64) and ``targets`` Δq has the :class:`JointTask` projection; with ``velocity`` (N, 3)
-    and ``speed`` > 0 the obstacles are met where they will be (``horizon`` s at most). Sets
+    and ``speed`` > 0 the obstacles are met where they will be (``horizon`` s at most; reflected
+    at their turning points ``o.turn_lo``/``o.turn_hi``, if learned). Sets
     ``rest[0]`` to the first segment's lengths as the reference does."""
     try:
         return k.update(Q, rest, o.sphere_centres, o.sphere_radii, o.capsule_a, o._capsule_axis,
                         o._capsule_inv_l2, o.capsule_radii, o._capsule_perp, o.box_centres,
                         o.box_rotations, o.box_half_sizes, o.human, task_cols, targets,
-                        velocity, speed, horizon)
+                        velocity, speed, horizon, o.turn_lo, o.turn_hi)
     except ValueError as e:  # shapes or non-finite configurations: the reference's error type
         raise StateError(str(e)) from None

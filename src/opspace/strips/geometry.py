@@ -134,6 +134,10 @@ class Obstacles:
         velocity: (S + C + B, 3) translational velocity of each obstacle (m/s; as sensed, e.g.
             :class:`opspace.strips.perception.Perception`), indexed like ``human``. Defaults to
             zero. The elastic strip meets a moving obstacle where it will be (strip_clearance).
+        turn_lo, turn_hi: (S + C + B, 3) positions of each obstacle's reference point (sphere
+            centre, capsule midpoint, box centre) at which it was seen to turn back, per world
+            axis (m; −inf / +inf where none was seen, the default): the prediction reflects its
+            motion there (:func:`opspace.strips.clearance.predicted_shift`).
 
     Any group may be omitted (``None`` → empty).
     """
@@ -148,6 +152,8 @@ class Obstacles:
     box_half_sizes: np.ndarray = field(default=None)
     human: np.ndarray = field(default=None)
     velocity: np.ndarray = field(default=None)
+    turn_lo: np.ndarray = field(default=None)
+    turn_hi: np.ndarray = field(default=None)
     # derived, for the kernels: capsule axis b − a, 1/|b − a|² (0 if degenerate), a unit normal
     _capsule_axis: np.ndarray = field(init=False, repr=False)
     _capsule_inv_l2: np.ndarray = field(init=False, repr=False)
@@ -206,6 +212,18 @@ class Obstacles:
                         ("box_rotations", br), ("box_half_sizes", bh), ("human", hu),
                         ("velocity", ve)):
             object.__setattr__(self, name, _frozen(v))
+        for name, fill in (("turn_lo", -np.inf), ("turn_hi", np.inf)):
+            v = getattr(self, name)
+            if v is None:
+                continue
+            v = np.asarray(v, np.float64)
+            if v.shape != (n, 3) or np.isnan(v).any() or np.any(v == -fill):
+                raise StateError(f"{name} must have shape ({n}, 3), no NaN and no {-fill}, "
+                                 f"got shape {v.shape}")
+            object.__setattr__(self, name, _frozen(v))
+        if self.turn_lo is not None and self.turn_hi is not None and \
+                np.any(self.turn_lo > self.turn_hi):
+            raise ConfigError("turn_lo must be <= turn_hi")
         ab = cb - ca
         l2 = np.einsum("cj,cj->c", ab, ab)
         inv = np.divide(1.0, l2, out=np.zeros_like(l2), where=l2 > _TINY**2)
@@ -218,6 +236,12 @@ class Obstacles:
     def moving(self) -> bool:
         """True when some obstacle has a non-zero velocity."""
         return bool(self.velocity.any())
+
+    @property
+    def turns(self) -> bool:
+        """True when some turning point is known (the prediction reflects there)."""
+        return (self.turn_lo is not None and bool(np.isfinite(self.turn_lo).any())) or \
+            (self.turn_hi is not None and bool(np.isfinite(self.turn_hi).any()))
 
     @property
     def n_spheres(self) -> int:

@@ -6,7 +6,11 @@ ends approximated by their bounding capsule) and the protective hulls of *other*
 link poses, and returns :class:`Obstacles` (people tagged ``human``). It never reads the state of
 the robot it serves — that comes only through the robot's port. Obstacle velocities are estimated
 as a tracker would, by differencing each obstacle's reference point (sphere centre, capsule
-midpoint, box centre) over at least ``window`` s of simulated time.
+midpoint, box centre) over at least ``window`` s of simulated time. Its behaviour is learned
+online: where the velocity along a world axis reverses (beyond ``v_turn`` m/s either way), the
+extreme position reached is recorded as a turning point on that axis (``Obstacles.turn_lo`` /
+``turn_hi``; the latest one counts), so that the strip's prediction reflects the obstacle's
+motion where it was seen to turn back (at a wall, at the end of its beat).
 
 :class:`ClearanceMonitor` measures, for the metrics, the true distance between the robot's MuJoCo
 collision geoms and the obstacles' geoms (``mj_geomDistance``, with a bounding-sphere broad phase),
@@ -53,14 +57,19 @@ class Perception:
         obstacle_prefixes: body-name prefixes of obstacles ("obstacle", "person").
         max_overshoot: hull resolution of the other robots (m).
         window: velocity estimation baseline (s of simulated time); 0: no velocities.
+        v_turn: a velocity component beyond ±v_turn (m/s) has a direction; a reversal between
+            two such directions is a turn (None: no learning, no turning points).
     """
 
     def __init__(self, mj_model, *, other_robots: Sequence[str] = (),
                  obstacle_prefixes: Sequence[str] = ("obstacle", "person"),
-                 max_overshoot: float = 0.05, window: float = 0.05):
+                 max_overshoot: float = 0.05, window: float = 0.05,
+                 v_turn: float | None = 0.05):
         m = mj_model
         self.m = m
         self.window = float(window)
+        self.v_turn = None if v_turn is None else float(v_turn)
+        self._turns: tuple | None = None  # (direction, extreme, turn_lo, turn_hi), each (N, 3)
         self._ref: tuple[float, np.ndarray] | None = None  # (time, reference points) last sample
         self._vel: np.ndarray | None = None
         self.hulls: list[ProtectiveHull] = [
@@ -111,8 +120,10 @@ class Perception:
             kw.update(box_centres=d.geom_xpos[self._bg],
                       box_rotations=d.geom_xmat[self._bg].reshape(-1, 3, 3),
                       box_half_sizes=m.geom_size[self._bg])
-        return Obstacles(sphere_centres=sc, sphere_radii=sr, human=self.human,
-                         velocity=self._velocity(d.time, sc, kw), **kw)
+        vel = self._velocity(d.time, sc, kw)
+        if self._turns is not None and vel is not None:
+            kw.update(turn_lo=self._turns[2], turn_hi=self._turns[3])
+        return Obstacles(sphere_centres=sc, sphere_radii=sr, human=self.human, velocity=vel, **kw)
 
     def _velocity(self, t: float, sc, kw) -> np.ndarray | None:
         """Finite-difference velocity (N, 3) of the obstacles' reference points (m/s)."""
@@ -126,10 +137,32 @@ class Perception:
         x = np.concatenate(parts)
         if self._ref is None or self._ref[1].shape != x.shape or t < self._ref[0]:
             self._ref, self._vel = (t, x.copy()), np.zeros_like(x)
+            self._turns = None
         elif t - self._ref[0] >= self.window:
             self._vel = (x - self._ref[1]) / (t - self._ref[0])
             self._ref = (t, x.copy())
+            if self.v_turn is not None:
+                self._learn_turns(x, self._vel)
         return self._vel
+
+    def _learn_turns(self, x: np.ndarray, v: np.ndarray) -> None:
+        """Per obstacle and axis: the direction of motion (±1, 0 before any), the extreme
+        position reached along it since it began; a reversal records that extreme as a turning
+        point (a new one that would cross the other is kept, the other forgotten)."""
+        if self._turns is None:
+            z = np.zeros_like(x)
+            self._turns = (z, x.copy(), np.full_like(x, -np.inf), np.full_like(x, np.inf))
+        dirn, ext, lo, hi = (a.copy() for a in self._turns)
+        ext = np.where(dirn > 0, np.maximum(ext, x), np.where(dirn < 0, np.minimum(ext, x), x))
+        sgn = np.where(v > self.v_turn, 1.0, np.where(v < -self.v_turn, -1.0, 0.0))
+        down = (dirn > 0) & (sgn < 0)
+        up = (dirn < 0) & (sgn > 0)
+        hi = np.where(down, ext, hi)
+        lo = np.where(down & (lo > hi), -np.inf, lo)
+        lo = np.where(up, ext, lo)
+        hi = np.where(up & (hi < lo), np.inf, hi)
+        new = (sgn != 0.0) & (sgn != dirn)
+        self._turns = (np.where(new, sgn, dirn), np.where(new, x, ext), lo, hi)
 
 
 class ClearanceMonitor:

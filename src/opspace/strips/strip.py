@@ -50,7 +50,7 @@ from opspace.strips.kinematics import BatchKinematics, KinematicState
 from opspace.strips.tunnel import Tunnel, check_tunnel
 
 __all__ = ["StripParams", "StripStatus", "ElasticStrip", "JointTask", "FrameTask",
-           "internal_forces", "internal_potential", "point_metric", "resample_path"]
+           "chord_targets", "internal_forces", "internal_potential", "point_metric", "resample_path"]
 
 
 @dataclass(frozen=True)
@@ -99,6 +99,7 @@ class StripParams:
     move_start: bool = True
     horizon: float = 1.0
     predict: float = 0.0
+    straighten: float = 0.0
 
     def __post_init__(self):
         for name in ("k_c", "k_r", "d0", "d0_human", "d_min", "step", "spacing"):
@@ -109,6 +110,8 @@ class StripParams:
             raise ConfigError("StripParams.d0_human must be >= d0")
         if self.max_configs < 3:
             raise ConfigError("StripParams.max_configs must be >= 3")
+        if not 0.0 <= self.straighten <= 1.0:
+            raise ConfigError(f"StripParams.straighten must be in [0, 1], got {self.straighten!r}")
 
 
 @dataclass
@@ -177,6 +180,32 @@ def internal_potential(points, rest, k_c: float) -> np.ndarray:
     e = p[1:-1] - ((1.0 - r) * p[:-2] + r * p[2:])
     V[1:-1] = 0.5 * k_c * np.einsum("jpc,jpc->jp", e, e)
     return V
+
+
+def chord_targets(Q, rest, anchored) -> np.ndarray:
+    """Each free run of a strip on the chord between its anchors (n, nq).
+
+    Q (n, nq) configurations; rest (n−1, P) rest lengths ``d^j`` (m); anchored (n,) bool, the
+    configurations held (the ends always are). Between consecutive anchors a < b, configuration
+    j goes to ``q^a + (S^j − S^a)/(S^b − S^a) (q^b − q^a)``, ``S^j = Σ_{i<j} max_P d^i`` the
+    rest length of the fastest control point up to j: three consecutive points then keep their
+    rest-length ratio ``r = d^{j−1}/(d^{j−1} + d^j)``, so ``V_int = 0`` — the chord is the
+    minimum of the internal potential with the anchors held (exactly when the control points
+    move affinely with q along it, a translating base; to first order in the yaw otherwise).
+    Anchors map to themselves."""
+    Q = np.asarray(Q, dtype=float)
+    a = np.asarray(anchored, dtype=bool).copy()
+    a[[0, -1]] = True
+    S = np.concatenate([[0.0], np.cumsum(np.asarray(rest, dtype=float).max(axis=1))])
+    idx = np.flatnonzero(a)
+    k = np.searchsorted(idx, np.arange(Q.shape[0]), side="right") - 1  # anchor at or before j
+    lo = idx[np.minimum(k, idx.size - 1)]
+    hi = idx[np.minimum(k + 1, idx.size - 1)]
+    span = S[hi] - S[lo]
+    f = np.divide(S - S[lo], span, out=np.zeros_like(S), where=span > 1e-12)[:, None]
+    out = Q[lo] + f * (Q[hi] - Q[lo])
+    out[a] = Q[a]
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -585,6 +614,8 @@ class ElasticStrip:
                 return self._finish(status, t0, st, cl, tun)
         self.Q = ev.Q
         status.moved = ev.moved
+        if p.straighten > 0.0 and n >= 3 and not isinstance(self.task, FrameTask):
+            status.moved = max(status.moved, self._straighten(ev))
         # failures: a configuration too close (ahead of the robot), a gap insertion cannot close
         self._seg = seg
         # distance along the strip of each configuration from the robot (fastest control point)
@@ -643,6 +674,26 @@ class ElasticStrip:
         else:
             self._stall = 0
         return self._finish(status, t0, st, cl, tun)
+
+    def _straighten(self, ev: StripEvaluation) -> float:
+        """Move the configurations out of every influence zone (no repulsion on any of their
+        control points) the fraction ``straighten`` of the way to the chord between the held
+        ones (:func:`chord_targets`), the update's total change of a coordinate within
+        ``max_step`` (or the forces' own, if larger); task joints and inactive coordinates
+        stay. Returns the largest total change of this update."""
+        free = ~np.any(ev.cl.potential > 0.0, axis=1)
+        free[[0, -1]] = False
+        if not free.any():
+            return 0.0
+        c = self.params.straighten * (chord_targets(self.Q, self.rest, ~free) - self.Q)
+        c[~free] = 0.0
+        c[:, ~self.active] = 0.0
+        if isinstance(self.task, JointTask):
+            c[:, self.task.index] = 0.0
+        lim = np.maximum(self.max_step, np.abs(ev.dq))
+        total = np.clip(ev.dq + c, -lim, lim)
+        self.Q = self.Q + (total - ev.dq)
+        return float(np.abs(total).max())
 
     def _finish(self, status, t0, st, cl, tun):
         self._last = _Last(None, cl, tun.gaps)
