@@ -116,6 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--trials", type=int, default=20)
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--out", help="output folder (default runs/eval-SCENARIO)")
+    e.add_argument("--methods", help="comma-separated subset of strip,plan,potential (default all)")
     e.set_defaults(fn=_cmd_eval)
 
     w = sub.add_parser("view", help="live browser viewer of a scenario, or replay of a run folder")

@@ -148,7 +148,12 @@ def main(args) -> int:
     out = Path(args.out or f"runs/eval-{args.scenario}")
     out.mkdir(parents=True, exist_ok=True)
     duration = getattr(args, "duration", None) or EVAL_DURATION.get(args.scenario)
-    rows = evaluate(args.scenario, trials, int(args.seed), out, duration)
+    methods = tuple(getattr(args, "methods", None).split(",")) if getattr(args, "methods", None) \
+        else METHODS
+    if not methods or not set(methods) <= set(METHODS):
+        raise ConfigError(f"--methods must be a comma-separated subset of {METHODS}, "
+                          f"got {args.methods!r}")
+    rows = evaluate(args.scenario, trials, int(args.seed), out, duration, methods=methods)
     print(write_summary(rows, out, f"{args.scenario}: {trials} trials, seed {args.seed}"))
     return 0
 
