@@ -10,6 +10,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from opspace.errors import ConfigError
 from opspace.scenarios import RunConfig, get
 from opspace.strips import evaluation
 
@@ -70,6 +71,16 @@ def test_eval_writes_summary_for_three_methods(tmp_path):
     s = json.loads((tmp_path / "summary.json").read_text())
     assert set(s) == {"strip", "plan", "potential"}
     assert (tmp_path / "comparison.png").is_file()
+
+
+def test_eval_runs_only_the_methods_asked(tmp_path):
+    args = Namespace(scenario="avoid", trials=1, seed=0, out=str(tmp_path), duration=0.3,
+                     methods="strip")
+    assert evaluation.main(args) == 0
+    rows = json.loads((tmp_path / "trials.json").read_text())
+    assert [r["method"] for r in rows] == ["strip"]
+    with pytest.raises(ConfigError, match="methods"):
+        evaluation.main(Namespace(**{**vars(args), "methods": "strip,rrt"}))
 
 
 def test_the_strip_bends_around_platform_2_and_straightens_after(tmp_path):
