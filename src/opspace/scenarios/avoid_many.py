@@ -15,10 +15,14 @@ DESCRIPTION = (
     "0.4 m/s, arm posture kept, among 12 obstacles (spheres at base and arm height and vertical "
     "capsules) each moving back and forth over 0.6-1.8 m across the room at 0.1-0.3 m/s, centres "
     "and phases random (seeded). "
-    "The strip is deformed by all of them at 200 Hz; configurations are inserted and removed to "
+    "The strip is deformed by all of them at 200 Hz, meeting each where it will be (its turning "
+    "points learned as it is watched); configurations are inserted and removed to "
     "keep the tunnel connected; a failure stops the robot and asks RRT-Connect for a new path.")
 DURATION = 40.0
 N_OBSTACLES = 12
+#: s: the strip meets the obstacles where they will be, their beat learned online (Perception's
+#: turning points, the prediction reflected there); see StripParams.predict for what was measured
+PREDICT = 4.0
 
 
 def spec(seed: int = 0, duration: float = DURATION) -> AvoidSpec:
@@ -43,7 +47,7 @@ def spec(seed: int = 0, duration: float = DURATION) -> AvoidSpec:
                                    "capsule" if capsule else "sphere"), mv))
     return AvoidSpec(NAME, DESCRIPTION, start=(-2.7, 0.0, 0.0), goal=(2.7, 0.0, 0.0),
                      duration=duration, obstacles=obstacles, speed=0.4,
-                     params=StripParams(max_configs=160))
+                     params=StripParams(max_configs=160, predict=PREDICT))
 
 
 def run(cfg: RunConfig) -> dict:

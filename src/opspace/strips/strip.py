@@ -76,10 +76,12 @@ class StripParams:
     executor sets its nominal speed) and sensed obstacle velocities, configuration j meets each
     obstacle where it will be when the robot arrives, ``t_j = min(along_j / speed, predict)``
     (along_j the fastest control point's path length from the robot); 0: off (the default).
-    Worth a horizon over which the obstacles keep their velocity: ``avoid`` and ``avoid-person``
-    (straight crossings) use 4 s; ``avoid-many`` (obstacles that turn back every 2–18 s) none:
-    with 4 s it reached the goal in 0 of 3 layouts, with 1 s in 9 of 12 (7 without) but not in
-    its seed-0 layout, which it reaches without.
+    Where an obstacle was seen to turn back (``Obstacles.turn_lo/turn_hi``) its motion is
+    reflected there (:func:`~opspace.strips.clearance.predicted_shift`). ``avoid`` and
+    ``avoid-person`` (straight crossings) use 4 s; so does ``avoid-many`` (obstacles that turn
+    back every 2–18 s), since the turns are learned: of its 12 seed-0 evaluation layouts it
+    reached 7 without prediction, 9 with 1 s of straight-line prediction (0 of 3 with 4 s), 10
+    with 4 s and learned turns (not its own seed-0 scenario layout, which it reaches without).
     """
 
     k_c: float = 40.0
