@@ -26,13 +26,14 @@ DURATION = 18.0
 #: randomised crossings this raised the worst clearance from 0.17 to 0.44 m (StripParams.predict)
 PREDICT = 4.0
 #: the strip's gains in avoid: configurations out of every influence zone straighten towards the
-#: chord at 5 % per update (StripParams.straighten), contraction 55 N/m against repulsion 100 N/m
-#: in a 0.5 m influence zone. Measured on this scenario (seed 0), straightened_deviation_m /
-#: min clearance: defaults 0.28 / 0.46 m; straighten alone 0.23 / 0.45; + k_c 55 0.20 / 0.45;
-#: + k_r 100 0.11 / 0.43; + d0 0.5 0.13 / 0.48 (the remaining bend is held by repulsion: after
-#: platform 2 has left by MuJoCo geometry, its conservative hull, met where it will be, is still
-#: within d0 of the robot's hull for ~1.8 s; faster updates, 1 kHz, change nothing: 0.25)
-GAINS = dict(straighten=0.05, k_c=55.0, k_r=100.0, d0=0.5)
+#: chord at 5 % per update (StripParams.straighten), contraction 55 N/m (α k_c = 0.495 < 0.5).
+#: Measured on this scenario (seed 0), straightened_deviation_m / min clearance (m): defaults
+#: 0.28 / 0.46; straighten alone 0.23 / 0.45; + k_c 55 0.20 / 0.45. The rest of the bend is held
+#: by repulsion: after platform 2 has left by MuJoCo geometry, its conservative hull, met where it
+#: will be, is still within d0 of the robot's hull for ~1.8 s. Faster updates (1 kHz) change
+#: nothing (0.25); a weaker repulsion straightens more but loses clearance (k_r 150: 0.13 /
+#: 0.44; 100: 0.11 / 0.43); a larger d0 moves the metric's own "obstacle left" threshold.
+GAINS = dict(straighten=0.05, k_c=55.0)
 
 
 ROOM = (8.0, 6.0)  # the room (m): platform_room's default, AvoidSpec.room_size
