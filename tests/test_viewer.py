@@ -75,10 +75,10 @@ def test_base_session_moves_a_mocap_obstacle_and_checks_input(room):
 
 def test_reach_session_tracks_the_scenario_line_then_the_dragged_goal():
     from opspace.scenarios import reach
-    from opspace.viewer.sessions import ReachSession, live_factory
+    from opspace.viewer.sessions import ReachLive, live_factory
 
-    assert live_factory("reach") is ReachSession
-    s = ReachSession(None)
+    assert live_factory("reach") is ReachLive
+    s = ReachLive(None)
     for _ in range(300):
         s.step()
     assert s.time == pytest.approx(0.3)
@@ -124,25 +124,32 @@ def test_live_factory_finds_module_live_and_rejects_unknown_targets():
 @pytest.fixture(scope="module")
 def avoid_pair():
     """Two ``avoid`` sessions 3 s in: one left to its script, one with platform 2 dragged at
-    t = 0 to (0, −0.7), beside platform 1's path; with their strips' deviations at 1.5 s (before
-    the strip starts to meet the scripted platform 2 where it will be)."""
+    t = 0 to (0, −0.7), beside platform 1's path; with each strip's largest deviation from the
+    plan over t ∈ [0, 1.5] s, sampled every 50 ms (before the strip starts to meet the scripted
+    platform 2 where it will be)."""
     from opspace.scenarios import RunConfig, avoid
 
     left, dragged = (avoid.live(RunConfig(out="unused")) for _ in range(2))
     dragged.move_obstacle("platform2", [0.0, -0.7, 0.6])
-    dev = []
-    for _ in range(2):
+    dev = np.zeros(2)
+    for k in range(60):
         for s in (left, dragged):
-            for _ in range(1500):
+            for _ in range(50):
                 s.step()
-        dev = dev or [left.deviation(), dragged.deviation()]
-    return left, dragged, dev
+        if k < 30:
+            dev = np.maximum(dev, [left.deviation(), dragged.deviation()])
+    return left, dragged, tuple(dev)
 
 
 def test_avoid_session_drag_bends_the_strip_where_the_script_does_not(avoid_pair):
+    """Same scenario, same seed: the only difference is where platform 2 goes. Left to its
+    script it waits at the wall until 1.33 s and is then still > 1.9 m from the path: the strip
+    stays straight. Dragged, it heads for the path at 0.8 m/s and the strip, meeting it where it
+    will be, bends away by more than platform 1's chassis half-width (0.35 m) — the difference
+    of the two maxima, ~1 m, decided against 0.5 m."""
     _, dragged, (left_dev, dragged_dev) = avoid_pair
     assert left_dev < 1e-6  # platform 2 still > 1.9 m from the path: a straight strip
-    assert dragged_dev > 0.3
+    assert dragged_dev - left_dev > 0.5
     # the strip's configurations are what the status reports and what is drawn
     vis = dragged.visuals()
     pts = dragged.s.kin.points(dragged.s.strip.Q)
@@ -245,7 +252,9 @@ def test_live_viewer_paces_draws_records_and_saves(tmp_path):
                    out_dir=tmp_path)
     try:
         th = threading.Thread(target=v.run, daemon=True)
-        v.commands.put(("record", None))
+        v.commands.put(("record", None, False))  # "stop" while not recording: nothing
+        v.commands.put(("record", None, True))
+        v.commands.put(("record", None, True))  # a second "start" (a late click): nothing
         th.start()
         t0 = time.perf_counter()
         while not v.duration_reached and time.perf_counter() - t0 < 30:
@@ -257,7 +266,7 @@ def test_live_viewer_paces_draws_records_and_saves(tmp_path):
         names = set(v.layer._nodes)
         assert {"/visuals/strip/band/points", "/visuals/strip/band/bubbles",
                 "/visuals/strip/band/tunnel", "/visuals/strip/band/configurations"} <= names
-        v.commands.put(("record", None))  # stop and save
+        v.commands.put(("record", None, False))  # stop and save
         v.commands.put(("snapshot", None))
         t0 = time.perf_counter()
         while len(v.saved) < 3 and time.perf_counter() - t0 < 30:
@@ -324,3 +333,29 @@ def test_clearance_probe_measures_robot_to_obstacle_distance(room):
     LiveSession(room, name="t").move_obstacle("obstacle1", [-1.0, 0.6, 0.25])
     d1 = probe.signals(room.data)["viewer_clearance_platform1"]
     assert d1 == pytest.approx(0.1, abs=0.02) and d1 < d0
+
+
+def test_robot_toggle_hides_exactly_that_robots_bodies(room):
+    from opspace.viewer.scene import MjScene
+
+    m = room.model
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        scene = MjScene(server, m)
+
+        def bodies(prefix, visible):  # drawn bodies named prefix/... with that visibility
+            return {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b)
+                    for b, node in scene._body_nodes.items()
+                    if node.visible == visible
+                    and (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or "").startswith(prefix)}
+
+        p1 = bodies("platform1/", True)
+        assert len(p1) >= 3 and not bodies("", False)
+        scene.set_robot_visible("platform1/", False)
+        assert bodies("platform1/", False) == p1 and not bodies("platform1/", True)
+        assert not bodies("platform2/", False) and not bodies("person", False) \
+            and not bodies("obstacle", False)
+        scene.set_robot_visible("platform1/", True)
+        assert bodies("platform1/", True) == p1 and not bodies("", False)
+    finally:
+        server.stop()

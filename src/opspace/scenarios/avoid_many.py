@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from opspace._validate import OneOf
 from opspace.robots import Obstacle
 from opspace.scenarios._run import RunConfig
-from opspace.strips.scenario import AvoidSpec, Mover, run_avoidance
+from opspace.strips.scenario import METHODS, AvoidanceSession, AvoidSpec, Mover, run_avoidance
 from opspace.strips.strip import StripParams
 
 NAME = "avoid-many"
@@ -19,6 +20,8 @@ DESCRIPTION = (
     "points learned as it is watched); configurations are inserted and removed to "
     "keep the tunnel connected; a failure stops the robot and asks RRT-Connect for a new path.")
 DURATION = 40.0
+#: ``-o key=value`` options and their valid values (checked before a run)
+OPTIONS = {"method": OneOf(*METHODS)}
 N_OBSTACLES = 12
 #: s: the strip meets the obstacles where they will be, their beat learned online (Perception's
 #: turning points, the prediction reflected there); see StripParams.predict for what was measured
@@ -48,6 +51,13 @@ def spec(seed: int = 0, duration: float = DURATION) -> AvoidSpec:
     return AvoidSpec(NAME, DESCRIPTION, start=(-2.7, 0.0, 0.0), goal=(2.7, 0.0, 0.0),
                      duration=duration, obstacles=obstacles, speed=0.4,
                      params=StripParams(max_configs=160, predict=PREDICT))
+
+
+def session(cfg: RunConfig, *, record: bool = True) -> AvoidanceSession:
+    """The scenario (``-o method=strip|plan|potential``) as a session; ``record=False``: no log
+    (a live session without end)."""
+    return AvoidanceSession(spec(cfg.seed), cfg.options.get("method", "strip"), seed=int(cfg.seed),
+                            duration=cfg.duration, record=record)
 
 
 def run(cfg: RunConfig) -> dict:

@@ -18,7 +18,9 @@ from __future__ import annotations
 import numpy as np
 
 from opspace.cooperation.mission import Mission
+from opspace.cooperation.runner import TeamSession
 from opspace.cooperation.scenario import (
+    TEAM_OPTIONS,
     check_duration,
     parse_options,
     run_team_scenario,
@@ -38,6 +40,7 @@ DESCRIPTION = (
     "1996): each robot servoes the load through its own grasp at 1 kHz and only object-level "
     "messages pass between the robots, at 1000/100/20 Hz with 0/10/50 ms latency.")
 DURATION = 6.5
+OPTIONS = TEAM_OPTIONS  # -o key=value: the cooperation scenarios' options
 HEADLINE = "decentralized_100hz_10ms"
 LIFT = 0.10  # m
 PATH = [(0.0, (0.0, 0.0, 0.0), 0.0), (1.0, (0.0, 0.0, LIFT), 0.0),
@@ -53,7 +56,8 @@ def make_mission(scene, *, squeeze: float = 30.0, path=PATH) -> Mission:
                    path=wps)
 
 
-def run(cfg: RunConfig) -> dict:
+def _setup(cfg: RunConfig):
+    """(scene, mission, variants, headline, duration, jobs) of ``cfg``."""
     opts = parse_options(cfg.options, cfg.seed)
     if opts["bus"] == "zenoh" and "variants" not in cfg.options:
         opts["variants"] = "headline"
@@ -61,7 +65,19 @@ def run(cfg: RunConfig) -> dict:
     scene = carry_scene(2, mass=opts["mass"])
     mission = make_mission(scene, squeeze=opts["squeeze"])
     variants, headline = select_variants(opts, cfg.seed, HEADLINE)
+    return scene, mission, variants, headline, duration, opts["jobs"]
+
+
+def session(cfg: RunConfig) -> TeamSession:
+    """The headline variant (or the one ``-o rate=… latency=…`` names) as a session."""
+    scene, mission, variants, headline, duration, _ = _setup(cfg)
+    variant = next(v for v in variants if v.name == headline)
+    return TeamSession(scene, mission, variant, duration=duration)
+
+
+def run(cfg: RunConfig) -> dict:
+    scene, mission, variants, headline, duration, jobs = _setup(cfg)
     return run_team_scenario(cfg, name=NAME, description=DESCRIPTION, scene=scene,
                              mission=mission, variants=variants, headline=headline,
-                             duration=duration, jobs=opts["jobs"],
+                             duration=duration, jobs=jobs,
                              params={"path": PATH, "lift_m": LIFT, "options": cfg.options})

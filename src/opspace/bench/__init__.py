@@ -1,5 +1,11 @@
 """``opspace bench``: timings as ratios to baselines measured in the same run, same process.
 
+The benchmarks, in one place and imported by nothing but the command line (lazily) and the
+scripts of ``benchmarks/``: this module (the operational-space suite, :func:`timeit`,
+:func:`main`), :mod:`opspace.bench.strips` (the strip update), :mod:`opspace.bench.cooperation`
+(team cycles, bus round trips), :mod:`opspace.bench.humanoid` (the humanoid's cycle),
+:mod:`opspace.bench.envs` (Gymnasium environment steps per second).
+
 Baselines for the operational-space computation of the 9-DOF Stanford platform's effector:
 
 - **floor** — what any Pinocchio-based Python controller pays: ``computeAllTerms`` +
@@ -38,13 +44,14 @@ def timeit(fn: Callable[[], object], *, number: int, repeat: int,
 
 
 def operational_space_suite(number: int = 2000, repeat: int = 7) -> dict:
-    """Floor, naive, MuJoCo style, ``operational_space`` and a full controller cycle (9 DOF)."""
+    """Floor, naive, MuJoCo style, ``operational_space`` (given a RobotData, and given the
+    RobotModel) and a full controller cycle (9 DOF)."""
     import mujoco
     import pinocchio as pin
 
     from opspace import WholeBodyController, robots
     from opspace.dynamics import operational_space
-    from opspace.scenarios.reach import make_controller
+    from opspace.recipes import reach_controller
 
     model = robots.stanford_platform()
     pm = model.pin_model
@@ -99,7 +106,10 @@ def operational_space_suite(number: int = 2000, repeat: int = 7) -> dict:
     def ours():
         return operational_space(data, q, v, "ee")
 
-    ctl, task = make_controller(model)
+    def ours_model():  # the README's first call: the model's own data, no RobotData in sight
+        return operational_space(model, q, v, "ee")
+
+    ctl, task = reach_controller(model)
     x, R = model.frame_pose(q, "ee")
     task.set_target(x + 0.05, R)
     assert isinstance(ctl, WholeBodyController)
@@ -109,7 +119,8 @@ def operational_space_suite(number: int = 2000, repeat: int = 7) -> dict:
 
     res = {}
     for name, fn in [("floor", floor), ("naive_numpy", naive), ("mujoco_style", mujoco_style),
-                     ("operational_space", ours), ("controller_cycle", cycle)]:
+                     ("operational_space", ours), ("operational_space(RobotModel)", ours_model),
+                     ("controller_cycle", cycle)]:
         res[name] = timeit(fn, number=number, repeat=repeat)
     return res
 
@@ -118,9 +129,9 @@ def _print_core(res: dict) -> None:
     floor = res["floor"]
     print("Operational space of the 9-DOF Stanford platform effector (one process, one run, "
           "thread CPU time)")
-    print(f"{'what':<22}{'time (µs)':>12}{'ratio to floor':>18}")
+    print(f"{'what':<30}{'time (µs)':>12}{'ratio to floor':>18}")
     for k, t in res.items():
-        print(f"{k:<22}{t * 1e6:>12.2f}{t / floor:>18.2f}")
+        print(f"{k:<30}{t * 1e6:>12.2f}{t / floor:>18.2f}")
 
 
 def _print_rows(title: str, rows: list[dict], keys: list[str]) -> None:
@@ -130,7 +141,7 @@ def _print_rows(title: str, rows: list[dict], keys: list[str]) -> None:
         print("".join(f"{r[k]:>16.3f}" if isinstance(r[k], float) else f"{r[k]:>16}" for k in keys))
 
 
-SUITES = ("core", "strips", "cooperation", "humanoid")
+SUITES = ("core", "strips", "cooperation", "humanoid", "envs")
 
 
 def main(quick: bool = False, out: str | None = None, suites: tuple[str, ...] = SUITES) -> int:
@@ -143,7 +154,7 @@ def main(quick: bool = False, out: str | None = None, suites: tuple[str, ...] = 
         payload["core"] = {k: {"us": t * 1e6, "ratio_to_floor": t / res["floor"]}
                            for k, t in res.items()}
     if "strips" in suites:
-        from opspace.strips.bench import suite as strip_suite
+        from opspace.bench.strips import suite as strip_suite
 
         res = strip_suite(quick=quick)
         for robot in ("platform", "humanoid27"):
@@ -154,19 +165,26 @@ def main(quick: bool = False, out: str | None = None, suites: tuple[str, ...] = 
                                          "speedup", "rate_hz"])
         payload["strips"] = res
     if "cooperation" in suites:
-        from opspace.cooperation.bench import suite as coop_suite
+        from opspace.bench.cooperation import suite as coop_suite
 
         res = coop_suite(quick=quick)
         print("\nCooperation")
         print(json.dumps(res, indent=1, default=float))
         payload["cooperation"] = res
     if "humanoid" in suites:
-        from opspace.scenarios.humanoid import bench as humanoid_bench
+        from opspace.bench.humanoid import suite as humanoid_suite
 
-        res = humanoid_bench(number=100 if quick else 500, repeat=3 if quick else 5)
+        res = humanoid_suite(number=100 if quick else 500, repeat=3 if quick else 5)
         print("\n24-DOF humanoid controller cycle (4 levels) vs its Pinocchio floor")
         print(json.dumps(res, indent=1, default=float))
         payload["humanoid"] = res
+    if "envs" in suites:
+        from opspace.bench.envs import suite as env_suite
+
+        res = env_suite(quick=quick)
+        print("\nGymnasium environments at 20 Hz (thread CPU time; overhead vs the bare session)")
+        print(json.dumps(res, indent=1, default=float))
+        payload["envs"] = res
     if out:
         Path(out).write_text(json.dumps(payload, indent=2, default=float) + "\n")
     return 0
