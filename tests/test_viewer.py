@@ -124,25 +124,32 @@ def test_live_factory_finds_module_live_and_rejects_unknown_targets():
 @pytest.fixture(scope="module")
 def avoid_pair():
     """Two ``avoid`` sessions 3 s in: one left to its script, one with platform 2 dragged at
-    t = 0 to (0, −0.7), beside platform 1's path; with their strips' deviations at 1.5 s (before
-    the strip starts to meet the scripted platform 2 where it will be)."""
+    t = 0 to (0, −0.7), beside platform 1's path; with each strip's largest deviation from the
+    plan over t ∈ [0, 1.5] s, sampled every 50 ms (before the strip starts to meet the scripted
+    platform 2 where it will be)."""
     from opspace.scenarios import RunConfig, avoid
 
     left, dragged = (avoid.live(RunConfig(out="unused")) for _ in range(2))
     dragged.move_obstacle("platform2", [0.0, -0.7, 0.6])
-    dev = []
-    for _ in range(2):
+    dev = np.zeros(2)
+    for k in range(60):
         for s in (left, dragged):
-            for _ in range(1500):
+            for _ in range(50):
                 s.step()
-        dev = dev or [left.deviation(), dragged.deviation()]
-    return left, dragged, dev
+        if k < 30:
+            dev = np.maximum(dev, [left.deviation(), dragged.deviation()])
+    return left, dragged, tuple(dev)
 
 
 def test_avoid_session_drag_bends_the_strip_where_the_script_does_not(avoid_pair):
+    """Same scenario, same seed: the only difference is where platform 2 goes. Left to its
+    script it waits at the wall until 1.33 s and is then still > 1.9 m from the path: the strip
+    stays straight. Dragged, it heads for the path at 0.8 m/s and the strip, meeting it where it
+    will be, bends away by more than platform 1's chassis half-width (0.35 m) — the difference
+    of the two maxima, ~1 m, decided against 0.5 m."""
     _, dragged, (left_dev, dragged_dev) = avoid_pair
     assert left_dev < 1e-6  # platform 2 still > 1.9 m from the path: a straight strip
-    assert dragged_dev > 0.3
+    assert dragged_dev - left_dev > 0.5
     # the strip's configurations are what the status reports and what is drawn
     vis = dragged.visuals()
     pts = dragged.s.kin.points(dragged.s.strip.Q)

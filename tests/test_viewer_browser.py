@@ -470,24 +470,32 @@ def test_dragging_platform2_deforms_the_strip(avoid_page, avoid_server):
         assert time.time() < end, f"platform 2 not sent to {goal}: {m.group(0)}"
         time.sleep(0.3)
     p2_0 = _vec(_wait_text(page, r"platform2 \(obstacle\) at " + _VEC))
-    _play(page)
-    # left to its script, the strip stays straight until t = 1.5 s
-    # (tests/test_viewer.py::test_avoid_session_drag_*); dragged, the strip bends
-    end = time.time() + 300
-    while True:
-        t, dev = _sim_time(page), _strip(page)[1]
-        if dev > 0.1:
-            break
-        assert time.time() < end and t < 1.5, f"the strip did not bend: {dev:.4f} m at t = {t} s"
-        time.sleep(0.2)
-    assert t < 1.5, t
-    # on its way to where it was dragged (the simulation plays on: on a starved machine the strip
-    # can bend before platform 2 has covered 0.1 m, so wait for it rather than read it once)
-    d0 = np.linalg.norm(p2_0[:2] - goal[:2])
-    _wait_vec(page, r"platform2 \(obstacle\) at " + _VEC,
-              lambda p2: np.linalg.norm(p2[:2] - goal[:2]) < d0 - 0.1,
-              "platform 2 not on its way to where it was dragged", timeout=120)
-    _pause(page)
+    # paused, 100 ms at a time to t = 1.2 s: the simulated times at which the strip is read do
+    # not depend on how loaded the machine is. Left to its script the strip stays straight until
+    # t = 1.5 s (tests/test_viewer.py::test_avoid_session_drag_*: deviation < 1e-6 m); dragged,
+    # platform 2 heads for the path at 0.8 m/s and the strip, meeting it where it will be, bends
+    # by ~1 m: the difference is decided against 0.5 m (more than the chassis half-width)
+    devs = []
+    for k in range(1, 13):
+        _step_to(page, "100 ms", 0.1 * k)
+        devs.append(_strip(page)[1])
+    scripted = 1e-6  # the scripted strip's deviation bound over the same times (m)
+    assert max(devs) - scripted > 0.5, f"the strip did not bend: {devs}"
+    # platform 2 on its way to where it was dragged (0.8 m/s for ~1 s: ~0.6 m nearer)
+    p2 = _vec(_wait_text(page, r"platform2 \(obstacle\) at " + _VEC))
+    assert np.linalg.norm(p2[:2] - goal[:2]) < np.linalg.norm(p2_0[:2] - goal[:2]) - 0.3, (p2_0, p2)
+
+
+def _step_to(page, label: str, t: float) -> None:
+    """Click the step button ``label`` (paused) until the simulated time is ``t`` (s)."""
+    clicked, end = time.time(), time.time() + 180
+    _click(page, label)
+    while abs((now := _sim_time(page)) - t) > 0.0015:
+        assert time.time() < end and now < t + 0.0015, f"{label} did not reach {t} s: t = {now}"
+        if time.time() > clicked + 40:  # nothing happened: the click was lost
+            _click(page, label)
+            clicked = time.time()
+        time.sleep(0.3)
 
 
 def test_pause_and_step_controls(avoid_page):

@@ -216,6 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--trials", type=_num("--trials", 1, 10**6, integer=True), default=20)
     e.add_argument("--seed", type=_SEED, default=0)
     e.add_argument("--out", help="output folder (default runs/eval-SCENARIO)")
+    e.add_argument("--methods", help="comma-separated subset of strip,plan,potential (default all)")
     e.add_argument("--duration", type=_DURATION, help="simulated seconds per trial (default: the "
                                                    "scenario's eval duration)")
     e.add_argument("--workers", type=_num("--workers", 1, 1024, integer=True), default=1,

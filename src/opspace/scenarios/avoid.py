@@ -30,6 +30,15 @@ OPTIONS = {"method": OneOf(*METHODS), "task": OneOf("transport", "manipulation")
 #: s: the strip meets platform 2 where it will be (it crosses at constant velocity); over 8
 #: randomised crossings this raised the worst clearance from 0.17 to 0.44 m (StripParams.predict)
 PREDICT = 4.0
+#: the strip's gains in avoid: configurations out of every influence zone straighten towards the
+#: chord at 5 % per update (StripParams.straighten), contraction 55 N/m (α k_c = 0.495 < 0.5).
+#: Measured on this scenario (seed 0), straightened_deviation_m / min clearance (m): defaults
+#: 0.28 / 0.46; straighten alone 0.23 / 0.45; + k_c 55 0.20 / 0.45. The rest of the bend is held
+#: by repulsion: after platform 2 has left by MuJoCo geometry, its conservative hull, met where it
+#: will be, is still within d0 of the robot's hull for ~1.8 s. Faster updates (1 kHz) change
+#: nothing (0.25); a weaker repulsion straightens more but loses clearance (k_r 150: 0.13 /
+#: 0.44; 100: 0.11 / 0.43); a larger d0 moves the metric's own "obstacle left" threshold.
+GAINS = dict(straighten=0.05, k_c=55.0)
 
 
 ROOM = (8.0, 6.0)  # the room (m): platform_room's default, AvoidSpec.room_size
@@ -51,7 +60,7 @@ def spec(seed: int = 0, *, crossing_x: float = 0.6, speed2: float = 0.3, t_cross
     mover = Mover("platform2", [t0, t1], [[*p0, angle], [*p1, angle]])
     return AvoidSpec(NAME, DESCRIPTION, start=(-2.6, 0.0, 0.0), goal=(2.6, 0.0, 0.0),
                      duration=duration, platform2=mover, room_size=ROOM,
-                     params=StripParams(predict=PREDICT))
+                     params=StripParams(predict=PREDICT, **GAINS))
 
 
 def _span(c, u, room, margin) -> tuple[float, float]:

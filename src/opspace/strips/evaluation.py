@@ -311,11 +311,17 @@ def main(args) -> int:
     out = Path(args.out or f"runs/eval-{args.scenario}")
     out.mkdir(parents=True, exist_ok=True)
     duration = getattr(args, "duration", None) or EVAL_DURATION.get(args.scenario)
+    raw = getattr(args, "methods", None)
+    methods = tuple(m.strip() for m in raw.split(",") if m.strip()) if raw else METHODS
+    if not methods or not set(methods) <= set(METHODS):
+        raise ConfigError(f"--methods must be a comma-separated subset of {METHODS}, "
+                          f"got {raw!r}")
     ray = getattr(args, "ray", None)
     t0 = time.perf_counter()
     rows, timings = evaluate(args.scenario, trials, int(args.seed), out, duration,
-                             progress=not getattr(args, "quiet", False), workers=workers,
-                             ray=ray, resume=bool(getattr(args, "resume", False)))
+                             methods=methods, progress=not getattr(args, "quiet", False),
+                             workers=workers, ray=ray,
+                             resume=bool(getattr(args, "resume", False)))
     wall = time.perf_counter() - t0
     how = f"ray {ray}" if ray else f"{workers} worker{'s' if workers > 1 else ''}"
     print(write_summary(rows, out, f"{args.scenario}: {trials} trials, seed {args.seed}",
