@@ -9,6 +9,7 @@ No timings are asserted here (``opspace bench`` measures them).
 
 import numpy as np
 import pytest
+from twins import RTOL, close, pair
 
 from opspace import WholeBodyController, backend, robots
 from opspace.behaviors import BaseArmCoordination, JointLimitAvoidance, NominalPosture
@@ -22,15 +23,6 @@ pytestmark = [pytest.mark.compiled,
 
 ARM = [f"joint{i}" for i in range(1, 7)]
 Q_ARM = robots.PUMA_POSTURES["qn"]
-RTOL = 1e-10
-
-
-def close(a, b, rtol=RTOL, what=""):
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    assert a.shape == b.shape, f"{what}: shape {a.shape} != {b.shape}"
-    scale = max(1.0, float(np.abs(b).max(initial=0.0)))
-    err = float(np.abs(a - b).max(initial=0.0))
-    assert err <= rtol * scale, f"{what}: max |Δ| = {err:.3g} > {rtol:g} × {scale:.3g}"
 
 
 def close_dynamics(fast, ref):
@@ -47,15 +39,6 @@ def span_projector(X):
         return np.zeros((X.shape[0], X.shape[0]))
     Q, _ = np.linalg.qr(X)
     return Q @ Q.T
-
-
-def pair(path):
-    """(reference model, compiled model) of one MJCF file."""
-    ref = RobotModel.from_mjcf(path, backend="reference")
-    fast = RobotModel.from_mjcf(path, backend="compiled")
-    assert (ref.backend, fast.backend) == ("reference", "compiled")
-    assert ref.kernel_model is None and fast.kernel_model is not None
-    return ref, fast
 
 
 @pytest.fixture(scope="module", params=["platform", "puma", "humanoid"])
@@ -495,7 +478,7 @@ def test_worked_example_the_pointing_task():
 def test_custom_force_command_of_a_controller_subclass():
     class Soft(WholeBodyController):
         @staticmethod
-        def _force_command(task, F, Lambda, sensors):
+        def blend_force(task, F, Lambda, sensors):
             return 0.8 * F
 
     ref, fast = pair(robots.puma560_path())

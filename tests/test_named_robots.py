@@ -81,7 +81,7 @@ def test_named_robot_operational_space(name, seed, record_property):
     """At random states (so101, a 5-DOF arm, keeps rank 5 of the 6-D frame task)."""
     model = robots.load(name)
     e = robots.catalog.entry(name)
-    record_property("backend", robots.catalog.backend_of(model))
+    record_property("backend", model.backend)
     assert model.nv >= 5 and e.effector in model.frame_names
     q, v = _state(model, seed)
     os_ = operational_space(model, q, v, e.effector)

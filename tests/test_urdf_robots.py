@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from twins import close, pair
 
 from opspace import WholeBodyController, backend
 from opspace.behaviors import JointLimitAvoidance, NominalPosture
@@ -19,7 +20,6 @@ from opspace.tasks import PoseTask, PostureTask
 
 pytestmark = pytest.mark.skipif(not backend.available(), reason="opspace._kernel is not built")
 
-RTOL = 1e-10
 
 
 def _erd_robots() -> Path | None:
@@ -69,21 +69,6 @@ def _chain(prefix: str, parent: str, n: int, side: float) -> str:
                f'<parent link="{prev}"/><child link="{prefix}tip"/>'
                f'<origin xyz="0 0 0.1"/></joint>')
     return "".join(out)
-
-
-def models(path: Path, floating: bool) -> tuple[RobotModel, RobotModel]:
-    ref = RobotModel.from_urdf(path, floating_base=floating, backend="reference")
-    fast = RobotModel.from_urdf(path, floating_base=floating, backend="compiled")
-    assert fast.backend == "compiled" and fast.kernel_model is not None
-    return ref, fast
-
-
-def close(a, b, rtol=RTOL, what=""):
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    assert a.shape == b.shape, f"{what}: shape {a.shape} != {b.shape}"
-    scale = max(1.0, float(np.abs(b).max(initial=0.0)))
-    err = float(np.abs(a - b).max(initial=0.0))
-    assert err <= rtol * scale, f"{what}: max |Δ| = {err:.3g} > {rtol:g} × {scale:.3g}"
 
 
 def random_q(model: RobotModel) -> np.ndarray:
@@ -137,7 +122,7 @@ def check_robot(ref: RobotModel, fast: RobotModel, frame: str | None, seed: int)
 def test_held_out_urdf_robots_run_compiled_as_the_reference(file, floating, frame):
     path = ERD / file
     assert path.is_file(), path
-    ref, fast = models(path, floating)
+    ref, fast = pair(path, floating_base=floating)
     if floating:
         assert ref.nq == ref.nv + 1
     check_robot(ref, fast, frame, seed=len(file))
@@ -150,7 +135,7 @@ def test_branched_urdf_with_offsets(tmp_path, floating):
     path = tmp_path / "branched.urdf"
     path.write_text(BRANCHED_URDF.format(links=_chain("a", "base", 7, 0.15) +
                                          _chain("b", "base", 3, -0.15)))
-    ref, fast = models(path, floating)
+    ref, fast = pair(path, floating_base=floating)
     assert ref.nv == 10 + 6 * floating
     check_robot(ref, fast, "atip", seed=3 + floating)
     check_robot(ref, fast, "btip", seed=5 + floating)
@@ -159,7 +144,7 @@ def test_branched_urdf_with_offsets(tmp_path, floating):
 def test_one_joint_urdf(tmp_path):
     path = tmp_path / "one.urdf"
     path.write_text(BRANCHED_URDF.format(links=_chain("a", "base", 1, 0.0)))
-    ref, fast = models(path, False)
+    ref, fast = pair(path)
     assert ref.nv == 1
     dr, dc = ref.create_data(), fast.create_data()
     for q in (-1.0, 0.3, 1.9):

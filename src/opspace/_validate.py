@@ -9,7 +9,7 @@ import numpy as np
 from opspace.errors import StateError
 
 
-def _all_finite(a: np.ndarray) -> bool:
+def all_finite(a: np.ndarray) -> bool:
     """True iff every entry is finite. A plain Python sum of the entries is finite iff they all are
     (or it overflowed: then the exact check decides); several times cheaper than
     ``np.isfinite(a).all()`` on the small arrays of a servo loop, and it raises no FP warnings."""
@@ -35,7 +35,7 @@ def finite_vector(x, n: int, name: str) -> np.ndarray:
     a = _as_float(x, name)
     if a.shape != (n,):
         raise StateError(f"{name} must have shape ({n},), got {a.shape}")
-    if not math.isfinite(sum(a.tolist())) and not np.isfinite(a).all():  # see _all_finite
+    if not math.isfinite(sum(a.tolist())) and not np.isfinite(a).all():  # see all_finite
         bad = np.flatnonzero(~np.isfinite(a)).tolist()
         raise StateError(f"{name} has non-finite entries at indices {bad}")
     return a
@@ -46,7 +46,7 @@ def finite_array(x, shape: tuple[int, ...], name: str) -> np.ndarray:
     a = _as_float(x, name)
     if a.shape != shape:
         raise StateError(f"{name} must have shape {shape}, got {a.shape}")
-    if not _all_finite(a):
+    if not all_finite(a):
         raise StateError(f"{name} has non-finite entries")
     return a
 

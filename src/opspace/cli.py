@@ -82,17 +82,17 @@ def _cmd_list(args) -> int:
 def _cmd_robots(args) -> int:
     from opspace.robots import catalog
 
-    print(f"{'name':<10} {'nq':>3} {'nv':>3} {'frames':>6}  {'effector':<22} {'backend':<7} source")
+    print(f"{'name':<10} {'nq':>3} {'nv':>3} {'frames':>6}  {'effector':<22} {'backend':<9} source")
     for name in args.names or catalog.names():
         e = catalog.entry(name)
         try:
             m = catalog.load(name)
         except OpspaceError as err:  # e.g. example-robot-data not installed
-            print(f"{e.name:<10} {'-':>3} {'-':>3} {'-':>6}  {e.effector:<22} {'-':<7} "
+            print(f"{e.name:<10} {'-':>3} {'-':>3} {'-':>6}  {e.effector:<22} {'-':<9} "
                   f"{e.source}: {err}")
             continue
         print(f"{e.name:<10} {m.nq:>3} {m.nv:>3} {len(m.frame_names):>6}  {e.effector:<22} "
-              f"{catalog.backend_of(m):<7} {e.source}: {e.description}")
+              f"{m.backend:<9} {e.source}: {e.description}")
     return 0
 
 

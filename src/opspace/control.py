@@ -45,7 +45,7 @@ from functools import partial
 import numpy as np
 
 from opspace import backend
-from opspace._validate import _all_finite, number
+from opspace._validate import all_finite, number
 from opspace.dynamics import DEFAULT_RCOND, inverse_inertia_robust
 from opspace.errors import ConfigError, StateError
 from opspace.model import RobotModel
@@ -125,7 +125,7 @@ class WholeBodyController:
             tau = self._compute_compiled(data, sensors)
         else:
             tau = self._compute_reference(data, sensors)
-        if not _all_finite(tau):  # a finite state so large its dynamics overflow (v ~ 1e200)
+        if not all_finite(tau):  # a finite state so large its dynamics overflow (v ~ 1e200)
             raise StateError(f"state beyond physical plausibility: max |q| = "
                              f"{np.abs(data.q).max():.3g}, max |v| = {np.abs(data.v).max():.3g} "
                              f"give non-finite torques")
@@ -175,7 +175,7 @@ class WholeBodyController:
             Lambda, rank, _ = inverse_inertia_robust(0.5 * (Lambda_inv + Lambda_inv.T),
                                                      self.rcond, scale)
             F = Lambda @ (F_star - J @ acc - Jdot_v)
-            F = self._force_command(task, F, Lambda, sensors)
+            F = self.blend_force(task, F, Lambda, sensors)
             tau_k = Jp.T @ F
             Gamma += tau_k
             acc = acc + Minv @ tau_k
@@ -192,8 +192,10 @@ class WholeBodyController:
         return tau
 
     @staticmethod
-    def _force_command(task: Task, F: np.ndarray, Lambda: np.ndarray, sensors) -> np.ndarray:
-        """Hook for unified motion/force tasks (they override ``task.blend_force``)."""
+    def blend_force(task: Task, F: np.ndarray, Lambda: np.ndarray, sensors) -> np.ndarray:
+        """The level's force ``F`` (N, N·m) mixed with force control: the task's own
+        ``blend_force(F, Lambda, sensors)`` if it has one (unified motion/force), else ``F``. A
+        controller subclass may redefine it (it then runs from the compiled cycle too)."""
         blend = getattr(task, "blend_force", None)
         return F if blend is None else blend(F, Lambda, sensors)
 
@@ -223,7 +225,7 @@ class WholeBodyController:
         stack's parts or a posture) or its own ``compute`` bound to ``data``, and its force hook;
         watching the task lists it was made from."""
         spec = backend.spec
-        custom = type(self)._force_command is not WholeBodyController._force_command
+        custom = type(self).blend_force is not WholeBodyController.blend_force
         levels, watch, forms = [], [self.tasks], []
         for task in self.tasks:
             if isinstance(task, TaskStack):
@@ -236,7 +238,7 @@ class WholeBodyController:
                 forms.append(form.behaviours)
                 continue
             if custom:
-                hook = partial(self._force_command, task)
+                hook = partial(self.blend_force, task)
             else:
                 hook = getattr(task, "blend_force", None)
             parts = form if isinstance(form, list) else [partial(task.compute, data)] \

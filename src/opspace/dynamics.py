@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from opspace._validate import _all_finite
+from opspace._validate import all_finite
 from opspace.errors import ConfigError, StateError
 from opspace.model import RobotData, RobotModel
 
@@ -132,7 +132,7 @@ def operational_space(model: RobotModel | RobotData, q, v, frame: str,
             idx = _rows(rows)
             J, Jdot_v = J[idx], Jdot_v[idx]
         out = task_space(data, np.ascontiguousarray(J), np.ascontiguousarray(Jdot_v), rcond)
-    if not (_all_finite(out.mu) and _all_finite(out.p)):  # finite state, overflowing dynamics
+    if not (all_finite(out.mu) and all_finite(out.p)):  # finite state, overflowing dynamics
         raise StateError(f"state beyond physical plausibility (max |v| = "
                          f"{np.abs(data.v).max():.3g}): non-finite μ or p")
     return out

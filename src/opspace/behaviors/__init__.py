@@ -11,7 +11,9 @@ stays a true potential): a 150 kg base and a 0.2 kg·m² wrist respond on the sa
 """
 
 from opspace.behaviors.base import Behavior, joint_inertia
-from opspace.behaviors.humanoid import Gaze, SelfCollisionAvoidance, UprightTorso  # noqa: F401
+from opspace.behaviors.humanoid import Gaze, SelfCollisionAvoidance, UprightTorso
+from opspace.behaviors.obstacles import ObstacleAvoidance
 from opspace.behaviors.posture import BaseArmCoordination, JointLimitAvoidance, NominalPosture
 
-__all__ = ["Behavior", "joint_inertia", "NominalPosture", "JointLimitAvoidance", "BaseArmCoordination"]
+__all__ = ["Behavior", "joint_inertia", "NominalPosture", "JointLimitAvoidance", "BaseArmCoordination",
+           "ObstacleAvoidance", "UprightTorso", "SelfCollisionAvoidance", "Gaze"]

@@ -53,14 +53,12 @@ class ObstacleAvoidance(Behavior):
         strip ``[q, q]``, its Δq of the first configuration is exactly ``Σ_i J_iᵀ F_i = −∇V``: no
         internal forces (k_c = 0), unit step and metric, no step limit, no posture; the second
         configuration is the strip's fixed end. None when the kernel is off (numpy reference)."""
-        from types import SimpleNamespace
-
-        from opspace.strips.compiled import strip_kernel
+        from opspace.strips.compiled import KernelParams, strip_kernel
 
         nv = self.kin.nv
         d0h = self.d0 if self.d0_human is None else self.d0_human
-        p = SimpleNamespace(k_c=0.0, k_r=self.k_r, d0=self.d0, d0_human=d0h, d_min=0.0,
-                            d_min_human=0.0, spacing=0.0, step=1.0, move_start=True)
+        p = KernelParams(k_c=0.0, k_r=self.k_r, d0=self.d0, d0_human=d0h, d_min=0.0,
+                         d_min_human=0.0, spacing=0.0, step=1.0, move_start=True)
         return strip_kernel(self.kin, p, np.ones(nv), np.full(nv, np.inf), 0.0, None, None)
 
     def set_obstacles(self, obstacles) -> None:
@@ -95,15 +93,15 @@ class ObstacleAvoidance(Behavior):
         q = np.asarray(q, float)
         Q = np.stack([q, q])
         rest = np.zeros((1, self.kin.radii.size))
-        r = evaluate(self._kernel, Q, rest, self.obstacles)
-        distance, human_distance, potential, dq = r[4], r[5], r[8], r[14]
+        u = evaluate(self._kernel, Q, rest, self.obstacles)
+        distance = u.distance
         if self.d0_human is not None and self.obstacles.n and bool(np.any(self.obstacles.human)):
-            distance = np.minimum(distance, human_distance)
-        g = -dq[0]
+            distance = np.minimum(distance, u.human_distance)
+        g = -u.dq[0]
         if self.mask is not None:
             g[~self.mask] = 0.0
         self._q = q.copy()
-        self._cache = (float(potential[0].sum()), g, float(distance[0].min()))
+        self._cache = (float(u.potential[0].sum()), g, float(distance[0].min()))
         return self._cache
 
     def potential(self, data: RobotData) -> float:

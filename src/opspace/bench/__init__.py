@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+__all__ = ["SUITES", "timeit", "operational_space_suite", "main"]
+
 
 def timeit(fn: Callable[[], object], *, number: int, repeat: int,
            clock: Callable[[], float] = time.thread_time) -> float:

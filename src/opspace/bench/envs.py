@@ -31,7 +31,7 @@ def env_rate(env_id: str, policy_steps: int = 40, **kwargs) -> dict:
         env.step(a)
     env_s = (time.thread_time() - c0) / policy_steps
     n = env.n_substeps
-    s = env._make_session(0)  # the bare session: its own servo loop, no env around it
+    s = env.make_session(0)  # the bare session: its own servo loop, no env around it
     c0 = time.thread_time()
     for _ in range(policy_steps * n):
         s.step()

@@ -5,3 +5,6 @@ the plant side: tools (:mod:`.tools`), scenes with contact quality (:mod:`.scene
 sensor's non-idealities (:mod:`.sensing`), plant-side contact measurements (:mod:`.contact`),
 the vacuum coverage map (:mod:`.coverage`) and working postures (:mod:`.posture`).
 """
+
+__all__ = ["behaviors", "contact", "coverage", "door", "posture", "scenes", "sensing", "surface",
+           "tools"]

@@ -206,10 +206,12 @@ def robot_spec_with_tool(robot: str, tool: Tool, *, mount=None) -> mujoco.MjSpec
     return spec
 
 
-def robot_with_tool(robot: str, tool: Tool, *, mount=None) -> RobotModel:
-    """The controller's model of ``robot`` holding ``tool`` (see :func:`robot_spec_with_tool`)."""
+def robot_with_tool(robot: str, tool: Tool, *, mount=None, backend: str | None = None
+                    ) -> RobotModel:
+    """The controller's model of ``robot`` holding ``tool`` (see :func:`robot_spec_with_tool`);
+    ``backend`` as :meth:`RobotModel.from_mjcf`."""
     spec = robot_spec_with_tool(robot, tool, mount=mount)
     stem = f"{robot}_{tool.name}"
     with quiet_empty_prefix():
         path: Path = robots.write_spec(spec, stem)
-    return RobotModel.from_mjcf(path)
+    return RobotModel.from_mjcf(path, backend=backend)

@@ -146,7 +146,7 @@ class ObjectMsg:
         p[_FIXED + tensions.size:] = moments
 
     @classmethod
-    def _of(cls, sender: int, seq: int, step: int, command: bool, wall_ns: int,
+    def of_payload(cls, sender: int, seq: int, step: int, command: bool, wall_ns: int,
             payload: np.ndarray, n_members: int) -> ObjectMsg:
         """A message around an already validated ``payload`` (no copy, no checks)."""
         m = cls.__new__(cls)
@@ -195,7 +195,8 @@ def object_fields(n_members: int, n_moments: int) -> int:
     return _FIXED + n_members + n_moments
 
 
-def _header(kind: int, sender: int, flags: int, seq: int, step: int, wall_ns: int) -> bytes:
+def pack_header(kind: int, sender: int, flags: int, seq: int, step: int, wall_ns: int) -> bytes:
+    """The :data:`HEADER` bytes of a message (``seq`` modulo 2³²); :func:`parse_header` reads it."""
     return HEADER.pack(MAGIC, VERSION, kind, sender, flags, seq & 0xFFFFFFFF, step, wall_ns)
 
 
@@ -203,7 +204,7 @@ def encode_object(m: ObjectMsg) -> bytes:
     """Wire bytes of ``m``: the :data:`HEADER` (``seq`` modulo 2³², ``wall_ns`` now unless set),
     then its payload as it is (float64, little endian)."""
     flags, wall_ns = FLAG_COMMAND if m.command else 0, m.wall_ns or now_ns()
-    return _header(KIND_OBJECT, m.sender, flags, m.seq, m.step, wall_ns) + m.payload.tobytes()
+    return pack_header(KIND_OBJECT, m.sender, flags, m.seq, m.step, wall_ns) + m.payload.tobytes()
 
 
 def parse_header(data: bytes) -> tuple[int, int, int, int, int, int]:
@@ -222,7 +223,9 @@ def parse_header(data: bytes) -> tuple[int, int, int, int, int, int]:
     return kind, sender, flags, seq, step, wall_ns
 
 
-def _payload(data: bytes, n: int) -> np.ndarray:
+def parse_payload(data: bytes, n: int) -> np.ndarray:
+    """The ``n`` float64 values after the header of ``data`` (a copy); MalformedMessage if the
+    size is not ``n`` values or one is not finite."""
     if len(data) != HEADER.size + 8 * n:
         raise MalformedMessage(f"payload of {len(data) - HEADER.size} bytes, expected {8 * n}")
     a = np.frombuffer(data, dtype="<f8", offset=HEADER.size).astype(np.float64)
@@ -296,7 +299,7 @@ def decode_object(data: bytes, n_robots: int, n_members: int, n_moments: int) ->
     a.flags.writeable = False
     command = bool(flags & FLAG_COMMAND)
     check_object_payload(a, object_bounds(n_members, n_moments, command), command)
-    return ObjectMsg._of(sender, seq, step, command, wall_ns, a, n_members)
+    return ObjectMsg.of_payload(sender, seq, step, command, wall_ns, a, n_members)
 
 
 # -- plant ↔ robot process (lockstep simulation over Zenoh) --------------------------------------
@@ -304,7 +307,7 @@ def decode_object(data: bytes, n_robots: int, n_members: int, n_moments: int) ->
 def encode_state(robot: int, step: int, t: float, q, v, ft_force, ft_torque, grasped: bool,
                  alive_mask: int = 0) -> bytes:
     payload = np.concatenate([[t, float(grasped)], q, v, ft_force, ft_torque]).astype("<f8")
-    return _header(KIND_STATE, robot, alive_mask & 0xFF, step & 0xFFFFFFFF, step, now_ns()) \
+    return pack_header(KIND_STATE, robot, alive_mask & 0xFF, step & 0xFFFFFFFF, step, now_ns()) \
         + payload.tobytes()
 
 
@@ -313,7 +316,7 @@ def decode_state(data: bytes, nv: int):
     kind, robot, flags, _, step, _ = parse_header(data)
     if kind != KIND_STATE:
         raise MalformedMessage(f"kind {kind} is not a plant state message")
-    a = _payload(data, 2 + 2 * nv + 6)
+    a = parse_payload(data, 2 + 2 * nv + 6)
     return (robot, step, float(a[0]), a[2:2 + nv], a[2 + nv:2 + 2 * nv],
             a[2 + 2 * nv:5 + 2 * nv], a[5 + 2 * nv:8 + 2 * nv], bool(a[1] > 0.5), flags)
 
@@ -477,12 +480,24 @@ class InProcessBus:
     def kill(self, k: int) -> None:
         self._alive[k] = False
 
-    def inject(self, k: int, data: bytes, step: int) -> None:
-        self._push(k, step, 255, data)
+    def is_alive(self, k: int) -> bool:
+        """Whether robot k's liveliness token is there (not :meth:`kill`-ed)."""
+        return self._alive[k]
 
-    def _push(self, k: int, due: int, sender: int, data: bytes) -> None:
+    def inject(self, k: int, data: bytes, step: int) -> None:
+        self.deliver(k, step, 255, data)
+
+    def deliver(self, k: int, due: int, sender: int, data: bytes) -> None:
+        """Queue raw ``data`` from ``sender`` for robot k, to be received at step ``due``."""
         self._counter += 1
         heapq.heappush(self._queues[k], (due, sender, self._counter, data))
+
+    def take(self, k: int, step: int) -> list[bytes]:
+        """The raw messages queued for robot k that are due by ``step``, in delivery order."""
+        q, out = self._queues[k], []
+        while q and q[0][0] <= step:
+            out.append(heapq.heappop(q)[3])
+        return out
 
     def stats(self) -> BusStats:
         s = BusStats()
@@ -499,7 +514,7 @@ class _InProcessEndpoint(Endpoint):
 
     def publish(self, msg: ObjectMsg) -> None:
         bus, i = self.bus, self.index
-        if not bus._alive[i]:
+        if not bus.is_alive(i):
             return
         data = encode_object(msg)
         ch, stats, seq = self.channel, self.stats, msg.seq
@@ -510,17 +525,16 @@ class _InProcessEndpoint(Endpoint):
                 stats.dropped += 1
                 continue
             d = delay or ch.delay_steps(i, k, seq)
-            bus._push(k, msg.step + d, i, data)
+            bus.deliver(k, msg.step + d, i, data)
             bus.endpoints[k].stats.latencies_ms.append(d * ch.dt * 1e3)
 
     def receive(self, step: int) -> list[ObjectMsg]:
-        q = self.bus._queues[self.index]
         out = []
-        while q and q[0][0] <= step:
-            m = self._accept(heapq.heappop(q)[3])
+        for data in self.bus.take(self.index, step):
+            m = self._accept(data)
             if m is not None:
                 out.append(m)
         return out
 
     def alive(self, peer: int) -> bool:
-        return self.bus._alive[peer]
+        return self.bus.is_alive(peer)

@@ -195,7 +195,7 @@ class CentralizedController:
         for k in range(self.n):
             task = self.tasks[k]
             # trusted values made here (set_command / set_wrench validate: ~5 µs each)
-            task._command, task.error = F_star, error
+            task.command, task.error = F_star, error
             task.wrench = W_O[6 * k:6 * k + 6]
             out.append(self.ctls[k].compute(qs[k], vs[k]))
         return out

@@ -280,7 +280,7 @@ class RobotAgent:
                               x=np.zeros(3), quat=np.array([1.0, 0, 0, 0]), twist=np.zeros(6),
                               wrench=np.zeros(6), tensions=np.zeros(self.share.n_members),
                               moments=np.zeros(self.share.n_moments))
-        self._t = 0.0
+        self.t = 0.0  # time of the last step (s)
         self._x_d = mission.object_pos.copy()
 
     # -- object-level information ---------------------------------------------------------------
@@ -485,7 +485,7 @@ class RobotAgent:
 
     def step(self, step: int, t: float, q, v, ft_force, ft_torque, grasped: bool) -> np.ndarray:
         """Torques (nv,) for this servo cycle."""
-        self._t = t
+        self.t = t
         self._listen(step, t)
         if grasped and self.t_grasp is None and self.mode == MODE_APPROACH:
             self._on_grasp(q, t)
@@ -528,7 +528,7 @@ class RobotAgent:
         # (trusted values: made here or decoded from validated messages; set_target's checks
         # cost ~10 µs a cycle)
         task.x_d, task.R_d, task.v_d, task.a_d = x_d, R_d, v_d, a_d
-        task._command = None
+        task.command = None
         tau = self.ctl.compute(q, v)
         if self.accel is not None:
             self.accel.update(task.twist)

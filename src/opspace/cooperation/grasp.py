@@ -75,7 +75,7 @@ class ObjectTask(Task):
         self.F_star = np.zeros(6)
         self.wrench = np.zeros(6)
         self.wrench_fn: Callable[[ObjectTask], np.ndarray] | None = None
-        self._command: np.ndarray | None = None
+        self.command: np.ndarray | None = None  # a commander's F* (set_command), else None
         self._fid: int | None = None
         # the robot's estimate of the load at the last compute
         self.x, self.R, self.twist = np.zeros(3), np.eye(3), np.zeros(6)
@@ -92,12 +92,12 @@ class ObjectTask(Task):
         self.R_d = finite_array(R_d, (3, 3), f"{self.name}.R_d")
         self.v_d = np.zeros(6) if v_d is None else finite_vector(v_d, 6, f"{self.name}.v_d")
         self.a_d = np.zeros(6) if a_d is None else finite_vector(a_d, 6, f"{self.name}.a_d")
-        self._command = None
+        self.command = None
 
     def set_command(self, F_star, error=None) -> None:
         """Use this ``F*`` (6,) (m/s², rad/s²) instead of the robot's own servo; ``error`` (6,):
         the commander's pose error of the load (m, rad; kept as :attr:`error`, default 0)."""
-        self._command = finite_vector(F_star, 6, f"{self.name}.F_star")
+        self.command = finite_vector(F_star, 6, f"{self.name}.F_star")
         self.error = np.zeros(6) if error is None else finite_vector(error, 6,
                                                                       f"{self.name}.error")
 
@@ -127,8 +127,8 @@ class ObjectTask(Task):
         Jo, a = object_point_jacobian(J, data.frame_Jdot_v(fid), r, omega)
         twist = Jo @ v
         self.x, self.R, self.twist = x, R, twist
-        if self._command is not None:  # the commander's F* (and its error: set_command)
-            F = self._command
+        if self.command is not None:  # the commander's F* (and its error: set_command)
+            F = self.command
         else:  # F* = a_d − k_p e − k_v (ẋ − ẋ_d), per block
             e = self.error = np.empty(6)
             e[:3] = x - self.x_d

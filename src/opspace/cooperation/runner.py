@@ -172,7 +172,7 @@ class LocalTeam:
 
     def cmd_age(self) -> float:
         """Age (s) of the newest command sample the followers hold (made by the leader)."""
-        ages = [a._t - (a.cmd.t - a.playout) for a in self.agents
+        ages = [a.t - (a.cmd.t - a.playout) for a in self.agents
                 if not a.leader and a.cmd is not None]
         return max(ages) if ages else 0.0
 

@@ -17,13 +17,16 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from opspace._validate import Num, OneOf
 from opspace._validate import options as check_options
 from opspace.cooperation.bus import ChannelModel
-from opspace.cooperation.runner import Guidance, Variant, run_variant
+from opspace.cooperation.mission import Mission
+from opspace.cooperation.runner import Guidance, TeamSession, Variant, run_variant
+from opspace.cooperation.scene import CarryScene
 from opspace.errors import ConfigError
 
 #: The decentralized settings of the paper's question: servo at 1 kHz everywhere, bus at
@@ -240,6 +243,36 @@ def run_team_scenario(cfg, *, name: str, description: str, scene, mission, varia
     return metrics
 
 
+@dataclass(frozen=True)
+class TeamSetup:
+    """What a cooperation scenario's options make: the scene, the mission, the variants to run
+    (``headline`` the one a session steps and the run folder logs in full), the duration (s),
+    worker processes, and the person's guidance (None: no person)."""
+
+    scene: CarryScene
+    mission: Mission
+    variants: list[Variant]
+    headline: str
+    duration: float
+    jobs: int = 1
+    guidance: Guidance | None = None
+
+    def session(self) -> TeamSession:
+        """The headline variant as a steppable session."""
+        variant = next(v for v in self.variants if v.name == self.headline)
+        return TeamSession(self.scene, self.mission, variant, duration=self.duration,
+                           guidance=self.guidance)
+
+    def run(self, cfg, *, name: str, description: str, params: dict | None = None,
+            plots_extra: list | None = None) -> dict:
+        """Every variant, one run folder (:func:`run_team_scenario`); returns the metrics."""
+        return run_team_scenario(cfg, name=name, description=description, scene=self.scene,
+                                 mission=self.mission, variants=self.variants,
+                                 headline=self.headline, duration=self.duration,
+                                 guidance=self.guidance, params=params,
+                                 plots_extra=plots_extra, jobs=self.jobs)
+
+
 def plain(v):
     """JSON-safe copy of nested metrics (numpy scalars → Python, non-finite → None)."""
     if isinstance(v, dict):
@@ -264,5 +297,5 @@ def check_duration(cfg, default: float) -> float:
     return float(d)
 
 
-__all__ = ["run_team_scenario", "standard_variants", "select_variants", "parse_options",
+__all__ = ["TeamSetup", "run_team_scenario", "standard_variants", "select_variants", "parse_options",
            "variant_name", "run_variants", "check_duration", "plain"]

@@ -53,14 +53,14 @@ from opspace.cooperation.bus import (
     Endpoint,
     MalformedMessage,
     ObjectMsg,
-    _header,
-    _payload,
     decode_object,
     decode_state,
     encode_object,
     encode_state,
     now_ns,
+    pack_header,
     parse_header,
+    parse_payload,
 )
 from opspace.errors import ConfigError, OpspaceError
 
@@ -305,7 +305,7 @@ class ZenohEndpoint(Endpoint):
 # -- plant ↔ robot messages --------------------------------------------------------------------
 
 def encode_tau(robot: int, step: int, tau, telemetry, mode: int) -> bytes:
-    return _header(KIND_TORQUE, robot, mode & 0xFF, step & 0xFFFFFFFF, step, now_ns()) + \
+    return pack_header(KIND_TORQUE, robot, mode & 0xFF, step & 0xFFFFFFFF, step, now_ns()) + \
         np.concatenate([tau, telemetry]).astype("<f8").tobytes()
 
 
@@ -313,7 +313,7 @@ def decode_tau(data: bytes, nv: int):
     kind, robot, flags, _, step, wall = parse_header(data)
     if kind != KIND_TORQUE:
         raise MalformedMessage(f"kind {kind} is not a torque message")
-    a = _payload(data, nv + TELEMETRY)
+    a = parse_payload(data, nv + TELEMETRY)
     return robot, step, a[:nv], a[nv:], flags, wall
 
 

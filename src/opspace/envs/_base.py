@@ -24,7 +24,7 @@ def box(n: int, low: float = -np.inf, high: float = np.inf) -> gym.spaces.Box:
 
 class SessionEnv(gym.Env):
     """Base of the opspace environments: subclasses build ``self.s`` (a scenario session with
-    ``plant``, ``port``, ``dt``, ``steps``) in :meth:`_make_session`, apply an action in
+    ``plant``, ``port``, ``dt``, ``steps``) in :meth:`make_session`, apply an action in
     :meth:`_apply`, and define :meth:`_obs`, :meth:`_reward`.
 
     ``policy_hz`` (Hz, default 20): policy steps per simulated second; ``duration`` (s): the
@@ -51,7 +51,7 @@ class SessionEnv(gym.Env):
         self._renderer = self._camera = None
 
     # -- what subclasses define ---------------------------------------------------------------
-    def _make_session(self, seed: int):
+    def make_session(self, seed: int):
         raise NotImplementedError
 
     def _apply(self, action: np.ndarray) -> None:
@@ -72,7 +72,7 @@ class SessionEnv(gym.Env):
         super().reset(seed=seed)
         # the session's seed (sensor noise, goals) comes from the env's generator: same seed,
         # same episode; reset() without a seed continues the generator's stream
-        self.s = self._make_session(int(self.np_random.integers(2 ** 31 - 1)))
+        self.s = self.make_session(int(self.np_random.integers(2 ** 31 - 1)))
         self.n_substeps = max(1, int(round(1.0 / (self.policy_hz * self.s.dt))))
         self.servo_steps = 0
         self._close_renderer()
@@ -119,11 +119,11 @@ class SessionEnv(gym.Env):
 
         plant = self.s.plant
         if self._renderer is None:
-            w, h = video._even_size(self.width, self.height)
+            w, h = video.even_size(self.width, self.height)
             vis = plant.model.vis.global_
             vis.offwidth, vis.offheight = max(int(vis.offwidth), w), max(int(vis.offheight), h)
             self._camera = video.resolve_camera(plant.model, None, None, w / h)
-            video._ensure_headless_context()
+            video.ensure_headless_context()
             self._renderer = mujoco.Renderer(plant.model, height=h, width=w)
         self._renderer.update_scene(plant.data, camera=self._camera)
         return self._renderer.render().copy()

@@ -67,7 +67,7 @@ class AvoidEnv(SessionEnv):
              "clearance": box(1), "obstacle": box(2), "goal_error": box(2),
              "offset": box(2, -MAX_OFFSET, MAX_OFFSET)})
 
-    def _make_session(self, seed: int):
+    def make_session(self, seed: int):
         s = PolicySession(seed, self.duration)
         self.goal = np.asarray(s.spec.goal[:2], float)
         self.dist = float(np.linalg.norm(self.goal - s.port.q()[:2]))

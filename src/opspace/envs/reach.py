@@ -46,7 +46,7 @@ class ReachEnv(SessionEnv):
             {**self.joint_spaces(robots.stanford_platform()), "task_error": box(3), "goal_error": box(3),
              "target_goal": box(3), "wrench": box(6)})
 
-    def _make_session(self, seed: int):
+    def make_session(self, seed: int):
         rng = np.random.default_rng(seed)
         s = ReachSession(seed, self.duration, record=False, target=self._target)
         self.goal = s.x0 + rng.uniform(GOAL_LOW, GOAL_HIGH)

@@ -88,7 +88,7 @@ class VacuumEnv(SessionEnv):
         self.lo = np.array([x0 - MARGIN, y0 - MARGIN])
         self.hi = np.array([x0 + lx + MARGIN, y0 + ly + MARGIN])
 
-    def _make_session(self, seed: int):
+    def make_session(self, seed: int):
         s = VacuumSession(seed, self.duration)
         x0, R0 = s.sc.model.frame_pose(s.port.q(), s.sc.tool.tip_site)
         s.behaviour = self.work = PolicyWork(s.task, x0[:2], R0, x0[2], 1.0 / self.policy_hz,

@@ -332,14 +332,14 @@ def _set_state(model: mujoco.MjModel, data: mujoco.MjData, run: RunLog, k: int) 
         data.mocap_quat[:] = run.mocap_quat[k]
 
 
-def _even_size(width: int, height: int) -> tuple[int, int]:
+def even_size(width: int, height: int) -> tuple[int, int]:
     for name, v in (("width", width), ("height", height)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 16:
             raise ConfigError(f"{name} must be an integer >= 16 pixels, got {v!r}")
     return int(width) & ~1, int(height) & ~1
 
 
-def _ensure_headless_context() -> None:
+def ensure_headless_context() -> None:
     """If mujoco chose GLFW (MUJOCO_GL unset at import) but there is no display, use EGL."""
     try:
         from mujoco.rendering.classic import gl_context
@@ -378,13 +378,13 @@ class Replayer:
         camera: CameraSpec = None,
     ) -> None:
         self.run = run
-        self.width, self.height = _even_size(width, height)
+        self.width, self.height = even_size(width, height)
         model = run.model
         model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), self.width)
         model.vis.global_.offheight = max(int(model.vis.global_.offheight), self.height)
         self.data = mujoco.MjData(model)
         self.camera = resolve_camera(model, camera, run, self.width / self.height)
-        _ensure_headless_context()
+        ensure_headless_context()
         self.renderer = mujoco.Renderer(model, height=self.height, width=self.width)
 
     def frame(self, k: int) -> np.ndarray:

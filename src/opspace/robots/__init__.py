@@ -19,7 +19,7 @@ Every robot has the sites ``ee`` (operational point, at the PUMA flange frame F_
 from opspace.robots import catalog
 from opspace.robots._assets import ASSETS_DIR, asset_path, cache_dir
 from opspace.robots.catalog import load
-from opspace.robots.humanoid import humanoid24, humanoid24_path, humanoid_scene  # noqa: F401
+from opspace.robots.humanoid import humanoid24, humanoid24_path, humanoid_scene
 from opspace.robots.platform import (
     BASE_JOINT_NAMES,
     stanford_platform,
@@ -56,5 +56,5 @@ __all__ = [
     "stanford_platform_xml", "PLATFORM_JOINT_NAMES", "BASE_JOINT_NAMES",
     "EE_SITE", "FT_SITE", "FT_FORCE_SENSOR", "FT_TORQUE_SENSOR", "FLANGE_BODY",
     "two_platform_room", "platform_room", "platform_room_spec", "add_obstacle", "add_person", "Obstacle",
-    "write_spec", "catalog", "load",
+    "write_spec", "catalog", "load", "humanoid24", "humanoid24_path", "humanoid_scene",
 ]

@@ -12,6 +12,8 @@ Each entry names its operational point (``effector``: the frame a task controls)
 The URDF models are kinematics and dynamics only (Pinocchio; meshes are not loaded): they have
 no MuJoCo plant, so the scenarios, which simulate, keep to the MJCF robots. ``load`` passes its
 keyword arguments on to :meth:`RobotModel.from_urdf`; the MJCF robots take none (ConfigError).
+Every robot takes ``backend=`` (``"compiled"``, ``"reference"``; None: the default), as
+:meth:`RobotModel.from_mjcf` / :meth:`RobotModel.from_urdf` do.
 """
 
 from __future__ import annotations
@@ -38,14 +40,14 @@ class NamedRobot:
     effector: str  # frame of the operational point (Pinocchio frame name)
     source: str  # "opspace" (shipped MJCF) or "example-robot-data" (URDF)
     urdf: str | None = None  # path inside example-robot-data's robots/ folder
-    build: Callable[[], RobotModel] | None = None  # shipped robots: the builder
+    build: Callable[..., RobotModel] | None = None  # shipped robots: build(backend=...)
 
 
 def _own(name, description, effector, builder_name) -> NamedRobot:
-    def build() -> RobotModel:
+    def build(backend: str | None = None) -> RobotModel:
         from opspace import robots
 
-        return getattr(robots, builder_name)()
+        return getattr(robots, builder_name)(backend=backend)
 
     return NamedRobot(name, description, effector, "opspace", build=build)
 
@@ -118,14 +120,9 @@ def urdf_path(name: str) -> Path:
     return example_robot_data_dir() / e.urdf
 
 
-def backend_of(model: RobotModel) -> str:
-    """Which path computes ``model``'s quantities: ``"kernel"`` (compiled) or ``"numpy"``."""
-    b = getattr(model, "backend", None)
-    return str(b) if b else ("kernel" if model.kernel_model is not None else "numpy")
-
-
-def load(name: str, **kwargs) -> RobotModel:
-    """The :class:`RobotModel` of the robot called ``name`` (see :data:`CATALOG`).
+def load(name: str, *, backend: str | None = None, **kwargs) -> RobotModel:
+    """The :class:`RobotModel` of the robot called ``name`` (see :data:`CATALOG`), computed by
+    ``backend`` (``"compiled"``, ``"reference"``; None: :func:`opspace.backend.default`).
 
     Keyword arguments go to :meth:`RobotModel.from_urdf` for URDF robots (e.g.
     ``floating_base=True``); the project's own robots take none.
@@ -134,5 +131,5 @@ def load(name: str, **kwargs) -> RobotModel:
     if e.build is not None:
         if kwargs:
             raise ConfigError(f"robot {e.name!r} takes no options, got {sorted(kwargs)}")
-        return e.build()
-    return RobotModel.from_urdf(urdf_path(e.name), **kwargs)
+        return e.build(backend=backend)
+    return RobotModel.from_urdf(urdf_path(e.name), backend=backend, **kwargs)

@@ -210,10 +210,10 @@ def humanoid24_path() -> Path:
     return asset_path(MJCF_NAME)
 
 
-def humanoid24() -> RobotModel:
+def humanoid24(*, backend: str | None = None) -> RobotModel:
     """The 24-DOF humanoid (pelvis fixed to the world), joints :data:`JOINT_NAMES`, sites
-    ``left_hand``, ``right_hand``, ``head``."""
-    return RobotModel.from_mjcf(humanoid24_path())
+    ``left_hand``, ``right_hand``, ``head``; ``backend`` as :meth:`RobotModel.from_mjcf`."""
+    return RobotModel.from_mjcf(humanoid24_path(), backend=backend)
 
 
 def self_collision_pairs(mj: mujoco.MjModel | None = None) -> list[tuple[str, str]]:

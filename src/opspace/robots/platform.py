@@ -76,6 +76,7 @@ def stanford_platform_path() -> Path:
     return write_generated("stanford_platform", stanford_platform_xml())
 
 
-def stanford_platform() -> RobotModel:
-    """The 9-DOF Stanford platform: ``base_x, base_y, base_yaw, joint1…joint6``, site ``ee``."""
-    return RobotModel.from_mjcf(stanford_platform_path())
+def stanford_platform(*, backend: str | None = None) -> RobotModel:
+    """The 9-DOF Stanford platform: ``base_x, base_y, base_yaw, joint1…joint6``, site ``ee``;
+    ``backend`` as :meth:`RobotModel.from_mjcf`."""
+    return RobotModel.from_mjcf(stanford_platform_path(), backend=backend)

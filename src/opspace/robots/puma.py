@@ -72,6 +72,7 @@ def puma560_path():
     return asset_path(MJCF_NAME)
 
 
-def puma560() -> RobotModel:
-    """The fixed-base PUMA 560 (6 DOF, joints ``joint1``…``joint6``, effector site ``ee``)."""
-    return RobotModel.from_mjcf(puma560_path())
+def puma560(*, backend: str | None = None) -> RobotModel:
+    """The fixed-base PUMA 560 (6 DOF, joints ``joint1``…``joint6``, effector site ``ee``);
+    ``backend`` as :meth:`RobotModel.from_mjcf`."""
+    return RobotModel.from_mjcf(puma560_path(), backend=backend)

@@ -71,10 +71,7 @@ def _span(c, u, room, margin) -> tuple[float, float]:
 
 
 def session(cfg: RunConfig, *, record: bool = True) -> AvoidanceSession:
-    """The scenario (``-o method=strip|plan|potential``) as a session; ``record=False``: no log
-    (a live session without end)."""
-    return AvoidanceSession(_spec_of(cfg), cfg.options.get("method", "strip"), seed=int(cfg.seed),
-                            duration=cfg.duration, record=record)
+    return AvoidanceSession.of(cfg, _spec_of(cfg), record=record)
 
 
 def run(cfg: RunConfig) -> dict:

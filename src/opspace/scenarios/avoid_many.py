@@ -50,10 +50,7 @@ def spec(seed: int = 0, duration: float = DURATION) -> AvoidSpec:
 
 
 def session(cfg: RunConfig, *, record: bool = True) -> AvoidanceSession:
-    """The scenario (``-o method=strip|plan|potential``) as a session; ``record=False``: no log
-    (a live session without end)."""
-    return AvoidanceSession(spec(cfg.seed), cfg.options.get("method", "strip"), seed=int(cfg.seed),
-                            duration=cfg.duration, record=record)
+    return AvoidanceSession.of(cfg, spec(cfg.seed), record=record)
 
 
 def run(cfg: RunConfig) -> dict:

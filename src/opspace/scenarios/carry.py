@@ -18,12 +18,11 @@ from __future__ import annotations
 import numpy as np
 
 from opspace.cooperation.mission import Mission
-from opspace.cooperation.runner import TeamSession
 from opspace.cooperation.scenario import (
     TEAM_OPTIONS,
+    TeamSetup,
     check_duration,
     parse_options,
-    run_team_scenario,
     select_variants,
 )
 from opspace.cooperation.scene import carry_scene
@@ -56,8 +55,7 @@ def make_mission(scene, *, squeeze: float = 30.0, path=PATH) -> Mission:
                    path=wps)
 
 
-def _setup(cfg: RunConfig):
-    """(scene, mission, variants, headline, duration, jobs) of ``cfg``."""
+def _setup(cfg: RunConfig) -> TeamSetup:
     opts = parse_options(cfg.options, cfg.seed)
     if opts["bus"] == "zenoh" and "variants" not in cfg.options:
         opts["variants"] = "headline"
@@ -65,19 +63,14 @@ def _setup(cfg: RunConfig):
     scene = carry_scene(2, mass=opts["mass"])
     mission = make_mission(scene, squeeze=opts["squeeze"])
     variants, headline = select_variants(opts, cfg.seed, HEADLINE)
-    return scene, mission, variants, headline, duration, opts["jobs"]
+    return TeamSetup(scene, mission, variants, headline, duration, opts["jobs"])
 
 
-def session(cfg: RunConfig) -> TeamSession:
+def session(cfg: RunConfig):
     """The headline variant (or the one ``-o rate=… latency=…`` names) as a session."""
-    scene, mission, variants, headline, duration, _ = _setup(cfg)
-    variant = next(v for v in variants if v.name == headline)
-    return TeamSession(scene, mission, variant, duration=duration)
+    return _setup(cfg).session()
 
 
 def run(cfg: RunConfig) -> dict:
-    scene, mission, variants, headline, duration, jobs = _setup(cfg)
-    return run_team_scenario(cfg, name=NAME, description=DESCRIPTION, scene=scene,
-                             mission=mission, variants=variants, headline=headline,
-                             duration=duration, jobs=jobs,
-                             params={"path": PATH, "lift_m": LIFT, "options": cfg.options})
+    return _setup(cfg).run(cfg, name=NAME, description=DESCRIPTION,
+                           params={"path": PATH, "lift_m": LIFT, "options": cfg.options})

@@ -8,12 +8,11 @@ decentralized 1000 Hz / 0 ms and 100 Hz / 10 ms (headline) and 20 Hz / 50 ms.  O
 
 from __future__ import annotations
 
-from opspace.cooperation.runner import TeamSession
 from opspace.cooperation.scenario import (
     TEAM_OPTIONS,
+    TeamSetup,
     check_duration,
     parse_options,
-    run_team_scenario,
     select_variants,
 )
 from opspace.cooperation.scene import carry_scene
@@ -37,8 +36,7 @@ DEFAULT = ("centralized,decentralized_1000hz_0ms,decentralized_100hz_10ms,"
            "decentralized_20hz_50ms")
 
 
-def _setup(cfg: RunConfig):
-    """(scene, mission, variants, headline, duration, jobs) of ``cfg``."""
+def _setup(cfg: RunConfig) -> TeamSetup:
     opts = parse_options(cfg.options, cfg.seed)
     if "variants" not in cfg.options:
         opts["variants"] = "headline" if opts["bus"] == "zenoh" else DEFAULT
@@ -49,19 +47,14 @@ def _setup(cfg: RunConfig):
                            path=PATH)
     variants, headline = select_variants(opts, cfg.seed, HEADLINE, rates=RATES,
                                          latencies=LATENCIES)
-    return scene, mission, variants, headline, duration, opts["jobs"]
+    return TeamSetup(scene, mission, variants, headline, duration, opts["jobs"])
 
 
-def session(cfg: RunConfig) -> TeamSession:
+def session(cfg: RunConfig):
     """The headline variant (or the one ``-o rate=… latency=…`` names) as a session."""
-    scene, mission, variants, headline, duration, _ = _setup(cfg)
-    variant = next(v for v in variants if v.name == headline)
-    return TeamSession(scene, mission, variant, duration=duration)
+    return _setup(cfg).session()
 
 
 def run(cfg: RunConfig) -> dict:
-    scene, mission, variants, headline, duration, jobs = _setup(cfg)
-    return run_team_scenario(cfg, name=NAME, description=DESCRIPTION, scene=scene,
-                             mission=mission, variants=variants, headline=headline,
-                             duration=duration, jobs=jobs,
-                             params={"path": PATH, "options": cfg.options})
+    return _setup(cfg).run(cfg, name=NAME, description=DESCRIPTION,
+                           params={"path": PATH, "options": cfg.options})

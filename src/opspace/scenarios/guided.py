@@ -19,8 +19,8 @@ import numpy as np
 
 from opspace.cooperation.bus import ChannelModel
 from opspace.cooperation.mission import Mission
-from opspace.cooperation.runner import T_GRASP, Guidance, TeamSession, Variant
-from opspace.cooperation.scenario import TEAM_OPTIONS, check_duration, parse_options, run_team_scenario
+from opspace.cooperation.runner import T_GRASP, Guidance, Variant
+from opspace.cooperation.scenario import TEAM_OPTIONS, TeamSetup, check_duration, parse_options
 from opspace.cooperation.scene import carry_scene
 from opspace.errors import ConfigError
 from opspace.scenarios._run import RunConfig
@@ -49,9 +49,8 @@ PERSON = {"stiffness": 150.0, "damping": 30.0, "force_max": 60.0}
 SQUEEZE = 20.0
 
 
-def _setup(cfg: RunConfig):
-    """(scene, mission, guidance, variants, duration, jobs) of ``cfg``; the first variant is
-    the headline."""
+def _setup(cfg: RunConfig) -> TeamSetup:
+    """The first variant is the headline."""
     opts = parse_options(cfg.options, cfg.seed)
     duration = check_duration(cfg, DURATION)
     scene = carry_scene(2, mass=opts["mass"], handle=HANDLE, stem="carry_2_handle")
@@ -84,18 +83,17 @@ def _setup(cfg: RunConfig):
             if any(n not in by for n in names):
                 raise ConfigError(f"unknown variants {names}; known: {sorted(by)}")
             variants = [by[n] for n in names]
-    return scene, mission, guidance, variants, duration, opts["jobs"]
+    return TeamSetup(scene, mission, variants, variants[0].name, duration, opts["jobs"],
+                     guidance)
 
 
-def session(cfg: RunConfig) -> TeamSession:
+def session(cfg: RunConfig):
     """The headline variant (or the one ``-o rate=… latency=…`` names) as a session."""
-    scene, mission, guidance, variants, duration, _ = _setup(cfg)
-    return TeamSession(scene, mission, variants[0], duration=duration, guidance=guidance)
+    return _setup(cfg).session()
 
 
 def run(cfg: RunConfig) -> dict:
-    scene, mission, guidance, variants, duration, jobs = _setup(cfg)
-    headline = variants[0].name
+    setup = _setup(cfg)
     lim = ADMITTANCE["force_limit"]
     plots = [
         {"file": "human_force.png", "title": "The person's force on the handle",
@@ -111,11 +109,8 @@ def run(cfg: RunConfig) -> dict:
                    {"key": "handle_pos", "label": "handle"},
                    {"key": "obj_pos", "label": "load centre", "style": ":"}]},
     ]
-    return run_team_scenario(cfg, name=NAME, description=DESCRIPTION, scene=scene,
-                             mission=mission, variants=variants, headline=headline,
-                             duration=duration, guidance=guidance, jobs=jobs,
-                             plots_extra=plots,
-                             params={"handle_m": list(HANDLE), "intention": INTENTION,
-                                     "admittance": ADMITTANCE, "person": PERSON,
-                                     "guidance_starts_s": T_GRASP + mission.ramp_time,
-                                     "options": cfg.options})
+    return setup.run(cfg, name=NAME, description=DESCRIPTION, plots_extra=plots,
+                     params={"handle_m": list(HANDLE), "intention": INTENTION,
+                             "admittance": ADMITTANCE, "person": PERSON,
+                             "guidance_starts_s": T_GRASP + setup.mission.ramp_time,
+                             "options": cfg.options})

@@ -26,7 +26,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from opspace.strips.geometry import Obstacles, _distance_matrix, _eval_kind, _kinds, _rows
+from opspace.strips.geometry import (
+    Obstacles,
+    coordinate_rows,
+    distance_matrix,
+    kind_distances,
+    kind_ranges,
+)
 
 __all__ = ["StripClearance", "obstacle_bounds", "strip_clearance"]
 
@@ -82,7 +88,7 @@ def strip_clearance(points, group_centres, group_lo, group_hi, group_radius, rad
         tq = np.repeat(np.asarray(t, dtype=float), G)
         Dg = _moving_distance_matrix(group_centres.reshape(-1, 3), tq, obstacles)
     else:
-        Dg = _distance_matrix(group_centres.reshape(-1, 3), obstacles)  # (N, n·G)
+        Dg = distance_matrix(group_centres.reshape(-1, 3), obstacles)  # (N, n·G)
     gap = Dg.T.reshape(n, G, N) - group_radius[None, :, None]
     jj, gg, oo = np.nonzero(gap < d_cap)
     if jj.size == 0:
@@ -100,7 +106,7 @@ def strip_clearance(points, group_centres, group_lo, group_hi, group_radius, rad
     else:
         X = (pf[flat, 0], pf[flat, 1], pf[flat, 2])
     rho = radii[flat % P]
-    kinds = [(kind, lo, hi) for kind, lo, hi in _kinds(obstacles) if hi > lo]
+    kinds = [(kind, lo, hi) for kind, lo, hi in kind_ranges(obstacles) if hi > lo]
 
     def evaluate(sel, grad):
         """distances (and gradients) of the pairs ``sel`` (None: all), kind by kind"""
@@ -108,7 +114,7 @@ def strip_clearance(points, group_centres, group_lo, group_hi, group_radius, rad
         Xs = X if sel is None else tuple(x[sel] for x in X)
         if len(kinds) == 1:
             kind, lo, _ = kinds[0]
-            dk, gk = _eval_kind(kind, obstacles, Xs, o - lo, grad)
+            dk, gk = kind_distances(kind, obstacles, Xs, o - lo, grad)
             return dk, (np.stack(gk, axis=-1) if grad else None)
         dd = np.empty(o.shape[0])
         gg_ = np.empty((o.shape[0], 3)) if grad else None
@@ -116,7 +122,7 @@ def strip_clearance(points, group_centres, group_lo, group_hi, group_radius, rad
             m = np.flatnonzero((o >= lo) & (o < hi))
             if m.size == 0:
                 continue
-            dk, gk = _eval_kind(kind, obstacles, tuple(x[m] for x in Xs), o[m] - lo, grad)
+            dk, gk = kind_distances(kind, obstacles, tuple(x[m] for x in Xs), o[m] - lo, grad)
             dd[m] = dk
             if grad:
                 gg_[m] = np.stack(gk, axis=-1)
@@ -154,10 +160,10 @@ def _moving_distance_matrix(x: np.ndarray, t: np.ndarray, o: Obstacles) -> np.nd
     """(N, M) distances of the points x (M, 3) at times t (M,) to the obstacles translated by
     ``velocity · t``: of ``x − v_k t`` to obstacle k as sensed."""
     D = np.empty((o.n, x.shape[0]))
-    X = _rows(x)
-    for kind, lo, hi in _kinds(o):
+    X = coordinate_rows(x)
+    for kind, lo, hi in kind_ranges(o):
         if hi > lo:
             v = o.velocity[lo:hi]
             Xk = tuple(X[c] - v[:, c, None] * t[None, :] for c in range(3))
-            D[lo:hi] = _eval_kind(kind, o, Xk, None, False)[0]
+            D[lo:hi] = kind_distances(kind, o, Xk, None, False)[0]
     return D

@@ -16,7 +16,8 @@ On/off: the default backend (:func:`opspace.backend.default`: ``OPSPACE_KERNEL=0
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -26,8 +27,73 @@ from opspace.errors import StateError
 if TYPE_CHECKING:
     from opspace.strips.geometry import Obstacles
     from opspace.strips.kinematics import BatchKinematics
+    from opspace.strips.strip import StripParams
 
-__all__ = ["enabled", "strip_kernel", "evaluate"]
+__all__ = ["enabled", "KernelParams", "StripUpdate", "strip_kernel", "evaluate"]
+
+
+@dataclass(frozen=True)
+class KernelParams:
+    """The gains and limits the kernel's strip takes (SI units; the fields of
+    :class:`~opspace.strips.strip.StripParams` of the same names, which is one). A repulsive
+    potential alone (:class:`~opspace.behaviors.obstacles.ObstacleAvoidance`) has no internal
+    forces (``k_c = 0``), no insertion (``spacing = 0``) and no collision distance (``d_min = 0``),
+    which a strip's parameters do not allow.
+
+    k_c contraction stiffness (N/m); k_r repulsion stiffness (N/m); d0, d0_human influence
+    distances (m); d_min, d_min_human collision distances (m); spacing target control-point
+    displacement between configurations (m); step α (m/N); move_start: whether configuration 0
+    moves."""
+
+    k_c: float
+    k_r: float
+    d0: float
+    d0_human: float
+    d_min: float
+    d_min_human: float
+    spacing: float
+    step: float
+    move_start: bool
+
+
+class StripUpdate(NamedTuple):
+    """What ``k.update`` returns, by name (the strip's n configurations, P control points, N
+    obstacles; see :class:`opspace.strips.strip.StripEvaluation` for their meaning): points
+    (n, P, 3), R (n, J, 3, 3), o (n, J, 3), axis (n, J, 3) the kinematics; distance,
+    human_distance (n, P) clearances (m); human (n, P) bool; force (n, P, 3) repulsion (N);
+    potential (n, P) (J); steps (n−1, P), gaps, in_collision, broken the tunnel; seg (n−1,);
+    dq (n, nv) the clamped configuration change; pairs; min_clearance, min_clearance_human (m);
+    length (m); connected; need, crowded; collision, any_need, any_crowded; n_broken; Q (n, nv)
+    ``Q + dq``; moved ``max |dq|``."""
+
+    points: np.ndarray
+    R: np.ndarray
+    o: np.ndarray
+    axis: np.ndarray
+    distance: np.ndarray
+    human_distance: np.ndarray
+    human: np.ndarray
+    force: np.ndarray
+    potential: np.ndarray
+    steps: np.ndarray
+    gaps: np.ndarray
+    in_collision: np.ndarray
+    broken: np.ndarray
+    seg: np.ndarray
+    dq: np.ndarray
+    pairs: object
+    min_clearance: float
+    min_clearance_human: float
+    length: float
+    connected: bool
+    need: np.ndarray
+    crowded: np.ndarray
+    collision: bool
+    any_need: bool
+    any_crowded: bool
+    n_broken: int
+    Q: np.ndarray
+    moved: float
 
 
 def enabled() -> bool:
@@ -35,15 +101,15 @@ def enabled() -> bool:
     return backend.strips_kernel() is not None
 
 
-def strip_kernel(kin: BatchKinematics, params, Winv, max_step, c_posture: float, q_posture,
-                 posture_mask):
+def strip_kernel(kin: BatchKinematics, params: StripParams | KernelParams, Winv, max_step,
+                 c_posture: float, q_posture, posture_mask):
     """A ``_strips.Strip`` for the kinematics ``kin`` and one strip's constants, or None when the
     kernel is off. ``c_posture = α k_posture``; ``q_posture`` (nq,) with NaN entries replaced (the
     ``posture_mask`` (nq,) bool says which coordinates are attracted); None: no posture term."""
     _strips = backend.strips_kernel()
     if _strips is None:
         return None
-    groups = kin._point_groups
+    groups = kin.point_groups
     k = _strips.Strip(kin.parent.astype(np.int64), kin.R_place, kin.t_place, kin.revolute,
                       kin.axis_local, kin.idx_q.astype(np.int64), kin.nq,
                       kin.point_elem.astype(np.int64), kin.point_local, kin.radii,
@@ -57,18 +123,17 @@ def strip_kernel(kin: BatchKinematics, params, Winv, max_step, c_posture: float,
 
 
 def evaluate(k, Q: np.ndarray, rest: np.ndarray, o: Obstacles, task_cols=None,
-             targets=None, velocity=None, speed: float = 0.0, horizon: float = 0.0) -> tuple:
-    """``k.update``: (points, R, o, axis, distance, human_distance, human, force, potential,
-    steps, gaps, in_collision, broken, seg, dq, pairs, min_clearance, min_clearance_human,
-    length, connected, need, crowded, any in_collision, any need, any crowded, number broken,
-    Q + Δq, max |Δq|) (see :class:`opspace.strips.strip.StripEvaluation`); with ``task_cols``
+             targets=None, velocity=None, speed: float = 0.0, horizon: float = 0.0
+             ) -> StripUpdate:
+    """``k.update`` (:class:`StripUpdate`); with ``task_cols``
     (int64) and ``targets`` Δq has the :class:`JointTask` projection; with ``velocity`` (N, 3)
     and ``speed`` > 0 the obstacles are met where they will be (``horizon`` s at most). Sets
     ``rest[0]`` to the first segment's lengths as the reference does."""
     try:
-        return k.update(Q, rest, o.sphere_centres, o.sphere_radii, o.capsule_a, o._capsule_axis,
-                        o._capsule_inv_l2, o.capsule_radii, o._capsule_perp, o.box_centres,
-                        o.box_rotations, o.box_half_sizes, o.human, task_cols, targets,
-                        velocity, speed, horizon)
+        return StripUpdate(*k.update(Q, rest, o.sphere_centres, o.sphere_radii, o.capsule_a,
+                                     o.capsule_axis, o.capsule_inv_l2, o.capsule_radii,
+                                     o.capsule_perp, o.box_centres, o.box_rotations,
+                                     o.box_half_sizes, o.human, task_cols, targets, velocity,
+                                     speed, horizon))
     except ValueError as e:  # shapes or non-finite configurations: the reference's error type
         raise StateError(str(e)) from None

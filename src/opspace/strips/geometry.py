@@ -149,9 +149,9 @@ class Obstacles:
     human: np.ndarray = field(default=None)
     velocity: np.ndarray = field(default=None)
     # derived, for the kernels: capsule axis b − a, 1/|b − a|² (0 if degenerate), a unit normal
-    _capsule_axis: np.ndarray = field(init=False, repr=False)
-    _capsule_inv_l2: np.ndarray = field(init=False, repr=False)
-    _capsule_perp: np.ndarray = field(init=False, repr=False)
+    capsule_axis: np.ndarray = field(init=False, repr=False)
+    capsule_inv_l2: np.ndarray = field(init=False, repr=False)
+    capsule_perp: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         def pts(v, name):
@@ -209,9 +209,9 @@ class Obstacles:
         ab = cb - ca
         l2 = np.einsum("cj,cj->c", ab, ab)
         inv = np.divide(1.0, l2, out=np.zeros_like(l2), where=l2 > _TINY**2)
-        object.__setattr__(self, "_capsule_axis", _frozen(ab))
-        object.__setattr__(self, "_capsule_inv_l2", _frozen(inv))
-        object.__setattr__(self, "_capsule_perp", _frozen(_perpendicular(ab)))
+        object.__setattr__(self, "capsule_axis", _frozen(ab))
+        object.__setattr__(self, "capsule_inv_l2", _frozen(inv))
+        object.__setattr__(self, "capsule_perp", _frozen(_perpendicular(ab)))
 
     # sizes -------------------------------------------------------------------------------
     @property
@@ -386,50 +386,55 @@ def _rot(R: np.ndarray, idx=None):
     return tuple(tuple(R[idx, j, i] for i in range(3)) for j in range(3))
 
 
-def _rows(x: np.ndarray):
-    return tuple(x[None, :, k] for k in range(3))  # (1, P) each
+def coordinate_rows(x: np.ndarray):
+    """The x, y, z rows of points x (P, 3): (1, P) each, to broadcast against (K, 1) columns."""
+    return tuple(x[None, :, k] for k in range(3))
 
 
-def _eval_kind(kind: str, o: Obstacles, X, idx, grad: bool):
+def kind_distances(kind: str, o: Obstacles, X, idx, grad: bool):
+    """Signed distances (m) of the points X (x, y, z) to the obstacles of one ``kind`` (and, with
+    ``grad``, their gradients (x, y, z)): all of them (K, P) when ``idx`` is None, else point i
+    to obstacle idx[i] of that kind (M,)."""
     if kind == "sphere":
         r = o.sphere_radii[:, None] if idx is None else o.sphere_radii[idx]
         return _sphere_eval(X, _cols(o.sphere_centres, idx), r, grad)
     if kind == "capsule":
         sl = (lambda v: v[:, None]) if idx is None else (lambda v: v[idx])
-        return _capsule_eval(X, _cols(o.capsule_a, idx), _cols(o._capsule_axis, idx),
-                             sl(o._capsule_inv_l2), sl(o.capsule_radii),
-                             _cols(o._capsule_perp, idx), grad)
+        return _capsule_eval(X, _cols(o.capsule_a, idx), _cols(o.capsule_axis, idx),
+                             sl(o.capsule_inv_l2), sl(o.capsule_radii),
+                             _cols(o.capsule_perp, idx), grad)
     h = _cols(o.box_half_sizes, idx)
     return _box_eval(X, _cols(o.box_centres, idx), _rot(o.box_rotations, idx), h, grad)
 
 
-def _kinds(o: Obstacles):
+def kind_ranges(o: Obstacles):
+    """``(kind, lo, hi)`` per obstacle kind: its slice of the obstacle index."""
     s1 = o.n_spheres
     c1 = s1 + o.n_capsules
     return (("sphere", 0, s1), ("capsule", s1, c1), ("box", c1, o.n))
 
 
-def _distance_matrix(x: np.ndarray, o: Obstacles) -> np.ndarray:
+def distance_matrix(x: np.ndarray, o: Obstacles) -> np.ndarray:
     """(N, P) point-to-obstacle signed distances, obstacle-major (no gradients)."""
     D = np.empty((o.n, x.shape[0]))
-    X = _rows(x)
-    for kind, lo, hi in _kinds(o):
+    X = coordinate_rows(x)
+    for kind, lo, hi in kind_ranges(o):
         if hi > lo:
-            D[lo:hi] = _eval_kind(kind, o, X, None, False)[0]
+            D[lo:hi] = kind_distances(kind, o, X, None, False)[0]
     return D
 
 
 def _gradient_at(x: np.ndarray, o: Obstacles, index: np.ndarray) -> np.ndarray:
     """(P, 3) gradient of the distance of point p to obstacle index[p] (zero where index < 0)."""
     G = np.zeros((x.shape[0], 3))
-    for kind, lo, hi in _kinds(o):
+    for kind, lo, hi in kind_ranges(o):
         if hi == lo:
             continue
         sel = np.flatnonzero((index >= lo) & (index < hi))
         if sel.size == 0:
             continue
         X = tuple(x[sel, k] for k in range(3))
-        _, g = _eval_kind(kind, o, X, index[sel] - lo, True)
+        _, g = kind_distances(kind, o, X, index[sel] - lo, True)
         for k in range(3):
             G[sel, k] = g[k]
     return G
@@ -437,10 +442,10 @@ def _gradient_at(x: np.ndarray, o: Obstacles, index: np.ndarray) -> np.ndarray:
 
 def _full(x: np.ndarray, o: Obstacles, out):
     d, G = _out(out, x.shape[0], o.n)
-    X = _rows(x)
-    for kind, lo, hi in _kinds(o):
+    X = coordinate_rows(x)
+    for kind, lo, hi in kind_ranges(o):
         if hi > lo:
-            dk, gk = _eval_kind(kind, o, X, None, True)
+            dk, gk = kind_distances(kind, o, X, None, True)
             d[:, lo:hi] = dk.T
             for k in range(3):
                 G[:, lo:hi, k] = gk[k].T
@@ -537,7 +542,7 @@ def _nearest(x, rho, o: Obstacles, key_offset=None, mask=None) -> Clearance:
     p = x.shape[0]
     if o.n == 0:
         return Clearance(np.full(p, np.inf), np.full(p, -1, dtype=np.intp), np.zeros((p, 3)))
-    D = _distance_matrix(x, o)  # (N, P)
+    D = distance_matrix(x, o)  # (N, P)
     key = D if key_offset is None else D - key_offset[:, None]
     if mask is not None:
         key = np.where(mask[:, None], key, np.inf)

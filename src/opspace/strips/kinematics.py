@@ -182,7 +182,7 @@ class BatchKinematics:
         self._H3[:, :3, 3] = np.where(self.revolute[:, None], 0.0,
                                       np.einsum("jab,jb->ja", self.R_place, self.axis_local))
         ph = np.concatenate([self.point_local, np.ones((self.P, 1))], axis=1)
-        self._point_groups = []  # (elem, lo, hi, homogeneous local points (4, n)) per joint
+        self.point_groups = []  # (elem, lo, hi, homogeneous local points (4, n)) per joint
         lo = 0
         while lo < self.P:
             hi = lo
@@ -190,16 +190,16 @@ class BatchKinematics:
                 hi += 1
             c = self.point_local[lo:hi]
             mid = 0.5 * (c.min(axis=0) + c.max(axis=0))
-            self._point_groups.append((int(self.point_elem[lo]), lo, hi,
+            self.point_groups.append((int(self.point_elem[lo]), lo, hi,
                                        np.concatenate([ph[lo:hi], [[*mid, 1.0]]]).T.copy()))
             lo = hi
         #: per group of points riding on one joint: index range, bounding sphere radius (m)
-        self.group_lo = np.array([g[1] for g in self._point_groups], dtype=np.intp)
-        self.group_hi = np.array([g[2] for g in self._point_groups], dtype=np.intp)
+        self.group_lo = np.array([g[1] for g in self.point_groups], dtype=np.intp)
+        self.group_hi = np.array([g[2] for g in self.point_groups], dtype=np.intp)
         self.group_radius = np.array([
             float(np.max(np.linalg.norm(self.point_local[lo:hi] - C[:3, -1], axis=1)
-                         + self.radii[lo:hi])) for _, lo, hi, C in self._point_groups])
-        self.G = len(self._point_groups)
+                         + self.radii[lo:hi])) for _, lo, hi, C in self.point_groups])
+        self.G = len(self.point_groups)
 
     # ------------------------------------------------------------------ forward kinematics
     def forward(self, q) -> KinematicState:
@@ -231,7 +231,7 @@ class BatchKinematics:
         axis = np.einsum("keab,eb->kea", R[:, 1:], self.axis_local)
         pts = np.empty((K, self.P, 3))
         gc = np.empty((K, self.G, 3))
-        for g, (e, lo, hi, C) in enumerate(self._point_groups):
+        for g, (e, lo, hi, C) in enumerate(self.point_groups):
             x = (T[:, e, :3, :] @ C).transpose(0, 2, 1)
             pts[:, lo:hi] = x[:, :-1]
             gc[:, g] = x[:, -1]

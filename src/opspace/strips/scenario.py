@@ -171,6 +171,13 @@ class AvoidanceSession:
             run); without it only the latest sample is kept (:attr:`last`).
     """
 
+    @classmethod
+    def of(cls, cfg: RunConfig, spec: AvoidSpec, *, record: bool = True) -> AvoidanceSession:
+        """``spec`` as ``cfg`` runs it: its seed, duration and ``-o method=strip|plan|potential``;
+        ``record=False``: no log (a live session without end)."""
+        return cls(spec, cfg.options.get("method", "strip"), seed=int(cfg.seed),
+                   duration=cfg.duration, record=record)
+
     def __init__(self, spec: AvoidSpec, method: str = "strip", *, seed: int = 0,
                  duration: float | None = None, record: bool = True):
         if method not in METHODS:

@@ -686,10 +686,9 @@ class ElasticStrip:
         return self._last.cl
 
     def copy(self) -> ElasticStrip:
-        s = object.__new__(ElasticStrip)
-        s.__dict__.update(self.__dict__)
-        s.Q, s.rest = self.Q.copy(), self.rest.copy()
-        s.targets = None if self.targets is None else self.targets.copy()
-        s._last = _Last()
+        s = object.__new__(ElasticStrip)  # this strip's state, its own arrays, no last evaluation
+        s.__dict__.update(self.__dict__, Q=self.Q.copy(), rest=self.rest.copy(),
+                          targets=None if self.targets is None else self.targets.copy(),
+                          _last=_Last())
         return s
 

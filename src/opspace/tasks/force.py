@@ -62,50 +62,12 @@ def _positive(x, name: str, allow_zero: bool = False) -> float:
     return x
 
 
-def _mv(R: list, v) -> list:
-    """``R v`` for a 3 × 3 matrix given as rows (lists) and a 3-vector (Python floats: for one
-    3-vector this is ~5× cheaper than a numpy product)."""
-    (a, b, c), (d, e, f), (g, h, i) = R
-    x, y, z = v
-    return [a * x + b * y + c * z, d * x + e * y + f * z, g * x + h * y + i * z]
-
-
-def _mtv(R: list, v) -> list:
-    """``Rᵀ v`` for a 3 × 3 matrix given as rows (lists) and a 3-vector."""
-    (a, b, c), (d, e, f), (g, h, i) = R
-    x, y, z = v
-    return [a * x + d * y + g * z, b * x + e * y + h * z, c * x + f * y + i * z]
-
-
-def _reading(x, name: str) -> list:
-    """A 3-vector sensor reading as three Python floats; StateError if malformed or not finite."""
-    return finite_vector(x, 3, name).tolist()
-
-
-_I3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
-
-
-def _finite_into(dst: np.ndarray, values, names) -> None:
-    """Copy the 3-vectors ``values`` (None: zeros) into ``dst`` (3 k,), all checked first: bad
-    input (shape, NaN/inf) raises StateError naming the argument and leaves ``dst`` untouched."""
-    out: list = []
-    for val, name in zip(values, names, strict=True):
-        if val is None:
-            out += (0.0, 0.0, 0.0)
-            continue
-        v = val.tolist() if isinstance(val, np.ndarray) else list(val)
-        if len(v) != 3:
-            finite_vector(val, 3, name)  # raises: wrong shape
-        out += v
-    try:
-        ok = math.isfinite(math.fsum(out))  # NaN/inf anywhere make the sum non-finite
-    except (TypeError, ValueError, OverflowError):  # not numbers, or inf − inf, or overflow
-        ok = False
-    if not ok:
-        for val, name in zip(values, names, strict=True):
-            if val is not None:
-                finite_vector(val, 3, name)  # raises for the bad one
-    dst[:] = out
+def task_frame_rotation(R_t: np.ndarray) -> np.ndarray:
+    """``T6 = diag(R_t, R_t)`` (6 × 6): task-frame wrenches and twists ``[linear; angular]`` to
+    the world's."""
+    T6 = np.zeros((6, 6))
+    T6[:3, :3] = T6[3:, 3:] = R_t
+    return T6
 
 
 class WristForceSensor:
@@ -133,29 +95,28 @@ class WristForceSensor:
         self.dt = _positive(dt, "dt")
         self.alpha = 1.0 - math.exp(-2.0 * math.pi * self.cutoff_hz * self.dt)
         self.weight = self.tool_mass * _positive(gravity, "gravity", allow_zero=True)
-        self._com = self.tool_com.tolist()
-        self._bias = [0.0] * 6
-        self._w = [0.0] * 6  # the filtered estimate (floats)
-        self._raw = [0.0] * 6  # gravity- and bias-compensated, unfiltered (floats)
+        self._bias = np.zeros(6)
+        self._w = np.zeros(6)  # the filtered estimate w
+        self._raw = np.zeros(6)  # w_c: gravity- and bias-compensated, unfiltered
         self._initialised = False
         self._tare_left = 0
-        self._tare_sum = [0.0] * 6
+        self._tare_sum = np.zeros(6)
         self._tare_n = 0
 
     @property
     def bias(self) -> np.ndarray:
         """The bias removed from every reading (sensor axes, N, N·m), measured by taring."""
-        return np.array(self._bias)
+        return self._bias.copy()
 
     @property
     def wrench(self) -> np.ndarray:
         """The filtered estimate ``w`` (6,), sensor axes (N, N·m)."""
-        return np.array(self._w)
+        return self._w.copy()
 
     @property
     def raw(self) -> np.ndarray:
         """The last compensated reading ``w_c`` before the filter (6,), sensor axes."""
-        return np.array(self._raw)
+        return self._raw.copy()
 
     @property
     def taring(self) -> bool:
@@ -166,45 +127,30 @@ class WristForceSensor:
         if int(n) < 1:
             raise ConfigError(f"tare needs at least one sample, got {n}")
         self._tare_left, self._tare_n = int(n), int(n)
-        self._tare_sum = [0.0] * 6
+        self._tare_sum = np.zeros(6)
 
     def update(self, f_raw, t_raw, R_s: np.ndarray) -> np.ndarray:
-        """One reading (per servo cycle): the filtered wrench (6,), sensor axes."""
-        self.filter(f_raw, t_raw, R_s)
-        return self.wrench
+        """One reading (per servo cycle): the filtered wrench ``w`` (6,), sensor axes (N, N·m).
 
-    def filter(self, f_raw, t_raw, R_s) -> list:
-        """:meth:`update` returning the filtered wrench as six floats (the arithmetic is on
-        Python floats: for six components far cheaper than numpy calls at 1 kHz); ``R_s`` a
-        3 × 3 array or its rows as lists."""
-        f0, f1, f2 = _reading(f_raw, "ft_force")
-        t0, t1, t2 = _reading(t_raw, "ft_torque")
-        m = self.weight  # R_sᵀ (m g ẑ) = m g × (third row of R_s): the tool's weight at rest
-        r0, r1, r2 = R_s[2]
-        gx, gy, gz = float(r0) * m, float(r1) * m, float(r2) * m
-        cx, cy, cz = self._com
-        w = [f0 - gx, f1 - gy, f2 - gz,
-             t0 - (cy * gz - cz * gy), t1 - (cz * gx - cx * gz), t2 - (cx * gy - cy * gx)]
+        ``f_raw`` (N), ``t_raw`` (N·m): the raw reading; ``R_s`` (3 × 3): world ← sensor."""
+        f = finite_vector(f_raw, 3, "ft_force")
+        t = finite_vector(t_raw, 3, "ft_torque")
+        weight = self.weight * np.asarray(R_s)[2]  # R_sᵀ (m g ẑ): the tool's weight, sensor axes
+        w_c = np.concatenate((f - weight, t - np.cross(self.tool_com, weight)))
         if self._tare_left > 0:
-            self._tare_sum = [s + c for s, c in zip(self._tare_sum, w, strict=True)]
+            self._tare_sum += w_c
             self._tare_left -= 1
             if self._tare_left == 0:
-                new = [s / self._tare_n for s in self._tare_sum]
-                # keep the filter state consistent with the new bias
-                self._w = [y + b - c for y, b, c in zip(self._w, self._bias, new, strict=True)]
-                self._bias = new
-        b0, b1, b2, b3, b4, b5 = self._bias
-        w0, w1, w2, w3, w4, w5 = self._raw = w = [w[0] - b0, w[1] - b1, w[2] - b2, w[3] - b3,
-                                                  w[4] - b4, w[5] - b5]
+                bias = self._tare_sum / self._tare_n
+                self._w += self._bias - bias  # the filter state follows the new bias
+                self._bias = bias
+        w_c -= self._bias
+        self._raw = w_c
         if self._initialised:
-            al = self.alpha
-            y0, y1, y2, y3, y4, y5 = self._w
-            self._w = [y0 + al * (w0 - y0), y1 + al * (w1 - y1), y2 + al * (w2 - y2),
-                       y3 + al * (w3 - y3), y4 + al * (w4 - y4), y5 + al * (w5 - y5)]
+            self._w = self._w + self.alpha * (w_c - self._w)  # w ← w + α (w_c − w)
         else:
-            self._w = w
-            self._initialised = True
-        return self._w
+            self._w, self._initialised = w_c.copy(), True
+        return self.wrench
 
 
 class ContactDetector:
@@ -297,9 +243,11 @@ class HybridTask(Task):
         self.R_d = np.eye(3)
         # task frame and selection
         self.R_t = np.eye(3)
+        self.T6 = np.eye(6)  # diag(R_t, R_t): task frame → world
         self.sigma = np.ones(6)  # 1 = motion direction, 0 = force direction (task frame)
+        self.Omega = np.eye(6)  # Ω = T6 diag(σ) T6ᵀ (world)
         self.F_d = np.zeros(6)  # desired wrench, task frame
-        self._integral = [0.0] * 6  # ∫(F_d − F_s) dt × k_i along the force directions (floats)
+        self.integral = np.zeros(6)  # k_i ∫(F_d − F_s) dt along the force directions (N, N·m)
         # per-cycle state shared between compute() and blend_force()
         self.error = np.zeros(6)
         self.x = np.zeros(3)
@@ -307,16 +255,9 @@ class HybridTask(Task):
         self.twist = np.zeros(6)
         self.wrench = np.zeros(6)  # sensed wrench (filtered), task frame, moment at the op point
         self.force_command = np.zeros(6)  # F*_force, task frame (0 along motion directions)
-        self._force_idx: list[int] = []  # force directions (task-frame indices)
         self._axes: tuple = ()  # force_axes as last given to set_task_frame
         self._Fd = np.zeros(6)  # desired wrench of this cycle (desired_force)
-        self._x = [0.0] * 3  # = x, as floats
-        self._p_s = [0.0] * 3  # sensor frame position (world, m) and rotation rows, as floats
-        self._R_s = [r[:] for r in _I3]
-        self._Rt_rows = self.R_t.tolist()
-        self._sigma = [True] * 6  # motion direction?
-        self._aligned = True
-        self._wt = [0.0] * 6  # = wrench, as floats
+        self._p_s, self._R_s = np.zeros(3), np.eye(3)  # the sensor frame's pose (world)
         self._fid: int | None = None
         self._sid: int | None = None
 
@@ -335,40 +276,27 @@ class HybridTask(Task):
     # ------------------------------------------------------------------ specification
     def set_task_frame(self, R_t=None, force_axes: Sequence[int] = ()) -> None:
         """Task frame rotation ``R_t`` (world ← task; None keeps it) and its force directions
-        (indices into ``[x, y, z, θx, θy, θz]`` of the task frame); the others are motion.
-        The selection is rebuilt only when the force axes change; ``Ω`` and ``T6`` are applied
-        on floats each cycle (:meth:`_to_task`, :meth:`_to_world`), never formed as matrices."""
+        (indices into ``[x, y, z, θx, θy, θz]`` of the task frame); the others are motion:
+        ``T6 = diag(R_t, R_t)``, ``Ω = T6 diag(σ) T6ᵀ``. The integral term of a direction that
+        changes from force to motion or back starts from 0."""
         if R_t is not None:
             self.R_t = rotation_matrix(R_t, f"{self.name}.R_t").copy()
         axes = tuple(force_axes)
-        if axes != self._axes:  # the selection changed (not every cycle: the door's does not)
+        if axes != self._axes:
             sigma = np.ones(6)
             for a in axes:
                 if int(a) not in range(6):
                     raise ConfigError(f"{self.name}: force axis {a} not in 0..5")
                 sigma[int(a)] = 0.0
-            for i in np.flatnonzero(sigma != self.sigma):
-                self._integral[i] = 0.0
-            self.sigma = sigma
-            self._sigma = [s == 1.0 for s in sigma.tolist()]
-            self._force_idx = [int(i) for i in np.flatnonzero(sigma == 0.0)]
-            self._axes = axes
-        self._Rt_rows = self.R_t.tolist()
-        self._aligned = self._Rt_rows == _I3  # task frame = world axes: T6 = I
-
-    def _to_task(self, w: list) -> list:
-        """``T6ᵀ w`` (6 floats, world → task frame)."""
-        Rt = self._Rt_rows
-        return _mtv(Rt, w[:3]) + _mtv(Rt, w[3:])
-
-    def _to_world(self, w: list) -> list:
-        """``T6 w`` (6 floats, task frame → world)."""
-        Rt = self._Rt_rows
-        return _mv(Rt, w[:3]) + _mv(Rt, w[3:])
+            self.integral[sigma != self.sigma] = 0.0
+            self.sigma, self._axes = sigma, axes
+        self.T6 = task_frame_rotation(self.R_t)
+        self.Omega = self.T6 @ np.diag(self.sigma) @ self.T6.T
 
     @property
     def force_axes(self) -> list[int]:
-        return list(self._force_idx)
+        """The force directions (task-frame indices, ascending)."""
+        return [int(i) for i in np.flatnonzero(self.sigma == 0.0)]
 
     def set_force(self, F_d) -> None:
         """Desired wrench (6,) in the task frame (N, N·m), applied by the robot on the environment."""
@@ -379,10 +307,13 @@ class HybridTask(Task):
         the orientation target, the other ``None`` are zero."""
         if R_d is not None:
             self.R_d = rotation_matrix(R_d, f"{self.name}.R_d").copy()
-        _finite_into(self._tgt, (x_d, xd_d, w_d, xdd_d, wd_d), self._target_names)
+        # all checked before any is written (a bad one leaves the targets as they were)
+        self._tgt[:] = np.concatenate([np.zeros(3) if v is None else finite_vector(v, 3, name)
+                                       for v, name in zip((x_d, xd_d, w_d, xdd_d, wd_d),
+                                                          self._target_names, strict=True)])
 
     def reset_integral(self) -> None:
-        self._integral = [0.0] * 6
+        self.integral[:] = 0.0
 
     # ------------------------------------------------------------------ controller interface
     def compute(self, data: RobotData):
@@ -393,7 +324,7 @@ class HybridTask(Task):
         if self._sid is None:
             self._fid = data.model.frame_id(self.frame)
             self._sid = data.model.frame_id(self.sensor_frame)
-        fid, tgt = self._fid, self._tgt
+        fid, tgt = self._fid, self._tgt  # tgt = [x_d, ẋ_d, ω_d, ẍ_d, ω̇_d]
         k = data.kernel
         if k is not None:
             J, Jdv, F, e = k.frame_task(fid, 2, tgt[0:3], tgt[3:6], tgt[9:12], self.kp_pos,
@@ -401,34 +332,26 @@ class HybridTask(Task):
                                         self.kp_rot, self.kv_rot)
             self.error[:] = e
             x, R = k.frame_pose(fid)  # = data.frame_pose (one call less per cycle)
-            tw = np.dot(J, data.v, out=self.twist)
-        else:
+            self.twist[:] = J @ data.v
+        else:  # the definition
             J, Jdv = data.jacobian(fid), data.frame_Jdot_v(fid)
             x, R = data.frame_pose(fid)
-            tw = np.dot(J, data.v, out=self.twist)
-            e = self.error
-            np.subtract(x, tgt[0:3], out=e[:3])
-            e[3:] = pin.log3(R @ self.R_d.T)
-            # F*_motion = [ẍ_d; ω̇_d] − k_p e − k_v (twist − [ẋ_d; ω_d])  (eq. 2)
-            F = tgt[9:15] - self._kp * e - self._kv * (tw - tgt[3:9])
+            self.twist[:] = J @ data.v  # [ẋ; ω] (m/s, rad/s)
+            self.error[:3] = x - self.x_d  # e = [x − x_d; log(R R_dᵀ)] (m, rad)
+            self.error[3:] = pin.log3(R @ self.R_d.T)
+            # F*_motion = [ẍ_d; ω̇_d] − k_p e − k_v ([ẋ; ω] − [ẋ_d; ω_d])  (eq. 2; m/s², rad/s²)
+            F = tgt[9:15] - self._kp * self.error - self._kv * (self.twist - tgt[3:9])
         self.x[:] = x
         self.R[:] = R
-        self._x = x.tolist()
         p_s, R_s = data.frame_pose(self._sid) if k is None else k.frame_pose(self._sid)
-        self._p_s = p_s.tolist()
-        self._R_s = R_s.tolist()
-        if self._force_idx:  # Ω F = T6 diag(σ) T6ᵀ F
-            if self._aligned:
-                F = F * self.sigma
-            else:
-                Ft = self._to_task(F.tolist())
-                F = np.array(self._to_world([f if s else 0.0
-                                             for f, s in zip(Ft, self._sigma, strict=True)]))
-        return J, Jdv, F
+        self._p_s[:], self._R_s[:] = p_s, R_s
+        return J, Jdv, self.Omega @ F  # Ω F*_motion
 
     def sense(self, sensors) -> np.ndarray:
-        """Filtered, compensated wrench (task frame, moment about the operational point):
-        ``f_t = R_tᵀ R_s f_s``, ``τ_t = R_tᵀ (R_s τ_s − (x − p_s) × R_s f_s)``."""
+        """The filtered, compensated wrench ``F_s`` (6,) the robot applies, in the task frame with
+        its moment about the operational point ``x`` (N, N·m); from the sensor's ``w = [f_s; τ_s]``
+        (sensor axes, moment about the sensor origin ``p_s``):
+        ``f = R_s f_s``, ``τ = R_s τ_s − (x − p_s) × f`` (world), ``F_s = T6ᵀ [f; τ]``."""
         if sensors is None:
             raise StateError(f"{self.name}: a force task needs the wrist sensor readings "
                              f"(controller.compute(q, v, sensors={{{self.force_keys}: ...}}))")
@@ -436,17 +359,11 @@ class HybridTask(Task):
             f_raw, t_raw = sensors[self.force_keys[0]], sensors[self.force_keys[1]]
         except KeyError as e:
             raise StateError(f"{self.name}: sensor reading {e} missing") from None
-        Rs = self._R_s
-        w = self.sensor.filter(f_raw, t_raw, Rs)
-        f0, f1, f2 = f = _mv(Rs, w[:3])
-        t0, t1, t2 = _mv(Rs, w[3:])
-        x0, x1, x2 = self._x
-        p0, p1, p2 = self._p_s
-        r0, r1, r2 = x0 - p0, x1 - p1, x2 - p2
-        t = [t0 - (r1 * f2 - r2 * f1), t1 - (r2 * f0 - r0 * f2), t2 - (r0 * f1 - r1 * f0)]
-        Rt = self._Rt_rows
-        self._wt = wt = f + t if self._aligned else _mtv(Rt, f) + _mtv(Rt, t)
-        self.wrench[:] = wt
+        R_s = self._R_s
+        w = self.sensor.update(f_raw, t_raw, R_s)
+        f = R_s @ w[:3]
+        tau = R_s @ w[3:] - np.cross(self.x - self._p_s, f)
+        self.wrench[:] = self.T6.T @ np.concatenate((f, tau))
         return self.wrench
 
     def sensed_force(self, sensors) -> np.ndarray | None:
@@ -457,48 +374,26 @@ class HybridTask(Task):
         return self.F_d
 
     def blend_force(self, F: np.ndarray, Lambda: np.ndarray, sensors) -> np.ndarray:
-        """``F + Ω̄ F*_force``: the controller's ``F = Λ Ω F*_motion + μ + p`` becomes eq. (1).
+        """``F + T6 (Ω̄' F*_force + γ Ω' F_s)``: the controller's ``F = Λ Ω F*_motion + μ + p``
+        becomes eq. (1) (``Ω' = diag(σ)``, ``Ω̄' = I − Ω'``: the selection in the task frame).
 
-        Only the force directions are computed: for each, with ``t_i`` the i-th column of ``T6``,
-        ``Λ_ii = t_iᵀ Λ t_i`` (the task frame's diagonal), ``ẋ_i = t_iᵀ ẋ`` and
-        ``F*_i = F_d,i + k_f e_i + k_i ∫e_i − k_vf Λ_ii ẋ_i`` bounded by ``f_max`` (eq. 3); the
-        result (and ``γ Ω F_s``) is mapped back by ``T6`` (nothing to map when ``R_t = I``)."""
-        self.sense(sensors)
-        self._update_mode(self.wrench)
-        fs, sigma, idx = self._wt, self._sigma, self._force_idx
-        add = [0.0] * 6  # task frame
-        gff = self._contact_ff_gain()
-        if gff > 0.0:
-            add = [gff * f if s else 0.0 for f, s in zip(fs, sigma, strict=True)]
-        fc = self.force_command
-        if idx:
-            fd = self.desired_force().tolist()
-            if self._aligned:
-                lam = [Lambda.item(i, i) for i in idx]
-                tw = self.twist.tolist()
-            else:  # t_i = [R_t e_i; 0] or [0; R_t e_(i−3)]: Λ_ii from one 3 × 3 block of Λ
-                L, Rt = Lambda.tolist(), self._Rt_rows
-                lam = []
-                for i in idx:
-                    o, c = (0, i) if i < 3 else (3, i - 3)
-                    t = (Rt[0][c], Rt[1][c], Rt[2][c])
-                    Lt = _mv([row[o:o + 3] for row in L[o:o + 3]], t)
-                    lam.append(t[0] * Lt[0] + t[1] * Lt[1] + t[2] * Lt[2])
-                tw = self._to_task(self.twist.tolist())
-            vel = [tw[i] for i in idx]  # T6ᵀ ẋ along the force directions
-            integ = self._integral
-            kdt = self.k_i * self.dt if self._integrating() else 0.0
-            imax, fmax, kf, kvf = self.i_max, self.f_max, self.k_f, self.k_vf
-            for j, i in enumerate(idx):
-                err = fd[i] - fs[i]
-                integ[i] = s = min(max(integ[i] + kdt * err, -imax), imax)
-                add[i] = min(max(fd[i] + kf * err + s - kvf * lam[j] * vel[j], -fmax), fmax)
-            fc[:] = [a if not s else 0.0 for a, s in zip(add, sigma, strict=True)]
-        else:
-            fc[:] = 0.0
-            if gff == 0.0:
-                return F
-        return F + (add if self._aligned else self._to_world(add))
+        In the task frame, with ``Λ_t = T6ᵀ Λ T6`` and ``ẋ_t = T6ᵀ ẋ``, along each force
+        direction i: ``e_i = F_d,i − F_s,i`` (N, N·m), the integral
+        ``I_i ← clip(I_i + k_i e_i dt, ±i_max)`` and ``F*_i = clip(F_d,i + k_f e_i + I_i −
+        k_vf Λ_t,ii ẋ_t,i, ±f_max)`` (eq. 3); ``force_command`` is ``Ω̄' F*_force``."""
+        F_s = self.sense(sensors)
+        self._update_mode(F_s)
+        T6, force = self.T6, self.sigma == 0.0
+        F_d = self.desired_force()
+        e = F_d - F_s
+        if self._integrating():
+            step = np.clip(self.integral + self.k_i * self.dt * e, -self.i_max, self.i_max)
+            self.integral[force] = step[force]
+        Lambda_t = np.diag(T6.T @ Lambda @ T6)  # Λ_t,ii (kg, kg·m²)
+        xdot_t = T6.T @ self.twist
+        F_star = F_d + self.k_f * e + self.integral - self.k_vf * Lambda_t * xdot_t
+        self.force_command[:] = np.where(force, np.clip(F_star, -self.f_max, self.f_max), 0.0)
+        return F + T6 @ (self.force_command + self._contact_ff_gain() * self.sigma * F_s)
 
     def _contact_ff_gain(self) -> float:
         return self.contact_ff
@@ -616,39 +511,32 @@ class ForceTask(HybridTask):
             self.reset_integral()
             self.set_task_frame(None, [self.normal_axis, *self.extra_force_axes])
 
-    def _normal(self) -> list:
-        """The normal axis ``n`` (world, 3 floats): column ``normal_axis`` of ``R_t``."""
-        a = self.normal_axis
-        return [r[a] for r in self._Rt_rows]
+    def _normal(self) -> np.ndarray:
+        """The normal axis ``n`` (world, unit): column ``normal_axis`` of ``R_t``."""
+        return self.R_t[:, self.normal_axis]
 
     def compute(self, data: RobotData):
+        """The motion targets' normal components follow the approach and search (``x_d·n`` the
+        reference, m; ``ẋ_d·n`` its speed, m/s; ``ẍ_d·n = 0``), then :meth:`HybridTask.compute`."""
         state = self.state
         if state in ("approach", "hold", "tare"):
-            # the normal component of the motion target: the approach/search reference
-            # (x_d·n = the reference, ẋ_d·n = its speed, ẍ_d·n = 0; floats: 3-vectors)
-            n0, n1, n2 = self._normal()
-            tgt = self._tgt.tolist()
-            if state == "tare":
-                speed = 0.0
-            else:
+            n = self._normal()
+            speed = 0.0
+            if state != "tare":
                 travel = min(self.approach_speed * self._t_state, self.search_travel)
-                speed = self.approach_speed if (state == "approach" and
-                                                travel < self.search_travel) else 0.0
+                if state == "approach" and travel < self.search_travel:
+                    speed = self.approach_speed
                 if state == "hold":
                     travel = 0.0
-                for i, target_n in ((0, self._n_start + self.approach_dir * travel), (9, 0.0)):
-                    c = target_n - (n0 * tgt[i] + n1 * tgt[i + 1] + n2 * tgt[i + 2])
-                    tgt[i], tgt[i + 1], tgt[i + 2] = tgt[i] + c * n0, tgt[i + 1] + c * n1, \
-                        tgt[i + 2] + c * n2
-            c = self.approach_dir * speed - (n0 * tgt[3] + n1 * tgt[4] + n2 * tgt[5])
-            tgt[3], tgt[4], tgt[5] = tgt[3] + c * n0, tgt[4] + c * n1, tgt[5] + c * n2
-            self._tgt[:] = tgt
+                self.x_d += (self._n_start + self.approach_dir * travel - n @ self.x_d) * n
+                self.xdd_d -= (n @ self.xdd_d) * n
+            self.xd_d += (self.approach_dir * speed - n @ self.xd_d) * n
         return super().compute(data)
 
     def _update_mode(self, Fs: np.ndarray) -> None:
         self.time += self.dt
         self._t_state += self.dt
-        f_n = self.approach_dir * self._wt[self.normal_axis]
+        f_n = self.approach_dir * float(Fs[self.normal_axis])  # the push into the surface (N)
         if self.state == "tare":
             if not self._started:
                 if self._t_state >= self.tare_delay:  # let the start-up transient pass first
@@ -665,9 +553,7 @@ class ForceTask(HybridTask):
         if self.state == "contact":
             # kinematic cue: force-controlled and moving *into* the surface faster than v_loss —
             # the surface is gone (the tool's own inertia can keep the sensed push above f_off)
-            n0, n1, n2 = self._normal()
-            v0, v1, v2 = self.twist[:3].tolist()
-            v_n = self.approach_dir * (n0 * v0 + n1 * v1 + n2 * v2)
+            v_n = self.approach_dir * float(self._normal() @ self.twist[:3])  # m/s
             self._n_fast = self._n_fast + 1 if v_n > self.v_loss else 0
             if self._n_fast >= self.detector.n_on and ev is None:
                 ev = "lost"
