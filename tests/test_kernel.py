@@ -78,6 +78,29 @@ def test_backend_choice_per_model(monkeypatch):
     assert RobotModel.from_mjcf(path).backend == "reference"
 
 
+def test_every_robot_factory_takes_the_models_backend():
+    """robots.puma560 / stanford_platform / humanoid24 and robots.load choose per model, whatever
+    the default: both models live side by side and agree."""
+    rng = np.random.default_rng(5)
+    for factory, name in ((robots.puma560, "puma"), (robots.stanford_platform, "platform"),
+                          (robots.humanoid24, "humanoid")):
+        with backend.use("reference"):  # the default does not decide an explicit choice
+            fast = factory(backend="compiled")
+            by_name = robots.load(name, backend="compiled")
+        ref = factory(backend="reference")
+        assert (fast.backend, by_name.backend, ref.backend) == ("compiled", "compiled",
+                                                                "reference")
+        assert robots.load(name, backend="reference").backend == "reference"
+        q, v = random_state(ref, rng)
+        close_dynamics(fast.create_data().update(q, v), ref.create_data().update(q, v))
+    with backend.use("reference"):  # a URDF robot of the catalogue, likewise
+        ur5 = robots.load("ur5", backend="compiled")
+    assert ur5.backend == "compiled" and robots.load("ur5", backend="reference").backend == \
+        "reference"
+    with pytest.raises(BackendError, match="must be one of"):
+        robots.load("puma", backend="fast")
+
+
 def test_model_without_a_file_cannot_be_compiled():
     ref = RobotModel.from_mjcf(robots.puma560_path(), backend="reference")
     with pytest.raises(BackendError, match="MJCF or URDF"):
