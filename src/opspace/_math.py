@@ -9,6 +9,13 @@ import numpy as np
 import pinocchio as pin
 
 
+def cross3(a, b) -> np.ndarray:
+    """``a × b`` for two 3-vectors (``np.cross`` costs ~10× more on single vectors)."""
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def skew(v) -> np.ndarray:
     """``[v]×`` (3 × 3), so that ``skew(a) @ b == np.cross(a, b)``."""
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from opspace._math import skew
+from opspace._math import cross3, skew
 from opspace._validate import finite_array, finite_vector
 from opspace.dynamics import DEFAULT_RCOND, OperationalSpace, task_space
 from opspace.errors import ConfigError, StateError
@@ -37,13 +37,6 @@ from opspace.model import RobotData
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 """World gravity (m/s²) — that of the shipped scenes."""
-
-
-def cross3(a, b) -> np.ndarray:
-    """``a × b`` for two 3-vectors (``np.cross`` costs ~10× more on single vectors)."""
-    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
-    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def transport(r) -> np.ndarray:

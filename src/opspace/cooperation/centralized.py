@@ -19,7 +19,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from opspace.cooperation.augmented import AugmentedObject, cross3
+from opspace._math import cross3
+from opspace.cooperation.augmented import AugmentedObject
 from opspace.cooperation.grasp import GraspFrame, LoadShare, SplitWrenches
 from opspace.cooperation.mission import Mission
 from opspace.errors import StateError

@@ -24,9 +24,9 @@ from collections.abc import Callable
 import numpy as np
 import pinocchio as pin
 
-from opspace._math import skew
+from opspace._math import cross3, skew
 from opspace._validate import finite_array, finite_vector
-from opspace.cooperation.augmented import RigidLoad, cross3, object_point_jacobian
+from opspace.cooperation.augmented import RigidLoad, object_point_jacobian
 from opspace.cooperation.virtual_linkage import VirtualLinkage
 from opspace.errors import ConfigError
 from opspace.model import RobotData

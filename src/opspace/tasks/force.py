@@ -43,6 +43,7 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
+from opspace._math import cross3
 from opspace._validate import finite_vector, rotation_matrix
 from opspace.errors import ConfigError, StateError
 from opspace.model import RobotData
@@ -136,7 +137,7 @@ class WristForceSensor:
         f = finite_vector(f_raw, 3, "ft_force")
         t = finite_vector(t_raw, 3, "ft_torque")
         weight = self.weight * np.asarray(R_s)[2]  # R_sᵀ (m g ẑ): the tool's weight, sensor axes
-        w_c = np.concatenate((f - weight, t - np.cross(self.tool_com, weight)))
+        w_c = np.concatenate((f - weight, t - cross3(self.tool_com, weight)))
         if self._tare_left > 0:
             self._tare_sum += w_c
             self._tare_left -= 1
@@ -239,7 +240,7 @@ class HybridTask(Task):
         self.dt = sensor.dt
         # targets (world): [x_d, ẋ_d, ω_d, ẍ_d, ω̇_d] (see the properties below)
         self._tgt = np.zeros(15)
-        self._target_names = tuple(f"{name}.{s}" for s in ("x_d", "xd_d", "w_d", "xdd", "wd_d"))
+        self._target_names = tuple(f"{name}.{s}" for s in ("x_d", "xd_d", "w_d", "xdd_d", "wd_d"))
         self.R_d = np.eye(3)
         # task frame and selection
         self.R_t = np.eye(3)
@@ -362,7 +363,7 @@ class HybridTask(Task):
         R_s = self._R_s
         w = self.sensor.update(f_raw, t_raw, R_s)
         f = R_s @ w[:3]
-        tau = R_s @ w[3:] - np.cross(self.x - self._p_s, f)
+        tau = R_s @ w[3:] - cross3(self.x - self._p_s, f)
         self.wrench[:] = self.T6.T @ np.concatenate((f, tau))
         return self.wrench
 
@@ -387,12 +388,12 @@ class HybridTask(Task):
         F_d = self.desired_force()
         e = F_d - F_s
         if self._integrating():
-            step = np.clip(self.integral + self.k_i * self.dt * e, -self.i_max, self.i_max)
-            self.integral[force] = step[force]
-        Lambda_t = np.diag(T6.T @ Lambda @ T6)  # Λ_t,ii (kg, kg·m²)
+            step = (self.integral + self.k_i * self.dt * e).clip(-self.i_max, self.i_max)
+            self.integral = np.where(force, step, self.integral)
+        Lambda_t = (T6.T @ Lambda @ T6).diagonal()  # Λ_t,ii (kg, kg·m²)
         xdot_t = T6.T @ self.twist
         F_star = F_d + self.k_f * e + self.integral - self.k_vf * Lambda_t * xdot_t
-        self.force_command[:] = np.where(force, np.clip(F_star, -self.f_max, self.f_max), 0.0)
+        self.force_command[:] = np.where(force, F_star.clip(-self.f_max, self.f_max), 0.0)
         return F + T6 @ (self.force_command + self._contact_ff_gain() * self.sigma * F_s)
 
     def _contact_ff_gain(self) -> float:
