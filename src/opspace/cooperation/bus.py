@@ -147,7 +147,7 @@ class ObjectMsg:
 
     @classmethod
     def of_payload(cls, sender: int, seq: int, step: int, command: bool, wall_ns: int,
-            payload: np.ndarray, n_members: int) -> ObjectMsg:
+                   payload: np.ndarray, n_members: int) -> ObjectMsg:
         """A message around an already validated ``payload`` (no copy, no checks)."""
         m = cls.__new__(cls)
         m.sender, m.seq, m.step, m.command, m.wall_ns = sender, seq, step, command, wall_ns
