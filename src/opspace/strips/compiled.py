@@ -27,7 +27,6 @@ from opspace.errors import StateError
 if TYPE_CHECKING:
     from opspace.strips.geometry import Obstacles
     from opspace.strips.kinematics import BatchKinematics
-    from opspace.strips.strip import StripParams
 
 __all__ = ["enabled", "KernelParams", "StripUpdate", "strip_kernel", "evaluate"]
 
@@ -101,11 +100,13 @@ def enabled() -> bool:
     return backend.strips_kernel() is not None
 
 
-def strip_kernel(kin: BatchKinematics, params: StripParams | KernelParams, Winv, max_step,
+def strip_kernel(kin: BatchKinematics, params: KernelParams, Winv, max_step,
                  c_posture: float, q_posture, posture_mask):
-    """A ``_strips.Strip`` for the kinematics ``kin`` and one strip's constants, or None when the
-    kernel is off. ``c_posture = α k_posture``; ``q_posture`` (nq,) with NaN entries replaced (the
-    ``posture_mask`` (nq,) bool says which coordinates are attracted); None: no posture term."""
+    """A ``_strips.Strip`` for the kinematics ``kin`` and one strip's constants (``params``: a
+    :class:`KernelParams`, or the strip's :class:`~opspace.strips.strip.StripParams`, which has
+    the same fields), or None when the kernel is off. ``c_posture = α k_posture``;
+    ``q_posture`` (nq,) with NaN entries replaced (the ``posture_mask`` (nq,) bool says which
+    coordinates are attracted); None: no posture term."""
     _strips = backend.strips_kernel()
     if _strips is None:
         return None
