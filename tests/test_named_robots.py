@@ -81,7 +81,7 @@ def test_named_robot_operational_space(name, seed, record_property):
     """At random states (so101, a 5-DOF arm, keeps rank 5 of the 6-D frame task)."""
     model = robots.load(name)
     e = robots.catalog.entry(name)
-    record_property("backend", robots.catalog.backend_of(model))
+    record_property("backend", model.backend)
     # on the compiled backend (the default where the kernel is built: CI, tests/conftest.py),
     # every named robot runs on the kernel
     assert (model.kernel_model is not None) == (backend.default() == "compiled")

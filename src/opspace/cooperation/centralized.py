@@ -19,7 +19,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from opspace.cooperation.augmented import AugmentedObject, cross3
+from opspace._math import cross3
+from opspace.cooperation.augmented import AugmentedObject
 from opspace.cooperation.grasp import GraspFrame, LoadShare, SplitWrenches
 from opspace.cooperation.mission import Mission
 from opspace.errors import StateError
@@ -195,7 +196,7 @@ class CentralizedController:
         for k in range(self.n):
             task = self.tasks[k]
             # trusted values made here (set_command / set_wrench validate: ~5 µs each)
-            task._command, task.error = F_star, error
+            task.command, task.error = F_star, error
             task.wrench = W_O[6 * k:6 * k + 6]
             out.append(self.ctls[k].compute(qs[k], vs[k]))
         return out

@@ -10,7 +10,8 @@ import mujoco
 import numpy as np
 
 from opspace import robots
-from opspace.cooperation.runner import T_GRASP, TeamSession
+from opspace.cooperation.mission import Mission
+from opspace.cooperation.runner import T_GRASP
 from opspace.cooperation.scene import object_state
 from opspace.envs._base import SessionEnv, box
 from opspace.scenarios import guided
@@ -84,17 +85,16 @@ weight (0.7 s of simulation in :meth:`reset`). The policy is the person at the h
              "handle_error": box(2), "human_force": box(3), "tension": box(1),
              "wrench": box(12)})
 
-    def _make_session(self, seed: int):
+    def make_session(self, seed: int):
         if self.s is not None:
             self.s.close()
         rng = np.random.default_rng(seed)
-        scene, mission, guidance, variants, _, _ = guided._setup(
-            RunConfig(out=Path("."), seed=seed, progress=False, video=False))
         # the episode starts once the team holds the load's weight (grasp, then the weight ramp);
         # the team lifts it 6 cm in the episode's first 1.3 s
-        t_ready = T_GRASP + mission.ramp_time
-        s = TeamSession(scene, mission, variants[0], duration=t_ready + self.duration,
-                        guidance=guidance)
+        t_ready = T_GRASP + Mission.ramp_time
+        s = guided.session(RunConfig(out=Path("."), seed=seed, duration=t_ready + self.duration,
+                                     progress=False, video=False))
+        scene = s.scene
         self.warm = int(round(t_ready / s.dt))
         for _ in range(self.warm):
             s.step()

@@ -14,6 +14,8 @@ The URDF models are kinematics and dynamics (Pinocchio; meshes are not loaded). 
 (:func:`plant`), so ``opspace run reach -o robot=panda`` simulates them; the other scenarios
 keep to the MJCF robots. ``load`` passes its
 keyword arguments on to :meth:`RobotModel.from_urdf`; the MJCF robots take none (ConfigError).
+Every robot takes ``backend=`` (``"compiled"``, ``"reference"``; None: the default), as
+:meth:`RobotModel.from_mjcf` / :meth:`RobotModel.from_urdf` do.
 """
 
 from __future__ import annotations
@@ -40,15 +42,15 @@ class NamedRobot:
     effector: str  # frame of the operational point (Pinocchio frame name)
     source: str  # "opspace" (shipped MJCF) or "example-robot-data" (URDF)
     urdf: str | None = None  # path inside example-robot-data's robots/ folder
-    build: Callable[[], RobotModel] | None = None  # shipped robots: the builder
+    build: Callable[..., RobotModel] | None = None  # shipped robots: build(backend=...)
     home: tuple[float, ...] | None = None  # a posture away from singularities and limits (rad, m)
 
 
 def _own(name, description, effector, builder_name) -> NamedRobot:
-    def build() -> RobotModel:
+    def build(backend: str | None = None) -> RobotModel:
         from opspace import robots
 
-        return getattr(robots, builder_name)()
+        return getattr(robots, builder_name)(backend=backend)
 
     return NamedRobot(name, description, effector, "opspace", build=build)
 
@@ -151,14 +153,9 @@ def plant(name: str):
     return p
 
 
-def backend_of(model: RobotModel) -> str:
-    """Which path computes ``model``'s quantities: ``"kernel"`` (compiled) or ``"numpy"``."""
-    b = getattr(model, "backend", None)
-    return str(b) if b else ("kernel" if model.kernel_model is not None else "numpy")
-
-
-def load(name: str, **kwargs) -> RobotModel:
-    """The :class:`RobotModel` of the robot called ``name`` (see :data:`CATALOG`).
+def load(name: str, *, backend: str | None = None, **kwargs) -> RobotModel:
+    """The :class:`RobotModel` of the robot called ``name`` (see :data:`CATALOG`), computed by
+    ``backend`` (``"compiled"``, ``"reference"``; None: :func:`opspace.backend.default`).
 
     Keyword arguments go to :meth:`RobotModel.from_urdf` for URDF robots (e.g.
     ``floating_base=True``); the project's own robots take none.
@@ -167,5 +164,5 @@ def load(name: str, **kwargs) -> RobotModel:
     if e.build is not None:
         if kwargs:
             raise ConfigError(f"robot {e.name!r} takes no options, got {sorted(kwargs)}")
-        return e.build()
-    return RobotModel.from_urdf(urdf_path(e.name), **kwargs)
+        return e.build(backend=backend)
+    return RobotModel.from_urdf(urdf_path(e.name), backend=backend, **kwargs)
