@@ -303,6 +303,78 @@ def test_gains_rejected(platform):
         PostureTask([NominalPosture(platform, platform.neutral())], kv=float("nan"))
 
 
+def test_configuration_task_targets(platform):
+    """A ConfigurationTask's target is checked (shape, finite); until one is set the task holds
+    the coordinates it starts at: at rest its F* is exactly 0."""
+    from opspace.strips import ConfigurationTask
+
+    task = ConfigurationTask(platform, ["base_x", "base_y"])
+    for bad in ([float("nan"), 0.0], [0.0, float("inf")], [0.0], "ab", [[0.0, 0.0]]):
+        with pytest.raises(StateError, match="q_d"):
+            task.set_target(bad)
+    with pytest.raises(StateError, match="qd_d"):
+        task.set_target([0.0, 0.0], [float("nan"), 0.0])
+    q = platform.neutral()
+    q[task.index] = [0.4, -0.3]
+    data = platform.create_data().update(q, np.zeros(platform.nv))
+    task.hold(data)
+    _, _, F = task.compute(data)
+    np.testing.assert_array_equal(F, 0.0)
+    task.set_target([0.5, -0.3])  # then it follows the target: F* = −kp (q − q_d)
+    _, _, F = task.compute(data)
+    np.testing.assert_allclose(F, [task.kp * 0.1, 0.0], atol=1e-12)
+
+
+@pytest.mark.parametrize("field,value", [("a", 0.0), ("a", -1.0), ("a", float("nan")),
+                                         ("v_human", -0.1), ("T_r", float("inf")),
+                                         ("C", float("nan")), ("Z", -1e-3), ("T_r", "x")])
+def test_speed_separation_parameters(field, value):
+    from opspace.strips import SpeedSeparation
+
+    with pytest.raises(ConfigError, match=f"SpeedSeparation.{field}"):
+        SpeedSeparation(**{field: value})
+
+
+@given(st.floats(0.0, 3.0), st.floats(0.1, 5.0), st.floats(0.0, 0.5), st.floats(0.0, 2.5))
+@settings(max_examples=100, deadline=None)
+def test_speed_separation_allowed_speed_inverts_the_protective_distance(v, a, T_r, v_human):
+    """``allowed_speed(S_p(v)) = v`` for every valid parameter set (S_p increasing in v)."""
+    from opspace.strips import SpeedSeparation
+
+    ssm = SpeedSeparation(v_human=v_human, T_r=T_r, a=a)
+    assert float(ssm.allowed_speed(ssm.protective_distance(v))) == pytest.approx(v, abs=1e-9)
+
+
+def _other_parameter_cases():
+    from opspace.cooperation import CarryGains, ChannelModel
+    from opspace.strips import StripParams
+
+    nan = float("nan")
+    yield from ((StripParams, k, v) for k, v in (
+        ("d_min_human", 0.0), ("max_step", nan), ("max_step", -0.01), ("max_configs", 2.5),
+        ("k_posture", -1.0), ("max_length_ratio", 0.5), ("stall_updates", 0),
+        ("d_stall", nan), ("horizon", -1.0), ("predict", nan)))
+    yield from ((ChannelModel, k, v) for k, v in (("dt", 0.0), ("seed", -1), ("seed", nan),
+                                                  ("loss", nan), ("latency", -1.0)))
+    yield from ((CarryGains, k, v) for k, v in (("kp_pos", nan), ("ki", -1.0), ("kf", nan),
+                                                ("kv_pos", -2.0), ("k_base", float("inf"))))
+
+
+@pytest.mark.parametrize("cls,field,value", list(_other_parameter_cases()))
+def test_dataclass_parameters(cls, field, value):
+    with pytest.raises(ConfigError, match=field.split("_")[0]):
+        cls(**{field: value})
+
+
+@pytest.mark.parametrize("kw", [{"step": 0.0}, {"resolution": float("nan")},
+                                {"max_iterations": 0}, {"seed": -1}])
+def test_planner_parameters(kw):
+    from opspace.strips import RRTConnect
+
+    with pytest.raises(ConfigError, match=next(iter(kw))):
+        RRTConnect(np.zeros(2), np.ones(2), **kw)
+
+
 # ------------------------------------------------------------------------ robots
 def _urdf(links: str) -> str:
     return ('<?xml version="1.0"?><robot name="bad"><link name="base"><inertial><mass value="5"/>'

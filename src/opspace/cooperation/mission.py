@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from opspace._validate import number
 from opspace.cooperation.augmented import RigidLoad
 from opspace.cooperation.bus import ChannelModel
 from opspace.cooperation.reference import Admittance, WaypointPath
@@ -35,6 +36,12 @@ class CarryGains:
     k_base: float = 49.0
     k_arm: float = 25.0
     kv_posture: float = 14.0
+
+    def __post_init__(self):
+        for name in ("kp_pos", "kp_rot", "kv_pos", "kv_rot", "kf", "ki", "k_base", "k_arm",
+                     "kv_posture"):
+            if getattr(self, name) is not None:  # kv None: critical damping
+                number(getattr(self, name), f"CarryGains.{name}", 0.0)
 
 
 @dataclass
@@ -79,6 +86,11 @@ class Mission:
             raise ConfigError("a mission has either a path or a guided (admittance) spec")
         if self.sync not in ("playout", "extrapolate"):
             raise ConfigError(f"sync must be 'playout' or 'extrapolate', got {self.sync!r}")
+        number(self.ramp_time, "mission ramp_time (s)", 0.0)
+        number(self.timeout_periods, "mission timeout_periods", 1.0)
+        number(self.stop_time, "mission stop_time (s)", 0.0, lo_open=True)
+        if self.stop_at is not None:
+            number(self.stop_at, "mission stop_at (s)", 0.0)
         if not 0 <= self.leader < self.n_robots:
             raise ConfigError(f"leader {self.leader} not in a team of {self.n_robots}")
 

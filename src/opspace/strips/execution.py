@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from opspace._validate import finite_vector, number
 from opspace.errors import ConfigError
 from opspace.model import RobotData, RobotModel
 from opspace.strips.geometry import Obstacles
@@ -61,6 +62,11 @@ class SpeedSeparation:
     a: float = 1.0
     C: float = 0.1
     Z: float = 0.05
+
+    def __post_init__(self):
+        for name in ("v_human", "T_r", "C", "Z"):
+            number(getattr(self, name), f"SpeedSeparation.{name}", 0.0)
+        number(self.a, "SpeedSeparation.a", 0.0, lo_open=True)
 
     def protective_distance(self, v) -> np.ndarray:
         v = np.asarray(v, dtype=float)
@@ -102,11 +108,19 @@ class ConfigurationTask(Task):
         self.qdd_d = np.zeros(self.dim)
         self.error = np.zeros(self.dim)
         self._zero = np.zeros(self.dim)
+        self.target_set = False  # set_target called (else hold() takes the current coordinates)
 
     def set_target(self, q_d, qd_d=None, qdd_d=None) -> None:
-        self.q_d = np.asarray(q_d, float)[...].copy()
-        self.qd_d = self._zero if qd_d is None else np.asarray(qd_d, float).copy()
-        self.qdd_d = self._zero if qdd_d is None else np.asarray(qdd_d, float).copy()
+        n = self.dim
+        self.q_d = finite_vector(q_d, n, f"{self.name}: q_d").copy()
+        self.qd_d = self._zero if qd_d is None else finite_vector(qd_d, n, f"{self.name}: qd_d").copy()
+        self.qdd_d = self._zero if qdd_d is None else \
+            finite_vector(qdd_d, n, f"{self.name}: qdd_d").copy()
+        self.target_set = True
+
+    def hold(self, data: RobotData) -> None:
+        if not self.target_set:
+            self.set_target(data.q[self.index])
 
     def compute(self, data: RobotData):
         q = data.q[self.index]
@@ -164,8 +178,11 @@ class StripExecutor:
                  update_every: int = 5, dt: float = 0.001, ssm: SpeedSeparation | None = None,
                  replan_period: float = 1.0, start_delay: float = 0.0,
                  plan_margin: float | None = None):
-        if not (speed > 0 and accel > 0 and decel > 0 and update_every >= 1 and dt > 0):
-            raise ConfigError("speed, accel, decel, dt must be > 0 and update_every >= 1")
+        for name, v in (("speed", speed), ("accel", accel), ("decel", decel), ("dt", dt)):
+            number(v, f"StripExecutor {name}", 0.0, lo_open=True)
+        number(update_every, "StripExecutor update_every", 1, integer=True)
+        number(replan_period, "StripExecutor replan_period", 0.0, lo_open=True)
+        number(start_delay, "StripExecutor start_delay", 0.0)
         if plan_margin is not None and not plan_margin >= strip.params.d_min:
             raise ConfigError(f"plan_margin must be >= the strip's d_min "
                               f"({strip.params.d_min} m), got {plan_margin!r}")

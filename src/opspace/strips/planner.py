@@ -21,6 +21,7 @@ from typing import Protocol
 
 import numpy as np
 
+from opspace._validate import number
 from opspace.errors import ConfigError
 
 __all__ = ["GlobalPlanner", "RRTConnect", "straight_line", "waypoint_path"]
@@ -69,9 +70,12 @@ class RRTConnect:
         if not np.all(np.isfinite(self.lower[self.active])) or \
                 not np.all(np.isfinite(self.upper[self.active])):
             raise ConfigError("RRTConnect needs finite bounds on the active coordinates")
-        self.step, self.resolution = float(step), float(resolution)
-        self.max_iterations = int(max_iterations)
-        self.shortcut_iterations = int(shortcut_iterations)
+        self.step = number(step, "RRTConnect step", 0.0, lo_open=True)
+        self.resolution = number(resolution, "RRTConnect resolution", 0.0, lo_open=True)
+        self.max_iterations = number(max_iterations, "RRTConnect max_iterations", 1, integer=True)
+        self.shortcut_iterations = number(shortcut_iterations, "RRTConnect shortcut_iterations",
+                                          0, integer=True)
+        number(seed, "RRTConnect seed", 0, 2**64 - 1, integer=True)
         self.rng = np.random.default_rng(seed)
         self.last_iterations = 0
 

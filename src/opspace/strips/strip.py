@@ -41,6 +41,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
+from opspace._validate import number
 from opspace.errors import ConfigError, StateError
 from opspace.model import RobotModel
 from opspace.strips import compiled
@@ -107,8 +108,19 @@ class StripParams:
                 raise ConfigError(f"StripParams.{name} must be finite and > 0, got {v!r}")
         if self.d0_human < self.d0:
             raise ConfigError("StripParams.d0_human must be >= d0")
-        if self.max_configs < 3:
-            raise ConfigError("StripParams.max_configs must be >= 3")
+        number(self.d_min_human, "StripParams.d_min_human", 0.0, lo_open=True)
+        try:
+            max_step = np.asarray(self.max_step, dtype=float)
+        except (TypeError, ValueError):
+            max_step = np.full(2, np.nan)
+        if max_step.ndim > 1 or not (np.isfinite(max_step).all() and (max_step > 0).all()):
+            raise ConfigError(f"StripParams.max_step must be finite and > 0 (a scalar or one "
+                              f"per coordinate), got {self.max_step!r}")
+        number(self.max_configs, "StripParams.max_configs", 3, integer=True)
+        number(self.stall_updates, "StripParams.stall_updates", 1, integer=True)
+        number(self.max_length_ratio, "StripParams.max_length_ratio", 1.0, lo_open=True)
+        for name in ("k_posture", "d_stall", "horizon", "predict"):
+            number(getattr(self, name), f"StripParams.{name}", 0.0)
 
 
 @dataclass
