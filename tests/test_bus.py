@@ -5,16 +5,24 @@ import struct
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from opspace.cooperation.bus import (
     HEADER,
     MAX_MESSAGE_BYTES,
+    MAX_STEP,
+    MAX_WALL_NS,
+    SEQ_RESYNC,
+    SEQ_WINDOW,
     ChannelModel,
     InProcessBus,
     MalformedMessage,
     ObjectMsg,
+    SequenceCheck,
     decode_object,
     encode_object,
+    seq_ahead,
     uniform,
 )
 from opspace.errors import ConfigError
@@ -246,6 +254,124 @@ def test_in_process_bus_delivers_on_schedule_with_loss():
         assert lost == [s for s in range(0, 380, 10) if ch.dropped(0, k, s // 10)]
     st = bus.stats()
     assert st.sent == 2 * seq and st.dropped > 0
+
+
+# -- forged headers and sequence numbers --------------------------------------------------------
+
+@pytest.mark.parametrize("field,value,ok", [
+    ("step", 2**64 - 1, False), ("step", MAX_STEP + 1, False), ("step", MAX_STEP, True),
+    ("wall_ns", 2**63 - 1, False), ("wall_ns", -1, False), ("wall_ns", MAX_WALL_NS + 1, False),
+    ("wall_ns", MAX_WALL_NS, True)])
+def test_header_step_and_wall_clock_are_bounded(field, value, ok):
+    """A header step or wall clock beyond plausibility is a malformed message; the bound itself
+    passes (and decodes to the value sent)."""
+    m = _msg(seq=3, step=5, wall_ns=1000)
+    data = bytearray(encode_object(m))
+    at = {"step": 12, "wall_ns": 20}[field]
+    struct.pack_into("<Q" if field == "step" else "<q", data, at, value)
+    if ok:
+        assert getattr(decode_object(bytes(data), 2, N_MEMBERS, N_MOMENTS), field) == value
+    else:
+        with pytest.raises(MalformedMessage, match="implausible header"):
+            decode_object(bytes(data), 2, N_MEMBERS, N_MOMENTS)
+
+
+def test_seq_ahead_is_serial_arithmetic():
+    for last in (0, 5, 2**31 - 1, 2**31, 2**32 - 1):
+        for d in (1, 2, SEQ_WINDOW, -1, -(2**31), 2**31 - 1):
+            assert seq_ahead((last + d) % 2**32, last) == d
+
+
+def _deliver(seqs: list[int], start: int = 0) -> tuple[list[int], object]:
+    """Publish messages of robot 0 with header ``seqs`` at steps 0, 10, 20, …; the seqs robot 1
+    delivered, and its endpoint."""
+    bus = InProcessBus(2, ChannelModel(100, 0.0), N_MEMBERS, N_MOMENTS)
+    got = []
+    for i, seq in enumerate(seqs):
+        bus.endpoint(0).publish(_msg(seq=seq, step=start + 10 * i))
+        got += [m.seq for m in bus.endpoint(1).receive(start + 10 * i + 1)]
+    return got, bus.endpoint(1)
+
+
+def test_sequence_wraps():
+    seqs = [(2**32 - 3 + i) % 2**32 for i in range(7)]
+    got, ep = _deliver(seqs)
+    assert got == seqs and ep.stats.out_of_order == 0
+
+
+@given(st.integers(1, 60), st.integers(0, 2**32 - 1), st.integers(0, 2**32 - 100))
+@settings(max_examples=200, deadline=None)
+def test_one_forged_sequence_number_holds_back_at_most_resync_minus_one(at, forged, first):
+    """A genuine stream (consecutive seqs from ``first``, wrapping) with one forged message of any
+    seq after the ``at``-th: every genuine message before it is delivered; of those after it, at
+    most SEQ_RESYNC − 1 are held back, and from then on every one is (the peer is not silenced)."""
+    genuine = [(first + i) % 2**32 for i in range(80)]
+    check, got = SequenceCheck(), []
+    for i, seq in enumerate(genuine):
+        if i == at:
+            check.accept(0, forged)
+        if check.accept(0, seq):
+            got.append(i)
+    assert got[:at] == list(range(at))
+    after = [i for i in got if i >= at]
+    assert after and after == list(range(after[0], 80))
+    assert after[0] - at <= SEQ_RESYNC - 1
+
+
+def test_a_restarted_sender_resynchronises():
+    """A sender that restarts from seq 0 is heard again after SEQ_RESYNC messages; a stale
+    duplicate, a replay and a lone far jump are not delivered."""
+    seqs = list(range(500, 510)) + [505, 3, 2**31] + list(range(0, 10))
+    got, ep = _deliver(seqs)
+    assert got == list(range(500, 510)) + list(range(SEQ_RESYNC - 1, 10))
+    assert ep.stats.out_of_order == 3 + SEQ_RESYNC - 1
+
+
+def test_a_message_stamped_in_the_future_is_malformed():
+    """A message is never delivered in the step it was sent, so one whose header step is the
+    step of delivery or later was forged."""
+    bus = InProcessBus(2, ChannelModel(100, 0.0), N_MEMBERS, N_MOMENTS)
+    bus.inject(1, encode_object(_msg(seq=1, step=50)), 20)
+    bus.inject(1, encode_object(_msg(seq=2, step=19)), 20)
+    assert [m.seq for m in bus.endpoint(1).receive(20)] == [2]
+    assert bus.endpoint(1).stats.malformed == 1
+
+
+def test_a_forged_sequence_number_does_not_stop_the_team():
+    """Carrying with two robots over the in-process bus, a forged but well-formed message from
+    robot 1 to robot 0 with seq = 2³² − 1 (the issue's case), then one 30 ahead of robot 1's, do
+    not make robot 0's watchdog declare robot 1 gone: the team ends the run carrying, with no
+    fault, and robot 0 delivered every genuine message but at most 2 (SEQ_RESYNC − 1) of robot 1."""
+    from opspace.cooperation import Mission, carry_scene
+    from opspace.cooperation.bus import MODE_CARRY
+    from opspace.cooperation.runner import LocalTeam, Variant, run_variant
+
+    sc = carry_scene(2)
+    p0 = sc.object_pos
+    mission = Mission(2, sc.load, sc.grasp_points, p0, sc.object_R, [-20.0],
+                      path=[(0.0, p0.tolist(), 0.0), (0.6, (p0 + [0, 0.05, 0.03]).tolist(), 0.0)])
+    from opspace import robots
+
+    models = [robots.stanford_platform() for _ in range(2)]
+    team = LocalTeam(mission, models, 0.001, Variant("forged"))
+    inner = team.step
+
+    def step(i, t, obs):
+        if i in (300, 500):
+            seq = 2**32 - 1 if i == 300 else team.agents[1].seq + 30
+            team.bus.inject(0, encode_object(_msg(sender=1, seq=seq, step=i - 1, t=(i - 1) * 1e-3,
+                                                  x=p0, wall_ns=1)), i)
+        return inner(i, t, obs)
+
+    team.step = step
+    r = run_variant(sc, mission, Variant("forged"), duration=1.0, team=team)
+    assert [f for f, _ in team.faults()] == [None, None]
+    assert [a.mode for a in team.agents] == [MODE_CARRY, MODE_CARRY]
+    ep = team.bus.endpoint(0)
+    sent_by_1 = team.agents[1].seq
+    assert ep.stats.out_of_order <= 1 + SEQ_RESYNC - 1
+    assert ep.stats.delivered >= sent_by_1 - (SEQ_RESYNC - 1) - 1  # (the last may be in flight)
+    assert not r["metrics"]["load_dropped"]
 
 
 # -- Zenoh: real processes on loopback ----------------------------------------------------------

@@ -32,6 +32,7 @@ from functools import cached_property, lru_cache
 
 import numpy as np
 
+from opspace._validate import number
 from opspace.errors import ConfigError, OpspaceError
 
 MAGIC = b"OPS1"
@@ -55,6 +56,13 @@ MAX_POSITION, MAX_VELOCITY, MAX_ACCEL, MAX_WRENCH = 1e3, 1e2, 1e4, 1e5
 MAX_JERK = 1e2 * MAX_ACCEL
 MAX_QUAT_COMPONENT = 2.0  # a quaternion's component (before the unit test below)
 MAX_TIME = 1e7  # s: time stamps t, t_exec in [0, MAX_TIME)
+MAX_STEP = 2**40  # header step in [0, MAX_STEP] (35 years at 1 kHz)
+MAX_WALL_NS = 10**18  # header wall clock (ns of the monotonic clock) in [0, MAX_WALL_NS] (31 years)
+#: sequence numbers (u32, wrapping): a message is in sequence when it is at most SEQ_WINDOW ahead
+#: of the sender's last accepted one (a burst of losses); SEQ_RESYNC consecutive messages that are
+#: in sequence among themselves but not with the last accepted one resynchronise (so one forged
+#: seq — far ahead, or a little ahead — holds back at most SEQ_RESYNC − 1 genuine messages)
+SEQ_WINDOW, SEQ_RESYNC = 64, 3
 QUAT_TOLERANCE = 1e-3  # a unit quaternion: ||q|² − 1| ≤ QUAT_TOLERANCE
 MODES = (MODE_APPROACH, MODE_CARRY, MODE_STOPPING, MODE_STOPPED)
 
@@ -219,6 +227,10 @@ def parse_header(data: bytes) -> tuple[int, int, int, int, int, int]:
         raise MalformedMessage(f"bad magic {magic!r}")
     if version != VERSION:
         raise MalformedMessage(f"unsupported version {version}")
+    if step > MAX_STEP:
+        raise MalformedMessage(f"implausible header step {step} (> {MAX_STEP})")
+    if not 0 <= wall_ns <= MAX_WALL_NS:
+        raise MalformedMessage(f"implausible header wall clock {wall_ns} ns")
     return kind, sender, flags, seq, step, wall_ns
 
 
@@ -355,6 +367,8 @@ class ChannelModel:
     dt: float = 0.001
 
     def __post_init__(self):
+        number(self.dt, "bus dt", 0.0, 1.0, lo_open=True)
+        number(self.seed, "bus seed", 0, 2**64 - 1, integer=True)
         if not (np.isfinite(self.rate_hz) and 0 < self.rate_hz <= 1.0 / self.dt + 1e-9):
             raise ConfigError(f"bus rate must be in (0, {1 / self.dt:g}] Hz, got {self.rate_hz}")
         for name in ("latency", "jitter"):
@@ -391,6 +405,39 @@ class ChannelModel:
                 "loss": self.loss, "seed": self.seed, "dt": self.dt}
 
 
+def seq_ahead(seq: int, last: int) -> int:
+    """How far the u32 sequence number ``seq`` is ahead of ``last`` modulo 2³² (RFC 1982 serial
+    arithmetic): in [−2³¹, 2³¹); 1 for the next message, also across the wrap 2³² − 1 → 0."""
+    return ((seq - last + 0x80000000) & 0xFFFFFFFF) - 0x80000000
+
+
+class SequenceCheck:
+    """Which messages of each sender are new (see :data:`SEQ_WINDOW`): the first message of a
+    sender is; then one ``0 < seq − last ≤ SEQ_WINDOW`` ahead (modulo 2³²) of the last accepted;
+    any other (a duplicate, an older one, a jump) is not — unless it completes a run of
+    SEQ_RESYNC rejected messages each ``0 < ahead ≤ SEQ_WINDOW`` of the one before it: then the
+    sender restarted or a forged message had moved ``last``, and the run's last one is accepted."""
+
+    def __init__(self):
+        self.last: dict[int, int] = {}  # sender → last accepted seq
+        self._run: dict[int, tuple[int, int]] = {}  # sender → (seq, length) of rejected ones
+
+    def accept(self, sender: int, seq: int) -> bool:
+        last = self.last.get(sender)
+        if last is None or 0 < seq_ahead(seq, last) <= SEQ_WINDOW:
+            self.last[sender] = seq
+            self._run.pop(sender, None)
+            return True
+        prev, n = self._run.get(sender, (None, 0))
+        n = n + 1 if prev is not None and 0 < seq_ahead(seq, prev) <= SEQ_WINDOW else 1
+        if n >= SEQ_RESYNC:
+            self.last[sender] = seq
+            self._run.pop(sender, None)
+            return True
+        self._run[sender] = (seq, n)
+        return False
+
+
 @dataclass
 class BusStats:
     """Counters of one endpoint (messages it sent / that reached it)."""
@@ -399,7 +446,7 @@ class BusStats:
     delivered: int = 0
     dropped: int = 0  # lost on the simulated channel
     malformed: int = 0  # failed validation
-    out_of_order: int = 0  # older than one already delivered from the same sender (stale)
+    out_of_order: int = 0  # not in sequence (stale, duplicate or a jump: SequenceCheck)
     latencies_ms: list = field(default_factory=list)  # transport latency of delivered messages
 
     def merge(self, other: BusStats) -> BusStats:
@@ -418,7 +465,7 @@ class Endpoint(ABC):
         self.n_members, self.n_moments = int(n_members), int(n_moments)
         self.channel = channel
         self.stats = BusStats()
-        self._last_seq = {}  # sender → last delivered seq
+        self.sequence = SequenceCheck()  # which messages are new, per sender
 
     @abstractmethod
     def publish(self, msg: ObjectMsg) -> None:
@@ -435,21 +482,24 @@ class Endpoint(ABC):
     def close(self) -> None:  # noqa: B027 - optional
         pass
 
-    def _accept(self, data: bytes) -> ObjectMsg | None:
-        """Validate one raw message; count and drop it if malformed or stale."""
-        try:
-            m = decode_object(data, self.n_robots, self.n_members, self.n_moments)
-        except MalformedMessage:
+    def _accept(self, data, now: int) -> ObjectMsg | None:
+        """Validate one raw message (bytes, or an already decoded :class:`ObjectMsg`) delivered
+        at step ``now``; count and drop it if malformed, from this robot itself, sent at ``now``
+        or later (a message is never delivered in the step it was sent), or not in sequence."""
+        if isinstance(data, ObjectMsg):
+            m = data
+        else:
+            try:
+                m = decode_object(data, self.n_robots, self.n_members, self.n_moments)
+            except MalformedMessage:
+                self.stats.malformed += 1
+                return None
+        if m.sender == self.index or m.step >= now:
             self.stats.malformed += 1
             return None
-        if m.sender == self.index:
-            self.stats.malformed += 1
-            return None
-        last = self._last_seq.get(m.sender, -1)
-        if m.seq <= last:
+        if not self.sequence.accept(m.sender, m.seq):
             self.stats.out_of_order += 1
             return None
-        self._last_seq[m.sender] = m.seq
         self.stats.delivered += 1
         return m
 
@@ -517,7 +567,7 @@ class _InProcessEndpoint(Endpoint):
         q = self.bus._queues[self.index]
         out = []
         while q and q[0][0] <= step:
-            m = self._accept(heapq.heappop(q)[3])
+            m = self._accept(heapq.heappop(q)[3], step)
             if m is not None:
                 out.append(m)
         return out

@@ -48,6 +48,7 @@ import numpy as np
 
 from opspace.cooperation.bus import (
     KIND_TORQUE,
+    SEQ_WINDOW,
     BusStats,
     ChannelModel,
     Endpoint,
@@ -61,6 +62,7 @@ from opspace.cooperation.bus import (
     encode_state,
     now_ns,
     parse_header,
+    seq_ahead,
 )
 from opspace.errors import ConfigError, OpspaceError
 
@@ -68,6 +70,7 @@ TELEMETRY = 13  # mode, x_d (3), quat_d (4), human force estimate (3), command a
 WAKE = b"wake"
 READY_TIMEOUT = 90.0  # s: robot processes start (imports, models) within this
 STEP_TIMEOUT = 20.0  # s of wall time without news from a live peer: it is considered gone
+GAVE_UP = 1 << 40  # a live peer silent for STEP_TIMEOUT: no longer waited for
 
 
 class BusError(OpspaceError):
@@ -250,7 +253,8 @@ class ZenohEndpoint(Endpoint):
             self.stats.malformed += 1
             return
         self.stats.latencies_ms.append((arrival - m.wall_ns) * 1e-6)
-        if m.seq > self._max_seq[m.sender]:
+        top = self._max_seq[m.sender]  # (GAVE_UP: stays)
+        if top != GAVE_UP and 0 < seq_ahead(m.seq, top) <= SEQ_WINDOW:  # not a forged jump
             self._max_seq[m.sender] = m.seq
         ch = self.channel
         if ch.dropped(m.sender, self.index, m.seq):
@@ -280,7 +284,7 @@ class ZenohEndpoint(Endpoint):
                       f"{self._max_seq}", file=sys.stderr, flush=True)
             if time.monotonic() - t0 > STEP_TIMEOUT:
                 for j in missing:  # silent but alive: give up on it (it will time out)
-                    self._max_seq[j] = 1 << 40
+                    self._max_seq[j] = GAVE_UP
                 break
         self._pending.sort(key=lambda it: it[:3])
         out, keep = [], []
@@ -288,13 +292,9 @@ class ZenohEndpoint(Endpoint):
             if item[0] > step:
                 keep.append(item)
                 continue
-            m = item[3]
-            if m.seq <= self._last_seq.get(m.sender, -1):
-                self.stats.out_of_order += 1
-                continue
-            self._last_seq[m.sender] = m.seq
-            self.stats.delivered += 1
-            out.append(m)
+            m = self._accept(item[3], step)
+            if m is not None:
+                out.append(m)
         self._pending = keep
         return out
 
