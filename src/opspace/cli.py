@@ -258,6 +258,9 @@ def main(argv: list[str] | None = None) -> int:
     except OpspaceError as e:
         print(f"opspace: error: {type(e).__name__}: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # a run writes what it simulated first (scenarios.run)
+        print("opspace: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -21,11 +21,13 @@ the same samples.
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Protocol, runtime_checkable
 
 from tqdm import tqdm
 
-__all__ = ["Session", "LoopTime", "servo_loop"]
+__all__ = ["Session", "LoopTime", "servo_loop", "interruptible", "interrupted"]
 
 
 @runtime_checkable
@@ -69,19 +71,58 @@ class LoopTime(float):
         return LoopTime, (float(self), self.cpu_s, self.sim_s)
 
 
+class _Run:
+    """The state of an :func:`interruptible` block (one per process: Ctrl-C is one per process)."""
+
+    armed = False
+    interrupted = False
+
+
+@contextmanager
+def interruptible() -> Iterator[type[_Run]]:
+    """A scenario run that Ctrl-C ends cleanly (:func:`opspace.scenarios.run` wraps each run in
+    one): inside the block a KeyboardInterrupt during :func:`servo_loop` ends that loop after the
+    steps done so far, later loops of the run do no step, and the run goes on to write what was
+    simulated (``"status": "interrupted"`` in its metrics); on leaving the block the
+    KeyboardInterrupt is raised again, so the caller still sees the interruption."""
+    _Run.armed, _Run.interrupted = True, False
+    try:
+        yield _Run
+    finally:
+        was = _Run.interrupted
+        _Run.armed = _Run.interrupted = False
+    if was:
+        raise KeyboardInterrupt
+
+
+def interrupted() -> bool:
+    """True when the current :func:`interruptible` run was interrupted (Ctrl-C)."""
+    return _Run.interrupted
+
+
 def servo_loop(session: Session, steps: int, *, progress: bool = True,
                label: str = "") -> LoopTime:
     """Step ``session`` ``steps`` times; returns the loop's wall, CPU and simulated time.
 
-    A progress bar appears for loops lasting more than a second."""
+    A progress bar appears for loops lasting more than a second. Inside :func:`interruptible`, a
+    KeyboardInterrupt stops the loop: its ``sim_s`` is then the time of the steps done."""
     t0, c0 = time.perf_counter(), time.thread_time()
     bar = tqdm(total=steps, desc=label, unit="step", delay=1.0, disable=not progress,
                mininterval=0.5, leave=False)
     chunk = max(1, steps // 200)
     step = session.step
-    for i in range(steps):
-        step()
-        if (i + 1) % chunk == 0:
-            bar.update(chunk)
-    bar.close()
-    return LoopTime(time.perf_counter() - t0, time.thread_time() - c0, steps * session.dt)
+    done = 0
+    try:
+        if not _Run.interrupted:
+            for i in range(steps):
+                step()
+                done = i + 1
+                if done % chunk == 0:
+                    bar.update(chunk)
+    except KeyboardInterrupt:
+        if not _Run.armed:
+            raise
+        _Run.interrupted = True
+    finally:
+        bar.close()
+    return LoopTime(time.perf_counter() - t0, time.thread_time() - c0, done * session.dt)

@@ -383,6 +383,8 @@ def compute_metrics(log, mission, scene, variant, team, grip, model, *, killed_a
                     guided, force_limit, dt: float) -> dict:
     """The variant's metrics from its log (``dt``: the servo period, s)."""
     t = log["time"]
+    if t.size == 0:  # a variant that did not run (Ctrl-C came before it: session.interruptible)
+        return {"variant": variant.name, "controller": variant.mode, "duration_s": 0.0}
     carry = t >= T_GRASP + mission.ramp_time
     if killed_at is not None:
         carry &= t < killed_at
@@ -396,6 +398,7 @@ def compute_metrics(log, mission, scene, variant, team, grip, model, *, killed_a
         "controller": variant.mode,
         "bus": variant.bus if variant.mode == "decentralized" else "none",
         "n_robots": mission.n_robots,
+        "duration_s": float(t.size * dt),
         "object_pos_rms_m": rms(err),
         "object_pos_max_m": float(err.max()) if err.size else 0.0,
         "object_rot_rms_rad": rms(rot),

@@ -170,12 +170,15 @@ def run_team_scenario(cfg, *, name: str, description: str, scene, mission, varia
         if k not in rec.arrays:
             rec.channel(k, a.shape[1:], a.dtype)
         rec.arrays[k][:] = a
-    for vname, (vlog, _, _) in results.items():
+    for vname, (vlog, _, _) in results.items():  # (a variant cut short by Ctrl-C: NaN after)
+        n = min(steps, len(vlog["time"]))
         rec.channel(f"err__{vname}", ())
-        rec.arrays[f"err__{vname}"][:] = vlog["obj_err"][:steps]
+        rec.arrays[f"err__{vname}"][:] = np.nan
+        rec.arrays[f"err__{vname}"][:n] = vlog["obj_err"][:n]
         tshape = vlog["tension"].shape[1:]
         rec.channel(f"tension__{vname}", tshape)
-        rec.arrays[f"tension__{vname}"][:] = vlog["tension"][:steps]
+        rec.arrays[f"tension__{vname}"][:] = np.nan
+        rec.arrays[f"tension__{vname}"][:n] = vlog["tension"][:n]
     rec.n = steps
     metrics = dict(head)
     metrics["headline_variant"] = headline
@@ -185,10 +188,11 @@ def run_team_scenario(cfg, *, name: str, description: str, scene, mission, varia
     if "centralized" in results:
         c = results["centralized"][1]
         for k, (_, m, _) in results.items():
-            if k != "centralized" and c["object_pos_rms_m"] > 0:
+            if k != "centralized" and c.get("object_pos_rms_m", 0.0) > 0 and \
+                    "object_pos_rms_m" in m:
                 m["pos_rms_ratio_to_centralized"] = m["object_pos_rms_m"] / c["object_pos_rms_m"]
         ideal = [k for k in results if k.startswith("decentralized_1000hz_0ms")]
-        if ideal:
+        if ideal and "object_pos_rms_m" in results[ideal[0]][1] and "object_pos_rms_m" in c:
             metrics["decentralized_vs_centralized_pos_rms_ratio"] = \
                 results[ideal[0]][1]["object_pos_rms_m"] / max(c["object_pos_rms_m"], 1e-12)
     metrics["all_variants_wall_time_s"] = wall

@@ -18,8 +18,8 @@ from types import ModuleType
 
 from opspace._validate import options
 from opspace.errors import ConfigError
-from opspace.scenarios._run import RunConfig
-from opspace.session import Session
+from opspace.scenarios._run import RunConfig, mark_ended, start_run_folder
+from opspace.session import Session, interruptible
 
 #: name → module path; modules are imported on use so `opspace list` stays fast.
 _MODULES = {
@@ -57,8 +57,23 @@ def check(name: str, cfg: RunConfig) -> ModuleType:
 
 
 def run(name: str, cfg: RunConfig) -> dict:
-    """Run scenario ``name`` with ``cfg``; returns its metrics (the run folder is ``cfg.out``)."""
-    return check(name, cfg).run(cfg)
+    """Run scenario ``name`` with ``cfg``; returns its metrics (the run folder is ``cfg.out``).
+
+    The folder first loses a previous run's files (:func:`~opspace.scenarios._run.
+    start_run_folder`); Ctrl-C during the run writes what was simulated so far with ``"status":
+    "interrupted"`` in ``metrics.json`` (only that status if it came outside the servo loops),
+    then raises KeyboardInterrupt; a run that raises leaves ``"status": "failed"``."""
+    mod = check(name, cfg)
+    start_run_folder(cfg.out, name)
+    with interruptible():
+        try:
+            return mod.run(cfg)
+        except KeyboardInterrupt:
+            mark_ended(cfg.out, name, "interrupted")
+            raise
+        except BaseException:
+            mark_ended(cfg.out, name, "failed")
+            raise
 
 
 def session(name: str, cfg: RunConfig) -> Session:

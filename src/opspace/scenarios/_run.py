@@ -20,7 +20,7 @@ import numpy as np
 
 from opspace._validate import number
 from opspace.report.mcap import write_mcap
-from opspace.session import LoopTime
+from opspace.session import LoopTime, interrupted
 from opspace.sim.plant import Plant
 from opspace.sim.record import Recorder
 
@@ -50,6 +50,8 @@ def finish_run(cfg: RunConfig, *, plant: Plant, recorder: Recorder, metrics: dic
 
     The only place real-time factors are computed: for each ``suffix → loop`` of ``loops``
     (:func:`~opspace.session.servo_loop`'s times; suffix ``""`` is the run's own loop)
+    ``status`` is ``"completed"``, or ``"interrupted"`` when Ctrl-C ended the run early
+    (:func:`~opspace.session.interruptible`: the files then hold the steps simulated so far).
     ``realtime_factor{_suffix}`` = simulated / wall time and ``realtime_factor_cpu{_suffix}`` =
     simulated / thread CPU time; for each ``name → loop`` of ``variant_loops`` the same two keys
     in ``metrics["variants"][name]``.  ``duration_s`` defaults to the recorded simulated time.
@@ -58,6 +60,7 @@ def finish_run(cfg: RunConfig, *, plant: Plant, recorder: Recorder, metrics: dic
     """
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
+    metrics["status"] = "interrupted" if interrupted() else "completed"
     plant.save_xml(out / "scene.xml")
     recorder.save(out)
     write_mcap(out, recorder.log(), plant.model)  # log.mcap: the same log, for Foxglove
@@ -76,6 +79,36 @@ def finish_run(cfg: RunConfig, *, plant: Plant, recorder: Recorder, metrics: dic
 
     build_report(out, video=cfg.video)
     return out
+
+
+#: what a run writes in its folder (file names and patterns); a folder that holds a previous run
+#: (its metrics.json or meta.json) loses these files when a new run starts in it
+RUN_FILES = ("scene.xml", "log.npz", "log.mcap", "metrics.json", "meta.json", "report.html",
+             "*.png", "*.mp4")
+
+
+def start_run_folder(out: Path, name: str) -> None:
+    """Before a run in ``out``: remove a previous run's files (:data:`RUN_FILES`, only when the
+    folder holds a run: other files stay) and write ``metrics.json`` with ``"status":
+    "running"`` — so that a run killed before it writes its own files leaves a folder that says
+    so, never one that looks like an older, finished run."""
+    out = Path(out)
+    if (out / "metrics.json").is_file() or (out / "meta.json").is_file():
+        for pattern in RUN_FILES:
+            for f in out.glob(pattern):
+                if f.is_file():
+                    f.unlink()
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps({"scenario": name, "status": "running"}) + "\n")
+
+
+def mark_ended(out: Path, name: str, status: str) -> None:
+    """``metrics.json`` of a run that ended (``status`` "interrupted" or "failed") before it
+    wrote its folder — e.g. Ctrl-C while variants ran in worker processes, or an error: status
+    only (nothing is written over a folder the run already wrote)."""
+    f = Path(out) / "metrics.json"
+    if f.is_file() and json.loads(f.read_text()).get("status") == "running":
+        f.write_text(json.dumps({"scenario": name, "status": status}) + "\n")
 
 
 def _realtime_factors(loop: LoopTime, suffix: str = "") -> dict:
