@@ -6,6 +6,7 @@ import numpy as np
 
 from opspace import robots
 from opspace.recipes import ARM, Q_ARM, REACH, reach_controller
+from opspace.safety import Reflexes, platform_limits
 from opspace.scenarios._run import RunConfig, finish_run
 from opspace.session import servo_loop
 from opspace.sim import Plant, Recorder
@@ -46,6 +47,7 @@ class ReachSession:
         self.port = plant.port(model, "platform1/")
         plant.reset("home")
         self.ctl, self.task = reach_controller(model)
+        self.reflexes = Reflexes(model, platform_limits(model), plant.dt)
         self.x0, self.R0 = model.frame_pose(self.port.q().copy(), "ee")
         self.steps = int(round((duration or DURATION) / plant.dt))
         self.rec = Recorder(plant, self.steps) if record else None
@@ -66,7 +68,8 @@ class ReachSession:
         x_d, xd_d, xdd_d = self.target(plant.time)
         task.set_target(x_d, self.R0, xd_d, None, xdd_d)
         q, v = port.q(), port.v()
-        tau = self.ctl.compute(q, v)
+        tau = self.reflexes.apply(plant.time, q, v, self.ctl.compute(q, v),
+                                  float(np.linalg.norm(task.position.error)))
         port.apply(tau)
         self.last = dict(tau=tau, ee_pos=task.position.error + x_d, ee_target=x_d, base_xy=q[:2],
                          ee_err=np.linalg.norm(task.position.error),
@@ -94,6 +97,7 @@ class ReachSession:
             "base_travel_m": float(np.sum(np.linalg.norm(np.diff(base_xy, axis=0), axis=1))),
             "effector_travel_m": float(shoulder_reach),
             "arm_posture_dev_final_rad": float(log["arm_dev"][-1]),
+            **self.reflexes.metrics(),
         }
 
 

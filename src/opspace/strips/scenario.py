@@ -31,6 +31,7 @@ import numpy as np
 from opspace import robots
 from opspace.errors import ConfigError, FrameNotFoundError, StateError
 from opspace.recipes import ARM, Q_ARM, avoidance_controller
+from opspace.safety import Reflexes, platform_limits
 from opspace.scenarios._run import RunConfig, finish_run
 from opspace.session import servo_loop
 from opspace.sim import Plant, Recorder
@@ -229,6 +230,7 @@ class AvoidanceSession:
         if not self.modify:  # baselines never modify the plan nor stop on its failures
             executor.planner = None
         self.manip = spec.task == "manipulation"
+        self.reflexes = Reflexes(model, platform_limits(model), plant.dt)  # opspace.safety
         self.ctl, self.base_task, self.avoid, self.nominal = avoidance_controller(
             model, kin, np.r_[spec.start, Q_ARM], manipulation=self.manip)
 
@@ -362,7 +364,8 @@ class AvoidanceSession:
             self.nominal.q_nominal = q_ref.copy()  # V_posture = ½ Σ k m (q − q_strip)²
         else:
             self.base_task.set_target(q_ref[:3], qd_ref[:3])
-        tau = self.ctl.compute(q, v)
+        tau = self.reflexes.apply(t, q, v, self.ctl.compute(q, v),
+                                  float(np.linalg.norm(q[:2] - q_ref[:2])))
         self.port.apply(tau)
         d = plant.data
         if i % 5 == 0:
@@ -409,6 +412,7 @@ class AvoidanceSession:
             raise StateError("metrics need the per-step log: build the session with record=True")
         m = _metrics(self.rec.log(), self.spec, self.executor, self.update_ms, self.reached_t,
                      self.params, self.monitor, self.plant.data)
+        m.update(self.reflexes.metrics())
         m["hull_spheres"] = int(self.kin.P)
         # volume(hull ∪ links) / volume(links), Monte Carlo with a fixed seed
         m["hull_volume_ratio"] = float(self.kin.hull.tightness(n_samples=4000, seed=0).ratio)

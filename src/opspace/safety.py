@@ -1,0 +1,167 @@
+"""Torque and velocity reflexes, as a real torque-controlled arm has them, applied to the
+controller's output each servo cycle (:meth:`Reflexes.apply`).
+
+- **Torque-rate limit** (a discontinuity limit): each commanded torque changes by at most
+  ``tau_rate · dt`` per cycle, ``|Γ_k − Γ_{k−1}| ≤ Γ̇_max dt`` (N·m/s, N/s per coordinate);
+  the first cycle passes as commanded.
+- **Velocity limits**, joint and base: ``|q̇_i| > q̇_max,i`` (rad/s, m/s) is a violation.
+- **Tracking-error threshold**: a task error (m) above ``tracking_error`` is a violation.
+- **Protective stop** on a violation: from then on the commanded torques are replaced by the
+  stop law ``Γ = g(q) + A(q) (−k_p (q ⊖ q_stop) − k_v q̇)`` — gravity compensation, braking at
+  ``k_v`` (1/s) and holding the configuration ``q_stop`` where the stop began (``k_p``, 1/s²);
+  within the torque limits and, still, the torque-rate limit. It stays stopped (a person resets
+  it: :meth:`Reflexes.reset`).
+
+Each limiting episode and each stop is recorded as an :class:`Event` (time, kind, message) in
+``events``. Every limit is off by default (``None``); the scenarios switch them on with values
+for the Stanford platform (:data:`PLATFORM_LIMITS`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from opspace._validate import finite_vector, number
+from opspace.model import RobotModel
+
+__all__ = ["ReflexLimits", "Reflexes", "Event", "PLATFORM_LIMITS", "platform_limits"]
+
+
+@dataclass(frozen=True)
+class ReflexLimits:
+    """The reflexes' thresholds (None: that reflex is off; every one is off by default).
+
+    tau_rate: largest torque change per second, scalar or (nv,) (N·m/s, N/s).
+    v_max: velocity limits, scalar or (nv,) (rad/s, m/s). tracking_error: largest task error
+    (m). stop_kv: braking gain of the stop law (1/s). stop_kp: its holding stiffness (1/s²).
+    """
+
+    tau_rate: float | tuple | None = None
+    v_max: float | tuple | None = None
+    tracking_error: float | None = None
+    stop_kv: float = 20.0
+    stop_kp: float = 100.0
+
+    def __post_init__(self):
+        for name in ("tau_rate", "v_max"):
+            v = getattr(self, name)
+            if v is not None:
+                a = np.atleast_1d(np.asarray(v, dtype=float))
+                if a.ndim != 1 or not (np.isfinite(a).all() and (a > 0).all()):
+                    from opspace.errors import ConfigError
+
+                    raise ConfigError(f"ReflexLimits.{name} must be finite and > 0, got {v!r}")
+        if self.tracking_error is not None:
+            number(self.tracking_error, "ReflexLimits.tracking_error (m)", 0.0, lo_open=True)
+        number(self.stop_kv, "ReflexLimits.stop_kv (1/s)", 0.0, lo_open=True)
+        number(self.stop_kp, "ReflexLimits.stop_kp (1/s²)", 0.0)
+
+
+#: the Stanford platform's reflexes in the scenarios (base x, y, yaw; PUMA joints 1–6): each
+#: torque may sweep its full range (``model.limits.tau``) in no less than 5 ms; the base at most
+#: 1.5 m/s and 1.5 rad/s, the arm 3 rad/s per joint; a task error of 0.3 m stops
+PLATFORM_LIMITS = dict(tau_rate_time=0.005, v_max=(1.5, 1.5, 1.5) + (3.0,) * 6,
+                       tracking_error=0.3)
+
+
+def platform_limits(model: RobotModel) -> ReflexLimits:
+    """:data:`PLATFORM_LIMITS` for ``model`` (its torque limits set the rates)."""
+    p = PLATFORM_LIMITS
+    return ReflexLimits(tau_rate=tuple(2.0 * model.limits.tau / p["tau_rate_time"]),
+                        v_max=p["v_max"], tracking_error=p["tracking_error"])
+
+
+MAX_REPORTED = 20  # events listed in metrics (all are counted)
+
+
+@dataclass(frozen=True)
+class Event:
+    """A reflex at work: time (s), kind (``torque_rate_limited``, ``velocity_limit``,
+    ``tracking_error``), message."""
+
+    time: float
+    kind: str
+    message: str
+
+
+class Reflexes:
+    """The reflexes of one robot (module docstring). ``apply`` once per servo cycle."""
+
+    def __init__(self, model: RobotModel, limits: ReflexLimits | None = None, dt: float = 0.001):
+        self.model, self.limits = model, limits or ReflexLimits()
+        self.dt = number(dt, "Reflexes dt (s)", 0.0, lo_open=True)
+        nv = model.nv
+        lim = self.limits
+        self.tau_step = None if lim.tau_rate is None else \
+            np.broadcast_to(np.asarray(lim.tau_rate, float), (nv,)) * self.dt
+        self.v_max = None if lim.v_max is None else \
+            np.broadcast_to(np.asarray(lim.v_max, float), (nv,)).copy()
+        self.tau_max = model.limits.tau
+        self.events: list[Event] = []
+        self.limited_steps = 0  # cycles in which the torque-rate limit acted
+        self.reset()
+
+    def reset(self) -> None:
+        """Leave a protective stop (and forget the previous torque)."""
+        self.stopped, self.stop_cause, self.stop_time, self.q_stop = False, None, None, None
+        self._tau_prev: np.ndarray | None = None
+        self._limiting = False
+
+    def apply(self, t: float, q, v, tau, tracking_error: float = 0.0) -> np.ndarray:
+        """The torques to send at time ``t`` (s) for the controller's ``tau`` at state (q, v),
+        with the task error ``tracking_error`` (m)."""
+        nv = self.model.nv
+        q = finite_vector(q, self.model.nq, "q")
+        v = finite_vector(v, nv, "v")
+        tau = finite_vector(tau, nv, "tau")
+        if not self.stopped:
+            self._watch(t, q, v, float(tracking_error))
+        if self.stopped:
+            tau = self.stop_torque(q, v)
+        if self.tau_step is not None and self._tau_prev is not None:
+            lo, hi = self._tau_prev - self.tau_step, self._tau_prev + self.tau_step
+            limited = np.clip(tau, lo, hi)
+            acting = bool((limited != tau).any())
+            if acting:
+                self.limited_steps += 1
+                if not self._limiting:
+                    names = [self.model.dof_names[i] for i in np.flatnonzero(limited != tau)]
+                    self.events.append(Event(t, "torque_rate_limited", ", ".join(names)))
+            self._limiting = acting
+            tau = limited
+        self._tau_prev = tau.copy()
+        return tau
+
+    def _watch(self, t: float, q, v, err: float) -> None:
+        if self.v_max is not None:
+            over = np.flatnonzero(np.abs(v) > self.v_max)
+            if over.size:
+                i = int(over[0])
+                self._stop(t, q, "velocity_limit",
+                           f"{self.model.dof_names[i]} at {abs(v[i]):.3g} > {self.v_max[i]:.3g}")
+                return
+        lim = self.limits.tracking_error
+        if lim is not None and not err <= lim:  # (NaN error: a violation too)
+            self._stop(t, q, "tracking_error", f"task error {err:.3g} m > {lim:.3g} m")
+
+    def _stop(self, t: float, q, kind: str, message: str) -> None:
+        self.stopped, self.stop_cause, self.stop_time, self.q_stop = True, kind, float(t), q.copy()
+        self.events.append(Event(t, kind, f"protective stop: {message}"))
+
+    def stop_torque(self, q, v) -> np.ndarray:
+        """The stop law ``g(q) + A(q)(−k_p (q ⊖ q_stop) − k_v q̇)``, within the torque limits."""
+        m, lim = self.model, self.limits
+        e = pin.difference(m.pin_model, self.q_stop, q)  # q ⊖ q_stop (nv,)
+        tau = m.gravity(q) + m.mass_matrix(q) @ (-lim.stop_kp * e - lim.stop_kv * v)
+        return np.clip(tau, -self.tau_max, self.tau_max)
+
+    def metrics(self) -> dict:
+        """What the reflexes did, for a run's metrics.json."""
+        return {"protective_stop": self.stopped, "stop_cause": self.stop_cause,
+                "stop_time_s": self.stop_time, "torque_rate_limited_steps": self.limited_steps,
+                "reflex_event_count": len(self.events),
+                "reflex_events": [f"{e.time:.3f} s {e.kind}: {e.message}"
+                                  for e in self.events[:MAX_REPORTED]]}
