@@ -441,6 +441,35 @@ def test_zenoh_robot_process_killed_mid_carry(carry_setup):
     assert m["stopped_safely"]
 
 
+def test_zenoh_robot_process_killed_from_outside_is_in_the_metrics(carry_setup):
+    """A robot process killed by someone else (SIGKILL from outside the team, as a crash or an
+    operator would): the plant brakes it, the other robot stops the load, and the metrics say
+    which robot, when, and why — with the errors those while carried."""
+    import os
+    import signal
+
+    from opspace.cooperation.runner import Variant, run_variant
+    from opspace.cooperation.zenoh_bus import ZenohTeam
+
+    sc, mission = carry_setup
+    variant = Variant("zx", channel=ChannelModel(100, 0.010), bus="zenoh")
+    team = ZenohTeam(mission, 0.001, variant)
+    inner = team.step
+
+    def step(i, t, obs):
+        if i == 1100:
+            os.kill(team.procs[1].pid, signal.SIGKILL)
+        return inner(i, t, obs)
+
+    team.step = step
+    m = run_variant(sc, mission, variant, duration=2.0, team=team)["metrics"]
+    assert m["killed_robot"] == 1 and 1.099 < m["killed_at_s"] < 1.2
+    assert m["stopped"] and "killed from outside" in m["stop_cause"]
+    assert m["stop_time_s"] <= m["killed_at_s"]
+    assert m["stopped_safely"] and not m["load_dropped"]
+    assert m["object_pos_rms_m"] < 5e-3
+
+
 def test_cli_run_carry_bus_zenoh(tmp_path, capsys):
     """The issue's command, ``opspace run carry --bus zenoh``: each robot controller in its own
     process (the run's metrics say so and carry the measured transport latency); ``--bus`` is

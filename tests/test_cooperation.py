@@ -112,6 +112,33 @@ def test_robot_lost_mid_carry_others_stop(scene2, kind, who):
     assert m["grasp_force_peak_after_fault_n"] < 120.0
 
 
+def test_errors_after_an_ordered_stop_are_those_while_carried(scene2):
+    """The leader orders a stop at 1.0 s, mid-path: the load is brought to rest while the path
+    goes on. object_pos_rms_m and internal_force_rms_err_n are those of the carried part only —
+    recomputed here from the log, from the end of the ramp to the first step a robot's mode is
+    STOPPING — far below the errors against the whole path; the stop is reported with its cause
+    and time, and as safe."""
+    from opspace.cooperation.runner import T_GRASP
+
+    mission = short_mission(scene2)
+    mission.stop_at = 1.0
+    r = run_variant(scene2, mission, Variant("s", channel=ChannelModel(100, 0.010)),
+                    duration=2.2)
+    m, log = r["metrics"], r["log"]
+    t = log["time"]
+    first = int(np.argmax(np.any(log["mode"] >= 2, axis=1)))
+    carried = (t >= T_GRASP + mission.ramp_time) & (np.arange(t.size) < first)
+    rms = lambda a: float(np.sqrt(np.mean(np.square(a))))  # noqa: E731
+    assert m["object_pos_rms_m"] == pytest.approx(rms(log["obj_err"][carried]), rel=1e-12)
+    assert m["internal_force_rms_err_n"] == pytest.approx(
+        rms((log["tension"] - log["tension_d"])[carried]), rel=1e-12)
+    whole = rms(log["obj_err"][t >= T_GRASP + mission.ramp_time])
+    assert whole > 10 * m["object_pos_rms_m"]  # the stopped load against the moving path
+    assert m["stopped"] and m["stop_cause"] == "stop ordered"
+    assert m["stop_time_s"] == pytest.approx(1.0, abs=2e-3) and m["stopped_safely"]
+    assert "killed_robot" not in m
+
+
 def test_three_robots_internal_forces(scene2):
     sc = carry_scene(3, mass=9.0)
     mission = short_mission(sc, squeeze=20.0)

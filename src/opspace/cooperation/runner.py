@@ -22,7 +22,7 @@ import numpy as np
 import pinocchio as pin
 
 from opspace import robots
-from opspace.cooperation.bus import BusStats, ChannelModel, InProcessBus
+from opspace.cooperation.bus import MODE_STOPPING, BusStats, ChannelModel, InProcessBus
 from opspace.cooperation.centralized import CentralizedController
 from opspace.cooperation.decentralized import AccelFilter, RobotAgent, human_wrench, smoothstep
 from opspace.cooperation.grasp import LoadShare
@@ -264,7 +264,7 @@ class TeamSession:
                             ("eq_data", (plant.model.neq, plant.model.eq_data.shape[1]))]:
             rec.channel(name, shape)
         self.brakes: dict[int, Brakes] = {}
-        self.killed_at = None
+        self.killed_at = self.killed_robot = None  # a robot's controller gone: when, which
         self.released_at = None
         self.i = 0
         self.last: dict = {}
@@ -283,7 +283,7 @@ class TeamSession:
             k = variant.kill[0]
             team.kill(k)
             brakes[k] = Brakes(plant, ports[k])
-            self.killed_at = t
+            self.killed_at, self.killed_robot = t, k
         closed = grip.closed()
         obs = [Observation(p.q().copy(), p.v().copy(), *grip.readings(k), bool(closed[k]))
                for k, p in enumerate(ports)]
@@ -292,6 +292,8 @@ class TeamSession:
             if k in brakes or tau is None:
                 if k not in brakes:
                     brakes[k] = Brakes(plant, p)
+                    if self.killed_at is None:  # its controller died on its own (killed outside)
+                        self.killed_at, self.killed_robot = t, k
                 tau = brakes[k].torque()
             p.apply(tau)
         F_h = person.apply(t) if person is not None else np.zeros(3)
@@ -330,7 +332,8 @@ class TeamSession:
     def metrics(self) -> dict:
         return compute_metrics(self.rec.log(), self.mission, self.scene, self.variant, self.team,
                                self.grip, self.model, killed_at=self.killed_at,
-                               released_at=self.released_at, guided=self.guided,
+                               killed_robot=self.killed_robot, released_at=self.released_at,
+                               guided=self.guided,
                                force_limit=_force_limit(self.mission), dt=self.dt)
 
     def close(self) -> None:
@@ -380,14 +383,25 @@ def team_reference(team, mission: Mission):
 
 
 def compute_metrics(log, mission, scene, variant, team, grip, model, *, killed_at, released_at,
-                    guided, force_limit, dt: float) -> dict:
-    """The variant's metrics from its log (``dt``: the servo period, s)."""
+                    guided, force_limit, dt: float, killed_robot: int | None = None) -> dict:
+    """The variant's metrics from its log (``dt``: the servo period, s).
+
+    The load's errors (``object_*``, ``internal_*``) are those while it was carried: from the
+    end of the ramp to the first stop — a robot's controller gone (``killed_at``: scripted, or
+    its process killed from outside) or a robot leaving MODE_CARRY (a watchdog fault, an ordered
+    stop) — not of a stopped load against a path that keeps moving. A stop is reported as
+    ``stopped``, ``stop_cause``, ``stop_time_s`` and ``stopped_safely`` (every live robot
+    stopping, the load kept and at rest at the end)."""
     t = log["time"]
     if t.size == 0:  # a variant that did not run (Ctrl-C came before it: session.interruptible)
         return {"variant": variant.name, "controller": variant.mode, "duration_s": 0.0}
+    modes = log["mode"]
+    leaving = np.any(modes >= MODE_STOPPING, axis=1)
+    t_stop = min(([float(t[np.argmax(leaving)])] if leaving.any() else []) +
+                 ([float(killed_at)] if killed_at is not None else []), default=None)
     carry = t >= T_GRASP + mission.ramp_time
-    if killed_at is not None:
-        carry &= t < killed_at
+    if t_stop is not None:
+        carry &= t < t_stop
     err, rot = log["obj_err"][carry], log["obj_rot_err"][carry]
     terr = (log["tension"] - log["tension_d"])[carry]
     rms = lambda a: float(np.sqrt(np.mean(np.square(a)))) if a.size else 0.0  # noqa: E731
@@ -429,18 +443,27 @@ def compute_metrics(log, mission, scene, variant, team, grip, model, *, killed_a
         ch = variant.channel
         m.update(bus_rate_hz=ch.rate_hz, bus_latency_s=ch.latency, bus_jitter_s=ch.jitter,
                  bus_loss=ch.loss)
-    if killed_at is not None:
-        modes = log["mode"]
-        after = t >= killed_at
-        alive = [k for k in range(mission.n_robots) if k != variant.kill[0]]
-        stopped = np.all(modes[:, alive] >= 2, axis=1) & after
-        det = float(t[np.argmax(stopped)] - killed_at) if stopped.any() else None
-        m.update(killed_robot=variant.kill[0], killed_at_s=killed_at, stop_detected_after_s=det,
+    m["stopped"] = t_stop is not None
+    if t_stop is not None:
+        after = t >= t_stop
+        alive = [k for k in range(mission.n_robots) if k != killed_robot]
+        stopped = np.all(modes[:, alive] >= MODE_STOPPING, axis=1) & after
+        det = float(t[np.argmax(stopped)] - t_stop) if stopped.any() else None
+        faults = team.faults() if hasattr(team, "faults") else []
+        if killed_at is not None and killed_at <= t_stop:
+            how = "killed (scripted)" if variant.kill else "exited (killed from outside)"
+            cause = f"robot {killed_robot} controller {how}"
+        else:
+            timed = sorted((tf if tf is not None else np.inf, f) for f, tf in faults if f)
+            cause = timed[0][1] if timed else "a robot left carrying"
+        m.update(stop_cause=cause, stop_time_s=t_stop, stop_detected_after_s=det,
                  stopped_safely=bool(det is not None and not m["load_dropped"]
                                      and m["final_object_speed_mps"] < 0.02),
                  grasp_force_peak_after_fault_n=float(log["grasp_force"][after].max()))
-        if hasattr(team, "faults"):
-            m["faults"] = [f for f, _ in team.faults()]
+        if faults:
+            m["faults"] = [f for f, _ in faults]
+    if killed_at is not None:
+        m.update(killed_robot=killed_robot, killed_at_s=killed_at)
     if guided:
         F = log["human_force"]
         g = t >= T_GRASP + mission.ramp_time
