@@ -72,7 +72,7 @@ def test_over_speed_triggers_a_protective_stop_that_brings_the_robot_to_rest(mod
     are the stop law g(q) + A(q)(−k_p (q − q_stop) − k_v q̇) within the torque limits (computed
     here from the model independently of the class), rate-limited; the robot comes to rest
     within 1 s near where it stopped."""
-    lim = ReflexLimits(tau_rate=2e5, v_max=(0.3, 0.3, 1.0) + (3.0,) * 6)
+    lim = ReflexLimits(tau_rate=2e5, v_max=(0.3, 0.3, 1.0) + (3.0,) * 6, stop_kp=100.0)
     plant, port = _plant(model)
     r = Reflexes(model, lim, plant.dt)
     push = np.zeros(model.nv)

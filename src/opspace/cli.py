@@ -1,4 +1,4 @@
-"""``opspace`` command line: list, robots, run, replay, demo, eval, view, bench."""
+"""``opspace`` command line: list, robots, run, replay, demo, eval, faults, view, bench."""
 
 from __future__ import annotations
 
@@ -151,6 +151,13 @@ def _cmd_eval(args) -> int:
     return eval_main(args)
 
 
+def _cmd_faults(args) -> int:
+    from opspace.faults import main as faults_main
+
+    _writable_path(args.out, "--out")
+    return faults_main(args)
+
+
 def _cmd_view(args) -> int:
     from opspace import scenarios
     from opspace.viewer import main as view_main
@@ -227,6 +234,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="keep the trials already in the output folder, run only the others")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(fn=_cmd_eval)
+
+    from opspace.faults import FAULTS
+
+    fl = sub.add_parser("faults", help="fault campaign: each fault kind in a short run, a table "
+                                       "fault | figure | verdict (faults.md, faults.json)")
+    fl.add_argument("--out", default="runs/faults", help="output folder (default runs/faults)")
+    fl.add_argument("--only", action="append", choices=list(FAULTS),
+                    help="run only these groups of faults (repeatable; default all)")
+    fl.set_defaults(fn=_cmd_faults)
 
     w = sub.add_parser("view", help="live browser viewer of a scenario, or replay of a run folder")
     w.add_argument("target", help="a scenario name or a run folder")

@@ -7,9 +7,11 @@ controller's output each servo cycle (:meth:`Reflexes.apply`).
 - **Velocity limits**, joint and base: ``|q̇_i| > q̇_max,i`` (rad/s, m/s) is a violation.
 - **Tracking-error threshold**: a task error (m) above ``tracking_error`` is a violation.
 - **Protective stop** on a violation: from then on the commanded torques are replaced by the
-  stop law ``Γ = g(q) + A(q) (−k_p (q ⊖ q_stop) − k_v q̇)`` — gravity compensation, braking at
-  ``k_v`` (1/s) and holding the configuration ``q_stop`` where the stop began (``k_p``, 1/s²);
-  within the torque limits and, still, the torque-rate limit. It stays stopped (a person resets
+  stop law ``Γ = g(q) + A(q) (−k_p (q ⊖ q_stop) − k_v q̇)`` — gravity compensation and braking
+  at ``k_v`` (1/s); with ``k_p`` > 0 (1/s²) it also pulls back to the configuration ``q_stop``
+  where the stop began — off by default: a robot stopped while dodging a person must not spring
+  back towards her, and a person pushing a stopped robot moves it (it only damps); within the
+  torque limits and, still, the torque-rate limit. It stays stopped (a person resets
   it: :meth:`Reflexes.reset`).
 
 Each limiting episode and each stop is recorded as an :class:`Event` (time, kind, message) in
@@ -36,14 +38,15 @@ class ReflexLimits:
 
     tau_rate: largest torque change per second, scalar or (nv,) (N·m/s, N/s).
     v_max: velocity limits, scalar or (nv,) (rad/s, m/s). tracking_error: largest task error
-    (m). stop_kv: braking gain of the stop law (1/s). stop_kp: its holding stiffness (1/s²).
+    (m). stop_kv: braking gain of the stop law (1/s). stop_kp: its holding stiffness (1/s²; 0:
+    none, the default).
     """
 
     tau_rate: float | tuple | None = None
     v_max: float | tuple | None = None
     tracking_error: float | None = None
     stop_kv: float = 20.0
-    stop_kp: float = 100.0
+    stop_kp: float = 0.0
 
     def __post_init__(self):
         for name in ("tau_rate", "v_max"):
@@ -62,9 +65,10 @@ class ReflexLimits:
 
 #: the Stanford platform's reflexes in the scenarios (base x, y, yaw; PUMA joints 1–6): each
 #: torque may sweep its full range (``model.limits.tau``) in no less than 5 ms; the base at most
-#: 1.5 m/s and 1.5 rad/s, the arm 3 rad/s per joint; a task error of 0.3 m stops
+#: 1.5 m/s and 1.5 rad/s, the arm 3 rad/s per joint; a task error of 0.5 m stops (the strip
+#: dodging a person at 2.5 m/s leads the base by up to 0.3 m)
 PLATFORM_LIMITS = dict(tau_rate_time=0.005, v_max=(1.5, 1.5, 1.5) + (3.0,) * 6,
-                       tracking_error=0.3)
+                       tracking_error=0.5)
 
 
 def platform_limits(model: RobotModel) -> ReflexLimits:

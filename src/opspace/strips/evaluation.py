@@ -33,7 +33,7 @@ import numpy as np
 
 from opspace.errors import ConfigError
 from opspace.scenarios._run import RunConfig
-from opspace.strips.scenario import METHODS, Mover, run_avoidance
+from opspace.strips.scenario import METHODS, V_REST, Mover, run_avoidance
 
 __all__ = ["main", "trial_spec", "run_trial", "evaluate", "summarise", "wilson_interval",
            "write_summary"]
@@ -56,9 +56,19 @@ def trial_spec(scenario: str, seed: int, trial: int, duration: float | None = No
     elif scenario == "avoid-person":
         from opspace.scenarios import avoid_person
 
-        kw = dict(crossing_x=float(rng.uniform(-0.6, 1.0)), speed=float(rng.uniform(0.5, 1.2)),
-                  t_cross=float(rng.uniform(3.5, 6.0)))
-        sp = avoid_person.spec(seed, **kw, duration=duration or avoid_person.DURATION)
+        approach = APPROACHES[trial % len(APPROACHES)]
+        if approach == "cross":
+            kw = dict(crossing_x=float(rng.uniform(-0.6, 1.0)), speed=float(rng.uniform(0.5, 1.2)),
+                      t_cross=float(rng.uniform(3.5, 6.0)))
+            sp = avoid_person.spec(seed, **kw, duration=duration or avoid_person.DURATION)
+        else:
+            sp = avoid_person.spec(seed, duration=duration or avoid_person.DURATION)
+            kw = dict(speed=float(rng.uniform(1.0, 2.5)), offset=float(rng.uniform(-0.3, 0.3)),
+                      t_meet=float(rng.uniform(3.0, 6.0)))
+            if approach == "any":
+                kw["heading"] = float(rng.uniform(-np.pi, np.pi))
+            sp.people = [person_approach(sp, approach, **kw)]
+        kw = {"approach": approach, **kw}
     elif scenario == "avoid-many":
         from opspace.scenarios import avoid_many
 
@@ -67,6 +77,30 @@ def trial_spec(scenario: str, seed: int, trial: int, duration: float | None = No
     else:
         raise ConfigError(f"eval supports avoid, avoid-person, avoid-many; got {scenario!r}")
     return sp, kw
+
+
+#: how the person comes at the robot in ``eval avoid-person`` (trial k: APPROACHES[k mod 4]):
+#: across its path (0.5–1.2 m/s), head-on, overtaking it from behind, and from a random heading
+#: (1.0–2.5 m/s; the robot drives at 0.5 m/s along +x)
+APPROACHES = ("cross", "head-on", "overtake", "any")
+
+
+def person_approach(sp, approach: str, *, speed: float, offset: float, t_meet: float,
+                    heading: float = 0.0) -> Mover:
+    """The person of ``avoid-person`` walking straight at the robot at ``speed`` (m/s):
+    ``head-on`` (along −x), ``overtake`` (along +x, from behind) or ``any`` (along ``heading``,
+    rad): through the point of the robot's path where the robot will be at ``t_meet`` (s, at
+    its nominal speed after its start delay), ``offset`` (m) to its left; the walk is cut to the
+    room (:func:`_inside_room`)."""
+    a, b = np.asarray(sp.start[:2], float), np.asarray(sp.goal[:2], float)
+    u = (b - a) / np.linalg.norm(b - a)
+    meet = a + u * sp.speed * max(t_meet - 0.5, 0.0) + offset * np.array([-u[1], u[0]])
+    direction = {"head-on": -u, "overtake": u,
+                 "any": np.array([np.cos(heading), np.sin(heading)])}[approach]
+    reach = 12.0  # m each way; cut to the room below
+    p0, p1 = meet - reach * direction, meet + reach * direction
+    t0, t1 = t_meet - reach / speed, t_meet + reach / speed
+    return _inside_room(Mover("person1", [t0, t1], [p0, p1]), sp.room_size, margin=0.4)
 
 
 def _inside_room(mv: Mover, room, margin: float = 0.6) -> Mover:
@@ -264,6 +298,16 @@ def summarise(rows: list[dict]) -> dict:
                     "path_length_ratio": stat("path_length_ratio", ok or rs),
                     "time_to_goal_s": stat("time_to_goal_s", ok),
                     "strip_update_ms_p50": stat("strip_update_ms_p50")}
+        if any("contact_at_robot_speed" in r for r in rs):  # people: contacts the robot caused
+            out[mth]["contact_at_robot_speed"] = sum(r.get("contact_at_robot_speed", 0) for r in rs)
+            out[mth]["contact_at_robot_speed_trials"] = sum(
+                r.get("contact_at_robot_speed", 0) > 0 for r in rs)
+            out[mth]["by_approach"] = {
+                a: {"trials": sum(r.get("approach") == a for r in rs),
+                    "contact_trials": sum(r.get("approach") == a and r["contacts"] > 0 for r in rs),
+                    "contact_at_robot_speed": sum(r.get("contact_at_robot_speed", 0) for r in rs
+                                                  if r.get("approach") == a)}
+                for a in dict.fromkeys(r["approach"] for r in rs if "approach" in r)}
     return out
 
 
@@ -345,6 +389,19 @@ def write_summary(rows: list[dict], out: Path, title: str, *, timings: list[dict
                      f"{s['contact_trials']} | "
                      f"{f(s['min_clearance_m']['min'])} (mean {f(s['min_clearance_m']['mean'])}) | "
                      f"{f(s['path_length_ratio']['mean'])} | {f(s['time_to_goal_s']['mean'])} |")
+    people = {m: s for m, s in summary.items() if "contact_at_robot_speed" in s}
+    if people:
+        lines += ["", "Contacts with the person, by approach: trials with a contact / contact "
+                  "steps at robot speed (the robot moving towards her faster than "
+                  f"{V_REST} m/s; must be 0)", "",
+                  "| method | " + " | ".join(next(iter(people.values()))["by_approach"]) +
+                  " | contact at robot speed |",
+                  "|---|" + "---|" * (len(next(iter(people.values()))["by_approach"]) + 1)]
+        for m, s in people.items():
+            cells = [f"{a['contact_trials']}/{a['trials']} · {a['contact_at_robot_speed']}"
+                     for a in s["by_approach"].values()]
+            lines.append(f"| {LABELS.get(m, m)} | " + " | ".join(cells) +
+                         f" | {s['contact_at_robot_speed']} |")
     unit_wall = [t["wall_s"] for t in timings if "wall_s" in t and not t.get("resumed")]
     if wall_s is not None and unit_wall:
         busy = float(np.sum(unit_wall))

@@ -52,7 +52,8 @@ class SpeedSeparation:
     with ``S_p(v) ≤ d``:  ``v = a (−b + √(b² − 2 (v_h T_r + C + Z − d)/a))``, ``b = T_r + v_h/a``
     (0 when ``d ≤ v_h T_r + C + Z``).
 
-    v_human: human speed (m/s, 1.6 per ISO 13855). T_r: robot reaction time (s: perception,
+    v_human: human speed (m/s, 1.6 per ISO 13855; a faster person sensed counts at her speed:
+    the executor passes the fastest sensed person's). T_r: robot reaction time (s: perception,
     strip period, controller). a: robot braking deceleration (m/s²). C: intrusion distance (m).
     Z: position uncertainty (m).
     """
@@ -68,17 +69,30 @@ class SpeedSeparation:
             number(getattr(self, name), f"SpeedSeparation.{name}", 0.0)
         number(self.a, "SpeedSeparation.a", 0.0, lo_open=True)
 
-    def protective_distance(self, v) -> np.ndarray:
+    def protective_distance(self, v, v_human: float | None = None) -> np.ndarray:
+        """``S_p(v)`` (m) for the robot speed ``v`` (m/s), a person at ``v_human`` (m/s; the
+        default: the class's, and never less)."""
         v = np.asarray(v, dtype=float)
-        return (self.v_human * (self.T_r + v / self.a) + v * self.T_r + v * v / (2 * self.a)
+        v_h = self._v_h(v_human)
+        return (v_h * (self.T_r + v / self.a) + v * self.T_r + v * v / (2 * self.a)
                 + self.C + self.Z)
 
-    def allowed_speed(self, d) -> np.ndarray:
+    def allowed_speed(self, d, v_human: float | None = None) -> np.ndarray:
+        """The largest robot speed (m/s) with ``S_p(v) ≤ d`` at separation ``d`` (m), for a
+        person at ``v_human`` (m/s; the default: the class's, and never less — a person
+        sensed walking faster than the ISO value counts at her speed)."""
         d = np.asarray(d, dtype=float)
-        b = self.T_r + self.v_human / self.a
-        c = self.v_human * self.T_r + self.C + self.Z - d
+        v_h = self._v_h(v_human)
+        b = self.T_r + v_h / self.a
+        c = v_h * self.T_r + self.C + self.Z - d
         disc = np.maximum(b * b - 2.0 * c / self.a, 0.0)
         return np.where(c >= 0.0, 0.0, self.a * (np.sqrt(disc) - b))
+
+    def _v_h(self, v_human) -> float:
+        if v_human is None:
+            return self.v_human
+        return max(self.v_human, number(v_human, "SpeedSeparation: the person's speed (m/s)",
+                                        0.0))
 
 
 @dataclass
@@ -206,6 +220,7 @@ class StripExecutor:
         self.log = _Log()
         self._next_plan = 0.0
         self.human_distance = np.inf
+        self.human_speed = 0.0  # fastest sensed person (m/s): SSM counts her at that speed
         self.q_ref = strip.Q[0].copy()
         self.qd_ref = np.zeros(strip.kin.nv)
 
@@ -281,8 +296,9 @@ class StripExecutor:
             pts = strip.kin.points(np.atleast_2d(q))[0]
             near = nearest_obstacle(pts, strip.kin.radii, obs, mask=obs.human)  # uncapped
             self.human_distance = float(near.distance.min())
-            self.scale = float(np.clip(self.ssm.allowed_speed(self.human_distance) / self.v_nom,
-                                       0.0, 1.0))
+            self.human_speed = float(np.linalg.norm(obs.velocity[obs.human], axis=1).max())
+            v = self.ssm.allowed_speed(self.human_distance, v_human=self.human_speed)
+            self.scale = float(np.clip(v / self.v_nom, 0.0, 1.0))
         else:
             self.human_distance = np.inf
             self.scale = 1.0

@@ -413,6 +413,9 @@ class AvoidanceSession:
         m = _metrics(self.rec.log(), self.spec, self.executor, self.update_ms, self.reached_t,
                      self.params, self.monitor, self.plant.data)
         m.update(self.reflexes.metrics())
+        if self.spec.people:
+            m.update(person_contact_metrics(self.rec.log(), self.plant.dt,
+                                            [self.movers[p.name][0] for p in self.spec.people]))
         m["hull_spheres"] = int(self.kin.P)
         # volume(hull ∪ links) / volume(links), Monte Carlo with a fixed seed
         m["hull_volume_ratio"] = float(self.kin.hull.tightness(n_samples=4000, seed=0).ratio)
@@ -506,6 +509,30 @@ def _drive_plan(ex: StripExecutor, q):
     if st == "done":
         ex.state = "done"
     return out
+
+
+#: m/s: a robot slower than this towards a person is at rest (numerical creep, a person's push)
+V_REST = 0.05
+
+
+def person_contact_metrics(log, dt: float, person_mocap: list[int]) -> dict:
+    """Who caused the contacts with a person. At each contact step, the robot base's velocity
+    towards the nearest person, ``v · (p_person − p_base)/‖·‖`` (m/s; base velocity from the
+    logged positions, central differences): a contact at more than :data:`V_REST` towards her
+    is one the robot drove into (``contact_at_robot_speed``, steps; it must be 0); one at rest
+    or moving away, one the person walked into."""
+    xy, contact = log["base_xy"], log["contact"] > 0
+    if not contact.any():
+        return {"contact_at_robot_speed": 0, "robot_speed_to_person_at_contact_mps": 0.0}
+    v = np.gradient(xy, dt, axis=0)
+    people = log["mocap_pos"][:, person_mocap, :2]  # (steps, P, 2)
+    rel = people - xy[:, None, :]
+    nearest = np.argmin(np.linalg.norm(rel, axis=2), axis=1)
+    r = rel[np.arange(len(xy)), nearest]
+    toward = np.einsum("ij,ij->i", v, r) / np.maximum(np.linalg.norm(r, axis=1), 1e-9)
+    at = toward[contact]
+    return {"contact_at_robot_speed": int(np.count_nonzero(at > V_REST)),
+            "robot_speed_to_person_at_contact_mps": float(max(at.max(), 0.0))}
 
 
 def _metrics(log, spec, ex, update_ms, reached_t, params, monitor, d) -> dict:
