@@ -139,6 +139,23 @@ def test_errors_after_an_ordered_stop_are_those_while_carried(scene2):
     assert "killed_robot" not in m
 
 
+def test_load_mass_off_its_model_by_20_percent():
+    """The load 20 % heavier than the mission's model (9.6 kg, the controllers believe 8 kg),
+    the carry scenario's path: the leader's integral action (CarryGains.ki_pos) takes out the
+    sag — the load's error stays within 3× that of the same team with the right model (without
+    it: 32×, 8.9 mm) — and the load is kept."""
+    from opspace.scenarios.carry import make_mission
+
+    believed = make_mission(carry_scene(2, mass=8.0))
+    assert believed.gains.ki_pos > 0
+    runs = {mass: run_variant(carry_scene(2, mass=mass), make_mission(carry_scene(2, mass=8.0)),
+                              Variant("d", channel=ChannelModel(100, 0.010)),
+                              duration=6.5)["metrics"] for mass in (8.0, 9.6)}
+    ratio = runs[9.6]["object_pos_rms_m"] / runs[8.0]["object_pos_rms_m"]
+    assert ratio <= 3.0, ratio
+    assert not runs[9.6]["load_dropped"] and runs[9.6]["object_pos_max_m"] < 5e-3
+
+
 def test_three_robots_internal_forces(scene2):
     sc = carry_scene(3, mass=9.0)
     mission = short_mission(sc, squeeze=20.0)

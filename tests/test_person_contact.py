@@ -75,7 +75,7 @@ def test_eval_person_approaches():
 def test_a_fast_person_is_never_hit_by_a_moving_robot(approach, speed):
     """avoid-person with the person at 2.5 m/s straight at the robot — head-on, from behind,
     diagonally (135°): contact_at_robot_speed is 0 (the robot at rest or moving away at every
-    contact step)."""
+    contact step) — here no contact at all: the strip dodges, within the reflexes' limits."""
     from opspace.scenarios import avoid_person
 
     sp = avoid_person.spec(0, duration=8.0)
@@ -86,3 +86,4 @@ def test_a_fast_person_is_never_hit_by_a_moving_robot(approach, speed):
         s.step()
     m = s.metrics()
     assert m["contact_at_robot_speed"] == 0, m["robot_speed_to_person_at_contact_mps"]
+    assert m["contacts"] == 0 and not m["protective_stop"]

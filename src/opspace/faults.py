@@ -6,8 +6,9 @@ Faults and what counts as survived:
 - bus **loss** (30 %), **latency + jitter** (50 ms + 20 ms), **load mass** ±20 % (the controller
   believes the nominal 8 kg), **wrist F/T bias and drift** (robot 2's force sensor reads
   5 N + 2 N/s too much along its z axis): the two-robot carry (decentralized, 100 Hz, 10 ms)
-  keeps the load — not dropped, and carried on or stopped safely; the figure is the load's
-  error while carried and its ratio to the nominal run's;
+  keeps the load — not dropped, and carried on or stopped safely (with the mass off, also an
+  error at most 3× the nominal's: CarryGains.ki_pos); the figure is the load's error while
+  carried and its ratio to the nominal run's;
 - a **robot process killed** (in-process, its liveliness lost; and, with Zenoh installed, a
   robot process SIGKILLed from outside): the other stops the load safely; the figure is the
   time to detect it;
@@ -31,17 +32,15 @@ import numpy as np
 
 __all__ = ["FAULTS", "run_campaign", "main"]
 
-CARRY_DURATION = 2.4  # s: grasp, ramp, lift and move (short_path), a little hold
+CARRY_DURATION = 6.5  # s: the carry scenario's (grasp, ramp, lift, carry, hold)
+KILL_AT = 3.0  # s: a robot process killed mid-carry
+MODEL_ERROR_RATIO = 3.0  # a load ±20 % off its model: error at most this × the nominal's
 
 
 def _carry_mission(scene):
-    from opspace.cooperation import Mission
+    from opspace.scenarios.carry import make_mission
 
-    p0 = scene.object_pos
-    lift = p0 + [0, 0, 0.05]
-    path = [(0.0, p0.tolist(), 0.0), (0.5, lift.tolist(), 0.0),
-            (1.2, (lift + [0.0, 0.12, 0.0]).tolist(), 0.1)]
-    return Mission(2, scene.load, scene.grasp_points, p0, scene.object_R, [-25.0], path=path)
+    return make_mission(scene)  # the carry scenario's: lift 10 cm, 1 m of path, 0.3 rad
 
 
 def _carry(variant=None, *, true_mass: float = 8.0, ft_bias=None) -> dict:
@@ -91,8 +90,11 @@ def _fault_carry(nominal: dict) -> list[dict]:
         _carry_row("bus latency 50 ms + jitter 20 ms", _carry(Variant(
             "latency", channel=ChannelModel(100, 0.050, jitter=0.020, seed=1))), nominal)]
     for f in (1.2, 0.8):
-        rows.append(_carry_row(f"load mass {f - 1:+.0%} (controller: 8 kg)",
-                               _carry(true_mass=8.0 * f), nominal))
+        r = _carry_row(f"load mass {f - 1:+.0%} (controller: 8 kg)", _carry(true_mass=8.0 * f),
+                       nominal)
+        r["survived"] = r["survived"] and r["ratio_to_nominal"] <= MODEL_ERROR_RATIO
+        r["figure"] += f"; goal ≤ {MODEL_ERROR_RATIO:g}× nominal"
+        rows.append(r)
     rows.append(_carry_row("wrist F/T bias 5 N + drift 2 N/s (robot 2)",
                            _carry(ft_bias=lambda t: np.array([0.0, 0.0, 5.0 + 2.0 * t])),
                            nominal))
@@ -104,7 +106,7 @@ def _fault_kill() -> list[dict]:
     from opspace.cooperation.runner import Variant
 
     rows = []
-    m = _carry(Variant("kill", channel=ChannelModel(100, 0.010), kill=(1, 1.2)))
+    m = _carry(Variant("kill", channel=ChannelModel(100, 0.010), kill=(1, KILL_AT)))
     rows.append(_kill_row("robot process killed (in-process, liveliness lost)", m))
     try:
         import zenoh  # noqa: F401
@@ -129,7 +131,7 @@ def _zenoh_kill() -> dict:
     inner = team.step
 
     def step(i, t, obs):
-        if i == 1200:
+        if i == int(KILL_AT * 1000):
             os.kill(team.procs[1].pid, signal.SIGKILL)
         return inner(i, t, obs)
 

@@ -61,6 +61,10 @@ from opspace.recipes import carry_controller
 STOP_GAIN = 0.25  # motion gains are multiplied by this after a fault (compliant hold)
 
 
+#: m: the largest correction the integral action makes to the commanded load position
+MAX_INTEGRAL_OFFSET = 0.05
+
+
 def smoothstep(s: float) -> float:
     s = min(max(s, 0.0), 1.0)
     return s * s * (3 - 2 * s)
@@ -282,6 +286,7 @@ class RobotAgent:
                               moments=np.zeros(self.share.n_moments))
         self._t = 0.0
         self._x_d = mission.object_pos.copy()
+        self.error_integral = np.zeros(3)  # leader: ∫ (x − x_d) dt once ramped up (m·s)
 
     # -- object-level information ---------------------------------------------------------------
 
@@ -407,6 +412,8 @@ class RobotAgent:
             self.admittance_force = F_h
             x_d, R_d, v_d, a_d = self.admittance.step(F_h, self.dt)
             j_d = np.zeros(6)
+        if m.gains.ki_pos > 0.0:  # integral action on the load's position error
+            x_d = x_d - m.gains.ki_pos * self.error_integral
         t_d = s * m.tensions
         if not loop and self.cmd is not None:  # keep the last correction
             t_corr, m_corr = self.cmd.tensions, self.cmd.moments
@@ -530,6 +537,11 @@ class RobotAgent:
         task.x_d, task.R_d, task.v_d, task.a_d = x_d, R_d, v_d, a_d
         task._command = None
         tau = self.ctl.compute(q, v)
+        if self.leader and self.mode == MODE_CARRY and self.load_gain >= 1.0 and \
+                self.mission.gains.ki_pos > 0.0:
+            ki, z = self.mission.gains.ki_pos, self.error_integral
+            z += (task.x - (x_d + ki * z)) * self.dt  # the error to the uncorrected reference
+            np.clip(z, -MAX_INTEGRAL_OFFSET / ki, MAX_INTEGRAL_OFFSET / ki, out=z)  # anti-windup
         if self.accel is not None:
             self.accel.update(task.twist)
         self._publish(step, t)

@@ -36,10 +36,19 @@ class CarryGains:
     k_base: float = 49.0
     k_arm: float = 25.0
     kv_posture: float = 14.0
+    #: integral gain on the load's position error (1/s; 0: off), in the leader's command
+    #: (decentralized team):
+    #: ``x_d ← x_d − ki_pos ∫ (x − x_d) dt`` (the leader's estimate, from the end of the ramp),
+    #: so that every robot servoes the same corrected command; it takes out the sag of a load
+    #: heavier or lighter than the mission's model (closed loop
+    #: ``s³ + k_v s² + k_p s + k_p ki_pos``: stable for ki_pos < kv_pos = 16; 8, half of it:
+    #: with ±20 % load mass the carry's error is 2.8× / 2.2× the nominal 0.275 mm, 32× without;
+    #: the nominal itself 0.304 mm)
+    ki_pos: float = 8.0
 
     def __post_init__(self):
         for name in ("kp_pos", "kp_rot", "kv_pos", "kv_rot", "kf", "ki", "k_base", "k_arm",
-                     "kv_posture"):
+                     "kv_posture", "ki_pos"):
             if getattr(self, name) is not None:  # kv None: critical damping
                 number(getattr(self, name), f"CarryGains.{name}", 0.0)
 
