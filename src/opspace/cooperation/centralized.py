@@ -21,7 +21,7 @@ import pinocchio as pin
 
 from opspace.cooperation.augmented import AugmentedObject, cross3
 from opspace.cooperation.grasp import GraspFrame, LoadShare, SplitWrenches
-from opspace.cooperation.mission import Mission
+from opspace.cooperation.mission import Mission, integrate_error
 from opspace.errors import StateError
 from opspace.model import RobotModel
 from opspace.recipes import carry_controller
@@ -109,6 +109,7 @@ class CentralizedController:
         self.tensions_d = mission.tensions.copy()
         self.x_d, self.R_d = np.zeros(3), np.eye(3)
         self.v_d, self.a_d = np.zeros(6), np.zeros(6)
+        self.error_integral = np.zeros(3)  # ∫ (x − x_d) dt once ramped up (m·s)
         # last cycle, for logs
         self.x, self.R, self.twist = np.zeros(3), np.eye(3), np.zeros(6)
         self.F_star = np.zeros(6)
@@ -179,8 +180,13 @@ class CentralizedController:
                 out.append(self.ctls[k].compute(q, v))
             return out
         x, R, tw, R_fs = self.estimate(qs, vs)
-        # the object servo at O: F* = ẍ_d − k_p e − k_v (ẋ − ẋ_d), e = [x − x_d; log(R R_dᵀ)]
-        error = np.concatenate((x - self.x_d, pin.log3(R @ self.R_d.T)))
+        # the object servo at O: F* = ẍ_d − k_p e − k_v (ẋ − ẋ_d), e = [x − x_d + k_i z;
+        # log(R R_dᵀ)] with z = ∫ (x − x_d) dt once ramped up (CarryGains.ki_pos)
+        ki = self.mission.gains.ki_pos if self.mission.path is not None else 0.0
+        if ki > 0.0 and self.load_gain >= 1.0:
+            integrate_error(self.error_integral, x - self.x_d, ki, self.dt)
+        error = np.concatenate((x - self.x_d + ki * self.error_integral,
+                                pin.log3(R @ self.R_d.T)))
         F_star = self.a_d - self.kp * error - self.kv * (tw - self.v_d)
         # wrist sensors (flange axes) → world axes: [R_f f; R_f m] per robot
         meas = self.measured = np.array([np.concatenate((R_f @ f, R_f @ m))

@@ -53,16 +53,12 @@ from opspace.cooperation.bus import (
 )
 from opspace.cooperation.centralized import InternalForceLoop
 from opspace.cooperation.grasp import GraspFrame, LoadShare, SplitWrenches, wrench_to_point
-from opspace.cooperation.mission import Mission
+from opspace.cooperation.mission import Mission, integrate_error
 from opspace.errors import ConfigError
 from opspace.model import RobotModel
 from opspace.recipes import carry_controller
 
 STOP_GAIN = 0.25  # motion gains are multiplied by this after a fault (compliant hold)
-
-
-#: m: the largest correction the integral action makes to the commanded load position
-MAX_INTEGRAL_OFFSET = 0.05
 
 
 def smoothstep(s: float) -> float:
@@ -537,11 +533,11 @@ class RobotAgent:
         task.x_d, task.R_d, task.v_d, task.a_d = x_d, R_d, v_d, a_d
         task._command = None
         tau = self.ctl.compute(q, v)
-        if self.leader and self.mode == MODE_CARRY and self.load_gain >= 1.0 and \
-                self.mission.gains.ki_pos > 0.0:
-            ki, z = self.mission.gains.ki_pos, self.error_integral
-            z += (task.x - (x_d + ki * z)) * self.dt  # the error to the uncorrected reference
-            np.clip(z, -MAX_INTEGRAL_OFFSET / ki, MAX_INTEGRAL_OFFSET / ki, out=z)  # anti-windup
+        if self.reference is not None and self.mode == MODE_CARRY and self.load_gain >= 1.0 \
+                and self.mission.gains.ki_pos > 0.0:  # (the leader on a path)
+            ki = self.mission.gains.ki_pos  # (the error to the uncorrected reference)
+            integrate_error(self.error_integral, task.x - (x_d + ki * self.error_integral), ki,
+                            self.dt)
         if self.accel is not None:
             self.accel.update(task.twist)
         self._publish(step, t)

@@ -36,8 +36,9 @@ class CarryGains:
     k_base: float = 49.0
     k_arm: float = 25.0
     kv_posture: float = 14.0
-    #: integral gain on the load's position error (1/s; 0: off), in the leader's command
-    #: (decentralized team):
+    #: integral gain on the load's position error (1/s; 0: off; on a path only — a guided load
+    #: goes where the person takes it): the centralized servo's, and in the decentralized team
+    #: the leader's command:
     #: ``x_d ← x_d − ki_pos ∫ (x − x_d) dt`` (the leader's estimate, from the end of the ramp),
     #: so that every robot servoes the same corrected command; it takes out the sag of a load
     #: heavier or lighter than the mission's model (closed loop
@@ -51,6 +52,18 @@ class CarryGains:
                      "kv_posture", "ki_pos"):
             if getattr(self, name) is not None:  # kv None: critical damping
                 number(getattr(self, name), f"CarryGains.{name}", 0.0)
+
+
+#: m: the largest correction the integral action (CarryGains.ki_pos) makes to the load position
+MAX_INTEGRAL_OFFSET = 0.05
+
+
+def integrate_error(z: np.ndarray, e: np.ndarray, ki: float, dt: float) -> None:
+    """The integral action's state ``z ← z + e dt`` (m·s, in place) for the load's position
+    error ``e`` (m), clamped so that the correction ``ki z`` stays within MAX_INTEGRAL_OFFSET
+    (anti-windup). The servo then uses ``x − x_d + ki z`` as its position error."""
+    z += e * dt
+    np.clip(z, -MAX_INTEGRAL_OFFSET / ki, MAX_INTEGRAL_OFFSET / ki, out=z)
 
 
 @dataclass
