@@ -65,11 +65,12 @@ class ReflexLimits:
 
 #: the Stanford platform's reflexes in the scenarios (base x, y, yaw; PUMA joints 1–6): each
 #: torque may sweep its full range (``model.limits.tau``) in no less than 5 ms; the base at most
-#: 2.5 m/s and 3 rad/s, the arm 3 rad/s per joint; a task error of 1 m stops. Above what the
-#: elastic strip commands when it dodges a person walking at it at 2.5 m/s (measured: 2.06 m/s,
-#: 2.06 rad/s, 0.87 m of base tracking error): with 1.5 m/s, 1.5 rad/s and 0.5 m the stop froze
-#: the robot mid-dodge and the person walked into it, where the dodge avoided her
-PLATFORM_LIMITS = dict(tau_rate_time=0.005, v_max=(2.5, 2.5, 3.0) + (3.0,) * 6,
+#: 2.5 m/s and 3 rad/s, the arm 8 rad/s per joint; a task error of 1 m stops. Above what the
+#: controllers command in normal work: the elastic strip dodging a person walking at it at
+#: 2.5 m/s (measured: 2.06 m/s, 2.06 rad/s, 0.87 m of base tracking error — with 1.5 m/s,
+#: 1.5 rad/s and 0.5 m the stop froze the robot mid-dodge and the person walked into it, where
+#: the dodge avoided her), the Reach-v0 environment's jumping targets (arm joints up to 5.8 rad/s)
+PLATFORM_LIMITS = dict(tau_rate_time=0.005, v_max=(2.5, 2.5, 3.0) + (8.0,) * 6,
                        tracking_error=1.0)
 
 
