@@ -8,8 +8,11 @@ object-level command (desired load pose, twist, acceleration and internal forces
 Wire format (little endian): a 28-byte header ``magic "OPS1", version u8, kind u8, sender u8,
 flags u8, seq u32, step u64, wall_ns i64`` then ``float64`` fields whose number is fixed by the
 kind and the team size.  :func:`decode_object` validates everything — size, magic, version, kind,
-sender, finite values, unit quaternions, plausible magnitudes — and raises
-:class:`MalformedMessage`; endpoints count and drop such messages (a controller never sees them).
+sender, header step and wall clock within range, finite values, unit quaternions, plausible
+magnitudes — and raises :class:`MalformedMessage`; endpoints count and drop such messages (a
+controller never sees them), and deliver only messages in sequence (:class:`SequenceCheck`:
+serial arithmetic on the wrapping u32 seq, a window, resynchronisation — a forged seq cannot
+silence a peer) and sent before the step they arrive in.
 
 :class:`ChannelModel` simulates a link deterministically from the seed: a publishing rate, a
 latency with jitter, and message loss, decided per (sender, receiver, sequence number) by a hash —
