@@ -53,7 +53,7 @@ from opspace.cooperation.bus import (
 )
 from opspace.cooperation.centralized import InternalForceLoop
 from opspace.cooperation.grasp import GraspFrame, LoadShare, SplitWrenches, wrench_to_point
-from opspace.cooperation.mission import Mission
+from opspace.cooperation.mission import Mission, integrate_error
 from opspace.errors import ConfigError
 from opspace.model import RobotModel
 from opspace.recipes import carry_controller
@@ -282,6 +282,7 @@ class RobotAgent:
                               moments=np.zeros(self.share.n_moments))
         self.t = 0.0  # time of the last step (s)
         self._x_d = mission.object_pos.copy()
+        self.error_integral = np.zeros(3)  # leader: ∫ (x − x_d) dt once ramped up (m·s)
 
     # -- object-level information ---------------------------------------------------------------
 
@@ -407,6 +408,8 @@ class RobotAgent:
             self.admittance_force = F_h
             x_d, R_d, v_d, a_d = self.admittance.step(F_h, self.dt)
             j_d = np.zeros(6)
+        if m.gains.ki_pos > 0.0:  # integral action on the load's position error
+            x_d = x_d - m.gains.ki_pos * self.error_integral
         t_d = s * m.tensions
         if not loop and self.cmd is not None:  # keep the last correction
             t_corr, m_corr = self.cmd.tensions, self.cmd.moments
@@ -530,6 +533,11 @@ class RobotAgent:
         task.x_d, task.R_d, task.v_d, task.a_d = x_d, R_d, v_d, a_d
         task.command = None
         tau = self.ctl.compute(q, v)
+        if self.reference is not None and self.mode == MODE_CARRY and self.load_gain >= 1.0 \
+                and self.mission.gains.ki_pos > 0.0:  # (the leader on a path)
+            ki = self.mission.gains.ki_pos  # (the error to the uncorrected reference)
+            integrate_error(self.error_integral, task.x - (x_d + ki * self.error_integral), ki,
+                            self.dt)
         if self.accel is not None:
             self.accel.update(task.twist)
         self._publish(step, t)

@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from opspace._validate import number
 from opspace.cooperation.augmented import RigidLoad
 from opspace.cooperation.bus import ChannelModel
 from opspace.cooperation.reference import Admittance, WaypointPath
@@ -35,6 +36,34 @@ class CarryGains:
     k_base: float = 49.0
     k_arm: float = 25.0
     kv_posture: float = 14.0
+    #: integral gain on the load's position error (1/s; 0: off; on a path only — a guided load
+    #: goes where the person takes it): the centralized servo's, and in the decentralized team
+    #: the leader's command:
+    #: ``x_d ← x_d − ki_pos ∫ (x − x_d) dt`` (the leader's estimate, from the end of the ramp),
+    #: so that every robot servoes the same corrected command; it takes out the sag of a load
+    #: heavier or lighter than the mission's model (closed loop
+    #: ``s³ + k_v s² + k_p s + k_p ki_pos``: stable for ki_pos < kv_pos = 16; 8, half of it:
+    #: with ±20 % load mass the carry's error is 2.8× / 2.2× the nominal 0.275 mm, 32× without;
+    #: the nominal itself 0.304 mm)
+    ki_pos: float = 8.0
+
+    def __post_init__(self):
+        for name in ("kp_pos", "kp_rot", "kv_pos", "kv_rot", "kf", "ki", "k_base", "k_arm",
+                     "kv_posture", "ki_pos"):
+            if getattr(self, name) is not None:  # kv None: critical damping
+                number(getattr(self, name), f"CarryGains.{name}", 0.0)
+
+
+#: m: the largest correction the integral action (CarryGains.ki_pos) makes to the load position
+MAX_INTEGRAL_OFFSET = 0.05
+
+
+def integrate_error(z: np.ndarray, e: np.ndarray, ki: float, dt: float) -> None:
+    """The integral action's state ``z ← z + e dt`` (m·s, in place) for the load's position
+    error ``e`` (m), clamped so that the correction ``ki z`` stays within MAX_INTEGRAL_OFFSET
+    (anti-windup). The servo then uses ``x − x_d + ki z`` as its position error."""
+    z += e * dt
+    np.clip(z, -MAX_INTEGRAL_OFFSET / ki, MAX_INTEGRAL_OFFSET / ki, out=z)
 
 
 @dataclass
@@ -79,6 +108,11 @@ class Mission:
             raise ConfigError("a mission has either a path or a guided (admittance) spec")
         if self.sync not in ("playout", "extrapolate"):
             raise ConfigError(f"sync must be 'playout' or 'extrapolate', got {self.sync!r}")
+        number(self.ramp_time, "mission ramp_time (s)", 0.0)
+        number(self.timeout_periods, "mission timeout_periods", 1.0)
+        number(self.stop_time, "mission stop_time (s)", 0.0, lo_open=True)
+        if self.stop_at is not None:
+            number(self.stop_at, "mission stop_at (s)", 0.0)
         if not 0 <= self.leader < self.n_robots:
             raise ConfigError(f"leader {self.leader} not in a team of {self.n_robots}")
 

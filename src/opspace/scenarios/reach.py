@@ -12,6 +12,7 @@ from opspace import robots
 from opspace._validate import OneOf
 from opspace.recipes import ARM, Q_ARM, REACH, reach_controller
 from opspace.robots import catalog
+from opspace.safety import Reflexes, arm_limits, platform_limits
 from opspace.scenarios._run import RunConfig, finish_run
 from opspace.session import servo_loop
 from opspace.sim import Plant, Recorder
@@ -64,6 +65,8 @@ class ReachSession:
             self.arm_idx, self.q_arm, self.move = np.arange(model.nv), np.array(e.home), ARM_MOVE
         self.mobile = robot == "platform"
         self.dt = plant.dt
+        limits = platform_limits(model) if self.mobile else arm_limits(model)
+        self.reflexes = Reflexes(model, limits, plant.dt)
         self.x0, self.R0 = model.frame_pose(self.port.q().copy(), self.task.position.frame)
         self.steps = int(round((duration or DURATION) / plant.dt))
         self.rec = Recorder(plant, self.steps) if record else None
@@ -84,7 +87,8 @@ class ReachSession:
         x_d, xd_d, xdd_d = self.target(plant.time)
         task.set_target(x_d, self.R0, xd_d, None, xdd_d)
         q, v = port.q(), port.v()
-        tau = self.ctl.compute(q, v)
+        tau = self.reflexes.apply(plant.time, q, v, self.ctl.compute(q, v),
+                                  float(np.linalg.norm(task.position.error)))
         port.apply(tau)
         self.last = dict(tau=tau, ee_pos=task.position.error + x_d, ee_target=x_d,
                          base_xy=q[:2] if self.mobile else np.zeros(2),
@@ -112,6 +116,7 @@ class ReachSession:
             "base_travel_m": float(np.sum(np.linalg.norm(np.diff(base_xy, axis=0), axis=1))),
             "effector_travel_m": float(np.linalg.norm(self.move)),
             "arm_posture_dev_final_rad": float(log["arm_dev"][-1]),
+            **self.reflexes.metrics(),
         }
 
 

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from opspace._validate import finite_vector, number
 from opspace.errors import ConfigError
 from opspace.model import RobotData, RobotModel
 from opspace.strips.geometry import Obstacles
@@ -51,7 +52,8 @@ class SpeedSeparation:
     with ``S_p(v) ≤ d``:  ``v = a (−b + √(b² − 2 (v_h T_r + C + Z − d)/a))``, ``b = T_r + v_h/a``
     (0 when ``d ≤ v_h T_r + C + Z``).
 
-    v_human: human speed (m/s, 1.6 per ISO 13855). T_r: robot reaction time (s: perception,
+    v_human: human speed (m/s, 1.6 per ISO 13855; a faster person sensed counts at her speed:
+    the executor passes the fastest sensed person's). T_r: robot reaction time (s: perception,
     strip period, controller). a: robot braking deceleration (m/s²). C: intrusion distance (m).
     Z: position uncertainty (m).
     """
@@ -62,17 +64,35 @@ class SpeedSeparation:
     C: float = 0.1
     Z: float = 0.05
 
-    def protective_distance(self, v) -> np.ndarray:
+    def __post_init__(self):
+        for name in ("v_human", "T_r", "C", "Z"):
+            number(getattr(self, name), f"SpeedSeparation.{name}", 0.0)
+        number(self.a, "SpeedSeparation.a", 0.0, lo_open=True)
+
+    def protective_distance(self, v, v_human: float | None = None) -> np.ndarray:
+        """``S_p(v)`` (m) for the robot speed ``v`` (m/s), a person at ``v_human`` (m/s; the
+        default: the class's, and never less)."""
         v = np.asarray(v, dtype=float)
-        return (self.v_human * (self.T_r + v / self.a) + v * self.T_r + v * v / (2 * self.a)
+        v_h = self._v_h(v_human)
+        return (v_h * (self.T_r + v / self.a) + v * self.T_r + v * v / (2 * self.a)
                 + self.C + self.Z)
 
-    def allowed_speed(self, d) -> np.ndarray:
+    def allowed_speed(self, d, v_human: float | None = None) -> np.ndarray:
+        """The largest robot speed (m/s) with ``S_p(v) ≤ d`` at separation ``d`` (m), for a
+        person at ``v_human`` (m/s; the default: the class's, and never less — a person
+        sensed walking faster than the ISO value counts at her speed)."""
         d = np.asarray(d, dtype=float)
-        b = self.T_r + self.v_human / self.a
-        c = self.v_human * self.T_r + self.C + self.Z - d
+        v_h = self._v_h(v_human)
+        b = self.T_r + v_h / self.a
+        c = v_h * self.T_r + self.C + self.Z - d
         disc = np.maximum(b * b - 2.0 * c / self.a, 0.0)
         return np.where(c >= 0.0, 0.0, self.a * (np.sqrt(disc) - b))
+
+    def _v_h(self, v_human) -> float:
+        if v_human is None:
+            return self.v_human
+        return max(self.v_human, number(v_human, "SpeedSeparation: the person's speed (m/s)",
+                                        0.0))
 
 
 @dataclass
@@ -102,11 +122,19 @@ class ConfigurationTask(Task):
         self.qdd_d = np.zeros(self.dim)
         self.error = np.zeros(self.dim)
         self._zero = np.zeros(self.dim)
+        self.target_set = False  # set_target called (else hold() takes the current coordinates)
 
     def set_target(self, q_d, qd_d=None, qdd_d=None) -> None:
-        self.q_d = np.asarray(q_d, float)[...].copy()
-        self.qd_d = self._zero if qd_d is None else np.asarray(qd_d, float).copy()
-        self.qdd_d = self._zero if qdd_d is None else np.asarray(qdd_d, float).copy()
+        n = self.dim
+        self.q_d = finite_vector(q_d, n, f"{self.name}: q_d").copy()
+        self.qd_d = self._zero if qd_d is None else finite_vector(qd_d, n, f"{self.name}: qd_d").copy()
+        self.qdd_d = self._zero if qdd_d is None else \
+            finite_vector(qdd_d, n, f"{self.name}: qdd_d").copy()
+        self.target_set = True
+
+    def hold(self, data: RobotData) -> None:
+        if not self.target_set:
+            self.set_target(data.q[self.index])
 
     def compute(self, data: RobotData):
         q = data.q[self.index]
@@ -164,8 +192,11 @@ class StripExecutor:
                  update_every: int = 5, dt: float = 0.001, ssm: SpeedSeparation | None = None,
                  replan_period: float = 1.0, start_delay: float = 0.0,
                  plan_margin: float | None = None):
-        if not (speed > 0 and accel > 0 and decel > 0 and update_every >= 1 and dt > 0):
-            raise ConfigError("speed, accel, decel, dt must be > 0 and update_every >= 1")
+        for name, v in (("speed", speed), ("accel", accel), ("decel", decel), ("dt", dt)):
+            number(v, f"StripExecutor {name}", 0.0, lo_open=True)
+        number(update_every, "StripExecutor update_every", 1, integer=True)
+        number(replan_period, "StripExecutor replan_period", 0.0, lo_open=True)
+        number(start_delay, "StripExecutor start_delay", 0.0)
         if plan_margin is not None and not plan_margin >= strip.params.d_min:
             raise ConfigError(f"plan_margin must be >= the strip's d_min "
                               f"({strip.params.d_min} m), got {plan_margin!r}")
@@ -189,6 +220,7 @@ class StripExecutor:
         self.log = _Log()
         self._next_plan = 0.0
         self.human_distance = np.inf
+        self.human_speed = 0.0  # fastest sensed person (m/s): SSM counts her at that speed
         self.q_ref = strip.Q[0].copy()
         self.qd_ref = np.zeros(strip.kin.nv)
 
@@ -264,8 +296,9 @@ class StripExecutor:
             pts = strip.kin.points(np.atleast_2d(q))[0]
             near = nearest_obstacle(pts, strip.kin.radii, obs, mask=obs.human)  # uncapped
             self.human_distance = float(near.distance.min())
-            self.scale = float(np.clip(self.ssm.allowed_speed(self.human_distance) / self.v_nom,
-                                       0.0, 1.0))
+            self.human_speed = float(np.linalg.norm(obs.velocity[obs.human], axis=1).max())
+            v = self.ssm.allowed_speed(self.human_distance, v_human=self.human_speed)
+            self.scale = float(np.clip(v / self.v_nom, 0.0, 1.0))
         else:
             self.human_distance = np.inf
             self.scale = 1.0
