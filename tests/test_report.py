@@ -32,9 +32,11 @@ from opspace.report import (  # noqa: E402
     render_frame,
     render_video,
     unit_of,
+    video_frames,
     write_index,
     write_report,
 )
+from opspace.report.video import resolve_camera  # noqa: E402
 
 PENDULUM = """
 <mujoco model="pendulum">
@@ -198,15 +200,40 @@ def test_frame_indices_count_and_nearest():
 
 def test_video_decodes_to_expected_frames_and_moves(runs):
     run = runs / "pendulum"
-    out = render_video(run, fps=FPS, width=W, height=H)
+    counted = []
+    out = render_video(run, fps=FPS, width=W, height=H, progress=counted.append)
     assert out == run / "video.mp4" and out.stat().st_size > 0
     frames = decode(out)
     expected = math.floor((STEPS - 1) * 1e-3 * FPS + 1e-9) + 1
     assert expected == 15
-    assert len(frames) == expected
+    assert len(frames) == expected == sum(counted) == video_frames(run, fps=FPS)
     assert all(f.shape == (H, W, 3) for f in frames)
     diffs = [np.abs(frames[0].astype(int) - f.astype(int)).mean() for f in frames[1:]]
     assert max(diffs) > 2.0  # the pendulum swings: the picture changes
+
+
+def test_video_pool_renders_each_run_as_render_video_does_and_counts_its_frames(runs, tmp_path):
+    import shutil
+
+    from opspace.report.pool import VideoPool
+
+    dirs = []
+    for name in ("pendulum", "nocam"):
+        shutil.copytree(runs / name, tmp_path / name)
+        (tmp_path / name / "video.mp4").unlink(missing_ok=True)
+        write_report(tmp_path / name)  # as a scenario leaves it: a report without its video
+        dirs.append(tmp_path / name)
+    with VideoPool(2, expected_frames=40, progress=False) as pool:
+        for d in dirs:
+            pool.submit(d, announced=20, fps=FPS, width=W, height=H)
+    assert pool.frames_done == sum(video_frames(d, fps=FPS) for d in dirs) == 30
+    for d in dirs:
+        here = render_video(d, tmp_path / f"{d.name}-here.mp4", fps=FPS, width=W, height=H)
+        a, b = decode(d / "video.mp4"), decode(here)
+        assert len(a) == len(b) == 15
+        assert max(np.abs(x.astype(int) - y.astype(int)).mean() for x, y in zip(a, b, strict=True)) < 0.05
+        (video,) = parse(d / "report.html").of("video")  # the report now shows it
+        assert video["src"] == "video.mp4"
 
 
 def test_static_log_gives_identical_frames(runs):
@@ -214,7 +241,10 @@ def test_static_log_gives_identical_frames(runs):
     assert len(frames) == 15
     ref = frames[0].astype(int)
     for f in frames[1:]:
-        assert np.abs(f.astype(int) - ref).max() <= 3  # H.264 noise only
+        # H.264 noise only: a few pixels (≤ 0.2 %, on the edges, which are not antialiased in
+        # videos) may be off by more than 3 levels, the picture on average by < 0.05
+        d = np.abs(f.astype(int) - ref)
+        assert (d.max(-1) > 3).mean() <= 0.002 and d.mean() < 0.05
 
 
 def test_mocap_is_replayed(runs):
@@ -242,11 +272,43 @@ def test_rendered_frame_matches_direct_render(runs, tmp_path, k):
         assert not np.array_equal(img, render_direct(run, 0, "side"))
 
 
-def test_default_camera_uses_scene_camera_or_frames_the_robot(runs, tmp_path):
-    # scene with a world camera: it is the default
+def _geom_ids(m, d, cam) -> np.ndarray:
+    """(H, W) id of the geom each pixel shows (-1: none), from MuJoCo's segmentation render."""
+    with mujoco.Renderer(m, H, W) as r:
+        r.enable_segmentation_rendering()
+        r.update_scene(d, camera=cam)
+        seg = r.render()
+    return np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1)
+
+
+def test_camera_none_is_the_scene_camera_and_the_default_frames_the_robot(runs, tmp_path):
+    # camera=None: the scene's world camera
     img = imageio.imread(render_frame(runs / "pendulum", tmp_path / "a.png", index=50,
-                                      width=W, height=H))
+                                      width=W, height=H, camera=None))
     np.testing.assert_array_equal(img, render_direct(runs / "pendulum", 50, "side"))
+    # the default ("robots"): the robot's geoms (the pole's; not the mocap box) all in view at
+    # that step, none touching the border, and large: spanning > 45 % of the width or height
+    run = load_run(runs / "pendulum")
+    m = run.model
+    robot = {g for g in range(m.ngeom) if m.body_mocapid[m.geom_bodyid[g]] < 0
+             and m.geom_bodyid[g] != 0}
+    assert len(robot) == 2
+    for k in (0, 250, STEPS - 1):
+        img = imageio.imread(render_frame(runs / "pendulum", tmp_path / f"r{k}.png", index=k,
+                                          width=W, height=H))
+        cam = resolve_camera(m, "robots", run, W / H, [k])
+        d = mujoco.MjData(m)
+        d.qpos[:] = run.qpos[k]
+        d.mocap_pos[:] = run.mocap_pos[k]
+        mujoco.mj_forward(m, d)
+        with mujoco.Renderer(m, H, W) as r:  # the PNG is what this camera shows
+            r.update_scene(d, camera=cam)
+            np.testing.assert_array_equal(img, r.render())
+        ids = _geom_ids(m, d, cam)
+        border = set(np.concatenate([ids[0], ids[-1], ids[:, 0], ids[:, -1]]).tolist())
+        assert set(np.unique(ids).tolist()) >= robot and not robot & border, k
+        rr, cc = np.nonzero(np.isin(ids, list(robot)))
+        assert np.ptp(rr) > 0.45 * H or np.ptp(cc) > 0.45 * W, (k, np.ptp(rr), np.ptp(cc))
     # no camera: the automatic free camera frames every moving geom at every step, tightly
     run = load_run(runs / "nocam")
     m = run.model

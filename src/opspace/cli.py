@@ -127,17 +127,33 @@ def _cmd_replay(args) -> int:
 
 
 def _cmd_demo(args) -> int:
+    """Simulate the scenarios one after another; each run folder's video renders in a worker
+    process (:class:`opspace.report.pool.VideoPool`) while the next one simulates."""
+    import os
+
+    from tqdm import tqdm
+
     from opspace import scenarios
     from opspace.report import write_index
+    from opspace.report.pool import VideoPool
+    from opspace.report.video import VIDEO_FPS
 
     root = _writable_path(args.out, "--out")
     names = args.scenarios or scenarios.names()
-    for name in names:
-        scenarios.get(name)  # unknown names fail before anything runs
-    for name in names:
-        print(f"== {name}", flush=True)
-        cfg = scenarios.RunConfig(out=root / name, seed=args.seed, progress=True)
-        scenarios.run(name, cfg)
+    modules = {name: scenarios.get(name) for name in names}  # unknown names fail first
+    # frames of each video before it is simulated (the bar's total): its duration at VIDEO_FPS
+    guess = {n: int(float(getattr(m, "DURATION", 0.0)) * VIDEO_FPS) + 1 for n, m in modules.items()}
+    workers = args.workers or min(2, os.cpu_count() or 1)
+    bar = tqdm(total=len(names), desc="simulated", unit="scenario", dynamic_ncols=True)
+    with VideoPool(workers, expected_frames=sum(guess.values())) as pool:
+        for name in names:
+            bar.set_postfix_str(name)
+            cfg = scenarios.RunConfig(out=root / name, seed=args.seed, progress=True, video=False)
+            scenarios.run(name, cfg)
+            pool.submit(root / name, announced=guess[name])
+            bar.update()
+        bar.set_postfix_str("")
+        bar.close()
     index = write_index(root)
     print(f"index: {index.resolve()}")
     return 0
@@ -208,6 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="run every scenario and write an index page")
     d.add_argument("--out", default="runs")
     d.add_argument("--seed", type=_SEED, default=0)
+    d.add_argument("--workers", type=_num("--workers", 1, 64, integer=True),
+                   help="video-rendering processes (default: 2, or 1 on a single core)")
     d.add_argument("scenarios", nargs="*")
     d.set_defaults(fn=_cmd_demo)
 

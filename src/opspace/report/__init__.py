@@ -30,6 +30,7 @@ from opspace.report.video import (
     load_run,
     render_frame,
     render_video,
+    video_frames,
 )
 
 __all__ = [
@@ -46,6 +47,7 @@ __all__ = [
     "plot_xy",
     "render_video",
     "render_frame",
+    "video_frames",
     "Replayer",
     "default_camera",
     "frame_indices",

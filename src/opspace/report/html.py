@@ -46,6 +46,7 @@ __all__ = [
     "write_report",
     "write_index",
     "build_report",
+    "video_options",
 ]
 
 REPORT_NAME = "report.html"
@@ -273,7 +274,8 @@ def _thumbnail(run_dir: Path, make: bool, camera=None) -> Path | None:
     if not ((run_dir / "scene.xml").is_file() and (run_dir / "log.npz").is_file()):
         return None
     try:
-        return render_frame(run_dir, path, camera=camera)
+        kw = {"camera": camera} if camera is not None else {}
+        return render_frame(run_dir, path, at_time=_midpoint(run_dir), **kw)
     except Exception as exc:  # e.g. no OpenGL on this machine: report without a picture
         warnings.warn(f"no thumbnail for {run_dir}: {exc}", RuntimeWarning, stacklevel=3)
         return None
@@ -478,6 +480,18 @@ def write_index(runs_root: str | os.PathLike, out: str | os.PathLike | None = No
 # --------------------------------------------------------------------------------------------
 
 
+def video_options(run_dir: str | os.PathLike, **overrides) -> dict:
+    """Keyword arguments of :func:`opspace.report.video.render_video` for ``run_dir``: each of
+    ``overrides`` that is not None, else ``meta.json["video"]``'s value, else left out (the
+    function's default).  ConfigError for an unknown key of ``meta.json["video"]``."""
+    cfg = dict(read_meta(run_dir).get("video", {}))
+    unknown = set(cfg) - {"camera", "fps", "width", "height", "max_seconds", "speed"}
+    if unknown:
+        raise ConfigError(f"meta.json 'video' has unknown keys {sorted(unknown)}")
+    kw = {k: (v if v is not None else cfg.get(k)) for k, v in {**cfg, **overrides}.items()}
+    return {k: v for k, v in kw.items() if v is not None}
+
+
 def build_report(
     run_dir: str | os.PathLike,
     *,
@@ -492,24 +506,27 @@ def build_report(
     """Plots, thumbnail, video (if ``video``) and ``report.html`` of one run; returns the page.
 
     Arguments left at None take ``meta.json["video"]`` values, then the defaults of
-    :func:`opspace.report.video.render_video` (30 fps, 640 × 480, automatic camera, whole run,
-    real time).
+    :func:`opspace.report.video.render_video` (25 fps, 640 × 360, the robots framed over the
+    whole run, real time).  The thumbnail (the video's poster and the index card's picture) is
+    the state halfway through the run, the robots framed as they are then.
     """
     from opspace.report.plots import make_plots
     from opspace.report.video import THUMBNAIL_NAME, render_frame, render_video
 
     run_dir = Path(run_dir)
-    cfg = dict(read_meta(run_dir).get("video", {}))
-    unknown = set(cfg) - {"camera", "fps", "width", "height", "max_seconds", "speed"}
-    if unknown:
-        raise ConfigError(f"meta.json 'video' has unknown keys {sorted(unknown)}")
-    args = {"fps": fps, "width": width, "height": height, "camera": camera,
-            "max_seconds": max_seconds, "speed": speed}
-    kw = {k: (v if v is not None else cfg.get(k)) for k, v in args.items()}
-    kw = {k: v for k, v in kw.items() if v is not None}
+    kw = video_options(run_dir, fps=fps, width=width, height=height, camera=camera,
+                       max_seconds=max_seconds, speed=speed)
     make_plots(run_dir)
     size = {k: kw[k] for k in ("width", "height", "camera") if k in kw}
-    render_frame(run_dir, run_dir / THUMBNAIL_NAME, **size)
+    render_frame(run_dir, run_dir / THUMBNAIL_NAME, at_time=_midpoint(run_dir), **size)
     if video:
         render_video(run_dir, **kw)
     return write_report(run_dir)
+
+
+def _midpoint(run_dir: Path) -> float | None:
+    """The time [s] halfway through the run's log (None if it has no time)."""
+    from opspace.report.video import load_log
+
+    t = load_log(run_dir, ("time",)).get("time")
+    return None if t is None or not np.size(t) else float(0.5 * (t.reshape(-1)[0] + t.reshape(-1)[-1]))

@@ -15,6 +15,16 @@ are unset* before importing mujoco.  If some other module imported mujoco earlie
 ``MUJOCO_GL`` (MuJoCo then defaults to GLFW, which needs a display) and there is no display,
 the renderer is switched to the EGL context with a warning.  To choose yourself, export
 ``MUJOCO_GL`` (``egl``, ``osmesa`` or ``glfw``) before starting Python.
+
+Cost
+----
+Without a GPU, EGL is Mesa's software rasteriser (llvmpipe): a frame's cost is the shadow map
+(``<quality shadowsize>``, 4096² by default: the scene's whole depth pass again) and
+multisampling (``offsamples``, 4×) far more than the picture.  Videos are drawn with
+:data:`VIDEO_SHADOW_SIZE` and :data:`VIDEO_MULTISAMPLES` at :data:`VIDEO_SIZE` and
+:data:`VIDEO_FPS` — about 40 ms of one core a frame here against 120 ms at the scene's quality
+and 640 × 480; the thumbnail (one frame) keeps the scene's quality.  :mod:`opspace.report.pool`
+renders several videos at once, one process each.
 """
 
 from __future__ import annotations
@@ -44,10 +54,20 @@ __all__ = [
     "Replayer",
     "render_frame",
     "render_video",
+    "video_frames",
 ]
 
 VIDEO_NAME = "video.mp4"
 THUMBNAIL_NAME = "thumbnail.png"
+#: frames per second of wall time and (width, height) [px] of a run's video: a 16:9 picture the
+#: report page shows at its own size, and motion at 25 fps is smooth for robots moving < 1 m/s
+VIDEO_FPS = 25
+VIDEO_SIZE = (640, 360)
+#: shadow map size [px] and multisamples of video frames (see "Cost" above; the scenes' own are
+#: 4096 and 4: at 640 × 360 a 2048² map still draws crisp shadows, multisampling is not worth
+#: twice the time of a frame)
+VIDEO_SHADOW_SIZE = 2048
+VIDEO_MULTISAMPLES = 0
 
 # --------------------------------------------------------------------------------------------
 # Loading a run folder
@@ -85,16 +105,21 @@ def load_model(run_dir: str | os.PathLike) -> mujoco.MjModel:
         raise ModelLoadError(f"cannot load {scene}: {exc}") from exc
 
 
-def load_log(run_dir: str | os.PathLike) -> dict[str, np.ndarray]:
-    """Read every array of ``run_dir/log.npz`` into a dict (no pickles)."""
+def load_log(run_dir: str | os.PathLike, keys=None) -> dict[str, np.ndarray]:
+    """Read the arrays of ``run_dir/log.npz`` into a dict (no pickles): every one, or those of
+    ``keys`` that it has."""
     path = Path(run_dir) / "log.npz"
     if not path.is_file():
         raise ConfigError(f"run folder {Path(run_dir)} has no log.npz")
     try:
         with np.load(path, allow_pickle=False) as npz:
-            return {k: npz[k] for k in npz.files}
+            return {k: npz[k] for k in npz.files if keys is None or k in keys}
     except Exception as exc:
         raise StateError(f"cannot read {path}: {exc}") from exc
+
+
+#: the arrays of log.npz that a replay reads
+STATE_KEYS = ("time", "qpos", "qvel", "mocap_pos", "mocap_quat")
 
 
 def _checked(log: Mapping[str, np.ndarray], key: str, shape: tuple[int, ...]) -> np.ndarray:
@@ -126,7 +151,7 @@ def load_run(run_dir: str | os.PathLike, source: str = "auto") -> RunLog:
 
         log = read_state(Path(run_dir) / MCAP_NAME, model)
     else:
-        log = load_log(run_dir)
+        log = load_log(run_dir, STATE_KEYS)
     for key in ("time", "qpos"):
         if key not in log:
             raise StateError(f"log.npz has no '{key}' array (has: {sorted(log)})")
@@ -187,15 +212,22 @@ def frame_indices(
 # --------------------------------------------------------------------------------------------
 
 CameraSpec = None | str | int | Mapping | mujoco.MjvCamera
+#: how much wider than the robots' bounding spheres the ``"robots"`` camera frames
+ROBOTS_MARGIN = 1.25
 
 
-def _moving_geoms(model: mujoco.MjModel) -> np.ndarray:
-    """Geoms on bodies that move: not welded to the world, or mocap (moving obstacles)."""
+def _moving_geoms(model: mujoco.MjModel, robots_only: bool = False) -> np.ndarray:
+    """Geoms on bodies that move: not welded to the world, or mocap (moving obstacles).
+    ``robots_only``: the robots' geoms only (bodies that move and are not mocap), if any."""
     body = model.geom_bodyid
     weld = model.body_weldid[body]
     mocap = model.body_mocapid[weld] >= 0
-    moving = (weld != 0) | mocap
-    return np.flatnonzero(moving & (model.geom_type != mujoco.mjtGeom.mjGEOM_PLANE))
+    solid = model.geom_type != mujoco.mjtGeom.mjGEOM_PLANE
+    if robots_only:
+        robots = np.flatnonzero((weld != 0) & ~mocap & solid)
+        if robots.size:
+            return robots
+    return np.flatnonzero(((weld != 0) | mocap) & solid)
 
 
 def default_camera(
@@ -204,12 +236,17 @@ def default_camera(
     aspect: float = 4 / 3,
     samples: int = 40,
     margin: float = 1.08,
+    *,
+    steps=None,
+    robots_only: bool = False,
 ) -> mujoco.MjvCamera:
     """A free camera that keeps every moving body (robots, mocap obstacles) in view all run long.
 
     Direction: the scene's own ``<visual><global azimuth elevation/>`` [deg] (camera forward
-    ``f = (cos e cos a, cos e sin a, sin e)``).  Over ``samples`` logged states it collects the
-    bounding spheres (``geom_xpos``, ``geom_rbound``) of the moving geoms; it looks at the centre
+    ``f = (cos e cos a, cos e sin a, sin e)``).  Over ``samples`` logged states (or the log steps
+    ``steps``) it collects the bounding spheres (``geom_xpos``, ``geom_rbound``) of the moving
+    geoms (``robots_only``: of the robots', the moving bodies that are not mocap, if there are
+    any); it looks at the centre
     of their bounding box and backs off to the smallest distance at which every sphere lies inside
     the view frustum: for a sphere at ``(x, y, z)`` in camera axes (z along ``f``) and radius
     ``r``, ``d ≥ (|y| + r / cos θ_v) / tan θ_v − z`` with ``θ_v = fovy / 2``, and the same with
@@ -228,7 +265,7 @@ def default_camera(
     up = np.array([-math.sin(el) * math.cos(az), -math.sin(el) * math.sin(az), math.cos(el)])
     right = np.cross(forward, up)
 
-    geoms = _moving_geoms(model)
+    geoms = _moving_geoms(model, robots_only)
     if geoms.size == 0:
         geoms = np.flatnonzero(model.geom_type != mujoco.mjtGeom.mjGEOM_PLANE)
     if geoms.size == 0:
@@ -237,7 +274,12 @@ def default_camera(
         cam.distance = margin * max(float(model.stat.extent), 0.05) / math.sin(half)
         return cam
     data = mujoco.MjData(model)
-    steps = [0] if run is None else np.unique(np.linspace(0, run.n_steps - 1, samples).astype(int))
+    if run is None:
+        steps = [0]
+    elif steps is None:
+        steps = np.unique(np.linspace(0, run.n_steps - 1, samples).astype(int))
+    else:
+        steps = [int(k) % run.n_steps for k in np.atleast_1d(steps)]
     centers, radii = [], []
     for k in steps:
         if run is not None:
@@ -270,12 +312,16 @@ def _world_camera(model: mujoco.MjModel) -> int | None:
 
 
 def resolve_camera(
-    model: mujoco.MjModel, camera: CameraSpec, run: RunLog | None = None, aspect: float = 4 / 3
+    model: mujoco.MjModel, camera: CameraSpec, run: RunLog | None = None, aspect: float = 4 / 3,
+    steps=None,
 ) -> mujoco.MjvCamera | int:
     """Turn a camera spec into what ``Renderer.update_scene`` takes.
 
     ``None``: the scene's first world-fixed camera if it has one, else :func:`default_camera`.
-    ``str``: a named camera (FrameNotFoundError if absent); ``"free"`` forces the automatic one.
+    ``str``: a named camera (FrameNotFoundError if absent); ``"free"`` forces the automatic one
+    (every moving body, all run long); ``"robots"`` frames the robots (:func:`default_camera`
+    with ``robots_only``) at the log steps ``steps`` (default: all run long) a little wider
+    (margin 1.25: what is around them shows).
     ``int``: a camera id.  ``Mapping``: the automatic free camera with any of ``lookat``,
     ``distance`` [m], ``azimuth`` / ``elevation`` [deg] overridden.  An ``MjvCamera`` is used as is.
     """
@@ -287,6 +333,9 @@ def resolve_camera(
     if isinstance(camera, str):
         if camera == "free":
             return default_camera(model, run, aspect)
+        if camera == "robots":
+            return default_camera(model, run, aspect, margin=ROBOTS_MARGIN, steps=steps,
+                                  robots_only=True)
         cid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
         if cid < 0:
             names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
@@ -368,6 +417,8 @@ class Replayer:
     """Draws logged states of a run offscreen.  Use as a context manager (frees the GL context).
 
     ``frame(k)`` returns the (height, width, 3) uint8 RGB image of log step ``k``.
+    ``shadow_size`` [px] / ``multisamples``: the rendering quality (None: the scene's own);
+    ``steps``: the log steps the ``"robots"`` camera frames (see :func:`resolve_camera`).
     """
 
     def __init__(
@@ -376,14 +427,26 @@ class Replayer:
         width: int = 640,
         height: int = 480,
         camera: CameraSpec = None,
+        *,
+        shadow_size: int | None = None,
+        multisamples: int | None = None,
+        steps=None,
     ) -> None:
         self.run = run
         self.width, self.height = _even_size(width, height)
         model = run.model
         model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), self.width)
         model.vis.global_.offheight = max(int(model.vis.global_.offheight), self.height)
+        for name, v, lo in (("shadow_size", shadow_size, 0), ("multisamples", multisamples, 0)):
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer))
+                                  or v < lo):
+                raise ConfigError(f"{name} must be an integer >= {lo}, got {v!r}")
+        if shadow_size is not None:
+            model.vis.quality.shadowsize = int(shadow_size)
+        if multisamples is not None:
+            model.vis.quality.offsamples = int(multisamples)
         self.data = mujoco.MjData(model)
-        self.camera = resolve_camera(model, camera, run, self.width / self.height)
+        self.camera = resolve_camera(model, camera, run, self.width / self.height, steps)
         _ensure_headless_context()
         self.renderer = mujoco.Renderer(model, height=self.height, width=self.width)
 
@@ -417,14 +480,16 @@ def render_frame(
     out: str | os.PathLike | None = None,
     index: int | None = None,
     at_time: float | None = None,
-    width: int = 640,
-    height: int = 480,
-    camera: CameraSpec = None,
+    width: int = VIDEO_SIZE[0],
+    height: int = VIDEO_SIZE[1],
+    camera: CameraSpec = "robots",
 ) -> Path:
     """Render one logged state of a run to a PNG (the report thumbnail by default).
 
     The step is ``index`` (negative counts from the end), or the step nearest ``at_time`` [s],
-    or the last step.  ``out`` defaults to ``run_dir/thumbnail.png``.  Returns the PNG path.
+    or the last step.  ``camera`` (see :func:`resolve_camera`): by default the robots, framed as
+    they are at that step.  ``out`` defaults to ``run_dir/thumbnail.png``.  The scene's own
+    rendering quality.  Returns the PNG path.
     """
     run = load_run(run_dir)
     if index is not None and at_time is not None:
@@ -434,29 +499,44 @@ def render_frame(
     else:
         k = -1 if index is None else int(index)
     out = Path(run_dir) / THUMBNAIL_NAME if out is None else Path(out)
-    with Replayer(run, width, height, camera) as rep:
+    if not -run.n_steps <= k < run.n_steps:
+        raise ConfigError(f"step index {k} out of range for a log of {run.n_steps} steps")
+    with Replayer(run, width, height, camera, steps=[k]) as rep:
         image = rep.frame(k)
     _write_png(out, image)
     return out
 
 
+def video_frames(run_dir: str | os.PathLike, fps: float = VIDEO_FPS,
+                 max_seconds: float | None = None, speed: float = 1.0) -> int:
+    """How many frames :func:`render_video` writes for ``run_dir`` (reads only ``time``)."""
+    time = load_log(run_dir, ("time",)).get("time")
+    if time is None or np.size(time) == 0:
+        raise StateError(f"{Path(run_dir) / 'log.npz'} has no 'time' array")
+    return len(frame_indices(time, fps, max_seconds, speed))
+
+
 def render_video(
     run_dir: str | os.PathLike,
     out: str | os.PathLike | None = None,
-    fps: int = 30,
-    width: int = 640,
-    height: int = 480,
-    camera: CameraSpec = None,
+    fps: int = VIDEO_FPS,
+    width: int = VIDEO_SIZE[0],
+    height: int = VIDEO_SIZE[1],
+    camera: CameraSpec = "robots",
     max_seconds: float | None = None,
     speed: float = 1.0,
     source: str = "auto",
+    progress=None,
 ) -> Path:
     """Replay ``run_dir`` (scene.xml + log.npz) into an H.264 MP4 (yuv420p); nothing re-simulated.
 
     Frames as in :func:`frame_indices` (``speed`` > 1 plays faster than real time;
     ``max_seconds`` [s of run time] cuts the video).  ``width``/``height`` [px] are rounded down
-    to even numbers (yuv420p needs them).  ``camera``: see :func:`resolve_camera`.  ``out``
-    defaults to ``run_dir/video.mp4``.  ``source``: the log to replay (see :func:`load_run`).
+    to even numbers (yuv420p needs them).  ``camera``: see :func:`resolve_camera` (by default the
+    robots, framed over the whole run).  Drawn with the scene's shadow map but at most
+    :data:`VIDEO_SHADOW_SIZE`, and :data:`VIDEO_MULTISAMPLES`.  ``out`` defaults to
+    ``run_dir/video.mp4``.  ``source``: the log to replay (see :func:`load_run`).
+    ``progress``: called with 1 after each frame written.
     Returns the MP4 path.
     """
     import imageio_ffmpeg
@@ -466,7 +546,9 @@ def render_video(
     out = Path(run_dir) / VIDEO_NAME if out is None else Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.stem + ".part" + out.suffix)
-    with Replayer(run, width, height, camera) as rep:
+    shadow = min(int(run.model.vis.quality.shadowsize), VIDEO_SHADOW_SIZE)
+    with Replayer(run, width, height, camera, shadow_size=shadow,
+                  multisamples=VIDEO_MULTISAMPLES, steps=idx) as rep:
         writer = imageio_ffmpeg.write_frames(
             str(tmp),
             size=(rep.width, rep.height),
@@ -476,13 +558,15 @@ def render_video(
             pix_fmt_out="yuv420p",
             quality=None,
             macro_block_size=1,
-            output_params=["-crf", "20", "-preset", "medium", "-movflags", "+faststart"],
+            output_params=["-crf", "20", "-preset", "fast", "-movflags", "+faststart"],
             ffmpeg_log_level="error",
         )
         writer.send(None)  # start ffmpeg
         try:
             for k in idx:
                 writer.send(np.ascontiguousarray(rep.frame(int(k))))
+                if progress is not None:
+                    progress(1)
         except BaseException:
             writer.close()
             tmp.unlink(missing_ok=True)
