@@ -3,6 +3,7 @@ app's pacing, recording and replay (a real viser server on a free port, no clien
 
 from __future__ import annotations
 
+import contextlib
 import socket
 import threading
 import time
@@ -242,7 +243,7 @@ def test_live_viewer_paces_draws_records_and_saves(tmp_path):
         return _Band(p)
 
     v = LiveViewer(factory, RunConfig(out=tmp_path), port=_free_port(), duration=0.6,
-                   out_dir=tmp_path)
+                   out_dir=tmp_path, wait_for_client=False)
     try:
         th = threading.Thread(target=v.run, daemon=True)
         v.commands.put(("record", None, False))  # "stop" while not recording: nothing
@@ -273,6 +274,97 @@ def test_live_viewer_paces_draws_records_and_saves(tmp_path):
         v.commands.put(("step", "10 ms"))
         time.sleep(0.3)
         assert v.session.time == pytest.approx(0.61, abs=0.003)
+    finally:
+        v.stop()
+        th.join(10)
+
+
+class _Slow(_Band):
+    """A session that cannot keep real time on any computer: each 2 ms period busy-waits 6 ms of
+    its thread's CPU time, so it simulates at most 1/3 of real time (less on a loaded machine)."""
+
+    def step(self):
+        end = time.thread_time() + 0.006
+        while time.thread_time() < end:
+            pass
+        super().step()
+
+
+def _band_viewer(tmp_path, session_cls, lines):
+    from opspace.scenarios import RunConfig
+    from opspace.viewer.app import LiveViewer
+
+    def factory(cfg):
+        p = Plant(robots.platform_room(poses=[(-1.0, 0.0, 0.0)]))
+        p.model.opt.gravity[:] = 0.0
+        p.reset("home")
+        return session_cls(p)
+
+    return LiveViewer(factory, RunConfig(out=tmp_path), port=_free_port(), out_dir=tmp_path,
+                      log=lines.append)
+
+
+@contextlib.contextmanager
+def _connect(v):
+    """What a browser does when it opens the viewer: a websocket connection and its camera
+    (viser counts a client as connected at its first ``ViewerCameraMessage``)."""
+    import msgspec
+    from websockets.sync.client import connect
+
+    with connect(f"ws://127.0.0.1:{v.server.get_port()}",
+                 subprotocols=[f"viser-v{viser.__version__}"], open_timeout=30) as ws:
+        ws.send(msgspec.msgpack.encode({
+            "type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0],
+            "position": [0.0, -5.0, 5.0], "fov": 0.9, "near": 0.01, "far": 100.0,
+            "image_height": 480, "image_width": 640, "look_at": [0.0, 0.0, 0.0],
+            "up_direction": [0.0, 0.0, 1.0]}))
+        yield ws
+
+
+def _wait(cond, what: str, timeout: float = 60.0) -> None:
+    end = time.perf_counter() + timeout
+    while not cond():
+        assert time.perf_counter() < end, what
+        time.sleep(0.05)
+
+
+def test_live_viewer_starts_when_the_first_browser_connects(tmp_path):
+    lines: list[str] = []
+    v = _band_viewer(tmp_path, _Band, lines)
+    th = threading.Thread(target=v.run, daemon=True)
+    try:
+        th.start()
+        _wait(lambda: "waiting for a browser" in v.clock_md.content, "no 'waiting' status")
+        time.sleep(1.0)  # serving, drawing, but no browser: nothing simulated
+        assert v.session.time == 0.0 and not v.started and v.steps == 0
+        with _connect(v):
+            _wait(lambda: v.session.time > 0.2, "the simulation did not start on connect")
+            assert v.started and any("a browser connected" in x for x in lines), lines
+            # paced: never faster than real time (the catch-up allowance aside)
+            _wait(lambda: v.realtime_ratio == v.realtime_ratio, "no real-time ratio measured")
+            assert v.realtime_ratio <= 1.0 + 2 * 0.1 / 4.0, v.realtime_ratio
+    finally:
+        v.stop()
+        th.join(10)
+
+
+def test_live_viewer_says_when_it_cannot_keep_real_time(tmp_path):
+    import re
+
+    lines: list[str] = []
+    v = _band_viewer(tmp_path, _Slow, lines)
+    th = threading.Thread(target=v.run, daemon=True)
+    try:
+        th.start()
+        with _connect(v):
+            _wait(lambda: any("NOT real time" in x for x in lines), "no 'NOT real time' line",
+                  timeout=90)
+            line = next(x for x in lines if "NOT real time" in x)
+            ratio = float(re.search(r"NOT real time: (\d+\.\d+)× real time", line).group(1))
+            # the measured ratio is what this session allows: at most a third of real time
+            assert 0.0 < ratio <= 0.36, line
+            assert "NOT real time" in v.realtime_md.content
+            assert v.realtime_ratio <= 0.36 and not v.realtime_kept
     finally:
         v.stop()
         th.join(10)

@@ -5,9 +5,11 @@ printed) and runs the scenario live in the browser: the robots and obstacles of 
 elastic strip's configurations with their translucent hull spheres and the tunnel, task frames
 and force arrows, gizmos to drag platform 2, obstacles and people (or, in ``reach``, the effector
 goal), play / pause / step / speed, live plots (task error, clearance, forces), and buttons that
-save a ``.viser`` recording and a self-contained HTML page.  The simulation is paced to real time;
-the side panel says how far behind real time it is when the computer cannot keep up, and what it
-achieved since play started (simulated / wall seconds, and how busy the simulation thread was).
+save a ``.viser`` recording and a self-contained HTML page.  The simulation starts when the first
+browser connects and is paced to real time; when the computer cannot keep up (simulated / wall
+seconds over the last 4 s of play below 0.9) the side panel says so in a warning line and stdout
+gets a line with the measured ratio; the panel also shows how far behind real time it is and
+what it achieved since play started (simulated / wall seconds, how busy the simulation thread was).
 Live: ``reach``, ``avoid`` (``-o task=manipulation``: the obstacle variant), ``avoid-person``,
 ``avoid-many``.
 
@@ -79,14 +81,17 @@ def start(target: str, *, host: str = "127.0.0.1", port: int = 8080, seed: int =
         return ReplayViewer(out_dir, host=host, port=port)
     cfg = RunConfig(out=out_dir, seed=seed, duration=duration, progress=False, video=False,
                     options=dict(options or {}))
-    return LiveViewer(factory, cfg, host=host, port=port, duration=duration, out_dir=out_dir)
+    return LiveViewer(factory, cfg, host=host, port=port, duration=duration, out_dir=out_dir,
+                      log=None if log is print else log)
 
 
 def serve(target: str, **kwargs) -> int:
     """:func:`start` then run until Ctrl-C / SIGTERM; prints the URL first."""
     viewer = start(target, **kwargs)
-    kind = "replay of" if hasattr(viewer, "rlog") else "live:"
-    print(f"opspace view: {kind} {target} at {viewer.url}  (Ctrl-C to stop)", flush=True)
+    live = not hasattr(viewer, "rlog")
+    print(f"opspace view: {'live:' if live else 'replay of'} {target} at {viewer.url}  "
+          f"(Ctrl-C to stop){'; the simulation starts when a browser connects' if live else ''}",
+          flush=True)
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, lambda *_: viewer.stop())
     try:

@@ -43,6 +43,10 @@ FPS = 30.0  # scene updates per second of wall time
 PLOT_PERIOD = 0.25  # s of wall time between plot refreshes
 STATUS_PERIOD = 0.2  # s of wall time between status-text refreshes
 MAX_CATCH_UP = 0.1  # s of lag the live loop may make up by running faster than real time
+#: real time is "not kept" when, over the last REALTIME_WINDOW s of wall time spent playing, the
+#: simulation advanced less than REALTIME_OK × speed × that time; said on stdout at most every
+#: REALTIME_REPEAT s while it lasts, and once when real time is kept again
+REALTIME_WINDOW, REALTIME_OK, REALTIME_REPEAT = 4.0, 0.9, 30.0
 PLOT_COLORS = ["#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#555555"]
 
 
@@ -446,10 +450,19 @@ class LiveViewer(_ViewerBase):
     the excess is given up (the motion never plays faster than the speed asked for) and added to
     the total shown as "behind real time by x s", beside the rate achieved over the last 0.5 s.
     Pausing, stepping or changing the speed re-anchors the clock without resetting the total.
+
+    Real time: the ratio simulated / wall seconds over the last ``REALTIME_WINDOW`` s of play
+    (÷ speed) is measured; below ``REALTIME_OK`` the side panel says so in a warning line and
+    stdout gets one line (``opspace view: NOT real time: 0.62× …``), repeated every
+    ``REALTIME_REPEAT`` s while it lasts, and one when real time is kept again.
+
+    ``wait_for_client``: the simulation starts when the first browser connects (until then
+    ``started`` is False and nothing is stepped), so what the person sees starts at t = 0.
+    ``log``: where the stdout lines go.
     """
 
     def __init__(self, factory, cfg, *, host="127.0.0.1", port=8080, duration=None,
-                 out_dir: Path | None = None):
+                 out_dir: Path | None = None, wait_for_client: bool = True, log=None):
         self.factory, self.cfg = factory, cfg
         self.session: LiveSession = factory(cfg)
         out_dir = out_dir or Path("runs") / f"view-{self.session.name}"
@@ -465,6 +478,12 @@ class LiveViewer(_ViewerBase):
         self.steps = 0
         # while playing, in total: simulated s, wall s, and CPU s of the loop's thread
         self.played_sim = self.played_wall = self.played_cpu = 0.0
+        self.started = not wait_for_client
+        self.log = log or (lambda msg: print(msg, flush=True))
+        self.realtime_ratio = math.nan  # sim / wall ÷ speed over the last REALTIME_WINDOW s
+        self.realtime_kept = True
+        self._window: deque = deque()  # (played wall s, played sim s) samples
+        self._said = -math.inf  # perf_counter of the last "not real time" line
         self._anchor()
         self._dragging: dict[str, float] = {}
         self._strip_start: dict[str, np.ndarray] = {}
@@ -479,6 +498,7 @@ class LiveViewer(_ViewerBase):
     def _setup(self) -> None:
         s = self.session
         self.build_scene(s.plant.model, s.plant.data)
+        self.server.on_client_connect(lambda _client: self.commands.put(("connected",)))
         vis = s.visuals()
         self.add_about(s.name, s.description, extras=bool(vis.strips or vis.spheres),
                        frames=bool(vis.frames), internal=any(a.kind == "internal"
@@ -498,6 +518,7 @@ class LiveViewer(_ViewerBase):
             reset = gui.add_button("Reset scenario")
             reset.on_click(lambda _ev: self.commands.put(("reset",)))
             self.clock_md = gui.add_markdown("t = 0.000 s")
+            self.realtime_md = gui.add_markdown("")
         self.status_md = gui.add_markdown("")
         self.add_display_toggles(strips=bool(vis.strips))
         groups = list(s.plots)
@@ -546,7 +567,13 @@ class LiveViewer(_ViewerBase):
     # ---- commands
     def _apply(self, cmd) -> None:
         kind = cmd[0]
-        if kind == "play":  # ("play", True | False): play or pause
+        if kind == "connected":  # a browser connected: the first one starts the simulation
+            if not self.started:
+                self.started = True
+                self._anchor()
+                self.log(f"opspace view: a browser connected; simulating {self.session.name} "
+                         "in real time")
+        elif kind == "play":  # ("play", True | False): play or pause
             if cmd[1] == self.playing:
                 return
             self.playing = cmd[1]
@@ -576,6 +603,7 @@ class LiveViewer(_ViewerBase):
             self._make_gizmos()
             self._anchor()
             self.behind = self.lost = 0.0
+            self._window.clear()
         elif kind == "show":
             self.apply_show(cmd[1], cmd[2])
         elif kind == "camera":
@@ -602,7 +630,7 @@ class LiveViewer(_ViewerBase):
     # ---- loop
     def _advance(self, frame_end: float) -> None:
         s = self.session
-        if not self.playing or s.done:
+        if not self.started or not self.playing or s.done:
             return
         target = self._sim0 + self.speed * (time.perf_counter() - self._wall0)
         if self.duration is not None:
@@ -644,6 +672,8 @@ class LiveViewer(_ViewerBase):
                                                 else "paused")
         if s.done:
             state = "finished"
+        if not self.started:
+            state = "waiting for a browser to connect"
         overall = self.played_sim / self.played_wall if self.played_wall > 0 else math.nan
         cpu = self.played_cpu / self.played_wall if self.played_wall > 0 else math.nan
         clock = (
@@ -665,6 +695,43 @@ class LiveViewer(_ViewerBase):
         if text != self.status_md.content:
             self.status_md.content = text
 
+    def _measure_realtime(self, now: float) -> None:
+        """Update :attr:`realtime_ratio` over the last ``REALTIME_WINDOW`` s of play; say so
+        (panel and stdout) when real time is not kept, and when it is kept again."""
+        w = self._window
+        w.append((self.played_wall, self.played_sim, self.played_cpu, self.speed))
+        while len(w) > 2 and w[-1][0] - w[1][0] >= REALTIME_WINDOW:
+            w.popleft()
+        if any(x[3] != self.speed for x in w):  # the speed changed: measure from now on
+            while len(w) > 1:
+                w.popleft()
+        wall = w[-1][0] - w[0][0]
+        if wall < 0.75 * REALTIME_WINDOW:
+            return
+        self.realtime_ratio = (w[-1][1] - w[0][1]) / wall / self.speed
+        busy = (w[-1][2] - w[0][2]) / wall
+        kept = self.realtime_ratio >= REALTIME_OK
+        what = (f"{self.realtime_ratio:.2f}× real time over the last {wall:.0f} s of play "
+                f"(speed {self.speed:.2f}×; simulation thread busy {100 * busy:.0f} %)")
+        if kept:
+            self._set_md(self.realtime_md, f"Real time kept: {what}.")
+        else:
+            self._set_md(self.realtime_md,
+                         f"⚠️ **NOT real time**: {what}. This computer cannot simulate "
+                         f"{self.session.name} as fast as real time now (too slow, or busy "
+                         "with other work): the motion plays slower than it happens.")
+        if not kept and (self.realtime_kept or now - self._said >= REALTIME_REPEAT):
+            self.log(f"opspace view: NOT real time: {what}")
+            self._said = now
+        elif kept and not self.realtime_kept:
+            self.log(f"opspace view: real time kept again: {what}")
+        self.realtime_kept = kept
+
+    @staticmethod
+    def _set_md(handle, text: str) -> None:
+        if handle.content != text:  # send only what changed
+            handle.content = text
+
     def run(self) -> None:
         """Serve until :meth:`stop` (or Ctrl-C)."""
         next_frame = time.perf_counter()
@@ -685,7 +752,7 @@ class LiveViewer(_ViewerBase):
                 w0, c0 = w1, c1
                 changed = self._drain() > 0 or vis is None
                 sim_before = self.session.time
-                playing = self.playing and not self.session.done
+                playing = self.started and self.playing and not self.session.done
                 self._advance(frame_end)
                 if changed or self.session.time != sim_before:  # else nothing to redraw
                     vis = self.session.visuals()
@@ -694,6 +761,7 @@ class LiveViewer(_ViewerBase):
                 now = time.perf_counter()
                 if playing:
                     self.played_sim += self.session.time - sim_before
+                    self._measure_realtime(now)
                 if now - last_wall >= 0.5:
                     inst = (self.session.time - last_sim) / (now - last_wall)
                     self.rate = inst if self.playing else 0.0
