@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 from pathlib import Path
 
@@ -71,11 +70,10 @@ def _writable_path(path, flag: str, *, is_file: bool = False) -> Path:
 
 def _cmd_list(args) -> int:
     from opspace import scenarios
+    from opspace.report.html import first_sentence
 
     for name in scenarios.names():
-        mod = scenarios.get(name)
-        first = re.split(r"\.\s+(?=[A-Z])", mod.DESCRIPTION.strip(), maxsplit=1)[0].rstrip(".")
-        print(f"{name:<14} {first}.")
+        print(f"{name:<14} {first_sentence(scenarios.get(name).DESCRIPTION)}")
     return 0
 
 

@@ -41,6 +41,7 @@ __all__ = [
     "UNIT_SUFFIXES",
     "unit_of",
     "format_value",
+    "first_sentence",
     "read_meta",
     "read_metrics",
     "write_report",
@@ -162,6 +163,26 @@ def _png_uri(path: Path) -> str:
     return "data:image/png;base64," + _b64(path)
 
 
+#: words that end in a full stop inside a sentence ("the paper's Fig. 6", "e.g. a door")
+_ABBREVIATIONS = ("fig", "figs", "eq", "eqs", "sec", "ref", "refs", "e.g", "i.e", "cf", "vs",
+                  "al", "approx", "resp", "no")
+_SENTENCE_END = re.compile(r"[.!?](?=\s+[\"'(“]?[A-Z])")
+
+
+def first_sentence(text: str) -> str:
+    """The first sentence of ``text``, ending with its full stop (or ! / ?): a ``.`` ends a
+    sentence when whitespace and an upper-case letter follow and the word before it is not one
+    of :data:`_ABBREVIATIONS` ("Fig. 6/7" and "e.g. Khatib" do not end one; "20 N. The" does);
+    a text of one sentence is returned whole, with a full stop added if it has none."""
+    text = " ".join(str(text).split())
+    for m in _SENTENCE_END.finditer(text):
+        word = re.search(r"([\w.]*)$", text[:m.start()]).group(1).lower()
+        if m.group() == "." and word in _ABBREVIATIONS:
+            continue
+        return text[:m.end()]
+    return text if not text or text[-1] in ".!?" else text + "."
+
+
 def _paragraphs(text: str) -> str:
     parts = [p.strip() for p in str(text).split("\n\n") if p.strip()]
     return "\n".join(f"<p>{html.escape(p)}</p>" for p in parts)
@@ -240,7 +261,7 @@ figcaption { color: var(--muted); font-size: 13px; margin-top: 4px; }
 .cards { display: grid; grid-template-columns: repeat(auto-fill, minmax(300px, 1fr)); gap: 18px; }
 .card { border: 1px solid var(--line); border-radius: 8px; overflow: hidden; background: #fff; }
 .card a { color: inherit; text-decoration: none; }
-.card img { width: 100%; display: block; background: #000; aspect-ratio: 4 / 3; object-fit: cover; }
+.card img { width: 100%; display: block; background: #000; aspect-ratio: 16 / 9; object-fit: cover; }
 .card .body { padding: 10px 12px 12px; }
 .card h3 { margin: 0 0 2px; font-size: 16px; color: var(--accent); }
 .card p { margin: 4px 0 8px; font-size: 13px; color: var(--muted); }
@@ -420,7 +441,8 @@ def _key_metrics(meta: Mapping, metrics: Mapping, n: int = 4) -> list[str]:
 def write_index(runs_root: str | os.PathLike, out: str | os.PathLike | None = None) -> Path:
     """Write ``runs_root/index.html`` linking every ``report.html`` below ``runs_root``.
 
-    Each run gets a card: thumbnail, title, first sentence of its description, a pass/fail badge
+    Each run gets a card: thumbnail, title, the first sentence of its description
+    (:func:`first_sentence`), a pass/fail badge
     if its metrics have ``passed``/``success``/``ok``, and its key metrics (``meta.json``
     ``key_metrics`` or the first four numeric ones).  Links and thumbnails are relative paths.
     """
@@ -446,7 +468,7 @@ def write_index(runs_root: str | os.PathLike, out: str | os.PathLike | None = No
             src = quote(os.path.relpath(thumb.resolve(), base).replace(os.sep, "/"))
             img = f"<img alt='thumbnail' loading='lazy' src='{src}'>"
         desc = str(meta.get("description", "")).strip()
-        first = re.split(r"(?<=[.!?])\s+", desc, maxsplit=1)[0] if desc else ""
+        first = first_sentence(desc) if desc else ""
         badge = ""
         for k in _VERDICT_KEYS:
             if isinstance(metrics.get(k), bool):

@@ -1,6 +1,8 @@
 """The paper's demonstrations, one module each. ``SCENARIOS`` maps a name to its module.
 
-Each scenario module defines ``NAME``, ``DESCRIPTION`` (one paragraph), ``DURATION`` (s), ``OPTIONS``
+Each scenario module defines ``NAME``, ``DESCRIPTION`` (one paragraph), ``DURATION`` (s),
+``KEY_METRICS`` (the keys of its metrics that its card in ``runs/index.html`` shows, in that
+order: ``finish_run`` writes them into ``meta.json``), ``OPTIONS``
 (``-o key=value`` schema: ``key → _validate.Num(...) | OneOf(...) | str``, checked before a run),
 ``session(cfg: RunConfig)`` — the scenario as a :class:`~opspace.session.Session` (``step``,
 ``record``, ``metrics``, ``dt``; its ``steps`` the default number of steps of ``cfg``'s

@@ -48,6 +48,9 @@ def finish_run(cfg: RunConfig, *, plant: Plant, recorder: Recorder, metrics: dic
                variant_loops: Mapping[str, LoopTime] | None = None) -> Path:
     """Write the run folder (scene, log, metrics, meta, plots, video, report) and return it.
 
+    ``meta.json`` holds ``name``, ``description``, the parameters, ``plots`` and the scenario's
+    ``KEY_METRICS`` (``key_metrics``: what its card in the index shows).
+
     The only place real-time factors are computed: for each ``suffix → loop`` of ``loops``
     (:func:`~opspace.session.servo_loop`'s times; suffix ``""`` is the run's own loop)
     ``realtime_factor{_suffix}`` = simulated / wall time and ``realtime_factor_cpu{_suffix}`` =
@@ -70,12 +73,20 @@ def finish_run(cfg: RunConfig, *, plant: Plant, recorder: Recorder, metrics: dic
     plain = {k: _plain(v) for k, v in metrics.items()}
     (out / "metrics.json").write_text(json.dumps(plain, indent=2, sort_keys=True) + "\n")
     meta = {"scenario": name, "description": description,
-            "parameters": {"seed": cfg.seed, "duration_s": sim_time, **params}, "plots": plots}
+            "parameters": {"seed": cfg.seed, "duration_s": sim_time, **params}, "plots": plots,
+            "key_metrics": key_metrics(name)}
     (out / "meta.json").write_text(json.dumps(meta, indent=2, default=_plain) + "\n")
     from opspace.report import build_report
 
     build_report(out, video=cfg.video)
     return out
+
+
+def key_metrics(name: str) -> list[str]:
+    """The ``KEY_METRICS`` of scenario ``name`` (``[]`` for a name that is not a scenario)."""
+    from opspace import scenarios  # the package imports this module
+
+    return list(scenarios.get(name).KEY_METRICS) if name in scenarios.names() else []
 
 
 def _realtime_factors(loop: LoopTime, suffix: str = "") -> dict:

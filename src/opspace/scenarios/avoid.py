@@ -23,6 +23,7 @@ DESCRIPTION = (
     "as a joint-space task, arm posture and obstacle potential in the null space). When platform "
     "2 has passed, the internal forces pull the strip back to the straight line.")
 DURATION = 18.0
+KEY_METRICS = ("min_clearance_m", "goal_reached", "time_to_goal_s", "straightened_deviation_m")
 #: ``-o key=value`` options and their valid values (checked before a run)
 OPTIONS = {"method": OneOf(*METHODS), "task": OneOf("transport", "manipulation"),
            "crossing_x": Num(-4.0, 4.0), "speed2": Num(0.0, 5.0, lo_open=True),

@@ -19,6 +19,7 @@ DESCRIPTION = (
     "The strip is deformed by all of them at 200 Hz; configurations are inserted and removed to "
     "keep the tunnel connected; a failure stops the robot and asks RRT-Connect for a new path.")
 DURATION = 40.0
+KEY_METRICS = ("min_clearance_m", "contacts", "goal_reached", "time_to_goal_s")
 #: ``-o key=value`` options and their valid values (checked before a run)
 OPTIONS = {"method": OneOf(*METHODS)}
 N_OBSTACLES = 12

@@ -19,6 +19,7 @@ DESCRIPTION = (
     "over the robot's reaction and stopping time, the robot's reaction distance and its stopping "
     "distance at its braking deceleration.")
 DURATION = 24.0
+KEY_METRICS = ("min_human_distance_m", "speed_scale_min", "goal_reached", "time_to_goal_s")
 #: ``-o key=value`` options and their valid values (checked before a run)
 OPTIONS = {"method": OneOf(*METHODS), "crossing_x": Num(-4.0, 4.0),
            "speed": Num(0.0, 5.0, lo_open=True), "t_cross": Num(0.0, 1e4)}

@@ -30,6 +30,7 @@ DESCRIPTION = (
     "the opening door. Interaction forces are the plant's (exact wrist wrench, tool weight "
     "removed).")
 DURATION = 16.0  # s
+KEY_METRICS = ("door_opened", "door_angle_max_deg", "time_to_80deg_s", "interaction_force_peak_n")
 #: ``-o key=value`` options and their valid values (checked before a run)
 OPTIONS = {}
 TARGET_DEG = 90.0

@@ -62,6 +62,7 @@ DESCRIPTION = (
     "posture behaviours; dynamic consistency of every level is measured in the plant during "
     "the run.")
 DURATION = 10.0
+KEY_METRICS = ("hands_carry_rms_err_m", "gaze_carry_rms_err_rad", "torso_tilt_max_rad", "self_contact_steps")
 #: ``-o key=value`` options and their valid values (checked before a run)
 OPTIONS = {"hierarchy": OneOf("levels", "paper")}
 

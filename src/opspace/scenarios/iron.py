@@ -32,6 +32,7 @@ PUSH = 30.0  # N
 STROKE_SPEED = 0.15  # m/s
 RAMP = 0.5  # s
 DURATION = 32.0  # s (each configuration)
+KEY_METRICS = ("normal_force_rms_err_n", "path_rms_m", "path_done", "contact_losses")
 #: ``-o key=value`` options and their valid values (checked before a run)
 OPTIONS = {"surface": OneOf("cloth", "board")}
 SETTLE = 0.3  # s after each touchdown excluded from the force-tracking error

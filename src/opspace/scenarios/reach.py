@@ -20,6 +20,7 @@ DESCRIPTION = (
     "consistent null space (macro/mini coordination), so the base carries the effector beyond "
     "the arm's reach while the effector task stays decoupled.")
 DURATION = 10.0
+KEY_METRICS = ("ee_max_err_m", "ee_rms_err_m", "base_travel_m", "max_torque_ratio")
 #: ``-o key=value`` options and their valid values (checked before a run)
 OPTIONS = {}
 MOVE = np.array([2.0, 0.8, 0.0])  # effector displacement (m)

@@ -28,6 +28,7 @@ LANE_SPEED = 0.30  # m/s
 RAMP = 0.6  # s
 HOVER = 0.012  # m above the floor at the start
 DURATION = 57.0  # s: tare 0.15 + approach ~2 + path ~52 + lift 1.3
+KEY_METRICS = ("normal_force_rms_err_n", "coverage", "path_rms_m", "contact_losses")
 #: ``-o key=value`` options and their valid values (checked before a run)
 OPTIONS = {}
 SETTLE = 0.3  # s after each touchdown excluded from the force-tracking error (the ramp-in)

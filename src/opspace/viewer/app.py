@@ -17,7 +17,6 @@ from __future__ import annotations
 import base64
 import math
 import queue
-import re
 import threading
 import time
 from collections import deque
@@ -290,11 +289,10 @@ class _ViewerBase:
 
     # ---- gui
     def add_about(self, name: str, description: str, extras: bool, **legend) -> None:
+        from opspace.report.html import first_sentence
+
         gui = self.server.gui
-        # the first sentence (not cut at "Fig. 6" or "e.g. x": the next one starts uppercase)
-        first = re.split(r"\.\s+(?=[A-Z])", description.strip(), maxsplit=1)[0].rstrip(".") \
-            if description else ""
-        gui.add_markdown(f"### {name}\n{first}.")
+        gui.add_markdown(f"### {name}\n{first_sentence(description) if description else ''}")
         with gui.add_folder("What you see", expand_by_default=True):
             gui.add_html(legend_html(self.scene, extras, **legend))
         with gui.add_folder("About this scenario", expand_by_default=False):
