@@ -133,5 +133,9 @@ class VideoPool:
     def __enter__(self) -> VideoPool:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, exc_type, *exc) -> None:
+        if exc_type is not None:  # the caller failed (or Ctrl-C): drop the videos not started
+            for f in self.futures:
+                f.cancel()
+            self.futures = [f for f in self.futures if not f.cancelled()]
         self.close()
