@@ -246,7 +246,7 @@ code { font: 13px/1.4 ui-monospace,SFMono-Regular,Menlo,Consolas,monospace; }
 table { border-collapse: collapse; font-size: 14px; }
 th, td { text-align: left; padding: 4px 14px 4px 8px; border-bottom: 1px solid var(--line); }
 th { background: var(--panel); font-weight: 600; }
-td.num { font-variant-numeric: tabular-nums; text-align: right; }
+td.num { font-variant-numeric: tabular-nums; text-align: right; white-space: nowrap; }
 td.unit { color: var(--muted); }
 td.pass { color: var(--pass); font-weight: 600; }
 td.fail { color: var(--fail); font-weight: 600; }

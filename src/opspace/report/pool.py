@@ -127,6 +127,8 @@ class VideoPool:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._stop.set()
             self._reader.join(5)
+            self._queue.close()
+            self._queue.join_thread()
             self.bar.close()
         return paths
 

@@ -40,7 +40,7 @@ DESCRIPTION = (
     "1996): each robot servoes the load through its own grasp at 1 kHz and only object-level "
     "messages pass between the robots, at 1000/100/20 Hz with 0/10/50 ms latency.")
 DURATION = 6.5
-KEY_METRICS = ("object_pos_rms_m", "object_rot_rms_rad", "internal_force_rms_err_n", "load_dropped")
+KEY_METRICS = ("object_pos_rms_m", "object_rot_rms_rad", "internal_force_rms_err_n", "grasp_force_peak_n")
 OPTIONS = TEAM_OPTIONS  # -o key=value: the cooperation scenarios' options
 HEADLINE = "decentralized_100hz_10ms"
 LIFT = 0.10  # m

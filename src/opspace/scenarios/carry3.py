@@ -28,7 +28,7 @@ DESCRIPTION = (
     "while turning it 0.3 rad — centralized, and decentralized with object-level messages at "
     "1000/100/20 Hz.")
 DURATION = 5.5
-KEY_METRICS = ("object_pos_rms_m", "object_rot_rms_rad", "internal_force_rms_err_n", "load_dropped")
+KEY_METRICS = ("object_pos_rms_m", "object_rot_rms_rad", "internal_force_rms_err_n", "grasp_force_peak_n")
 OPTIONS = TEAM_OPTIONS  # -o key=value: the cooperation scenarios' options
 HEADLINE = "decentralized_100hz_10ms"
 PATH = [(0.0, (0.0, 0.0, 0.0), 0.0), (1.0, (0.0, 0.0, 0.10), 0.0),

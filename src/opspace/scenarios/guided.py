@@ -35,7 +35,7 @@ DESCRIPTION = (
     "holds the person's force under 40 N: the person moves ~200 kg of robots and load with a "
     "few newtons.")
 DURATION = 11.0
-KEY_METRICS = ("human_force_rms_n", "human_force_peak_n", "internal_force_rms_err_n", "load_dropped")
+KEY_METRICS = ("human_force_rms_n", "human_force_peak_n", "internal_force_rms_err_n", "grasp_force_peak_n")
 OPTIONS = TEAM_OPTIONS  # -o key=value: the cooperation scenarios' options
 HEADLINE = "decentralized_100hz_10ms"
 HANDLE = (0.0, 0.30, 0.0)  # m, in the load's frame: the side facing +y
