@@ -266,6 +266,7 @@ figcaption { color: var(--muted); font-size: 13px; margin-top: 4px; }
 .card h3 { margin: 0 0 2px; font-size: 16px; color: var(--accent); }
 .card p { margin: 4px 0 8px; font-size: 13px; color: var(--muted); }
 .card table { font-size: 12.5px; width: 100%; }
+.card td { padding: 3px 5px 3px 4px; }
 .badge { display: inline-block; padding: 0 7px; border-radius: 10px; font-size: 12px; color: #fff; }
 .badge.pass { background: var(--pass); } .badge.fail { background: var(--fail); }
 a { color: var(--accent); }
