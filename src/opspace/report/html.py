@@ -41,11 +41,13 @@ __all__ = [
     "UNIT_SUFFIXES",
     "unit_of",
     "format_value",
+    "first_sentence",
     "read_meta",
     "read_metrics",
     "write_report",
     "write_index",
     "build_report",
+    "video_options",
 ]
 
 REPORT_NAME = "report.html"
@@ -161,6 +163,26 @@ def _png_uri(path: Path) -> str:
     return "data:image/png;base64," + _b64(path)
 
 
+#: words that end in a full stop inside a sentence ("the paper's Fig. 6", "e.g. a door")
+_ABBREVIATIONS = ("fig", "figs", "eq", "eqs", "sec", "ref", "refs", "e.g", "i.e", "cf", "vs",
+                  "al", "approx", "resp", "no")
+_SENTENCE_END = re.compile(r"[.!?](?=\s+[\"'(“]?[A-Z])")
+
+
+def first_sentence(text: str) -> str:
+    """The first sentence of ``text``, ending with its full stop (or ! / ?): a ``.`` ends a
+    sentence when whitespace and an upper-case letter follow and the word before it is not one
+    of :data:`_ABBREVIATIONS` ("Fig. 6/7" and "e.g. Khatib" do not end one; "20 N. The" does);
+    a text of one sentence is returned whole, with a full stop added if it has none."""
+    text = " ".join(str(text).split())
+    for m in _SENTENCE_END.finditer(text):
+        word = re.search(r"([\w.]*)$", text[:m.start()]).group(1).lower()
+        if m.group() == "." and word in _ABBREVIATIONS:
+            continue
+        return text[:m.end()]
+    return text if not text or text[-1] in ".!?" else text + "."
+
+
 def _paragraphs(text: str) -> str:
     parts = [p.strip() for p in str(text).split("\n\n") if p.strip()]
     return "\n".join(f"<p>{html.escape(p)}</p>" for p in parts)
@@ -224,7 +246,7 @@ code { font: 13px/1.4 ui-monospace,SFMono-Regular,Menlo,Consolas,monospace; }
 table { border-collapse: collapse; font-size: 14px; }
 th, td { text-align: left; padding: 4px 14px 4px 8px; border-bottom: 1px solid var(--line); }
 th { background: var(--panel); font-weight: 600; }
-td.num { font-variant-numeric: tabular-nums; text-align: right; }
+td.num { font-variant-numeric: tabular-nums; text-align: right; white-space: nowrap; }
 td.unit { color: var(--muted); }
 td.pass { color: var(--pass); font-weight: 600; }
 td.fail { color: var(--fail); font-weight: 600; }
@@ -239,11 +261,12 @@ figcaption { color: var(--muted); font-size: 13px; margin-top: 4px; }
 .cards { display: grid; grid-template-columns: repeat(auto-fill, minmax(300px, 1fr)); gap: 18px; }
 .card { border: 1px solid var(--line); border-radius: 8px; overflow: hidden; background: #fff; }
 .card a { color: inherit; text-decoration: none; }
-.card img { width: 100%; display: block; background: #000; aspect-ratio: 4 / 3; object-fit: cover; }
+.card img { width: 100%; display: block; background: #000; aspect-ratio: 16 / 9; object-fit: cover; }
 .card .body { padding: 10px 12px 12px; }
 .card h3 { margin: 0 0 2px; font-size: 16px; color: var(--accent); }
 .card p { margin: 4px 0 8px; font-size: 13px; color: var(--muted); }
 .card table { font-size: 12.5px; width: 100%; }
+.card td { padding: 3px 5px 3px 4px; }
 .badge { display: inline-block; padding: 0 7px; border-radius: 10px; font-size: 12px; color: #fff; }
 .badge.pass { background: var(--pass); } .badge.fail { background: var(--fail); }
 a { color: var(--accent); }
@@ -273,7 +296,8 @@ def _thumbnail(run_dir: Path, make: bool, camera=None) -> Path | None:
     if not ((run_dir / "scene.xml").is_file() and (run_dir / "log.npz").is_file()):
         return None
     try:
-        return render_frame(run_dir, path, camera=camera)
+        kw = {"camera": camera} if camera is not None else {}
+        return render_frame(run_dir, path, at_time=_midpoint(run_dir), **kw)
     except Exception as exc:  # e.g. no OpenGL on this machine: report without a picture
         warnings.warn(f"no thumbnail for {run_dir}: {exc}", RuntimeWarning, stacklevel=3)
         return None
@@ -418,7 +442,8 @@ def _key_metrics(meta: Mapping, metrics: Mapping, n: int = 4) -> list[str]:
 def write_index(runs_root: str | os.PathLike, out: str | os.PathLike | None = None) -> Path:
     """Write ``runs_root/index.html`` linking every ``report.html`` below ``runs_root``.
 
-    Each run gets a card: thumbnail, title, first sentence of its description, a pass/fail badge
+    Each run gets a card: thumbnail, title, the first sentence of its description
+    (:func:`first_sentence`), a pass/fail badge
     if its metrics have ``passed``/``success``/``ok``, and its key metrics (``meta.json``
     ``key_metrics`` or the first four numeric ones).  Links and thumbnails are relative paths.
     """
@@ -444,7 +469,7 @@ def write_index(runs_root: str | os.PathLike, out: str | os.PathLike | None = No
             src = quote(os.path.relpath(thumb.resolve(), base).replace(os.sep, "/"))
             img = f"<img alt='thumbnail' loading='lazy' src='{src}'>"
         desc = str(meta.get("description", "")).strip()
-        first = re.split(r"(?<=[.!?])\s+", desc, maxsplit=1)[0] if desc else ""
+        first = first_sentence(desc) if desc else ""
         badge = ""
         for k in _VERDICT_KEYS:
             if isinstance(metrics.get(k), bool):
@@ -478,6 +503,18 @@ def write_index(runs_root: str | os.PathLike, out: str | os.PathLike | None = No
 # --------------------------------------------------------------------------------------------
 
 
+def video_options(run_dir: str | os.PathLike, **overrides) -> dict:
+    """Keyword arguments of :func:`opspace.report.video.render_video` for ``run_dir``: each of
+    ``overrides`` that is not None, else ``meta.json["video"]``'s value, else left out (the
+    function's default).  ConfigError for an unknown key of ``meta.json["video"]``."""
+    cfg = dict(read_meta(run_dir).get("video", {}))
+    unknown = set(cfg) - {"camera", "fps", "width", "height", "max_seconds", "speed"}
+    if unknown:
+        raise ConfigError(f"meta.json 'video' has unknown keys {sorted(unknown)}")
+    kw = {k: (v if v is not None else cfg.get(k)) for k, v in {**cfg, **overrides}.items()}
+    return {k: v for k, v in kw.items() if v is not None}
+
+
 def build_report(
     run_dir: str | os.PathLike,
     *,
@@ -492,24 +529,27 @@ def build_report(
     """Plots, thumbnail, video (if ``video``) and ``report.html`` of one run; returns the page.
 
     Arguments left at None take ``meta.json["video"]`` values, then the defaults of
-    :func:`opspace.report.video.render_video` (30 fps, 640 × 480, automatic camera, whole run,
-    real time).
+    :func:`opspace.report.video.render_video` (25 fps, 640 × 360, the robots framed over the
+    whole run, real time).  The thumbnail (the video's poster and the index card's picture) is
+    the state halfway through the run, the robots framed as they are then.
     """
     from opspace.report.plots import make_plots
     from opspace.report.video import THUMBNAIL_NAME, render_frame, render_video
 
     run_dir = Path(run_dir)
-    cfg = dict(read_meta(run_dir).get("video", {}))
-    unknown = set(cfg) - {"camera", "fps", "width", "height", "max_seconds", "speed"}
-    if unknown:
-        raise ConfigError(f"meta.json 'video' has unknown keys {sorted(unknown)}")
-    args = {"fps": fps, "width": width, "height": height, "camera": camera,
-            "max_seconds": max_seconds, "speed": speed}
-    kw = {k: (v if v is not None else cfg.get(k)) for k, v in args.items()}
-    kw = {k: v for k, v in kw.items() if v is not None}
+    kw = video_options(run_dir, fps=fps, width=width, height=height, camera=camera,
+                       max_seconds=max_seconds, speed=speed)
     make_plots(run_dir)
     size = {k: kw[k] for k in ("width", "height", "camera") if k in kw}
-    render_frame(run_dir, run_dir / THUMBNAIL_NAME, **size)
+    render_frame(run_dir, run_dir / THUMBNAIL_NAME, at_time=_midpoint(run_dir), **size)
     if video:
         render_video(run_dir, **kw)
     return write_report(run_dir)
+
+
+def _midpoint(run_dir: Path) -> float | None:
+    """The time [s] halfway through the run's log (None if it has no time)."""
+    from opspace.report.video import load_log
+
+    t = load_log(run_dir, ("time",)).get("time")
+    return None if t is None or not np.size(t) else float(0.5 * (t.reshape(-1)[0] + t.reshape(-1)[-1]))

@@ -48,6 +48,9 @@ def finish_run(cfg: RunConfig, *, plant: Plant, recorder: Recorder, metrics: dic
                variant_loops: Mapping[str, LoopTime] | None = None) -> Path:
     """Write the run folder (scene, log, metrics, meta, plots, video, report) and return it.
 
+    ``meta.json`` holds ``name``, ``description``, the parameters, ``plots`` and the scenario's
+    ``KEY_METRICS`` (``key_metrics``: what its card in the index shows).
+
     The only place real-time factors are computed: for each ``suffix → loop`` of ``loops``
     (:func:`~opspace.session.servo_loop`'s times; suffix ``""`` is the run's own loop)
     ``status`` is ``"completed"``, or ``"interrupted"`` when Ctrl-C ended the run early
@@ -72,7 +75,8 @@ def finish_run(cfg: RunConfig, *, plant: Plant, recorder: Recorder, metrics: dic
         metrics["variants"][vname].update(_realtime_factors(loop))
     (out / "metrics.json").write_text(json.dumps(plain(metrics), indent=2, sort_keys=True) + "\n")
     meta = {"scenario": name, "description": description,
-            "parameters": {"seed": cfg.seed, "duration_s": sim_time, **params}, "plots": plots}
+            "parameters": {"seed": cfg.seed, "duration_s": sim_time, **params}, "plots": plots,
+            "key_metrics": key_metrics(name)}
     (out / "meta.json").write_text(json.dumps(meta, indent=2, default=plain) + "\n")
     from opspace.report import build_report
 
@@ -108,6 +112,13 @@ def mark_ended(out: Path, name: str, status: str) -> None:
     f = Path(out) / "metrics.json"
     if f.is_file() and json.loads(f.read_text()).get("status") == "running":
         f.write_text(json.dumps({"scenario": name, "status": status}) + "\n")
+
+
+def key_metrics(name: str) -> list[str]:
+    """The ``KEY_METRICS`` of scenario ``name`` (``[]`` for a name that is not a scenario)."""
+    from opspace import scenarios  # the package imports this module
+
+    return list(scenarios.get(name).KEY_METRICS) if name in scenarios.names() else []
 
 
 def _realtime_factors(loop: LoopTime, suffix: str = "") -> dict:
