@@ -21,6 +21,7 @@ The controller sees its robot only through its :class:`RobotPort`; obstacles onl
 
 from __future__ import annotations
 
+import bisect
 import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -29,6 +30,7 @@ import mujoco
 import numpy as np
 
 from opspace import robots
+from opspace.behaviors.base import Behavior
 from opspace.errors import ConfigError, FrameNotFoundError, StateError
 from opspace.recipes import ARM, Q_ARM, avoidance_controller
 from opspace.scenarios._run import RunConfig, finish_run
@@ -42,7 +44,7 @@ from opspace.strips.perception import ClearanceMonitor, Perception
 from opspace.strips.planner import RRTConnect, straight_line
 from opspace.strips.strip import ElasticStrip, FrameTask, JointTask, StripParams
 
-__all__ = ["Mover", "AvoidSpec", "AvoidanceSession", "Follower", "run_avoidance", "METHODS",
+__all__ = ["Mover", "Rates", "AvoidSpec", "AvoidanceSession", "Follower", "run_avoidance", "METHODS",
            "platform_strip"]
 
 METHODS = ("strip", "plan", "potential")
@@ -60,13 +62,60 @@ class Mover:
     def __post_init__(self):
         self.times = np.asarray(self.times, float)
         self.points = np.asarray(self.points, float)
-        self._cols = [np.ascontiguousarray(self.points[:, k]) for k in range(self.points.shape[1])]
+        if self.times.ndim != 1 or self.points.shape[:1] != self.times.shape \
+                or not np.all(np.diff(self.times) > 0):
+            raise ConfigError(f"Mover {self.name!r}: times must increase, one per point; got "
+                              f"{self.times.shape} times, {self.points.shape} points")
+        self._t = self.times.tolist()  # for bisect: the servo loop asks once per period
 
     def at(self, t: float) -> np.ndarray:
-        return np.array([np.interp(t, self.times, c) for c in self._cols])
+        """The pose at ``t``: ``p_k + (t − t_k)/(t_{k+1} − t_k) (p_{k+1} − p_k)`` on the segment
+        ``t_k ≤ t < t_{k+1}``; the first / last point outside ``[t_0, t_m]``."""
+        k = bisect.bisect_right(self._t, t)
+        if k == 0:
+            return self.points[0].copy()
+        if k == len(self._t):
+            return self.points[-1].copy()
+        t0, t1 = self._t[k - 1], self._t[k]
+        return self.points[k - 1] + (t - t0) / (t1 - t0) * (self.points[k] - self.points[k - 1])
 
     def velocity(self, t: float, h: float = 1e-3) -> np.ndarray:
         return (self.at(t + h) - self.at(t - h)) / (2 * h)
+
+
+@dataclass(frozen=True)
+class Rates:
+    """How often each part of an avoidance run runs (Hz). The servo — the whole-body controller,
+    the other platform's servo, the world's movers and the plant — runs at the plant's rate
+    (1 kHz); the others every ``servo / rate`` periods, holding their last result in between:
+
+    - ``strip``: the elastic strip's update (the executor advances the robot's reference along
+      it every servo period);
+    - ``perception``: the robot senses the obstacles (:class:`Perception`); the strip and the
+      arm's obstacle potential use the latest sensing, at most ``1 / perception`` s old;
+    - ``clearance``: the run's own measurement of the robot–obstacle clearance from MuJoCo
+      geometry (:class:`ClearanceMonitor`; a metric, not seen by the robot). Contacts are
+      counted every servo period."""
+
+    strip: float = 100.0
+    perception: float = 50.0
+    clearance: float = 100.0
+
+    def periods(self, dt: float) -> dict[str, int]:
+        """Servo periods per period of each rate, for the servo period ``dt`` (s)."""
+        out = {}
+        for name in ("strip", "perception", "clearance"):
+            hz = getattr(self, name)
+            k = 1.0 / (hz * dt) if np.isfinite(hz) and hz > 0 else 0.0
+            if k < 1.0 - 1e-9 or abs(k - round(k)) > 1e-6:
+                raise ConfigError(f"Rates.{name} must divide the servo rate {1 / dt:g} Hz into "
+                                  f"whole periods, got {hz!r} Hz")
+            out[name] = int(round(k))
+        return out
+
+    def hz(self, dt: float) -> dict[str, float]:
+        """The rates as run (Hz), with the servo's: for metrics.json."""
+        return {"servo": 1.0 / dt, **{k: 1.0 / (n * dt) for k, n in self.periods(dt).items()}}
 
 
 @dataclass
@@ -87,6 +136,7 @@ class AvoidSpec:
     room_size: tuple = (8.0, 6.0)
     task: str = "transport"  # or "manipulation": the effector keeps its path, base and elbow dodge
     plan_margin: float | None = 0.2  # clearance the global planner's paths keep (m)
+    rates: Rates = field(default_factory=Rates)
 
 
 def platform_strip(model, start, goal, params: StripParams, kin=None):
@@ -112,6 +162,29 @@ def _planner(room, seed):
     scale = np.r_[1.0, 1.0, 0.4, np.zeros(6)]
     return RRTConnect(lo, hi, act, step=0.4, resolution=0.08, scale=scale, seed=seed,
                       max_iterations=1500)
+
+
+class _Held(Behavior):
+    """A posture potential evaluated at a lower rate and held in between (zero-order hold): the
+    arm's obstacle potential ``V_obstacle``, whose obstacles are sensed at the perception rate,
+    is evaluated when they are (at the robot's state then) and its ``V`` (J) and ``∇V`` (nv,)
+    are held until the next sensing. Over one 20 ms period the robot's control points move
+    ≤ 1 cm (0.5 m/s), a change of ``k_r`` × 1 cm = 4 N of the 400 N/m potential's force."""
+
+    def __init__(self, behaviour: Behavior):
+        self.behaviour = behaviour
+        self.name = f"{behaviour.name} (held)"
+        self._V, self._g = 0.0, np.zeros(0)
+
+    def refresh(self, data) -> None:
+        self._V = self.behaviour.potential(data)
+        self._g = self.behaviour.gradient(data)
+
+    def potential(self, data) -> float:  # noqa: ARG002 - the value held
+        return self._V
+
+    def gradient(self, data) -> np.ndarray:  # noqa: ARG002 - the value held
+        return self._g.copy()
 
 
 DRAG_BANDWIDTH = 4.0  # rad/s: a dragged thing follows the dragged point, critically damped
@@ -218,10 +291,12 @@ class AvoidanceSession:
         self.drags: dict[str, Follower] = {}
         self._move_world(0.0)
         mujoco.mj_forward(m, d)
+        self.every = spec.rates.periods(plant.dt)  # servo periods per strip/perception/clearance
+        self.obstacles = self._perceive()  # the latest sensing (held between perceptions)
 
         self.executor = executor = StripExecutor(
-            strip, self._perceive, planner=_planner(spec.room_size, int(seed)), speed=spec.speed,
-            accel=0.5, decel=1.0, update_every=5, dt=plant.dt,
+            strip, self._sensed, planner=_planner(spec.room_size, int(seed)), speed=spec.speed,
+            accel=0.5, decel=1.0, update_every=self.every["strip"], dt=plant.dt,
             ssm=SpeedSeparation() if spec.ssm else None, start_delay=0.5,
             plan_margin=spec.plan_margin)
         self._ssm0 = executor.ssm
@@ -231,6 +306,12 @@ class AvoidanceSession:
         self.manip = spec.task == "manipulation"
         self.ctl, self.base_task, self.avoid, self.nominal = avoidance_controller(
             model, kin, np.r_[spec.start, Q_ARM], manipulation=self.manip)
+        # the arm's obstacle potential at the perception rate, held in between
+        posture = self.ctl.tasks[-1]
+        self._held = _Held(self.avoid)
+        posture.behaviors[posture.behaviors.index(self.avoid)] = self._held
+        self.avoid.set_obstacles(self.obstacles)
+        self._held.refresh(self.ctl.data.update(self.port.q(), self.port.v()))
 
         self.duration = float(duration or spec.duration)
         self.steps = int(round(self.duration / plant.dt))
@@ -255,7 +336,12 @@ class AvoidanceSession:
 
     # ---------------------------------------------------------------- the world
     def _perceive(self):
+        """The robot senses the obstacles now (:class:`Perception` of the plant's data)."""
         return self.perception(self.plant.data)
+
+    def _sensed(self):
+        """The latest sensing (:attr:`obstacles`, at most one perception period old)."""
+        return self.obstacles
 
     def _move_world(self, t: float) -> None:
         d, dt = self.plant.data, self.plant.dt
@@ -339,6 +425,9 @@ class AvoidanceSession:
             self.port2.apply(self.p2.compute(self.port2.q(), self.port2.v(), qd2, vd2))
         if self._ssm0 is not None and self.drags:
             self._ssm_speed()
+        sense = i % self.every["perception"] == 0
+        if sense:
+            self.obstacles = self._perceive()
         q, v = self.port.q(), self.port.v()
         if self.modify:
             q_ref, qd_ref = ex.step(q)
@@ -351,8 +440,6 @@ class AvoidanceSession:
             if self.method == "potential":
                 q_ref = q_ref.copy()
                 q_ref[:3] += self.pf_offset
-        if ex.tick % 10 == 1:
-            self.avoid.set_obstacles(self._perceive())
         if self.manip:
             stq = kin.forward(q_ref)
             x_d, R_d = kin.frame_poses(stq, "ee")
@@ -363,9 +450,12 @@ class AvoidanceSession:
         else:
             self.base_task.set_target(q_ref[:3], qd_ref[:3])
         tau = self.ctl.compute(q, v)
+        if sense:  # the arm's obstacle potential for the next period, at the state now
+            self.avoid.set_obstacles(self.obstacles)
+            self._held.refresh(self.ctl.data)
         self.port.apply(tau)
         d = plant.data
-        if i % 5 == 0:
+        if i % self.every["clearance"] == 0:
             self.clear_now = self.monitor.distance(d)
         if self.rec is not None and i % self.snap_every == 0 and self.modify:
             self.snapshots.append(self.strip.Q[:, :2].copy())
@@ -390,7 +480,7 @@ class AvoidanceSession:
         return self.last if self.rec is None else self.rec.sample(self.last)
 
     def _potential_field(self, q_ref) -> None:
-        obs = self._perceive()
+        obs = self.obstacles
         kin, params = self.kin, self.params
         q = q_ref.copy()
         q[:3] += self.pf_offset
@@ -410,6 +500,8 @@ class AvoidanceSession:
         m = _metrics(self.rec.log(), self.spec, self.executor, self.update_ms, self.reached_t,
                      self.params, self.monitor, self.plant.data)
         m["hull_spheres"] = int(self.kin.P)
+        # the multi-rate loop as run (Rates): servo, strip, perception, clearance measurement
+        m.update({f"{k}_rate_hz": v for k, v in self.spec.rates.hz(self.plant.dt).items()})
         # volume(hull ∪ links) / volume(links), Monte Carlo with a fixed seed
         m["hull_volume_ratio"] = float(self.kin.hull.tightness(n_samples=4000, seed=0).ratio)
         return m
@@ -435,7 +527,7 @@ class AvoidanceSession:
                    params={"method": self.method, "speed_m_s": spec.speed, "k_c": params.k_c,
                            "k_r": params.k_r, "d0_m": params.d0, "d0_human_m": params.d0_human,
                            "d_min_m": params.d_min, "spacing_m": params.spacing,
-                           "strip_rate_hz": 1.0 / (self.executor.update_every * self.plant.dt),
+                           **{f"{k}_rate_hz": v for k, v in spec.rates.hz(self.plant.dt).items()},
                            "hull_spheres": kin.P, "ssm": spec.ssm},
                    plots=plots, loops={"": loop})
         return metrics
