@@ -102,3 +102,50 @@ def test_the_strip_bends_around_platform_2_and_straightens_after(tmp_path):
     u = ab / np.linalg.norm(ab)
     r = xy1[k:] - a
     assert np.abs(r[:, 0] * u[1] - r[:, 1] * u[0]).max() < 0.1  # distance from the line a → goal
+
+
+def test_the_loop_runs_at_its_declared_rates(avoid_run):
+    """Strip, perception and clearance measurement run every servo/rate periods: over 2.5 s at
+    1 kHz the strip updated 2.5 × its rate times, perception ran at its rate (the velocity
+    estimator's samples), and metrics.json states the rates as run."""
+    from opspace.scenarios import avoid
+    from opspace.strips.scenario import AvoidanceSession
+
+    out, m = avoid_run
+    metrics = json.loads((out / "metrics.json").read_text())
+    sp = avoid.spec(0)
+    assert metrics["servo_rate_hz"] == pytest.approx(1000.0)
+    for k in ("strip", "perception", "clearance"):
+        assert metrics[f"{k}_rate_hz"] == pytest.approx(getattr(sp.rates, k))
+    s = AvoidanceSession(sp, duration=0.5)
+    sensed = []
+    s._perceive = (lambda f: lambda: sensed.append(s.plant.time) or f())(s._perceive)
+    for _ in range(s.steps):
+        s.step()
+    assert len(s.executor.log.update_s) == pytest.approx(0.5 * sp.rates.strip, abs=1)
+    np.testing.assert_allclose(np.diff(sensed), 1.0 / sp.rates.perception, atol=1e-9)
+
+
+def test_rates_must_divide_the_servo_rate():
+    from opspace.strips.scenario import Rates
+
+    assert Rates(strip=250.0).periods(0.001)["strip"] == 4
+    for bad in (300.0, 2000.0, 0.0, float("nan")):
+        with pytest.raises(ConfigError, match="Rates.strip"):
+            Rates(strip=bad).periods(0.001)
+
+
+def test_mover_is_the_piecewise_linear_interpolation_and_its_slope():
+    from opspace.strips.scenario import Mover
+
+    mv = Mover("m", [0.0, 1.0, 3.0], [[0.0, 1.0, 2.0], [2.0, 1.0, 0.0], [2.0, 5.0, 1.0]])
+    ts = np.linspace(-1.0, 4.0, 1001)
+    got = np.array([mv.at(t) for t in ts])
+    want = np.stack([np.interp(ts, mv.times, mv.points[:, k]) for k in range(3)], axis=1)
+    np.testing.assert_allclose(got, want, atol=1e-14)
+    h = 1e-6  # central differences away from the breakpoints
+    for t in ts[(np.abs(ts[:, None] - mv.times).min(axis=1) > 1e-3)]:
+        np.testing.assert_allclose(mv.velocity(t), (mv.at(t + h) - mv.at(t - h)) / (2 * h),
+                                   atol=1e-7)
+    with pytest.raises(ConfigError, match="times must increase"):
+        Mover("m", [0.0, 0.0], [[0.0], [1.0]])

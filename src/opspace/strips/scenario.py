@@ -79,8 +79,13 @@ class Mover:
         t0, t1 = self._t[k - 1], self._t[k]
         return self.points[k - 1] + (t - t0) / (t1 - t0) * (self.points[k] - self.points[k - 1])
 
-    def velocity(self, t: float, h: float = 1e-3) -> np.ndarray:
-        return (self.at(t + h) - self.at(t - h)) / (2 * h)
+    def velocity(self, t: float) -> np.ndarray:
+        """The derivative of :meth:`at`: the slope of the segment ``t_k ≤ t < t_{k+1}``, zero
+        outside ``[t_0, t_m)``."""
+        k = bisect.bisect_right(self._t, t)
+        if k == 0 or k == len(self._t):
+            return np.zeros(self.points.shape[1])
+        return (self.points[k] - self.points[k - 1]) / (self._t[k] - self._t[k - 1])
 
 
 @dataclass(frozen=True)
