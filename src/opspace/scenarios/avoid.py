@@ -18,8 +18,8 @@ DESCRIPTION = (
     "task: the strip's modification is projected so that the arm joints never change, only the "
     "base path bends). Platform 2 crosses the line. The strip — protective hulls of spheres on "
     "every link, bubbles of free space forming the elastic tunnel, internal contraction and "
-    "external repulsion mapped through the control points' Jacobians — is updated at 200 Hz "
-    "against platform 2's hull as perceived; the whole-body controller tracks it at 1 kHz (base "
+    "external repulsion mapped through the control points' Jacobians — is updated at 100 Hz "
+    "against platform 2's hull as perceived at 50 Hz; the whole-body controller tracks it at 1 kHz (base "
     "as a joint-space task, arm posture and obstacle potential in the null space). When platform "
     "2 has passed, the internal forces pull the strip back to the straight line.")
 DURATION = 18.0
@@ -30,15 +30,19 @@ OPTIONS = {"method": OneOf(*METHODS), "task": OneOf("transport", "manipulation")
 #: s: the strip meets platform 2 where it will be (it crosses at constant velocity); over 8
 #: randomised crossings this raised the worst clearance from 0.17 to 0.44 m (StripParams.predict)
 PREDICT = 4.0
-#: the strip's gains in avoid: configurations out of every influence zone straighten towards the
-#: chord at 5 % per update (StripParams.straighten), contraction 55 N/m (α k_c = 0.495 < 0.5).
-#: Measured on this scenario (seed 0), straightened_deviation_m / min clearance (m): defaults
-#: 0.28 / 0.46; straighten alone 0.23 / 0.45; + k_c 55 0.20 / 0.45. The rest of the bend is held
-#: by repulsion: after platform 2 has left by MuJoCo geometry, its conservative hull, met where it
-#: will be, is still within d0 of the robot's hull for ~1.8 s. Faster updates (1 kHz) change
-#: nothing (0.25); a weaker repulsion straightens more but loses clearance (k_r 150: 0.13 /
-#: 0.44; 100: 0.11 / 0.43); a larger d0 moves the metric's own "obstacle left" threshold.
-GAINS = dict(straighten=0.05, k_c=55.0)
+#: the strip's gains in avoid, per update at the strip's 100 Hz (Rates): configurations out of
+#: every influence zone straighten towards the chord at 10 % per update (StripParams.straighten),
+#: a coordinate moves at most 2 cm per update (2 m/s), contraction 55 N/m (α k_c = 0.495 < 0.5).
+#: Measured on this scenario (seed 0), straightened_deviation_m / min clearance (m), at 200 Hz
+#: with half the straightening and step: defaults 0.28 / 0.46; straighten alone 0.23 / 0.45;
+#: + k_c 55 0.20 / 0.45; at 100 Hz: 0.22 / 0.45 (0.31 / 0.46 with the 200 Hz per-update values).
+#: The rest of the bend is held by repulsion: after platform 2 has left by MuJoCo geometry, its
+#: conservative hull, met where it will be, is still within d0 of the robot's hull for ~1.8 s
+#: (a straight line from there to the goal passes ~0.2 m nearer platform 2's future positions).
+#: A stronger straightening changes nothing (20 %: 0.22); a weaker repulsion straightens more
+#: but loses clearance (k_r 200: 0.14 / 0.44; 150: 0.13 / 0.43; at 200 Hz 100: 0.11 / 0.43); a
+#: larger d0 moves the metric's own "obstacle left" threshold.
+GAINS = dict(straighten=0.1, k_c=55.0, max_step=0.02)
 
 
 ROOM = (8.0, 6.0)  # the room (m): platform_room's default, AvoidSpec.room_size

@@ -16,7 +16,8 @@ DESCRIPTION = (
     "0.4 m/s, arm posture kept, among 12 obstacles (spheres at base and arm height and vertical "
     "capsules) each moving back and forth over 0.6-1.8 m across the room at 0.1-0.3 m/s, centres "
     "and phases random (seeded). "
-    "The strip is deformed by all of them at 200 Hz, meeting each where it will be (its turning "
+    "The strip is deformed by all of them at 100 Hz (perceived at 50 Hz), meeting each where it "
+    "will be (its turning "
     "points learned as it is watched); configurations are inserted and removed to "
     "keep the tunnel connected; a failure stops the robot and asks RRT-Connect for a new path.")
 DURATION = 40.0
