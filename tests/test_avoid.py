@@ -149,3 +149,18 @@ def test_mover_is_the_piecewise_linear_interpolation_and_its_slope():
                                    atol=1e-7)
     with pytest.raises(ConfigError, match="times must increase"):
         Mover("m", [0.0, 0.0], [[0.0], [1.0]])
+
+
+def test_scripted_movers_at_once_are_each_movers_own_position():
+    """The session moves all scripted obstacles in one array expression per servo period; at
+    every time (forwards, across breakpoints, and back after a reset) each row is its Mover's
+    own piecewise-linear position (z of a planar mover: its height)."""
+    from opspace.scenarios import avoid_many
+    from opspace.strips.scenario import _Scripted
+
+    movers = [(mv, o.pos[2]) for o, mv in avoid_many.spec(3).obstacles]
+    sc = _Scripted(movers)
+    ts = np.r_[np.arange(0.0, 30.0, 0.0137), np.arange(5.0, 0.0, -0.71)]
+    for t in ts:
+        want = np.array([np.r_[mv.at(t), z] for mv, z in movers])
+        np.testing.assert_allclose(sc.at(t), want, atol=1e-12, err_msg=f"t = {t}")

@@ -169,6 +169,40 @@ def _planner(room, seed):
                       max_iterations=1500)
 
 
+class _Scripted:
+    """Where all scripted movers are at time t, at once: ``(M, 3)`` positions (m), each mover
+    linear on its current segment, ``x_m(t) = x_m(t_k) + (t − t_k) ẋ_m`` (:meth:`Mover.at`);
+    the segments are looked up again only when t leaves the current ones (a breakpoint of some
+    mover is passed, or time went back). ``movers``: (Mover of (x, y) or (x, y, z), z (m) for
+    the planar ones)."""
+
+    def __init__(self, movers: list[tuple[Mover, float]]):
+        self.movers = movers
+        m = len(movers)
+        self.x0, self.v, self.t0 = np.zeros((m, 3)), np.zeros((m, 3)), np.zeros(m)
+        self.span = (np.inf, -np.inf)  # [t_lo, t_hi): every mover on its current segment
+
+    def _segments(self, t: float) -> None:
+        lo, hi = -np.inf, np.inf
+        for j, (mv, z) in enumerate(self.movers):
+            k = bisect.bisect_right(mv._t, t)
+            x, v = mv.at(t), mv.velocity(t)
+            self.x0[j, :x.shape[0]], self.v[j, :v.shape[0]] = x, v
+            if x.shape[0] < 3:
+                self.x0[j, 2], self.v[j, 2] = z, 0.0
+            self.t0[j] = t
+            if k > 0:
+                lo = max(lo, mv._t[k - 1])
+            if k < len(mv._t):
+                hi = min(hi, mv._t[k])
+        self.span = (lo, hi)
+
+    def at(self, t: float) -> np.ndarray:
+        if not self.span[0] <= t < self.span[1]:
+            self._segments(t)
+        return self.x0 + (t - self.t0)[:, None] * self.v
+
+
 class _Held(Behavior):
     """A posture potential evaluated at a lower rate and held in between (zero-order hold): the
     arm's obstacle potential ``V_obstacle``, whose obstacles are sensed at the perception rate,
@@ -294,6 +328,10 @@ class AvoidanceSession:
                                      float(d.mocap_pos[plant.mocap_id(p.name)][2]), "person")
                             for p in spec.people})
         self.drags: dict[str, Follower] = {}
+        scripted = [(n, mid, mv, z) for n, (mid, mv, z, _) in self.movers.items() if mv is not None]
+        self._script_names = [n for n, *_ in scripted]
+        self._script_ids = np.array([mid for _, mid, _, _ in scripted], dtype=np.intp)
+        self._script = _Scripted([(mv, z) for *_, mv, z in scripted])
         self._move_world(0.0)
         mujoco.mj_forward(m, d)
         self.every = spec.rates.periods(plant.dt)  # servo periods per strip/perception/clearance
@@ -349,15 +387,15 @@ class AvoidanceSession:
         return self.obstacles
 
     def _move_world(self, t: float) -> None:
+        """The mocap bodies where their scripts (all at once) or the people dragging them put
+        them at ``t``."""
         d, dt = self.plant.data, self.plant.dt
-        for name, (mid, mv, z, _) in self.movers.items():
-            f = self.drags.get(name)
-            if f is not None:
+        if self._script_ids.size:
+            d.mocap_pos[self._script_ids] = self._script.at(t)
+        for name, f in self.drags.items():
+            if name in self.movers:
                 f.advance(dt)
-                d.mocap_pos[mid] = f.x
-            elif mv is not None:
-                xy = mv.at(t)
-                d.mocap_pos[mid] = (xy[0], xy[1], z if xy.shape[0] < 3 else xy[2])
+                d.mocap_pos[self.movers[name][0]] = f.x
 
     def movable(self) -> dict[str, tuple[str, np.ndarray]]:
         """What a person may drag: name → (kind ``"obstacle"``/``"person"``/``"robot"``,
