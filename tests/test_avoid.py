@@ -164,3 +164,33 @@ def test_scripted_movers_at_once_are_each_movers_own_position():
     for t in ts:
         want = np.array([np.r_[mv.at(t), z] for mv, z in movers])
         np.testing.assert_allclose(sc.at(t), want, atol=1e-12, err_msg=f"t = {t}")
+
+
+def test_is_free_is_the_clearance_against_the_margin():
+    """is_free caps its distances at the margin (fewer broad-phase pairs): on 400 random base
+    poses among the moving obstacles of a busy layout, with the prediction on, it says free
+    exactly where the full clearance (capped at 2 m) is at least the margin."""
+    from opspace.scenarios import avoid_many
+    from opspace.strips.clearance import strip_clearance
+    from opspace.strips.scenario import AvoidanceSession
+
+    s = AvoidanceSession(avoid_many.spec(0), duration=3.0, record=False)
+    for _ in range(s.steps):
+        s.step()
+    strip, obs, kin = s.strip, s._perceive(), s.kin
+    assert obs.moving and strip._predicting(obs)
+    rng = np.random.default_rng(1)
+    Q = np.repeat(strip.Q[:1], 400, axis=0)
+    Q[:, :2] = rng.uniform([-3.0, -2.5], [3.0, 2.5], (400, 2))
+    Q[:, 2] = rng.uniform(-np.pi, np.pi, 400)
+    start = strip.Q[0]
+    st = kin.forward(Q)
+    far = np.linalg.norm(st.points - kin.points(start)[0], axis=2).max(axis=1)
+    t = np.minimum(far / strip.speed, strip.params.predict)
+    p = strip.params
+    full = strip_clearance(st.points, st.group_centres, kin.group_lo, kin.group_hi,
+                           kin.group_radius, kin.radii, obs, d_cap=2.0, d0=p.d0, k_r=p.k_r, t=t)
+    for margin in (0.03, 0.2, 0.4):
+        want = full.distance.min(axis=1) >= margin
+        assert 0 < want.sum() < want.size
+        np.testing.assert_array_equal(strip.is_free(Q, obs, margin=margin, start=start), want)

@@ -490,12 +490,16 @@ class ElasticStrip:
         st = self.kin.forward(Q)
         return self._clearance(st, obstacles)
 
-    def _clearance(self, st, obstacles, t=None):
+    def _clearance(self, st, obstacles, t=None, d_cap=None):
+        """strip_clearance of the kinematic state ``st``; distances capped at ``d_cap`` (m;
+        default the influence distance or 2 spacings: exact forces; :meth:`is_free` caps at its
+        margin, where only distances below it matter and the broad phase keeps fewer pairs)."""
         p = self.params
         has_h = bool(np.any(obstacles.human)) if obstacles.n else False
+        if d_cap is None:
+            d_cap = max(p.d0_human if has_h else p.d0, 2.0 * p.spacing)
         return strip_clearance(st.points, st.group_centres, self.kin.group_lo, self.kin.group_hi,
-                               self.kin.group_radius, self.kin.radii, obstacles,
-                               d_cap=max(p.d0_human if has_h else p.d0, 2.0 * p.spacing),
+                               self.kin.group_radius, self.kin.radii, obstacles, d_cap=d_cap,
                                d0=p.d0, k_r=p.k_r, d0_human=p.d0_human if has_h else None, t=t)
 
     def _predicting(self, obstacles: Obstacles) -> bool:
@@ -516,8 +520,11 @@ class ElasticStrip:
             p0 = self.kin.points(np.asarray(start, dtype=float))[0]
             far = np.linalg.norm(st.points - p0, axis=2).max(axis=1)
             t = np.minimum(far / self.speed, self.params.predict)
-        cl = self._clearance(st, obstacles, t)
-        return self._free(cl, obstacles, self.params.d_min if margin is None else margin)
+        m = self.params.d_min if margin is None else margin
+        has_h = bool(obstacles.n) and bool(np.any(obstacles.human))
+        cap = max(m, self.params.d_min_human) if has_h else m
+        cl = self._clearance(st, obstacles, t, d_cap=cap + 1e-9)
+        return self._free(cl, obstacles, m)
 
     def _free(self, cl: StripClearance, obstacles: Obstacles, m: float) -> np.ndarray:
         ok = cl.distance.min(axis=1) >= m
