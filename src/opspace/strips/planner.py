@@ -104,18 +104,41 @@ class RRTConnect:
             if new is None:
                 continue
             # connect the other tree greedily towards the new node
-            while True:
-                reached = self._extend(b, a[0][new], is_free)
-                if reached is None:
-                    break
-                if self._dist(b[0][reached], a[0][new]) < 1e-9:
-                    pa = self._branch(a, new)
-                    pb = self._branch(b, reached)
-                    path = pa[::-1] + pb[1:]
-                    if it % 2 == 1:
-                        path = path[::-1]
-                    return self._shortcut(np.array(path), is_free)
+            reached = self._connect(b, a[0][new], is_free)
+            if reached is not None and self._dist(b[0][reached], a[0][new]) < 1e-9:
+                pa = self._branch(a, new)
+                pb = self._branch(b, reached)
+                path = pa[::-1] + pb[1:]
+                if it % 2 == 1:
+                    path = path[::-1]
+                return self._shortcut(np.array(path), is_free)
         return None
+
+    def _connect(self, tree, x, is_free):
+        """CONNECT: extend ``tree`` from its node nearest ``x`` straight towards ``x``, ``step``
+        by ``step``, until ``x`` is reached or the way is blocked — the whole line checked at
+        ``resolution`` in one batched ``is_free`` call; each step whose samples are all free
+        (up to the first blocked one) becomes a node. Returns the last node added (None: not
+        one step)."""
+        nodes, parents = tree
+        i = int(np.argmin(self._dist(np.array(nodes), x)))
+        a = nodes[i]
+        d = float(self._dist(a, x))
+        if d < 1e-12:
+            return None
+        m = max(2, int(np.ceil(d / self.resolution)) + 1)
+        s = np.linspace(0.0, d, m)  # arc length of each sample from a
+        free = is_free(a + (s / d)[:, None] * (x - a))
+        blocked = np.flatnonzero(~free)
+        # free up to the last sample before the first blocked one
+        reach = d if blocked.size == 0 else (s[blocked[0] - 1] if blocked[0] > 0 else -1.0)
+        ends = np.r_[np.arange(self.step, d, self.step), d]
+        last = None
+        for e in ends[ends <= reach]:
+            nodes.append(a + (e / d) * (x - a))
+            parents.append(i if last is None else last)
+            last = len(nodes) - 1
+        return last
 
     def _extend(self, tree, x, is_free):
         nodes, parents = tree
