@@ -81,7 +81,8 @@ class StripParams:
     ``avoid-person`` (straight crossings) use 4 s; so does ``avoid-many`` (obstacles that turn
     back every 2–18 s), since the turns are learned: of its 12 seed-0 evaluation layouts it
     reached 7 without prediction, 9 with 1 s of straight-line prediction (0 of 3 with 4 s), 10
-    with 4 s and learned turns (not its own seed-0 scenario layout, which it reaches without).
+    with 4 s and learned turns (not its own seed-0 scenario layout, which it reaches without),
+    with the strip at 200 Hz; 7 with the multi-rate loop (strip 100 Hz, perception 50 Hz).
     """
 
     k_c: float = 40.0
