@@ -102,3 +102,95 @@ def test_the_strip_bends_around_platform_2_and_straightens_after(tmp_path):
     u = ab / np.linalg.norm(ab)
     r = xy1[k:] - a
     assert np.abs(r[:, 0] * u[1] - r[:, 1] * u[0]).max() < 0.1  # distance from the line a → goal
+
+
+def test_the_loop_runs_at_its_declared_rates(avoid_run):
+    """Strip, perception and clearance measurement run every servo/rate periods: over 2.5 s at
+    1 kHz the strip updated 2.5 × its rate times, perception ran at its rate (the velocity
+    estimator's samples), and metrics.json states the rates as run."""
+    from opspace.scenarios import avoid
+    from opspace.strips.scenario import AvoidanceSession
+
+    out, m = avoid_run
+    metrics = json.loads((out / "metrics.json").read_text())
+    sp = avoid.spec(0)
+    assert metrics["servo_rate_hz"] == pytest.approx(1000.0)
+    for k in ("strip", "perception", "clearance"):
+        assert metrics[f"{k}_rate_hz"] == pytest.approx(getattr(sp.rates, k))
+    s = AvoidanceSession(sp, duration=0.5)
+    sensed = []
+    s._perceive = (lambda f: lambda: sensed.append(s.plant.time) or f())(s._perceive)
+    for _ in range(s.steps):
+        s.step()
+    assert len(s.executor.log.update_s) == pytest.approx(0.5 * sp.rates.strip, abs=1)
+    np.testing.assert_allclose(np.diff(sensed), 1.0 / sp.rates.perception, atol=1e-9)
+
+
+def test_rates_must_divide_the_servo_rate():
+    from opspace.strips.scenario import Rates
+
+    assert Rates(strip=250.0).periods(0.001)["strip"] == 4
+    for bad in (300.0, 2000.0, 0.0, float("nan")):
+        with pytest.raises(ConfigError, match="Rates.strip"):
+            Rates(strip=bad).periods(0.001)
+
+
+def test_mover_is_the_piecewise_linear_interpolation_and_its_slope():
+    from opspace.strips.scenario import Mover
+
+    mv = Mover("m", [0.0, 1.0, 3.0], [[0.0, 1.0, 2.0], [2.0, 1.0, 0.0], [2.0, 5.0, 1.0]])
+    ts = np.linspace(-1.0, 4.0, 1001)
+    got = np.array([mv.at(t) for t in ts])
+    want = np.stack([np.interp(ts, mv.times, mv.points[:, k]) for k in range(3)], axis=1)
+    np.testing.assert_allclose(got, want, atol=1e-14)
+    h = 1e-6  # central differences away from the breakpoints
+    for t in ts[(np.abs(ts[:, None] - mv.times).min(axis=1) > 1e-3)]:
+        np.testing.assert_allclose(mv.velocity(t), (mv.at(t + h) - mv.at(t - h)) / (2 * h),
+                                   atol=1e-7)
+    with pytest.raises(ConfigError, match="times must increase"):
+        Mover("m", [0.0, 0.0], [[0.0], [1.0]])
+
+
+def test_scripted_movers_at_once_are_each_movers_own_position():
+    """The session moves all scripted obstacles in one array expression per servo period; at
+    every time (forwards, across breakpoints, and back after a reset) each row is its Mover's
+    own piecewise-linear position (z of a planar mover: its height)."""
+    from opspace.scenarios import avoid_many
+    from opspace.strips.scenario import _Scripted
+
+    movers = [(mv, o.pos[2]) for o, mv in avoid_many.spec(3).obstacles]
+    sc = _Scripted(movers)
+    ts = np.r_[np.arange(0.0, 30.0, 0.0137), np.arange(5.0, 0.0, -0.71)]
+    for t in ts:
+        want = np.array([np.r_[mv.at(t), z] for mv, z in movers])
+        np.testing.assert_allclose(sc.at(t), want, atol=1e-12, err_msg=f"t = {t}")
+
+
+def test_is_free_is_the_clearance_against_the_margin():
+    """is_free caps its distances at the margin (fewer broad-phase pairs): on 400 random base
+    poses among the moving obstacles of a busy layout, with the prediction on, it says free
+    exactly where the full clearance (capped at 2 m) is at least the margin."""
+    from opspace.scenarios import avoid_many
+    from opspace.strips.clearance import strip_clearance
+    from opspace.strips.scenario import AvoidanceSession
+
+    s = AvoidanceSession(avoid_many.spec(0), duration=3.0, record=False)
+    for _ in range(s.steps):
+        s.step()
+    strip, obs, kin = s.strip, s._perceive(), s.kin
+    assert obs.moving and strip._predicting(obs)
+    rng = np.random.default_rng(1)
+    Q = np.repeat(strip.Q[:1], 400, axis=0)
+    Q[:, :2] = rng.uniform([-3.0, -2.5], [3.0, 2.5], (400, 2))
+    Q[:, 2] = rng.uniform(-np.pi, np.pi, 400)
+    start = strip.Q[0]
+    st = kin.forward(Q)
+    far = np.linalg.norm(st.points - kin.points(start)[0], axis=2).max(axis=1)
+    t = np.minimum(far / strip.speed, strip.params.predict)
+    p = strip.params
+    full = strip_clearance(st.points, st.group_centres, kin.group_lo, kin.group_hi,
+                           kin.group_radius, kin.radii, obs, d_cap=2.0, d0=p.d0, k_r=p.k_r, t=t)
+    for margin in (0.03, 0.2, 0.4):
+        want = full.distance.min(axis=1) >= margin
+        assert 0 < want.sum() < want.size
+        np.testing.assert_array_equal(strip.is_free(Q, obs, margin=margin, start=start), want)
