@@ -122,13 +122,20 @@ def test_interrupted_carry_reports_the_variants_it_ran(tmp_path, monkeypatch):
     assert m["variants"]["centralized"]["duration_s"] == 0.0
 
 
+def _default_sigint():
+    """In the child before it runs Python: SIGINT back to its default action, as at a terminal.
+    A process started in the background by a non-interactive shell (``cmd &``, as CI runners
+    may) inherits SIGINT ignored, and Python then installs no KeyboardInterrupt handler."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_on_the_command_line(tmp_path):
     """``opspace run reach`` sent SIGINT once its servo loop runs (its progress bar shows) exits
     130 with the steps done written and status "interrupted" (a real signal, a real process)."""
     out = tmp_path / "r"
     p = subprocess.Popen([sys.executable, "-m", "opspace.cli", "run", "reach", "--out", str(out),
                           "--duration", "60", "--no-video"], stdout=subprocess.DEVNULL,
-                         stderr=subprocess.PIPE)
+                         stderr=subprocess.PIPE, preexec_fn=_default_sigint)
     err = bytearray()
 
     def read():
