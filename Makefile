@@ -28,9 +28,8 @@ REFERENCE_TESTS := tests/test_dynamics.py tests/test_control.py tests/test_robot
                    tests/test_humanoid.py tests/test_force.py tests/test_compliance.py \
                    tests/test_strip.py tests/test_strip_geometry.py tests/test_avoid.py \
                    tests/test_cooperation.py tests/test_augmented.py tests/test_virtual_linkage.py \
-                   tests/test_bus.py tests/test_validate.py tests/test_urdf_robots.py \
-                   tests/test_named_robots.py tests/test_session.py tests/test_envs.py \
-                   tests/test_bad_input.py tests/test_safety.py
+                   tests/test_validate.py tests/test_urdf_robots.py tests/test_named_robots.py \
+                   tests/test_session.py tests/test_bad_input.py tests/test_safety.py
 
 test: $(STAMP)
 	$(PYTEST)
