@@ -124,8 +124,9 @@ def test_interrupted_carry_reports_the_variants_it_ran(tmp_path, monkeypatch):
 
 def _default_sigint():
     """In the child before it runs Python: SIGINT back to its default action, as at a terminal.
-    A process started in the background by a non-interactive shell (``cmd &``, as CI runners
-    may) inherits SIGINT ignored, and Python then installs no KeyboardInterrupt handler."""
+    A child inherits SIGINT ignored from a parent that ignores it (a test worker, a background
+    job), and Python then installs no KeyboardInterrupt handler: on one fresh-clone CI run the
+    child ran to completion after the signal (which parent ignored it was not found)."""
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
