@@ -500,3 +500,21 @@ def test_readme_code_runs_as_is_and_gives_unsaturated_torques(monkeypatch):
             assert np.isfinite(tau).all()
             assert not ctl.saturated, f"README example saturates: {tau} vs {ctl.tau_limit}"
             assert np.all(np.abs(tau) < 0.5 * ctl.tau_limit), (tau, ctl.tau_limit)
+
+
+@pytest.mark.parametrize("kwargs", [dict(dt=0.0), dict(dt=float("nan")), dict(dt="x")])
+def test_plant_from_urdf_rejects_a_bad_timestep(kwargs):
+    from opspace.errors import ConfigError
+    from opspace.robots import catalog
+    from opspace.sim import Plant
+
+    with pytest.raises(ConfigError, match="dt"):
+        Plant.from_urdf(catalog.urdf_path("ur5"), **kwargs)
+
+
+def test_plant_from_urdf_missing_file(tmp_path):
+    from opspace.errors import ModelLoadError
+    from opspace.sim import Plant
+
+    with pytest.raises(ModelLoadError, match="not found"):
+        Plant.from_urdf(tmp_path / "none.urdf")

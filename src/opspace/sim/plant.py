@@ -14,7 +14,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from opspace._validate import finite_vector
+from opspace._validate import finite_vector, number
 from opspace.errors import FrameNotFoundError, ModelLoadError
 from opspace.model import RobotModel
 
@@ -51,6 +51,7 @@ class Plant:
         arm is simulated as its rigid-body dynamics, without self-contact. ``package_dirs``
         maps ``package://NAME/…`` mesh URIs to folders (missing meshes: ModelLoadError).
         """
+        dt = number(dt, "Plant.from_urdf dt (s)", 0.0, 0.1, lo_open=True)
         path = Path(path)
         if not path.is_file():
             raise ModelLoadError(f"URDF not found: {path}")
