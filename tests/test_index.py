@@ -12,7 +12,7 @@ import pytest
 
 from opspace import scenarios
 from opspace.report import format_value, write_index
-from opspace.report.html import first_sentence
+from opspace.report.html import first_sentence, write_report
 
 TEAM = {"carry", "carry-3", "guided"}  # run here with their headline variant only
 
@@ -59,7 +59,8 @@ def index(tmp_path_factory):
     for name in scenarios.names():
         options = {"variants": "headline"} if name in TEAM else {}
         scenarios.run(name, scenarios.RunConfig(out=root / name, duration=0.6, progress=False,
-                                                video=False, options=options))
+                                                video=False, report=False, options=options))
+        write_report(root / name)  # the page the index links (no plots or thumbnail needed)
     return root, write_index(root)
 
 

@@ -46,7 +46,8 @@ def test_interrupted_reach_writes_the_steps_done_and_says_so(tmp_path, monkeypat
     from opspace.scenarios.reach import ReachSession
 
     out = tmp_path / "reach"
-    full = scenarios.run("reach", RunConfig(out=out, duration=0.6, progress=False, video=False))
+    full = scenarios.run("reach", RunConfig(out=out, duration=0.6, progress=False, video=False,
+                                             report=False))
     assert full["status"] == "completed" and _metrics(out)["status"] == "completed"
     full_log = dict(np.load(out / "log.npz"))
     (out / "note.txt").write_text("mine")  # not a run file: stays
@@ -77,7 +78,7 @@ def test_interruption_outside_the_servo_loop_leaves_a_status_only_folder(tmp_pat
     from opspace.scenarios import reach
 
     out = tmp_path / "reach"
-    scenarios.run("reach", RunConfig(out=out, duration=0.05, progress=False, video=False))
+    scenarios.run("reach", RunConfig(out=out, duration=0.05, progress=False, report=False))
 
     def session(cfg):
         raise KeyboardInterrupt
@@ -111,7 +112,7 @@ def test_interrupted_carry_reports_the_variants_it_ran(tmp_path, monkeypatch):
             "jobs": "1"}
     _raise_at(monkeypatch, TeamSession, 700 + 151)
     with pytest.raises(KeyboardInterrupt):
-        scenarios.run("carry", RunConfig(out=out, duration=0.7, progress=False, video=False,
+        scenarios.run("carry", RunConfig(out=out, duration=0.7, progress=False, report=False,
                                          options=opts))
     m = _metrics(out)
     assert m["status"] == "interrupted"

@@ -27,7 +27,7 @@ DURATION = 0.25  # s of the reach scenario: 250 logged steps at 1 kHz
 def reach_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("reach")
     scenarios.run("reach", scenarios.RunConfig(out=out, duration=DURATION, progress=False,
-                                               video=False))
+                                               report=False))
     written = (out / "log.mcap").read_bytes()  # by the run (finish_run)
     # the same bytes again from the run folder's log.npz: log.mcap holds what log.npz holds
     assert write_mcap(out, load_log(out), load_model(out)).read_bytes() == written

@@ -17,7 +17,7 @@ STEPS = 25
 
 
 def _cfg(tmp_path, **kw):
-    return scenarios.RunConfig(out=tmp_path, duration=1.0, progress=False, video=False, **kw)
+    return scenarios.RunConfig(out=tmp_path, duration=1.0, progress=False, report=False, **kw)
 
 
 def _close(s):
@@ -92,6 +92,9 @@ def test_servo_loop_times_and_finish_run_reports_realtime_factors(tmp_path):
         assert written[f"realtime_factor_cpu{suffix}"] == pytest.approx(loop.sim_s / loop.cpu_s)
     assert written["duration_s"] == pytest.approx(200 * s.dt)
     assert metrics["realtime_factor"] == written["realtime_factor"]  # the caller's dict too
+    # report=False: the data files only (no plots, thumbnail or report page)
+    assert sorted(p.name for p in tmp_path.iterdir()) == \
+        ["log.mcap", "log.npz", "meta.json", "metrics.json", "scene.xml"]
 
 
 def test_an_eval_trial_is_a_pure_function_of_scenario_seed_and_trial(tmp_path):

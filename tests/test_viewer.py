@@ -382,7 +382,7 @@ def test_replay_viewer_plays_a_run_folder(tmp_path):
     from opspace.viewer.app import ReplayViewer
 
     run = tmp_path / "reach"
-    scenarios.run("reach", scenarios.RunConfig(out=run, duration=0.2, video=False, progress=False))
+    scenarios.run("reach", scenarios.RunConfig(out=run, duration=0.2, report=False, progress=False))
     v = ReplayViewer(run, port=_free_port())
     try:
         th = threading.Thread(target=v.run, daemon=True)
@@ -403,7 +403,7 @@ def test_start_picks_replay_for_a_folder_and_live_for_reach(tmp_path):
     from opspace.viewer.app import LiveViewer, ReplayViewer
 
     run = tmp_path / "r"
-    scenarios.run("reach", scenarios.RunConfig(out=run, duration=0.05, video=False, progress=False))
+    scenarios.run("reach", scenarios.RunConfig(out=run, duration=0.05, report=False, progress=False))
     v = start(str(run), port=_free_port())
     assert isinstance(v, ReplayViewer)
     v.close()

@@ -104,11 +104,13 @@ def _cmd_run(args) -> int:
             raise ConfigError(f"--bus {args.bus} contradicts -o bus={options['bus']}")
         options["bus"] = args.bus
     cfg = scenarios.RunConfig(out=out, seed=args.seed, duration=args.duration,
-                              progress=not args.quiet, video=not args.no_video, options=options)
+                              progress=not args.quiet, video=not (args.no_video or args.no_report),
+                              report=not args.no_report, options=options)
     scenarios.check(args.scenario, cfg)  # bad options fail before anything is simulated
     metrics = scenarios.run(args.scenario, cfg)
     print(json.dumps(metrics, indent=2, sort_keys=True))
-    print(f"report: {(out / 'report.html').resolve()}")
+    if cfg.report:
+        print(f"report: {(out / 'report.html').resolve()}")
     return 0
 
 
@@ -215,6 +217,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="cooperation scenarios: the robots' bus (= -o bus=…); zenoh runs each "
                         "robot controller in its own process")
     r.add_argument("--no-video", action="store_true", help="skip the MP4")
+    r.add_argument("--no-report", action="store_true",
+                   help="write the data files only (scene, logs, metrics): no plots, video or report")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(fn=_cmd_run)
 

@@ -34,6 +34,7 @@ class RunConfig:
     duration: float | None = None  # s; None → the scenario's default
     progress: bool = True
     video: bool = True
+    report: bool = True  # plots, thumbnail and report.html (False: the data files only, no video)
     options: dict = field(default_factory=dict)  # scenario-specific switches (e.g. bus="zenoh")
 
     def __post_init__(self):
@@ -47,6 +48,8 @@ def finish_run(cfg: RunConfig, *, plant: Plant, recorder: Recorder, metrics: dic
                loops: Mapping[str, LoopTime],
                variant_loops: Mapping[str, LoopTime] | None = None) -> Path:
     """Write the run folder (scene, log, metrics, meta, plots, video, report) and return it.
+
+    With ``cfg.report`` False only the data files are written (scene, logs, metrics, meta).
 
     ``meta.json`` holds ``name``, ``description``, the parameters, ``plots`` and the scenario's
     ``KEY_METRICS`` (``key_metrics``: what its card in the index shows).
@@ -78,9 +81,10 @@ def finish_run(cfg: RunConfig, *, plant: Plant, recorder: Recorder, metrics: dic
             "parameters": {"seed": cfg.seed, "duration_s": sim_time, **params}, "plots": plots,
             "key_metrics": key_metrics(name)}
     (out / "meta.json").write_text(json.dumps(meta, indent=2, default=plain) + "\n")
-    from opspace.report import build_report
+    if cfg.report:
+        from opspace.report import build_report
 
-    build_report(out, video=cfg.video)
+        build_report(out, video=cfg.video)
     return out
 
 

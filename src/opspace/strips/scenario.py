@@ -581,7 +581,7 @@ class AvoidanceSession:
         rec.arrays["hull_radii"] = hull.radii  # (P,) m
         rec.arrays["strip_qpos_adr"] = self.port.qadr  # where a strip configuration goes in qpos
         plots = _plots(rec.log(), spec, snaps, self.plan_xy, params, self.modify)
-        if self.update_ms:
+        if self.update_ms and cfg.report:
             _timing_plot(out, np.asarray(self.update_ms))
         events = [{"time_s": round(e.time, 4), "kind": e.kind, "message": e.message}
                   for e in self.executor.log.events]
