@@ -259,17 +259,12 @@ BOX_START = np.array([0.45, 0.0, 1.12])
 
 @functools.lru_cache(maxsize=4)
 def _scene_xml(box_pos: tuple[float, float, float], table: bool) -> str:
+    from opspace.robots.scenes import add_floor  # scenes imports the robots' own modules
+
     spec = mujoco.MjSpec.from_file(str(humanoid24_path()))
     spec.modelname = "humanoid24_scene"
     w = spec.worldbody
-    spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
-                     builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=512, height=512,
-                     rgb1=[0.82, 0.8, 0.75], rgb2=[0.72, 0.7, 0.66])
-    mat = spec.add_material(name="floor")
-    mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
-    mat.texrepeat = [4, 4]
-    w.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[2.0, 2.0, 0.05],
-               material="floor", contype=0, conaffinity=0)  # the feet never touch it
+    add_floor(spec, (8.0, 8.0), texrepeat=(8, 8), collide=False)  # the feet never touch it
     w.add_light(name="sun", pos=[0.5, -1.0, 3.0], dir=[-0.2, 0.3, -1.0],
                 type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
     w.add_camera(name="overview", pos=[2.3, -1.9, 1.9], xyaxes=[0.64, 0.77, 0, -0.3, 0.25, 0.92])

@@ -98,6 +98,24 @@ def add_person(spec: mujoco.MjSpec, name: str, xy, height: float = 1.75,
                         shape="capsule", rgba=(0.9, 0.75, 0.6, 0.8))
 
 
+def add_floor(spec: mujoco.MjSpec, size=(4.0, 4.0), *, texrepeat=(4, 4), collide: bool = True):
+    """Add to ``spec`` a checkered floor plane ``size`` (x, y) [m] centred at the origin (geom
+    ``floor``; ``collide`` False: contype = conaffinity = 0) and a light-grey gradient sky (the
+    renderer's background, instead of black).  Returns the floor geom."""
+    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, width=512, height=3072,
+                     rgb1=[0.93, 0.94, 0.96], rgb2=[0.62, 0.68, 0.76])
+    spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=512, height=512,
+                     rgb1=[0.82, 0.8, 0.75], rgb2=[0.72, 0.7, 0.66])
+    mat = spec.add_material(name="floor")
+    mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
+    mat.texrepeat = list(texrepeat)
+    bits = {} if collide else {"contype": 0, "conaffinity": 0}
+    return spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE,
+                                   size=[size[0] / 2, size[1] / 2, 0.05], material="floor", **bits)
+
+
 TWO_PLATFORM_POSES = ((-1.0, 0.0, 0.0), (1.0, 0.0, np.pi))
 
 
@@ -122,14 +140,7 @@ def platform_room_spec(*, poses=TWO_PLATFORM_POSES, arm_posture: str = "qn",
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.gravity = [0.0, 0.0, -9.81]
     w = spec.worldbody
-    spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
-                     builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=512, height=512,
-                     rgb1=[0.82, 0.8, 0.75], rgb2=[0.72, 0.7, 0.66])
-    mat = spec.add_material(name="floor")
-    mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
-    mat.texrepeat = [lx, ly]
-    w.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[lx / 2, ly / 2, 0.05],
-               material="floor")
+    add_floor(spec, (lx, ly), texrepeat=(lx, ly))
     walls = w.add_body(name="walls")
     t = 0.05
     for name, pos, size in (
