@@ -22,7 +22,8 @@ demo: $(STAMP)
 
 # Tests on both cores (one worker per file: module fixtures are shared within a file). The whole
 # suite runs with the compiled kernel; the dynamics, control, strips and cooperation tests then
-# run again on the numpy reference (OPSPACE_KERNEL=0), leaving out the kernel-vs-reference ones.
+# run again on the numpy reference (OPSPACE_KERNEL=0), leaving out the kernel-vs-reference ones
+# and the long backend-independent ones (marker `once`: robustness, faults, run-folder bookkeeping).
 PYTEST          := $(BIN)/python -m pytest -q -n 2 --dist loadfile
 REFERENCE_TESTS := tests/test_dynamics.py tests/test_control.py tests/test_robots.py \
                    tests/test_humanoid.py tests/test_force.py tests/test_compliance.py \
@@ -33,7 +34,7 @@ REFERENCE_TESTS := tests/test_dynamics.py tests/test_control.py tests/test_robot
 
 test: $(STAMP)
 	$(PYTEST)
-	OPSPACE_KERNEL=0 $(PYTEST) -m "not compiled" $(REFERENCE_TESTS)
+	OPSPACE_KERNEL=0 $(PYTEST) -m "not compiled and not once" $(REFERENCE_TESTS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks examples

@@ -65,6 +65,7 @@ def test_person_is_tagged_and_slows_the_robot(tmp_path):
     assert m["contacts"] == 0
 
 
+@pytest.mark.once
 def test_eval_writes_summary_for_three_methods(tmp_path):
     args = Namespace(scenario="avoid", trials=1, seed=0, out=str(tmp_path), duration=0.5)
     assert evaluation.main(args) == 0

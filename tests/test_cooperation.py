@@ -96,6 +96,7 @@ def test_slow_lossy_link_stays_stable(tracking):
     assert tracking["slow"]["log"]["mode"].max() == 1  # no false alarm of the watchdog
 
 
+@pytest.mark.once
 @pytest.mark.parametrize("kind,who", [("process", 1), ("silent", 0)])
 def test_robot_lost_mid_carry_others_stop(scene2, kind, who):
     """A robot's controller dies while carrying (its token disappears, or it just falls
@@ -112,6 +113,7 @@ def test_robot_lost_mid_carry_others_stop(scene2, kind, who):
     assert m["grasp_force_peak_after_fault_n"] < 120.0
 
 
+@pytest.mark.once
 def test_errors_after_an_ordered_stop_are_those_while_carried(scene2):
     """The leader orders a stop at 1.0 s, mid-path: the load is brought to rest while the path
     goes on. object_pos_rms_m and internal_force_rms_err_n are those of the carried part only —
@@ -139,6 +141,7 @@ def test_errors_after_an_ordered_stop_are_those_while_carried(scene2):
     assert "killed_robot" not in m
 
 
+@pytest.mark.once
 def test_load_mass_off_its_model_by_20_percent():
     """The load 20 % heavier than the mission's model (9.6 kg, the controllers believe 8 kg),
     the carry scenario's path: the leader's integral action (CarryGains.ki_pos) takes out the
@@ -197,6 +200,7 @@ def test_same_seed_same_log(scene2):
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
+@pytest.mark.once
 def test_carry_scenario_run_folder(tmp_path):
     out = tmp_path / "carry"
     cfg = scenarios.RunConfig(out=out, duration=0.9, progress=False, video=False,

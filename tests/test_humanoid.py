@@ -348,7 +348,7 @@ def test_scenario_runs_and_is_deterministic(tmp_path):
     logs, metrics = [], []
     for k, duration in enumerate((0.5, 0.3)):  # same seed: the shorter log is the longer's start
         cfg = RunConfig(out=tmp_path / f"run{k}", seed=3, duration=duration, progress=False,
-                        video=False)
+                        video=False, report=k == 0)
         metrics.append(scen.run(cfg))
         logs.append(dict(np.load(tmp_path / f"run{k}" / "log.npz")))
     n = len(logs[1]["time"])

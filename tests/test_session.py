@@ -97,6 +97,7 @@ def test_servo_loop_times_and_finish_run_reports_realtime_factors(tmp_path):
         ["log.mcap", "log.npz", "meta.json", "metrics.json", "scene.xml"]
 
 
+@pytest.mark.once
 def test_an_eval_trial_is_a_pure_function_of_scenario_seed_and_trial(tmp_path):
     """``opspace eval``'s unit: the trial's spec from (scenario, seed, trial), its session driven
     to the end (``run_avoidance``); twice the same metrics, another trial another crossing."""
