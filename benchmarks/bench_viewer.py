@@ -1,0 +1,110 @@
+"""Does ``opspace view SCENARIO`` keep real time with a browser attached on one core?
+
+The viewer (``opspace view``, a subprocess) and a headless Chromium showing its page both run on
+one CPU core (``--core``); with ``--busy`` another process spins on every other core, as "another
+job" would.  After ``--seconds`` of simulated time the viewer pauses (its ``--duration``) and
+the page's own clock panel is read: simulated seconds played, wall seconds, their ratio
+(``played_realtime``), and the viewer's real-time verdict over its last window (``Real time
+kept`` / ``NOT real time``).  Prints one JSON line.
+
+    python benchmarks/bench_viewer.py --scenario avoid --seconds 20 --busy
+
+Needs Debian's chromium and the playwright package (as the browser tests do).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+CHROMIUM = os.environ.get("OPSPACE_CHROMIUM", "/usr/bin/chromium")
+CHROME_ARGS = ["--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
+               "--enable-unsafe-swiftshader", "--disable-dev-shm-usage"]
+PLAYED = r"played: (\d+\.\d+) s simulated in (\d+\.\d+) s \((\d+\.\d+)× real time"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scenario", default="avoid")
+    ap.add_argument("--seconds", type=float, default=20.0, help="simulated seconds to play")
+    ap.add_argument("--core", type=int, default=0, help="the core of the viewer and the browser")
+    ap.add_argument("--busy", action="store_true", help="spin a process on every other core")
+    args = ap.parse_args()
+
+    from playwright.sync_api import sync_playwright
+
+    others = sorted(os.sched_getaffinity(0) - {args.core})
+    spinners = []
+    if args.busy:
+        for c in others:
+            spin = f"import os\nos.sched_setaffinity(0, {{{c}}})\nwhile True: pass"
+            p = subprocess.Popen([sys.executable, "-c", spin])
+            spinners.append(p)
+    os.sched_setaffinity(0, {args.core})  # the viewer and the browser inherit it
+    port = _free_port()
+    viewer = subprocess.Popen(
+        [sys.executable, "-m", "opspace.cli", "view", args.scenario, "--port", str(port),
+         "--duration", str(args.seconds)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    ready = threading.Event()
+
+    def read():
+        for line in viewer.stdout:
+            lines.append(line)
+            if line.startswith("opspace view:"):
+                ready.set()
+        ready.set()
+
+    threading.Thread(target=read, daemon=True).start()
+    try:
+        if not ready.wait(300):
+            raise SystemExit("the viewer did not start:\n" + "".join(lines[-20:]))
+        with sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:
+            ctx = pw.chromium.launch_persistent_context(
+                profile, executable_path=CHROMIUM, headless=True, args=CHROME_ARGS,
+                viewport={"width": 1280, "height": 800})
+            page = ctx.pages[0] if ctx.pages else ctx.new_page()
+            page.goto(f"http://127.0.0.1:{port}/")
+            end = time.time() + 30 * args.seconds + 120
+            text = ""
+            while time.time() < end:
+                text = page.inner_text("body")
+                if "paused at --duration" in text or "finished" in text:
+                    break
+                time.sleep(1.0)
+            ctx.close()
+        m = re.search(PLAYED, text)
+        verdict = re.search(r"(Real time kept|NOT real time)[^\n]*", text)
+        print(json.dumps({
+            "scenario": args.scenario, "core": args.core, "busy_other_cores": bool(args.busy),
+            "load_average_1min": os.getloadavg()[0],
+            "simulated_s": float(m.group(1)) if m else None,
+            "wall_s": float(m.group(2)) if m else None,
+            "played_realtime": float(m.group(3)) if m else None,
+            "verdict": verdict.group(0) if verdict else None,
+            "stdout_not_real_time_lines": sum("NOT real time" in ln for ln in lines)}))
+        return 0 if m else 1
+    finally:
+        viewer.terminate()
+        viewer.wait(15)
+        for p in spinners:
+            p.kill()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
