@@ -125,9 +125,12 @@ def test_interrupted_carry_reports_the_variants_it_ran(tmp_path, monkeypatch):
 
 def _default_sigint():
     """In the child before it runs Python: SIGINT back to its default action, as at a terminal.
-    A child inherits SIGINT ignored from a parent that ignores it (a test worker, a background
-    job), and Python then installs no KeyboardInterrupt handler: on one fresh-clone CI run the
-    child ran to completion after the signal (which parent ignored it was not found)."""
+    A child inherits SIGINT ignored from a parent that ignores it, and Python then installs no
+    KeyboardInterrupt handler: a non-interactive shell (job control off) starts a ``cmd &``
+    with SIGINT and SIGQUIT ignored, as POSIX asks (``bash -c 'python3 -c "import signal;
+    print(signal.getsignal(signal.SIGINT))" & wait'`` prints 1, SIG_IGN; with ``set -m`` the
+    default handler).  So ``make test`` run as such a background job ran this child to
+    completion after the signal, on one fresh-clone CI run."""
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
