@@ -16,6 +16,13 @@ def all_finite(a: np.ndarray) -> bool:
     return math.isfinite(sum(a.ravel().tolist())) or bool(np.isfinite(a).all())
 
 
+def any_true(mask: np.ndarray) -> bool:
+    """True iff some entry of the boolean array ``mask`` is; the servo loop's test of a check's
+    mask (a membership test of its entries as a list: several times cheaper than ``mask.any()``
+    on a few entries)."""
+    return True in mask.ravel().tolist()
+
+
 def _as_float(x, name: str) -> np.ndarray:
     """``x`` as a float64 array; StateError naming ``name`` unless it holds numbers (booleans,
     integers, floats: not strings, ragged lists or objects)."""
@@ -88,12 +95,18 @@ class HeldArray:
 
     def __set__(self, obj, value) -> None:
         held = obj.__dict__.get(self.slot)
-        what = f"{getattr(obj, 'name', type(obj).__name__)}.{self.name}"
         if held is None:
             shape = self.shape if self.shape is not None else np.shape(value)
-            obj.__dict__[self.slot] = np.array(finite_array(value, tuple(shape), what), dtype=float)
-        else:
-            held[...] = finite_array(value, held.shape, what)
+            obj.__dict__[self.slot] = np.array(finite_array(value, tuple(shape), self._what(obj)),
+                                               dtype=float)
+        elif (type(value) is np.ndarray and value.dtype == np.float64
+              and value.shape == held.shape and all_finite(value)):  # the servo loop's case
+            held[...] = value
+        else:  # anything else: converted and checked, or a StateError naming the attribute
+            held[...] = finite_array(value, held.shape, self._what(obj))
+
+    def _what(self, obj) -> str:
+        return f"{getattr(obj, 'name', type(obj).__name__)}.{self.name}"
 
 
 def held_entry(array: str, i: int, doc: str) -> property:

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from opspace._validate import finite_vector, number
+from opspace._validate import any_true, finite_vector, number
 from opspace.model import RobotModel
 
 __all__ = ["ReflexLimits", "Reflexes", "Event", "PLATFORM_LIMITS", "platform_limits",
@@ -121,17 +121,22 @@ class Reflexes:
         self.tau_max = model.limits.tau
         self.events: list[Event] = []
         self.limited_steps = 0  # cycles in which the torque-rate limit acted
+        # the servo cycle's work arrays, allocated once: the band [Γ_{k−1} − Γ̇_max dt,
+        # Γ_{k−1} + Γ̇_max dt] the previous torque allows, |q̇| and the masks of the checks
+        self._lo, self._hi, self._abs_v = np.zeros(nv), np.zeros(nv), np.zeros(nv)
+        self._below, self._above = np.zeros(nv, bool), np.zeros(nv, bool)
         self.reset()
 
     def reset(self) -> None:
         """Leave a protective stop (and forget the previous torque)."""
         self.stopped, self.stop_cause, self.stop_time, self.q_stop = False, None, None, None
-        self._tau_prev: np.ndarray | None = None
+        self._has_prev = False
         self._limiting = False
 
     def apply(self, t: float, q, v, tau, tracking_error: float = 0.0) -> np.ndarray:
         """The torques to send at time ``t`` (s) for the controller's ``tau`` at state (q, v),
-        with the task error ``tracking_error`` (m)."""
+        with the task error ``tracking_error`` (m): ``tau`` itself when no reflex acts, else a
+        new array."""
         nv = self.model.nv
         q = finite_vector(q, self.model.nq, "q")
         v = finite_vector(v, nv, "v")
@@ -140,25 +145,28 @@ class Reflexes:
             self._watch(t, q, v, float(tracking_error))
         if self.stopped:
             tau = self.stop_torque(q, v)
-        if self.tau_step is not None and self._tau_prev is not None:
-            lo, hi = self._tau_prev - self.tau_step, self._tau_prev + self.tau_step
-            limited = np.clip(tau, lo, hi)
-            acting = bool((limited != tau).any())
-            if acting:
+        if self.tau_step is not None and self._has_prev:
+            lo, hi = self._lo, self._hi  # the band of the previous torque
+            below, above = np.less(tau, lo, out=self._below), np.greater(tau, hi, out=self._above)
+            acting = any_true(below) or any_true(above)
+            if acting:  # Γ = clip(Γ, lo, hi)
                 self.limited_steps += 1
                 if not self._limiting:
-                    names = [self.model.dof_names[i] for i in np.flatnonzero(limited != tau)]
+                    names = [self.model.dof_names[i] for i in np.flatnonzero(below | above)]
                     self.events.append(Event(t, "torque_rate_limited", ", ".join(names)))
+                tau = np.minimum(np.maximum(tau, lo), hi)
             self._limiting = acting
-            tau = limited
-        self._tau_prev = tau.copy()
+        if self.tau_step is not None:  # the band of the next cycle
+            np.subtract(tau, self.tau_step, out=self._lo)
+            np.add(tau, self.tau_step, out=self._hi)
+        self._has_prev = True
         return tau
 
     def _watch(self, t: float, q, v, err: float) -> None:
         if self.v_max is not None:
-            over = np.flatnonzero(np.abs(v) > self.v_max)
-            if over.size:
-                i = int(over[0])
+            over = np.greater(np.abs(v, out=self._abs_v), self.v_max, out=self._above)
+            if any_true(over):  # |q̇_i| > q̇_max,i
+                i = int(np.flatnonzero(over)[0])
                 self._stop(t, q, "velocity_limit",
                            f"{self.model.dof_names[i]} at {abs(v[i]):.3g} > {self.v_max[i]:.3g}")
                 return

@@ -11,13 +11,18 @@ def min_jerk(x0, x1, duration: float, t: float) -> tuple[np.ndarray, np.ndarray,
     """Minimum-jerk motion from ``x0`` to ``x1`` in ``duration`` s (Flash & Hogan 1985).
 
     ``x(t) = x0 + (x1 − x0) s(τ)``, ``s = 10τ³ − 15τ⁴ + 6τ⁵``, ``τ = t / duration`` clipped to
-    [0, 1]; returns ``(x, ẋ, ẍ)`` in the units of ``x0`` (per s, per s²).
+    [0, 1]; returns ``(x, ẋ, ẍ)`` in the units of ``x0`` (per s, per s²). ``t`` a float, or an
+    array of n times: then each is (n, dim), row k at ``t[k]`` (a trajectory sampled once).
     """
     if not duration > 0:
         raise ConfigError(f"min_jerk duration must be > 0, got {duration}")
     x0, x1 = np.asarray(x0, float), np.asarray(x1, float)
-    s, ds, dds = min_jerk_phase(min(max(t / duration, 0.0), 1.0), duration)
     d = x1 - x0
+    if np.ndim(t):
+        tau = np.clip(np.asarray(t, float) / duration, 0.0, 1.0)
+        s, ds, dds = (c[:, None] for c in min_jerk_phase(tau, duration))
+    else:
+        s, ds, dds = min_jerk_phase(min(max(t / duration, 0.0), 1.0), duration)
     return x0 + s * d, ds * d, dds * d
 
 

@@ -33,8 +33,13 @@ OPTIONS = {"robot": OneOf("platform", *catalog.simulated())}
 MOVE = np.array([2.0, 0.8, 0.0])  # effector displacement (m)
 ARM_MOVE = np.array([0.1, 0.2, -0.1])  # a fixed-base arm's effector displacement (m)
 MOVE_TIME = 6.0  # s
-CHANNELS = [("tau", "nv"), ("ee_pos", (3,)), ("ee_target", (3,)), ("base_xy", (2,)),
-            ("ee_err", ()), ("ee_rot_err", ()), ("arm_dev", ()), ("saturated", ())]
+#: what each servo period logs: torques (N·m, N), the effector target (m), the position and
+#: orientation errors x − x_d (m) and log(R R_dᵀ) (rad), ‖x − x_d‖ (m), the saturation flag
+CHANNELS = [("tau", "nv"), ("ee_target", (3,)), ("ee_pos_error", (3,)), ("ee_rot_error", (3,)),
+            ("ee_err", ()), ("saturated", ())]
+#: what is derived from them and the logged qpos, once, for the whole log (:meth:`ReachSession.
+#: derived`): effector position (m), base x, y (m), ‖log(R R_dᵀ)‖ (rad), ‖q_arm − q_nom‖ (rad)
+DERIVED = ("ee_pos", "base_xy", "ee_rot_err", "arm_dev")
 
 
 class ReachSession:
@@ -74,8 +79,13 @@ class ReachSession:
         if self.rec is not None:
             for name, shape in CHANNELS:
                 self.rec.channel(name, (model.nv,) if shape == "nv" else shape)
-        self.target = self.line if target is None else target
+        self.target = target
+        if target is None:  # the line sampled once on the servo grid, then held at its end
+            t = np.arange(int(round(MOVE_TIME / plant.dt)) + 1) * plant.dt
+            self._line = self.line(t)
+            self._zero = np.zeros(3)
         self.last: dict = {}
+        self._q = None  # the configuration of the last period
 
     def line(self, t: float):
         """The scenario's effector targets at time ``t`` (s): position, velocity, acceleration
@@ -85,27 +95,58 @@ class ReachSession:
 
     def step(self) -> None:
         plant, task, port = self.plant, self.task, self.port
-        x_d, xd_d, xdd_d = self.target(plant.time)
-        task.set_target(x_d, self.R0, xd_d, None, xdd_d)
+        if self.target is None:  # the scenario's line, checked once: assigned as it is
+            k = min(int(round(plant.time / plant.dt)), len(self._line[0]) - 1)
+            x_d = self._line[0][k]
+            task.assign_target(x_d, self.R0, self._line[1][k], self._zero, self._line[2][k],
+                               self._zero)
+        else:
+            x_d, xd_d, xdd_d = self.target(plant.time)
+            task.set_target(x_d, self.R0, xd_d, None, xdd_d)
         q, v = port.q(), port.v()
-        tau = self.reflexes.apply(plant.time, q, v, self.ctl.compute(q, v),
-                                  float(np.linalg.norm(task.position.error)))
+        tau_ctl = self.ctl.compute(q, v)
+        err = float(np.linalg.norm(task.position.error))
+        tau = self.reflexes.apply(plant.time, q, v, tau_ctl, err)
         port.apply(tau)
-        self.last = dict(tau=tau, ee_pos=task.position.error + x_d, ee_target=x_d,
-                         base_xy=q[:2] if self.mobile else np.zeros(2),
-                         ee_err=np.linalg.norm(task.position.error),
-                         ee_rot_err=np.linalg.norm(task.orientation.error),
-                         arm_dev=np.linalg.norm(q[self.arm_idx] - self.q_arm),
+        self._q = q
+        self.last = dict(tau=tau, ee_target=x_d, ee_pos_error=task.position.error,
+                         ee_rot_error=task.orientation.error, ee_err=err,
                          saturated=self.ctl.saturated)
         if self.rec is not None:
             self.rec.record(**self.last)
         plant.step()
 
+    def derived(self, log: dict, q: np.ndarray) -> dict:
+        """The :data:`DERIVED` channels of logged samples ``log`` (name → (n, …) rows) at the
+        configurations ``q`` (n, nq)."""
+        arm_dev = q[:, self.arm_idx] - self.q_arm
+        return {"ee_pos": log["ee_pos_error"] + log["ee_target"],
+                "base_xy": q[:, :2] if self.mobile else np.zeros((len(q), 2)),
+                "ee_rot_err": np.sqrt(np.einsum("ij,ij->i", log["ee_rot_error"],
+                                                log["ee_rot_error"])),
+                "arm_dev": np.sqrt(np.einsum("ij,ij->i", arm_dev, arm_dev))}
+
     def record(self) -> dict:
-        return self.last if self.rec is None else self.rec.sample(self.last)
+        if not self.last:
+            return {}
+        if self.rec is None:
+            raw = {k: np.asarray(v)[None] for k, v in self.last.items()}
+            q = self._q[None]
+        else:
+            i = self.rec.n - 1
+            raw = {k: self.rec.arrays[k][i:i + 1] for k in self.last}
+            q = self.rec.arrays["qpos"][i:i + 1, self.port.qadr]
+        return {k: v[0] for k, v in {**raw, **self.derived(raw, q)}.items()}
+
+    def _log(self) -> dict:
+        """The log with its :data:`DERIVED` channels (written into the recorder's arrays, which
+        ``log.npz`` saves)."""
+        log = self.rec.log()
+        self.rec.arrays.update(self.derived(log, log["qpos"][:, self.port.qadr]))
+        return self.rec.log()
 
     def metrics(self) -> dict:
-        log = self.rec.log()
+        log = self._log()
         base_xy = log["base_xy"]
         return {
             "ee_rms_err_m": float(np.sqrt(np.mean(log["ee_err"] ** 2))),

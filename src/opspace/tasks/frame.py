@@ -156,7 +156,7 @@ class PoseTask(Task):
         pos, ori = self.position, self.orientation
         for held, value in ((pos.x_d, x_d), (pos.xd_d, xd_d), (pos.xdd_d, xdd_d),
                             (ori.R_d, R_d), (ori.w_d, w_d), (ori.wd_d, wd_d)):
-            np.copyto(held, value)
+            held[...] = value
         pos.target_set = ori.target_set = True
 
     def compute(self, data: RobotData):
