@@ -153,14 +153,24 @@ class JointPD:
         self.kp, self.kv = gains(kp, kv, "JointPD")
         self.m = np.diag(model.mass_matrix(q_home)).copy()
         self.tau_limit = model.limits.tau
+        self._lo = -self.tau_limit
+        self._e, self._ev = np.zeros(model.nv), np.zeros(model.nv)  # the servo's work arrays
 
     def compute(self, q, v, q_d, qd_d=None) -> np.ndarray:
+        """``Γ`` (nv,) within the torque limits (a new array)."""
         import pinocchio as pin
 
         g = pin.computeGeneralizedGravity(self.model.pin_model, self.data.pin_data, q)
-        vd = np.zeros_like(v) if qd_d is None else qd_d
-        tau = g + self.m * (self.kp * (q_d - q) + self.kv * (vd - v))
-        return np.clip(tau, -self.tau_limit, self.tau_limit)
+        e, ev = self._e, self._ev
+        np.multiply(self.kp, np.subtract(q_d, q, out=e), out=e)  # k_p (q_d − q)
+        if qd_d is None:
+            np.multiply(self.kv, np.negative(v, out=ev), out=ev)
+        else:
+            np.multiply(self.kv, np.subtract(qd_d, v, out=ev), out=ev)  # k_v (q̇_d − q̇)
+        e += ev
+        e *= self.m
+        e += g
+        return np.minimum(np.maximum(e, self._lo, out=e), self.tau_limit)
 
 
 @dataclass

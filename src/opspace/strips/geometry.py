@@ -29,6 +29,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from opspace._validate import all_finite, any_true
 from opspace.errors import ConfigError, StateError
 
 __all__ = [
@@ -63,7 +64,7 @@ def _points(x, name: str) -> np.ndarray:
         a = a[None, :]
     if a.ndim != 2 or a.shape[1] != 3:
         raise StateError(f"{name} must have shape (P, 3), got {np.shape(x)}")
-    if not np.all(np.isfinite(a)):
+    if not all_finite(a):
         raise StateError(f"{name} has non-finite entries")
     return a
 
@@ -74,9 +75,9 @@ def _lengths(r, n: int, name: str) -> np.ndarray:
         a = np.full(n, float(a))
     if a.shape != (n,):
         raise StateError(f"{name} must be a scalar or have shape ({n},), got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not all_finite(a):
         raise StateError(f"{name} has non-finite entries")
-    if np.any(a < 0.0):
+    if any_true(a < 0.0):
         raise ConfigError(f"{name} must be >= 0 (m), got min {a.min():.6g}")
     return a
 
@@ -98,6 +99,8 @@ def _perpendicular(axis: np.ndarray) -> np.ndarray:
     """A unit vector perpendicular to each row of ``axis`` (K,3); +z for zero rows."""
     k = axis.shape[0]
     out = np.zeros((k, 3))
+    if k == 0:
+        return out
     norm = np.linalg.norm(axis, axis=1)
     good = norm > _TINY
     if np.any(good):
@@ -182,10 +185,10 @@ class Obstacles:
                 br = br[None]
             if br.shape != (nb, 3, 3):
                 raise StateError(f"box_rotations must have shape ({nb}, 3, 3), got {br.shape}")
-            if not np.all(np.isfinite(br)):
+            if not all_finite(br):
                 raise StateError("box_rotations has non-finite entries")
             err = np.abs(np.einsum("bki,bkj->bij", br, br) - np.eye(3)).max(initial=0.0)
-            if err > 1e-6 or np.any(np.linalg.det(br) <= 0.0):
+            if err > 1e-6 or any_true(np.linalg.det(br) <= 0.0):
                 raise ConfigError("box_rotations must be proper rotation matrices (RᵀR = I, det = +1)")
         bh = np.zeros((0, 3)) if self.box_half_sizes is None else np.asarray(
             self.box_half_sizes, dtype=np.float64)
@@ -193,9 +196,9 @@ class Obstacles:
             bh = bh[None]
         if bh.shape != (nb, 3):
             raise StateError(f"box_half_sizes must have shape ({nb}, 3), got {bh.shape}")
-        if not np.all(np.isfinite(bh)):
+        if not all_finite(bh):
             raise StateError("box_half_sizes has non-finite entries")
-        if np.any(bh < 0.0):
+        if any_true(bh < 0.0):
             raise ConfigError("box_half_sizes must be >= 0 (m)")
         n = sc.shape[0] + ca.shape[0] + nb
         hu = np.zeros(n, dtype=bool) if self.human is None else np.asarray(self.human)
@@ -205,7 +208,7 @@ class Obstacles:
         ve = np.zeros((n, 3)) if self.velocity is None else np.asarray(self.velocity, np.float64)
         if ve.shape != (n, 3):
             raise StateError(f"velocity must have shape ({n}, 3), got {ve.shape}")
-        if not np.all(np.isfinite(ve)):
+        if not all_finite(ve):
             raise StateError("velocity has non-finite entries")
         for name, v in (("sphere_centres", sc), ("sphere_radii", sr), ("capsule_a", ca),
                         ("capsule_b", cb), ("capsule_radii", cr), ("box_centres", bc),
@@ -217,12 +220,12 @@ class Obstacles:
             if v is None:
                 continue
             v = np.asarray(v, np.float64)
-            if v.shape != (n, 3) or np.isnan(v).any() or np.any(v == -fill):
+            if v.shape != (n, 3) or any_true(np.isnan(v)) or any_true(v == -fill):
                 raise StateError(f"{name} must have shape ({n}, 3), no NaN and no {-fill}, "
                                  f"got shape {v.shape}")
             object.__setattr__(self, name, _frozen(v))
         if self.turn_lo is not None and self.turn_hi is not None and \
-                np.any(self.turn_lo > self.turn_hi):
+                any_true(self.turn_lo > self.turn_hi):
             raise ConfigError("turn_lo must be <= turn_hi")
         ab = cb - ca
         l2 = np.einsum("cj,cj->c", ab, ab)

@@ -174,8 +174,8 @@ class _Scripted:
     """Where all scripted movers are at time t, at once: ``(M, 3)`` positions (m), each mover
     linear on its current segment, ``x_m(t) = x_m(t_k) + (t − t_k) ẋ_m`` (:meth:`Mover.at`);
     the segments are looked up again only when t leaves the current ones (a breakpoint of some
-    mover is passed, or time went back). ``movers``: (Mover of (x, y) or (x, y, z), z (m) for
-    the planar ones)."""
+    mover is passed, or time went back); ``v`` (M, 3), their velocities then. ``movers``: (Mover
+    of (x, y) or (x, y, z) — or the other platform's (x, y, yaw) —, z (m) for the planar ones)."""
 
     def __init__(self, movers: list[tuple[Mover, float]]):
         self.movers = movers
@@ -328,6 +328,7 @@ class AvoidanceSession:
             self.port2 = plant.port(model, "platform2/")
             self.p2 = JointPD(model, np.r_[spec.platform2.at(0.0), Q_ARM], kp=49.0)
             self._qd2, self._vd2 = np.r_[np.zeros(3), Q_ARM], np.zeros(model.nv)
+            self._script2 = _Scripted([(spec.platform2, 0.0)])  # its (x, y, yaw) and rates
 
         # movers: the scene's mocap bodies follow their trajectories (the world, not the robot)
         self.movers = {o.name: (plant.mocap_id(o.name), mv, float(o.pos[2]), "obstacle")
@@ -468,8 +469,8 @@ class AvoidanceSession:
             f = self.drags.get("platform2")
             qd2, vd2 = self._qd2, self._vd2  # (x, y, yaw, arm posture), (ẋ, ẏ, 0, 0…)
             if f is None:
-                qd2[:3] = self.spec.platform2.at(t)
-                vd2[:3] = self.spec.platform2.velocity(t)
+                qd2[:3] = self._script2.at(t)[0]
+                vd2[:3] = self._script2.v[0]
             else:
                 f.advance(plant.dt)
                 qd2[:3] = (f.x[0], f.x[1], self._yaw2)
@@ -501,8 +502,9 @@ class AvoidanceSession:
             self.nominal.q_nominal = q_ref.copy()  # V_posture = ½ Σ k m (q − q_strip)²
         else:
             self.base_task.set_target(q_ref[:3], qd_ref[:3])
-        tau = self.reflexes.apply(t, q, v, self.ctl.compute(q, v),
-                                  float(np.linalg.norm(q[:2] - q_ref[:2])))
+        tau_ctl = self.ctl.compute(q, v)
+        base_err = float(np.linalg.norm(q[:2] - q_ref[:2]))  # m
+        tau = self.reflexes.apply(t, q, v, tau_ctl, base_err)
         if sense:  # the arm's obstacle potential for the next period, at the state now
             self.avoid.set_obstacles(self.obstacles)
             self._held.refresh(self.ctl.data)
@@ -522,7 +524,7 @@ class AvoidanceSession:
             human_distance=min(ex.human_distance, 5.0),
             arm_dev=float(np.abs(q[self.arm_idx] - Q_ARM).max()),
             contact=self.monitor.contacts(d), tau=tau,
-            base_err=float(np.linalg.norm(q[:2] - q_ref[:2])),
+            base_err=base_err,
             ee_line_dev=_line_dev(model, q, self.ee_line) if self.manip else 0.0)
         if self.rec is not None:
             self.rec.record(**self.last)
