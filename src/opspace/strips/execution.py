@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from opspace._validate import finite_vector, number
+from opspace._validate import HeldArray, number
 from opspace.errors import ConfigError
 from opspace.model import RobotData, RobotModel
 from opspace.strips.geometry import Obstacles
@@ -109,6 +109,10 @@ class ConfigurationTask(Task):
     ``F* = q̈_d − k_p (q − q_d) − k_v (q̇ − q̇_d)`` (rad/s², m/s²). Used to track the strip's
     base coordinates (transport) inside the whole-body controller."""
 
+    q_d = HeldArray()  # rad, m
+    qd_d = HeldArray()  # rad/s, m/s
+    qdd_d = HeldArray()  # rad/s², m/s²
+
     def __init__(self, model: RobotModel, joints: list[str], kp: float = 100.0,
                  kv: float | None = None, name: str = "configuration"):
         self.index = np.array([model.dof_index(j) for j in joints], dtype=np.intp)
@@ -117,19 +121,16 @@ class ConfigurationTask(Task):
         self.kp, self.kv = gains(kp, kv, name)
         self.J = np.zeros((self.dim, model.nv))
         self.J[np.arange(self.dim), self.index] = 1.0
-        self.q_d = np.zeros(self.dim)
-        self.qd_d = np.zeros(self.dim)
-        self.qdd_d = np.zeros(self.dim)
-        self.error = np.zeros(self.dim)
+        self.q_d = self.qd_d = self.qdd_d = np.zeros(self.dim)
+        self.error = np.zeros(self.dim)  # q − q_d, filled by compute
         self._zero = np.zeros(self.dim)
         self.target_set = False  # set_target called (else hold() takes the current coordinates)
 
     def set_target(self, q_d, qd_d=None, qdd_d=None) -> None:
-        n = self.dim
-        self.q_d = finite_vector(q_d, n, f"{self.name}: q_d").copy()
-        self.qd_d = self._zero if qd_d is None else finite_vector(qd_d, n, f"{self.name}: qd_d").copy()
-        self.qdd_d = self._zero if qdd_d is None else \
-            finite_vector(qdd_d, n, f"{self.name}: qdd_d").copy()
+        """The target (copied into the task's arrays; a StateError names a bad one)."""
+        self.q_d = q_d
+        self.qd_d = self._zero if qd_d is None else qd_d
+        self.qdd_d = self._zero if qdd_d is None else qdd_d
         self.target_set = True
 
     def hold(self, data: RobotData) -> None:
@@ -137,8 +138,7 @@ class ConfigurationTask(Task):
             self.set_target(data.q[self.index])
 
     def compute(self, data: RobotData):
-        q = data.q[self.index]
-        self.error = q - self.q_d
+        np.subtract(data.q[self.index], self.q_d, out=self.error)
         F = self.qdd_d - self.kp * self.error - self.kv * (data.v[self.index] - self.qd_d)
         return self.J, self._zero, F
 

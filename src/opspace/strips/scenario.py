@@ -180,7 +180,8 @@ class _Scripted:
     def __init__(self, movers: list[tuple[Mover, float]]):
         self.movers = movers
         m = len(movers)
-        self.x0, self.v, self.t0 = np.zeros((m, 3)), np.zeros((m, 3)), np.zeros(m)
+        self.x0, self.v, self.t0 = np.zeros((m, 3)), np.zeros((m, 3)), 0.0
+        self.x = np.zeros((m, 3))  # the positions at the time asked last (updated in place)
         self.span = (np.inf, -np.inf)  # [t_lo, t_hi): every mover on its current segment
 
     def _segments(self, t: float) -> None:
@@ -191,17 +192,19 @@ class _Scripted:
             self.x0[j, :x.shape[0]], self.v[j, :v.shape[0]] = x, v
             if x.shape[0] < 3:
                 self.x0[j, 2], self.v[j, 2] = z, 0.0
-            self.t0[j] = t
             if k > 0:
                 lo = max(lo, mv.breaks[k - 1])
             if k < len(mv.breaks):
                 hi = min(hi, mv.breaks[k])
-        self.span = (lo, hi)
+        self.span, self.t0 = (lo, hi), t
 
     def at(self, t: float) -> np.ndarray:
+        """The (M, 3) positions at ``t`` (:attr:`x`, overwritten by the next call)."""
         if not self.span[0] <= t < self.span[1]:
             self._segments(t)
-        return self.x0 + (t - self.t0)[:, None] * self.v
+        np.multiply(self.v, t - self.t0, out=self.x)
+        self.x += self.x0
+        return self.x
 
 
 class _Held(Behavior):
