@@ -29,6 +29,29 @@ def test_run_folder_is_complete(reach_run):
     np.testing.assert_allclose(np.diff(log["time"]), 0.001, atol=1e-12)  # 1 kHz servo
 
 
+def test_reach_log_is_the_line_and_the_kinematics_of_the_logged_configurations(reach_run):
+    """reach samples its line once and derives channels after the run: each logged target is the
+    minimum-jerk line at the logged time, and each logged effector position, base position and
+    arm deviation is the forward kinematics (Pinocchio, fresh data) of the logged qpos and its
+    arm's distance to the nominal posture."""
+    from opspace.recipes import Q_ARM
+    from opspace.scenarios import reach
+    from opspace.trajectory import min_jerk
+
+    out, _ = reach_run
+    log = np.load(out / "log.npz")
+    s = reach.ReachSession(duration=0.6, record=False)
+    for i in (0, 1, 299, 599):
+        q = log["qpos"][i, s.port.qadr]
+        x_d = min_jerk(s.x0, s.x0 + reach.MOVE, reach.MOVE_TIME, float(log["time"][i]))[0]
+        np.testing.assert_allclose(log["ee_target"][i], x_d, atol=1e-12)
+        x = s.model.frame_pose(q, s.task.position.frame)[0]
+        np.testing.assert_allclose(log["ee_pos"][i], x, atol=1e-9)
+        assert log["ee_err"][i] == pytest.approx(np.linalg.norm(x - x_d), abs=1e-9)
+        np.testing.assert_array_equal(log["base_xy"][i], q[:2])
+        assert log["arm_dev"][i] == pytest.approx(np.linalg.norm(q[s.arm_idx] - Q_ARM), rel=1e-12)
+
+
 def test_log_replays_in_plain_mujoco(reach_run):
     """scene.xml + log.npz reproduce the run: re-simulating from logged state and ctrl matches."""
     out, _ = reach_run
