@@ -515,6 +515,10 @@ struct TaskSpec
   virtual ~TaskSpec() = default;
   virtual void check(const State & s) const = 0; // frame ids, sizes: once, when a plan is made
   virtual void evaluate(State & s, RowMat & J, Vec & jdv, Vec & F) const = 0;
+  // A task with its own force control (unified motion/force: its blend_force): blends() and
+  // F ← blend(F, Λ, sensors) after its level's F = Λ_{k|p} (F* − J a − J̇ q̇).
+  virtual bool blends() const { return false; }
+  virtual void blend(State &, Vec &, const Mat &, nb::handle) const {}
 };
 
 // A posture behaviour's compiled form: grad += ∇V(q), as its gradient(data) returns it.
@@ -683,6 +687,250 @@ struct PointingSpec : TaskSpec
     jdv = Y.transpose() * s.jdot_v(frame).tail<3>();
     error.vec() = e;
     angle.p[0] = a;
+  }
+};
+
+// The wrist force/torque sensor of a hybrid task (tasks/force.py WristForceSensor.update): with
+// the tool's weight m g (N) and centre of mass c (sensor axes, m) copied, its bias, filter state
+// w, last compensated reading, tare sum and counts [initialised, tare left, tare n] viewed:
+// w_c = w_raw − [R_sᵀ m g ẑ ; c × (R_sᵀ m g ẑ)] − w_bias (a tare averages w_c into the bias),
+// w ← w + α (w_c − w).
+struct WristSensorSpec
+{
+  double weight = 0.0, alpha = 1.0;
+  Eigen::Vector3d com;
+  View bias, w, raw, tare_sum, counts;
+
+  WristSensorSpec(double weight_, double alpha_, nb::handle com_, nb::handle bias_, nb::handle w_,
+                  nb::handle raw_, nb::handle tare_sum_, nb::handle counts_)
+  : weight(weight_)
+  , alpha(alpha_)
+  , bias(bias_, "bias", 6, true)
+  , w(w_, "w", 6, true)
+  , raw(raw_, "raw", 6, true)
+  , tare_sum(tare_sum_, "tare_sum", 6, true)
+  , counts(counts_, "counts", 3, true)
+  {
+    const Arr c(com_, "tool_com");
+    check_size(c.size, 3, "tool_com");
+    com = c.vec();
+  }
+
+  // One reading f, t (N, N·m, sensor axes) with the sensor's rotation R_s (world ← sensor).
+  void update(const double * f, const double * t, const Eigen::Matrix3d & R_s) const
+  {
+    const Eigen::Vector3d wt = weight * R_s.row(2).transpose(); // R_sᵀ (m g ẑ)
+    Vec6 wc;
+    wc.head<3>() = Eigen::Map<const Eigen::Vector3d>(f) - wt;
+    wc.tail<3>() = Eigen::Map<const Eigen::Vector3d>(t) - com.cross(wt);
+    Eigen::Map<Vec6> b(bias.p), W(w.p), R(raw.p), S(tare_sum.p);
+    double * n = counts.p; // [initialised, tare left, tare n]
+    if (n[1] > 0)
+    {
+      S += wc;
+      n[1] -= 1;
+      if (n[1] == 0)
+      {
+        const Vec6 b_new = S / n[2];
+        W += b - b_new; // the filter state follows the new bias
+        b = b_new;
+      }
+    }
+    wc -= b;
+    R = wc;
+    if (n[0] != 0.0)
+      W = W + alpha * (wc - W);
+    else
+      W = wc, n[0] = 1.0;
+  }
+};
+
+// Hybrid motion/force task (tasks/force.py HybridTask, and ForceTask through its callbacks) of
+// frame `frame` with the wrist sensor at `sensor_frame`. Viewed: targets [x_d, ẋ_d, ω_d, ẍ_d,
+// ω̇_d] (15), R_d, gains [k_p, k_v (position), k_p, k_v (orientation), k_f, k_i, k_vf, f_max,
+// i_max, γ], T6 = diag(R_t, R_t), Ω = T6 diag(σ) T6ᵀ, σ, F_d, the integral (N, N·m), a normal
+// reference [mode, x_n, ẋ_n] (or None) and the outputs error, x, R, twist, the sensor pose,
+// wrench (F_s, task frame) and force_command.
+// evaluate: (mode ≥ 1) ẋ_d += (ẋ_n − n·ẋ_d) n, (mode 2) x_d += (x_n − n·x_d) n, ẍ_d −= (n·ẍ_d) n
+// with n = R_t[:, normal_axis]; e = [x − x_d; log(R R_dᵀ)], F* = Ω ([ẍ_d; ω̇_d] − k_p e −
+// k_v ([ẋ; ω] − [ẋ_d; ω_d])).
+// blend (the level's F = Λ Ω F*_m + μ + p): F_s = T6ᵀ [R_s f_s; R_s τ_s − (x − p_s) × R_s f_s]
+// from the sensor's filtered w = [f_s; τ_s]; (F_d, integrating, γ) from step(F_s) (a state
+// machine's callback) or (F_d, true, gains[9]); along each force direction (σ_i = 0),
+// e_i = F_d,i − F_s,i, I_i ← clip(I_i + k_i dt e_i, ±i_max) when integrating,
+// F*_i = clip(F_d,i + k_f e_i + I_i − k_vf (T6ᵀ Λ T6)_ii (T6ᵀ [ẋ; ω])_i, ±f_max) (force_command;
+// 0 along the motion directions), and F += T6 (force_command + γ σ ⊙ F_s).
+struct HybridSpec : TaskSpec
+{
+  int frame = -1, sensor_frame = -1, normal_axis = 0;
+  double dt = 0.0;
+  nb::object key_f, key_t, sensor_obj, sense, step;
+  const WristSensorSpec * sensor = nullptr;
+  View targets, R_d, gains, T6, Omega, sigma, F_d, integral, normal;
+  View error, x, R, twist, p_s, R_s, wrench, force_command;
+
+  HybridSpec(std::string name_, int frame_, int sensor_frame_, std::string key_f_,
+             std::string key_t_, nb::handle targets_, nb::handle R_d_, nb::handle gains_,
+             double dt_, nb::handle T6_, nb::handle Omega_, nb::handle sigma_, nb::handle F_d_,
+             nb::handle integral_, nb::handle sensor_, nb::handle sense_, nb::handle step_,
+             nb::handle normal_, int normal_axis_, nb::handle error_, nb::handle x_,
+             nb::handle R_, nb::handle twist_, nb::handle p_s_, nb::handle R_s_,
+             nb::handle wrench_, nb::handle force_command_)
+  : TaskSpec(std::move(name_))
+  , frame(frame_)
+  , sensor_frame(sensor_frame_)
+  , normal_axis(normal_axis_)
+  , dt(dt_)
+  , key_f(nb::str(key_f_.c_str()))
+  , key_t(nb::str(key_t_.c_str()))
+  , sensor_obj(nb::borrow(sensor_))
+  , sense(nb::borrow(sense_))
+  , step(nb::borrow(step_))
+  , sensor(nb::cast<const WristSensorSpec *>(sensor_))
+  , targets(targets_, "targets", 15)
+  , R_d(R_d_, "R_d", 9)
+  , gains(gains_, "gains", 10)
+  , T6(T6_, "T6", 36)
+  , Omega(Omega_, "Omega", 36)
+  , sigma(sigma_, "sigma", 6)
+  , F_d(F_d_, "F_d", 6)
+  , integral(integral_, "integral", 6, true)
+  , error(error_, "error", 6, true)
+  , x(x_, "x", 3, true)
+  , R(R_, "R", 9, true)
+  , twist(twist_, "twist", 6, true)
+  , p_s(p_s_, "p_s", 3, true)
+  , R_s(R_s_, "R_s", 9, true)
+  , wrench(wrench_, "wrench", 6, true)
+  , force_command(force_command_, "force_command", 6, true)
+  {
+    if (!normal_.is_none())
+      normal = View(normal_, "normal", 3);
+    check_axis(normal_axis);
+    if (!PyCallable_Check(sense.ptr()) || !(step.is_none() || PyCallable_Check(step.ptr())))
+      throw nb::type_error("sense must be callable and step callable or None");
+  }
+
+  void check(const State & s) const override
+  {
+    s.check_frame(frame);
+    s.check_frame(sensor_frame);
+  }
+
+  using Mat6 = Eigen::Matrix<double, 6, 6, Eigen::RowMajor>;
+  Eigen::Map<const Mat6> t6() const { return Eigen::Map<const Mat6>(T6.p); }
+
+  void evaluate(State & s, RowMat & J, Vec & jdv, Vec & F) const override
+  {
+    double * t = targets.p; // [x_d, ẋ_d, ω_d, ẍ_d, ω̇_d]
+    if (normal.p && normal[0] != 0.0)
+    {
+      const Mat6 & T = t6();
+      const Eigen::Vector3d n = T.block<3, 1>(0, normal_axis);
+      Eigen::Map<Eigen::Vector3d> x_d(t), xd_d(t + 3), xdd_d(t + 9);
+      if (normal[0] == 2.0)
+      {
+        x_d += (normal[1] - n.dot(x_d)) * n;
+        xdd_d -= n.dot(xdd_d) * n;
+      }
+      xd_d += (normal[2] - n.dot(xd_d)) * n;
+    }
+    const Eigen::Map<const Eigen::Vector3d> x_d(t), xd_d(t + 3), w_d(t + 6), xdd_d(t + 9),
+      wd_d(t + 12);
+    Vec6 e, F6;
+    const pin::Data::Matrix6x * J6;
+    jdv = frame_law(s, frame, 2, x_d, xd_d, xdd_d, gains[0], gains[1], R_d.m3(), w_d, wd_d,
+                    gains[2], gains[3], e, F6, J6);
+    J = *J6;
+    const pin::SE3 oMf = s.pose(frame), oMs = s.pose(sensor_frame);
+    Eigen::Map<Vec6>(twist.p) = *J6 * s.v();
+    Eigen::Map<Vec6>(error.p) = e;
+    Eigen::Map<Eigen::Vector3d>(x.p) = oMf.translation();
+    Eigen::Map<Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(R.p) = oMf.rotation();
+    Eigen::Map<Eigen::Vector3d>(p_s.p) = oMs.translation();
+    Eigen::Map<Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(R_s.p) = oMs.rotation();
+    F = Eigen::Map<const Mat6>(Omega.p) * F6; // Ω F*_motion
+  }
+
+  bool blends() const override { return true; }
+
+  template<class F>
+  void for_each_object(F && f)
+  {
+    f(sensor_obj);
+    f(sense);
+    f(step);
+  }
+
+  // The sensor's reading from a dict of float64 arrays of 3 finite entries, else false.
+  static const double * reading(nb::handle sensors, nb::handle key)
+  {
+    PyObject * a = PyDict_GetItem(sensors.ptr(), key.ptr());
+    if (!a || !PyArray_Check(a))
+      return nullptr;
+    auto * arr = reinterpret_cast<PyArrayObject *>(a);
+    if (PyArray_TYPE(arr) != NPY_DOUBLE || !PyArray_IS_C_CONTIGUOUS(arr) || PyArray_SIZE(arr) != 3
+        || PyArray_NDIM(arr) != 1)
+      return nullptr;
+    const double * p = static_cast<const double *>(PyArray_DATA(arr));
+    return std::isfinite(p[0] + p[1] + p[2]) ? p : nullptr;
+  }
+
+  void blend(State & s, Vec & F, const Mat & Lambda, nb::handle sensors) const override
+  {
+    const Mat6 & T = t6();
+    Eigen::Map<Vec6> Fs(wrench.p);
+    const double * f = nullptr, * tq = nullptr;
+    if (PyDict_Check(sensors.ptr()))
+      f = reading(sensors, key_f), tq = reading(sensors, key_t);
+    if (f && tq)
+    { // sense()
+      const Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> Rs(R_s.p);
+      sensor->update(f, tq, Rs);
+      const Eigen::Map<const Vec6> w(sensor->w.p);
+      Vec6 ww;
+      ww.head<3>() = Rs * w.head<3>();
+      ww.tail<3>() = Rs * w.tail<3>()
+                     - (Eigen::Map<const Eigen::Vector3d>(x.p)
+                        - Eigen::Map<const Eigen::Vector3d>(p_s.p))
+                         .cross(ww.head<3>());
+      Fs = T.transpose() * ww;
+    }
+    else // anything else: the task's own sense() (its typed errors, any mapping)
+      sense(sensors);
+    const double * Fd = F_d.p;
+    bool integrating = true;
+    double gamma = gains[9];
+    nb::object res, fd_ref; // keep step's result alive
+    if (!step.is_none())
+    {
+      res = step(wrench.ref);
+      nb::sequence r = nb::borrow<nb::sequence>(res);
+      if (nb::len(r) != 3)
+        throw std::invalid_argument(name + ": force_step must return (F_d, integrating, gamma)");
+      const Arr fd(r[0], "F_d");
+      check_size(fd.size, 6, "F_d");
+      fd_ref = fd.ref;
+      Fd = fd.p;
+      integrating = nb::cast<bool>(r[1]);
+      gamma = nb::cast<double>(r[2]);
+    }
+    const double k_f = gains[4], k_i = gains[5], k_vf = gains[6], f_max = gains[7],
+                 i_max = gains[8];
+    const Vec6 xdot_t = T.transpose() * Eigen::Map<const Vec6>(twist.p);
+    Vec6 out;
+    for (Index i = 0; i < 6; ++i)
+    {
+      const bool force = sigma[i] == 0.0;
+      const double e = Fd[i] - Fs[i];
+      if (integrating && force)
+        integral.p[i] = std::min(std::max(integral.p[i] + k_i * dt * e, -i_max), i_max);
+      const double Lambda_t = T.col(i).dot(Lambda * T.col(i)); // (T6ᵀ Λ T6)_ii
+      const double F_star = Fd[i] + k_f * e + integral.p[i] - k_vf * Lambda_t * xdot_t[i];
+      force_command.p[i] = force ? std::min(std::max(F_star, -f_max), f_max) : 0.0;
+      out[i] = force_command.p[i] + gamma * sigma[i] * Fs[i];
+    }
+    F.noalias() += T * out;
   }
 };
 
@@ -1028,6 +1276,7 @@ struct Level
 {
   PostureSpec * posture = nullptr; // else a TaskLevel
   nb::handle hook;                 // None or hook(F, Λ, sensors) -> F (unified motion/force)
+  const TaskSpec * blender = nullptr; // or a part's compiled force mixing (TaskSpec::blend)
   std::vector<Part> parts;
   std::vector<Behaviour> behaviours;
 };
@@ -1089,6 +1338,13 @@ struct Plan
       {
         TaskLevel * t = nb::cast<TaskLevel *>(lo);
         L.hook = t->hook;
+        if (nb::isinstance<TaskSpec>(t->hook))
+        {
+          L.blender = nb::cast<const TaskSpec *>(t->hook);
+          if (!L.blender->blends())
+            throw nb::type_error("a level's hook must be a callable or a spec that blends force");
+          L.hook = nb::none();
+        }
         for (const nb::object & po : t->parts)
         {
           Part p;
@@ -1329,7 +1585,9 @@ public:
       const Mat & Lambda = w.inv.Lambda;
       w.rhs.noalias() -= J * acc_; // F_k = Λ_{k|p} (F*_k − J_k a_{k−1} − J̇_k q̇)
       w.F.noalias() = Lambda * w.rhs;
-      if (!L.hook.is_none())
+      if (L.blender)
+        L.blender->blend(*this, w.F, Lambda, sensors);
+      else if (!L.hook.is_none())
       {
         const Arr f2(L.hook(np_vector(w.F), np_matrix(Lambda), sensors), "force hook result");
         check_size(f2.size, m, "force hook result");
@@ -1459,41 +1717,6 @@ private:
       }
       w.identity = false;
     }
-  }
-
- public:
-  // frame_law for a task of Python's (the force task's motion part, tasks/force.py): returns
-  // (J, J̇ q̇, F*, e) of the rows `which` selects; the unused targets of 0 and 1 are ignored.
-  nb::tuple frame_task(int fid, int which, nb::handle x_d, nb::handle xd_d, nb::handle xdd_d,
-                       double kp, double kv, nb::handle R_d, nb::handle w_d, nb::handle wd_d,
-                       double kp_rot, double kv_rot)
-  {
-    if (which < 0 || which > 2)
-      throw std::invalid_argument("which must be 0 (position), 1 (orientation) or 2 (pose)");
-    Eigen::Vector3d x = Eigen::Vector3d::Zero(), xd = x, xdd = x, w = x, wd = x;
-    Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
-    auto vec3 = [](nb::handle h, const char * name) {
-      const Arr a(h, name);
-      check_size(a.size, 3, name);
-      return Eigen::Vector3d(a.vec());
-    };
-    if (which != 1)
-      x = vec3(x_d, "x_d"), xd = vec3(xd_d, "xd_d"), xdd = vec3(xdd_d, "xdd_d");
-    if (which != 0)
-    {
-      const Arr Ra(R_d, "R_d", 2, 2);
-      if (Ra.rows != 3 || Ra.cols != 3)
-        throw std::invalid_argument("R_d must be 3 × 3");
-      R = Ra.mat();
-      w = vec3(w_d, "w_d"), wd = vec3(wd_d, "wd_d");
-    }
-    Vec6 e, F;
-    const pin::Data::Matrix6x * J6;
-    const Vec6 jdv6 = frame_law(*this, fid, which, x, xd, xdd, kp, kv, R, w, wd, kp_rot, kv_rot,
-                                e, F, J6);
-    const Index r0 = which == 1 ? 3 : 0, m = which == 2 ? 6 : 3;
-    return nb::make_tuple(np_matrix(J6->middleRows(r0, m)), np_vector(jdv6.segment(r0, m)),
-                          np_vector(F.segment(r0, m)), np_vector(e.segment(r0, m)));
   }
 
  private:
@@ -1634,6 +1857,9 @@ PyType_Slot plan_slots[] = {{Py_tp_traverse, (void *)gc_traverse<Plan>},
 PyType_Slot level_slots[] = {{Py_tp_traverse, (void *)gc_traverse<TaskLevel>},
                              {Py_tp_clear, (void *)gc_clear<TaskLevel>},
                              {0, nullptr}};
+PyType_Slot hybrid_slots[] = {{Py_tp_traverse, (void *)gc_traverse<HybridSpec>},
+                              {Py_tp_clear, (void *)gc_clear<HybridSpec>},
+                              {0, nullptr}};
 PyType_Slot posture_slots[] = {{Py_tp_traverse, (void *)gc_traverse<PostureSpec>},
                                {Py_tp_clear, (void *)gc_clear<PostureSpec>},
                                {0, nullptr}};
@@ -1655,7 +1881,9 @@ NB_MODULE(_kernel, m)
     .def("frame_names", &KernelModel::frame_names);
 
   // The seam: the compiled forms of tasks and behaviours (docs/architecture.md).
-  nb::class_<TaskSpec>(m, "TaskSpec", "base of the compiled forms of tasks");
+  nb::class_<TaskSpec>(m, "TaskSpec", "base of the compiled forms of tasks")
+    .def_ro("name", &TaskSpec::name)
+    .def_prop_ro("blends_force", &TaskSpec::blends); // its own force mixing: the level's hook
   nb::class_<BehaviourSpec>(m, "BehaviourSpec", "base of the compiled forms of behaviours");
   nb::class_<FrameTaskSpec, TaskSpec>(m, "FrameTaskSpec", "a frame task (position, orientation or pose)")
     .def(nb::init<std::string, int, int, nb::handle, nb::handle, nb::handle, nb::handle,
@@ -1670,6 +1898,24 @@ NB_MODULE(_kernel, m)
          nb::arg("name"), nb::arg("frame"), nb::arg("axis"), nb::arg("point"),
          nb::arg("velocity"), nb::arg("direction"), nb::arg("aim"), nb::arg("gains"),
          nb::arg("error"), nb::arg("angle"));
+  nb::class_<WristSensorSpec>(m, "WristSensorSpec", "a wrist force/torque sensor's processing")
+    .def(nb::init<double, double, nb::handle, nb::handle, nb::handle, nb::handle, nb::handle,
+                  nb::handle>(),
+         nb::arg("weight"), nb::arg("alpha"), nb::arg("tool_com"), nb::arg("bias"), nb::arg("w"),
+         nb::arg("raw"), nb::arg("tare_sum"), nb::arg("counts"));
+  nb::class_<HybridSpec, TaskSpec>(m, "HybridSpec", "a hybrid motion/force task",
+                                   nb::type_slots(hybrid_slots))
+    .def(nb::init<std::string, int, int, std::string, std::string, nb::handle, nb::handle,
+                  nb::handle, double, nb::handle, nb::handle, nb::handle, nb::handle, nb::handle,
+                  nb::handle, nb::handle, nb::handle, nb::handle, int, nb::handle, nb::handle,
+                  nb::handle, nb::handle, nb::handle, nb::handle, nb::handle, nb::handle>(),
+         nb::arg("name"), nb::arg("frame"), nb::arg("sensor_frame"), nb::arg("force_key"),
+         nb::arg("torque_key"), nb::arg("targets"), nb::arg("R_d"), nb::arg("gains"),
+         nb::arg("dt"), nb::arg("T6"), nb::arg("Omega"), nb::arg("sigma"), nb::arg("F_d"),
+         nb::arg("integral"), nb::arg("sensor"), nb::arg("sense"), nb::arg("step").none(),
+         nb::arg("normal").none(), nb::arg("normal_axis"), nb::arg("error"), nb::arg("x"),
+         nb::arg("R"), nb::arg("twist"), nb::arg("p_s"), nb::arg("R_s"), nb::arg("wrench"),
+         nb::arg("force_command"));
   nb::class_<NominalSpec, BehaviourSpec>(m, "NominalSpec", "a nominal-posture potential")
     .def(nb::init<nb::handle, nb::handle>(), nb::arg("q_nominal"), nb::arg("stiffness"));
   nb::class_<LimitsSpec, BehaviourSpec>(m, "LimitsSpec", "a joint-limit potential")
@@ -1722,9 +1968,6 @@ NB_MODULE(_kernel, m)
     .def("frame_jacobian", &Kernel::frame_jacobian, nb::arg("fid"))
     .def("frame_pose", &Kernel::frame_pose, nb::arg("fid"))
     .def("frame_Jdot_v", &Kernel::frame_Jdot_v, nb::arg("fid"))
-    .def("frame_task", &Kernel::frame_task, nb::arg("fid"), nb::arg("which"), nb::arg("x_d"),
-         nb::arg("xd_d"), nb::arg("xdd_d"), nb::arg("kp"), nb::arg("kv"), nb::arg("R_d"),
-         nb::arg("w_d"), nb::arg("wd_d"), nb::arg("kp_rot"), nb::arg("kv_rot"))
     .def("operational_space", &Kernel::operational_space, nb::arg("fid"), nb::arg("rows"),
          nb::arg("rcond"))
     .def("task_space", &Kernel::task_space, nb::arg("J"), nb::arg("Jdot_v"), nb::arg("rcond"))

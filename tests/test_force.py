@@ -11,9 +11,12 @@ force is within ±1 N (3.3 %) of the desired 30 N after at most 0.25 s and stays
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 import pytest
+from twins import close
 
 from opspace import WholeBodyController, backend
 from opspace.behaviors import JointLimitAvoidance
@@ -25,6 +28,7 @@ from opspace.compliance.tools import IRON
 from opspace.dynamics import operational_space
 from opspace.errors import ConfigError, StateError
 from opspace.model import RobotModel
+from opspace.recipes import surface_controller
 from opspace.sim import Plant
 from opspace.tasks import PostureTask
 from opspace.tasks.force import STATES, ContactDetector, ForceTask, HybridTask, WristForceSensor
@@ -307,6 +311,96 @@ def test_hybrid_task_kernel_path_equals_the_numpy_reference():
                                         task.force_command, task.twist]))
         out.append(np.array(taus))
     np.testing.assert_allclose(out[0], out[1], rtol=1e-9, atol=1e-9)
+
+
+def _replay_on_both_backends(sc, build, steps, drive=None):
+    """``build(scene)`` → ``(controller, task)`` on the scene's robot loaded with the reference
+    backend drives the plant for ``steps`` cycles (``drive(task, i)`` sets targets first); the
+    same controller on the compiled backend gets the same ``(q, v, sensors)`` every cycle. Returns
+    both per-step records ``[τ, error, wrench, force_command, integral, x_d, ẋ_d, twist]``, the
+    compiled controller and the ForceTask states visited."""
+    path = sc.model.mjcf_path
+    built = [build(dataclasses.replace(sc, model=RobotModel.from_mjcf(path, backend=b)))
+             for b in ("reference", "compiled")]
+    plant = Plant(sc.path)
+    port = plant.port(built[0][0].model, sc.prefix)
+    plant.reset("home")
+    ft = FTSensorModel(port, seed=0)
+    for _, task in built:
+        task.set_target(*built[0][0].model.frame_pose(port.q(), task.frame))
+    out, states = ([], []), set()
+    for i in range(steps):
+        q, v, sensors = port.q(), port.v(), ft.read()
+        taus = []
+        for (ctl, task), rec in zip(built, out, strict=True):
+            if drive is not None:
+                drive(task, i)
+            taus.append(ctl.compute(q, v, sensors))
+            rec.append(np.concatenate([taus[-1], task.error, task.wrench, task.force_command,
+                                       task.integral, task.x_d, task.xd_d, task.twist]))
+        states.add(getattr(built[0][1], "state", None))
+        port.apply(taus[0])  # the reference drives the plant
+        plant.step()
+    return np.array(out[0]), np.array(out[1]), built[1][0], states
+
+
+@pytest.mark.compiled
+@pytest.mark.parametrize("case", ["iron", "vacuum", "door"])
+def test_force_tasks_compiled_form_equals_the_numpy_reference(case):
+    """The hybrid/force task's compiled form (motion law, wrist sensor, force law, the ForceTask
+    state machine called back) gives the numpy reference's torques, errors, sensed wrench, force
+    command, integral and shaped targets to round-off, cycle after cycle: an iron pushed on a
+    table (tare → approach → contact), a vacuum wand on the platform moving along a lane, a
+    door-like grip (rotated task frame, force along four directions, friction feed-forward)."""
+    if not backend.available():
+        pytest.skip("compiled kernel not built")
+    drive = None
+    if case == "iron":
+        sc = scenes.table_scene(IRON, hover=0.002)
+
+        def build(s):
+            sensor = WristForceSensor(tool_mass=IRON.mass, tool_com=IRON.com_in_sensor())
+            task = ForceTask(IRON.tip_site, sensor, push=PUSH, approach_speed=0.02,
+                             contact_ff=0.5, extra_force_axes=[3])
+            return WholeBodyController(s.model, [task, PostureTask([JointLimitAvoidance(
+                s.model)], kv=5.0)]), task
+        steps, want = 450, {"tare", "approach", "contact"}
+    elif case == "vacuum":
+        sc = scenes.vacuum_scene(hover=0.002)
+
+        def build(s):
+            return surface_controller(s, 20.0, 0.001, approach_speed=0.02)
+
+        def drive(task, i):  # along a lane once in contact (set_target every cycle, as the path)
+            if task.state == "contact":
+                task.set_target(task.x_d + [2e-5, 0, 0], None, [0.02, 0, 0])
+        steps, want = 450, {"tare", "approach", "contact"}
+    else:
+        sc = scenes.table_scene(IRON, hover=0.05)
+        a = 0.5
+        Rt = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
+
+        def build(s):
+            sensor = WristForceSensor(tool_mass=IRON.mass, tool_com=IRON.com_in_sensor())
+            task = HybridTask(IRON.tip_site, sensor, contact_ff=0.5, name="door_grip")
+            return WholeBodyController(s.model, [task, PostureTask([JointLimitAvoidance(
+                s.model)], kv=5.0)]), task
+
+        def drive(task, i):
+            if i == 50:
+                task.sensor.start_tare(40)
+            if i == 120:
+                task.set_task_frame(Rt, (1, 2, 4, 5))
+                task.set_force([0, 3.0, -2.0, 0, 0.1, 0])
+                task.reset_integral()
+        steps, want = 300, {None}
+    ref, fast, ctl, states = _replay_on_both_backends(sc, build, steps, drive)
+    assert isinstance(ctl.compiled_forms[0][0], backend.spec.HybridSpec)  # it ran compiled
+    assert want <= states, states
+    for i in range(steps):
+        close(fast[i], ref[i], rtol=1e-9, what=f"{case}, cycle {i}")
+    with pytest.raises(StateError):  # no readings: the reference's typed error
+        ctl.compute(ctl.data.q, ctl.data.v, None)
 
 
 def test_active_damping_along_a_force_direction_decays_the_velocity_at_its_bandwidth():

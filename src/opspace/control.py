@@ -239,6 +239,8 @@ class WholeBodyController:
                 continue
             if custom:
                 hook = partial(self.blend_force, task)
+            elif getattr(form, "blends_force", False):  # its compiled form mixes force control
+                hook = form
             else:
                 hook = getattr(task, "blend_force", None)
             parts = form if isinstance(form, list) else [partial(task.compute, data)] \

@@ -43,11 +43,12 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
+from opspace import backend
 from opspace._math import cross3
-from opspace._validate import finite_vector, rotation_matrix
+from opspace._validate import HeldArray, finite_vector, rotation_matrix
 from opspace.errors import ConfigError, StateError
 from opspace.model import RobotData
-from opspace.tasks.base import Task, gains
+from opspace.tasks.base import Task, gain, gains
 
 GRAVITY = 9.81  # m/s²
 
@@ -86,6 +87,10 @@ class WristForceSensor:
     low-pass filter of cut-off ``cutoff_hz``. :meth:`start_tare` averages ``w_c`` over the next
     ``n`` readings (tool still, out of contact) and makes that the bias. A reading that is not
     finite (or of the wrong shape) raises StateError and leaves the filter as it was.
+
+    Its state is arrays it keeps for good (bias, filter state, tare sums, the counters
+    ``[initialised, tare readings left, tare readings]``), which its compiled form
+    (:meth:`compiled`, part of a hybrid task's) views.
     """
 
     def __init__(self, *, tool_mass: float = 0.0, tool_com=(0.0, 0.0, 0.0),
@@ -99,10 +104,8 @@ class WristForceSensor:
         self._bias = np.zeros(6)
         self._w = np.zeros(6)  # the filtered estimate w
         self._raw = np.zeros(6)  # w_c: gravity- and bias-compensated, unfiltered
-        self._initialised = False
-        self._tare_left = 0
         self._tare_sum = np.zeros(6)
-        self._tare_n = 0
+        self._counts = np.zeros(3)  # [initialised (0/1), tare readings left, tare readings]
 
     @property
     def bias(self) -> np.ndarray:
@@ -121,14 +124,14 @@ class WristForceSensor:
 
     @property
     def taring(self) -> bool:
-        return self._tare_left > 0
+        return self._counts[1] > 0
 
     def start_tare(self, n: int) -> None:
         """Average the next ``n`` compensated readings into the bias (call with the tool still)."""
         if int(n) < 1:
             raise ConfigError(f"tare needs at least one sample, got {n}")
-        self._tare_left, self._tare_n = int(n), int(n)
-        self._tare_sum = np.zeros(6)
+        self._counts[1:] = int(n)
+        self._tare_sum[:] = 0.0
 
     def update(self, f_raw, t_raw, R_s: np.ndarray) -> np.ndarray:
         """One reading (per servo cycle): the filtered wrench ``w`` (6,), sensor axes (N, N·m).
@@ -138,20 +141,29 @@ class WristForceSensor:
         t = finite_vector(t_raw, 3, "ft_torque")
         weight = self.weight * np.asarray(R_s)[2]  # R_sᵀ (m g ẑ): the tool's weight, sensor axes
         w_c = np.concatenate((f - weight, t - cross3(self.tool_com, weight)))
-        if self._tare_left > 0:
+        counts = self._counts  # [initialised, tare left, tare n]
+        if counts[1] > 0:
             self._tare_sum += w_c
-            self._tare_left -= 1
-            if self._tare_left == 0:
-                bias = self._tare_sum / self._tare_n
+            counts[1] -= 1
+            if counts[1] == 0:
+                bias = self._tare_sum / counts[2]
                 self._w += self._bias - bias  # the filter state follows the new bias
-                self._bias = bias
+                self._bias[:] = bias
         w_c -= self._bias
-        self._raw = w_c
-        if self._initialised:
-            self._w = self._w + self.alpha * (w_c - self._w)  # w ← w + α (w_c − w)
+        self._raw[:] = w_c
+        if counts[0]:
+            self._w[:] = self._w + self.alpha * (w_c - self._w)  # w ← w + α (w_c − w)
         else:
-            self._w, self._initialised = w_c.copy(), True
+            self._w[:], counts[0] = w_c, 1.0
         return self.wrench
+
+    def compiled(self):
+        """The kernel's form of :meth:`update` (constants copied, state arrays viewed), or None
+        when a subclass redefined ``update``."""
+        if type(self).update is not WristForceSensor.update or "update" in vars(self):
+            return None
+        return backend.spec.WristSensorSpec(self.weight, self.alpha, self.tool_com, self._bias,
+                                            self._w, self._raw, self._tare_sum, self._counts)
 
 
 class ContactDetector:
@@ -214,6 +226,18 @@ class HybridTask(Task):
     """
 
     dim = 6
+    R_d = HeldArray((3, 3))  # orientation target (world)
+    F_d = HeldArray((6,))  # desired wrench, task frame (N, N·m)
+    kp_pos = gain(0, "position stiffness (1/s²)")
+    kv_pos = gain(1, "position damping (1/s)")
+    kp_rot = gain(2, "orientation stiffness (1/s²)")
+    kv_rot = gain(3, "orientation damping (1/s)")
+    k_f = gain(4, "proportional force gain (1)")
+    k_i = gain(5, "integral force gain (1/s)")
+    k_vf = gain(6, "active damping bandwidth along the force directions (1/s)")
+    f_max = gain(7, "bound on each component of F*_force (N, N·m)")
+    i_max = gain(8, "anti-windup bound of the integral term (N, N·m)")
+    contact_ff = gain(9, "friction feed-forward γ along the motion directions, in [0, 1)")
 
     def __init__(self, frame: str, sensor: WristForceSensor, *, sensor_frame: str = "ft_site",
                  kp_pos: float = 400.0, kp_rot: float = 400.0, kv_pos: float | None = None,
@@ -224,25 +248,22 @@ class HybridTask(Task):
         if not isinstance(sensor, WristForceSensor):
             raise ConfigError(f"{name}: sensor must be a WristForceSensor, got {type(sensor)}")
         self.frame, self.sensor_frame, self.sensor, self.name = frame, sensor_frame, sensor, name
-        self.kp_pos, self.kv_pos = gains(kp_pos, kv_pos, f"{name}.position")
-        self.kp_rot, self.kv_rot = gains(kp_rot, kv_rot, f"{name}.orientation")
-        self._kp = np.array([self.kp_pos] * 3 + [self.kp_rot] * 3)
-        self._kv = np.array([self.kv_pos] * 3 + [self.kv_rot] * 3)
-        self.k_f = _positive(k_f, "k_f", True)
-        self.k_i = _positive(k_i, "k_i", True)
-        self.k_vf = _positive(k_vf, "k_vf", True)
-        self.f_max = _positive(f_max, "f_max")
-        self.i_max = _positive(i_max, "i_max", True)
-        self.contact_ff = float(contact_ff)
-        if not 0.0 <= self.contact_ff < 1.0:
+        if not 0.0 <= float(contact_ff) < 1.0:
             raise ConfigError(f"{name}: contact_ff must be in [0, 1), got {contact_ff}")
+        #: [kp_pos, kv_pos, kp_rot, kv_rot, k_f, k_i, k_vf, f_max, i_max, contact_ff] (the
+        #: properties of those names are its entries)
+        self.gains = np.array([*gains(kp_pos, kv_pos, f"{name}.position"),
+                               *gains(kp_rot, kv_rot, f"{name}.orientation"),
+                               _positive(k_f, "k_f", True), _positive(k_i, "k_i", True),
+                               _positive(k_vf, "k_vf", True), _positive(f_max, "f_max"),
+                               _positive(i_max, "i_max", True), float(contact_ff)])
         self.force_keys = tuple(force_keys)
         self.dt = sensor.dt
         # targets (world): [x_d, ẋ_d, ω_d, ẍ_d, ω̇_d] (see the properties below)
         self._tgt = np.zeros(15)
         self._target_names = tuple(f"{name}.{s}" for s in ("x_d", "xd_d", "w_d", "xdd_d", "wd_d"))
         self.R_d = np.eye(3)
-        # task frame and selection
+        # task frame and selection (arrays kept for good: set_task_frame writes into them)
         self.R_t = np.eye(3)
         self.T6 = np.eye(6)  # diag(R_t, R_t): task frame → world
         self.sigma = np.ones(6)  # 1 = motion direction, 0 = force direction (task frame)
@@ -257,7 +278,7 @@ class HybridTask(Task):
         self.wrench = np.zeros(6)  # sensed wrench (filtered), task frame, moment at the op point
         self.force_command = np.zeros(6)  # F*_force, task frame (0 along motion directions)
         self._axes: tuple = ()  # force_axes as last given to set_task_frame
-        self._Fd = np.zeros(6)  # desired wrench of this cycle (desired_force)
+        self._Fd = np.zeros(6)  # desired wrench of this cycle (ForceTask.desired_force)
         self._p_s, self._R_s = np.zeros(3), np.eye(3)  # the sensor frame's pose (world)
         self._fid: int | None = None
         self._sid: int | None = None
@@ -281,7 +302,7 @@ class HybridTask(Task):
         ``T6 = diag(R_t, R_t)``, ``Ω = T6 diag(σ) T6ᵀ``. The integral term of a direction that
         changes from force to motion or back starts from 0."""
         if R_t is not None:
-            self.R_t = rotation_matrix(R_t, f"{self.name}.R_t").copy()
+            self.R_t[:] = rotation_matrix(R_t, f"{self.name}.R_t")
         axes = tuple(force_axes)
         if axes != self._axes:
             sigma = np.ones(6)
@@ -290,9 +311,9 @@ class HybridTask(Task):
                     raise ConfigError(f"{self.name}: force axis {a} not in 0..5")
                 sigma[int(a)] = 0.0
             self.integral[sigma != self.sigma] = 0.0
-            self.sigma, self._axes = sigma, axes
-        self.T6 = task_frame_rotation(self.R_t)
-        self.Omega = self.T6 @ np.diag(self.sigma) @ self.T6.T
+            self.sigma[:], self._axes = sigma, axes
+        self.T6[:] = task_frame_rotation(self.R_t)
+        self.Omega[:] = self.T6 @ np.diag(self.sigma) @ self.T6.T
 
     @property
     def force_axes(self) -> list[int]:
@@ -301,13 +322,13 @@ class HybridTask(Task):
 
     def set_force(self, F_d) -> None:
         """Desired wrench (6,) in the task frame (N, N·m), applied by the robot on the environment."""
-        self.F_d = finite_vector(F_d, 6, f"{self.name}.F_d").copy()
+        self.F_d = finite_vector(F_d, 6, f"{self.name}.F_d")
 
     def set_target(self, x_d, R_d=None, xd_d=None, w_d=None, xdd_d=None, wd_d=None) -> None:
         """Motion targets in the world (m, rotation, m/s, rad/s, m/s², rad/s²); ``R_d=None`` keeps
         the orientation target, the other ``None`` are zero."""
         if R_d is not None:
-            self.R_d = rotation_matrix(R_d, f"{self.name}.R_d").copy()
+            self.R_d = rotation_matrix(R_d, f"{self.name}.R_d")
         # all checked before any is written (a bad one leaves the targets as they were)
         self._tgt[:] = np.concatenate([np.zeros(3) if v is None else finite_vector(v, 3, name)
                                        for v, name in zip((x_d, xd_d, w_d, xdd_d, wd_d),
@@ -317,36 +338,54 @@ class HybridTask(Task):
         self.integral[:] = 0.0
 
     # ------------------------------------------------------------------ controller interface
-    def compute(self, data: RobotData):
-        """``(J, J̇q̇, Ω F*_motion)`` at the operational point; stores what blend_force needs.
-
-        With the compiled backend, ``(J, J̇q̇, F*_motion, e)`` come from the kernel's frame task
-        (the same eq. 2); otherwise from the numpy reference below."""
+    def frame_ids(self, data: RobotData) -> tuple[int, int]:
+        """(operational point, sensor frame) ids in the controller's model."""
         if self._sid is None:
             self._fid = data.model.frame_id(self.frame)
             self._sid = data.model.frame_id(self.sensor_frame)
-        fid, tgt = self._fid, self._tgt  # tgt = [x_d, ẋ_d, ω_d, ẍ_d, ω̇_d]
-        k = data.kernel
-        if k is not None:
-            J, Jdv, F, e = k.frame_task(fid, 2, tgt[0:3], tgt[3:6], tgt[9:12], self.kp_pos,
-                                        self.kv_pos, self.R_d, tgt[6:9], tgt[12:15],
-                                        self.kp_rot, self.kv_rot)
-            self.error[:] = e
-            x, R = k.frame_pose(fid)  # = data.frame_pose (one call less per cycle)
-            self.twist[:] = J @ data.v
-        else:  # the definition
-            J, Jdv = data.jacobian(fid), data.frame_Jdot_v(fid)
-            x, R = data.frame_pose(fid)
-            self.twist[:] = J @ data.v  # [ẋ; ω] (m/s, rad/s)
-            self.error[:3] = x - self.x_d  # e = [x − x_d; log(R R_dᵀ)] (m, rad)
-            self.error[3:] = pin.log3(R @ self.R_d.T)
-            # F*_motion = [ẍ_d; ω̇_d] − k_p e − k_v ([ẋ; ω] − [ẋ_d; ω_d])  (eq. 2; m/s², rad/s²)
-            F = tgt[9:15] - self._kp * self.error - self._kv * (self.twist - tgt[3:9])
-        self.x[:] = x
-        self.R[:] = R
-        p_s, R_s = data.frame_pose(self._sid) if k is None else k.frame_pose(self._sid)
-        self._p_s[:], self._R_s[:] = p_s, R_s
+        return self._fid, self._sid
+
+    def compute(self, data: RobotData):
+        """``(J, J̇q̇, Ω F*_motion)`` at the operational point; stores what blend_force needs
+        (``x``, ``R``, ``twist``, ``error``, the sensor frame's pose)."""
+        fid, sid = self.frame_ids(data)
+        tgt = self._tgt  # [x_d, ẋ_d, ω_d, ẍ_d, ω̇_d]
+        J, Jdv = data.jacobian(fid), data.frame_Jdot_v(fid)
+        x, R = data.frame_pose(fid)
+        self.twist[:] = J @ data.v  # [ẋ; ω] (m/s, rad/s)
+        self.error[:3] = x - self.x_d  # e = [x − x_d; log(R R_dᵀ)] (m, rad)
+        self.error[3:] = pin.log3(R @ self.R_d.T)
+        # F*_motion = [ẍ_d; ω̇_d] − k_p e − k_v ([ẋ; ω] − [ẋ_d; ω_d])  (eq. 2; m/s², rad/s²)
+        kp, kv = self.gains[[0, 0, 0, 2, 2, 2]], self.gains[[1, 1, 1, 3, 3, 3]]
+        F = tgt[9:15] - kp * self.error - kv * (self.twist - tgt[3:9])
+        self.x[:], self.R[:] = x, R
+        self._p_s[:], self._R_s[:] = data.frame_pose(sid)
         return J, Jdv, self.Omega @ F  # Ω F*_motion
+
+    def compiled(self, data: RobotData):
+        """The kernel's form of :meth:`compute`, :meth:`sense` and :meth:`blend_force` (its
+        sensor's too), viewing the task's arrays; the state machine of a subclass
+        (:meth:`force_step`) is called back from it. None when a subclass redefined ``sense`` or
+        ``blend_force``, or the sensor has no compiled form: then its own code runs."""
+        cls = type(self)
+        sensor = self.sensor.compiled()
+        if sensor is None or cls.sense is not HybridTask.sense or \
+                cls.blend_force is not HybridTask.blend_force:
+            return None
+        fid, sid = self.frame_ids(data)
+        step = None if cls is HybridTask else self.force_step
+        normal = self.normal_reference()
+        return backend.spec.HybridSpec(
+            self.name, fid, sid, self.force_keys[0], self.force_keys[1], self._tgt, self.R_d,
+            self.gains, self.dt, self.T6, self.Omega, self.sigma, self.F_d, self.integral,
+            sensor, self.sense, step, normal, self.normal_axis if normal is not None else 0,
+            self.error, self.x, self.R, self.twist, self._p_s, self._R_s, self.wrench,
+            self.force_command)
+
+    def normal_reference(self) -> np.ndarray | None:
+        """A subclass's array ``[mode, x_n, ẋ_n]`` that shapes the targets along its normal each
+        cycle before the motion law (:class:`ForceTask`); None here."""
+        return None
 
     def sense(self, sensors) -> np.ndarray:
         """The filtered, compensated wrench ``F_s`` (6,) the robot applies, in the task frame with
@@ -383,18 +422,25 @@ class HybridTask(Task):
         ``I_i ← clip(I_i + k_i e_i dt, ±i_max)`` and ``F*_i = clip(F_d,i + k_f e_i + I_i −
         k_vf Λ_t,ii ẋ_t,i, ±f_max)`` (eq. 3); ``force_command`` is ``Ω̄' F*_force``."""
         F_s = self.sense(sensors)
-        self._update_mode(F_s)
+        F_d, integrating, gamma = self.force_step(F_s)
         T6, force = self.T6, self.sigma == 0.0
-        F_d = self.desired_force()
+        k_f, k_i, k_vf, f_max, i_max = self.gains[4:9]
         e = F_d - F_s
-        if self._integrating():
-            step = (self.integral + self.k_i * self.dt * e).clip(-self.i_max, self.i_max)
-            self.integral = np.where(force, step, self.integral)
+        if integrating:
+            step = (self.integral + k_i * self.dt * e).clip(-i_max, i_max)
+            self.integral[:] = np.where(force, step, self.integral)
         Lambda_t = (T6.T @ Lambda @ T6).diagonal()  # Λ_t,ii (kg, kg·m²)
         xdot_t = T6.T @ self.twist
-        F_star = F_d + self.k_f * e + self.integral - self.k_vf * Lambda_t * xdot_t
-        self.force_command[:] = np.where(force, F_star.clip(-self.f_max, self.f_max), 0.0)
-        return F + T6 @ (self.force_command + self._contact_ff_gain() * self.sigma * F_s)
+        F_star = F_d + k_f * e + self.integral - k_vf * Lambda_t * xdot_t
+        self.force_command[:] = np.where(force, F_star.clip(-f_max, f_max), 0.0)
+        return F + T6 @ (self.force_command + gamma * self.sigma * F_s)
+
+    def force_step(self, F_s: np.ndarray) -> tuple[np.ndarray, bool, float]:
+        """One step of the force law's state with the sensed wrench ``F_s`` (a subclass's state
+        machine: :meth:`_update_mode`), then this cycle's ``(F_d, integrating, γ)``: desired
+        wrench (task frame), whether the integral term integrates, the friction feed-forward."""
+        self._update_mode(F_s)
+        return self.desired_force(), self._integrating(), self._contact_ff_gain()
 
     def _contact_ff_gain(self) -> float:
         return self.contact_ff
@@ -472,7 +518,9 @@ class ForceTask(HybridTask):
         self._n_start = 0.0  # normal coordinate where the approach/search started (task frame)
         self._f_start = 0.0  # sensed push when contact was made
         self._started = False
+        self._normal_ref = np.zeros(3)  # [mode, x_n (m), ẋ_n (m/s)]: see normal_reference
         self.set_task_frame(None, ())
+        self._plan_normal()
 
     @property
     def in_contact(self) -> bool:
@@ -502,6 +550,10 @@ class ForceTask(HybridTask):
 
     def _enter(self, state: str) -> None:
         self.state, self._t_state = state, 0.0
+        self._enter_state(state)
+        self._plan_normal()
+
+    def _enter_state(self, state: str) -> None:
         if state in ("approach", "hold", "free"):
             self._n_start = self._normal_coordinate()
             self.set_task_frame(None, ())
@@ -516,25 +568,52 @@ class ForceTask(HybridTask):
         """The normal axis ``n`` (world, unit): column ``normal_axis`` of ``R_t``."""
         return self.R_t[:, self.normal_axis]
 
+    def normal_reference(self) -> np.ndarray:
+        """``[mode, x_n, ẋ_n]``, planned by the state machine for the next cycle: in ``approach``
+        and ``hold`` (mode 2) the targets' normal components are set to the search's reference
+        ``x_d·n = x_n`` (m), ``ẋ_d·n = ẋ_n`` (m/s), ``ẍ_d·n = 0``; in ``tare`` (mode 1) only
+        ``ẋ_d·n = 0``; otherwise (mode 0) the targets are the scenario's."""
+        return self._normal_ref
+
+    def _plan_normal(self) -> None:
+        """:meth:`normal_reference` from the state and its time: along the normal the approach
+        moves ``approach_speed`` from where it began, for at most ``search_travel``; ``hold``
+        stays where the search ended."""
+        state, ref = self.state, self._normal_ref
+        if state not in ("approach", "hold", "tare"):
+            ref[:] = 0.0, 0.0, 0.0
+            return
+        speed, x_n = 0.0, 0.0
+        if state != "tare":
+            travel = min(self.approach_speed * self._t_state, self.search_travel)
+            if state == "approach" and travel < self.search_travel:
+                speed = self.approach_speed
+            if state == "hold":
+                travel = 0.0
+            x_n = self._n_start + self.approach_dir * travel
+        ref[:] = 1.0 if state == "tare" else 2.0, x_n, self.approach_dir * speed
+
     def compute(self, data: RobotData):
-        """The motion targets' normal components follow the approach and search (``x_d·n`` the
-        reference, m; ``ẋ_d·n`` its speed, m/s; ``ẍ_d·n = 0``), then :meth:`HybridTask.compute`."""
-        state = self.state
-        if state in ("approach", "hold", "tare"):
+        """The motion targets' normal components follow :meth:`normal_reference`, then
+        :meth:`HybridTask.compute`."""
+        mode, x_n, xd_n = self._normal_ref.tolist()
+        if mode:
             n = self._normal()
-            speed = 0.0
-            if state != "tare":
-                travel = min(self.approach_speed * self._t_state, self.search_travel)
-                if state == "approach" and travel < self.search_travel:
-                    speed = self.approach_speed
-                if state == "hold":
-                    travel = 0.0
-                self.x_d += (self._n_start + self.approach_dir * travel - n @ self.x_d) * n
+            if mode == 2.0:
+                self.x_d += (x_n - n @ self.x_d) * n
                 self.xdd_d -= (n @ self.xdd_d) * n
-            self.xd_d += (self.approach_dir * speed - n @ self.xd_d) * n
+            self.xd_d += (xd_n - n @ self.xd_d) * n
         return super().compute(data)
 
+    def compiled(self, data: RobotData):
+        """:meth:`HybridTask.compiled` (the normal reference and the state machine included)."""
+        return super().compiled(data)
+
     def _update_mode(self, Fs: np.ndarray) -> None:
+        self._step_state(Fs)
+        self._plan_normal()
+
+    def _step_state(self, Fs: np.ndarray) -> None:
         self.time += self.dt
         self._t_state += self.dt
         f_n = self.approach_dir * float(Fs[self.normal_axis])  # the push into the surface (N)
