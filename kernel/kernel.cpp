@@ -4,7 +4,7 @@
 // (src/opspace/model.py), inverse_inertia_robust and task_space (src/opspace/dynamics.py),
 // WholeBodyController.compute (src/opspace/control.py) as one call on a Plan of the task
 // hierarchy. The tasks and posture behaviours that have a compiled form hand it a typed spec of
-// themselves (frame, pointing tasks; nominal posture, joint limits, base/arm coordination,
+// themselves (frame, pointing, hybrid motion/force tasks; nominal posture, joint limits, base/arm coordination,
 // capsule self-collision, upright torso, gaze) holding views of their own arrays; the others run
 // their Python code from the cycle. Same formulas; it only removes the cost of many small numpy
 // calls. Python side: src/opspace/backend.py; the seam: docs/architecture.md.
