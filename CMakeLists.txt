@@ -40,6 +40,10 @@ find_package(pinocchio 4.1.0 EXACT CONFIG REQUIRED)
 nanobind_add_module(_kernel NOMINSIZE kernel/kernel.cpp)
 target_include_directories(_kernel PRIVATE "${OPSPACE_NUMPY_INCLUDE}")
 target_link_libraries(_kernel PRIVATE pinocchio::pinocchio_default pinocchio::pinocchio_parsers)
+# -O3 (vectorised loops; the same floating-point semantics as -O2, and the same Eigen alignment
+# as libpinocchio's: that follows the instruction set, not the optimisation level). Measured: the
+# humanoid cycle's hierarchy (k.cycle, 4 levels, 24 DOF) ~1 µs faster.
+target_compile_options(_kernel PRIVATE -O3)
 set_target_properties(_kernel PROPERTIES
   INSTALL_RPATH "$ORIGIN/../cmeel.prefix/lib"
   BUILD_WITH_INSTALL_RPATH OFF)

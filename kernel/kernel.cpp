@@ -191,9 +191,10 @@ void check_finite(const Eigen::Ref<const Vec> & x, const char * name)
 // D Λ⁻¹ D = U diag(s) Uᵀ (s ascending), keep the directions with s_i ≥ rcond and return
 // Λ = D U_k diag(1/s_k) U_kᵀ D, the rank k and (on request) the dropped directions D U_dropped
 // with unit columns. Implementation notes:
-// - when S − rcond·I is positive definite (one Cholesky: every s_i > rcond, the usual,
-//   non-singular case) nothing is dropped and Λ = D S⁻¹ D by a second Cholesky, without the
-//   eigendecomposition (~10× slower at 6 × 6);
+// - when S − rcond·I is positive definite (every s_i > rcond, the usual, non-singular case)
+//   nothing is dropped and Λ = D S⁻¹ D by a Cholesky of S, without the eigendecomposition (~10×
+//   slower at 6 × 6); the test is ‖S⁻¹‖_F < 1/(2 rcond) (enough: ‖S⁻¹‖₂ ≤ ‖S⁻¹‖_F), else a
+//   Cholesky of S − rcond·I;
 // - s_i ≤ 0 is never inverted (only possible when rcond ≤ 0, where the reference divides by ~0);
 // - a task coordinate with s_ref,i = 0 exactly (a zero row of J: the frame cannot move along it)
 //   gets exactly zero rows and columns in Λ. That is the reference's value in exact arithmetic
@@ -230,18 +231,26 @@ struct RobustInverse
     S.noalias() = dinv.asDiagonal() * Li * dinv.asDiagonal();
     if (rcond > 0.0)
     {
-      T = S;
-      T.diagonal().array() -= rcond;
-      llt.compute(T);
+      llt.compute(S);
       if (llt.info() == Eigen::Success)
       {
-        llt.compute(S);
         Lambda.setIdentity(m, m);
-        llt.solveInPlace(Lambda);
-        Lambda = dinv.asDiagonal() * Lambda * dinv.asDiagonal();
-        rank = (int)m;
-        dropped.resize(m, 0);
-        return;
+        llt.solveInPlace(Lambda); // S⁻¹
+        bool all = 2.0 * rcond * Lambda.norm() < 1.0;
+        if (!all)
+        {
+          T = S;
+          T.diagonal().array() -= rcond;
+          llt.compute(T);
+          all = llt.info() == Eigen::Success;
+        }
+        if (all)
+        {
+          Lambda = dinv.asDiagonal() * Lambda * dinv.asDiagonal();
+          rank = (int)m;
+          dropped.resize(m, 0);
+          return;
+        }
       }
     }
     // Eigen-decompose S + I (same eigenvectors, eigenvalues + 1): Eigen's QL iteration deflates
@@ -1566,19 +1575,28 @@ public:
       w.Jp = J;
       if (k > 0)
       { // J_{k|p} = J_k N_{k−1}; singularity test in the task's own (unprojected) units
+        times_Minv(J, w.JMinv);
+        w.scale = J.cwiseProduct(w.JMinv).rowwise().sum();
+        scale = &w.scale;
+        // J_{k|p} A⁻¹ = J_k A⁻¹ − Σ_i (J_k J̄_{i|p}) (J_{i|p} A⁻¹)
         if (zero)
+        {
           w.Jp.setZero();
+          w.JpMinv.setZero(m, nv);
+        }
         else
+        {
+          w.JpMinv = w.JMinv;
           for (size_t i : ops_)
           {
             product(JJ_, J, work_[i].JbarT.transpose());
             product(w.Jp, JJ_, work_[i].Jp, -1.0);
+            product(w.JpMinv, JJ_, work_[i].JpMinv, -1.0);
           }
-        product(w.JMinv, J, data_.Minv);
-        w.scale = J.cwiseProduct(w.JMinv).rowwise().sum();
-        scale = &w.scale;
+        }
       }
-      product(w.JpMinv, w.Jp, data_.Minv);
+      else
+        times_Minv(w.Jp, w.JpMinv);
       product(w.Li, w.JpMinv, w.Jp.transpose());
       symmetrize(w.Li);
       w.inv.compute(w.Li, rcond, scale, false);
@@ -1815,7 +1833,39 @@ private:
       np_vector(w.rhs), np_vector(w.JbarT * data_.g), w.inv.rank, np_matrix(w.inv.dropped));
   }
 
-  static void symmetrize(Mat & A) { A = (0.5 * (A + A.transpose())).eval(); }
+  static void symmetrize(Mat & A) // A ← (A + Aᵀ) / 2, in place
+  {
+    for (Index j = 0; j < A.cols(); ++j)
+      for (Index i = 0; i < j; ++i)
+        A(i, j) = A(j, i) = 0.5 * (A(i, j) + A(j, i));
+  }
+
+  // out = J A⁻¹. A frame's Jacobian is zero outside its joint's support: when most of J is
+  // zero, row r of out is Σ_c J_rc (row c of A⁻¹) over J's non-zero entries only (row c of A⁻¹
+  // is its column c, contiguous: A⁻¹ is symmetric).
+  void times_Minv(const RowMat & J, RowMat & out) const
+  {
+    const Index m = J.rows(), nv = model_.nv;
+    if (10 * (J.array() != 0.0).count() > 6 * m * nv)
+    {
+      product(out, J, data_.Minv);
+      return;
+    }
+    out.setZero(m, nv);
+    const double * Minv = data_.Minv.data();
+    for (Index r = 0; r < m; ++r)
+    {
+      const double * Jr = J.data() + r * nv;
+      double * o = out.data() + r * nv;
+      for (Index c = 0; c < nv; ++c)
+        if (Jr[c] != 0.0)
+        {
+          const double a = Jr[c], * row = Minv + c * nv;
+          for (Index j = 0; j < nv; ++j)
+            o[j] += a * row[j];
+        }
+    }
+  }
 
   Vec b_, acc_, Gamma_, tmp_, grad_;
   Mat I_;
