@@ -21,19 +21,24 @@ pytestmark = [pytest.mark.compiled,
 TOL = dict(rtol=1e-12, atol=1e-12)
 
 
-def _kin(which):
+def _kin(which, backend_name=None):
+    """(model, its batched kinematics) of ``which`` loaded with the backend ``backend_name``: the
+    strips made on them follow that backend."""
     if which == "platform":
-        model = robots.stanford_platform()
+        model = robots.stanford_platform(backend=backend_name)
         mj = mujoco.MjModel.from_xml_path(str(model.mjcf_path))
         return model, BatchKinematics(model, protective_hull_from_mujoco(mj))
-    model = _model_from_xml(humanoid_mjcf())  # composite joints (several hinges in one body)
+    # composite joints (several hinges in one body)
+    model = _model_from_xml(humanoid_mjcf(), backend_name)
     mj = mujoco.MjModel.from_xml_path(str(model.mjcf_path))
     return model, BatchKinematics(model, protective_hull_from_mujoco(mj, max_overshoot=0.03))
 
 
 @pytest.fixture(scope="module", params=["platform", "humanoid27"])
 def robot(request):
-    return _kin(request.param)
+    """(compiled model, its kinematics, the reference model's kinematics)."""
+    model, kin = _kin(request.param, "compiled")
+    return model, kin, _kin(request.param, "reference")[1]
 
 
 def _obstacles(rng, pts, n_each=6, human=True, moving=False, turns=False):
@@ -72,11 +77,11 @@ def _obstacles(rng, pts, n_each=6, human=True, moving=False, turns=False):
     return o
 
 
-def _pair(model, kin, Q, params, **kw):
-    """The same strip with the kernel and with the numpy reference."""
+def _pair(kin, ref_kin, Q, params, **kw):
+    """The same strip on the compiled model's kinematics (the kernel) and on the reference
+    model's (the numpy code): each follows its model's backend."""
     fast = ElasticStrip(kin, Q, params, **kw)
-    with backend.use("reference"):
-        ref = ElasticStrip(kin, Q, params, **kw)
+    ref = ElasticStrip(ref_kin, Q, params, **kw)
     assert fast._kernel is not None and ref._kernel is None
     return fast, ref
 
@@ -85,7 +90,7 @@ def _pair(model, kin, Q, params, **kw):
 def test_kernel_evaluation_equals_numpy_reference(robot, human, turns):
     """(With people, the obstacles also move and the strip meets them where they will be; with
     turns, reflected at their learned turning points.)"""
-    model, kin = robot
+    model, kin, ref_kin = robot
     rng = np.random.default_rng(7 + human + 2 * turns)
     nq = model.nq
     q_posture = rng.uniform(-1, 1, nq)
@@ -95,7 +100,7 @@ def test_kernel_evaluation_equals_numpy_reference(robot, human, turns):
     for _ in range(4):
         K = int(rng.integers(3, 25))
         Q = rng.uniform(-1.5, 1.5, (K, nq))
-        fast, ref = _pair(model, kin, Q, params, q_posture=q_posture)
+        fast, ref = _pair(kin, ref_kin, Q, params, q_posture=q_posture)
         fast.Q = ref.Q = Q
         if human:
             fast.speed = ref.speed = 0.4
@@ -135,11 +140,11 @@ def test_kernel_evaluation_equals_numpy_reference(robot, human, turns):
 def test_kernel_generalized_force_is_the_jacobian_transpose(robot):
     """``Δq`` of the kernel with only repulsion on one configuration equals α W⁻¹ Jᵀ F from the
     explicit point Jacobians (an independent computation of Σ Jᵀ F)."""
-    model, kin = robot
+    model, kin, ref_kin = robot
     rng = np.random.default_rng(3)
     Q = rng.uniform(-1.0, 1.0, (3, model.nq))
     params = StripParams(spacing=50.0, k_c=1e-9, max_step=1e9)
-    fast, _ = _pair(model, kin, Q, params)
+    fast, _ = _pair(kin, ref_kin, Q, params)
     fast.Q = Q
     obs = _obstacles(rng, kin.points(Q).reshape(-1, 3), human=False)
     ev = fast.evaluate(obs)
@@ -156,13 +161,14 @@ def test_kernel_generalized_force_is_the_jacobian_transpose(robot):
 def test_kernel_and_reference_updates_agree_over_a_run():
     """Whole updates (task projection, insertion, removal) on a transport strip with a moving
     obstacle: both strips stay the same configurations."""
-    model, kin = _kin("platform")
+    model, kin = _kin("platform", "compiled")
+    ref_kin = _kin("platform", "reference")[1]
     arm = [f"joint{i}" for i in range(1, 7)]
     q0 = np.r_[-2.0, 0.0, 0.0, robots.PUMA_POSTURES["qn"]]
     q1 = np.r_[2.0, 0.0, 0.0, robots.PUMA_POSTURES["qn"]]
     active = np.zeros(model.nv, bool)
     active[:3] = True
-    fast, ref = _pair(model, kin, np.array([q0, q1]), StripParams(),
+    fast, ref = _pair(kin, ref_kin, np.array([q0, q1]), StripParams(),
                       task=JointTask(model, arm), active=active)
     events = 0
     for t in range(120):
@@ -177,10 +183,23 @@ def test_kernel_and_reference_updates_agree_over_a_run():
     assert events > 0 and np.abs(fast.Q[:, 1]).max() > 0.05  # the strip did deform
 
 
+def test_strips_follow_their_models_backend_not_the_process_default(robot):
+    """A strip (and the obstacle potential) on a compiled model's kinematics uses the kernel, on
+    a reference model's the numpy code, whatever the process default says."""
+    from opspace.behaviors.obstacles import ObstacleAvoidance
+
+    model, kin, ref_kin = robot
+    for default in ("reference", "compiled"):
+        with backend.use(default):
+            _pair(kin, ref_kin, np.zeros((3, model.nq)), StripParams(spacing=50.0))
+            assert ObstacleAvoidance(kin)._kernel is not None
+            assert ObstacleAvoidance(ref_kin)._kernel is None
+
+
 def test_kernel_rejects_bad_configurations(robot):
-    model, kin = robot
+    model, kin, ref_kin = robot
     Q = np.zeros((3, model.nq))
-    fast, _ = _pair(model, kin, Q, StripParams(spacing=50.0))
+    fast, _ = _pair(kin, ref_kin, Q, StripParams(spacing=50.0))
     fast.Q = Q.copy()
     fast.Q[1, 2] = np.nan
     with pytest.raises(StateError):
@@ -196,12 +215,11 @@ def test_obstacle_avoidance_behaviour_kernel_equals_reference(robot, d0_human):
     kernel equal the numpy reference, with and without people, with a coordinate mask."""
     from opspace.behaviors.obstacles import ObstacleAvoidance
 
-    model, kin = robot
+    model, kin, ref_kin = robot
     rng = np.random.default_rng(3)
     mask = np.arange(3, kin.nv) if kin.nv > 3 else None
     fast = ObstacleAvoidance(kin, k_r=400.0, d0=0.3, d0_human=d0_human, dofs=mask)
-    with backend.use("reference"):
-        ref = ObstacleAvoidance(kin, k_r=400.0, d0=0.3, d0_human=d0_human, dofs=mask)
+    ref = ObstacleAvoidance(ref_kin, k_r=400.0, d0=0.3, d0_human=d0_human, dofs=mask)
     assert fast._kernel is not None and ref._kernel is None
     active = 0
     for _ in range(20):

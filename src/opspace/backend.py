@@ -178,7 +178,8 @@ def update(k, q, v, nq: int, nv: int):
 
 
 # ---------------------------------------------------------------------------------- strips
-def strips_kernel():
-    """The compiled strip update module (``opspace._strips``) when the default backend is
-    compiled and it is built, else None (the numpy reference)."""
-    return _strips if default() == "compiled" else None
+def strips_kernel(backend: str | None = None):
+    """The compiled strip update module (``opspace._strips``) for a model of backend ``backend``
+    (a model's ``backend``; None: :func:`default`) when that is ``"compiled"`` and the module is
+    built, else None (the numpy reference)."""
+    return _strips if (default() if backend is None else backend) == "compiled" else None

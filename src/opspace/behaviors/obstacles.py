@@ -52,7 +52,8 @@ class ObstacleAvoidance(Behavior):
         """The compiled strip update (``opspace._strips``) set up so that, on the two-configuration
         strip ``[q, q]``, its Δq of the first configuration is exactly ``Σ_i J_iᵀ F_i = −∇V``: no
         internal forces (k_c = 0), unit step and metric, no step limit, no posture; the second
-        configuration is the strip's fixed end. None when the kernel is off (numpy reference)."""
+        configuration is the strip's fixed end. None when the kinematics' model has the
+        reference backend (the numpy code)."""
         from opspace.strips.compiled import KernelParams, strip_kernel
 
         nv = self.kin.nv

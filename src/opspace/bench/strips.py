@@ -24,7 +24,6 @@ import numpy as np
 
 from opspace import backend
 from opspace.model import RobotModel
-from opspace.strips import compiled
 from opspace.strips.geometry import Obstacles
 from opspace.strips.hull import protective_hull_from_mujoco
 from opspace.strips.kinematics import BatchKinematics
@@ -73,13 +72,13 @@ def humanoid_mjcf() -> str:
     return f'<mujoco model="humanoid27"><worldbody>{body}</worldbody></mujoco>'
 
 
-def _model_from_xml(xml: str):
+def _model_from_xml(xml: str, backend: str | None = None):
     import tempfile
     from pathlib import Path
 
     path = Path(tempfile.gettempdir()) / "opspace_bench_humanoid27.xml"
     path.write_text(xml)
-    return RobotModel.from_mjcf(path)
+    return RobotModel.from_mjcf(path, backend=backend)
 
 
 def _obstacles(n: int, centre, spread, seed: int = 0, strip: ElasticStrip | None = None,
@@ -132,13 +131,24 @@ def _floor(model: RobotModel, Q: np.ndarray, number: int, repeat: int) -> float:
     return float(np.min(times))
 
 
-def _both(make):
-    """(strip with the compiled kernel or None if not built, the same strip on the numpy
-    reference)."""
-    fast = make() if compiled.enabled() else None
-    with backend.use("reference"):
-        ref = make()
-    return fast, ref
+def _both(make, kins):
+    """(``make(kin)`` on the compiled model's kinematics or None if the kernel is not built,
+    the same strip on the reference model's); ``kins`` = :func:`_kinematics`."""
+    return None if kins[0] is None else make(kins[0]), make(kins[1])
+
+
+def _kinematics(load, **hull):
+    """(kinematics of the robot ``load(backend)`` loads with the compiled backend, or None if
+    the strip kernel is not built; the same with the reference backend)."""
+    kins = []
+    for b in ("compiled", "reference"):
+        if b == "compiled" and not (backend.available() and backend.strips_kernel(b)):
+            kins.append(None)
+            continue
+        model = load(b)
+        mj = mujoco.MjModel.from_xml_path(str(model.mjcf_path))
+        kins.append(BatchKinematics(model, protective_hull_from_mujoco(mj, **hull)))
+    return kins
 
 
 def _row(strip, ref, obs, model, number, repeat, P) -> dict:
@@ -152,14 +162,6 @@ def _row(strip, ref, obs, model, number, repeat, P) -> dict:
             "ratio": t / fl, "ratio_ref": t_ref / fl, "speedup": t_ref / t, "rate_hz": 1.0 / t}
 
 
-def _platform():
-    from opspace import robots
-    from opspace.strips.scenario import platform_strip
-
-    model = robots.stanford_platform()
-    mj = mujoco.MjModel.from_xml_path(str(model.mjcf_path))
-    kin = BatchKinematics(model, protective_hull_from_mujoco(mj))
-    return model, kin, platform_strip
 
 
 def suite(quick: bool = False) -> dict:
@@ -173,23 +175,29 @@ def suite(quick: bool = False) -> dict:
     Ks = (10, 30, 60) if quick else (10, 20, 30, 45, 60)
     Ns = (1, 20, 100) if quick else (1, 5, 20, 50, 100)
     out: dict = {}
-    model, kin, platform_strip = _platform()
+    from opspace import robots
+    from opspace.strips.scenario import platform_strip
+
+    kins = _kinematics(lambda b: robots.stanford_platform(backend=b))
+    kin = kins[1]
+    model = kin.model
     rows = []
     for K in Ks:
         L = 0.15 * (K - 1)
         params = StripParams(spacing=0.15, max_configs=max(80, 2 * K))
 
-        def make(params=params, L=L):
-            return platform_strip(model, (-L / 2, 0.0, 0.0), (L / 2, 0.0, 0.0), params, kin=kin)[1]
+        def make(kin, params=params, L=L):
+            return platform_strip(kin.model, (-L / 2, 0.0, 0.0), (L / 2, 0.0, 0.0), params,
+                                  kin=kin)[1]
 
-        strip, ref = _both(make)
+        strip, ref = _both(make, kins)
         for N in Ns:
             obs = _obstacles(N, (0.0, 0.0, 0.6), (L / 2 + 0.5, 1.5, 0.6), seed=N, strip=strip)
             rows.append(_row(strip, ref, obs, model, number, repeat, kin.P))
     out["platform"] = rows
-    hm = _model_from_xml(humanoid_mjcf())
-    mj = mujoco.MjModel.from_xml_path(str(hm.mjcf_path))
-    hkin = BatchKinematics(hm, protective_hull_from_mujoco(mj, max_overshoot=0.03))
+    hkins = _kinematics(lambda b: _model_from_xml(humanoid_mjcf(), b), max_overshoot=0.03)
+    hkin = hkins[1]
+    hm = hkin.model
     rows = []
     for K in Ks:
         q0 = np.zeros(hm.nq)
@@ -200,10 +208,10 @@ def suite(quick: bool = False) -> dict:
         step = float(np.linalg.norm(np.diff(hkin.points(plan), axis=0), axis=2).max())
         params = StripParams(spacing=1.01 * step, max_configs=max(80, 2 * K))
 
-        def make(params=params, plan=plan):
-            return ElasticStrip(hkin, plan, params)
+        def make(kin, params=params, plan=plan):
+            return ElasticStrip(kin, plan, params)
 
-        strip, ref = _both(make)
+        strip, ref = _both(make, hkins)
         for N in Ns:
             obs = _obstacles(N, (0.0, 0.0, 1.0), (1.5, 1.5, 1.0), seed=N, strip=strip)
             rows.append({**_row(strip, ref, obs, hm, number, repeat, hkin.P), "dof": hm.nv})

@@ -10,8 +10,8 @@ in the same order (``tests/test_strips_kernel.py`` compares the two to ~1e-12).
 The kernel gets the kinematic tree as the constant arrays of :class:`BatchKinematics` (read from
 the controller's Pinocchio model): no Pinocchio object crosses to nanobind, and both agree exactly.
 
-On/off: the default backend (:func:`opspace.backend.default`: ``OPSPACE_KERNEL=0``,
-``with backend.use("reference"):``), read when a strip is made.
+On/off: the backend of the kinematics' model (``kin.model.backend``: ``RobotModel.from_mjcf(path,
+backend=...)``, :func:`opspace.backend.default` for ``None``), read when a strip is made.
 """
 
 from __future__ import annotations
@@ -106,8 +106,9 @@ def strip_kernel(kin: BatchKinematics, params: KernelParams, Winv, max_step,
     :class:`KernelParams`, or the strip's :class:`~opspace.strips.strip.StripParams`, which has
     the same fields), or None when the kernel is off. ``c_posture = α k_posture``;
     ``q_posture`` (nq,) with NaN entries replaced (the ``posture_mask`` (nq,) bool says which
-    coordinates are attracted); None: no posture term."""
-    _strips = backend.strips_kernel()
+    coordinates are attracted); None: no posture term. The kernel is on when ``kin``'s model has
+    the compiled backend (and ``opspace._strips`` is built)."""
+    _strips = backend.strips_kernel(kin.model.backend)
     if _strips is None:
         return None
     groups = kin.point_groups
