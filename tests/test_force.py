@@ -282,8 +282,9 @@ def test_approach_without_a_surface_ends_in_hold_not_pushing():
 
 @pytest.mark.compiled
 def test_hybrid_task_kernel_path_equals_the_numpy_reference():
-    """HybridTask.compute takes J, J̇q̇, F*_motion from the kernel's frame task when the model has
-    the kernel; the numpy reference (kernel off) gives the same torques, errors and force law."""
+    """HybridTask's compiled form and the numpy reference (kernel off) give the same torques,
+    errors and force law on random states; so does a controller subclass with its own
+    ``blend_force`` (then the task's Python hook runs on what the compiled form filled)."""
     sc = scenes.table_scene(IRON)
     if not backend.available():
         pytest.skip("compiled kernel not built")
@@ -291,13 +292,18 @@ def test_hybrid_task_kernel_path_equals_the_numpy_reference():
     fast_model = RobotModel.from_mjcf(sc.model.mjcf_path, backend="compiled")
     a = 0.4
     Rt = np.array([[np.cos(a), 0, np.sin(a)], [0, 1.0, 0], [-np.sin(a), 0, np.cos(a)]])
+    class Mixing(WholeBodyController):  # a controller's own force mixing: its Python hook runs
+        def blend_force(self, task, F, Lambda, sensors):
+            return 0.9 * WholeBodyController.blend_force(task, F, Lambda, sensors)
+
     out = []
-    for model in (fast_model, ref_model):
+    for model, cls in ((fast_model, WholeBodyController), (ref_model, WholeBodyController),
+                       (fast_model, Mixing), (ref_model, Mixing)):
         sensor = WristForceSensor(tool_mass=IRON.mass, tool_com=IRON.com_in_sensor())
         task = HybridTask(IRON.tip_site, sensor, k_f=1.2, k_i=5.0, k_vf=25.0, contact_ff=0.5)
         task.set_task_frame(Rt, [2, 3])
         task.set_force([0, 0, -20.0, 0.3, 0, 0])
-        ctl = WholeBodyController(model, [task, PostureTask([JointLimitAvoidance(model)], kv=5.0)])
+        ctl = cls(model, [task, PostureTask([JointLimitAvoidance(model)], kv=5.0)])
         r = np.random.default_rng(7)
         taus = []
         for _ in range(5):
@@ -311,6 +317,8 @@ def test_hybrid_task_kernel_path_equals_the_numpy_reference():
                                         task.force_command, task.twist]))
         out.append(np.array(taus))
     np.testing.assert_allclose(out[0], out[1], rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(out[2], out[3], rtol=1e-9, atol=1e-9)
+    assert np.abs(out[2] - out[0]).max() > 1e-3  # the subclass's mixing did change the torques
 
 
 def _replay_on_both_backends(sc, build, steps, drive=None):
