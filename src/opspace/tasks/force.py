@@ -606,7 +606,9 @@ class ForceTask(HybridTask):
         return super().compute(data)
 
     def compiled(self, data: RobotData):
-        """:meth:`HybridTask.compiled` (the normal reference and the state machine included)."""
+        """:meth:`HybridTask.compiled`: it covers this class's :meth:`compute` too (the spec applies
+        :meth:`normal_reference`; the state machine is called back through :meth:`force_step`), so
+        this class says so by defining ``compiled`` (see ``tasks.base.compiled_form``)."""
         return super().compiled(data)
 
     def _update_mode(self, Fs: np.ndarray) -> None:
