@@ -68,7 +68,8 @@ _env_off = os.environ.get("OPSPACE_KERNEL", "1").strip().lower() in ("0", "false
 _preferred: str | None = None  # set by use()
 
 #: The kernel's seam types, or None when it is not built: the compiled forms of tasks
-#: (``TaskSpec`` and its kinds ``FrameTaskSpec``, ``PointingSpec``) and of behaviours
+#: (``TaskSpec`` and its kinds ``FrameTaskSpec``, ``PointingSpec``, ``HybridSpec`` with its
+#: ``WristSensorSpec``) and of behaviours
 #: (``BehaviourSpec``: ``NominalSpec``, ``LimitsSpec``, ``CoordinationSpec``,
 #: ``SelfCollisionSpec``, ``UprightSpec``, ``GazeSpec``), ``PostureSpec``, and the controller's
 #: ``TaskLevel`` and ``Plan``. A task's ``compiled(data)`` builds its spec from these.
@@ -177,7 +178,8 @@ def update(k, q, v, nq: int, nv: int):
 
 
 # ---------------------------------------------------------------------------------- strips
-def strips_kernel():
-    """The compiled strip update module (``opspace._strips``) when the default backend is
-    compiled and it is built, else None (the numpy reference)."""
-    return _strips if default() == "compiled" else None
+def strips_kernel(backend: str | None = None):
+    """The compiled strip update module (``opspace._strips``) for a model of backend ``backend``
+    (a model's ``backend``; None: :func:`default`) when that is ``"compiled"`` and the module is
+    built, else None (the numpy reference)."""
+    return _strips if (default() if backend is None else backend) == "compiled" else None
