@@ -18,6 +18,15 @@ by an obstacle, a local minimum) the executor *stops safely*: the target speed b
 strip on it; if none is found it stays stopped and asks again every ``replan_period`` s. The
 planner keeps ``plan_margin`` of clearance (falling back to the strip's ``d_min`` when no path
 keeps it), so a new strip starts with room for its bubbles.
+
+Waiting for a gap (``timing``, :class:`Timing`; off by default): every ``Timing.period`` s while
+driving, and before any replanning, the strip's path is timed against the obstacles' predicted
+motion (:func:`opspace.strips.timing.time_path`): where the earliest schedule waits, the
+executor stops at that point of the strip (``v ≤ √(2 decel (s_remaining − s_wait))``) and holds
+there until the wait's release time, the strip unchanged meanwhile (it was checked free for that
+wait; the strip's own prediction assumes a robot that drives on). Only when the strip's path has
+no schedule within the horizon does the executor ask the planner for another path, which it
+times the same way.
 """
 
 from __future__ import annotations
@@ -33,10 +42,11 @@ from opspace.errors import ConfigError
 from opspace.model import RobotData, RobotModel
 from opspace.strips.geometry import Obstacles
 from opspace.strips.strip import ElasticStrip, StripStatus
+from opspace.strips.timing import Schedule, time_path
 from opspace.tasks.base import Task, gains
 
 __all__ = ["SpeedSeparation", "StripExecutor", "ConfigurationTask", "JointPD", "STATES",
-           "ExecutionEvent"]
+           "ExecutionEvent", "Timing"]
 
 #: executor states, with the integer code logged
 STATES = {"drive": 0, "stopping": 1, "stopped": 2, "done": 3}
@@ -93,6 +103,24 @@ class SpeedSeparation:
             return self.v_human
         return max(self.v_human, number(v_human, "SpeedSeparation: the person's speed (m/s)",
                                         0.0))
+
+
+@dataclass(frozen=True)
+class Timing:
+    """How the executor times its path against the obstacles' predicted motion (see the module
+    doc and :mod:`opspace.strips.timing`): every ``period`` s; layers of ``dt`` s up to
+    ``horizon`` s; nodes free by ``margin`` m; an obstacle whose turning points are not learned
+    believed ``trust`` s ahead."""
+
+    period: float = 1.0
+    dt: float = 0.25
+    horizon: float = 24.0
+    margin: float = 0.15
+    trust: float = 4.0
+
+    def __post_init__(self):
+        for name in ("period", "dt", "horizon", "margin", "trust"):
+            number(getattr(self, name), f"Timing.{name}", 0.0, lo_open=True)
 
 
 @dataclass
@@ -185,13 +213,14 @@ class StripExecutor:
         ssm: :class:`SpeedSeparation` used near obstacles tagged human (None: off).
         replan_period: seconds between planner requests while stopped.
         plan_margin: clearance the planner's paths keep (m; None: the strip's d_min).
+        timing: :class:`Timing` (wait for gaps) or None (off).
     """
 
     def __init__(self, strip: ElasticStrip, perceive: Callable[[], Obstacles], *, planner=None,
                  speed: float = 0.5, accel: float = 0.5, decel: float = 1.0,
                  update_every: int = 5, dt: float = 0.001, ssm: SpeedSeparation | None = None,
                  replan_period: float = 1.0, start_delay: float = 0.0,
-                 plan_margin: float | None = None):
+                 plan_margin: float | None = None, timing: Timing | None = None):
         for name, v in (("speed", speed), ("accel", accel), ("decel", decel), ("dt", dt)):
             number(v, f"StripExecutor {name}", 0.0, lo_open=True)
         number(update_every, "StripExecutor update_every", 1, integer=True)
@@ -223,6 +252,10 @@ class StripExecutor:
         self.human_speed = 0.0  # fastest sensed person (m/s): SSM counts her at that speed
         self.q_ref = strip.Q[0].copy()
         self.qd_ref = np.zeros(strip.kin.nv)
+        self.timing = timing
+        self.holds: list[tuple[float, float]] = []  # (remaining length (m), release time (s))
+        self.waits = 0  # schedules that wait
+        self._next_timing = 0.0
 
     # ------------------------------------------------------------------
     def remaining(self) -> float:
@@ -233,15 +266,23 @@ class StripExecutor:
         """One servo cycle: maybe update the strip, advance the reference. Returns
         (q_ref (nq,), q̇_ref (nv,)) for the controller."""
         strip = self.strip
-        if self.tick % self.update_every == 0 and self.state != "done":
+        while self.holds and self.time >= self.holds[0][1]:
+            self.holds.pop(0)
+        holding = self.holding()
+        if self.tick % self.update_every == 0 and self.state != "done" and not holding \
+                and self.time >= self.start_delay - 1e-9:  # it watches the obstacles first
             self._update(q_measured)
+        if self.timing is not None and self.state == "drive" and self.time >= self._next_timing \
+                and self.time >= self.start_delay - 1e-9:
+            self._time_strip()
         self.tick += 1
         self.time += self.dt
         # speed target
         target = 0.0 if self.state in ("stopping", "stopped") or self.time < self.start_delay \
             else self.v_nom * self.scale
         rem = self.remaining()
-        target = min(target, float(np.sqrt(2.0 * self.decel * max(rem - 0.002, 0.0))))
+        stop_at = self.holds[0][0] if self.holds else 0.0
+        target = min(target, float(np.sqrt(2.0 * self.decel * max(rem - stop_at - 0.002, 0.0))))
         if target > self.v:
             self.v = min(target, self.v + self.accel * self.dt)
         else:
@@ -278,6 +319,37 @@ class StripExecutor:
         self.q_ref = strip.Q[0].copy()
         return self.q_ref, self.qd_ref
 
+    def holding(self) -> bool:
+        """At a wait's point (within 2 cm), its release time not yet come."""
+        return bool(self.holds) and self.remaining() <= self.holds[0][0] + 0.02
+
+    # ------------------------------------------------------------------
+    def _schedule(self, Q, obs) -> Schedule | None:
+        tm = self.timing
+        return time_path(self.strip, Q, obs, speed=self.v_nom, dt=tm.dt, horizon=tm.horizon,
+                         margin=tm.margin, trust=tm.trust)
+
+    def _hold(self, sched: Schedule) -> None:
+        """Wait where and until when ``sched`` says (positions as remaining lengths)."""
+        rem = self.remaining()
+        self.holds = [(rem - s, self.time + t) for s, t in sched.waits]
+        if self.holds:
+            self.waits += 1
+
+    def _time_strip(self) -> None:
+        """Time the strip's path (see the module doc); no schedule: drive on as the strip says."""
+        self._next_timing = self.time + self.timing.period
+        sched = self._schedule(self.strip.Q, self.perceive())
+        if sched is None:
+            self.holds = []
+            return
+        waited = bool(self.holds)
+        self._hold(sched)
+        if self.holds and not waited:
+            s, t = sched.waits[0]
+            self.log.events.append(ExecutionEvent(
+                self.time, "wait", f"waiting {t:.2f} s, {s:.2f} m ahead, for a gap"))
+
     # ------------------------------------------------------------------
     def _update(self, q_measured) -> None:
         strip = self.strip
@@ -310,9 +382,19 @@ class StripExecutor:
     def _replan(self) -> None:
         strip = self.strip
         self._next_plan = self.time + self.replan_period
+        obs = self.perceive()
+        if self.timing is not None:  # first: a gap on the strip's own path
+            sched = self._schedule(strip.Q, obs)
+            if sched is not None:
+                self._hold(sched)
+                self.state = "drive"
+                self._next_timing = self.time + self.timing.period
+                self.log.events.append(ExecutionEvent(
+                    self.time, "wait", f"the strip's path is free in {sched.arrival:.2f} s "
+                    f"({len(sched.waits)} waits)"))
+                return
         if self.planner is None:
             return
-        obs = self.perceive()
         start, goal = strip.Q[0].copy(), strip.Q[-1].copy()
         path = self._plan(start, goal, obs)
         self.replans += 1
@@ -320,6 +402,7 @@ class StripExecutor:
             self.log.events.append(ExecutionEvent(self.time, "replan_failed",
                                                   "the global planner found no path"))
             return
+        sched = None if self.timing is None else self._schedule(path, obs)
         strip.reset(path)
         st = strip.update(obs)
         if st.failure is not None:
@@ -327,6 +410,10 @@ class StripExecutor:
             return
         self.seg = strip.segment_lengths()
         self.state = "drive"
+        self.holds = []
+        if sched is not None:
+            self._hold(sched)
+            self._next_timing = self.time + self.timing.period
         self.log.events.append(ExecutionEvent(self.time, "replanned",
                                               f"new path of {strip.n} configurations"))
 

@@ -38,7 +38,7 @@ from opspace.scenarios._run import RunConfig, finish_run
 from opspace.session import servo_loop
 from opspace.sim import Plant, Recorder
 from opspace.strips.clearance import strip_clearance
-from opspace.strips.execution import STATES, JointPD, SpeedSeparation, StripExecutor
+from opspace.strips.execution import STATES, JointPD, SpeedSeparation, StripExecutor, Timing
 from opspace.strips.hull import protective_hull_from_mujoco
 from opspace.strips.kinematics import BatchKinematics
 from opspace.strips.perception import ClearanceMonitor, Perception
@@ -143,6 +143,7 @@ class AvoidSpec:
     task: str = "transport"  # or "manipulation": the effector keeps its path, base and elbow dodge
     plan_margin: float | None = 0.2  # clearance the global planner's paths keep (m)
     rates: Rates = field(default_factory=Rates)
+    timing: Timing | None = None  # the strip waits for gaps (StripExecutor's timing)
 
 
 def platform_strip(model, start, goal, params: StripParams, kin=None):
@@ -349,11 +350,11 @@ class AvoidanceSession:
             strip, self._sensed, planner=_planner(spec.room_size, int(seed)), speed=spec.speed,
             accel=0.5, decel=1.0, update_every=self.every["strip"], dt=plant.dt,
             ssm=SpeedSeparation() if spec.ssm else None, start_delay=0.5,
-            plan_margin=spec.plan_margin)
+            plan_margin=spec.plan_margin, timing=spec.timing)
         self._ssm0 = executor.ssm
         self.modify = method == "strip"
         if not self.modify:  # baselines never modify the plan nor stop on its failures
-            executor.planner = None
+            executor.planner = executor.timing = None
         self.manip = spec.task == "manipulation"
         self.reflexes = Reflexes(model, platform_limits(model), plant.dt)  # opspace.safety
         self.ctl, self.base_task, self.avoid, self.nominal = avoidance_controller(
@@ -711,6 +712,7 @@ def _metrics(log, spec, ex, update_ms, reached_t, params, monitor, d) -> dict:
         "strip_update_cpu_ms_p99": _pct(ex.log.update_cpu_s, 99),
         "tunnel_broken_events": int(ex.failures),
         "replans": int(ex.replans),
+        "waits": int(ex.waits),
         "goal_reached": bool(np.isfinite(t_goal) and contact_steps == 0),
         "goal_error_m": goal_err,
         "time_to_goal_s": t_goal,

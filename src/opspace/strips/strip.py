@@ -104,6 +104,7 @@ class StripParams:
     horizon: float = 1.0
     predict: float = 0.0
     straighten: float = 0.0
+    shortcut_margin: float = 0.0
 
     def __post_init__(self):
         for name in ("k_c", "k_r", "d0", "d0_human", "d_min", "step", "spacing"):
@@ -126,6 +127,7 @@ class StripParams:
         for name in ("k_posture", "d_stall", "horizon", "predict"):
             number(getattr(self, name), f"StripParams.{name}", 0.0)
         number(self.straighten, "StripParams.straighten", 0.0, 1.0)
+        number(self.shortcut_margin, "StripParams.shortcut_margin", 0.0)
 
 
 @dataclass
@@ -538,6 +540,15 @@ class ElasticStrip:
         cl = self._clearance(st, obstacles, t, d_cap=cap + 1e-9)
         return self._free(cl, obstacles, m)
 
+    def free_states(self, st: KinematicState, obstacles: Obstacles, margin: float,
+                    t=None) -> np.ndarray:
+        """(K,) bool: the configurations of the kinematic state ``st`` (its points and group
+        centres) whose every control sphere is at least ``margin`` (m; ``d_min_human`` from
+        people) from the obstacles, as given or, with ``t`` (K,) (s), where they will be then."""
+        has_h = bool(obstacles.n) and bool(np.any(obstacles.human))
+        cap = max(margin, self.params.d_min_human) if has_h else margin
+        return self._free(self._clearance(st, obstacles, t, d_cap=cap + 1e-9), obstacles, margin)
+
     def _free(self, cl: StripClearance, obstacles: Obstacles, m: float) -> np.ndarray:
         ok = cl.distance.min(axis=1) >= m
         if obstacles.n and np.any(obstacles.human):
@@ -636,7 +647,7 @@ class ElasticStrip:
         self.Q = ev.Q
         status.moved = ev.moved
         if p.straighten > 0.0 and n >= 3 and not isinstance(self.task, FrameTask):
-            status.moved = max(status.moved, self._straighten(ev))
+            status.moved = max(status.moved, self._straighten(ev, obstacles))
         # failures: a configuration too close (ahead of the robot), a gap insertion cannot close
         self._seg = seg
         # distance along the strip of each configuration from the robot (fastest control point)
@@ -696,13 +707,15 @@ class ElasticStrip:
             self._stall = 0
         return self._finish(status, t0, st, cl, tun)
 
-    def _straighten(self, ev: StripEvaluation) -> float:
+    def _straighten(self, ev: StripEvaluation, obstacles: Obstacles) -> float:
         """Move the configurations out of every influence zone (no repulsion on any of their
         control points) the fraction ``straighten`` of the way to the chord between the held
         ones (:func:`chord_targets`), the update's total change of a coordinate within
         ``max_step`` (or the forces' own, if larger); task joints and inactive coordinates
         stay. Returns the largest total change of this update."""
         free = ~np.any(ev.cl.potential > 0.0, axis=1)
+        if self.params.shortcut_margin > 0.0 and not free[1:-1].all() and self._chord_free(obstacles):
+            free[:] = True  # the straight path is free: all of the strip contracts to it
         free[[0, -1]] = False
         if not free.any():
             return 0.0
@@ -715,6 +728,14 @@ class ElasticStrip:
         total = np.clip(ev.dq + c, -lim, lim)
         self.Q = self.Q + (total - ev.dq)
         return float(np.abs(total).max())
+
+    def _chord_free(self, obstacles: Obstacles) -> bool:
+        """The chord from the robot to the goal (:func:`chord_targets`, only the ends held) keeps
+        ``shortcut_margin`` (m) from every obstacle where it will be when the robot gets there."""
+        ends = np.zeros(self.n, dtype=bool)
+        chord = chord_targets(self.Q, self.rest, ends)
+        return bool(self.is_free(chord, obstacles, margin=self.params.shortcut_margin,
+                                 start=self.Q[0]).all())
 
     def _finish(self, status, t0, st, cl, tun):
         self._last = _Last(None, cl, tun.gaps)
