@@ -26,7 +26,8 @@ executor stops at that point of the strip (``v ≤ √(2 decel (s_remaining − 
 there until the wait's release time, the strip unchanged meanwhile (it was checked free for that
 wait; the strip's own prediction assumes a robot that drives on). Only when the strip's path has
 no schedule within the horizon does the executor ask the planner for another path, which it
-times the same way.
+times the same way and drives only if it has a schedule (else it stays stopped and asks again
+``replan_period`` s later).
 """
 
 from __future__ import annotations
@@ -403,6 +404,10 @@ class StripExecutor:
                                                   "the global planner found no path"))
             return
         sched = None if self.timing is None else self._schedule(path, obs)
+        if self.timing is not None and sched is None:  # not through in time either: stay
+            self.log.events.append(ExecutionEvent(self.time, "replan_untimed",
+                                                  "the planner's path has no gap in time"))
+            return
         strip.reset(path)
         st = strip.update(obs)
         if st.failure is not None:

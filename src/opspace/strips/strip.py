@@ -84,6 +84,12 @@ class StripParams:
     reached 7 without prediction, 9 with 1 s of straight-line prediction (0 of 3 with 4 s), 10
     with 4 s and learned turns (not its own seed-0 scenario layout, which it reaches without),
     with the strip at 200 Hz; 7 with the multi-rate loop (strip 100 Hz, perception 50 Hz).
+    straighten: the fraction of the way (per update) that configurations out of every influence
+    zone move towards the chord between the held ones (0: off). shortcut_margin: with
+    ``straighten`` on, when the straight chord from the robot to the goal keeps this clearance
+    (m) from every obstacle where it will be when the robot gets there (:meth:`is_free` with the
+    prediction), every configuration contracts towards that chord — the shortest path — even
+    inside an influence zone, the repulsion still acting (0: off).
     """
 
     k_c: float = 40.0
@@ -540,14 +546,12 @@ class ElasticStrip:
         cl = self._clearance(st, obstacles, t, d_cap=cap + 1e-9)
         return self._free(cl, obstacles, m)
 
-    def free_states(self, st: KinematicState, obstacles: Obstacles, margin: float,
-                    t=None) -> np.ndarray:
-        """(K,) bool: the configurations of the kinematic state ``st`` (its points and group
-        centres) whose every control sphere is at least ``margin`` (m; ``d_min_human`` from
-        people) from the obstacles, as given or, with ``t`` (K,) (s), where they will be then."""
+    def free_states(self, st: KinematicState, obstacles: Obstacles, margin: float) -> np.ndarray:
+        """(K,) bool: the configurations of the kinematic state ``st`` whose every control sphere
+        is at least ``margin`` (m; ``d_min_human`` from people) from the obstacles as given."""
         has_h = bool(obstacles.n) and bool(np.any(obstacles.human))
         cap = max(margin, self.params.d_min_human) if has_h else margin
-        return self._free(self._clearance(st, obstacles, t, d_cap=cap + 1e-9), obstacles, margin)
+        return self._free(self._clearance(st, obstacles, d_cap=cap + 1e-9), obstacles, margin)
 
     def _free(self, cl: StripClearance, obstacles: Obstacles, m: float) -> np.ndarray:
         ok = cl.distance.min(axis=1) >= m

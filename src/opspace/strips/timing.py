@@ -26,8 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from opspace.strips.clearance import obstacle_bounds, predicted_shift
-from opspace.strips.geometry import Obstacles, kind_ranges
-from opspace.strips.kinematics import KinematicState
+from opspace.strips.geometry import Obstacles, distance_matrix, kind_ranges
 
 __all__ = ["Schedule", "sample_path", "free_grid", "earliest_schedule", "time_path"]
 
@@ -83,9 +82,10 @@ def free_grid(strip, nodes, obstacles: Obstacles, times, margin: float,
               trust: float) -> np.ndarray:
     """(M, T) bool: node i free of the obstacles where they will be at ``times[k]`` (s), every
     control sphere at least ``margin`` (m) away (``strip.free_states``). Obstacles standing still
-    are checked once per node; the moving ones (those whose turning points are not learned at
-    ``min(t, trust)``) only at the (node, time) pairs where a bounding sphere of the robot's point
-    groups comes within ``margin`` of an obstacle's bounding sphere, in one batch."""
+    are checked once per node; each moving one (at ``min(t, trust)`` if its turning points are
+    not learned) only at the (node, time) pairs where a bounding sphere of the robot's point
+    groups comes within ``margin`` of its bounding sphere there, by the distance of the control
+    points moved back by its displacement to it as sensed (a translation: the same distance)."""
     times = np.asarray(times, dtype=float)
     st = strip.kin.forward(nodes)
     M, T = nodes.shape[0], times.size
@@ -100,20 +100,25 @@ def free_grid(strip, nodes, obstacles: Obstacles, times, margin: float,
     moving = _subset(obstacles, ~still)
     known = _believed(moving)
     te = np.where(known[:, None], times[None, :], np.minimum(times, trust)[None, :])  # (N, T)
-    c, r = obstacle_bounds(moving)
-    c = c[:, None, :] + predicted_shift(moving, np.arange(moving.n)[:, None], te)  # (N, T, 3)
+    c0, r = obstacle_bounds(moving)
+    c = c0[:, None, :] + predicted_shift(moving, np.arange(moving.n)[:, None], te)  # (N, T, 3)
     g, rg = st.group_centres, strip.kin.group_radius  # (M, G, 3), (G,)
-    near = np.zeros((M, T), dtype=bool)
-    for n in range(moving.n):  # (M, G, T) gaps of the group spheres to obstacle n's sphere
+    radii = strip.kin.radii
+    for n in range(moving.n):
+        # broad phase: (M, G, T) gaps of the group spheres to obstacle n's bounding sphere
         gap = np.linalg.norm(g[:, :, None, :] - c[n][None, None], axis=3) - rg[None, :, None]
-        near |= np.any(gap < r[n] + margin, axis=1)
-    i, k = np.nonzero(near & free)
-    if i.size == 0:
-        return free
-    cand = KinematicState(st.q[i], None, None, None, st.points[i], st.group_centres[i])
-    for mask, t in ((known, times[k]), (~known, np.minimum(times[k], trust))):
-        if mask.any():
-            free[i, k] &= strip.free_states(cand, _subset(moving, mask), margin, t=t)
+        i, k = np.nonzero(np.any(gap < r[n] + margin, axis=1) & free)
+        if i.size == 0:
+            continue
+        # exact: the control points moved back by the obstacle's displacement, against it as sensed
+        one = np.zeros(moving.n, dtype=bool)
+        one[n] = True
+        on = _subset(moving, one)
+        shift = c[n, k] - c0[n]  # (C, 3) its displacement from now to t_k
+        x = st.points[i] - shift[:, None, :]  # (C, P, 3)
+        d = distance_matrix(x.reshape(-1, 3), on)[0].reshape(x.shape[:2]) - radii
+        need = max(margin, strip.params.d_min_human) if on.human[0] else margin
+        free[i, k] = d.min(axis=1) >= need
     return free
 
 
