@@ -297,6 +297,26 @@ def test_straightening_leaves_configurations_in_an_influence_zone_alone(model, k
     assert np.abs(a.Q[~near] - Q0[~near]).max() > 0.0
 
 
+def test_shortcut_contracts_to_the_chord_when_it_keeps_the_margin(model, kin):
+    """A strip bent by 0.3 m away from a sphere whose influence zone covers the straight line
+    (0.33 m from it: within d0, beyond the margin 0.2 m): with ``shortcut_margin`` 0.2 every
+    configuration contracts towards the chord (the line y = 0) against the repulsion, and ends
+    within 5 cm of it, no nearer the sphere than the margin; without it the configurations in
+    the influence zone are held and the strip stays bent by more than 10 cm."""
+    obs = Obstacles(sphere_centres=[[0.0, -0.8, 0.5]], sphere_radii=[0.1])
+    line = transport_strip(model, kin)
+    assert 0.2 < line.clearance(line.Q, obs).distance.min() < StripParams().d0
+    out = {}
+    for sm in (0.0, 0.2):
+        strip = transport_strip(model, kin, StripParams(straighten=0.3, shortcut_margin=sm))
+        strip.Q[1:-1, 1] += 0.3 * np.sin(np.linspace(0, np.pi, strip.n)[1:-1])
+        for _ in range(200):
+            assert strip.update(obs).ok
+        out[sm] = (np.abs(strip.Q[:, 1]).max(), strip.clearance(strip.Q, obs).distance.min())
+    assert out[0.2][0] < 0.05 < 0.1 < out[0.0][0]
+    assert out[0.2][1] >= 0.2
+
+
 def test_strip_never_reaches_a_static_obstacle(model, kin):
     strip = transport_strip(model, kin)
     obs = Obstacles(sphere_centres=[[0.0, 0.75, 0.5]], sphere_radii=[0.3])

@@ -43,7 +43,15 @@ PREDICT = 4.0
 #: A stronger straightening changes nothing (20 %: 0.22); a weaker repulsion straightens more
 #: but loses clearance (k_r 200: 0.14 / 0.44; 150: 0.13 / 0.43; at 200 Hz 100: 0.11 / 0.43); a
 #: larger d0 moves the metric's own "obstacle left" threshold.
-GAINS = dict(straighten=0.1, k_c=55.0, max_step=0.02)
+#: Contracting every configuration towards the straight chord robot → goal as soon as that chord
+#: keeps 0.25 m from platform 2 where it will be (StripParams.shortcut_margin), at 30 % per
+#: update: 0.12 / 0.447 (margin 0.2: 0.12 / 0.449 at 10 %, 0.13 / 0.43 at 30 %; 0.15: 0.18 /
+#: 0.41, the chord taken during the approach; 0.3 and 0.35: 0.24 / 0.45, free only after the
+#: bend; 30 % vs 60 %: the same; with k_r 200: 0.11 / 0.44). What remains: at the metric's
+#: "obstacle left" the robot still heads ~30° off the chord to the goal, because that chord
+#: passes within 0.25 m of where platform 2 will be (it sweeps the robot's x-range), and turns
+#: over ~1 s.
+GAINS = dict(straighten=0.3, k_c=55.0, max_step=0.02, shortcut_margin=0.25)
 
 
 ROOM = (8.0, 6.0)  # the room (m): platform_room's default, AvoidSpec.room_size
@@ -119,3 +127,4 @@ def manipulation_spec(seed: int = 0, duration: float = 14.0) -> AvoidSpec:
     return AvoidSpec(NAME, DESCRIPTION + " Variant: manipulation task (effector on its path).",
                      start=(-2.0, 0.0, 0.0), goal=(1.5, 0.0, 0.0), duration=duration,
                      obstacles=[(ob, mover)], speed=0.3, task="manipulation")
+

@@ -7,6 +7,7 @@ import numpy as np
 from opspace._validate import OneOf
 from opspace.robots import Obstacle
 from opspace.scenarios._run import RunConfig
+from opspace.strips.execution import Timing
 from opspace.strips.scenario import METHODS, AvoidanceSession, AvoidSpec, Mover, run_avoidance
 from opspace.strips.strip import StripParams
 
@@ -28,6 +29,9 @@ N_OBSTACLES = 12
 #: s: the strip meets the obstacles where they will be, their beat learned online (Perception's
 #: turning points, the prediction reflected there); see StripParams.predict for what was measured
 PREDICT = 4.0
+#: the executor times its strip against the obstacles' predicted beats and waits where it stands
+#: for a gap instead of driving into the next crossing (StripExecutor's timing)
+TIMING = Timing()
 
 
 def spec(seed: int = 0, duration: float = DURATION) -> AvoidSpec:
@@ -52,7 +56,7 @@ def spec(seed: int = 0, duration: float = DURATION) -> AvoidSpec:
                                    "capsule" if capsule else "sphere"), mv))
     return AvoidSpec(NAME, DESCRIPTION, start=(-2.7, 0.0, 0.0), goal=(2.7, 0.0, 0.0),
                      duration=duration, obstacles=obstacles, speed=0.4,
-                     params=StripParams(max_configs=160, predict=PREDICT))
+                     params=StripParams(max_configs=160, predict=PREDICT), timing=TIMING)
 
 
 def session(cfg: RunConfig, *, record: bool = True) -> AvoidanceSession:

@@ -271,7 +271,8 @@ class StripExecutor:
             self.holds.pop(0)
         holding = self.holding()
         if self.tick % self.update_every == 0 and self.state != "done" and not holding \
-                and self.time >= self.start_delay - 1e-9:  # it watches the obstacles first
+                and (self.timing is None or self.time >= self.start_delay - 1e-9):
+            # (timing: the robot watches the obstacles' motion before its first decision)
             self._update(q_measured)
         if self.timing is not None and self.state == "drive" and self.time >= self._next_timing \
                 and self.time >= self.start_delay - 1e-9:
