@@ -21,7 +21,9 @@ DESCRIPTION = (
     "external repulsion mapped through the control points' Jacobians — is updated at 100 Hz "
     "against platform 2's hull as perceived at 50 Hz; the whole-body controller tracks it at 1 kHz (base "
     "as a joint-space task, arm posture and obstacle potential in the null space). When platform "
-    "2 has passed, the internal forces pull the strip back to the straight line.")
+    "2 has passed, the internal forces pull the strip back to the straight line, and once the "
+    "straight chord to the goal keeps 0.25 m from platform 2 where it will be, the whole strip "
+    "contracts to it.")
 DURATION = 18.0
 KEY_METRICS = ("min_clearance_m", "goal_reached", "time_to_goal_s", "straightened_deviation_m")
 #: ``-o key=value`` options and their valid values (checked before a run)

@@ -29,9 +29,12 @@ N_OBSTACLES = 12
 #: s: the strip meets the obstacles where they will be, their beat learned online (Perception's
 #: turning points, the prediction reflected there); see StripParams.predict for what was measured
 PREDICT = 4.0
-#: the executor times its strip against the obstacles' predicted beats and waits where it stands
-#: for a gap instead of driving into the next crossing (StripExecutor's timing)
-TIMING = Timing()
+#: waiting for gaps (StripExecutor's timing: the strip's path timed against the obstacles'
+#: predicted beats every second, the robot waiting where it stands for the gap) is off: on the 12
+#: seed-0 evaluation layouts it reached 7, as without (layouts 0, 5, 10 gained, 1, 8, 9 lost), in
+#: 33.7 s on average instead of 27.8 s, worst clearance 0.11 m instead of 0.23 m; timed only at
+#: the start and after a failure, 4 of the first 9 (README, avoid-many). ``Timing()`` turns it on.
+TIMING: Timing | None = None
 
 
 def spec(seed: int = 0, duration: float = DURATION) -> AvoidSpec:
