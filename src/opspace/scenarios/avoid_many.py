@@ -33,7 +33,7 @@ PREDICT = 4.0
 #: predicted beats every second, the robot waiting where it stands for the gap) is off: on the 12
 #: seed-0 evaluation layouts it reached 7, as without (layouts 0, 5, 10 gained, 1, 8, 9 lost), in
 #: 33.7 s on average instead of 27.8 s, worst clearance 0.11 m instead of 0.23 m; timed only at
-#: the start and after a failure, 4 of the first 9 (README, avoid-many). ``Timing()`` turns it on.
+#: the start and after a failure, 6 (README, avoid-many). ``Timing()`` turns it on.
 TIMING: Timing | None = None
 
 
