@@ -7,6 +7,7 @@ import numpy as np
 from opspace._validate import OneOf
 from opspace.robots import Obstacle
 from opspace.scenarios._run import RunConfig
+from opspace.strips.execution import Timing
 from opspace.strips.scenario import METHODS, AvoidanceSession, AvoidSpec, Mover, run_avoidance
 from opspace.strips.strip import StripParams
 
@@ -28,6 +29,12 @@ N_OBSTACLES = 12
 #: s: the strip meets the obstacles where they will be, their beat learned online (Perception's
 #: turning points, the prediction reflected there); see StripParams.predict for what was measured
 PREDICT = 4.0
+#: waiting for gaps (StripExecutor's timing: the strip's path timed against the obstacles'
+#: predicted beats every second, the robot waiting where it stands for the gap) is off: on the 12
+#: seed-0 evaluation layouts it reached 7, as without (layouts 0, 5, 10 gained, 1, 8, 9 lost), in
+#: 33.7 s on average instead of 27.8 s, worst clearance 0.11 m instead of 0.23 m; timed only at
+#: the start and after a failure, 6 (README, avoid-many). ``Timing()`` turns it on.
+TIMING: Timing | None = None
 
 
 def spec(seed: int = 0, duration: float = DURATION) -> AvoidSpec:
@@ -52,7 +59,7 @@ def spec(seed: int = 0, duration: float = DURATION) -> AvoidSpec:
                                    "capsule" if capsule else "sphere"), mv))
     return AvoidSpec(NAME, DESCRIPTION, start=(-2.7, 0.0, 0.0), goal=(2.7, 0.0, 0.0),
                      duration=duration, obstacles=obstacles, speed=0.4,
-                     params=StripParams(max_configs=160, predict=PREDICT))
+                     params=StripParams(max_configs=160, predict=PREDICT), timing=TIMING)
 
 
 def session(cfg: RunConfig, *, record: bool = True) -> AvoidanceSession:
