@@ -24,7 +24,7 @@ DESCRIPTION = (
 DURATION = 40.0
 KEY_METRICS = ("min_clearance_m", "contacts", "goal_reached", "time_to_goal_s")
 #: ``-o key=value`` options and their valid values (checked before a run)
-OPTIONS = {"method": OneOf(*METHODS)}
+OPTIONS = {"method": OneOf(*METHODS), "timing": OneOf("off", "on")}
 N_OBSTACLES = 12
 #: s: the strip meets the obstacles where they will be, their beat learned online (Perception's
 #: turning points, the prediction reflected there); see StripParams.predict for what was measured
@@ -33,11 +33,15 @@ PREDICT = 4.0
 #: predicted beats every second, the robot waiting where it stands for the gap) is off: on the 12
 #: seed-0 evaluation layouts it reached 7, as without (layouts 0, 5, 10 gained, 1, 8, 9 lost), in
 #: 33.7 s on average instead of 27.8 s, worst clearance 0.11 m instead of 0.23 m; timed only at
-#: the start and after a failure, 6 (README, avoid-many). ``Timing()`` turns it on.
+#: the start and after a failure, 6 (README, avoid-many). ``-o timing=on`` turns it on.
 TIMING: Timing | None = None
 
 
-def spec(seed: int = 0, duration: float = DURATION) -> AvoidSpec:
+def _timing(cfg: RunConfig) -> Timing | None:
+    return Timing() if cfg.options.get("timing") == "on" else TIMING
+
+
+def spec(seed: int = 0, duration: float = DURATION, timing: Timing | None = TIMING) -> AvoidSpec:
     rng = np.random.default_rng(seed)
     obstacles = []
     xs = np.linspace(-1.6, 1.8, N_OBSTACLES) + rng.uniform(-0.15, 0.15, N_OBSTACLES)
@@ -59,12 +63,12 @@ def spec(seed: int = 0, duration: float = DURATION) -> AvoidSpec:
                                    "capsule" if capsule else "sphere"), mv))
     return AvoidSpec(NAME, DESCRIPTION, start=(-2.7, 0.0, 0.0), goal=(2.7, 0.0, 0.0),
                      duration=duration, obstacles=obstacles, speed=0.4,
-                     params=StripParams(max_configs=160, predict=PREDICT), timing=TIMING)
+                     params=StripParams(max_configs=160, predict=PREDICT), timing=timing)
 
 
 def session(cfg: RunConfig, *, record: bool = True) -> AvoidanceSession:
-    return AvoidanceSession.of(cfg, spec(cfg.seed), record=record)
+    return AvoidanceSession.of(cfg, spec(cfg.seed, timing=_timing(cfg)), record=record)
 
 
 def run(cfg: RunConfig) -> dict:
-    return run_avoidance(cfg, spec(cfg.seed), cfg.options.get("method", "strip"))
+    return run_avoidance(cfg, spec(cfg.seed, timing=_timing(cfg)), cfg.options.get("method", "strip"))
