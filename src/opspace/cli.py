@@ -1,4 +1,4 @@
-"""``opspace`` command line: list, robots, run, replay, demo, eval, faults, view, bench."""
+"""``opspace`` command line: list, robots, run, replay, demo, eval, faults, soak, view, bench."""
 
 from __future__ import annotations
 
@@ -172,6 +172,13 @@ def _cmd_faults(args) -> int:
     return faults_main(args)
 
 
+def _cmd_soak(args) -> int:
+    from opspace.soak import main as soak_main
+
+    _writable_path(args.out, "--out")
+    return soak_main(args)
+
+
 def _cmd_view(args) -> int:
     from opspace import scenarios
     from opspace.viewer import main as view_main
@@ -260,6 +267,28 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("--only", action="append", choices=list(FAULTS),
                     help="run only these groups of faults (repeatable; default all)")
     fl.set_defaults(fn=_cmd_faults)
+
+    from opspace.soak import SOAKS
+
+    sk = sub.add_parser("soak", help="long runs looking for drift: figures and memory per "
+                                     "simulated minute, the log's hash (soak-NAME.json, .md)")
+    sk.add_argument("names", nargs="*", choices=list(SOAKS) + [[]], metavar="NAME",
+                    help=f"soaks to run: {', '.join(SOAKS)} (default all)")
+    sk.add_argument("--minutes", type=_num("--minutes", 0.0, 1e4, lo_open=True), default=10.0,
+                    help="simulated minutes (default 10)")
+    sk.add_argument("--window", type=_num("--window (s)", 0.0, 1e6, lo_open=True), default=60.0,
+                    help="simulated seconds per window of the table (default 60)")
+    sk.add_argument("--rate-hz", type=_num("--rate-hz", 0.0, 1000.0, lo_open=True), default=20.0,
+                    help="carry: the decentralized bus's rate (default 20 Hz)")
+    sk.add_argument("--latency", type=_num("--latency (s)", 0.0, 10.0), default=0.010,
+                    help="carry: the bus's latency (default 0.010 s)")
+    sk.add_argument("--repeat", type=_num("--repeat", 1, 100, integer=True), default=2,
+                    help="runs of each soak with the same seed, their log hashes compared "
+                         "(default 2)")
+    sk.add_argument("--seed", type=_SEED, default=0)
+    sk.add_argument("--out", default="runs/soak", help="output folder (default runs/soak)")
+    sk.add_argument("--quiet", action="store_true", help="no line per window")
+    sk.set_defaults(fn=_cmd_soak)
 
     w = sub.add_parser("view", help="live browser viewer of a scenario, or replay of a run folder")
     w.add_argument("target", help="a scenario name or a run folder")

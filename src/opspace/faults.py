@@ -43,16 +43,18 @@ def _carry_mission(scene):
     return make_mission(scene)  # the carry scenario's: lift 10 cm, 1 m of path, 0.3 rad
 
 
-def _carry(variant=None, *, true_mass: float = 8.0, ft_bias=None) -> dict:
+def _carry(variant=None, *, true_mass: float = 8.0, ft_bias=None,
+           link_mass_scale: float = 1.0) -> dict:
     """Metrics of a two-robot carry; the plant's load ``true_mass`` (kg), the mission's (the
-    controller's belief) 8 kg; ``ft_bias(t) → (3,)`` added to robot 2's wrist force reading."""
+    controller's belief) 8 kg; ``ft_bias(t) → (3,)`` added to robot 2's wrist force reading;
+    the plant's platform links ``link_mass_scale`` × the controllers' model."""
     from opspace.cooperation import ChannelModel, carry_scene
     from opspace.cooperation.runner import TeamSession, Variant
     from opspace.session import servo_loop
 
     variant = variant or Variant("nominal", channel=ChannelModel(100, 0.010))
     believed = _carry_mission(carry_scene(2, mass=8.0))
-    scene = carry_scene(2, mass=true_mass)
+    scene = carry_scene(2, mass=true_mass, link_mass_scale=link_mass_scale)
     s = TeamSession(scene, believed, variant, duration=CARRY_DURATION)
     if ft_bias is not None:
         inner = s.grip.readings
@@ -95,6 +97,11 @@ def _fault_carry(nominal: dict) -> list[dict]:
         r["survived"] = r["survived"] and r["ratio_to_nominal"] <= MODEL_ERROR_RATIO
         r["figure"] += f"; goal ≤ {MODEL_ERROR_RATIO:g}× nominal"
         rows.append(r)
+    r = _carry_row("link masses +20 % (plant's platforms; controller: nominal model)",
+                   _carry(link_mass_scale=1.2), nominal)
+    r["survived"] = r["survived"] and r["ratio_to_nominal"] <= MODEL_ERROR_RATIO
+    r["figure"] += f"; goal ≤ {MODEL_ERROR_RATIO:g}× nominal"
+    rows.append(r)
     rows.append(_carry_row("wrist F/T bias 5 N + drift 2 N/s (robot 2)",
                            _carry(ft_bias=lambda t: np.array([0.0, 0.0, 5.0 + 2.0 * t])),
                            nominal))

@@ -141,6 +141,8 @@ def _quintic_matrix(h: float) -> np.ndarray:
     return H
 
 
+#: the disturbance observer's estimate stays within this fraction of each torque limit
+OBSERVER_LIMIT = 0.3
 AT_SAMPLE = 1e-9  # s: a time this close to a sample's is that sample's (rounding of sums of dt)
 _D1 = np.arange(1.0, 6.0)[:, None]  # d/dτ of Σ c_k τ^k: coefficient k+1 times (k+1)
 _D2 = (np.arange(2.0, 6.0) * np.arange(1.0, 5.0))[:, None]  # d²/dτ²: c_{k+2} (k+2)(k+1)
@@ -283,6 +285,12 @@ class RobotAgent:
         self.t = 0.0  # time of the last step (s)
         self._x_d = mission.object_pos.copy()
         self.error_integral = np.zeros(3)  # leader: ∫ (x − x_d) dt once ramped up (m·s)
+        self.observer = None  # the joint-space disturbance observer (CarryGains.k_observer)
+        if g.k_observer > 0.0:
+            from opspace.cooperation.observer import DisturbanceObserver
+
+            self.observer = DisturbanceObserver(self.model.nv, g.k_observer, dt,
+                                                OBSERVER_LIMIT * self.model.limits.tau)
 
     # -- object-level information ---------------------------------------------------------------
 
@@ -501,7 +509,7 @@ class RobotAgent:
             if self.hold is None:
                 self.hold = self.model.frame_pose(q, "flange")
             task.set_target(*self.hold)
-            tau = self.ctl.compute(q, v)
+            tau = self._observed(q, v, self.ctl.compute(q, v))
             self._publish(step, t)
             return tau
         self.load_gain = smoothstep((t - self.t_grasp) / self.mission.ramp_time)
@@ -532,7 +540,7 @@ class RobotAgent:
         # cost ~10 µs a cycle)
         task.x_d, task.R_d, task.v_d, task.a_d = x_d, R_d, v_d, a_d
         task.command = None
-        tau = self.ctl.compute(q, v)
+        tau = self._observed(q, v, self.ctl.compute(q, v))
         if self.reference is not None and self.mode == MODE_CARRY and self.load_gain >= 1.0 \
                 and self.mission.gains.ki_pos > 0.0:  # (the leader on a path)
             ki = self.mission.gains.ki_pos  # (the error to the uncorrected reference)
@@ -541,6 +549,17 @@ class RobotAgent:
         if self.accel is not None:
             self.accel.update(task.twist)
         self._publish(step, t)
+        return tau
+
+    def _observed(self, q, v, tau) -> np.ndarray:
+        """The controller's torques ``tau`` less the disturbance observer's estimate (when on),
+        within the torque limits."""
+        obs = self.observer
+        if obs is None:
+            return tau
+        lim = self.model.limits.tau
+        tau = np.clip(obs.torque(self.ctl.data, v, tau, self.wrench_meas, "flange"), -lim, lim)
+        obs.remember(self.ctl.data, v, tau, "flange")
         return tau
 
     def _on_grasp(self, q, t: float) -> None:

@@ -46,10 +46,14 @@ class CarryGains:
     #: with ±20 % load mass the carry's error is 2.8× / 2.2× the nominal 0.275 mm, 32× without;
     #: the nominal itself 0.304 mm)
     ki_pos: float = 8.0
+    #: bandwidth (1/s; 0: off) of each robot's joint-space disturbance observer
+    #: (:class:`~opspace.cooperation.observer.DisturbanceObserver`): the torques its model does
+    #: not explain (links heavier than modelled), from its motion and wrist sensor, cancelled
+    k_observer: float = 30.0
 
     def __post_init__(self):
         for name in ("kp_pos", "kp_rot", "kv_pos", "kv_rot", "kf", "ki", "k_base", "k_arm",
-                     "kv_posture", "ki_pos"):
+                     "kv_posture", "ki_pos", "k_observer"):
             if getattr(self, name) is not None:  # kv None: critical damping
                 number(getattr(self, name), f"CarryGains.{name}", 0.0)
 

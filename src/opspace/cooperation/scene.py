@@ -75,7 +75,7 @@ def platform_pose_for_grasp(grasp_world, heading: float) -> np.ndarray:
 def carry_scene(n_robots: int = 2, *, mass: float = 8.0, center=(0.0, 0.0),
                 grasp_spacing: float = 0.8, half_thickness: float = 0.03,
                 width: float = 0.5, handle=None, stand: bool = True,
-                stem: str | None = None) -> CarryScene:
+                stem: str | None = None, link_mass_scale: float = 1.0) -> CarryScene:
     """Build and write the scene; returns its :class:`CarryScene`.
 
     ``n_robots = 2``: a box (a table top) of ``mass`` kg whose grasp points are
@@ -83,6 +83,8 @@ def carry_scene(n_robots: int = 2, *, mass: float = 8.0, center=(0.0, 0.0),
     ``n_robots ≥ 3``: a disc of ``mass`` kg with grasp points on a circle of diameter
     ``grasp_spacing``, platforms evenly spaced around it, facing its centre.
     ``handle``: a point in the load's frame (m) where a person holds it (a ``handle`` site).
+    ``link_mass_scale``: the plant's platforms (base and arm links) that many times heavier
+    than the controllers' model believes (:func:`opspace.robots.scale_link_masses`; model error).
     """
     n = int(n_robots)
     if n < 2:
@@ -111,6 +113,8 @@ def carry_scene(n_robots: int = 2, *, mass: float = 8.0, center=(0.0, 0.0),
     poses = np.array([platform_pose_for_grasp(c + g, h) for g, h in zip(grasp_obj, headings, strict=False)])
 
     spec = robots.platform_room_spec(poses=poses)
+    if link_mass_scale != 1.0:
+        robots.scale_link_masses(spec, "platform", link_mass_scale)
     body = spec.worldbody.add_body(name="object", pos=c)
     body.add_freejoint(name="object_free")
     gtype = mujoco.mjtGeom.mjGEOM_BOX if shape == "box" else mujoco.mjtGeom.mjGEOM_CYLINDER
@@ -148,7 +152,8 @@ def carry_scene(n_robots: int = 2, *, mass: float = 8.0, center=(0.0, 0.0),
     qpos = np.array(key.qpos, float)
     qpos = np.concatenate([qpos[:9 * n], c, [1.0, 0.0, 0.0, 0.0]])
     key.qpos = qpos
-    path = robots.write_spec(spec, stem or f"carry_{n}")
+    path = robots.write_spec(spec, stem or f"carry_{n}" + ("" if link_mass_scale == 1.0 else
+                                                          f"_links{link_mass_scale:g}"))
     return CarryScene(path=path, n_robots=n, poses=poses, load=load, object_pos=c,
                       object_yaw=0.0, grasp_points=grasp_obj, shape=shape, size=np.asarray(size),
                       handle=h, stand_top=float(stand_top))

@@ -45,6 +45,7 @@ from opspace.robots.scenes import (
     add_person,
     platform_room,
     platform_room_spec,
+    scale_link_masses,
     two_platform_room,
     write_spec,
 )
@@ -56,5 +57,6 @@ __all__ = [
     "stanford_platform_xml", "PLATFORM_JOINT_NAMES", "BASE_JOINT_NAMES",
     "EE_SITE", "FT_SITE", "FT_FORCE_SENSOR", "FT_TORQUE_SENSOR", "FLANGE_BODY",
     "two_platform_room", "platform_room", "platform_room_spec", "add_obstacle", "add_person", "Obstacle",
+    "scale_link_masses",
     "write_spec", "catalog", "load", "humanoid24", "humanoid24_path", "humanoid_scene",
 ]

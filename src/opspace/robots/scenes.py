@@ -186,6 +186,30 @@ def two_platform_room(**kwargs) -> Path:
     return platform_room(**kwargs)
 
 
+def scale_link_masses(spec: mujoco.MjSpec, prefix: str, factor: float) -> int:
+    """Model error in the plant: every body of ``spec`` whose name starts with ``prefix`` gets
+    ``factor`` × its mass (kg) and rotational inertia (kg·m², about its centre of mass, which
+    stays where it is) — before compiling, so the compiled model is consistent (``mj_setConst``
+    derived quantities included). Joint armature (rotor inertia) is not a link's and stays:
+    the plant's joint-space inertia becomes ``A' = factor (A − diag(armature)) +
+    diag(armature)``, its gravity torques ``g' = factor · g``. Returns the bodies scaled."""
+    from opspace._validate import number
+
+    factor = number(factor, "link mass factor", 0.0, 100.0, lo_open=True)
+    n = 0
+    for body in spec.bodies:
+        if body.name.startswith(prefix) and body.mass > 0:
+            body.mass = body.mass * factor
+            body.inertia = np.asarray(body.inertia, float) * factor
+            full = np.asarray(body.fullinertia, float)
+            if np.all(np.isfinite(full)):
+                body.fullinertia = full * factor
+            n += 1
+    if n == 0:
+        raise ConfigError(f"no body with mass named {prefix!r}… to scale")
+    return n
+
+
 def write_spec(spec: mujoco.MjSpec, stem: str) -> Path:
     """Compile ``spec`` (to check it), write its MJCF to the cache as ``stem-<hash>.xml``."""
     with quiet_empty_prefix():
