@@ -59,11 +59,18 @@ class _LogHash:
     def __init__(self):
         self.h = hashlib.sha256()
 
-    def add(self, data, sample: dict) -> None:
+    @staticmethod
+    def state(data) -> bytes:
+        """The plant's time, qpos and qvel as a step logs them (taken before it steps)."""
+        return b"".join((np.float64(data.time).tobytes(), data.qpos.tobytes(),
+                         data.qvel.tobytes()))
+
+    def add(self, state: bytes, data, sample: dict) -> None:
+        """One step: its :meth:`state`, then (after it: the plant's step does not change them)
+        the torques it commanded (``ctrl``) and the mocap bodies where it put them, then the
+        sample the session logged."""
         u = self.h.update
-        u(np.float64(data.time).tobytes())
-        u(data.qpos.tobytes())
-        u(data.qvel.tobytes())
+        u(state)
         u(data.ctrl.tobytes())
         u(data.mocap_pos.tobytes())
         for k in sorted(sample):
@@ -245,9 +252,11 @@ def soak(name: str, minutes: float, *, seed: int = 0, window_s: float = 60.0,
     windows = []
     c0, t0 = time.thread_time(), time.perf_counter()
     try:
+        data = run.plant.data
         for i in range(steps):
+            state = log.state(data)  # the plant's state as the step logs it (before stepping)
             sample = run.step()
-            log.add(run.plant.data, sample)
+            log.add(state, data, sample)
             if (i + 1) % per_window == 0 or i + 1 == steps:
                 w = {"t_end_s": round((i + 1) * run.plant.dt, 6), **run.window(),
                      "rss_mb": rss_mb()}
