@@ -1,0 +1,112 @@
+"""Model error in the plant (links heavier than the controller's model) and the disturbance
+observer that cancels it: MuJoCo's mass matrix and bias forces against Pinocchio's."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from opspace import robots
+from opspace.cooperation.observer import DisturbanceObserver
+from opspace.errors import ConfigError
+from opspace.sim import Plant
+
+F = 1.2
+
+
+@pytest.fixture(scope="module")
+def heavy():
+    """One platform whose links are F × the model's, the model, its port, the nominal q."""
+    model = robots.stanford_platform()
+    spec = robots.platform_room_spec(poses=[(0.0, 0.0, 0.0)])
+    assert robots.scale_link_masses(spec, "platform1/", F) == 8  # base, pedestal, link1…6
+    plant = Plant(robots.write_spec(spec, "test_heavy_links"))
+    plant.reset("home")
+    return plant, model, plant.port(model, "platform1/")
+
+
+def _full_M(plant):
+    M = np.zeros((plant.model.nv, plant.model.nv))
+    mujoco.mj_fullM(plant.model, plant.data, M)
+    return M
+
+
+def test_scaled_links_plant_is_F_times_the_model(heavy):
+    """A' = F (A − diag(armature)) + diag(armature) and g' = F g, at random arm postures:
+    MuJoCo's mj_fullM and qfrc_bias of the scaled MJCF against Pinocchio's crba and gravity of
+    the nominal one."""
+    plant, model, port = heavy
+    arm = np.diag(model.pin_model.armature)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        q = np.r_[rng.uniform(-1, 1, 3), rng.uniform(-1.0, 1.0, 6)]
+        port.set_state(q, np.zeros(model.nv))
+        mujoco.mj_forward(plant.model, plant.data)
+        Mp = _full_M(plant)[np.ix_(port.vadr, port.vadr)]
+        A = model.mass_matrix(q)
+        np.testing.assert_allclose(Mp, F * (A - arm) + arm, atol=1e-9 * np.abs(A).max())
+        np.testing.assert_allclose(plant.data.qfrc_bias[port.vadr], F * model.gravity(q),
+                                   atol=1e-9 * np.abs(model.gravity(q)).max())
+
+
+def test_observer_residual_is_the_model_error(heavy):
+    """With ω dt = 1 the observer's estimate is the last period's residual; in the heavier plant
+    (moving, arbitrary torques) it equals Γ_d = (A − A') q̈ + (b + g) − (b' + g'), from MuJoCo's
+    q̈, mass matrix and bias forces and Pinocchio's."""
+    plant, model, port = heavy
+    plant.reset("home")
+    data = model.create_data()
+    obs = DisturbanceObserver(model.nv, 1.0 / plant.dt, plant.dt, limit=1e6)
+    rng = np.random.default_rng(1)
+    for k in range(40):
+        q, v = port.q().copy(), port.v().copy()
+        data.update(q, v)
+        tau = data.g + rng.normal(0.0, 5.0, model.nv)
+        out = obs.torque(data, v, tau, np.zeros(6), "flange")
+        if k > 0:
+            np.testing.assert_allclose(obs.d, expected, atol=1e-6 * np.abs(expected).max())
+        obs.remember(data, v, out, "flange")
+        port.apply(out)
+        mujoco.mj_forward(plant.model, plant.data)
+        a = plant.data.qacc[port.vadr]
+        Mp = _full_M(plant)[np.ix_(port.vadr, port.vadr)]
+        expected = (data.M - Mp) @ a + data.nle - plant.data.qfrc_bias[port.vadr]
+        plant.step()
+    assert np.abs(expected).max() > 1.0  # a real model error, not a zero
+
+
+def test_observer_and_scaling_bad_input():
+    with pytest.raises(ConfigError, match="observer bandwidth"):
+        DisturbanceObserver(3, float("nan"), 0.001, 1.0)
+    spec = robots.platform_room_spec(poses=[(0.0, 0.0, 0.0)])
+    with pytest.raises(ConfigError, match="link mass factor"):
+        robots.scale_link_masses(spec, "platform1/", 0.0)
+    with pytest.raises(ConfigError, match="no body"):
+        robots.scale_link_masses(spec, "nobody/", 1.2)
+
+
+def test_carry_with_heavier_links_observer_keeps_the_error():
+    """The carry's lift (the load raised 10 cm in 1 s) with the plant's platforms 20 % heavier
+    than the controllers' model: with each robot's disturbance observer the load's error stays
+    that of the right model (×1.5 at most); without it (k_observer = 0, the integral action
+    alone) it is several times larger."""
+    from dataclasses import replace
+
+    from opspace.cooperation import ChannelModel, carry_scene
+    from opspace.cooperation.runner import Variant, run_variant
+    from opspace.scenarios.carry import make_mission
+
+    def err(scale, k_observer=None):
+        mission = make_mission(carry_scene(2))
+        if k_observer is not None:
+            mission.gains = replace(mission.gains, k_observer=k_observer)
+        m = run_variant(carry_scene(2, link_mass_scale=scale), mission,
+                        Variant("d", channel=ChannelModel(100, 0.010)), duration=2.0)["metrics"]
+        assert not m["load_dropped"]
+        return m["object_pos_rms_m"]
+
+    assert make_mission(carry_scene(2)).gains.k_observer > 0  # on by default
+    nominal, heavy, heavy_off = err(1.0), err(F), err(F, 0.0)
+    assert heavy <= 1.5 * nominal, (heavy, nominal)
+    assert heavy_off > 3.0 * heavy, (heavy_off, heavy)
