@@ -59,12 +59,13 @@ def test_observer_residual_is_the_model_error(heavy):
     data = model.create_data()
     obs = DisturbanceObserver(model.nv, 1.0 / plant.dt, plant.dt, limit=1e6)
     rng = np.random.default_rng(1)
-    for k in range(40):
+    expected = None  # the last period's model error
+    for _ in range(40):
         q, v = port.q().copy(), port.v().copy()
         data.update(q, v)
         tau = data.g + rng.normal(0.0, 5.0, model.nv)
         out = obs.torque(data, v, tau, np.zeros(6), "flange")
-        if k > 0:
+        if expected is not None:
             np.testing.assert_allclose(obs.d, expected, atol=1e-6 * np.abs(expected).max())
         obs.remember(data, v, out, "flange")
         port.apply(out)

@@ -35,6 +35,24 @@ def test_contact_at_robot_speed_counts_contacts_driving_into_her(speed, expected
     assert V_REST == 0.05
 
 
+def test_contact_at_robot_speed_is_the_closest_points():
+    """The base still, its arm (a 0.1 m sphere 0.4 m ahead) swinging at 0.3 m/s towards a
+    person 0.6 m ahead of the base: the arm's point is the closest to her, and it drives into
+    her — counted (the base alone would say at rest); the arm swinging away: not counted."""
+    dt, n = 1e-3, 50
+    contact = np.zeros(n)
+    contact[20:25] = 1
+    log = _log(np.zeros((n, 2)), np.tile([0.6, 0.0], (n, 1)), contact)
+    for speed, expected in ((0.3, 5), (-0.3, 0)):
+        arm = np.c_[0.4 + speed * dt * np.arange(n), np.zeros(n), np.full(n, 1.0)]
+        pts = np.stack([np.zeros((n, 3)), arm], axis=1)  # (n, 2 points, 3): base, arm
+        m = person_contact_metrics(log, dt, [0], points=lambda rows, pts=pts: pts[rows],
+                                   radii=np.array([0.45, 0.1]))
+        assert m["contact_at_robot_speed"] == expected
+        assert m["robot_speed_to_person_at_contact_mps"] == pytest.approx(max(speed, 0.0))
+    assert person_contact_metrics(log, dt, [0])["contact_at_robot_speed"] == 0  # base only
+
+
 @given(st.floats(0.0, 6.0), st.floats(1.6, 3.0))
 @settings(max_examples=100, deadline=None)
 def test_ssm_counts_a_faster_person_at_her_speed(d, v_h):

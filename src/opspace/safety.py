@@ -12,7 +12,9 @@ controller's output each servo cycle (:meth:`Reflexes.apply`).
   where the stop began — off by default: a robot stopped while dodging a person must not spring
   back towards her, and a person pushing a stopped robot moves it (it only damps); within the
   torque limits and, still, the torque-rate limit. It stays stopped (a person resets
-  it: :meth:`Reflexes.reset`).
+  it: :meth:`Reflexes.reset`) — or, where the scenario asks for it, resumes by itself once its
+  cause has cleared and the robot has been at rest a while (:meth:`Reflexes.resume_when_clear`,
+  a ``resumed`` event).
 
 Each limiting episode and each stop is recorded as an :class:`Event` (time, kind, message) in
 ``events``. Every limit is off by default (``None``); the scenarios switch them on with values
@@ -30,7 +32,7 @@ from opspace._validate import finite_vector, number
 from opspace.model import RobotModel
 
 __all__ = ["ReflexLimits", "Reflexes", "Event", "PLATFORM_LIMITS", "platform_limits",
-           "arm_limits"]
+           "arm_limits", "model_limits"]
 
 
 @dataclass(frozen=True)
@@ -93,13 +95,24 @@ def arm_limits(model: RobotModel) -> ReflexLimits:
                         v_max=tuple(v) if ok else None, tracking_error=p["tracking_error"])
 
 
+def model_limits(model: RobotModel) -> ReflexLimits:
+    """The reflexes a scenario gives ``model``: :func:`platform_limits` for the Stanford
+    platform (its 9 coordinates), :func:`arm_limits` for any other robot."""
+    if list(model.dof_names[:3]) == ["base_x", "base_y", "base_yaw"] and model.nv == 9:
+        return platform_limits(model)
+    return arm_limits(model)
+
+
 MAX_REPORTED = 20  # events listed in metrics (all are counted)
+STOP_KINDS = ("velocity_limit", "tracking_error")  # the events that are protective stops
+REST_SPEED = 0.02  # rad/s, m/s: a robot this slow in every coordinate is at rest (to resume)
+REST_TIME = 0.2  # s: at rest that long before a protective stop resumes
 
 
 @dataclass(frozen=True)
 class Event:
     """A reflex at work: time (s), kind (``torque_rate_limited``, ``velocity_limit``,
-    ``tracking_error``), message."""
+    ``tracking_error``, ``resumed``), message."""
 
     time: float
     kind: str
@@ -121,6 +134,7 @@ class Reflexes:
         self.tau_max = model.limits.tau
         self.events: list[Event] = []
         self.limited_steps = 0  # cycles in which the torque-rate limit acted
+        self._rest_since: float | None = None  # resume_when_clear: at rest since (s)
         self.reset()
 
     def reset(self) -> None:
@@ -128,6 +142,31 @@ class Reflexes:
         self.stopped, self.stop_cause, self.stop_time, self.q_stop = False, None, None, None
         self._tau_prev: np.ndarray | None = None
         self._limiting = False
+
+    def resume_when_clear(self, t: float, v, tracking_error: float = 0.0, *,
+                          rest_speed: float = REST_SPEED, rest_time: float = REST_TIME) -> bool:
+        """Leave a protective stop once its cause has cleared — the task error ``tracking_error``
+        (m) within its threshold, every velocity within its limit — and the robot has been at
+        rest (every ``|q̇_i| ≤ rest_speed``, rad/s, m/s) for ``rest_time`` s; recorded as a
+        ``resumed`` event. Unlike :meth:`reset` the torque-rate limit carries on from the stop
+        law's last torques (no jump), and ``stop_cause`` / ``stop_time`` keep the last stop's.
+        Call it before :meth:`apply`; True when it resumed."""
+        if not self.stopped:
+            return False
+        v = np.asarray(v, float)
+        lim = self.limits.tracking_error
+        clear = bool(np.all(np.abs(v) <= rest_speed)) and (lim is None or tracking_error <= lim)
+        if not clear:
+            self._rest_since = None
+            return False
+        if self._rest_since is None:
+            self._rest_since = float(t)
+        if t - self._rest_since < rest_time:
+            return False
+        self.stopped, self.q_stop, self._rest_since = False, None, None
+        self.events.append(Event(t, "resumed", f"protective stop ({self.stop_cause} at "
+                                               f"{self.stop_time:.3f} s) cleared, at rest"))
+        return True
 
     def apply(self, t: float, q, v, tau, tracking_error: float = 0.0) -> np.ndarray:
         """The torques to send at time ``t`` (s) for the controller's ``tau`` at state (q, v),
@@ -182,5 +221,7 @@ class Reflexes:
         return {"protective_stop": self.stopped, "stop_cause": self.stop_cause,
                 "stop_time_s": self.stop_time, "torque_rate_limited_steps": self.limited_steps,
                 "reflex_event_count": len(self.events),
+                "protective_stops": sum(e.kind in STOP_KINDS for e in self.events),
+                "protective_stop_resumes": sum(e.kind == "resumed" for e in self.events),
                 "reflex_events": [f"{e.time:.3f} s {e.kind}: {e.message}"
                                   for e in self.events[:MAX_REPORTED]]}

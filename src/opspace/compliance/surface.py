@@ -18,6 +18,7 @@ from opspace.compliance.contact import SurfaceFriction
 from opspace.compliance.scenes import Scene
 from opspace.compliance.sensing import FTSensorModel
 from opspace.recipes import ARM, surface_controller
+from opspace.safety import Reflexes, model_limits
 from opspace.sim import Plant, Recorder
 from opspace.tasks.force import STATES
 
@@ -50,6 +51,7 @@ class SurfaceRun:
         self.ctl, self.task = surface_controller(sc, push, self.plant.dt, gains=gains,
                                                  **controller_kw)
         self.push = float(push)
+        self.reflexes = Reflexes(model, model_limits(model), self.dt)  # opspace.safety
         self.ft = FTSensorModel(self.port, seed=seed)
         self.friction = SurfaceFriction(self.plant.model, sc.prefix + sc.tool.name,
                                         [sc.info["tool_geom"]], sc.info["surfaces"],
@@ -70,7 +72,11 @@ class SurfaceRun:
     def step(self) -> None:
         b, task, port, d, k = self.behaviour, self.task, self.port, self.plant.data, self._keys
         b.update()
-        tau = self.ctl.compute(port.q(), port.v(), self.ft.read())
+        q, v, t = port.q(), port.v(), d.time
+        tau = self.ctl.compute(q, v, self.ft.read())
+        err = math.hypot(task.x[0] - b.target[0], task.x[1] - b.target[1])  # in-plane (m)
+        self.reflexes.resume_when_clear(t, v, err)
+        tau = self.reflexes.apply(t, q, v, tau, err)
         port.apply(tau)
         self.friction.apply(d)
         xm = d.site_xmat[self.site]  # row-major 3 × 3: yaw of the tool's x axis
@@ -117,7 +123,8 @@ class SurfaceRun:
 
     def metrics(self) -> dict:
         """Force and path metrics from the plant (see :func:`surface_metrics`)."""
-        return surface_metrics(self.log(), self, self.settle, self.cp)
+        return {**surface_metrics(self.log(), self, self.settle, self.cp),
+                **self.reflexes.metrics()}
 
 
 def force_window(state: np.ndarray, phase: np.ndarray, dt: float, settle: float) -> np.ndarray:

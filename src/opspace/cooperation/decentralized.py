@@ -36,6 +36,7 @@ fought).  It reports MODE_STOPPING / MODE_STOPPED so that the others stop too.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from functools import lru_cache
 
 import numpy as np
@@ -57,6 +58,7 @@ from opspace.cooperation.mission import Mission, integrate_error
 from opspace.errors import ConfigError
 from opspace.model import RobotModel
 from opspace.recipes import carry_controller
+from opspace.safety import Reflexes, platform_limits
 
 STOP_GAIN = 0.25  # motion gains are multiplied by this after a fault (compliant hold)
 
@@ -141,6 +143,8 @@ def _quintic_matrix(h: float) -> np.ndarray:
     return H
 
 
+#: (1/s², 1/s): a protective stop holds the robot as a dead robot's brakes do (runner.Brakes)
+STOP_HOLD = (400.0, 40.0)
 #: the disturbance observer's estimate stays within this fraction of each torque limit
 OBSERVER_LIMIT = 0.3
 AT_SAMPLE = 1e-9  # s: a time this close to a sample's is that sample's (rounding of sums of dt)
@@ -285,6 +289,12 @@ class RobotAgent:
         self.t = 0.0  # time of the last step (s)
         self._x_d = mission.object_pos.copy()
         self.error_integral = np.zeros(3)  # leader: ∫ (x − x_d) dt once ramped up (m·s)
+        #: this robot's reflexes (opspace.safety): the platform's limits; a protective stop
+        #: holds the robot where it stopped (the stop law with the dead robot's brake gains, its
+        #: share of the load on it) and stops the team (a fault); it resumes once at rest
+        self.reflexes = Reflexes(self.model, replace(platform_limits(self.model),
+                                                     stop_kp=STOP_HOLD[0], stop_kv=STOP_HOLD[1]),
+                                 dt)
         self.observer = None  # the joint-space disturbance observer (CarryGains.k_observer)
         if g.k_observer > 0.0:
             from opspace.cooperation.observer import DisturbanceObserver
@@ -509,7 +519,7 @@ class RobotAgent:
             if self.hold is None:
                 self.hold = self.model.frame_pose(q, "flange")
             task.set_target(*self.hold)
-            tau = self._observed(q, v, self.ctl.compute(q, v))
+            tau = self._reflex(t, q, v, self._observed(q, v, self.ctl.compute(q, v)))
             self._publish(step, t)
             return tau
         self.load_gain = smoothstep((t - self.t_grasp) / self.mission.ramp_time)
@@ -548,7 +558,20 @@ class RobotAgent:
                             self.dt)
         if self.accel is not None:
             self.accel.update(task.twist)
+        tau = self._reflex(t, q, v, tau)
         self._publish(step, t)
+        return tau
+
+    def _reflex(self, t: float, q, v, tau) -> np.ndarray:
+        """The torques through this robot's reflexes (the task error: its servo's position
+        error, m); a protective stop is a fault (the team stops the load), and it resumes."""
+        rf = self.reflexes
+        err = float(np.linalg.norm(self.task.error[:3]))
+        rf.resume_when_clear(t, v, err)
+        was = rf.stopped
+        tau = rf.apply(t, q, v, tau, err)
+        if rf.stopped and not was:
+            self._fault(f"protective stop ({rf.stop_cause})", t)
         return tau
 
     def _observed(self, q, v, tau) -> np.ndarray:

@@ -437,6 +437,12 @@ def compute_metrics(log, mission, scene, variant, team, grip, model, *, killed_a
         "command_age_ms_max": float(log["cmd_age_ms"].max()),
         "final_object_speed_mps": float(log["obj_speed"][-1]),
     }
+    if hasattr(team, "agents"):  # in-process robots: what each one's reflexes did
+        rf = [a.reflexes.metrics() for a in team.agents]
+        m.update(protective_stops=sum(r["protective_stops"] for r in rf),
+                 torque_rate_limited_steps=sum(r["torque_rate_limited_steps"] for r in rf),
+                 reflex_events=[f"robot {k}: {e}" for k, r in enumerate(rf)
+                                for e in r["reflex_events"]])
     if hasattr(team, "scheduling"):  # robot processes (Zenoh): SCHED_FIFO when permitted
         m["robot_scheduling"] = team.scheduling()
     if variant.mode == "decentralized":

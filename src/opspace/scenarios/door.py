@@ -11,6 +11,7 @@ from opspace.compliance import scenes
 from opspace.compliance.door import PHASES, DoorOpening
 from opspace.compliance.sensing import FTSensorModel
 from opspace.recipes import ARM, DOOR, door_controller
+from opspace.safety import Reflexes, model_limits
 from opspace.scenarios._run import RunConfig, finish_run
 from opspace.session import servo_loop
 from opspace.sim import Plant, Recorder
@@ -95,6 +96,7 @@ class DoorSession:
         self.port = plant.port(model, prefix)
         plant.reset("home")
         self.ctl, self.task = door_controller(sc, plant.dt)
+        self.reflexes = Reflexes(model, model_limits(model), plant.dt)  # opspace.safety
         self.ft = FTSensorModel(self.port, seed=seed)
         rng = np.random.default_rng(seed + 1)
         self.believed = sc.info["grasp_point"] + rng.normal(0.0, 0.002, 3)  # perception: ±2 mm
@@ -122,7 +124,11 @@ class DoorSession:
             close_gripper(plant, self.sc.info["grasp_eq"], self.sc.prefix + self.sc.tool.name,
                           "door_lever")
             behaviour.grasped()
-        tau = self.ctl.compute(self.port.q(), self.port.v(), ft.read())
+        q, v, t = self.port.q(), self.port.v(), d.time
+        tau = self.ctl.compute(q, v, ft.read())
+        err = float(np.linalg.norm(d.site_xpos[self.tip_site] - task.x_d))  # (m)
+        self.reflexes.resume_when_clear(t, v, err)
+        tau = self.reflexes.apply(t, q, v, tau, err)
         self.port.apply(tau)
         r = behaviour.radius_estimate
         self.last = dict(tip_pos=d.site_xpos[self.tip_site], tip_target=task.x_d,
@@ -171,6 +177,7 @@ class DoorSession:
             "max_torque_ratio": float(np.max(np.abs(log["tau"]) / self.model.limits.tau)),
             "saturated_steps": int(log["saturated"].sum()),
             "phase_final": behaviour.phase,
+            **self.reflexes.metrics(),
         }
 
 

@@ -33,6 +33,7 @@ The consistency measurement (4 commands + 4 plant evaluations, ~0.5 ms of thread
 
 from __future__ import annotations
 
+import math
 import time
 
 import mujoco
@@ -46,6 +47,7 @@ from opspace.errors import StateError
 from opspace.model import RobotModel
 from opspace.recipes import HUMANOID, humanoid_controller
 from opspace.robots import humanoid as hm
+from opspace.safety import Reflexes, model_limits
 from opspace.scenarios._run import RunConfig, finish_run
 from opspace.session import servo_loop
 from opspace.sim import Plant, Recorder
@@ -344,6 +346,7 @@ class HumanoidSession:
                                                                           Gaze(model))
         robot_geom = np.isin(plant.model.geom_bodyid, list(_robot_bodies(plant.model)))
         self.inv_tau_limit = 1.0 / model.limits.tau
+        self.reflexes = reflexes = Reflexes(model, model_limits(model), plant.dt)
 
         self.steps = steps = int(round((duration or DURATION) / plant.dt))
         self.rec = rec = Recorder(plant, steps)  # what only the loop knows; the rest after it
@@ -390,6 +393,11 @@ class HumanoidSession:
             t0 = time.thread_time()
             tau = ctl.compute(q, v)
             cycle_s[i] = time.thread_time() - t0
+            t = times[i]
+            le, re = left.error, right.error  # the hands' position errors (m): the largest
+            err = max(math.hypot(le[0], le[1], le[2]), math.hypot(re[0], re[1], re[2]))
+            reflexes.resume_when_clear(t, v, err)
+            tau = reflexes.apply(t, q, v, tau, err)
             port.apply(tau)
             data = ctl.data  # updated at (q, v) by the controller
             if gaze_meter is None:
@@ -458,6 +466,7 @@ class HumanoidSession:
         rms = lambda x: float(np.sqrt(np.mean(np.asarray(x) ** 2))) if np.size(x) else 0.0  # noqa: E731
         metrics = {
             "hierarchy": self.hierarchy,
+            **self.reflexes.metrics(),
             "left_hand_rms_err_m": rms(log["left_err"]),
             "right_hand_rms_err_m": rms(log["right_err"]),
             "hands_max_err_m": float(max(log["left_err"].max(), log["right_err"].max())),

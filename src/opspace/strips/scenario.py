@@ -554,8 +554,11 @@ class AvoidanceSession:
                      self.params, self.monitor, self.plant.data)
         m.update(self.reflexes.metrics())
         if self.spec.people:
-            m.update(person_contact_metrics(self.rec.log(), self.plant.dt,
-                                            [self.movers[p.name][0] for p in self.spec.people]))
+            log, qadr = self.rec.log(), self.port.qadr
+            m.update(person_contact_metrics(
+                log, self.plant.dt, [self.movers[p.name][0] for p in self.spec.people],
+                points=lambda rows: self.kin.points(log["qpos"][rows][:, qadr]),
+                radii=self.kin.radii))
         m["hull_spheres"] = int(self.kin.P)
         # the multi-rate loop as run (Rates): servo, strip, perception, clearance measurement
         m.update({f"{k}_rate_hz": v for k, v in self.spec.rates.hz(self.plant.dt).items()})
@@ -664,22 +667,41 @@ def _drive_plan(ex: StripExecutor, q):
 V_REST = 0.05
 
 
-def person_contact_metrics(log, dt: float, person_mocap: list[int]) -> dict:
-    """Who caused the contacts with a person. At each contact step, the robot base's velocity
-    towards the nearest person, ``v · (p_person − p_base)/‖·‖`` (m/s; base velocity from the
-    logged positions, central differences): a contact at more than :data:`V_REST` towards her
-    is one the robot drove into (``contact_at_robot_speed``, steps; it must be 0); one at rest
-    or moving away, one the person walked into."""
-    xy, contact = log["base_xy"], log["contact"] > 0
+def person_contact_metrics(log, dt: float, person_mocap: list[int], points=None,
+                           radii=None) -> dict:
+    """Who caused the contacts with a person. At each contact step, the velocity towards the
+    nearest person of the robot's point closest to her, ``v_c · (p_person − p_c)/‖·‖`` (m/s,
+    in the floor plane: a person is upright): ``p_c`` the centre of the protective-hull sphere
+    (base or arm) nearest her surface, ``argmin_i ‖p_person − p_i‖ − r_i``, its velocity from
+    the logged configurations (central differences). A contact at more than :data:`V_REST`
+    towards her is one the robot drove into (``contact_at_robot_speed``, steps; it must be 0);
+    one at rest or moving away, one the person walked into.
+
+    ``points(rows) → (len(rows), P, 3)``: the hull's sphere centres (m) at the logged steps
+    ``rows``, ``radii`` (P,) m; None: the base (``log["base_xy"]``) is the robot's one point."""
+    contact = log["contact"] > 0
     if not contact.any():
         return {"contact_at_robot_speed": 0, "robot_speed_to_person_at_contact_mps": 0.0}
-    v = np.gradient(xy, dt, axis=0)
-    people = log["mocap_pos"][:, person_mocap, :2]  # (steps, P, 2)
-    rel = people - xy[:, None, :]
-    nearest = np.argmin(np.linalg.norm(rel, axis=2), axis=1)
-    r = rel[np.arange(len(xy)), nearest]
-    toward = np.einsum("ij,ij->i", v, r) / np.maximum(np.linalg.norm(r, axis=1), 1e-9)
-    at = toward[contact]
+    k = np.flatnonzero(contact)
+    n = contact.size
+    lo, hi = np.maximum(k - 1, 0), np.minimum(k + 1, n - 1)
+    if points is None:
+        xy = log["base_xy"]
+        p, pl, ph = xy[k][:, None, :], xy[lo][:, None, :], xy[hi][:, None, :]
+        r = np.zeros(1)
+    else:
+        p, pl, ph = (points(rows)[..., :2] for rows in (k, lo, hi))
+        r = np.asarray(radii, float)
+    span = np.maximum(hi - lo, 1) * dt  # (one-sided at the log's ends)
+    v = (ph - pl) / span[:, None, None]  # (m, P, 2) m/s
+    people = log["mocap_pos"][k][:, person_mocap, :2]  # (m, J, 2)
+    rel = people[:, :, None, :] - p[:, None, :, :]  # (m, J, P, 2): point → person
+    dist = np.linalg.norm(rel, axis=3) - r  # to her axis, less the sphere's radius
+    flat = dist.reshape(len(k), -1).argmin(axis=1)
+    j, i = np.unravel_index(flat, dist.shape[1:])
+    d = rel[np.arange(len(k)), j, i]  # (m, 2)
+    vc = v[np.arange(len(k)), i]
+    at = np.einsum("ij,ij->i", vc, d) / np.maximum(np.linalg.norm(d, axis=1), 1e-9)
     return {"contact_at_robot_speed": int(np.count_nonzero(at > V_REST)),
             "robot_speed_to_person_at_contact_mps": float(max(at.max(), 0.0))}
 
