@@ -122,6 +122,49 @@ def test_tracking_error_threshold_stops(model):
         r.apply(0.0, q, v, np.full(model.nv, np.nan))
 
 
+def test_a_protective_stop_resumes_once_cleared_and_at_rest(model):
+    """The over-speed stop of the test above, the push then gone: the stop resumes at the first
+    time the robot has had every |q̇_i| ≤ REST_SPEED, and its task error within the threshold,
+    for REST_TIME s (tracked here from the plant's velocities) — not before;
+    a ``resumed`` event; the torques after it stay rate-limited from the stop law's (no jump)."""
+    from opspace.safety import REST_SPEED, REST_TIME
+
+    lim = ReflexLimits(tau_rate=2e5, v_max=(0.3, 0.3, 1.0) + (3.0,) * 6, stop_kp=100.0,
+                       tracking_error=0.5)
+    plant, port = _plant(model)
+    r = Reflexes(model, lim, plant.dt)
+    push = np.zeros(model.nv)
+    push[0] = 300.0
+    rest_since, resumed_at, tau_prev, err = None, None, None, 0.0
+    for _ in range(3000):
+        q, v, t = port.q().copy(), port.v().copy(), plant.time
+        if r.stopped:
+            err = 0.6 if t < r.stop_time + 0.5 else 0.0  # the task error clears 0.5 s later
+            clear = np.abs(v).max() <= REST_SPEED and err <= 0.5  # at rest, cause cleared
+            rest_since = (rest_since if rest_since is not None else t) if clear else None
+            expect = rest_since is not None and t - rest_since >= REST_TIME
+            assert r.resume_when_clear(t, v, err) == expect
+            if expect:
+                resumed_at = t
+                rest_since = None
+        cmd = model.gravity(q) + (push if r.stop_time is None else 0.0)
+        tau = r.apply(t, q, v, cmd, err)
+        if tau_prev is not None:
+            assert np.all(np.abs(tau - tau_prev) <= 2e5 * plant.dt + 1e-9)
+        tau_prev = tau.copy()
+        port.apply(tau)
+        plant.step()
+        if resumed_at is not None and t > resumed_at + 0.1:
+            break
+    assert resumed_at is not None
+    assert resumed_at >= r.stop_time + 0.5 + REST_TIME - 1e-9  # the error cleared, then rest
+    assert not r.stopped and r.stop_cause == "velocity_limit"
+    assert [e.kind for e in r.events if e.kind != "torque_rate_limited"] == \
+        ["velocity_limit", "resumed"]
+    m = r.metrics()
+    assert m["protective_stops"] == 1 and m["protective_stop_resumes"] == 1
+
+
 @pytest.mark.parametrize("kw", [dict(tau_rate=0.0), dict(tau_rate=float("nan")),
                                 dict(v_max=-1.0), dict(v_max=(1.0, float("inf"))),
                                 dict(tracking_error=0.0), dict(stop_kv=0.0),
@@ -129,3 +172,34 @@ def test_tracking_error_threshold_stops(model):
 def test_bad_limits(kw):
     with pytest.raises(ConfigError, match=next(iter(kw))):
         ReflexLimits(**kw)
+
+
+def test_a_carrying_robots_protective_stop_stops_the_team_safely():
+    """Robot 2's velocity limits made tiny mid-lift (1.2 s): its reflexes stop it (the stop law
+    holds it where it stopped) and its agent raises a fault, so the team brings the load to rest
+    — kept, stopped safely, the cause in the metrics; the limits restored, it resumes once at
+    rest (a ``resumed`` event), holding the load where the stop left it. Robot 1's reflexes
+    never act."""
+    from opspace.cooperation import ChannelModel, carry_scene
+    from opspace.cooperation.runner import TeamSession, Variant
+    from opspace.scenarios.carry import make_mission
+
+    scene = carry_scene(2)
+    s = TeamSession(scene, make_mission(scene), Variant("d", channel=ChannelModel(100, 0.010)),
+                    duration=2.8)
+    rf = s.team.agents[1].reflexes
+    v_max = rf.v_max.copy()
+    for i in range(s.steps):
+        if i == 1200:
+            rf.v_max[:] = 1e-3
+        if i == 1400:
+            rf.v_max[:] = v_max
+        s.step()
+    m = s.metrics()
+    assert m["stopped"] and m["stop_cause"] == "protective stop (velocity_limit)"
+    assert m["stop_time_s"] == pytest.approx(1.2, abs=2e-3)
+    assert m["stopped_safely"] and not m["load_dropped"]
+    assert m["protective_stops"] == 1 and s.team.agents[0].reflexes.events == []
+    kinds = [e.kind for e in rf.events if e.kind != "torque_rate_limited"]
+    assert kinds == ["velocity_limit", "resumed"]
+    assert any("robot 1:" in e and "velocity_limit" in e for e in m["reflex_events"])

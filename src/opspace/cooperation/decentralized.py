@@ -565,9 +565,14 @@ class RobotAgent:
     def _reflex(self, t: float, q, v, tau) -> np.ndarray:
         """The torques through this robot's reflexes (the task error: its servo's position
         error, m); a protective stop is a fault (the team stops the load), and it resumes."""
-        rf = self.reflexes
-        err = float(np.linalg.norm(self.task.error[:3]))
-        rf.resume_when_clear(t, v, err)
+        rf, task = self.reflexes, self.task
+        err = float(np.linalg.norm(task.error[:3]))
+        if rf.resume_when_clear(t, v, err) and self.stop_ref is not None and \
+                self.mode != MODE_CARRY:  # hold the load where the stop left it (no jump)
+            self.stop_ref = (t - self.mission.stop_time, task.x.copy(), task.R.copy(),
+                             np.zeros(6), np.zeros(self.share.n_members),
+                             np.zeros(self.share.n_moments))
+            self.mode = MODE_STOPPED
         was = rf.stopped
         tau = rf.apply(t, q, v, tau, err)
         if rf.stopped and not was:
