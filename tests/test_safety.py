@@ -173,33 +173,3 @@ def test_bad_limits(kw):
     with pytest.raises(ConfigError, match=next(iter(kw))):
         ReflexLimits(**kw)
 
-
-def test_a_carrying_robots_protective_stop_stops_the_team_safely():
-    """Robot 2's velocity limits made tiny mid-lift (1.2 s): its reflexes stop it (the stop law
-    holds it where it stopped) and its agent raises a fault, so the team brings the load to rest
-    — kept, stopped safely, the cause in the metrics; the limits restored, it resumes once at
-    rest (a ``resumed`` event), holding the load where the stop left it. Robot 1's reflexes
-    never act."""
-    from opspace.cooperation import ChannelModel, carry_scene
-    from opspace.cooperation.runner import TeamSession, Variant
-    from opspace.scenarios.carry import make_mission
-
-    scene = carry_scene(2)
-    s = TeamSession(scene, make_mission(scene), Variant("d", channel=ChannelModel(100, 0.010)),
-                    duration=2.8)
-    rf = s.team.agents[1].reflexes
-    v_max = rf.v_max.copy()
-    for i in range(s.steps):
-        if i == 1200:
-            rf.v_max[:] = 1e-3
-        if i == 1400:
-            rf.v_max[:] = v_max
-        s.step()
-    m = s.metrics()
-    assert m["stopped"] and m["stop_cause"] == "protective stop (velocity_limit)"
-    assert m["stop_time_s"] == pytest.approx(1.2, abs=2e-3)
-    assert m["stopped_safely"] and not m["load_dropped"]
-    assert m["protective_stops"] == 1 and s.team.agents[0].reflexes.events == []
-    kinds = [e.kind for e in rf.events if e.kind != "torque_rate_limited"]
-    assert kinds == ["velocity_limit", "resumed"]
-    assert any("robot 1:" in e and "velocity_limit" in e for e in m["reflex_events"])

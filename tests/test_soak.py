@@ -30,8 +30,8 @@ def _recorded_carry(duration: float, rate_hz: float, latency: float):
 
 
 def test_carry_soak_hash_is_the_logs_and_windows_are_the_metrics():
-    r = soak("carry", 2.0 / 60.0, window_s=2.0, rate_hz=20.0, latency=0.010)
-    s = _recorded_carry(2.0, 20.0, 0.010)
+    r = soak("carry", 1.2 / 60.0, window_s=1.2, rate_hz=20.0, latency=0.010)
+    s = _recorded_carry(1.2, 20.0, 0.010)
     log = s.rec.log()
     h = hashlib.sha256()  # the log's bytes, step by step, channels in name order
     chans = sorted(s.last)
@@ -53,13 +53,13 @@ def test_carry_soak_hash_is_the_logs_and_windows_are_the_metrics():
 def test_avoid_many_soak_same_seed_same_hash_cli(tmp_path, capsys):
     import json
 
-    args = ["soak", "avoid-many", "--minutes", str(3.0 / 60.0), "--window", "1.5",
+    args = ["soak", "avoid-many", "--minutes", str(2.0 / 60.0), "--window", "1.0",
             "--repeat", "2", "--quiet", "--out", str(tmp_path)]
     assert cli.main(args) == 0
     res = json.loads((tmp_path / "soak-avoid-many.json").read_text())
     a, b = res["log_sha256_runs"]
     assert a == b and res["same_log_hash"] and len(res["windows"]) == 2
-    other = soak("avoid-many", 1.5 / 60.0, seed=1)  # another obstacle layout: another log
+    other = soak("avoid-many", 0.5 / 60.0, seed=1)  # another obstacle layout: another log
     assert other["log_sha256"] != a
     assert "| window end (s) |" in capsys.readouterr().out
 

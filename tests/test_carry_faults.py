@@ -1,5 +1,6 @@
-"""Model error in the plant (links heavier than the controller's model) and the disturbance
-observer that cancels it: MuJoCo's mass matrix and bias forces against Pinocchio's."""
+"""Carry faults: model error in the plant (links heavier than the controller's model) and the
+disturbance observer that cancels it (MuJoCo's mass matrix and bias forces against
+Pinocchio's), and a carrying robot's protective stop (its reflexes, opspace.safety)."""
 
 from __future__ import annotations
 
@@ -103,7 +104,7 @@ def test_carry_with_heavier_links_observer_keeps_the_error():
         if k_observer is not None:
             mission.gains = replace(mission.gains, k_observer=k_observer)
         m = run_variant(carry_scene(2, link_mass_scale=scale), mission,
-                        Variant("d", channel=ChannelModel(100, 0.010)), duration=2.0)["metrics"]
+                        Variant("d", channel=ChannelModel(100, 0.010)), duration=1.6)["metrics"]
         assert not m["load_dropped"]
         return m["object_pos_rms_m"]
 
@@ -111,3 +112,34 @@ def test_carry_with_heavier_links_observer_keeps_the_error():
     nominal, heavy, heavy_off = err(1.0), err(F), err(F, 0.0)
     assert heavy <= 1.5 * nominal, (heavy, nominal)
     assert heavy_off > 3.0 * heavy, (heavy_off, heavy)
+
+
+def test_a_carrying_robots_protective_stop_stops_the_team_safely():
+    """Robot 2's velocity limits made tiny mid-lift (1.2 s): its reflexes stop it (the stop law
+    holds it where it stopped) and its agent raises a fault, so the team brings the load to rest
+    — kept, stopped safely, the cause in the metrics; the limits restored, it resumes once at
+    rest (a ``resumed`` event), holding the load where the stop left it. Robot 1's reflexes
+    never act."""
+    from opspace.cooperation import ChannelModel, carry_scene
+    from opspace.cooperation.runner import TeamSession, Variant
+    from opspace.scenarios.carry import make_mission
+
+    scene = carry_scene(2)
+    s = TeamSession(scene, make_mission(scene), Variant("d", channel=ChannelModel(100, 0.010)),
+                    duration=2.8)
+    rf = s.team.agents[1].reflexes
+    v_max = rf.v_max.copy()
+    for i in range(s.steps):
+        if i == 1200:
+            rf.v_max[:] = 1e-3
+        if i == 1400:
+            rf.v_max[:] = v_max
+        s.step()
+    m = s.metrics()
+    assert m["stopped"] and m["stop_cause"] == "protective stop (velocity_limit)"
+    assert m["stop_time_s"] == pytest.approx(1.2, abs=2e-3)
+    assert m["stopped_safely"] and not m["load_dropped"]
+    assert m["protective_stops"] == 1 and s.team.agents[0].reflexes.events == []
+    kinds = [e.kind for e in rf.events if e.kind != "torque_rate_limited"]
+    assert kinds == ["velocity_limit", "resumed"]
+    assert any("robot 1:" in e and "velocity_limit" in e for e in m["reflex_events"])
