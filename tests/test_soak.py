@@ -72,3 +72,4 @@ def test_soak_bad_input():
     with pytest.raises(ConfigError, match="soak minutes"):
         soak("carry", float("nan"))
     assert cli.main(["soak", "carry", "--minutes", "-1"]) == 2
+    assert cli.main(["soak", "carry", "nope"]) == 2  # before the carry runs

@@ -272,7 +272,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sk = sub.add_parser("soak", help="long runs looking for drift: figures and memory per "
                                      "simulated minute, the log's hash (soak-NAME.json, .md)")
-    sk.add_argument("names", nargs="*", choices=list(SOAKS) + [[]], metavar="NAME",
+    sk.add_argument("names", nargs="*", metavar="NAME",
                     help=f"soaks to run: {', '.join(SOAKS)} (default all)")
     sk.add_argument("--minutes", type=_num("--minutes", 0.0, 1e4, lo_open=True), default=10.0,
                     help="simulated minutes (default 10)")

@@ -308,10 +308,14 @@ def main(args) -> int:
     ``--out``. Exit 1 when the hashes of the repetitions differ."""
     from opspace.scenarios._run import plain
 
+    names = args.names or SOAKS
+    bad = [n for n in names if n not in SOAKS]
+    if bad:  # before anything runs
+        raise ConfigError(f"unknown soak(s) {', '.join(bad)}; available: {', '.join(SOAKS)}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     ok = True
-    for name in args.names or SOAKS:
+    for name in names:
         runs = [soak(name, args.minutes, seed=args.seed, window_s=args.window,
                      rate_hz=args.rate_hz, latency=args.latency, progress=not args.quiet)
                 for _ in range(args.repeat)]
