@@ -41,7 +41,7 @@ def test_carry_soak_hash_is_the_logs_and_windows_are_the_metrics():
                 h.update(np.asarray(log[k][i], np.float64).tobytes())
         for k in chans:
             h.update(np.asarray(log[k][i], np.float64).tobytes())
-    assert r["log_sha256"] == h.hexdigest()
+    assert r["log_sha256"] == h.hexdigest() == r["windows"][-1]["log_sha256"]
     m = s.metrics()
     (w,) = r["windows"]
     assert w["object_pos_rms_m"] == pytest.approx(m["object_pos_rms_m"], rel=1e-9)

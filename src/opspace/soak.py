@@ -18,6 +18,9 @@ measured): its hash is: ``log_sha256`` is the SHA-256 of every step's MuJoCo ``t
 ``qvel``, ``ctrl``, mocap positions and the session's logged sample (its channels in name order,
 as float64) — the bytes ``log.npz`` would hold, in step order. The same seed gives the same hash.
 
+Each window also holds ``log_sha256`` of the log up to its end: two runs agree up to the last
+window whose hashes are equal.
+
 Memory: ``rss_mb`` is the process's resident set (``VmRSS``) at the end of each window; drift is
 the last window's minus the first's.
 """
@@ -77,7 +80,8 @@ class _LogHash:
             u(np.asarray(sample[k], dtype=np.float64).tobytes())
 
     def hexdigest(self) -> str:
-        return self.h.hexdigest()
+        """The hash of the log so far (the hash goes on)."""
+        return self.h.copy().hexdigest()
 
 
 def carry_soak_path(duration: float, lift: float = 0.10) -> list:
@@ -259,11 +263,12 @@ def soak(name: str, minutes: float, *, seed: int = 0, window_s: float = 60.0,
             log.add(state, data, sample)
             if (i + 1) % per_window == 0 or i + 1 == steps:
                 w = {"t_end_s": round((i + 1) * run.plant.dt, 6), **run.window(),
-                     "rss_mb": rss_mb()}
+                     "rss_mb": rss_mb(), "log_sha256": log.hexdigest()}  # (the log so far)
                 windows.append(w)
                 if progress:
                     print(f"  {name} {w['t_end_s']:7.1f} s: "
-                          + ", ".join(f"{k} {_fmt(v)}" for k, v in w.items() if k != "t_end_s"),
+                          + ", ".join(f"{k} {_fmt(v)}" for k, v in w.items()
+                                      if k not in ("t_end_s", "log_sha256")),
                           flush=True)
     finally:
         run.close()
@@ -295,7 +300,7 @@ def _fmt(v) -> str:
 def table(result: dict) -> str:
     """The windows of one soak as a Markdown table."""
     ws = result["windows"]
-    keys = [k for k in ws[0] if k != "t_end_s"] if ws else []
+    keys = [k for k in ws[0] if k not in ("t_end_s", "log_sha256")] if ws else []
     lines = ["| window end (s) | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
     lines += ["| " + " | ".join([_fmt(w["t_end_s"])] + [_fmt(w[k]) for k in keys]) + " |"
               for w in ws]
