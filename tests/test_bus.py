@@ -492,3 +492,18 @@ def test_cli_run_carry_bus_zenoh(tmp_path, capsys):
     assert main(["run", "carry", "--bus", "zenoh", "-o", "bus=inprocess", "--out",
                  str(tmp_path / "x")]) == 2
     assert "contradicts" in capsys.readouterr().err
+
+
+def test_latency_stats_stay_bounded_and_evenly_sampled():
+    """A long run's latencies: at most MAX_LATENCY_SAMPLES kept, and those kept are every
+    stride-th of the delivered ones in order (values[::stride]) — so their percentiles are those
+    of an even sample of the run (here the values' own ranks: the median of 0…n−1)."""
+    from opspace.cooperation.bus import MAX_LATENCY_SAMPLES, BusStats
+
+    s = BusStats()
+    n = 3 * MAX_LATENCY_SAMPLES + 12345
+    for x in range(n):
+        s.add_latency(float(x))
+    assert len(s.latencies_ms) < MAX_LATENCY_SAMPLES and s.latency_stride == 4
+    assert s.latencies_ms == [float(x) for x in range(0, n, s.latency_stride)]
+    assert abs(np.median(s.latencies_ms) - (n - 1) / 2) < s.latency_stride

@@ -444,6 +444,11 @@ class SequenceCheck:
         return False
 
 
+#: latencies an endpoint keeps at most (BusStats.add_latency; ~4 MB): all of them for 2 min of a
+#: 1 kHz peer, 55 min of a 20 Hz one
+MAX_LATENCY_SAMPLES = 1 << 17
+
+
 @dataclass
 class BusStats:
     """Counters of one endpoint (messages it sent / that reached it)."""
@@ -454,6 +459,23 @@ class BusStats:
     malformed: int = 0  # failed validation
     out_of_order: int = 0  # not in sequence (stale, duplicate or a jump: SequenceCheck)
     latencies_ms: list = field(default_factory=list)  # transport latency of delivered messages
+    #: every ``latency_stride``-th delivered message's latency is kept (add_latency)
+    latency_stride: int = 1
+    _latency_count: int = 0
+
+    def add_latency(self, ms: float) -> None:
+        """Keep a delivered message's latency (ms) — bounded memory for runs of any length: at
+        :data:`MAX_LATENCY_SAMPLES` kept, every other one is dropped and from then on only every
+        ``latency_stride``-th (doubled) is kept — an evenly spaced, deterministic sample of the
+        run's latencies (``values[::latency_stride]``; all of them up to that many)."""
+        k = self._latency_count  # (0-based: kept are the messages k = 0, stride, 2 stride, …)
+        self._latency_count = k + 1
+        if k % self.latency_stride:
+            return
+        self.latencies_ms.append(ms)
+        if len(self.latencies_ms) >= MAX_LATENCY_SAMPLES:
+            del self.latencies_ms[1::2]
+            self.latency_stride *= 2
 
     def merge(self, other: BusStats) -> BusStats:
         return BusStats(self.sent + other.sent, self.delivered + other.delivered,
@@ -579,7 +601,7 @@ class _InProcessEndpoint(Endpoint):
                 continue
             d = delay or ch.delay_steps(i, k, seq)
             bus.deliver(k, msg.step + d, i, data)
-            bus.endpoints[k].stats.latencies_ms.append(d * ch.dt * 1e3)
+            bus.endpoints[k].stats.add_latency(d * ch.dt * 1e3)
 
     def receive(self, step: int) -> list[ObjectMsg]:
         out = []

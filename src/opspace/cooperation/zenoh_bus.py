@@ -252,7 +252,7 @@ class ZenohEndpoint(Endpoint):
         except MalformedMessage:
             self.stats.malformed += 1
             return
-        self.stats.latencies_ms.append((arrival - m.wall_ns) * 1e-6)
+        self.stats.add_latency((arrival - m.wall_ns) * 1e-6)
         top = self._max_seq[m.sender]  # (GAVE_UP: stays)
         if top != GAVE_UP and 0 < seq_ahead(m.seq, top) <= SEQ_WINDOW:  # not a forged jump
             self._max_seq[m.sender] = m.seq
