@@ -36,6 +36,7 @@ fought).  It reports MODE_STOPPING / MODE_STOPPED so that the others stop too.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from functools import lru_cache
 
 import numpy as np
@@ -57,6 +58,7 @@ from opspace.cooperation.mission import Mission, integrate_error
 from opspace.errors import ConfigError
 from opspace.model import RobotModel
 from opspace.recipes import carry_controller
+from opspace.safety import Reflexes, platform_limits
 
 STOP_GAIN = 0.25  # motion gains are multiplied by this after a fault (compliant hold)
 
@@ -141,6 +143,10 @@ def _quintic_matrix(h: float) -> np.ndarray:
     return H
 
 
+#: (1/s², 1/s): a protective stop holds the robot as a dead robot's brakes do (runner.Brakes)
+STOP_HOLD = (400.0, 40.0)
+#: the disturbance observer's estimate stays within this fraction of each torque limit
+OBSERVER_LIMIT = 0.3
 AT_SAMPLE = 1e-9  # s: a time this close to a sample's is that sample's (rounding of sums of dt)
 _D1 = np.arange(1.0, 6.0)[:, None]  # d/dτ of Σ c_k τ^k: coefficient k+1 times (k+1)
 _D2 = (np.arange(2.0, 6.0) * np.arange(1.0, 5.0))[:, None]  # d²/dτ²: c_{k+2} (k+2)(k+1)
@@ -283,6 +289,18 @@ class RobotAgent:
         self.t = 0.0  # time of the last step (s)
         self._x_d = mission.object_pos.copy()
         self.error_integral = np.zeros(3)  # leader: ∫ (x − x_d) dt once ramped up (m·s)
+        #: this robot's reflexes (opspace.safety): the platform's limits; a protective stop
+        #: holds the robot where it stopped (the stop law with the dead robot's brake gains, its
+        #: share of the load on it) and stops the team (a fault); it resumes once at rest
+        self.reflexes = Reflexes(self.model, replace(platform_limits(self.model),
+                                                     stop_kp=STOP_HOLD[0], stop_kv=STOP_HOLD[1]),
+                                 dt)
+        self.observer = None  # the joint-space disturbance observer (CarryGains.k_observer)
+        if g.k_observer > 0.0:
+            from opspace.cooperation.observer import DisturbanceObserver
+
+            self.observer = DisturbanceObserver(self.model.nv, g.k_observer, dt,
+                                                OBSERVER_LIMIT * self.model.limits.tau)
 
     # -- object-level information ---------------------------------------------------------------
 
@@ -501,7 +519,7 @@ class RobotAgent:
             if self.hold is None:
                 self.hold = self.model.frame_pose(q, "flange")
             task.set_target(*self.hold)
-            tau = self.ctl.compute(q, v)
+            tau = self._reflex(t, q, v, self._observed(q, v, self.ctl.compute(q, v)))
             self._publish(step, t)
             return tau
         self.load_gain = smoothstep((t - self.t_grasp) / self.mission.ramp_time)
@@ -532,7 +550,7 @@ class RobotAgent:
         # cost ~10 µs a cycle)
         task.x_d, task.R_d, task.v_d, task.a_d = x_d, R_d, v_d, a_d
         task.command = None
-        tau = self.ctl.compute(q, v)
+        tau = self._observed(q, v, self.ctl.compute(q, v))
         if self.reference is not None and self.mode == MODE_CARRY and self.load_gain >= 1.0 \
                 and self.mission.gains.ki_pos > 0.0:  # (the leader on a path)
             ki = self.mission.gains.ki_pos  # (the error to the uncorrected reference)
@@ -540,7 +558,36 @@ class RobotAgent:
                             self.dt)
         if self.accel is not None:
             self.accel.update(task.twist)
+        tau = self._reflex(t, q, v, tau)
         self._publish(step, t)
+        return tau
+
+    def _reflex(self, t: float, q, v, tau) -> np.ndarray:
+        """The torques through this robot's reflexes (the task error: its servo's position
+        error, m); a protective stop is a fault (the team stops the load), and it resumes."""
+        rf, task = self.reflexes, self.task
+        err = float(np.linalg.norm(task.error[:3]))
+        if rf.resume_when_clear(t, v, err) and self.stop_ref is not None and \
+                self.mode != MODE_CARRY:  # hold the load where the stop left it (no jump)
+            self.stop_ref = (t - self.mission.stop_time, task.x.copy(), task.R.copy(),
+                             np.zeros(6), np.zeros(self.share.n_members),
+                             np.zeros(self.share.n_moments))
+            self.mode = MODE_STOPPED
+        was = rf.stopped
+        tau = rf.apply(t, q, v, tau, err)
+        if rf.stopped and not was:
+            self._fault(f"protective stop ({rf.stop_cause})", t)
+        return tau
+
+    def _observed(self, q, v, tau) -> np.ndarray:
+        """The controller's torques ``tau`` less the disturbance observer's estimate (when on),
+        within the torque limits."""
+        obs = self.observer
+        if obs is None:
+            return tau
+        lim = self.model.limits.tau
+        tau = np.clip(obs.torque(self.ctl.data, v, tau, self.wrench_meas, "flange"), -lim, lim)
+        obs.remember(self.ctl.data, v, tau, "flange")
         return tau
 
     def _on_grasp(self, q, t: float) -> None:
