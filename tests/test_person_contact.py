@@ -96,10 +96,11 @@ def test_a_fast_person_is_never_hit_by_a_moving_robot(approach, speed):
     contact step) — here no contact at all: the strip dodges, within the reflexes' limits."""
     from opspace.scenarios import avoid_person
 
-    sp = avoid_person.spec(0, duration=8.0)
+    # she meets the robot's path at 3.5 s and is 2.5 m past it 1 s later: 5.5 s cover the encounter
+    sp = avoid_person.spec(0, duration=5.5)
     sp.people = [person_approach(sp, approach, speed=speed, offset=0.1, t_meet=3.5,
                                  heading=0.75 * np.pi)]
-    s = AvoidanceSession(sp, "strip", seed=0, duration=8.0)
+    s = AvoidanceSession(sp, "strip", seed=0, duration=5.5)
     for _ in range(s.steps):
         s.step()
     m = s.metrics()
