@@ -54,6 +54,11 @@ __all__ = ["StripParams", "StripStatus", "ElasticStrip", "JointTask", "FrameTask
            "chord_targets", "internal_forces", "internal_potential", "point_metric", "resample_path"]
 
 
+#: updates between two checks of a chord found blocked (StripParams.shortcut_margin): 0.1 s at
+#: the scenarios' 100 Hz strip
+CHORD_RECHECK = 10
+
+
 @dataclass(frozen=True)
 class StripParams:
     """Gains and limits of an elastic strip (SI units).
@@ -460,6 +465,7 @@ class ElasticStrip:
         self._last = _Last()
         self._seg = None
         self.updates = 0
+        self._chord_blocked_until = 0  # updates: the chord was found blocked; not checked before
         self.initial_checked = False
 
     @property
@@ -735,11 +741,19 @@ class ElasticStrip:
 
     def _chord_free(self, obstacles: Obstacles) -> bool:
         """The chord from the robot to the goal (:func:`chord_targets`, only the ends held) keeps
-        ``shortcut_margin`` (m) from every obstacle where it will be when the robot gets there."""
+        ``shortcut_margin`` (m) from every obstacle where it will be when the robot gets there.
+        A chord found blocked is not checked again for :data:`CHORD_RECHECK` updates (the check
+        is a whole clearance evaluation; a shortcut then starts at most that many updates late,
+        never early)."""
+        if self.updates < self._chord_blocked_until:
+            return False
         ends = np.zeros(self.n, dtype=bool)
         chord = chord_targets(self.Q, self.rest, ends)
-        return bool(self.is_free(chord, obstacles, margin=self.params.shortcut_margin,
+        free = bool(self.is_free(chord, obstacles, margin=self.params.shortcut_margin,
                                  start=self.Q[0]).all())
+        if not free:
+            self._chord_blocked_until = self.updates + CHORD_RECHECK
+        return free
 
     def _finish(self, status, t0, st, cl, tun):
         self._last = _Last(None, cl, tun.gaps)
