@@ -84,6 +84,7 @@ def test_eval_runs_only_the_methods_asked(tmp_path):
         evaluation.main(Namespace(**{**vars(args), "methods": "strip,rrt"}))
 
 
+@pytest.mark.once  # a whole scenario run (the backends agree step by step: test_force, test_strips_kernel)
 def test_the_strip_bends_around_platform_2_and_straightens_after(tmp_path):
     """The whole ``avoid`` run, checked from scene.xml + log.npz alone: platform 2 crosses the
     straight plan y = 0, platform 1 bends away from it without contact, and once platform 2 is

@@ -123,6 +123,7 @@ def _cfg(tmp_path, duration, seed=0):
                                seed=seed)
 
 
+@pytest.mark.once  # a whole scenario run (the backends agree step by step: test_force, test_strips_kernel)
 def test_door_scenario_opens_the_door(tmp_path):
     m = scenarios.run("door", _cfg(tmp_path, 13.5))
     assert m["door_angle_deg"] >= 80.0 and m["door_opened"]
@@ -133,6 +134,7 @@ def test_door_scenario_opens_the_door(tmp_path):
     assert (tmp_path / "door_angle.png").is_file() and (tmp_path / "report.html").is_file()
 
 
+@pytest.mark.once  # a whole scenario run (the backends agree step by step: test_force, test_strips_kernel)
 def test_vacuum_and_iron_runs_write_metrics_and_are_deterministic(tmp_path):
     a = scenarios.run("vacuum", _cfg(tmp_path / "a", 4.0))
     for k in ("coverage", "normal_force_rms_err_n", "normal_force_peak_n", "duration_s",
