@@ -346,6 +346,24 @@ def test_rotation_helpers_rotate_vectors_as_their_quaternions_do():
                                    atol=1e-15)
 
 
+def test_quat_of_does_not_leak():
+    """200 000 calls of quat_of leave the resident memory within 1 MB (building a
+    ``pin.Quaternion`` from the matrix, as before, grew it by ~14 MB: ~70 B a call, pin 4.1.0),
+    and its quaternion is Eigen's ``Quaternion(R)``, sign included."""
+    import pinocchio as pin
+
+    from opspace._math import quat_of
+    from opspace.soak import rss_mb
+
+    R = pin.exp3(np.array([0.1, -0.7, 2.9]))
+    q = pin.Quaternion(R)
+    np.testing.assert_array_equal(quat_of(R), [q.w, q.x, q.y, q.z])
+    before = rss_mb()
+    for _ in range(200_000):
+        quat_of(R)
+    assert rss_mb() - before < 1.0
+
+
 def test_internal_force_loop_is_the_clipped_pi_law():
     """InternalForceLoop.command against its law written out here: with ``e = [t_d − t; −m]``,
     the integral ``z ← clip(z + k_i dt e, ±limit)`` only once the gain reaches 1 (no wind-up

@@ -27,11 +27,16 @@ def yaw_matrix(yaw: float) -> np.ndarray:
     return np.array(((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0)))
 
 
+_ZERO3 = np.zeros(3)
+
+
 def quat_of(R) -> np.ndarray:
-    """The unit quaternion ``[w x y z]`` (4,) of the rotation matrix ``R`` (3 × 3)
-    (``pin.Quaternion(R)``; of the two, the one Eigen picks)."""
-    q = pin.Quaternion(np.asarray(R, dtype=float))
-    return np.array((q.w, q.x, q.y, q.z))
+    """The unit quaternion ``[w x y z]`` (4,) of the rotation matrix ``R`` (3 × 3); of the two,
+    the one Eigen's ``Quaternion(R)`` picks.  Through ``pin.SE3ToXYZQUAT``: building a
+    ``pin.Quaternion`` from a numpy matrix leaks about 70 B a call (pin 4.1.0), which grew a
+    long carry's memory by ~0.35 MB a simulated minute."""
+    x, y, z, w = pin.SE3ToXYZQUAT(pin.SE3(np.asarray(R, dtype=float), _ZERO3))[3:].tolist()
+    return np.array((w, x, y, z))
 
 
 def matrix_of(quat) -> np.ndarray:
