@@ -207,6 +207,10 @@ def test_run_config_checks_seed_and_duration():
         with pytest.raises(ConfigError, match="duration"):
             scenarios.RunConfig(out=Path("x"), duration=d)
     assert scenarios.RunConfig(out=Path("x"), seed=3, duration=2).duration == 2.0
+    for name in ("progress", "video", "report"):
+        for bad in ("no", 0, None):
+            with pytest.raises(ConfigError, match=f"RunConfig.{name}"):
+                scenarios.RunConfig(out=Path("x"), **{name: bad})
 
 
 def test_person_speed_zero_is_a_config_error_in_the_api_too():

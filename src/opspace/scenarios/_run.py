@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from opspace._validate import number
+from opspace.errors import ConfigError
 from opspace.report.mcap import write_mcap
 from opspace.session import LoopTime, interrupted
 from opspace.sim.plant import Plant
@@ -41,6 +42,10 @@ class RunConfig:
         self.seed = number(self.seed, "seed", 0, 2**32 - 1, integer=True)
         if self.duration is not None:
             self.duration = number(self.duration, "duration (s)", 0.0, 1e6, lo_open=True)
+        for name in ("progress", "video", "report"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"RunConfig.{name} must be True or False, got "
+                                  f"{getattr(self, name)!r}")
 
 
 def finish_run(cfg: RunConfig, *, plant: Plant, recorder: Recorder, metrics: dict, name: str,
