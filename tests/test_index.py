@@ -60,7 +60,7 @@ def index(tmp_path_factory):
         options = {"variants": "headline"} if name in TEAM else {}
         scenarios.run(name, scenarios.RunConfig(out=root / name, duration=0.6, progress=False,
                                                 video=False, report=False, options=options))
-        write_report(root / name)  # the page the index links (no plots or thumbnail needed)
+        write_report(root / name, make_plots=False, thumbnail=False)  # the page the index links
     return root, write_index(root)
 
 
