@@ -1904,6 +1904,120 @@ int gc_clear(PyObject * self)
 PyType_Slot plan_slots[] = {{Py_tp_traverse, (void *)gc_traverse<Plan>},
                             {Py_tp_clear, (void *)gc_clear<Plan>},
                             {0, nullptr}};
+// ------------------------------------------------------------------------------ reflexes
+// The servo-cycle checks of the reflexes on the controller's output (Reflexes.apply,
+// src/opspace/safety.py, the readable definition): ReflexSpec views the Reflexes' own arrays
+// and its step() is their common cycle, in one call:
+// - velocity limits: |q̇_i| > q̇_max,i is a violation; a task error above err_max too;
+// - torque-rate limit: Γ ← min(max(Γ, lo), hi) with the band [lo, hi] = Γ_{k−1} ∓ Γ̇_max dt of
+//   the previous cycle's torque (none on the first cycle); then the band of the next cycle.
+// It returns the torques to send — tau itself when no reflex acts, else a new array — or None
+// when the reference must run this cycle instead: a violation (a protective stop begins), the
+// first cycle of a torque-rate-limiting episode (its event names the coordinates), or inputs
+// this path does not take (not float64 C-contiguous vectors of the model's sizes, non-finite:
+// the reference raises its StateError). On None nothing was written.
+struct ReflexSpec
+{
+  Index nq = 0, nv = 0;
+  View tau_step, v_max; // (nv,) or size 0: that reflex off
+  View lo, hi;          // (nv,) the band of the previous torque (written)
+  View state;           // (3,): has_prev (0/1), limiting (0/1), limited_steps (written)
+  double err_max = 0.0;
+  bool has_err_max = false;
+
+  ReflexSpec(Index nq_, Index nv_, nb::handle tau_step_, nb::handle v_max_, nb::handle lo_,
+             nb::handle hi_, nb::handle state_, nb::handle err_max_)
+  : nq(nq_)
+  , nv(nv_)
+  {
+    if (!tau_step_.is_none())
+      tau_step = View(tau_step_, "tau_step", nv);
+    if (!v_max_.is_none())
+      v_max = View(v_max_, "v_max", nv);
+    lo = View(lo_, "lo", nv, true);
+    hi = View(hi_, "hi", nv, true);
+    state = View(state_, "state", 3, true);
+    if (!err_max_.is_none())
+    {
+      has_err_max = true;
+      err_max = nb::cast<double>(err_max_);
+    }
+  }
+
+  // a float64, C-contiguous, aligned vector of n entries, all finite
+  static const double * finite_input(nb::handle h, Index n)
+  {
+    PyObject * o = h.ptr();
+    auto * a = reinterpret_cast<PyArrayObject *>(o);
+    if (
+      !PyArray_Check(o) || PyArray_TYPE(a) != NPY_DOUBLE || PyArray_NDIM(a) != 1
+      || PyArray_DIM(a, 0) != n || !PyArray_IS_C_CONTIGUOUS(a) || !PyArray_ISALIGNED(a))
+      return nullptr;
+    const double * p = static_cast<const double *>(PyArray_DATA(a));
+    for (Index i = 0; i < n; ++i)
+      if (!std::isfinite(p[i]))
+        return nullptr;
+    return p;
+  }
+
+  nb::object step(nb::handle q, nb::handle v, nb::handle tau, double err)
+  {
+    const double * pq = finite_input(q, nq);
+    const double * pv = finite_input(v, nv);
+    const double * pt = finite_input(tau, nv);
+    if (!pq || !pv || !pt)
+      return nb::none();
+    if (v_max.size)
+      for (Index i = 0; i < nv; ++i)
+        if (std::fabs(pv[i]) > v_max[i])
+          return nb::none(); // a velocity violation: a protective stop
+    if (has_err_max && !(err <= err_max))
+      return nb::none(); // a tracking-error violation (NaN too)
+    double * st = state.p;
+    nb::object out = nb::borrow(tau);
+    if (tau_step.size)
+    {
+      const double * src = pt;
+      if (st[0] != 0.0)
+      { // the band of the previous torque
+        bool acting = false;
+        for (Index i = 0; i < nv && !acting; ++i)
+          acting = pt[i] < lo[i] || pt[i] > hi[i];
+        if (acting && st[1] == 0.0)
+          return nb::none(); // an episode begins: the reference records its event
+        if (acting)
+        {
+          double * d;
+          out = np_empty(nv, -1, d);
+          for (Index i = 0; i < nv; ++i)
+            d[i] = std::min(std::max(pt[i], lo[i]), hi[i]);
+          src = d;
+          st[2] += 1.0;
+        }
+        st[1] = acting ? 1.0 : 0.0;
+      }
+      for (Index i = 0; i < nv; ++i)
+      { // the band of the next cycle
+        lo.p[i] = src[i] - tau_step[i];
+        hi.p[i] = src[i] + tau_step[i];
+      }
+    }
+    st[0] = 1.0;
+    return out;
+  }
+};
+
+void bind_reflexes(nb::module_ & m)
+{
+  nb::class_<ReflexSpec>(m, "ReflexSpec", "the reflexes' servo-cycle checks (opspace.safety)")
+    .def(nb::init<Index, Index, nb::handle, nb::handle, nb::handle, nb::handle, nb::handle,
+                  nb::handle>(),
+         nb::arg("nq"), nb::arg("nv"), nb::arg("tau_step").none(), nb::arg("v_max").none(),
+         nb::arg("lo"), nb::arg("hi"), nb::arg("state"), nb::arg("err_max").none())
+    .def("step", &ReflexSpec::step, nb::arg("q"), nb::arg("v"), nb::arg("tau"), nb::arg("err"));
+}
+// ------------------------------------------------------------------------------ end reflexes
+
 PyType_Slot level_slots[] = {{Py_tp_traverse, (void *)gc_traverse<TaskLevel>},
                              {Py_tp_clear, (void *)gc_clear<TaskLevel>},
                              {0, nullptr}};
@@ -2024,4 +2138,6 @@ NB_MODULE(_kernel, m)
     .def("cycle", &Kernel::cycle, nb::arg("plan"), nb::arg("sensors").none(), nb::arg("rcond"),
          nb::arg("tau_limit"), nb::arg("projected"))
     .def("capsule_distances", &Kernel::capsule_distances, nb::arg("spec"));
+
+  bind_reflexes(m); // the reflexes' block (above)
 }

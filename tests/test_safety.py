@@ -11,9 +11,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from opspace import robots
+from opspace import backend, robots
 from opspace.errors import ConfigError
-from opspace.safety import Reflexes, ReflexLimits
+from opspace.robots import humanoid as hm
+from opspace.safety import Reflexes, ReflexLimits, model_limits
 from opspace.sim import Plant
 
 
@@ -173,3 +174,72 @@ def test_bad_limits(kw):
     with pytest.raises(ConfigError, match=next(iter(kw))):
         ReflexLimits(**kw)
 
+
+
+@pytest.mark.skipif(not backend.available(), reason="opspace._kernel is not built")
+def test_compiled_reflexes_agree_with_the_reference_bit_for_bit(monkeypatch):
+    """The kernel's cycle (backend.spec.ReflexSpec) and the numpy reference (apply_reference) on
+    one model, fed the same random commands — jumps that start, continue and end
+    torque-rate-limiting episodes, a velocity violation, a stop held then resumed, a tracking
+    error over the threshold, a NaN error — give the same torques bit for bit, the same events,
+    counts and state; the reference runs only where the kernel declines (a violation, an
+    episode's first cycle, a stopped robot)."""
+    model = robots.stanford_platform(backend="compiled")  # one model: the same stop law
+    lim = ReflexLimits(tau_rate=2e4, v_max=(0.5,) * 3 + (2.0,) * 6, tracking_error=0.3)
+    refl = {b: Reflexes(model, lim, 1e-3) for b in ("compiled", "reference")}
+    calls = {"n": 0}
+    reference = Reflexes.apply_reference
+
+    def counted(self, *a, **k):
+        calls["n"] += self is refl["compiled"]
+        return reference(self, *a, **k)
+
+    monkeypatch.setattr(Reflexes, "apply_reference", counted)
+    rng = np.random.default_rng(3)
+    q = model.neutral()
+    nv, tau = q.size, np.zeros(q.size)
+    out = {b: [] for b in refl}
+    steps = 800
+    for k in range(steps):
+        tau = tau + rng.normal(0.0, 5.0, nv) + (rng.normal(0.0, 200.0, nv) if k % 37 == 0 else 0)
+        v = rng.uniform(-0.4, 0.4, nv)
+        if 400 <= k < 403:
+            v[4] = 2.5  # over the arm's 2 rad/s: a protective stop
+        err = {100: 0.5, 700: float("nan")}.get(k, 0.1)  # over the 0.3 m threshold; NaN
+        rest = 110 <= k < 140 or 410 <= k < 440  # at rest after each stop: it resumes
+        t = k * 1e-3
+        for b, r in refl.items():
+            r.resume_when_clear(t, np.zeros(nv) if rest else v, min(err, 0.1), rest_time=0.02)
+            apply = r.apply if b == "compiled" else r.apply_reference
+            out[b].append(apply(t, q, v, tau, err).copy())
+    for b in refl:
+        out[b] = np.array(out[b])
+    np.testing.assert_array_equal(out["compiled"], out["reference"])
+    c, r = refl["compiled"], refl["reference"]
+    assert c.events == r.events and c.metrics() == r.metrics()
+    kinds = [e.kind for e in r.events]
+    assert {"torque_rate_limited", "tracking_error", "velocity_limit", "resumed"} <= set(kinds)
+    assert r.limited_steps > 20 and r.stopped == c.stopped
+    # the reference ran the declined cycles only: far fewer than all, at least one per event
+    assert len(r.events) - kinds.count("resumed") <= calls["n"] < 0.3 * steps
+
+
+def test_the_humanoid_stops_above_its_joint_velocity_limit():
+    """The humanoid's reflexes (model_limits) have joint velocity limits (the MJCF has none):
+    one joint just above VELOCITY_LIMIT triggers a protective stop naming it; just below, none;
+    the stop law then brakes that joint (its torque opposes its velocity)."""
+    model = hm.humanoid24()
+    q = np.array(hm.POSTURES["home"])
+    tau = np.zeros(model.nv)
+    j = model.dof_index("l_elbow")
+    for speed, stops in ((0.99 * hm.VELOCITY_LIMIT, False), (1.01 * hm.VELOCITY_LIMIT, True)):
+        r = Reflexes(model, model_limits(model), 1e-3)
+        v = np.zeros(model.nv)
+        v[j] = speed
+        r.apply(0.0, q, np.zeros(model.nv), tau)
+        out = r.apply(1e-3, q, v, model.gravity(q))
+        assert r.stopped is stops
+        if stops:
+            assert r.stop_cause == "velocity_limit" and "l_elbow" in r.events[-1].message
+            braking = out - model.gravity(q)  # A (−k_v q̇), within the rate band
+            assert braking[j] < 0.0

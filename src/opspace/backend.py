@@ -58,7 +58,7 @@ except ImportError:
     _strips = None
 
 __all__ = ["BACKENDS", "available", "default", "resolve", "use", "compile_model", "spec",
-           "strips_kernel"]
+           "reflex_spec", "strips_kernel"]
 
 BACKENDS = ("compiled", "reference")
 HOW_TO_BUILD = ("build it with `make setup` (or `pip install -e .` with a C++17 compiler and "
@@ -71,8 +71,9 @@ _preferred: str | None = None  # set by use()
 #: (``TaskSpec`` and its kinds ``FrameTaskSpec``, ``PointingSpec``, ``HybridSpec`` with its
 #: ``WristSensorSpec``) and of behaviours
 #: (``BehaviourSpec``: ``NominalSpec``, ``LimitsSpec``, ``CoordinationSpec``,
-#: ``SelfCollisionSpec``, ``UprightSpec``, ``GazeSpec``), ``PostureSpec``, and the controller's
-#: ``TaskLevel`` and ``Plan``. A task's ``compiled(data)`` builds its spec from these.
+#: ``SelfCollisionSpec``, ``UprightSpec``, ``GazeSpec``), ``PostureSpec``, the controller's
+#: ``TaskLevel`` and ``Plan``, and the reflexes' ``ReflexSpec`` (:func:`reflex_spec`).
+#: A task's ``compiled(data)`` builds its spec from these.
 spec = None if _kernel is None else SimpleNamespace(
     **{name: getattr(_kernel, name) for name in dir(_kernel) if name.endswith("Spec")},
     TaskLevel=_kernel.TaskLevel, Plan=_kernel.Plan)
@@ -175,6 +176,19 @@ def update(k, q, v, nq: int, nv: int):
         v = finite_vector(v, nv, "v")
         k.update(q, v)
         return q, v
+
+
+# ---------------------------------------------------------------------------------- reflexes
+def reflex_spec(model, tau_step, v_max, lo, hi, state, err_max):
+    """The kernel's form of a :class:`~opspace.safety.Reflexes` of ``model`` (a
+    ``_kernel.ReflexSpec`` viewing its arrays: torque steps Γ̇_max dt and velocity limits, (nv,)
+    or None; the band ``lo``, ``hi`` and ``state``, written; the tracking-error limit (m) or
+    None), or None when ``model``'s backend is the reference (or the kernel, built from an
+    older kernel.cpp, has no ReflexSpec: ``make setup`` rebuilds it)."""
+    kind = getattr(_kernel, "ReflexSpec", None)
+    if model.backend != "compiled" or kind is None:
+        return None
+    return kind(model.nq, model.nv, tau_step, v_max, lo, hi, state, err_max)
 
 
 # ---------------------------------------------------------------------------------- strips

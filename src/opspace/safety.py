@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from opspace import backend
 from opspace._validate import any_true, finite_vector, number
 from opspace.model import RobotModel
 
@@ -85,9 +86,10 @@ def platform_limits(model: RobotModel) -> ReflexLimits:
 
 
 def arm_limits(model: RobotModel) -> ReflexLimits:
-    """A URDF arm's reflexes: the torque rate of :data:`PLATFORM_LIMITS` (full range in 5 ms),
-    its URDF's joint velocity limits (``velocity`` attributes, rad/s, m/s) and the 1 m tracking
-    error."""
+    """A URDF arm's (or any other model's) reflexes: the torque rate of :data:`PLATFORM_LIMITS`
+    (full range in 5 ms), its model's joint velocity limits (Pinocchio's ``velocityLimit``: a
+    URDF's ``velocity`` attributes, the humanoid's :data:`~opspace.robots.humanoid.
+    VELOCITY_LIMIT`; rad/s, m/s) and the 1 m tracking error."""
     p = PLATFORM_LIMITS
     v = np.asarray(model.pin_model.velocityLimit, float)
     ok = np.isfinite(v).all() and (v > 0).all()
@@ -133,19 +135,29 @@ class Reflexes:
             np.broadcast_to(np.asarray(lim.v_max, float), (nv,)).copy()
         self.tau_max = model.limits.tau
         self.events: list[Event] = []
-        self.limited_steps = 0  # cycles in which the torque-rate limit acted
         # the servo cycle's work arrays, allocated once: the band [Γ_{k−1} − Γ̇_max dt,
-        # Γ_{k−1} + Γ̇_max dt] the previous torque allows, |q̇| and the masks of the checks
+        # Γ_{k−1} + Γ̇_max dt] the previous torque allows, |q̇| and the masks of the checks;
+        # _state = [a previous torque exists (0/1), limiting now (0/1), cycles in which the
+        # torque-rate limit acted]
         self._lo, self._hi, self._abs_v = np.zeros(nv), np.zeros(nv), np.zeros(nv)
         self._below, self._above = np.zeros(nv, bool), np.zeros(nv, bool)
+        self._state = np.zeros(3)
         self._rest_since: float | None = None  # resume_when_clear: at rest since (s)
+        # with the model's compiled backend the cycle without a violation or a new limiting
+        # episode runs in the kernel (backend.reflex_spec; the same law on the same arrays)
+        self._compiled = backend.reflex_spec(model, self.tau_step, self.v_max, self._lo,
+                                             self._hi, self._state, lim.tracking_error)
         self.reset()
+
+    @property
+    def limited_steps(self) -> int:
+        """Cycles in which the torque-rate limit acted."""
+        return int(self._state[2])
 
     def reset(self) -> None:
         """Leave a protective stop (and forget the previous torque)."""
         self.stopped, self.stop_cause, self.stop_time, self.q_stop = False, None, None, None
-        self._has_prev = False
-        self._limiting = False
+        self._state[:2] = 0.0  # no previous torque, not limiting
 
     def resume_when_clear(self, t: float, v, tracking_error: float = 0.0, *,
                           rest_speed: float = REST_SPEED, rest_time: float = REST_TIME) -> bool:
@@ -175,7 +187,22 @@ class Reflexes:
     def apply(self, t: float, q, v, tau, tracking_error: float = 0.0) -> np.ndarray:
         """The torques to send at time ``t`` (s) for the controller's ``tau`` at state (q, v),
         with the task error ``tracking_error`` (m): ``tau`` itself when no reflex acts, else a
-        new array."""
+        new array.
+
+        With the compiled backend the kernel takes the cycles in which no violation occurs and
+        no torque-rate-limiting episode begins (:class:`backend.spec.ReflexSpec`); the others,
+        and every cycle of a stopped robot, run :meth:`apply_reference`."""
+        if self._compiled is not None and not self.stopped:
+            try:
+                out = self._compiled.step(q, v, tau, tracking_error)
+            except TypeError:  # a tracking error that is not a number: the reference says so
+                out = None
+            if out is not None:
+                return out
+        return self.apply_reference(t, q, v, tau, tracking_error)
+
+    def apply_reference(self, t: float, q, v, tau, tracking_error: float = 0.0) -> np.ndarray:
+        """:meth:`apply` in numpy: the readable definition (module docstring)."""
         nv = self.model.nv
         q = finite_vector(q, self.model.nq, "q")
         v = finite_vector(v, nv, "v")
@@ -184,21 +211,22 @@ class Reflexes:
             self._watch(t, q, v, float(tracking_error))
         if self.stopped:
             tau = self.stop_torque(q, v)
-        if self.tau_step is not None and self._has_prev:
+        state = self._state  # [has a previous torque, limiting, limited steps]
+        if self.tau_step is not None and state[0]:
             lo, hi = self._lo, self._hi  # the band of the previous torque
             below, above = np.less(tau, lo, out=self._below), np.greater(tau, hi, out=self._above)
             acting = any_true(below) or any_true(above)
             if acting:  # Γ = clip(Γ, lo, hi)
-                self.limited_steps += 1
-                if not self._limiting:
+                state[2] += 1
+                if not state[1]:
                     names = [self.model.dof_names[i] for i in np.flatnonzero(below | above)]
                     self.events.append(Event(t, "torque_rate_limited", ", ".join(names)))
                 tau = np.minimum(np.maximum(tau, lo), hi)
-            self._limiting = acting
+            state[1] = acting
         if self.tau_step is not None:  # the band of the next cycle
             np.subtract(tau, self.tau_step, out=self._lo)
             np.add(tau, self.tau_step, out=self._hi)
-        self._has_prev = True
+        state[0] = 1.0
         return tau
 
     def _watch(self, t: float, q, v, err: float) -> None:

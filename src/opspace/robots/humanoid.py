@@ -151,6 +151,13 @@ JOINTS = {
     "r_hip_pitch": ("y", -2.0, 0.5, 200.0),
     "r_knee": ("y", 0.0, 2.3, 200.0),
 }
+#: Joint velocity limit of every joint [rad/s]: a stated typical value (the MJCF, like the
+#: humanoid's source data, has none), the order of the rated joint speeds of electrically
+#: actuated humanoid joints (3–10 rad/s) and well below human peak joint speeds in fast
+#: movements (over 10 rad/s at the elbow); 3.3× the fastest joint of the ``humanoid`` scenario
+#: (neck pitch, 1.84 rad/s). The model carries it as Pinocchio's ``velocityLimit``, so its
+#: reflexes (:func:`opspace.safety.model_limits`) stop the robot above it.
+VELOCITY_LIMIT = 6.0
 JOINT_NAMES = tuple(JOINTS)
 """The 24 hinge joints (and their motors, same names), in q order."""
 ARM_JOINTS = {side: tuple(j for j in JOINT_NAMES if j.startswith(f"{side}_") and
@@ -212,8 +219,11 @@ def humanoid24_path() -> Path:
 
 def humanoid24(*, backend: str | None = None) -> RobotModel:
     """The 24-DOF humanoid (pelvis fixed to the world), joints :data:`JOINT_NAMES`, sites
-    ``left_hand``, ``right_hand``, ``head``; ``backend`` as :meth:`RobotModel.from_mjcf`."""
-    return RobotModel.from_mjcf(humanoid24_path(), backend=backend)
+    ``left_hand``, ``right_hand``, ``head``, joint velocity limits :data:`VELOCITY_LIMIT`;
+    ``backend`` as :meth:`RobotModel.from_mjcf`."""
+    model = RobotModel.from_mjcf(humanoid24_path(), backend=backend)
+    model.pin_model.velocityLimit = np.full(model.nv, VELOCITY_LIMIT)
+    return model
 
 
 def self_collision_pairs(mj: mujoco.MjModel | None = None) -> list[tuple[str, str]]:
