@@ -126,7 +126,8 @@ class DoorSession:
             behaviour.grasped()
         q, v, t = self.port.q(), self.port.v(), d.time
         tau = self.ctl.compute(q, v, ft.read())
-        err = float(np.linalg.norm(d.site_xpos[self.tip_site] - task.x_d))  # (m)
+        e = d.site_xpos[self.tip_site] - task.x_d
+        err = math.sqrt(e.dot(e))  # ‖x_tip − x_d‖ (m), as np.linalg.norm rounds it
         self.reflexes.resume_when_clear(t, v, err)
         tau = self.reflexes.apply(t, q, v, tau, err)
         self.port.apply(tau)

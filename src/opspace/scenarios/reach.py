@@ -6,6 +6,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from opspace import robots
@@ -105,7 +107,8 @@ class ReachSession:
             task.set_target(x_d, self.R0, xd_d, None, xdd_d)
         q, v = port.q(), port.v()
         tau_ctl = self.ctl.compute(q, v)
-        err = float(np.linalg.norm(task.position.error))
+        e = task.position.error
+        err = math.sqrt(e.dot(e))  # ‖x − x_d‖ (m), as np.linalg.norm rounds it
         tau = self.reflexes.apply(plant.time, q, v, tau_ctl, err)
         port.apply(tau)
         self._q = q

@@ -45,12 +45,15 @@ import pinocchio as pin
 
 from opspace import backend
 from opspace._math import cross3
-from opspace._validate import HeldArray, finite_vector, rotation_matrix
+from opspace._validate import HeldArray, all_finite, finite_vector, rotation_matrix
 from opspace.errors import ConfigError, StateError
 from opspace.model import RobotData
 from opspace.tasks.base import Task, gain, gains
 
 GRAVITY = 9.81  # m/s²
+
+_ZERO3 = np.zeros(3)
+_ZERO3.setflags(write=False)
 
 #: ForceTask states (logged as their index in this tuple).
 STATES = ("tare", "approach", "contact", "hold", "free")
@@ -329,10 +332,19 @@ class HybridTask(Task):
         the orientation target, the other ``None`` are zero."""
         if R_d is not None:
             self.R_d = rotation_matrix(R_d, f"{self.name}.R_d")
-        # all checked before any is written (a bad one leaves the targets as they were)
-        self._tgt[:] = np.concatenate([np.zeros(3) if v is None else finite_vector(v, 3, name)
-                                       for v, name in zip((x_d, xd_d, w_d, xdd_d, wd_d),
-                                                          self._target_names, strict=True)])
+        # all checked before any is written (a bad one leaves the targets as they were): the
+        # five as one (5, 3) array of numbers, finite (one whole-array test); anything else (a
+        # wrong shape, not numbers, non-finite) is checked one by one, naming the bad one
+        values = (x_d, xd_d, w_d, xdd_d, wd_d)
+        try:
+            tgt = np.array([_ZERO3 if v is None else v for v in values])
+        except (TypeError, ValueError):  # ragged
+            tgt = None
+        if tgt is None or tgt.shape != (5, 3) or tgt.dtype.kind not in "biuf" or \
+                not all_finite(tgt):
+            tgt = np.concatenate([_ZERO3 if v is None else finite_vector(v, 3, name)
+                                  for v, name in zip(values, self._target_names, strict=True)])
+        self._tgt[:] = tgt.ravel()
 
     def reset_integral(self) -> None:
         self.integral[:] = 0.0
