@@ -17,8 +17,11 @@ controller's output each servo cycle (:meth:`Reflexes.apply`).
   a ``resumed`` event).
 
 Each limiting episode and each stop is recorded as an :class:`Event` (time, kind, message) in
-``events``. Every limit is off by default (``None``); the scenarios switch them on with values
-for the Stanford platform (:data:`PLATFORM_LIMITS`).
+``events``. The numpy code here is the definition (:meth:`Reflexes.apply_reference`); with the
+model's compiled backend the servo cycles in which nothing begins — no violation, no new
+limiting episode — run in the kernel on the same arrays (``ReflexSpec``, kernel/kernel.cpp),
+bit for bit the same torques (tests/test_safety.py). Every limit is off by default (``None``);
+the scenarios switch them on with values for the Stanford platform (:data:`PLATFORM_LIMITS`).
 """
 
 from __future__ import annotations

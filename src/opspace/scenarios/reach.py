@@ -86,6 +86,7 @@ class ReachSession:
             t = np.arange(int(round(MOVE_TIME / plant.dt)) + 1) * plant.dt
             self._line = self.line(t)
             self._zero = np.zeros(3)
+            self._k = -1  # the line sample last assigned
         self.last: dict = {}
         self._q = None  # the configuration of the last period
 
@@ -100,8 +101,10 @@ class ReachSession:
         if self.target is None:  # the scenario's line, checked once: assigned as it is
             k = min(int(round(plant.time / plant.dt)), len(self._line[0]) - 1)
             x_d = self._line[0][k]
-            task.assign_target(x_d, self.R0, self._line[1][k], self._zero, self._line[2][k],
-                               self._zero)
+            if k != self._k:  # (held at its end after MOVE_TIME: nothing new to assign)
+                task.assign_target(x_d, self.R0, self._line[1][k], self._zero,
+                                   self._line[2][k], self._zero)
+                self._k = k
         else:
             x_d, xd_d, xdd_d = self.target(plant.time)
             task.set_target(x_d, self.R0, xd_d, None, xdd_d)
