@@ -943,6 +943,151 @@ struct HybridSpec : TaskSpec
   }
 };
 
+// ------------------------------------------------------------------------------ ObjectTask
+// One robot's level-1 task at the load it holds (cooperation/grasp.py ObjectTask, with its
+// SplitWrenches): the load's operational point O through the robot's own grasp. Viewed: the
+// grasp (p_fO (3), R_fO (9)), targets x_d, R_d, v_d, a_d, gains [k_p, k_v, k_p,rot, k_v,rot],
+// the commander's F* and its flag [on], the split (rows (3k × n_b), gain (1), tensions, internal
+// moments; or no rows) with the load's mass, inertia I_c (load axes) and p_L = −m g copied, and
+// the outputs error, F_star, x, R, twist, p_flange, R_flange, Lambda, force, wrench, b, W.
+// evaluate: r = R_f p_fO, x = p_f + r, R = R_f R_fO, J_o = [J_v − [r]× J_ω; J_ω],
+// J̇_o q̇ = J̇ q̇ + [α × r + ω × (ω × r); 0] (α: the angular part of J̇ q̇), twist = J_o q̇;
+// F* = the command, or a_d − k_p e − k_v (twist − v_d) with e = [x − x_d; log(R R_dᵀ)].
+// blend (F = Λ_i F* + μ_i + p_i): Lambda, force ← Λ_i, F; with a split, in load axes
+// b = [g Rᵀ (m a* + p_L); g (I_c Rᵀα* + Rᵀω × I_c Rᵀω); t; m_int], W = blocks of rows b rotated by
+// R, wrench ← W[0:6]; F += wrench.
+struct ObjectSpec : TaskSpec
+{
+  int frame = -1;
+  Index nb = 0, nt = 0, nm = 0, k3 = 0;
+  double mass = 0.0;
+  Eigen::Matrix3d inertia = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d p_L = Eigen::Vector3d::Zero();
+  View grasp_p, grasp_R, x_d, R_d, v_d, a_d, gains, commanding, command;
+  View rows, gain, tensions, moments;
+  View error, F_star, x, R, twist, p_flange, R_flange, Lambda, force, wrench, b, W;
+
+  ObjectSpec(std::string name_, int frame_, nb::handle grasp_p_, nb::handle grasp_R_,
+             nb::handle x_d_, nb::handle R_d_, nb::handle v_d_, nb::handle a_d_,
+             nb::handle gains_, nb::handle commanding_, nb::handle command_, nb::handle error_,
+             nb::handle F_star_, nb::handle x_, nb::handle R_, nb::handle twist_,
+             nb::handle p_flange_, nb::handle R_flange_, nb::handle Lambda_, nb::handle force_,
+             nb::handle wrench_, nb::handle rows_, double mass_, nb::handle inertia_,
+             nb::handle p_L_, nb::handle gain_, nb::handle tensions_, nb::handle moments_,
+             nb::handle b_, nb::handle W_)
+  : TaskSpec(std::move(name_))
+  , frame(frame_)
+  , mass(mass_)
+  , grasp_p(grasp_p_, "grasp_p", 3)
+  , grasp_R(grasp_R_, "grasp_R", 9)
+  , x_d(x_d_, "x_d", 3)
+  , R_d(R_d_, "R_d", 9)
+  , v_d(v_d_, "v_d", 6)
+  , a_d(a_d_, "a_d", 6)
+  , gains(gains_, "gains", 4)
+  , commanding(commanding_, "commanding", 1)
+  , command(command_, "command", 6)
+  , error(error_, "error", 6, true)
+  , F_star(F_star_, "F_star", 6, true)
+  , x(x_, "x", 3, true)
+  , R(R_, "R", 9, true)
+  , twist(twist_, "twist", 6, true)
+  , p_flange(p_flange_, "p_flange", 3, true)
+  , R_flange(R_flange_, "R_flange", 9, true)
+  , Lambda(Lambda_, "Lambda", 36, true)
+  , force(force_, "force", 6, true)
+  , wrench(wrench_, "wrench", 6, true)
+  {
+    if (rows_.is_none())
+      return;
+    tensions = View(tensions_, "tensions", -1);
+    moments = View(moments_, "moments", -1);
+    nt = tensions.size, nm = moments.size, nb = 6 + nt + nm;
+    rows = View(rows_, "rows", -1);
+    if (rows.size % (3 * nb) != 0 || rows.size < 6 * nb)
+      throw std::invalid_argument("rows must be (3 k, 6 + tensions + moments), k ≥ 2");
+    k3 = rows.size / nb;
+    gain = View(gain_, "gain", 1);
+    b = View(b_, "b", nb, true);
+    W = View(W_, "W", k3, true);
+    const Arr I(inertia_, "inertia", 2, 2), p(p_L_, "p_L");
+    check_size(I.size, 9, "inertia");
+    check_size(p.size, 3, "p_L");
+    inertia = I.mat();
+    p_L = p.vec();
+  }
+
+  void check(const State & s) const override { s.check_frame(frame); }
+
+  using M3 = Eigen::Map<Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>;
+  using CM3 = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>;
+
+  void evaluate(State & s, RowMat & J, Vec & jdv, Vec & F) const override
+  {
+    const pin::Data::Matrix6x & J6 = s.jacobian(frame);
+    const pin::SE3 oMf = s.pose(frame);
+    const Eigen::Matrix3d & R_f = oMf.rotation();
+    const Eigen::Vector3d r = R_f * grasp_p.v3(), xo = oMf.translation() + r;
+    const Eigen::Matrix3d Ro = R_f * grasp_R.m3();
+    J = J6;
+    for (Index j = 0; j < J.cols(); ++j)
+      J.block<3, 1>(0, j) -= r.cross(Eigen::Vector3d(J6.block<3, 1>(3, j)));
+    const Vec6 jdv6 = s.jdot_v(frame);
+    const Eigen::Vector3d omega = J6.bottomRows<3>() * s.v();
+    jdv = jdv6;
+    jdv.head<3>() += jdv6.tail<3>().cross(r) + omega.cross(omega.cross(r));
+    const Vec6 tw = J * s.v();
+    Eigen::Map<Eigen::Vector3d>(x.p) = xo;
+    M3(R.p) = Ro;
+    Eigen::Map<Vec6>(twist.p) = tw;
+    Eigen::Map<Eigen::Vector3d>(p_flange.p) = oMf.translation();
+    M3(R_flange.p) = R_f;
+    if (commanding[0] != 0.0)
+      F = Eigen::Map<const Vec6>(command.p);
+    else
+    {
+      Vec6 e;
+      e.head<3>() = xo - x_d.v3();
+      e.tail<3>() = pin::log3(Eigen::Matrix3d(Ro * R_d.m3().transpose()));
+      Eigen::Map<Vec6>(error.p) = e;
+      F.resize(6);
+      const Eigen::Map<const Vec6> vd(v_d.p), ad(a_d.p);
+      F.head<3>() = ad.head<3>() - gains[0] * e.head<3>() - gains[1] * (tw.head<3>() - vd.head<3>());
+      F.tail<3>() = ad.tail<3>() - gains[2] * e.tail<3>() - gains[3] * (tw.tail<3>() - vd.tail<3>());
+    }
+    Eigen::Map<Vec6>(F_star.p) = F;
+  }
+
+  bool blends() const override { return true; }
+
+  void blend(State & s, Vec & F, const Mat & L, nb::handle) const override
+  {
+    if (L.rows() != 6 || L.cols() != 6 || F.size() != 6)
+      s.fail(name, "an ObjectTask must be a level of its own (6 rows)");
+    Eigen::Map<Eigen::Matrix<double, 6, 6, Eigen::RowMajor>>(Lambda.p) = L;
+    Eigen::Map<Vec6>(force.p) = F;
+    if (rows.p)
+    {
+      const CM3 Ro(R.p);
+      const Eigen::Map<const Vec6> Fs(F_star.p), tw(twist.p);
+      const Eigen::Vector3d alpha_b = Ro.transpose() * Fs.tail<3>(),
+                            omega_b = Ro.transpose() * tw.tail<3>();
+      const double g = gain[0];
+      Eigen::Map<Vec> bb(b.p, nb);
+      bb.head<3>() = g * (Ro.transpose() * (mass * Fs.head<3>() + p_L));
+      bb.segment<3>(3) = g * (inertia * alpha_b + omega_b.cross(inertia * omega_b));
+      bb.segment(6, nt) = tensions.vec();
+      bb.segment(6 + nt, nm) = moments.vec();
+      const Eigen::Map<const RowMat> Rows(rows.p, k3, nb);
+      const Vec y = Rows * bb;
+      for (Index i = 0; i < k3; i += 3)
+        Eigen::Map<Eigen::Vector3d>(W.p + i) = Ro * y.segment<3>(i);
+      Eigen::Map<Vec6>(wrench.p) = Eigen::Map<const Vec6>(W.p);
+    }
+    F += Eigen::Map<const Vec6>(wrench.p);
+  }
+};
+
 // NominalPosture (behaviors/posture.py): ∇V = s ⊙ (q ⊖ q_nom).
 struct NominalSpec : BehaviourSpec
 {
@@ -1966,6 +2111,21 @@ NB_MODULE(_kernel, m)
          nb::arg("normal").none(), nb::arg("normal_axis"), nb::arg("error"), nb::arg("x"),
          nb::arg("R"), nb::arg("twist"), nb::arg("p_s"), nb::arg("R_s"), nb::arg("wrench"),
          nb::arg("force_command"));
+  // ObjectTask (cooperation/grasp.py)
+  nb::class_<ObjectSpec, TaskSpec>(m, "ObjectSpec", "a robot's task at the load it holds")
+    .def(nb::init<std::string, int, nb::handle, nb::handle, nb::handle, nb::handle, nb::handle,
+                  nb::handle, nb::handle, nb::handle, nb::handle, nb::handle, nb::handle,
+                  nb::handle, nb::handle, nb::handle, nb::handle, nb::handle, nb::handle,
+                  nb::handle, nb::handle, nb::handle, double, nb::handle, nb::handle, nb::handle,
+                  nb::handle, nb::handle, nb::handle, nb::handle>(),
+         nb::arg("name"), nb::arg("frame"), nb::arg("grasp_p"), nb::arg("grasp_R"),
+         nb::arg("x_d"), nb::arg("R_d"), nb::arg("v_d"), nb::arg("a_d"), nb::arg("gains"),
+         nb::arg("commanding"), nb::arg("command"), nb::arg("error"), nb::arg("F_star"),
+         nb::arg("x"), nb::arg("R"), nb::arg("twist"), nb::arg("p_flange"), nb::arg("R_flange"),
+         nb::arg("Lambda"), nb::arg("force"), nb::arg("wrench"), nb::arg("rows").none(),
+         nb::arg("mass"), nb::arg("inertia").none(), nb::arg("p_L").none(),
+         nb::arg("gain").none(), nb::arg("tensions").none(), nb::arg("moments").none(),
+         nb::arg("b").none(), nb::arg("W").none());
   nb::class_<NominalSpec, BehaviourSpec>(m, "NominalSpec", "a nominal-posture potential")
     .def(nb::init<nb::handle, nb::handle>(), nb::arg("q_nominal"), nb::arg("stiffness"));
   nb::class_<LimitsSpec, BehaviourSpec>(m, "LimitsSpec", "a joint-limit potential")

@@ -424,6 +424,10 @@ def test_zenoh_processes_match_in_process_run(carry_setup):
     assert mz["messages_out_of_order"] == 1 and mi["messages_out_of_order"] == 0
     assert mz["bus_latency_ms_p50"] is not None and mz["bus_latency_ms_p50"] < 50
     assert not mz["load_dropped"]
+    # each robot process reports its reflexes: the same as the in-process robots' (same run)
+    for k in ("protective_stops", "torque_rate_limited_steps", "reflex_events"):
+        assert k in mz and mz[k] == mi[k], k
+    assert "reflexes_unreported_robots" not in mz
 
 
 def test_zenoh_robot_process_killed_mid_carry(carry_setup):

@@ -11,7 +11,10 @@ Each servo cycle:
    ``[f; m] = G⁻¹ [Λ_L F* + μ_L + p_L; t_cmd; m_cmd]`` (virtual linkage, surface contacts);
 4. the internal forces measured by the wrist sensors close the loop on the desired ones:
    ``t_cmd = t_d + k_f (t_d − t) + k_i ∫ (t_d − t) dt`` (internal moments to zero likewise);
-5. each robot's torques ``Γ_i = J_o,iᵀ F_i + N_iᵀ Γ_posture`` from its whole-body controller.
+5. each robot's torques ``Γ_i = J_o,iᵀ F_i + N_iᵀ Γ_posture`` from its whole-body controller,
+   less its joint-space disturbance observer's estimate (the decentralized robots' own,
+   :mod:`opspace.cooperation.observer`); the wrist sensors are tared before the grasp
+   (``CarryGains.tare_time``).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from opspace._math import cross3
 from opspace.cooperation.augmented import AugmentedObject
 from opspace.cooperation.grasp import GraspFrame, LoadShare, SplitWrenches
 from opspace.cooperation.mission import Mission, integrate_error
+from opspace.cooperation.observer import WristTare, observer_for
 from opspace.errors import StateError
 from opspace.model import RobotModel
 from opspace.recipes import carry_controller
@@ -117,6 +121,8 @@ class CentralizedController:
         self.tensions, self.internal_moments = np.zeros(self.share.n_members), np.zeros(0)
         self.measured = np.zeros((self.n, 6))
         self.hold = [None] * self.n
+        self.tares = [WristTare(round(g.tare_time / dt)) for _ in models]
+        self.observers = [observer_for(m, g, dt) for m in models]
 
     def _flange(self, k: int, q, v):
         """Robot k's flange: position (3,), rotation (3 × 3) and the pinocchio SE3 (a copy)."""
@@ -170,6 +176,8 @@ class CentralizedController:
     def compute(self, qs, vs, wrist) -> list[np.ndarray]:
         """Torques (one (nv,) per robot). ``wrist``: per robot (ft_force, ft_torque) readings
         (sensor axes = flange axes)."""
+        wrist = [t.reading(f, m, self.grasped) for t, (f, m) in zip(self.tares, wrist,
+                                                                      strict=True)]
         if not self.grasped:  # before the grasp: every robot holds its flange where it is
             out = []
             for k, (q, v) in enumerate(zip(qs, vs, strict=False)):
@@ -178,7 +186,9 @@ class CentralizedController:
                 task = self.tasks[k]
                 task.set_target(*self.hold[k])
                 task.set_wrench(np.zeros(6))
-                out.append(self.ctls[k].compute(q, v))
+                f, m = wrist[k]  # (the flange's rotation of the last cycle)
+                W = np.concatenate((task.R_flange @ f, task.R_flange @ m))
+                out.append(self._observed(k, v, self.ctls[k].compute(q, v), W))
             return out
         x, R, tw, R_fs = self.estimate(qs, vs)
         # the object servo at O: F* = ẍ_d − k_p e − k_v (ẋ − ẋ_d), e = [x − x_d + k_i z;
@@ -204,5 +214,13 @@ class CentralizedController:
             # trusted values made here (set_command / set_wrench validate: ~5 µs each)
             task.command, task.error = F_star, error
             task.wrench = W_O[6 * k:6 * k + 6]
-            out.append(self.ctls[k].compute(qs[k], vs[k]))
+            out.append(self._observed(k, vs[k], self.ctls[k].compute(qs[k], vs[k]), meas[k]))
         return out
+
+    def _observed(self, k: int, v, tau, wrench) -> np.ndarray:
+        """Robot k's torques ``tau`` less its disturbance observer's estimate (when on), within
+        the torque limits; ``wrench`` (6,): its wrist sensor's, world axes."""
+        obs = self.observers[k]
+        if obs is None:
+            return tau
+        return obs.observe(self.ctls[k].data, v, tau, wrench, "flange", self.ctls[k].tau_limit)

@@ -55,6 +55,7 @@ from opspace.cooperation.bus import (
 from opspace.cooperation.centralized import InternalForceLoop
 from opspace.cooperation.grasp import GraspFrame, LoadShare, SplitWrenches, wrench_to_point
 from opspace.cooperation.mission import Mission, integrate_error
+from opspace.cooperation.observer import WristTare, observer_for
 from opspace.errors import ConfigError
 from opspace.model import RobotModel
 from opspace.recipes import carry_controller
@@ -145,8 +146,6 @@ def _quintic_matrix(h: float) -> np.ndarray:
 
 #: (1/s², 1/s): a protective stop holds the robot as a dead robot's brakes do (runner.Brakes)
 STOP_HOLD = (400.0, 40.0)
-#: the disturbance observer's estimate stays within this fraction of each torque limit
-OBSERVER_LIMIT = 0.3
 AT_SAMPLE = 1e-9  # s: a time this close to a sample's is that sample's (rounding of sums of dt)
 _D1 = np.arange(1.0, 6.0)[:, None]  # d/dτ of Σ c_k τ^k: coefficient k+1 times (k+1)
 _D2 = (np.arange(2.0, 6.0) * np.arange(1.0, 5.0))[:, None]  # d²/dτ²: c_{k+2} (k+2)(k+1)
@@ -266,6 +265,8 @@ class RobotAgent:
         self.t_fault: float | None = None
         self.stop_ref = None
         self._wrist = (np.zeros(3), np.zeros(3), np.eye(3))  # wrist reading, flange rotation
+        #: the wrist sensor's tare (CarryGains.tare_time) before the gripper closes
+        self.tare = WristTare(round(mission.gains.tare_time / dt))
         self._w = None  # its wrench in world axes (wrench_meas), this cycle
         # internal forces measured by the leader (own + reported wrenches) for its loop
         self.tensions = np.zeros(self.share.n_members)
@@ -278,10 +279,13 @@ class RobotAgent:
         self._m_cmd = np.zeros(self.share.n_moments)
         self._rhs = None  # (R, b) of the last split (LoadShare.rhs): every robot's grasp wrench
         self._own = None  # LoadShare.own_map at O (grasp time)
-        # own grasp wrench at O and about the grasp, from one split (grasp time)
-        self._wrenches: SplitWrenches | None = None
+        # the task's split (ObjectTask.split): its own grasp wrench at O and about the grasp,
+        # rows set at grasp time (zero before: no wrench), its rows of
+        # G⁻¹ [Λ_L F* + μ_L + p_L; t_cmd; m_cmd] once F* is known, each cycle
+        self._wrenches = SplitWrenches(self.share, np.zeros((12, 6 + self.share.n_members
+                                                             + self.share.n_moments)))
+        self.task.split = self._wrenches
         self._w_cmd = None  # own grasp wrench (world axes, about the grasp) of the last split
-        self.task.wrench_fn = self._grasp_wrench
         self._msg = ObjectMsg(sender=self.index, seq=0, step=0, t=0.0, mode=self.mode,
                               x=np.zeros(3), quat=np.array([1.0, 0, 0, 0]), twist=np.zeros(6),
                               wrench=np.zeros(6), tensions=np.zeros(self.share.n_members),
@@ -295,12 +299,8 @@ class RobotAgent:
         self.reflexes = Reflexes(self.model, replace(platform_limits(self.model),
                                                      stop_kp=STOP_HOLD[0], stop_kv=STOP_HOLD[1]),
                                  dt)
-        self.observer = None  # the joint-space disturbance observer (CarryGains.k_observer)
-        if g.k_observer > 0.0:
-            from opspace.cooperation.observer import DisturbanceObserver
-
-            self.observer = DisturbanceObserver(self.model.nv, g.k_observer, dt,
-                                                OBSERVER_LIMIT * self.model.limits.tau)
+        #: the joint-space disturbance observer (CarryGains.k_observer; None: off)
+        self.observer = observer_for(self.model, g, dt)
 
     # -- object-level information ---------------------------------------------------------------
 
@@ -465,17 +465,6 @@ class RobotAgent:
 
     # -- the servo cycle -------------------------------------------------------------------------
 
-    def _grasp_wrench(self, task) -> np.ndarray:
-        """This robot's grasp wrench at O (the ObjectTask hook, after F* is known):
-        its rows of ``G⁻¹ [Λ_L F* + μ_L + p_L; t_cmd; m_cmd]``, expressed at O (world axes)."""
-        if self._own is None:  # not grasped yet
-            return np.zeros(6)
-        b, W = self._wrenches(task.R, task.twist, task.F_star, self.load_gain, self._t_cmd,
-                              self._m_cmd)
-        self._rhs = (task.R, b)  # every robot's split, if needed (bus rate): _commanded()
-        self._w_cmd = W[6:]  # what it commands at its grasp: _disturbance
-        return W[:6]
-
     @property
     def wrench_meas(self) -> np.ndarray:
         """(6,) the grasp wrench on the load this robot's wrist sensor measures (this cycle's
@@ -512,6 +501,7 @@ class RobotAgent:
             self._on_grasp(q, t)
         self._watchdog(t)
         task = self.task
+        ft_force, ft_torque = self.tare.reading(ft_force, ft_torque, grasped)
         # the wrist sensor's reading with the flange's rotation known now (the last cycle's):
         # rotated into world axes only when needed (wrench_meas)
         self._wrist, self._w = (ft_force, ft_torque, task.R_flange), None
@@ -550,7 +540,12 @@ class RobotAgent:
         # cost ~10 µs a cycle)
         task.x_d, task.R_d, task.v_d, task.a_d = x_d, R_d, v_d, a_d
         task.command = None
+        sp = self._wrenches  # the split's inputs for this cycle
+        sp.gain[0] = self.load_gain
+        sp.tensions, sp.moments = self._t_cmd, self._m_cmd
         tau = self._observed(q, v, self.ctl.compute(q, v))
+        self._rhs = (task.R, sp.b)  # every robot's split, if needed (bus rate): _commanded()
+        self._w_cmd = sp.W[6:]  # what it commands at its grasp: _disturbance
         if self.reference is not None and self.mode == MODE_CARRY and self.load_gain >= 1.0 \
                 and self.mission.gains.ki_pos > 0.0:  # (the leader on a path)
             ki = self.mission.gains.ki_pos  # (the error to the uncorrected reference)
@@ -585,10 +580,8 @@ class RobotAgent:
         obs = self.observer
         if obs is None:
             return tau
-        lim = self.model.limits.tau
-        tau = np.clip(obs.torque(self.ctl.data, v, tau, self.wrench_meas, "flange"), -lim, lim)
-        obs.remember(self.ctl.data, v, tau, "flange")
-        return tau
+        return obs.observe(self.ctl.data, v, tau, self.wrench_meas, "flange",
+                           self.model.limits.tau)
 
     def _on_grasp(self, q, t: float) -> None:
         p_f, R_f = self.model.frame_pose(q, "flange")
@@ -597,8 +590,7 @@ class RobotAgent:
         self.task.set_grasp(grasp)
         self._own = self.share.own_map(self.index, -grasp.R.T @ grasp.p)  # flange − O, load axes
         # rows at O (the task's wrench), then about the grasp (the disturbance's reference)
-        self._wrenches = SplitWrenches(self.share, np.vstack(
-            (self._own, self.share.own_map(self.index, np.zeros(3)))))
+        self._wrenches.rows = np.vstack((self._own, self.share.own_map(self.index, np.zeros(3))))
         self.t_grasp = t
         self.mode = MODE_CARRY if self.fault is None else MODE_STOPPED
         self.stop_ref = (t, m.object_pos.copy(), m.object_R.copy(), np.zeros(6),

@@ -19,18 +19,17 @@ on the load), and measures internal forces from grasp wrenches.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 import pinocchio as pin
 
+from opspace import backend
 from opspace._math import cross3, skew
-from opspace._validate import finite_array, finite_vector
+from opspace._validate import HeldArray, finite_array, finite_vector
 from opspace.cooperation.augmented import RigidLoad, object_point_jacobian
 from opspace.cooperation.virtual_linkage import VirtualLinkage
 from opspace.errors import ConfigError
 from opspace.model import RobotData
-from opspace.tasks.base import Task, gains
+from opspace.tasks.base import Task, gain, gains
 
 
 class GraspFrame:
@@ -54,37 +53,79 @@ class ObjectTask(Task):
     """Level-1 task of one robot holding the load: the load's pose at O through its own grasp.
 
     ``F* = ẍ_d − k_p e − k_v (ẋ − ẋ_d)`` with ``e = [p_O − p_d; log(R_O R_dᵀ)]`` from the robot's
-    own estimate of the load (``error``), unless :meth:`set_command` gives ``F*`` (a central
+    own estimate of the load (``error``), unless :attr:`command` gives ``F*`` (a central
     controller: ``error`` is then its error, from the team's estimate).
-    ``wrench``: the grasp wrench (6,) at O added to ``F`` — fixed by :meth:`set_wrench` or
-    computed after ``F*`` by ``wrench_fn(task) -> (6,)``.
+    ``wrench``: the grasp wrench (6,) at O added to ``F`` — fixed by :meth:`set_wrench`, or, with
+    a ``split`` (:class:`SplitWrenches`, whose first six rows are this robot's grasp wrench at O),
+    computed after ``F*`` from the load's dynamics: ``split.update(R, twist, F*)``.
+
+    Its compiled form (``opspace.backend.spec.ObjectSpec``) views the arrays below (targets,
+    gains, outputs and the split's): they are kept for good, assignments copy into them. Set
+    ``split`` before the controller's first cycle (the kernel's plan is made then).
     """
 
     dim = 6
+    x_d = HeldArray((3,))  # m
+    R_d = HeldArray((3, 3))
+    v_d = HeldArray((6,))  # [m/s; rad/s]
+    a_d = HeldArray((6,))  # [m/s²; rad/s²]
+    error = HeldArray((6,))  # m, rad
+    F_star = HeldArray((6,))  # m/s², rad/s²
+    wrench = HeldArray((6,))  # N, N·m at O
+    F_command = HeldArray((6,))  # a commander's F* (when ``command`` is set)
+    # the robot's estimate of the load at the last compute
+    x = HeldArray((3,))
+    R = HeldArray((3, 3))
+    twist = HeldArray((6,))
+    p_flange = HeldArray((3,))
+    R_flange = HeldArray((3, 3))
+    # the robot's operational space at O at the last compute (blend_force): Λ_i, F
+    Lambda = HeldArray((6, 6))
+    force = HeldArray((6,))
+    grasp_p = HeldArray((3,))  # the grasp (GraspFrame) as the kernel views it
+    grasp_R = HeldArray((3, 3))
+    kp_pos = gain(0, "position stiffness (1/s²)")
+    kv_pos = gain(1, "position damping (1/s)")
+    kp_rot = gain(2, "orientation stiffness (1/s²)")
+    kv_rot = gain(3, "orientation damping (1/s)")
 
     def __init__(self, frame: str = "flange", kp_pos: float = 64.0, kp_rot: float = 64.0,
                  kv_pos: float | None = None, kv_rot: float | None = None,
-                 name: str = "object"):
+                 name: str = "object", split: SplitWrenches | None = None):
         self.frame, self.name = frame, name
-        self.kp_pos, self.kv_pos = gains(kp_pos, kv_pos, f"{name}.position")
-        self.kp_rot, self.kv_rot = gains(kp_rot, kv_rot, f"{name}.orientation")
-        self.grasp = GraspFrame()
+        self.gains = np.array(gains(kp_pos, kv_pos, f"{name}.position")
+                              + gains(kp_rot, kv_rot, f"{name}.orientation"))
+        self.set_grasp(GraspFrame())
         self.x_d, self.R_d = np.zeros(3), np.eye(3)
         self.v_d, self.a_d = np.zeros(6), np.zeros(6)
         self.error = np.zeros(6)
         self.F_star = np.zeros(6)
         self.wrench = np.zeros(6)
-        self.wrench_fn: Callable[[ObjectTask], np.ndarray] | None = None
-        self.command: np.ndarray | None = None  # a commander's F* (set_command), else None
+        self.F_command = np.zeros(6)
+        self._commanding = np.zeros(1)  # 1: F_command is F* (a commander's), 0: own servo
+        self.split = split
         self._fid: int | None = None
-        # the robot's estimate of the load at the last compute
         self.x, self.R, self.twist = np.zeros(3), np.eye(3), np.zeros(6)
         self.p_flange, self.R_flange = np.zeros(3), np.eye(3)
-        # the robot's operational space at O at the last compute (blend_force): Λ_i, F
         self.Lambda, self.force = np.zeros((6, 6)), np.zeros(6)
+
+    @property
+    def command(self) -> np.ndarray | None:
+        """A commander's ``F*`` (6,) (m/s², rad/s²), or None (the robot's own servo). Assigning
+        is the trusted servo-loop path (finite check only); :meth:`set_command` validates."""
+        return self.F_command if self._commanding[0] else None
+
+    @command.setter
+    def command(self, F_star) -> None:
+        if F_star is None:
+            self._commanding[0] = 0.0
+        else:
+            self.F_command = F_star
+            self._commanding[0] = 1.0
 
     def set_grasp(self, grasp: GraspFrame) -> None:
         self.grasp = grasp
+        self.grasp_p, self.grasp_R = grasp.p, grasp.R
 
     def set_target(self, x_d, R_d, v_d=None, a_d=None) -> None:
         """Desired load pose, twist [v; ω] and acceleration [a; α] (world, SI)."""
@@ -104,36 +145,39 @@ class ObjectTask(Task):
     def set_wrench(self, w) -> None:
         self.wrench = finite_vector(w, 6, f"{self.name}.wrench")
 
-    def estimate(self, data: RobotData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The load's pose and twist from this robot's kinematics (``data`` updated)."""
+    def _frame_id(self, data: RobotData) -> int:
         if self._fid is None:
             self._fid = data.model.frame_id(self.frame)
-        p_f, R_f = data.frame_pose(self._fid)
+        return self._fid
+
+    def estimate(self, data: RobotData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The load's pose and twist from this robot's kinematics (``data`` updated)."""
+        fid = self._frame_id(data)
+        p_f, R_f = data.frame_pose(fid)
         x, R = self.grasp.object_pose(p_f, R_f)
-        tw = data.jacobian(self._fid) @ data.v
+        tw = data.jacobian(fid) @ data.v
         v = tw[:3] + cross3(tw[3:], x - p_f)
         return x, R, np.concatenate([v, tw[3:]])
 
     def compute(self, data: RobotData):
-        if self._fid is None:
-            self._fid = data.model.frame_id(self.frame)
-        fid, v = self._fid, data.v
+        fid, v = self._frame_id(data), data.v
         J = data.jacobian(fid)
         p_f, R_f = data.frame_pose(fid)
-        self.p_flange, self.R_flange = p_f.copy(), R_f.copy()
-        r = R_f @ self.grasp.p  # flange → O, world axes (m)
-        x, R = p_f + r, R_f @ self.grasp.R
+        self.p_flange, self.R_flange = p_f, R_f
+        r = R_f @ self.grasp_p  # flange → O, world axes (m)
+        x, R = p_f + r, R_f @ self.grasp_R
         omega = J[3:] @ v
         Jo, a = object_point_jacobian(J, data.frame_Jdot_v(fid), r, omega)
         twist = Jo @ v
         self.x, self.R, self.twist = x, R, twist
-        if self.command is not None:  # the commander's F* (and its error: set_command)
-            F = self.command
+        if self._commanding[0]:  # the commander's F* (and its error: set_command)
+            F = self.F_command
         else:  # F* = a_d − k_p e − k_v (ẋ − ẋ_d), per block
-            e = self.error = np.empty(6)
+            e = np.empty(6)
             e[:3] = x - self.x_d
             e[3:] = pin.log3(R @ self.R_d.T)
-            kp, kr, kvp, kvr = self.kp_pos, self.kp_rot, self.kv_pos, self.kv_rot
+            self.error = e
+            kp, kvp, kr, kvr = self.gains
             F = self.a_d - np.array([kp, kp, kp, kr, kr, kr]) * e \
                 - np.array([kvp, kvp, kvp, kvr, kvr, kvr]) * (twist - self.v_d)
         self.F_star = F
@@ -144,9 +188,20 @@ class ObjectTask(Task):
         (``Lambda``, at O) and ``F`` (``force``) of this cycle: the robot's share of the
         augmented object, ``μ_i + p_i = F − Λ_i F*`` (:meth:`AugmentedObject.from_tasks`)."""
         self.Lambda, self.force = Lambda, F
-        if self.wrench_fn is not None:
-            self.wrench = self.wrench_fn(self)
+        if self.split is not None:
+            self.wrench = self.split.update(self.R, self.twist, self.F_star)[:6]
         return F + self.wrench
+
+    def compiled(self, data: RobotData):
+        sp = self.split
+        split = (None, 0.0, None, None, None, None, None, None, None) if sp is None else \
+            (sp.rows, sp.share.load.mass, sp.share.load.inertia, sp.share.p_L, sp.gain,
+             sp.tensions, sp.moments, sp.b, sp.W)
+        return backend.spec.ObjectSpec(
+            self.name, self._frame_id(data), self.grasp_p, self.grasp_R, self.x_d, self.R_d,
+            self.v_d, self.a_d, self.gains, self._commanding, self.F_command, self.error,
+            self.F_star, self.x, self.R, self.twist, self.p_flange, self.R_flange, self.Lambda,
+            self.force, self.wrench, *split)
 
 
 def wrench_to_point(w_grasp, p_grasp, p_to) -> np.ndarray:
@@ -183,7 +238,7 @@ class LoadShare:
         order = np.concatenate([np.r_[3 * i:3 * i + 3, 3 * n + 3 * i:3 * n + 3 * i + 3]
                                 for i in range(n)])
         self._G_int = np.array(self.linkage.G[6:])[:, order]
-        self._p_L = -load.mass * load.gravity  # p_L = −m g (N, world axes): holds up the load
+        self.p_L = -load.mass * load.gravity  # p_L = −m g (N, world axes): holds up the load
 
     def rhs(self, R, twist, F_star, gain, tensions, internal_moments=None) -> np.ndarray:
         """The right-hand side ``b = [F; M; t; m_int]`` (load axes) of the split, for the load's
@@ -198,7 +253,7 @@ class LoadShare:
         load = self.load
         alpha_b, omega_b = R.T @ F_star[3:], R.T @ twist[3:]
         b = np.empty(6 + self.n_members + self.n_moments)
-        b[:3] = gain * (R.T @ (load.mass * F_star[:3] + self._p_L))
+        b[:3] = gain * (R.T @ (load.mass * F_star[:3] + self.p_L))
         b[3:6] = gain * (load.inertia @ alpha_b + cross3(omega_b, load.inertia @ omega_b))
         b[6:6 + self.n_members] = tensions
         b[6 + self.n_members:] = 0.0 if internal_moments is None else internal_moments
@@ -256,16 +311,44 @@ class SplitWrenches:
     :meth:`LoadShare.rhs` and ``W`` every 3-row block of ``rows @ b`` rotated by the load's
     ``R`` into world axes (N, N·m). ``rows`` (3 k × len(b)): e.g. one robot's
     :meth:`LoadShare.own_map` (its grasp wrench at O), or a centralized controller's maps of
-    every robot stacked."""
+    every robot stacked.
+
+    Its inputs ``gain`` (1,), ``tensions`` (N), ``moments`` (N·m, load axes) and ``rows`` and
+    its outputs ``b``, ``W`` are arrays kept for good (an :class:`ObjectTask`'s compiled form
+    views them): set them by assignment (copied in), then :meth:`update`."""
+
+    rows = HeldArray()
+    gain = HeldArray((1,))
+    tensions = HeldArray()
+    moments = HeldArray()
+    b = HeldArray()
+    W = HeldArray()
 
     def __init__(self, share: LoadShare, rows):
         self.share = share
         self.rows = finite_array(rows, (np.shape(rows)[0], 6 + share.n_members + share.n_moments),
                                  "rows")
+        self.gain = np.zeros(1)
+        self.tensions, self.moments = np.zeros(share.n_members), np.zeros(share.n_moments)
+        self.b = np.zeros(self.rows.shape[1])
+        self.W = np.zeros(self.rows.shape[0])
+
+    def update(self, R, twist, F_star) -> np.ndarray:
+        """``W`` (3 k,) for the load's orientation ``R``, twist and ``F*`` with the inputs held
+        (``b`` kept too)."""
+        self.b = self.share.rhs(R, twist, F_star, self.gain[0], self.tensions, self.moments)
+        self.W = ((self.rows @ self.b).reshape(-1, 3) @ R.T).ravel()
+        return self.W
 
     def __call__(self, R, twist, F_star, gain: float, tensions, internal_moments):
-        b = self.share.rhs(R, twist, F_star, gain, tensions, internal_moments)
-        return b, ((self.rows @ b).reshape(-1, 3) @ R.T).ravel()
+        """``(b, W)`` with these inputs (held for the next :meth:`update` too)."""
+        self.gain[0] = gain
+        self.tensions = tensions
+        if internal_moments is None:
+            self.moments[:] = 0.0
+        else:
+            self.moments = internal_moments
+        return self.b, self.update(R, twist, F_star)
 
 
 def check_gain(x: float, name: str, lo: float = 0.0) -> float:

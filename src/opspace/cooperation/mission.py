@@ -50,10 +50,14 @@ class CarryGains:
     #: (:class:`~opspace.cooperation.observer.DisturbanceObserver`): the torques its model does
     #: not explain (links heavier than modelled), from its motion and wrist sensor, cancelled
     k_observer: float = 30.0
+    #: s (0: off): each robot tares its wrist force/torque sensor on the mean of its readings
+    #: over this long before its gripper closes (nothing held: the reading is the sensor's
+    #: bias), and subtracts that from every later reading
+    tare_time: float = 0.05
 
     def __post_init__(self):
         for name in ("kp_pos", "kp_rot", "kv_pos", "kv_rot", "kf", "ki", "k_base", "k_arm",
-                     "kv_posture", "ki_pos", "k_observer"):
+                     "kv_posture", "ki_pos", "k_observer", "tare_time"):
             if getattr(self, name) is not None:  # kv None: critical damping
                 number(getattr(self, name), f"CarryGains.{name}", 0.0)
 

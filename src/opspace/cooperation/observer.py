@@ -24,11 +24,17 @@ import numpy as np
 
 from opspace._validate import number
 
-__all__ = ["DisturbanceObserver"]
+__all__ = ["DisturbanceObserver", "WristTare", "observer_for"]
+
+#: the disturbance observer's estimate stays within this fraction of each torque limit
+OBSERVER_LIMIT = 0.3
 
 
 class DisturbanceObserver:
-    """``d̂`` of the module docstring for one robot (``nv`` joints, servo period ``dt`` s)."""
+    """``d̂`` of the module docstring for one robot (``nv`` joints, servo period ``dt`` s).
+
+    What the next period's residual needs (``A``, ``b + g``, ``J_f``, ``Γ``, ``q̇`` of this one)
+    is copied into buffers allocated once."""
 
     def __init__(self, nv: int, bandwidth: float, dt: float, limit):
         self.w_dt = min(number(bandwidth, "observer bandwidth (1/s)", 0.0, lo_open=True)
@@ -36,26 +42,82 @@ class DisturbanceObserver:
         self.dt = dt
         self.limit = np.broadcast_to(np.asarray(limit, float), (nv,)).copy()
         self.d = np.zeros(nv)
-        self._prev = None  # (A, b + g, J_f, Γ, q̇) of the last period
+        # (A, b + g, J_f, Γ, q̇) of the last period, and whether they are set
+        self._A, self._nle, self._J = np.zeros((nv, nv)), np.zeros(nv), np.zeros((6, nv))
+        self._tau, self._v = np.zeros(nv), np.zeros(nv)
+        self._r = np.zeros(nv)
+        self._held = False
 
-    def torque(self, data, v, tau_ctl, wrench, frame: str) -> np.ndarray:
-        """``Γ_ctl − d̂`` for this period: ``data`` the controller's RobotData at this state (its
-        ``A``, ``b + g`` and ``frame``'s Jacobian), ``v`` (nv,) the joint velocities, ``wrench``
+    def torque(self, data, v, tau_ctl, wrench, frame: str) -> np.ndarray:  # noqa: ARG002
+        """``Γ_ctl − d̂`` for this period: ``v`` (nv,) the joint velocities, ``wrench``
         (6,) the sensor's reading now (world axes, N, N·m), within ``±limit`` of ``Γ_ctl``
-        clipped to the torque limits by the caller."""
-        if self._prev is not None:
-            A, nle, J, tau, v0 = self._prev
-            r = A @ ((v - v0) / self.dt) + nle - tau + J.T @ wrench
+        clipped to the torque limits by the caller (``data``, ``frame``: as :meth:`remember`)."""
+        if self._held:
+            r = self._r
+            np.subtract(v, self._v, out=r)
+            r /= self.dt
+            r = self._A @ r + self._nle - self._tau + self._J.T @ wrench
             self.d += self.w_dt * (r - self.d)
             np.clip(self.d, -self.limit, self.limit, out=self.d)
         return tau_ctl - self.d
 
     def remember(self, data, v, tau, frame: str) -> None:
         """Keep what the next period's residual needs: this state's A, b + g, the Jacobian of
-        ``frame``, and the torques ``tau`` (nv,) actually commanded."""
-        self._prev = (data.M.copy(), data.nle.copy(), data.jacobian(frame).copy(),
-                      np.array(tau, float), np.array(v, float))
+        ``frame`` (``data``: the controller's RobotData at this state), and the torques ``tau``
+        (nv,) actually commanded."""
+        np.copyto(self._A, data.M)
+        np.copyto(self._nle, data.nle)
+        np.copyto(self._J, data.jacobian(frame))
+        np.copyto(self._tau, tau)
+        np.copyto(self._v, v)
+        self._held = True
+
+    def observe(self, data, v, tau_ctl, wrench, frame: str, tau_limit) -> np.ndarray:
+        """The torques to command this period: :meth:`torque` clipped to ``±tau_limit``,
+        remembered for the next period's residual (:meth:`remember`)."""
+        tau = np.clip(self.torque(data, v, tau_ctl, wrench, frame), -tau_limit, tau_limit)
+        self.remember(data, v, tau, frame)
+        return tau
 
     def reset(self) -> None:
         self.d[:] = 0.0
-        self._prev = None
+        self._held = False
+
+
+class WristTare:
+    """A wrist force/torque sensor's tare: while nothing is held its reading is its bias, so the
+    mean ``b`` of its last ``n`` readings before the gripper closes is subtracted from every
+    later one, ``[f; m] − b`` (sensor axes, N, N·m). A bias that drifts after the tare stays
+    (with two sensors on one rigid load, the part of a bias that squeezes the load cannot be
+    told from a squeeze: only a tare with nothing held measures it)."""
+
+    def __init__(self, n: int):
+        self._ring = np.zeros((max(int(n), 0), 6))
+        self._n = 0  # readings kept so far
+        self.bias = np.zeros(6)
+        self.tared = False
+
+    def reading(self, ft_force, ft_torque, holding: bool):
+        """The reading ``(f, m)`` less the bias: with ``holding`` False it is kept for the tare
+        (and returned as is); the first ``holding`` True takes the tare."""
+        ring = self._ring
+        if not holding:
+            if len(ring) and not self.tared:
+                ring[self._n % len(ring), :3], ring[self._n % len(ring), 3:] = ft_force, ft_torque
+                self._n += 1
+            return ft_force, ft_torque
+        if not self.tared:
+            self.tared = True
+            if self._n:
+                self.bias = ring[:min(self._n, len(ring))].mean(axis=0)
+        if not self._n:
+            return ft_force, ft_torque
+        return ft_force - self.bias[:3], ft_torque - self.bias[3:]
+
+
+def observer_for(model, gains, dt: float) -> DisturbanceObserver | None:
+    """A carrying robot's observer (``gains``: its CarryGains, ``k_observer`` the bandwidth;
+    None when 0), its estimate within OBSERVER_LIMIT of each of ``model``'s torque limits."""
+    if gains.k_observer <= 0.0:
+        return None
+    return DisturbanceObserver(model.nv, gains.k_observer, dt, OBSERVER_LIMIT * model.limits.tau)

@@ -170,6 +170,10 @@ class LocalTeam:
     def faults(self) -> list:
         return [(a.fault, a.t_fault) for a in self.agents]
 
+    def reflexes(self) -> list:
+        """Per robot, what its reflexes did (``Reflexes.metrics``)."""
+        return [a.reflexes.metrics() for a in self.agents]
+
     def cmd_age(self) -> float:
         """Age (s) of the newest command sample the followers hold (made by the leader)."""
         ages = [a.t - (a.cmd.t - a.playout) for a in self.agents
@@ -437,12 +441,15 @@ def compute_metrics(log, mission, scene, variant, team, grip, model, *, killed_a
         "command_age_ms_max": float(log["cmd_age_ms"].max()),
         "final_object_speed_mps": float(log["obj_speed"][-1]),
     }
-    if hasattr(team, "agents"):  # in-process robots: what each one's reflexes did
-        rf = [a.reflexes.metrics() for a in team.agents]
-        m.update(protective_stops=sum(r["protective_stops"] for r in rf),
-                 torque_rate_limited_steps=sum(r["torque_rate_limited_steps"] for r in rf),
-                 reflex_events=[f"robot {k}: {e}" for k, r in enumerate(rf)
+    if hasattr(team, "reflexes"):  # what each robot's reflexes did (in-process or its process)
+        rf = team.reflexes()
+        got = [r for r in rf if r is not None]
+        m.update(protective_stops=sum(r["protective_stops"] for r in got),
+                 torque_rate_limited_steps=sum(r["torque_rate_limited_steps"] for r in got),
+                 reflex_events=[f"robot {k}: {e}" for k, r in enumerate(rf) if r is not None
                                 for e in r["reflex_events"]])
+        if len(got) < len(rf):  # a robot process killed before it reported
+            m["reflexes_unreported_robots"] = [k for k, r in enumerate(rf) if r is None]
     if hasattr(team, "scheduling"):  # robot processes (Zenoh): SCHED_FIFO when permitted
         m["robot_scheduling"] = team.scheduling()
     if variant.mode == "decentralized":

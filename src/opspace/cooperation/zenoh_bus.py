@@ -401,8 +401,8 @@ def robot_main(argv=None) -> int:
             "sent": s.sent, "delivered": s.delivered, "dropped": s.dropped,
             "malformed": s.malformed, "out_of_order": s.out_of_order,
             "latencies_ms": s.latencies_ms, "fault": agent.fault, "t_fault": agent.t_fault,
-            "scheduling": scheduling,
-        }).encode())
+            "scheduling": scheduling, "reflexes": agent.reflexes.metrics(),
+        }, default=float).encode())
         time.sleep(0.05)
     except BusError:
         code = 3
@@ -535,6 +535,11 @@ class ZenohTeam:
     def scheduling(self) -> list:
         """Per robot process, the scheduling it got (:func:`request_realtime`; None: no report)."""
         return [self.robot_stats.get(k, {}).get("scheduling") for k in range(self.n)]
+
+    def reflexes(self) -> list:
+        """Per robot process, what its reflexes did (``Reflexes.metrics``, reported when the
+        process ends; None for a process killed before it could report)."""
+        return [self.robot_stats.get(k, {}).get("reflexes") for k in range(self.n)]
 
     def stats(self) -> BusStats:
         s = BusStats()
