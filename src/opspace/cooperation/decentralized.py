@@ -264,7 +264,10 @@ class RobotAgent:
         self.fault: str | None = None
         self.t_fault: float | None = None
         self.stop_ref = None
-        self._wrist = (np.zeros(3), np.zeros(3), np.eye(3))  # wrist reading, flange rotation
+        # wrist reading (sensor axes) and the flange's rotation of the last cycle (a copy: the
+        # task's R_flange is rewritten by this cycle's compute)
+        self._wrist = (np.zeros(3), np.zeros(3), np.eye(3))
+        self._R_flange = np.eye(3)
         #: the wrist sensor's tare (CarryGains.tare_time) before the gripper closes
         self.tare = WristTare(round(mission.gains.tare_time / dt))
         self._w = None  # its wrench in world axes (wrench_meas), this cycle
@@ -504,7 +507,8 @@ class RobotAgent:
         ft_force, ft_torque = self.tare.reading(ft_force, ft_torque, grasped)
         # the wrist sensor's reading with the flange's rotation known now (the last cycle's):
         # rotated into world axes only when needed (wrench_meas)
-        self._wrist, self._w = (ft_force, ft_torque, task.R_flange), None
+        np.copyto(self._R_flange, task.R_flange)
+        self._wrist, self._w = (ft_force, ft_torque, self._R_flange), None
         if self.t_grasp is None:
             if self.hold is None:
                 self.hold = self.model.frame_pose(q, "flange")
@@ -536,13 +540,17 @@ class RobotAgent:
         else:
             x_d, R_d, v_d, a_d, self._t_cmd, self._m_cmd = self._stop_command(t)
         self._x_d, self.R_d = x_d, R_d
-        # (trusted values: made here or decoded from validated messages; set_target's checks
-        # cost ~10 µs a cycle)
-        task.x_d, task.R_d, task.v_d, task.a_d = x_d, R_d, v_d, a_d
+        # (trusted values: made here or decoded from validated messages, copied into the arrays
+        # the task's compiled form views; set_target's checks cost ~10 µs a cycle)
+        np.copyto(task.x_d, x_d)
+        np.copyto(task.R_d, R_d)
+        np.copyto(task.v_d, v_d)
+        np.copyto(task.a_d, a_d)
         task.command = None
         sp = self._wrenches  # the split's inputs for this cycle
         sp.gain[0] = self.load_gain
-        sp.tensions, sp.moments = self._t_cmd, self._m_cmd
+        np.copyto(sp.tensions, self._t_cmd)
+        np.copyto(sp.moments, self._m_cmd)
         tau = self._observed(q, v, self.ctl.compute(q, v))
         self._rhs = (task.R, sp.b)  # every robot's split, if needed (bus rate): _commanded()
         self._w_cmd = sp.W[6:]  # what it commands at its grasp: _disturbance

@@ -17,6 +17,7 @@ they were (a drive's safe stop), so the others must bring the load to rest again
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from math import sqrt
 
 import numpy as np
 import pinocchio as pin
@@ -272,6 +273,7 @@ class TeamSession:
         self.released_at = None
         self.i = 0
         self.last: dict = {}
+        self._object = plant.body_id("object")
 
     def step(self) -> None:
         plant, team, grip, mission, person = self.plant, self.team, self.grip, self.mission, \
@@ -302,26 +304,27 @@ class TeamSession:
             p.apply(tau)
         F_h = person.apply(t) if person is not None else np.zeros(3)
         # log this step (state before stepping)
-        x, R, tw = object_state(plant)
+        x, R, tw = object_state(plant, self._object)
         W = grip.wrenches()
         t_true, m_true = self.share.internal(R, W)
-        if ref is not None and team_grasp_time(team) is not None:
-            tg = team_grasp_time(team)
+        tg = team_grasp_time(team)
+        if ref is not None and tg is not None:
             x_d, R_d, _, _ = ref.sample(t - tg - mission.ramp_time)
         else:
             x_d, R_d = team_reference(team, mission)
         ramp = smoothstep((t - T_GRASP) / mission.ramp_time) if t >= T_GRASP else 0.0
         est = team.human_estimate() if hasattr(team, "human_estimate") else np.zeros(6)
-        self.last = dict(obj_pos=x, obj_ref=x_d, obj_err=np.linalg.norm(x - x_d),
-                         obj_rot_err=np.linalg.norm(pin.log3(R @ R_d.T)), tension=t_true,
+        e, e_rot = x - x_d, pin.log3(R @ R_d.T)
+        self.last = dict(obj_pos=x, obj_ref=x_d, obj_err=sqrt(e @ e),
+                         obj_rot_err=sqrt(e_rot @ e_rot), tension=t_true,
                          tension_d=ramp * mission.tensions,
-                         internal_moment=np.linalg.norm(m_true) if m_true.size else 0.0,
+                         internal_moment=sqrt(m_true @ m_true) if m_true.size else 0.0,
                          grasp_force=np.linalg.norm(W[:, :3], axis=1), human_force=F_h,
                          human_force_est=est[:3],
                          human_target=person.target if person else np.zeros(3),
                          handle_pos=person.handle_state()[0] if person else np.zeros(3),
                          cmd_age_ms=1e3 * team.cmd_age(), mode=team.modes(),
-                         obj_speed=np.linalg.norm(tw[:3]),
+                         obj_speed=sqrt(tw[:3] @ tw[:3]),
                          tau=np.array([p.plant.data.ctrl[p.act] for p in ports]),
                          eq_active=plant.data.eq_active, eq_data=plant.model.eq_data)
         self.rec.record(**self.last)

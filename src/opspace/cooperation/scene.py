@@ -247,11 +247,13 @@ class Grippers:
         return bool(slip.any())
 
 
-def object_state(plant: Plant) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def object_state(plant: Plant, body: int | None = None) -> tuple[np.ndarray, np.ndarray,
+                                                                 np.ndarray]:
     """The load's true pose and twist (plant ground truth, for metrics only): position (3,),
-    rotation (3 × 3), twist (6,) [linear of the centre of mass; angular], world axes."""
+    rotation (3 × 3), twist (6,) [linear of the centre of mass; angular], world axes.
+    ``body``: the load's body id (``plant.body_id("object")``, looked up when None)."""
     d = plant.data
-    b = plant.body_id("object")
+    b = plant.body_id("object") if body is None else body
     p = d.xpos[b].copy()
     R = d.xmat[b].reshape(3, 3).copy()
     jid = plant.model.body_jntadr[b]
