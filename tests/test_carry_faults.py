@@ -92,19 +92,20 @@ def test_carry_with_heavier_links_observer_keeps_the_error():
     """The carry's lift (the load raised 10 cm in 1 s) with the plant's platforms 20 % heavier
     than the controllers' model: with each robot's disturbance observer the load's error stays
     that of the right model (×1.5 at most); without it (k_observer = 0, the integral action
-    alone) it is several times larger."""
+    alone) it is several times larger. The centralized controller likewise."""
     from dataclasses import replace
 
     from opspace.cooperation import ChannelModel, carry_scene
     from opspace.cooperation.runner import Variant, run_variant
     from opspace.scenarios.carry import make_mission
 
-    def err(scale, k_observer=None):
+    def err(scale, k_observer=None, variant=None):
         mission = make_mission(carry_scene(2))
         if k_observer is not None:
             mission.gains = replace(mission.gains, k_observer=k_observer)
         m = run_variant(carry_scene(2, link_mass_scale=scale), mission,
-                        Variant("d", channel=ChannelModel(100, 0.010)), duration=1.6)["metrics"]
+                        variant or Variant("d", channel=ChannelModel(100, 0.010)),
+                        duration=1.6)["metrics"]
         assert not m["load_dropped"]
         return m["object_pos_rms_m"]
 
@@ -112,6 +113,35 @@ def test_carry_with_heavier_links_observer_keeps_the_error():
     nominal, heavy, heavy_off = err(1.0), err(F), err(F, 0.0)
     assert heavy <= 1.5 * nominal, (heavy, nominal)
     assert heavy_off > 3.0 * heavy, (heavy_off, heavy)
+    # the centralized controller, the same observer on each robot's torques: within 1.5× of
+    # the decentralized nominal too (the two controllers' nominal errors differ by ~3 %;
+    # without its observer it was 5.7× its own nominal over the whole carry)
+    c_heavy = err(F, variant=Variant("c", "centralized"))
+    assert c_heavy <= 1.5 * nominal, (c_heavy, nominal)
+
+
+def test_wrist_tare_removes_a_constant_bias_not_a_drift():
+    """A wrist sensor reading ``true + bias``: the tare (mean of the readings while nothing is
+    held) gives back the true reading once the gripper holds, exactly for a constant bias; a
+    bias that grows after the tare stays, by what it grew."""
+    from opspace.cooperation.observer import WristTare
+
+    rng = np.random.default_rng(3)
+    b = np.array([0.4, -1.1, 5.0, 0.02, 0.0, -0.03])
+    tare = WristTare(20)
+    for _ in range(50):  # nothing held: the reading is the bias (passed on as is)
+        f, m = tare.reading(b[:3].copy(), b[3:].copy(), False)
+        np.testing.assert_array_equal(np.concatenate((f, m)), b)
+    for _ in range(5):
+        w = rng.normal(size=6) * 20.0
+        f, m = tare.reading(w[:3] + b[:3], w[3:] + b[3:], True)
+        np.testing.assert_allclose(np.concatenate((f, m)), w, atol=1e-12)
+    np.testing.assert_allclose(tare.bias, b, atol=1e-15)
+    drift = WristTare(10)  # bias 5 + 2 t N along z (the fault campaign's), readings at 1 kHz
+    for i in range(200):
+        drift.reading(np.array([0.0, 0.0, 5.0 + 2e-3 * i]), np.zeros(3), False)
+    f, _ = drift.reading(np.array([0.0, 0.0, 5.0 + 2e-3 * 1200]), np.zeros(3), True)
+    assert f[2] == pytest.approx(2e-3 * (1200 - 194.5), abs=1e-9)  # grown since the tare's mean
 
 
 def test_a_carrying_robots_protective_stop_stops_the_team_safely():

@@ -69,7 +69,7 @@ _preferred: str | None = None  # set by use()
 
 #: The kernel's seam types, or None when it is not built: the compiled forms of tasks
 #: (``TaskSpec`` and its kinds ``FrameTaskSpec``, ``PointingSpec``, ``HybridSpec`` with its
-#: ``WristSensorSpec``) and of behaviours
+#: ``WristSensorSpec``, ``ObjectSpec``) and of behaviours
 #: (``BehaviourSpec``: ``NominalSpec``, ``LimitsSpec``, ``CoordinationSpec``,
 #: ``SelfCollisionSpec``, ``UprightSpec``, ``GazeSpec``), ``PostureSpec``, and the controller's
 #: ``TaskLevel`` and ``Plan``. A task's ``compiled(data)`` builds its spec from these.

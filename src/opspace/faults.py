@@ -5,10 +5,13 @@ Faults and what counts as survived:
 
 - bus **loss** (30 %), **latency + jitter** (50 ms + 20 ms), **load mass** ±20 % (the controller
   believes the nominal 8 kg), **wrist F/T bias and drift** (robot 2's force sensor reads
-  5 N + 2 N/s too much along its z axis): the two-robot carry (decentralized, 100 Hz, 10 ms)
-  keeps the load — not dropped, and carried on or stopped safely (with the mass off, also an
-  error at most 3× the nominal's: CarryGains.ki_pos); the figure is the load's error while
-  carried and its ratio to the nominal run's;
+  5 N + 2 N/s too much along its z axis; each robot tares its sensor before the grasp,
+  CarryGains.tare_time, so the drift since then remains), **link masses** +20 % (the
+  decentralized team, and the centralized controller against its own nominal run): the two-robot
+  carry (decentralized, 100 Hz, 10 ms unless said) keeps the load — not dropped, and carried on or
+  stopped safely (with the mass off, also an error at most 3× the nominal's: CarryGains.ki_pos,
+  CarryGains.k_observer); the figure is the load's error while carried and its ratio to the
+  nominal run's;
 - a **robot process killed** (in-process, its liveliness lost; and, with Zenoh installed, a
   robot process SIGKILLed from outside): the other stops the load safely; the figure is the
   time to detect it;
@@ -99,6 +102,12 @@ def _fault_carry(nominal: dict) -> list[dict]:
         rows.append(r)
     r = _carry_row("link masses +20 % (plant's platforms; controller: nominal model)",
                    _carry(link_mass_scale=1.2), nominal)
+    r["survived"] = r["survived"] and r["ratio_to_nominal"] <= MODEL_ERROR_RATIO
+    r["figure"] += f"; goal ≤ {MODEL_ERROR_RATIO:g}× nominal"
+    rows.append(r)
+    central = Variant("centralized", "centralized")
+    r = _carry_row("link masses +20 %, centralized controller (ratio to its nominal run)",
+                   _carry(central, link_mass_scale=1.2), _carry(central))
     r["survived"] = r["survived"] and r["ratio_to_nominal"] <= MODEL_ERROR_RATIO
     r["figure"] += f"; goal ≤ {MODEL_ERROR_RATIO:g}× nominal"
     rows.append(r)
