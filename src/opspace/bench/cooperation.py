@@ -2,7 +2,8 @@
 bus round trip between two processes at 1 kHz.
 
 What is compared (the target: team cycle ≤ 3 × Σ the robots' own cycles — the robots'
-controller cycles are compiled, the team's object level, load split and messages are numpy):
+controller cycles are compiled, their ``ObjectTask`` with its share of the load split included;
+the centralized object level, the messages, command playout, observers and reflexes are numpy):
 
 - a robot's **own cycle** is what that robot computes alone, per servo step, for the same kind
   of task at its grasp: its whole-body controller (:func:`~opspace.recipes.
