@@ -15,7 +15,8 @@ from opspace import backend, robots
 from opspace.cooperation import ChannelModel, Mission, carry_scene
 from opspace.cooperation.runner import LocalTeam, TeamSession, Variant
 
-pytestmark = pytest.mark.skipif(not backend.available(), reason="the compiled kernel is not built")
+pytestmark = [pytest.mark.compiled,
+              pytest.mark.skipif(not backend.available(), reason="the compiled kernel is not built")]
 
 STEPS = 300  # grasp at 200, then 0.1 s of the ramp (the split and the observer at work)
 
