@@ -699,6 +699,56 @@ struct PointingSpec : TaskSpec
   }
 };
 
+// ---- block: the joint-space task (strips/execution.py ConfigurationTask; the strip's base)
+// Coordinates `index` (of both q and q̇, as the reference indexes them: joints with nq = nv):
+// J = S (rows of the identity), J̇ q̇ = 0, F* = q̈_d − k_p (q_i − q_d) − k_v (q̇_i − q̇_d)
+// (rad/s², m/s²) in the reference's order of operations; gains = [k_p, k_v]; error = q_i − q_d
+// is filled.
+struct ConfigurationSpec : TaskSpec
+{
+  std::vector<int64_t> index;
+  View q_d, qd_d, qdd_d, gains, error;
+
+  ConfigurationSpec(std::string name_, nb::handle index_, nb::handle q_d_, nb::handle qd_d_,
+                    nb::handle qdd_d_, nb::handle gains_, nb::handle error_)
+  : TaskSpec(std::move(name_))
+  , index(indices(index_, "index"))
+  , q_d(q_d_, "q_d", (Index)index.size())
+  , qd_d(qd_d_, "qd_d", (Index)index.size())
+  , qdd_d(qdd_d_, "qdd_d", (Index)index.size())
+  , gains(gains_, "gains", 2)
+  , error(error_, "error", (Index)index.size(), true)
+  {
+    if (index.empty())
+      throw std::invalid_argument("configuration task: no coordinates");
+  }
+
+  void check(const State & s) const override
+  {
+    for (const int64_t i : index)
+      if (i < 0 || i >= s.model().nq || i >= s.model().nv)
+        throw std::out_of_range("configuration task: coordinate index out of range");
+  }
+
+  void evaluate(State & s, RowMat & J, Vec & jdv, Vec & F) const override
+  {
+    const Index m = (Index)index.size();
+    const double kp = gains[0], kv = gains[1];
+    J.setZero(m, s.model().nv);
+    jdv.setZero(m);
+    F.resize(m);
+    for (Index r = 0; r < m; ++r)
+    {
+      const Index i = (Index)index[(size_t)r];
+      const double e = s.q()[i] - q_d[r];
+      error.p[r] = e;
+      J(r, i) = 1.0;
+      F[r] = (qdd_d[r] - kp * e) - kv * (s.v()[i] - qd_d[r]);
+    }
+  }
+};
+// ---- end of block: the joint-space task
+
 // The wrist force/torque sensor of a hybrid task (tasks/force.py WristForceSensor.update): with
 // the tool's weight m g (N) and centre of mass c (sensor axes, m) copied, its bias, filter state
 // w, last compensated reading, tare sum and counts [initialised, tare left, tare n] viewed:
@@ -1948,6 +1998,12 @@ NB_MODULE(_kernel, m)
          nb::arg("name"), nb::arg("frame"), nb::arg("axis"), nb::arg("point"),
          nb::arg("velocity"), nb::arg("direction"), nb::arg("aim"), nb::arg("gains"),
          nb::arg("error"), nb::arg("angle"));
+  nb::class_<ConfigurationSpec, TaskSpec>(m, "ConfigurationSpec",
+                                          "a joint-space task (the strip's base coordinates)")
+    .def(nb::init<std::string, nb::handle, nb::handle, nb::handle, nb::handle, nb::handle,
+                  nb::handle>(),
+         nb::arg("name"), nb::arg("index"), nb::arg("q_d"), nb::arg("qd_d"), nb::arg("qdd_d"),
+         nb::arg("gains"), nb::arg("error"));
   nb::class_<WristSensorSpec>(m, "WristSensorSpec", "a wrist force/torque sensor's processing")
     .def(nb::init<double, double, nb::handle, nb::handle, nb::handle, nb::handle, nb::handle,
                   nb::handle>(),

@@ -128,6 +128,34 @@ def test_the_loop_runs_at_its_declared_rates(avoid_run):
     np.testing.assert_allclose(np.diff(sensed), 1.0 / sp.rates.perception, atol=1e-9)
 
 
+def test_a_protective_stop_resumes_once_clear():
+    """A kick of the wrist past its velocity limit (10 rad/s > 8) makes the reflexes stop the robot;
+    the executor holds (its reference follows the robot, the strip keeps updating) and, once the
+    robot has been at rest 0.2 s with the tracking error cleared, the stop resumes by itself and
+    the robot drives on along the strip — each step an event (reflexes and executor)."""
+    from opspace.safety import REST_SPEED, REST_TIME
+    from opspace.scenarios import avoid
+    from opspace.strips.scenario import AvoidanceSession
+
+    s = AvoidanceSession(avoid.spec(0), duration=2.6)
+    kick = int(round(1.0 / s.dt))
+    for i in range(s.steps):
+        if i == kick:
+            s.plant.data.qvel[s.port.vadr[8]] = 10.0  # joint6
+        s.step()
+    ev = {e.kind: e.time for e in s.reflexes.events if e.kind != "torque_rate_limited"}
+    assert list(ev) == ["velocity_limit", "resumed"]
+    assert [e.kind for e in s.executor.log.events] == ["protective_stop", "resumed"]
+    log = s.rec.log()
+    t, qvel = log["time"], log["qvel"][:, s.port.vadr]
+    rest = (t > ev["resumed"] - REST_TIME + 1e-9) & (t < ev["resumed"] - 1e-9)
+    assert np.abs(qvel[rest]).max() <= REST_SPEED  # it resumed from rest
+    at = np.flatnonzero(t >= ev["resumed"])[0]
+    assert log["base_err"][at] < 0.01  # the reference was at the robot: no jump
+    assert log["base_xy"][-1, 0] - log["base_xy"][at, 0] > 0.1  # and it drove on
+    assert s.metrics()["protective_stop"] is False and log["contact"].max() == 0
+
+
 def test_rates_must_divide_the_servo_rate():
     from opspace.strips.scenario import Rates
 

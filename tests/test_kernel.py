@@ -539,6 +539,35 @@ def test_targets_gains_and_outputs_are_the_tasks_own_arrays():
         pose.position.kp = -1.0
 
 
+def test_the_strip_base_task_compiled_form():
+    """The avoidance controller's joint-space base task (ConfigurationTask, the elastic strip's
+    base coordinates) runs from its compiled form (ConfigurationSpec), not as a Python part: the
+    same torques and error as its numpy compute at random states and targets; its error is
+    ``q_base − q_d`` of the state, and gain changes reach the kernel through its own array."""
+    import mujoco
+
+    from opspace.recipes import avoidance_controller
+    from opspace.strips.hull import protective_hull_from_mujoco
+    from opspace.strips.kinematics import BatchKinematics
+
+    ref, fast = pair(robots.stanford_platform_path())
+    kin = BatchKinematics(ref, protective_hull_from_mujoco(
+        mujoco.MjModel.from_xml_path(str(ref.mjcf_path))))
+    q0 = ref.neutral()
+    q0[3:] = Q_ARM
+    ctl, base, avoid, _ = avoidance_controller(ref, kin, q0)
+    ctl_fast = twin(ctl, fast)
+    rng = np.random.default_rng(14)
+    for kp in (100.0, 100.0, 30.0):
+        q, v = random_state(ref, rng, spread=0.5)
+        base.set_target(q[:3] + rng.normal(scale=0.1, size=3), rng.normal(size=3),
+                        rng.normal(size=3))
+        base.kp, base.kv = kp, 0.3 * kp
+        compare_cycles(ctl, ctl_fast, q, v, what=f"base kp={kp}")
+        close(base.error, q[:3] - base.q_d, 1e-12, "error = q − q_d")
+    assert not callable(ctl_fast.compiled_forms[0][0])  # the base level: its spec
+
+
 FLOATING_MJCF = """<mujoco model="floating">
   <worldbody>
     <body name="trunk" pos="0 0 1">

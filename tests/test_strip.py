@@ -382,6 +382,32 @@ def run_executor(ex, seconds):
     return np.array(v), states
 
 
+def test_the_reference_arrives_at_the_goal_and_says_so(model, kin):
+    """On a free straight strip (4 m of pure base translation: every control point moves the
+    base's distance) the reference follows the trapezoidal speed profile — accelerate at a to v,
+    cruise, brake at d — and arrives at the strip's end: state "done" and one "arrived" event at
+    t = v/(2a) + L/v + v/(2d), the reference within ARRIVAL_TOLERANCE of the goal and at rest,
+    never past it; it stays there."""
+    from opspace.strips.execution import ARRIVAL_TOLERANCE
+
+    strip = transport_strip(model, kin)
+    goal = strip.Q[-1].copy()
+    v, a, d = 1.0, 1.0, 2.0
+    free = Obstacles()
+    ex = StripExecutor(strip, lambda: free, speed=v, accel=a, decel=d, update_every=10)
+    L = float(np.linalg.norm(goal[:2] - strip.Q[0, :2]))
+    t_arrive = v / (2 * a) + L / v + v / (2 * d)
+    x = []
+    for _ in range(int((t_arrive + 0.3) / ex.dt)):
+        q_ref, qd_ref = ex.step()
+        x.append(q_ref[0])
+    arrived = [e for e in ex.log.events if e.kind == "arrived"]
+    assert len(arrived) == 1 and arrived[0].time == pytest.approx(t_arrive, abs=0.01)
+    assert ex.state == "done" and ex.v == 0.0 and not qd_ref.any()
+    assert np.abs(q_ref - goal).max() <= ARRIVAL_TOLERANCE
+    assert max(x) <= goal[0] + 1e-12  # never past the goal
+
+
 def test_path_in_collision_is_reported_and_never_driven(model, kin):
     strip = transport_strip(model, kin)
     obs = Obstacles(sphere_centres=[[0.0, 0.0, 0.5]], sphere_radii=[0.3])
@@ -630,3 +656,44 @@ def test_perception_learns_where_an_obstacle_turns_back():
     _, tlo, thi = seen[-1]
     assert hi - tol <= thi[0, 1] <= hi and lo <= tlo[0, 1] <= lo + tol
     assert not np.isfinite(tlo[0, [0, 2]]).any() and not np.isfinite(thi[0, [0, 2]]).any()
+
+
+def test_perception_reads_the_scene_as_the_checked_obstacles():
+    """Perception's obstacles (built without the constructor's checks) are those the checked
+    constructor makes of the scene's geoms — a sphere, a capsule (its axis the geom's z), a
+    turned box — with their velocities; the arrays are read-only, and a non-finite pose is a
+    StateError."""
+    from opspace.errors import StateError
+    from opspace.strips.perception import Perception
+
+    xml = """<mujoco><worldbody>
+      <body name="obstacle0" mocap="true" pos="0.4 0 0.5"><geom type="sphere" size="0.1"/></body>
+      <body name="person0" mocap="true" pos="1 1 0.9" euler="0.3 0 0">
+        <geom type="capsule" size="0.2 0.6"/></body>
+      <body name="walls" pos="0 -2 0.5" euler="0 0 0.4"><geom type="box" size="2 0.1 0.5"/></body>
+      </worldbody></mujoco>"""
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    per = Perception(m, obstacle_prefixes=("obstacle", "person", "walls"))
+    for i in range(3):
+        d.time = 0.06 * i
+        d.mocap_pos[0, 0] = 0.4 + 0.5 * d.time  # 0.5 m/s along x
+        mujoco.mj_kinematics(m, d)
+        o = per(d)
+    ax = d.geom_xmat[1].reshape(3, 3)[:, 2] * m.geom_size[1, 1]
+    ref = Obstacles(sphere_centres=d.geom_xpos[[0]], sphere_radii=m.geom_size[[0], 0],
+                    capsule_a=d.geom_xpos[[1]] - ax, capsule_b=d.geom_xpos[[1]] + ax,
+                    capsule_radii=m.geom_size[[1], 0], box_centres=d.geom_xpos[[2]],
+                    box_rotations=d.geom_xmat[[2]].reshape(1, 3, 3),
+                    box_half_sizes=m.geom_size[[2]], human=[False, True, False],
+                    velocity=[[0.5, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    for f in ("sphere_centres", "sphere_radii", "capsule_a", "capsule_b", "capsule_radii",
+              "box_centres", "box_rotations", "box_half_sizes", "human", "capsule_axis",
+              "capsule_inv_l2", "capsule_perp"):
+        np.testing.assert_array_equal(getattr(o, f), getattr(ref, f), err_msg=f)
+        assert not getattr(o, f).flags.writeable, f
+    np.testing.assert_allclose(o.velocity, ref.velocity, atol=1e-9)
+    d.mocap_pos[0, 0] = np.nan
+    mujoco.mj_kinematics(m, d)
+    with pytest.raises(StateError, match="not finite"):
+        per(d)

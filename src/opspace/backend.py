@@ -68,8 +68,8 @@ _env_off = os.environ.get("OPSPACE_KERNEL", "1").strip().lower() in ("0", "false
 _preferred: str | None = None  # set by use()
 
 #: The kernel's seam types, or None when it is not built: the compiled forms of tasks
-#: (``TaskSpec`` and its kinds ``FrameTaskSpec``, ``PointingSpec``, ``HybridSpec`` with its
-#: ``WristSensorSpec``) and of behaviours
+#: (``TaskSpec`` and its kinds ``FrameTaskSpec``, ``PointingSpec``, ``ConfigurationSpec``,
+#: ``HybridSpec`` with its ``WristSensorSpec``) and of behaviours
 #: (``BehaviourSpec``: ``NominalSpec``, ``LimitsSpec``, ``CoordinationSpec``,
 #: ``SelfCollisionSpec``, ``UprightSpec``, ``GazeSpec``), ``PostureSpec``, and the controller's
 #: ``TaskLevel`` and ``Plan``. A task's ``compiled(data)`` builds its spec from these.

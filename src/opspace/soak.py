@@ -41,7 +41,6 @@ __all__ = ["SOAKS", "soak", "carry_soak_path", "rss_mb", "main"]
 
 SOAKS = ("avoid-many", "carry")
 CYCLE_S = 10.0  # s: one back-and-forth of the carry soak's path
-ARRIVED = 0.005  # m: the strip's reference at rest this close to its end has arrived
 
 
 def rss_mb() -> float:
@@ -123,10 +122,7 @@ class _AvoidManySoak:
         s = self.s
         s.step()
         ex = s.executor
-        # arrived (the executor's reference stops ARRIVED short of the end, at rest, or is done):
-        # back to the other end
-        if ex.state == "done" or (ex.state == "drive" and ex.v == 0.0 and ex.time > 1.0
-                                  and ex.remaining() < ARRIVED):
+        if ex.state == "done":  # arrived (the executor's arrival): back to the other end
             self.laps += 1
             self.w["laps"] += 1
             self._turn()

@@ -32,25 +32,34 @@ times the same way and drives only if it has a schedule (else it stays stopped a
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+import pinocchio as pin
 
+from opspace import backend
 from opspace._validate import HeldArray, number
 from opspace.errors import ConfigError
 from opspace.model import RobotData, RobotModel
 from opspace.strips.geometry import Obstacles
 from opspace.strips.strip import ElasticStrip, StripStatus
 from opspace.strips.timing import Schedule, time_path
-from opspace.tasks.base import Task, gains
+from opspace.tasks.base import Task, gain, gains
 
 __all__ = ["SpeedSeparation", "StripExecutor", "ConfigurationTask", "JointPD", "STATES",
-           "ExecutionEvent", "Timing"]
+           "ExecutionEvent", "Timing", "ARRIVAL_TOLERANCE", "ARRIVAL_SPEED"]
 
-#: executor states, with the integer code logged
-STATES = {"drive": 0, "stopping": 1, "stopped": 2, "done": 3}
+#: executor states, with the integer code logged ("held": a reflex's protective stop holds the
+#: robot, :meth:`StripExecutor.protective_stop`)
+STATES = {"drive": 0, "stopping": 1, "stopped": 2, "done": 3, "held": 4}
+#: m, m/s: the reference has arrived (state "done", an ``arrived`` event) once it is this close to
+#: the strip's end, along the strip, and this slow
+ARRIVAL_TOLERANCE, ARRIVAL_SPEED = 1e-4, 1e-3
+#: m: the reference stops this far before a wait's point (a hold; never before the goal)
+HOLD_MARGIN = 0.002
 
 
 @dataclass(frozen=True)
@@ -136,18 +145,22 @@ class ExecutionEvent:
 class ConfigurationTask(Task):
     """Joint-space motion task on some coordinates: ``J = S`` (selection), ``J̇ q̇ = 0``,
     ``F* = q̈_d − k_p (q − q_d) − k_v (q̇ − q̇_d)`` (rad/s², m/s²). Used to track the strip's
-    base coordinates (transport) inside the whole-body controller."""
+    base coordinates (transport) inside the whole-body controller. Its compiled form
+    (``ConfigurationSpec``, kernel/kernel.cpp) evaluates this law from the task's own arrays
+    (targets, ``gains``, ``error``) inside the controller's cycle."""
 
     q_d = HeldArray()  # rad, m
     qd_d = HeldArray()  # rad/s, m/s
     qdd_d = HeldArray()  # rad/s², m/s²
+    kp = gain(0, "stiffness (1/s²)")
+    kv = gain(1, "damping (1/s)")
 
     def __init__(self, model: RobotModel, joints: list[str], kp: float = 100.0,
                  kv: float | None = None, name: str = "configuration"):
         self.index = np.array([model.dof_index(j) for j in joints], dtype=np.intp)
         self.dim = len(self.index)
         self.name = name
-        self.kp, self.kv = gains(kp, kv, name)
+        self.gains = np.array(gains(kp, kv, name))  # [k_p, k_v], viewed by the compiled form
         self.J = np.zeros((self.dim, model.nv))
         self.J[np.arange(self.dim), self.index] = 1.0
         self.q_d = self.qd_d = self.qdd_d = np.zeros(self.dim)
@@ -171,6 +184,10 @@ class ConfigurationTask(Task):
         F = self.qdd_d - self.kp * self.error - self.kv * (data.v[self.index] - self.qd_d)
         return self.J, self._zero, F
 
+    def compiled(self, data: RobotData):
+        return backend.spec.ConfigurationSpec(self.name, self.index.astype(np.int64), self.q_d,
+                                              self.qd_d, self.qdd_d, self.gains, self.error)
+
 
 class JointPD:
     """A simple joint-space servo with gravity compensation, for robots that only need to follow a
@@ -187,8 +204,6 @@ class JointPD:
 
     def compute(self, q, v, q_d, qd_d=None) -> np.ndarray:
         """``Γ`` (nv,) within the torque limits (a new array)."""
-        import pinocchio as pin
-
         g = pin.computeGeneralizedGravity(self.model.pin_model, self.data.pin_data, q)
         e, ev = self._e, self._ev
         np.multiply(self.kp, np.subtract(q_d, q, out=e), out=e)  # k_p (q_d − q)
@@ -267,6 +282,7 @@ class StripExecutor:
         self.holds: list[tuple[float, float]] = []  # (remaining length (m), release time (s))
         self.waits = 0  # schedules that wait
         self._next_timing = 0.0
+        self._state_before_hold = "drive"  # the state a protective stop interrupted
 
     # ------------------------------------------------------------------
     def remaining(self) -> float:
@@ -275,26 +291,32 @@ class StripExecutor:
 
     def step(self, q_measured=None) -> tuple[np.ndarray, np.ndarray]:
         """One servo cycle: maybe update the strip, advance the reference. Returns
-        (q_ref (nq,), q̇_ref (nv,)) for the controller."""
+        (q_ref (nq,), q̇_ref (nv,)) for the controller: :attr:`q_ref` and :attr:`qd_ref`, the
+        executor's own arrays, overwritten by the next cycle."""
         strip = self.strip
-        while self.holds and self.time >= self.holds[0][1]:
-            self.holds.pop(0)
-        holding = self.holding()
-        if self.tick % self.update_every == 0 and self.state != "done" and not holding \
+        if self.state == "held" and q_measured is not None:  # the reference is the robot
+            self._hold_at(q_measured)
+        holds = self.holds
+        while holds and self.time >= holds[0][1]:
+            holds.pop(0)
+        if self.tick % self.update_every == 0 and self.state != "done" \
+                and not (holds and self.remaining() <= holds[0][0] + 0.02) \
                 and (self.timing is None or self.time >= self.start_delay - 1e-9):
-            # (timing: the robot watches the obstacles' motion before its first decision)
+            # (not while holding; timing: the robot watches the obstacles' motion before its
+            # first decision)
             self._update(q_measured)
         if self.timing is not None and self.state == "drive" and self.time >= self._next_timing \
                 and self.time >= self.start_delay - 1e-9:
             self._time_strip()
         self.tick += 1
         self.time += self.dt
-        # speed target
-        target = 0.0 if self.state in ("stopping", "stopped") or self.time < self.start_delay \
-            else self.v_nom * self.scale
-        rem = self.remaining()
-        stop_at = self.holds[0][0] if self.holds else 0.0
-        target = min(target, float(np.sqrt(2.0 * self.decel * max(rem - stop_at - 0.002, 0.0))))
+        # speed target: v ≤ √(2 decel (s_remaining − s_hold − HOLD_MARGIN)), or to the goal
+        target = 0.0 if self.state in ("stopping", "stopped", "held") \
+            or self.time < self.start_delay else self.v_nom * self.scale
+        brake = float(self.seg.sum())
+        if self.holds:
+            brake = brake - self.holds[0][0] - HOLD_MARGIN
+        target = min(target, math.sqrt(2.0 * self.decel * brake) if brake > 0.0 else 0.0)
         if target > self.v:
             self.v = min(target, self.v + self.accel * self.dt)
         else:
@@ -306,30 +328,78 @@ class StripExecutor:
             self._replan()
         # advance q^0 along the strip by v dt
         step = self.v * self.dt
-        while step > 0.0 and strip.n >= 2 and self.seg.size:
-            L = self.seg[0]
+        seg = self.seg
+        while step > 0.0 and strip.n >= 2 and seg.size:
+            L = seg[0]
             if step < L:
                 strip.advance_start(step / L)
-                self.seg[0] = L - step
+                seg[0] = L - step
                 step = 0.0
             else:
                 step -= L
                 if strip.n <= 2:
                     strip.advance_start(1.0)
-                    self.seg = np.zeros(0)
+                    seg = self.seg = np.zeros(0)
                     break
                 strip.drop_first()
-                self.seg = self.seg[1:]
-        if strip.n >= 2 and self.seg.size and self.seg[0] > 1e-9:
-            self.qd_ref = self.v * (strip.Q[1] - strip.Q[0]) / (self.seg[0] + self.v * self.dt)
+                seg = self.seg = seg[1:]
+        Q, qd = strip.Q, self.qd_ref
+        if strip.n >= 2 and seg.size and seg[0] > 1e-9:  # q̇_ref = v (q^1 − q^0)/(L + v dt)
+            np.subtract(Q[1], Q[0], out=qd)
+            qd *= self.v
+            qd /= seg[0] + self.v * self.dt
         else:
-            self.qd_ref = np.zeros(strip.kin.nv)
-        if self.remaining() < 1e-4 and self.v < 1e-3 and self.state == "drive":
+            qd[:] = 0.0
+        if self.v < ARRIVAL_SPEED and self.state == "drive" \
+                and self.remaining() < ARRIVAL_TOLERANCE:
             self.state = "done"
             self.v = 0.0
-            self.qd_ref = np.zeros(strip.kin.nv)
-        self.q_ref = strip.Q[0].copy()
-        return self.q_ref, self.qd_ref
+            qd[:] = 0.0
+            self.log.events.append(ExecutionEvent(
+                self.time, "arrived", f"the reference is at the strip's end (within "
+                f"{ARRIVAL_TOLERANCE * 1e3:g} mm), at rest"))
+        self.q_ref[:] = Q[0]
+        return self.q_ref, qd
+
+    def protective_stop(self) -> None:
+        """A reflex (:class:`opspace.safety.Reflexes`) stopped the robot: the executor holds —
+        state ``"held"``, speed zero, its reference following the measured robot (the strip's
+        first configuration, its modified coordinates, at each :meth:`step`'s ``q_measured``),
+        so that the stop's tracking error clears — until :meth:`resume`. The strip keeps
+        updating. Recorded as a ``protective_stop`` event."""
+        if self.state == "held":
+            return
+        self._state_before_hold, self.state, self.v = self.state, "held", 0.0
+        self.qd_ref[:] = 0.0
+        self.log.events.append(ExecutionEvent(
+            self.time, "protective_stop", f"a reflex stopped the robot ({self._state_before_hold}"
+            f"): the reference holds at the robot"))
+
+    def resume(self) -> None:
+        """The protective stop has cleared: back to the state before it, from where the robot
+        stands, accelerating from rest (a ``resumed`` event)."""
+        if self.state != "held":
+            return
+        self.state = self._state_before_hold
+        self.seg = self.strip.segment_lengths()
+        self.log.events.append(ExecutionEvent(self.time, "resumed",
+                                              f"the protective stop cleared ({self.state})"))
+
+    def _hold_at(self, q) -> None:
+        """The strip's first configuration at the robot ``q`` (its modified coordinates), the
+        configurations the robot is past dropped (it is nearer the next one than they are)."""
+        strip = self.strip
+        q0 = strip.Q[0].copy()
+        act = strip.active if strip.active.shape == q0.shape else slice(None)
+        q0[act] = np.asarray(q, float)[act]
+        while strip.n > 2:
+            p = strip.kin.points(np.stack([q0, strip.Q[1], strip.Q[2]]))  # (3, P, 3)
+            if np.linalg.norm(p[0] - p[2], axis=1).max() >= \
+                    np.linalg.norm(p[1] - p[2], axis=1).max():
+                break
+            strip.drop_first()
+        strip.set_start(q0)
+        self.seg = strip.segment_lengths()
 
     def holding(self) -> bool:
         """At a wait's point (within 2 cm), its release time not yet come."""

@@ -234,6 +234,36 @@ class Obstacles:
         object.__setattr__(self, "capsule_inv_l2", _frozen(inv))
         object.__setattr__(self, "capsule_perp", _frozen(_perpendicular(ab)))
 
+    @classmethod
+    def trusted(cls, sphere_centres, sphere_radii, capsule_a, capsule_b, capsule_radii,
+                box_centres, box_rotations, box_half_sizes, human, velocity, turn_lo=None,
+                turn_hi=None) -> Obstacles:
+        """Obstacles from arrays their caller has checked — float64 (bool ``human``), the shapes
+        of the attributes above (empty groups as (0, 3), (0,), (0, 3, 3) arrays), finite (the
+        turning points: ±inf allowed), rotations proper — without the constructor's checks: a
+        sensor's per-period path (:class:`~opspace.strips.perception.Perception` reads them from
+        the simulator, checks their finiteness once). The arrays become read-only; the derived
+        capsule arrays are computed as the constructor does."""
+        o = object.__new__(cls)
+        set_ = object.__setattr__
+        for name, v in (("sphere_centres", sphere_centres), ("sphere_radii", sphere_radii),
+                        ("capsule_a", capsule_a), ("capsule_b", capsule_b),
+                        ("capsule_radii", capsule_radii), ("box_centres", box_centres),
+                        ("box_rotations", box_rotations), ("box_half_sizes", box_half_sizes),
+                        ("human", human), ("velocity", velocity), ("turn_lo", turn_lo),
+                        ("turn_hi", turn_hi)):
+            if v is not None:
+                v.setflags(write=False)
+            set_(o, name, v)
+        ab = capsule_b - capsule_a
+        l2 = np.einsum("cj,cj->c", ab, ab)
+        inv = np.divide(1.0, l2, out=np.zeros_like(l2), where=l2 > _TINY**2)
+        for name, v in (("capsule_axis", ab), ("capsule_inv_l2", inv),
+                        ("capsule_perp", _perpendicular(ab))):
+            v.setflags(write=False)
+            set_(o, name, v)
+        return o
+
     # sizes -------------------------------------------------------------------------------
     @property
     def moving(self) -> bool:

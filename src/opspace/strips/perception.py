@@ -24,6 +24,8 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
+from opspace._validate import all_finite
+from opspace.errors import ConfigError, StateError
 from opspace.strips.geometry import Obstacles
 from opspace.strips.hull import ProtectiveHull, protective_hull_from_mujoco
 
@@ -97,44 +99,48 @@ class Perception:
             np.array([h for _, h in self.sph], bool),
             np.array([h for _, h in self.cap], bool),
             np.array([h for _, h in self.box], bool)])
+        # the obstacles' sizes (m), constant: sphere radii (other robots' hulls first), capsule
+        # radii, box half sizes
+        self._sr = np.concatenate([h.radii for h in self.hulls] + [m.geom_size[self._sg, 0]])
+        self._cr = m.geom_size[self._cg, 0].copy()
+        self._bh = m.geom_size[self._bg].copy()
+        for a in (self._sr, self._cr, self._bh):
+            if not (all_finite(a) and np.all(a >= 0.0)):
+                raise ConfigError("Perception: obstacle sizes must be finite and >= 0")
 
     def __call__(self, d) -> Obstacles:
         """Obstacles at the current MuJoCo data ``d`` (after ``mj_forward``/``mj_step``)."""
         m = self.m
         cs = [h.world_centres_mujoco(d) for h in self.hulls]
-        rs = [h.radii for h in self.hulls]
-        sc = np.concatenate(cs + [d.geom_xpos[self._sg]]) if (cs or self._sg.size) else None
-        sr = np.concatenate(rs + [m.geom_size[self._sg, 0]]) if (rs or self._sg.size) else None
+        sc = np.concatenate(cs + [d.geom_xpos[self._sg]])
         kw = {}
-        if self._cg.size:
-            c = d.geom_xpos[self._cg]
+        if self._cg.size:  # a cylinder as the capsule of its radius on its axis: conservative
+            c = d.geom_xpos[self._cg]  # by the caps (≤ r)
             ax = d.geom_xmat[self._cg].reshape(-1, 3, 3)[:, :, 2]
             h = m.geom_size[self._cg, 1][:, None]
-            r = m.geom_size[self._cg, 0].copy()
-            cyl = m.geom_type[self._cg] == _T.mjGEOM_CYLINDER
-            # a cylinder is inside the capsule of its radius on an axis shortened by nothing:
-            # conservative by the caps (≤ r)
-            kw.update(capsule_a=c - h * ax, capsule_b=c + h * ax, capsule_radii=r)
-            del cyl
-        if self._bg.size:
-            kw.update(box_centres=d.geom_xpos[self._bg],
-                      box_rotations=d.geom_xmat[self._bg].reshape(-1, 3, 3),
-                      box_half_sizes=m.geom_size[self._bg])
-        vel = self._velocity(d.time, sc, kw)
-        if self._turns is not None and vel is not None:
-            kw.update(turn_lo=self._turns[2], turn_hi=self._turns[3])
-        return Obstacles(sphere_centres=sc, sphere_radii=sr, human=self.human, velocity=vel, **kw)
+            kw.update(capsule_a=c - h * ax, capsule_b=c + h * ax)
+        else:
+            kw.update(capsule_a=np.zeros((0, 3)), capsule_b=np.zeros((0, 3)))
+        bc = d.geom_xpos[self._bg]
+        if not (all_finite(sc) and all_finite(kw["capsule_a"]) and all_finite(kw["capsule_b"])
+                and all_finite(bc)):
+            raise StateError("Perception: the sensed obstacle poses are not finite")
+        vel = self._velocity(d.time, sc, kw["capsule_a"], kw["capsule_b"], bc)
+        if vel is None:
+            vel = np.zeros((self.human.size, 3))
+        turns = self._turns is not None and self.window > 0
+        return Obstacles.trusted(
+            sc, self._sr, kw["capsule_a"], kw["capsule_b"], self._cr, bc,
+            d.geom_xmat[self._bg].reshape(-1, 3, 3), self._bh, self.human, vel,
+            self._turns[2] if turns else None, self._turns[3] if turns else None)
 
-    def _velocity(self, t: float, sc, kw) -> np.ndarray | None:
-        """Finite-difference velocity (N, 3) of the obstacles' reference points (m/s)."""
+    def _velocity(self, t: float, sc, ca, cb, bc) -> np.ndarray | None:
+        """Finite-difference velocity (N, 3) of the obstacles' reference points (m/s): sphere
+        centres ``sc``, capsule midpoints of ``ca``–``cb``, box centres ``bc``."""
         if self.window <= 0:
             return None
-        parts = [np.zeros((0, 3)) if sc is None else sc]
-        if "capsule_a" in kw:
-            parts.append(0.5 * (kw["capsule_a"] + kw["capsule_b"]))
-        if "box_centres" in kw:
-            parts.append(kw["box_centres"])
-        x = np.concatenate(parts)
+        x = np.concatenate([sc, 0.5 * (ca + cb), bc]) if ca.shape[0] else \
+            np.concatenate([sc, bc])
         if self._ref is None or self._ref[1].shape != x.shape or t < self._ref[0]:
             self._ref, self._vel = (t, x.copy()), np.zeros_like(x)
             self._turns = None

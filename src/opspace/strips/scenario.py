@@ -377,7 +377,6 @@ class AvoidanceSession:
             for name, shape in CHANNELS:
                 self.rec.channel(name, (model.nv,) if shape == "nv" else shape)
         self.i = 0
-        self.arm_idx = np.arange(3, 9)
         self.snapshots: list[np.ndarray] = []
         self.snap_every = max(1, int(round(self.duration / 6 / plant.dt)))
         self.pf_offset = np.zeros(3)
@@ -508,7 +507,12 @@ class AvoidanceSession:
             self.base_task.set_target(q_ref[:3], qd_ref[:3])
         tau_ctl = self.ctl.compute(q, v)
         base_err = float(np.linalg.norm(q[:2] - q_ref[:2]))  # m
-        tau = self.reflexes.apply(t, q, v, tau_ctl, base_err)
+        rf = self.reflexes  # a protective stop holds the executor and resumes once clear
+        if rf.stopped and rf.resume_when_clear(t, v, base_err):
+            ex.resume()
+        tau = rf.apply(t, q, v, tau_ctl, base_err)
+        if rf.stopped:
+            ex.protective_stop()
         if sense:  # the arm's obstacle potential for the next period, at the state now
             self.avoid.set_obstacles(self.obstacles)
             self._held.refresh(self.ctl.data)
@@ -526,7 +530,7 @@ class AvoidanceSession:
             strip_clearance=st.min_clearance if self.modify else np.nan,
             speed=ex.v, speed_scale=ex.scale, state=STATES[ex.state], strip_n=self.strip.n,
             human_distance=min(ex.human_distance, 5.0),
-            arm_dev=float(np.abs(q[self.arm_idx] - Q_ARM).max()),
+            arm_dev=float(np.abs(q[3:9] - Q_ARM).max()),
             contact=self.monitor.contacts(d), tau=tau,
             base_err=base_err,
             ee_line_dev=_line_dev(model, q, self.ee_line) if self.manip else 0.0)
@@ -658,7 +662,9 @@ def _drive_plan(ex: StripExecutor, q):
     """Baselines: advance along the (unmodified) plan without strip updates or safety stops."""
     if ex.tick == 0:
         ex.seg = ex.strip.segment_lengths()
-    st, ex.state = ex.state, "drive"
+    st = ex.state
+    if st != "held":  # (a protective stop holds the baselines too)
+        ex.state = "drive"
     upd = ex.update_every
     ex.update_every = 10**9  # never update the strip
     ex.tick = max(ex.tick, 1)
@@ -787,7 +793,7 @@ def _plots(log, spec, snaps, plan_xy, params, modify) -> list[dict]:
          "ylabel": "m/s, ratio",
          "series": [{"key": "speed", "label": "reference speed (m/s)"},
                     {"key": "speed_scale", "label": "SSM scale", "style": "--"},
-                    {"key": "state", "label": "state (0 drive,1 stop,2 stopped,3 done)",
+                    {"key": "state", "label": "state (0 drive,1 stop,2 stopped,3 done,4 held)",
                      "style": ":"}]},
         {"file": "strip_size.png", "title": "Strip configurations", "ylabel": "count",
          "series": [{"key": "strip_n", "label": "configurations"}]},

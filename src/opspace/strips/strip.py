@@ -478,8 +478,10 @@ class ElasticStrip:
         return self.Q[-1]
 
     def set_start(self, q) -> None:
-        """Make ``q`` the first configuration (the robot's reference as it advances)."""
+        """Make ``q`` the first configuration (the robot's reference as it advances); the last
+        update's segment lengths no longer hold (:meth:`segment_lengths` measures them)."""
         self.Q[0] = q
+        self._seg = None
 
     def advance_start(self, f: float) -> None:
         """Move the first configuration (and its task target) the fraction f towards the second."""
