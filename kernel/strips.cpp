@@ -420,6 +420,161 @@ struct Strip
     }
   }
 
+  // Obstacle k's motion as configuration j meets it (strip_clearance's moving obstacles): its
+  // velocity vel (N, 3) times the arrival time tj[j] (s), reflected at the learned turning points
+  // tlo / thi (N, 3) of its reference point (clearance.predicted_shift); vel null: at rest.
+  struct Motion
+  {
+    const double *vel = nullptr, *tlo = nullptr, *thi = nullptr, *tj = nullptr;
+  };
+
+  // the position x of a point that started at c, reflected at lo <= c <= hi (clearance._reflect)
+  static double reflect(double x, double c, double lo, double hi)
+  {
+    if (std::isfinite(lo) && std::isfinite(hi) && hi - lo > 1e-9 && c >= lo && c <= hi)
+    {
+      const double L2 = 2.0 * (hi - lo);
+      double y = std::fmod(x - lo, L2);
+      if (y < 0.0)
+        y += L2;
+      return lo + std::min(y, L2 - y);
+    }
+    if (x > hi && c <= hi)
+      return 2.0 * hi - x;
+    if (x < lo && c >= lo)
+      return 2.0 * lo - x;
+    return x;
+  }
+
+  // the query point p of configuration j against obstacle k: p − s_k(t_j), the shift
+  // velocity_k t_j (reflected at the turning points, if any); needs bsph (bounds)
+  const double * query(const Motion & mo, const double * p, npy_intp j, npy_intp k,
+                       double * q) const
+  {
+    if (!mo.vel || mo.tj[j] == 0.0)
+      return p;
+    for (int u = 0; u < 3; ++u)
+    {
+      double s = mo.vel[3 * k + u] * mo.tj[j];
+      if (mo.tlo || mo.thi)
+      {
+        const double c = bsph[4 * k + u];
+        s = reflect(c + s, c, mo.tlo ? mo.tlo[3 * k + u] : -kInf,
+                    mo.thi ? mo.thi[3 * k + u] : kInf) - c;
+      }
+      q[u] = p[u] - s;
+    }
+    return q;
+  }
+
+  // bounding spheres bsph (N, 4) of the obstacles (clearance.obstacle_bounds): a point x farther
+  // than d_cap + ρ + r_k from centre c_k is farther than d_cap from obstacle k, so its exact
+  // distance is skipped where it can change nothing (1e-9 m of margin against round-off)
+  void bounds(const Obs & ob)
+  {
+    const npy_intp N = ob.N;
+    bsph.resize((size_t)(4 * N));
+    for (npy_intp k = 0; k < N; ++k)
+    {
+      double * b = &bsph[4 * k];
+      if (k < ob.S)
+        b[0] = ob.sc.d()[3 * k], b[1] = ob.sc.d()[3 * k + 1], b[2] = ob.sc.d()[3 * k + 2],
+        b[3] = ob.sr.d()[k];
+      else if (k < ob.S + ob.C)
+      {
+        const npy_intp c = k - ob.S;
+        const double * a = ob.ca.d() + 3 * c;
+        const double * ab = ob.cab.d() + 3 * c;
+        for (int u = 0; u < 3; ++u)
+          b[u] = a[u] + 0.5 * ab[u];
+        b[3] = ob.cr.d()[c] + 0.5 * std::sqrt(ab[0] * ab[0] + ab[1] * ab[1] + ab[2] * ab[2]);
+      }
+      else
+      {
+        const npy_intp c = k - ob.S - ob.C;
+        const double * h = ob.bh.d() + 3 * c;
+        for (int u = 0; u < 3; ++u)
+          b[u] = ob.bc.d()[3 * c + u];
+        b[3] = std::sqrt(h[0] * h[0] + h[1] * h[1] + h[2] * h[2]);
+      }
+    }
+  }
+
+  bool far(const double * p, npy_intp k, double reach, double d_cap) const
+  {
+    const double * b = &bsph[4 * k];
+    const double e0 = p[0] - b[0], e1 = p[1] - b[1], e2 = p[2] - b[2];
+    const double r = d_cap + reach + b[3] + 1e-9;
+    return e0 * e0 + e1 * e1 + e2 * e2 > r * r;
+  }
+
+  // The clearance of n configurations (strip_clearance; after forward(): points x (n, P, 3),
+  // group centres gc): dist, hdist (n, P) capped at d_cap, human (n, P); with d0v (N,) each
+  // point's deepest intrusion key d − d0_k into kbest and its obstacle into act (kbest 0, act −1
+  // on entry), for the repulsion. Returns the number of point–obstacle pairs evaluated.
+  long clearance_pass(npy_intp n, const double * x, const Obs & ob, const Motion & mo,
+                      double d_cap, const double * d0v, double * dist, double * hdist,
+                      npy_bool * human, double * kbest, npy_intp * act)
+  {
+    const npy_intp N = ob.N;
+    long pairs = 0;
+    for (npy_intp k = 0; k < n * P; ++k)
+      dist[k] = hdist[k] = d_cap, human[k] = 0;
+    bounds(ob);
+    for (npy_intp j = 0; j < n && N > 0; ++j)
+    {
+      // a sphere (cj, rj) around the whole configuration: obstacles far from it are skipped
+      const double * gj = &gc[j * G * 3];
+      double lo[3] = {kInf, kInf, kInf}, hi[3] = {-kInf, -kInf, -kInf}, cj[3], rj = 0.0;
+      for (int g = 0; g < G; ++g)
+        for (int u = 0; u < 3; ++u)
+          lo[u] = std::min(lo[u], gj[3 * g + u]), hi[u] = std::max(hi[u], gj[3 * g + u]);
+      for (int u = 0; u < 3; ++u)
+        cj[u] = 0.5 * (lo[u] + hi[u]);
+      for (int g = 0; g < G; ++g)
+      {
+        const double e0 = gj[3 * g] - cj[0], e1 = gj[3 * g + 1] - cj[1], e2 = gj[3 * g + 2] - cj[2];
+        rj = std::max(rj, std::sqrt(e0 * e0 + e1 * e1 + e2 * e2) + grad[g]);
+      }
+      for (npy_intp k = 0; k < N; ++k)
+      {
+        double qb[3];
+        if (far(query(mo, cj, j, k, qb), k, rj + 1e-9, d_cap))
+          continue;
+        for (int g = 0; g < G; ++g)
+        {
+          // broad phase: the group's bounding sphere comes within d_cap of the obstacle
+          const double * cg = query(mo, gj + 3 * g, j, k, qb);
+          if (far(cg, k, grad[g], d_cap) || !(ob.distance(cg, k, nullptr) - grad[g] < d_cap))
+            continue;
+          const bool hk = ob.hu.b()[k];
+          pairs += ghi[g] - glo[g];
+          for (int i = glo[g]; i < ghi[g]; ++i)
+          {
+            const npy_intp pi = j * P + i;
+            const double * xq = query(mo, x + 3 * pi, j, k, qb);
+            if (far(xq, k, rho[i], d_cap))
+              continue;
+            const double d = ob.distance(xq, k, nullptr) - rho[i];
+            if (d < dist[pi])
+              dist[pi] = d, human[pi] = hk;
+            else if (d == dist[pi] && hk)
+              human[pi] = 1;
+            if (hk && d < hdist[pi])
+              hdist[pi] = d;
+            if (d0v)
+            {
+              const double key = d - d0v[k];
+              if (key < 0.0 && key < kbest[pi])
+                kbest[pi] = key, act[pi] = k;
+            }
+          }
+        }
+      }
+    }
+    return pairs;
+  }
+
   // One evaluation of the strip (see the module comment). Q (n, nq) configurations, rest (n−1, P)
   // rest distances (rest[0] is set to the first segment's current lengths, as the reference).
   // With task_cols (m,) and targets (n, m), the JointTask projection is applied to Δq
@@ -521,44 +676,11 @@ struct Strip
       In a(turn_hi, "turn_hi", NPY_DOUBLE, {N, 3});
       thi_ref = a.ref, thi = a.d();
     }
-    // the position x of a point that started at c, reflected at lo <= c <= hi (clearance._reflect)
-    auto reflect = [](double x, double c, double lo, double hi) {
-      if (std::isfinite(lo) && std::isfinite(hi) && hi - lo > 1e-9 && c >= lo && c <= hi)
-      {
-        const double L2 = 2.0 * (hi - lo);
-        double y = std::fmod(x - lo, L2);
-        if (y < 0.0)
-          y += L2;
-        return lo + std::min(y, L2 - y);
-      }
-      if (x > hi && c <= hi)
-        return 2.0 * hi - x;
-      if (x < lo && c >= lo)
-        return 2.0 * lo - x;
-      return x;
-    };
-    // the query point p of configuration j against obstacle k: p − s_k(t_j), the shift
-    // velocity_k t_j (reflected at the turning points, if any)
-    auto query = [&](const double * p, npy_intp j, npy_intp k, double * q) -> const double * {
-      if (!vel || tj[j] == 0.0)
-        return p;
-      for (int u = 0; u < 3; ++u)
-      {
-        double s = vel[3 * k + u] * tj[j];
-        if (tlo || thi)
-        {
-          const double c = bsph[4 * k + u];
-          s = reflect(c + s, c, tlo ? tlo[3 * k + u] : -kInf, thi ? thi[3 * k + u] : kInf) - c;
-        }
-        q[u] = p[u] - s;
-      }
-      return q;
-    };
+    const Motion mo{vel, tlo, thi, tj.data()};
 
     // clearance and repulsion (strip_clearance): broad phase on the groups' bounding spheres
-    long pairs = 0;
     for (npy_intp k = 0; k < n * P; ++k)
-      dist[k] = hdist[k] = d_cap, human[k] = 0, pot[k] = 0.0;
+      pot[k] = 0.0;
     std::fill(fext, fext + n * P * 3, 0.0);
     std::vector<double> kbest((size_t)(n * P), 0.0);
     std::vector<npy_intp> act((size_t)(n * P), -1);
@@ -567,93 +689,13 @@ struct Strip
       for (npy_intp k = 0; k < N; ++k)
         if (ob.hu.b()[k])
           d0v[k] = d0_human;
-    // bounding spheres of the obstacles (clearance.obstacle_bounds): a point x farther than
-    // d_cap + ρ + r_k from centre c_k is farther than d_cap from obstacle k, so its exact
-    // distance is skipped where it can change nothing (1e-9 m of margin against round-off)
-    bsph.resize((size_t)(4 * N));
-    for (npy_intp k = 0; k < N; ++k)
-    {
-      double * b = &bsph[4 * k];
-      if (k < ob.S)
-        b[0] = ob.sc.d()[3 * k], b[1] = ob.sc.d()[3 * k + 1], b[2] = ob.sc.d()[3 * k + 2],
-        b[3] = ob.sr.d()[k];
-      else if (k < ob.S + ob.C)
-      {
-        const npy_intp c = k - ob.S;
-        const double * a = ob.ca.d() + 3 * c;
-        const double * ab = ob.cab.d() + 3 * c;
-        for (int u = 0; u < 3; ++u)
-          b[u] = a[u] + 0.5 * ab[u];
-        b[3] = ob.cr.d()[c] + 0.5 * std::sqrt(ab[0] * ab[0] + ab[1] * ab[1] + ab[2] * ab[2]);
-      }
-      else
-      {
-        const npy_intp c = k - ob.S - ob.C;
-        const double * h = ob.bh.d() + 3 * c;
-        for (int u = 0; u < 3; ++u)
-          b[u] = ob.bc.d()[3 * c + u];
-        b[3] = std::sqrt(h[0] * h[0] + h[1] * h[1] + h[2] * h[2]);
-      }
-    }
-    auto far = [&](const double * p, npy_intp k, double reach) {
-      const double * b = &bsph[4 * k];
-      const double e0 = p[0] - b[0], e1 = p[1] - b[1], e2 = p[2] - b[2];
-      const double r = d_cap + reach + b[3] + 1e-9;
-      return e0 * e0 + e1 * e1 + e2 * e2 > r * r;
-    };
-    for (npy_intp j = 0; j < n && N > 0; ++j)
-    {
-      // a sphere (cj, rj) around the whole configuration: obstacles far from it are skipped
-      const double * gj = &gc[j * G * 3];
-      double lo[3] = {kInf, kInf, kInf}, hi[3] = {-kInf, -kInf, -kInf}, cj[3], rj = 0.0;
-      for (int g = 0; g < G; ++g)
-        for (int u = 0; u < 3; ++u)
-          lo[u] = std::min(lo[u], gj[3 * g + u]), hi[u] = std::max(hi[u], gj[3 * g + u]);
-      for (int u = 0; u < 3; ++u)
-        cj[u] = 0.5 * (lo[u] + hi[u]);
-      for (int g = 0; g < G; ++g)
-      {
-        const double e0 = gj[3 * g] - cj[0], e1 = gj[3 * g + 1] - cj[1], e2 = gj[3 * g + 2] - cj[2];
-        rj = std::max(rj, std::sqrt(e0 * e0 + e1 * e1 + e2 * e2) + grad[g]);
-      }
-      for (npy_intp k = 0; k < N; ++k)
-      {
-        double qb[3];
-        if (far(query(cj, j, k, qb), k, rj + 1e-9))
-          continue;
-        for (int g = 0; g < G; ++g)
-        {
-          // broad phase: the group's bounding sphere comes within d_cap of the obstacle
-          const double * cg = query(gj + 3 * g, j, k, qb);
-          if (far(cg, k, grad[g]) || !(ob.distance(cg, k, nullptr) - grad[g] < d_cap))
-            continue;
-          const bool hk = ob.hu.b()[k];
-          pairs += ghi[g] - glo[g];
-          for (int i = glo[g]; i < ghi[g]; ++i)
-          {
-            const npy_intp pi = j * P + i;
-            const double * xq = query(x + 3 * pi, j, k, qb);
-            if (far(xq, k, rho[i]))
-              continue;
-            const double d = ob.distance(xq, k, nullptr) - rho[i];
-            if (d < dist[pi])
-              dist[pi] = d, human[pi] = hk;
-            else if (d == dist[pi] && hk)
-              human[pi] = 1;
-            if (hk && d < hdist[pi])
-              hdist[pi] = d;
-            const double key = d - d0v[k];
-            if (key < 0.0 && key < kbest[pi])
-              kbest[pi] = key, act[pi] = k;
-          }
-        }
-      }
-    }
+    const long pairs = clearance_pass(n, x, ob, mo, d_cap, d0v.data(), dist, hdist, human,
+                                      kbest.data(), act.data());
     for (npy_intp pi = 0; pi < n * P; ++pi)
       if (act[pi] >= 0)
       {
         double gr[3], qb[3];
-        ob.distance(query(x + 3 * pi, pi / P, act[pi], qb), act[pi], gr);
+        ob.distance(query(mo, x + 3 * pi, pi / P, act[pi], qb), act[pi], gr);
         const double pen = -kbest[pi];
         pot[pi] = 0.5 * k_r * pen * pen;
         const double s = k_r * pen;
@@ -792,6 +834,74 @@ struct Strip
                           !any_col && n_broken == 0, a_need, a_crowd, any_col, any_need,
                           any_crowded, n_broken, a_Qn, moved);
   }
+
+  // ElasticStrip.is_free's clearance (strip_clearance's distances, no forces): configurations Q
+  // (n, nq) against the obstacles, capped at d_cap (m). With start (nq,), speed > 0 and velocity
+  // (N, 3), configuration j meets obstacle k where it will be when the robot, leaving start
+  // now, gets there at the earliest, t_j = min(max_i |p_i(q_j) − p_i(start)| / speed, horizon)
+  // (reflected at turn_lo / turn_hi as in update). Returns (distance, human_distance), (n, P).
+  nb::tuple clearance(nb::handle Q_, nb::handle start_, double speed, double horizon,
+                      double d_cap, nb::handle sc, nb::handle sr, nb::handle ca, nb::handle cab,
+                      nb::handle cinv, nb::handle cr, nb::handle cperp, nb::handle bc,
+                      nb::handle bR, nb::handle bh, nb::handle hu, nb::handle velocity,
+                      nb::handle turn_lo, nb::handle turn_hi)
+  {
+    In Qa(Q_, "Q", NPY_DOUBLE, {-1, nq});
+    const npy_intp n = Qa.n();
+    const double * Q = Qa.d();
+    for (npy_intp k = 0; k < n * nq; ++k)
+      if (!std::isfinite(Q[k]))
+        throw std::invalid_argument("q has non-finite entries");
+    Obs ob(sc, sr, ca, cab, cinv, cr, cperp, bc, bR, bh, hu);
+    const npy_intp N = ob.N;
+    double *dist, *hdist;
+    npy_bool * human;
+    nb::object a_d = out({n, P}, NPY_DOUBLE, dist);
+    nb::object a_hd = out({n, P}, NPY_DOUBLE, hdist);
+    nb::object a_h = out({n, P}, NPY_BOOL, human);
+    std::vector<double> xs((size_t)(n * P * 3)), Rs((size_t)(9 * (nj + 1))),
+      os((size_t)(3 * (nj + 1))), axs((size_t)(3 * nj)), tj((size_t)n, 0.0);
+    gc.resize((size_t)(n * G * 3));
+    for (npy_intp j = 0; j < n; ++j)
+      forward(Q + j * nq, Rs.data(), os.data(), axs.data(), &xs[j * 3 * P], &gc[j * 3 * G]);
+    Motion mo;
+    nb::object vel_ref, tlo_ref, thi_ref;
+    if (!start_.is_none() && !velocity.is_none() && speed > 0.0 && N > 0)
+    {
+      In st(start_, "start", NPY_DOUBLE, {nq});
+      for (int k = 0; k < nq; ++k)
+        if (!std::isfinite(st.d()[k]))
+          throw std::invalid_argument("start has non-finite entries");
+      std::vector<double> p0((size_t)(3 * P)), g0((size_t)(3 * G));
+      forward(st.d(), Rs.data(), os.data(), axs.data(), p0.data(), g0.data());
+      for (npy_intp j = 0; j < n; ++j)
+      {
+        double far_ = -kInf;
+        for (int i = 0; i < P; ++i)
+        {
+          const double * a = &xs[3 * (j * P + i)];
+          const double e0 = a[0] - p0[3 * i], e1 = a[1] - p0[3 * i + 1], e2 = a[2] - p0[3 * i + 2];
+          far_ = std::max(far_, std::sqrt(e0 * e0 + e1 * e1 + e2 * e2));
+        }
+        tj[j] = std::min(far_ / speed, horizon);
+      }
+      In v(velocity, "velocity", NPY_DOUBLE, {N, 3});
+      vel_ref = v.ref, mo.vel = v.d();
+      if (!turn_lo.is_none())
+      {
+        In a(turn_lo, "turn_lo", NPY_DOUBLE, {N, 3});
+        tlo_ref = a.ref, mo.tlo = a.d();
+      }
+      if (!turn_hi.is_none())
+      {
+        In a(turn_hi, "turn_hi", NPY_DOUBLE, {N, 3});
+        thi_ref = a.ref, mo.thi = a.d();
+      }
+      mo.tj = tj.data();
+    }
+    clearance_pass(n, xs.data(), ob, mo, d_cap, nullptr, dist, hdist, human, nullptr, nullptr);
+    return nb::make_tuple(a_d, a_hd);
+  }
 };
 
 }  // namespace
@@ -819,5 +929,12 @@ NB_MODULE(_strips, m)
          nb::arg("box_centres"), nb::arg("box_rotations"), nb::arg("box_half_sizes"),
          nb::arg("human"), nb::arg("task_cols").none(), nb::arg("targets").none(),
          nb::arg("velocity").none(), nb::arg("speed"), nb::arg("horizon"),
-         nb::arg("turn_lo").none() = nb::none(), nb::arg("turn_hi").none() = nb::none());
+         nb::arg("turn_lo").none() = nb::none(), nb::arg("turn_hi").none() = nb::none())
+    .def("clearance", &Strip::clearance, nb::arg("Q"), nb::arg("start").none(),
+         nb::arg("speed"), nb::arg("horizon"), nb::arg("d_cap"), nb::arg("sphere_centres"),
+         nb::arg("sphere_radii"), nb::arg("capsule_a"), nb::arg("capsule_axis"),
+         nb::arg("capsule_inv_l2"), nb::arg("capsule_radii"), nb::arg("capsule_perp"),
+         nb::arg("box_centres"), nb::arg("box_rotations"), nb::arg("box_half_sizes"),
+         nb::arg("human"), nb::arg("velocity").none(), nb::arg("turn_lo").none(),
+         nb::arg("turn_hi").none());
 }

@@ -137,6 +137,41 @@ def test_kernel_evaluation_equals_numpy_reference(robot, human, turns):
     assert checked > 100
 
 
+@pytest.mark.parametrize("turns", [False, True])
+def test_kernel_is_free_equals_numpy_reference(robot, turns):
+    """is_free's compiled clearance (no kinematic state, no forces) against the numpy one: the
+    same distances (to people too) on random configurations against moving obstacles met where
+    they will be when the robot leaving ``start`` gets there (reflected at turning points), and
+    the same free/blocked answers at margins around the distances found."""
+    from opspace.strips.clearance import strip_clearance
+
+    model, kin, ref_kin = robot
+    rng = np.random.default_rng(21 + turns)
+    params = StripParams(predict=2.0)
+    for _ in range(3):
+        Q = rng.uniform(-1.5, 1.5, (int(rng.integers(1, 20)), model.nq))
+        fast, ref = _pair(kin, ref_kin, np.stack([Q[0], Q[0] + 0.1]), params)
+        fast.speed = ref.speed = 0.4
+        obs = _obstacles(rng, kin.points(Q).reshape(-1, 3), moving=True, turns=turns)
+        start = rng.uniform(-1.5, 1.5, model.nq)
+        for st in (None, start):
+            d, hd = compiled.clearance(fast._kernel, Q, obs, st, 0.0 if st is None else 0.4,
+                                       params.predict, 0.5)
+            t = None if st is None else np.minimum(
+                np.linalg.norm(kin.points(Q) - kin.points(st)[0], axis=2).max(axis=1) / 0.4,
+                params.predict)
+            st_ref = ref_kin.forward(Q)
+            cl = strip_clearance(st_ref.points, st_ref.group_centres, ref_kin.group_lo,
+                                 ref_kin.group_hi, ref_kin.group_radius, ref_kin.radii, obs,
+                                 d_cap=0.5, d0=0.5, k_r=1.0, d0_human=0.5, t=t)
+            np.testing.assert_allclose(d, cl.distance, **TOL)
+            np.testing.assert_allclose(hd, cl.human_distance, **TOL)
+            assert d.min() < 0.5 and hd.min() < 0.5  # some within the cap, to people too
+            for m in np.quantile(d.min(axis=1), [0.25, 0.5, 0.75]) + 1e-7:
+                np.testing.assert_array_equal(fast.is_free(Q, obs, margin=m, start=st),
+                                              ref.is_free(Q, obs, margin=m, start=st))
+
+
 def test_kernel_generalized_force_is_the_jacobian_transpose(robot):
     """``Δq`` of the kernel with only repulsion on one configuration equals α W⁻¹ Jᵀ F from the
     explicit point Jacobians (an independent computation of Σ Jᵀ F)."""

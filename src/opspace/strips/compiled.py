@@ -28,7 +28,7 @@ if TYPE_CHECKING:
     from opspace.strips.geometry import Obstacles
     from opspace.strips.kinematics import BatchKinematics
 
-__all__ = ["enabled", "KernelParams", "StripUpdate", "strip_kernel", "evaluate"]
+__all__ = ["enabled", "KernelParams", "StripUpdate", "strip_kernel", "evaluate", "clearance"]
 
 
 @dataclass(frozen=True)
@@ -138,5 +138,23 @@ def evaluate(k, Q: np.ndarray, rest: np.ndarray, o: Obstacles, task_cols=None,
                                      o.capsule_perp, o.box_centres, o.box_rotations,
                                      o.box_half_sizes, o.human, task_cols, targets, velocity,
                                      speed, horizon, o.turn_lo, o.turn_hi))
+    except ValueError as e:  # shapes or non-finite configurations: the reference's error type
+        raise StateError(str(e)) from None
+
+
+def clearance(k, Q: np.ndarray, o: Obstacles, start=None, speed: float = 0.0,
+              horizon: float = 0.0, d_cap: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """``k.clearance``: (distance, human_distance) (n, P) of the configurations ``Q`` (n, nq)
+    against ``o``, capped at ``d_cap`` (m) — :func:`~opspace.strips.clearance.strip_clearance`'s
+    distances without the forces, for :meth:`ElasticStrip.is_free
+    <opspace.strips.strip.ElasticStrip.is_free>`. With ``start`` (nq,) and ``speed`` > 0 the
+    moving obstacles are met where they will be when the robot, leaving ``start`` now, gets to
+    configuration j at the earliest, ``t_j = min(max_i |p_i(q_j) − p_i(start)| / speed,
+    horizon)`` (reflected at the learned turning points)."""
+    try:
+        return k.clearance(Q, start, speed, horizon, d_cap, o.sphere_centres, o.sphere_radii,
+                           o.capsule_a, o.capsule_axis, o.capsule_inv_l2, o.capsule_radii,
+                           o.capsule_perp, o.box_centres, o.box_rotations, o.box_half_sizes,
+                           o.human, o.velocity, o.turn_lo, o.turn_hi)
     except ValueError as e:  # shapes or non-finite configurations: the reference's error type
         raise StateError(str(e)) from None

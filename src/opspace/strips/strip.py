@@ -542,29 +542,38 @@ class ElasticStrip:
         where they will be when the robot, leaving ``start`` now, gets there at the earliest:
         ``t = min(max_i |p_i(q) − p_i(start)| / speed, predict)`` (as the strip will see it)."""
         Q = np.atleast_2d(Q)
-        st = self.kin.forward(Q)
-        t = None
-        if start is not None and self._predicting(obstacles):
-            p0 = self.kin.points(np.asarray(start, dtype=float))[0]
-            far = np.linalg.norm(st.points - p0, axis=2).max(axis=1)
-            t = np.minimum(far / self.speed, self.params.predict)
         m = self.params.d_min if margin is None else margin
         has_h = bool(obstacles.n) and bool(np.any(obstacles.human))
         cap = max(m, self.params.d_min_human) if has_h else m
+        predict = start is not None and self._predicting(obstacles)
+        if self._kernel is not None:  # the compiled clearance (kernel/strips.cpp)
+            d, hd = compiled.clearance(
+                self._kernel, np.ascontiguousarray(Q, dtype=float), obstacles,
+                np.asarray(start, dtype=float) if predict else None,
+                self.speed if predict else 0.0, self.params.predict, cap + 1e-9)
+            return self._free(d, hd, obstacles, m)
+        st = self.kin.forward(Q)
+        t = None
+        if predict:
+            p0 = self.kin.points(np.asarray(start, dtype=float))[0]
+            far = np.linalg.norm(st.points - p0, axis=2).max(axis=1)
+            t = np.minimum(far / self.speed, self.params.predict)
         cl = self._clearance(st, obstacles, t, d_cap=cap + 1e-9)
-        return self._free(cl, obstacles, m)
+        return self._free(cl.distance, cl.human_distance, obstacles, m)
 
     def free_states(self, st: KinematicState, obstacles: Obstacles, margin: float) -> np.ndarray:
         """(K,) bool: the configurations of the kinematic state ``st`` whose every control sphere
         is at least ``margin`` (m; ``d_min_human`` from people) from the obstacles as given."""
         has_h = bool(obstacles.n) and bool(np.any(obstacles.human))
         cap = max(margin, self.params.d_min_human) if has_h else margin
-        return self._free(self._clearance(st, obstacles, d_cap=cap + 1e-9), obstacles, margin)
+        cl = self._clearance(st, obstacles, d_cap=cap + 1e-9)
+        return self._free(cl.distance, cl.human_distance, obstacles, margin)
 
-    def _free(self, cl: StripClearance, obstacles: Obstacles, m: float) -> np.ndarray:
-        ok = cl.distance.min(axis=1) >= m
+    def _free(self, distance, human_distance, obstacles: Obstacles, m: float) -> np.ndarray:
+        """(K,) bool from the (K, P) clearances (m): every point ≥ m, ≥ d_min_human from people."""
+        ok = distance.min(axis=1) >= m
         if obstacles.n and np.any(obstacles.human):
-            ok &= cl.human_distance.min(axis=1) >= max(m, self.params.d_min_human)
+            ok &= human_distance.min(axis=1) >= max(m, self.params.d_min_human)
         return ok
 
     # ------------------------------------------------------------------ the update
