@@ -56,8 +56,9 @@ __all__ = ["SpeedSeparation", "StripExecutor", "ConfigurationTask", "JointPD", "
 #: robot, :meth:`StripExecutor.protective_stop`)
 STATES = {"drive": 0, "stopping": 1, "stopped": 2, "done": 3, "held": 4}
 #: m, m/s: the reference has arrived (state "done", an ``arrived`` event) once it is this close to
-#: the strip's end, along the strip, and this slow
-ARRIVAL_TOLERANCE, ARRIVAL_SPEED = 1e-4, 1e-3
+#: the strip's end, along the strip, and this slow (braking at ``decel`` ≥ 0.5 m/s² it reaches the
+#: end at ≤ 2 decel dt, a few mm/s: from 1 cm/s a stop would take 0.1 mm)
+ARRIVAL_TOLERANCE, ARRIVAL_SPEED = 1e-4, 1e-2
 #: m: the reference stops this far before a wait's point (a hold; never before the goal)
 HOLD_MARGIN = 0.002
 
@@ -306,8 +307,8 @@ class StripExecutor:
             # first decision)
             self._update(q_measured)
         if self.timing is not None and self.state == "drive" and self.time >= self._next_timing \
-                and self.time >= self.start_delay - 1e-9:
-            self._time_strip()
+                and self.time >= self.start_delay - 1e-9 and self.seg.size:
+            self._time_strip()  # (not once the reference is at the strip's end)
         self.tick += 1
         self.time += self.dt
         # speed target: v ≤ √(2 decel (s_remaining − s_hold − HOLD_MARGIN)), or to the goal
