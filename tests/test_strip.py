@@ -387,7 +387,8 @@ def test_the_reference_arrives_at_the_goal_and_says_so(model, kin):
     base's distance) the reference follows the trapezoidal speed profile — accelerate at a to v,
     cruise, brake at d — and arrives at the strip's end: state "done" and one "arrived" event at
     t = v/(2a) + L/v + v/(2d), the reference within ARRIVAL_TOLERANCE of the goal and at rest,
-    never past it; it stays there."""
+    never past it. A protective stop then holds the reference at the robot, and the resumed
+    executor drives back to the goal and arrives again."""
     from opspace.strips.execution import ARRIVAL_TOLERANCE
 
     strip = transport_strip(model, kin)
@@ -406,6 +407,20 @@ def test_the_reference_arrives_at_the_goal_and_says_so(model, kin):
     assert ex.state == "done" and ex.v == 0.0 and not qd_ref.any()
     assert np.abs(q_ref - goal).max() <= ARRIVAL_TOLERANCE
     assert max(x) <= goal[0] + 1e-12  # never past the goal
+    # a protective stop after the arrival: held, the reference at the robot (pushed 5 cm back);
+    # resumed, it drives to the goal again and arrives again
+    ex.protective_stop()
+    pushed = goal.copy()
+    pushed[0] -= 0.05
+    for _ in range(50):
+        q_ref, _ = ex.step(pushed)
+    assert ex.state == "held" and np.abs(q_ref - pushed).max() < 1e-12
+    ex.resume()
+    for _ in range(1000):
+        q_ref, _ = ex.step()
+    assert [e.kind for e in ex.log.events] == ["arrived", "protective_stop", "resumed",
+                                               "arrived"]
+    assert ex.state == "done" and np.abs(q_ref - goal).max() <= ARRIVAL_TOLERANCE
 
 
 def test_path_in_collision_is_reported_and_never_driven(model, kin):

@@ -377,11 +377,12 @@ class StripExecutor:
             f"): the reference holds at the robot"))
 
     def resume(self) -> None:
-        """The protective stop has cleared: back to the state before it, from where the robot
-        stands, accelerating from rest (a ``resumed`` event)."""
+        """The protective stop has cleared: back to the state before it (``"drive"`` after an
+        arrival: the robot may have been moved off the goal), from where the robot stands,
+        accelerating from rest (a ``resumed`` event)."""
         if self.state != "held":
             return
-        self.state = self._state_before_hold
+        self.state = "drive" if self._state_before_hold == "done" else self._state_before_hold
         self.seg = self.strip.segment_lengths()
         self.log.events.append(ExecutionEvent(self.time, "resumed",
                                               f"the protective stop cleared ({self.state})"))
