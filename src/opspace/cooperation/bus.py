@@ -30,7 +30,7 @@ import heapq
 import struct
 import time
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property, lru_cache
 
 import numpy as np
@@ -444,24 +444,37 @@ class SequenceCheck:
         return False
 
 
-#: latencies an endpoint keeps at most (BusStats.add_latency; ~4 MB): all of them for 2 min of a
-#: 1 kHz peer, 55 min of a 20 Hz one
+#: latencies an endpoint keeps at most (BusStats.add_latency; 1 MB, float64): all of them for 2 min
+#: of a 1 kHz peer, 55 min of a 20 Hz one
 MAX_LATENCY_SAMPLES = 1 << 17
 
 
-@dataclass
 class BusStats:
-    """Counters of one endpoint (messages it sent / that reached it)."""
+    """Counters of one endpoint (messages it sent / that reached it) and the transport latencies
+    (ms) of the delivered messages it keeps (:meth:`add_latency`; ``latencies_ms``, a list).
 
-    sent: int = 0  # messages published (one per receiver)
-    delivered: int = 0
-    dropped: int = 0  # lost on the simulated channel
-    malformed: int = 0  # failed validation
-    out_of_order: int = 0  # not in sequence (stale, duplicate or a jump: SequenceCheck)
-    latencies_ms: list = field(default_factory=list)  # transport latency of delivered messages
-    #: every ``latency_stride``-th delivered message's latency is kept (add_latency)
-    latency_stride: int = 1
-    _latency_count: int = 0
+    The kept latencies live in one float64 buffer of :data:`MAX_LATENCY_SAMPLES`, allocated and
+    written whole at the first: the endpoint's memory does not grow with the run (a list of
+    Python floats grew ~40 B a delivered message until the bound: 0.1 MB a simulated minute of
+    a 20 Hz pair, for 55 minutes)."""
+
+    def __init__(self, sent: int = 0, delivered: int = 0, dropped: int = 0, malformed: int = 0,
+                 out_of_order: int = 0, latencies_ms=()):
+        self.sent = sent  # messages published (one per receiver)
+        self.delivered = delivered
+        self.dropped = dropped  # lost on the simulated channel
+        self.malformed = malformed  # failed validation
+        self.out_of_order = out_of_order  # not in sequence (stale, duplicate or a jump)
+        #: every ``latency_stride``-th delivered message's latency is kept (add_latency)
+        self.latency_stride = 1
+        self._latency_count = 0
+        self._kept = np.array(latencies_ms, dtype=float) if len(latencies_ms) else None
+        self._n = 0 if self._kept is None else self._kept.size  # kept so far: _kept[:_n]
+
+    @property
+    def latencies_ms(self) -> list:
+        """The kept latencies (ms), in delivery order (a new list)."""
+        return [] if self._kept is None else self._kept[:self._n].tolist()
 
     def add_latency(self, ms: float) -> None:
         """Keep a delivered message's latency (ms) — bounded memory for runs of any length: at
@@ -472,16 +485,29 @@ class BusStats:
         self._latency_count = k + 1
         if k % self.latency_stride:
             return
-        self.latencies_ms.append(ms)
-        if len(self.latencies_ms) >= MAX_LATENCY_SAMPLES:
-            del self.latencies_ms[1::2]
+        kept, n = self._kept, self._n
+        if kept is None or n == kept.size:  # the first (or a merged record's): room for the bound
+            kept = self._kept = np.concatenate((kept[:n] if n else np.empty(0),
+                                                np.full(MAX_LATENCY_SAMPLES, np.nan)))
+        kept[n] = ms
+        n += 1
+        if n >= MAX_LATENCY_SAMPLES:
+            h = (n + 1) // 2
+            kept[:h] = kept[:n:2]  # (numpy copies an overlapping source first)
+            n = h
             self.latency_stride *= 2
+        self._n = n
 
     def merge(self, other: BusStats) -> BusStats:
         return BusStats(self.sent + other.sent, self.delivered + other.delivered,
                         self.dropped + other.dropped, self.malformed + other.malformed,
                         self.out_of_order + other.out_of_order,
                         self.latencies_ms + other.latencies_ms)
+
+    def __repr__(self) -> str:
+        return (f"BusStats(sent={self.sent}, delivered={self.delivered}, dropped={self.dropped}, "
+                f"malformed={self.malformed}, out_of_order={self.out_of_order}, "
+                f"latencies kept={self._n}, stride={self.latency_stride})")
 
 
 class Endpoint(ABC):
