@@ -50,6 +50,30 @@ def test_a_step_torque_is_rate_limited_to_the_bound(model, step, rate):
     assert n - 1 <= r.limited_steps <= n and not r.stopped  # (n: the last one lands on the bound)
 
 
+def test_a_long_run_keeps_its_events_bounded_and_counts_them_all(model):
+    """Every 4th cycle base_x's command jumps 5 N above the last output (the bound is 1 N a
+    cycle), then holds the output: each jump is one limiting episode. 600 episodes are all
+    counted, in the metrics too, but only the first MAX_KEPT_EPISODES are kept as events, so a
+    soak's memory does not grow with the episodes."""
+    from opspace.safety import MAX_KEPT_EPISODES
+
+    dt, rate = 1e-3, 1e3  # 1 N a cycle
+    r = Reflexes(model, ReflexLimits(tau_rate=rate), dt)
+    q, v = model.neutral(), np.zeros(model.nv)
+    out = r.apply(0.0, q, v, np.zeros(model.nv)).copy()
+    episodes = 600
+    for k in range(1, 4 * episodes + 1):
+        cmd = out.copy()
+        if k % 4 == 1:
+            cmd[0] += 5.0
+        out = r.apply(k * dt, q, v, cmd).copy()
+        assert out[0] == pytest.approx(cmd[0] - (4.0 if k % 4 == 1 else 0.0))
+    assert r.limiting_episodes == episodes and r.limited_steps == episodes
+    kept = [e for e in r.events if e.kind == "torque_rate_limited"]
+    assert len(kept) == MAX_KEPT_EPISODES < episodes
+    assert r.metrics()["reflex_event_count"] == episodes
+
+
 def test_off_by_default(model):
     r = Reflexes(model)
     rng = np.random.default_rng(0)

@@ -109,6 +109,7 @@ def model_limits(model: RobotModel) -> ReflexLimits:
 
 
 MAX_REPORTED = 20  # events listed in metrics (all are counted)
+MAX_KEPT_EPISODES = 256  # torque-rate-limiting episodes kept as events; later ones only counted
 STOP_KINDS = ("velocity_limit", "tracking_error")  # the events that are protective stops
 REST_SPEED = 0.02  # rad/s, m/s: a robot this slow in every coordinate is at rest (to resume)
 REST_TIME = 0.2  # s: at rest that long before a protective stop resumes
@@ -138,6 +139,8 @@ class Reflexes:
             np.broadcast_to(np.asarray(lim.v_max, float), (nv,)).copy()
         self.tau_max = model.limits.tau
         self.events: list[Event] = []
+        self.limiting_episodes = 0  # torque-rate-limiting episodes (the first MAX_KEPT_EPISODES
+        # are events too: a long run's memory stays bounded, stops and resumes are all kept)
         # the servo cycle's work arrays, allocated once: the band [Γ_{k−1} − Γ̇_max dt,
         # Γ_{k−1} + Γ̇_max dt] the previous torque allows, |q̇| and the masks of the checks;
         # _state = [a previous torque exists (0/1), limiting now (0/1), cycles in which the
@@ -222,8 +225,10 @@ class Reflexes:
             if acting:  # Γ = clip(Γ, lo, hi)
                 state[2] += 1
                 if not state[1]:
-                    names = [self.model.dof_names[i] for i in np.flatnonzero(below | above)]
-                    self.events.append(Event(t, "torque_rate_limited", ", ".join(names)))
+                    self.limiting_episodes += 1
+                    if self.limiting_episodes <= MAX_KEPT_EPISODES:
+                        names = [self.model.dof_names[i] for i in np.flatnonzero(below | above)]
+                        self.events.append(Event(t, "torque_rate_limited", ", ".join(names)))
                 tau = np.minimum(np.maximum(tau, lo), hi)
             state[1] = acting
         if self.tau_step is not None:  # the band of the next cycle
@@ -259,7 +264,8 @@ class Reflexes:
         """What the reflexes did, for a run's metrics.json."""
         return {"protective_stop": self.stopped, "stop_cause": self.stop_cause,
                 "stop_time_s": self.stop_time, "torque_rate_limited_steps": self.limited_steps,
-                "reflex_event_count": len(self.events),
+                "reflex_event_count": len(self.events) + max(
+                    0, self.limiting_episodes - MAX_KEPT_EPISODES),
                 "protective_stops": sum(e.kind in STOP_KINDS for e in self.events),
                 "protective_stop_resumes": sum(e.kind == "resumed" for e in self.events),
                 "reflex_events": [f"{e.time:.3f} s {e.kind}: {e.message}"
