@@ -24,7 +24,8 @@ DESCRIPTION = (
 DURATION = 40.0
 KEY_METRICS = ("min_clearance_m", "contacts", "goal_reached", "time_to_goal_s")
 #: ``-o key=value`` options and their valid values (checked before a run)
-OPTIONS = {"method": OneOf(*METHODS), "timing": OneOf("off", "on")}
+OPTIONS = {"method": OneOf(*METHODS), "timing": OneOf("off", "on"),
+           "spacetime": OneOf("on", "off")}
 N_OBSTACLES = 12
 #: s: the strip meets the obstacles where they will be, their beat learned online (Perception's
 #: turning points, the prediction reflected there); see StripParams.predict for what was measured
@@ -35,13 +36,22 @@ PREDICT = 4.0
 #: 33.7 s on average instead of 27.8 s, worst clearance 0.11 m instead of 0.23 m; timed only at
 #: the start and after a failure, 6 (README, avoid-many). ``-o timing=on`` turns it on.
 TIMING: Timing | None = None
+#: after a failure the robot follows space-time paths (SpaceTimePlanner: the earliest way
+#: through the obstacles as predicted, waits included, planned again every second) instead of
+#: RRT-Connect's; ``-o spacetime=off``: RRT-Connect
+SPACETIME = True
 
 
 def _timing(cfg: RunConfig) -> Timing | None:
     return Timing() if cfg.options.get("timing") == "on" else TIMING
 
 
-def spec(seed: int = 0, duration: float = DURATION, timing: Timing | None = TIMING) -> AvoidSpec:
+def _spacetime(cfg: RunConfig) -> bool:
+    return cfg.options.get("spacetime", "on" if SPACETIME else "off") == "on"
+
+
+def spec(seed: int = 0, duration: float = DURATION, timing: Timing | None = TIMING,
+         spacetime: bool = SPACETIME) -> AvoidSpec:
     rng = np.random.default_rng(seed)
     obstacles = []
     xs = np.linspace(-1.6, 1.8, N_OBSTACLES) + rng.uniform(-0.15, 0.15, N_OBSTACLES)
@@ -63,12 +73,15 @@ def spec(seed: int = 0, duration: float = DURATION, timing: Timing | None = TIMI
                                    "capsule" if capsule else "sphere"), mv))
     return AvoidSpec(NAME, DESCRIPTION, start=(-2.7, 0.0, 0.0), goal=(2.7, 0.0, 0.0),
                      duration=duration, obstacles=obstacles, speed=0.4,
-                     params=StripParams(max_configs=160, predict=PREDICT), timing=timing)
+                     params=StripParams(max_configs=160, predict=PREDICT), timing=timing,
+                     spacetime=spacetime)
 
 
 def session(cfg: RunConfig, *, record: bool = True) -> AvoidanceSession:
-    return AvoidanceSession.of(cfg, spec(cfg.seed, timing=_timing(cfg)), record=record)
+    sp = spec(cfg.seed, timing=_timing(cfg), spacetime=_spacetime(cfg))
+    return AvoidanceSession.of(cfg, sp, record=record)
 
 
 def run(cfg: RunConfig) -> dict:
-    return run_avoidance(cfg, spec(cfg.seed, timing=_timing(cfg)), cfg.options.get("method", "strip"))
+    sp = spec(cfg.seed, timing=_timing(cfg), spacetime=_spacetime(cfg))
+    return run_avoidance(cfg, sp, cfg.options.get("method", "strip"))

@@ -231,7 +231,8 @@ class StripExecutor:
                  speed: float = 0.5, accel: float = 0.5, decel: float = 1.0,
                  update_every: int = 5, dt: float = 0.001, ssm: SpeedSeparation | None = None,
                  replan_period: float = 1.0, start_delay: float = 0.0,
-                 plan_margin: float | None = None, timing: Timing | None = None):
+                 plan_margin: float | None = None, timing: Timing | None = None,
+                 spacetime=None, spacetime_period: float = 1.0):
         for name, v in (("speed", speed), ("accel", accel), ("decel", decel), ("dt", dt)):
             number(v, f"StripExecutor {name}", 0.0, lo_open=True)
         number(update_every, "StripExecutor update_every", 1, integer=True)
@@ -267,6 +268,12 @@ class StripExecutor:
         self.holds: list[tuple[float, float]] = []  # (remaining length (m), release time (s))
         self.waits = 0  # schedules that wait
         self._next_timing = 0.0
+        self.spacetime = spacetime  # SpaceTimePlanner: after a failure, timed paths
+        self.spacetime_period = number(spacetime_period, "StripExecutor spacetime_period", 0.0,
+                                       lo_open=True)
+        self.timed = None  # the TimedPath followed (started at _timed_t0 s), None: the strip
+        self.goal = strip.Q[-1].copy()
+        self._timed_t0 = self._next_timed = 0.0
 
     # ------------------------------------------------------------------
     def remaining(self) -> float:
@@ -276,6 +283,8 @@ class StripExecutor:
     def step(self, q_measured=None) -> tuple[np.ndarray, np.ndarray]:
         """One servo cycle: maybe update the strip, advance the reference. Returns
         (q_ref (nq,), q̇_ref (nv,)) for the controller."""
+        if self.timed is not None:
+            return self._step_timed()
         strip = self.strip
         while self.holds and self.time >= self.holds[0][1]:
             self.holds.pop(0)
@@ -330,6 +339,33 @@ class StripExecutor:
             self.qd_ref = np.zeros(strip.kin.nv)
         self.q_ref = strip.Q[0].copy()
         return self.q_ref, self.qd_ref
+
+    def _step_timed(self) -> tuple[np.ndarray, np.ndarray]:
+        """One servo cycle on the timed path (see the module doc), planned again every
+        ``spacetime_period`` s from the reference then (kept when no new plan is found)."""
+        if self.state == "drive" and self.time >= self._next_timed:
+            self._plan_timed(self.timed.at(self.time - self._timed_t0)[0], self.perceive())
+        q, qd = self.timed.at(self.time - self._timed_t0)
+        self.tick += 1
+        self.time += self.dt
+        self.v = float(np.linalg.norm(qd[:2]))
+        if self.timed.reached and self.time - self._timed_t0 >= self.timed.times[-1]:
+            self.state, self.v, qd = "done", 0.0, np.zeros_like(qd)
+        self.q_ref, self.qd_ref = q, qd
+        return self.q_ref, self.qd_ref
+
+    def _plan_timed(self, q, obs) -> bool:
+        """A space-time plan from ``q`` to the goal; followed if found. Returns whether."""
+        self._next_timed = self.time + self.spacetime_period
+        path = self.spacetime.plan(q, self.goal, obs)
+        if path is None:
+            return False
+        self.timed, self._timed_t0 = path, self.time
+        moving = np.r_[True, np.any(np.abs(np.diff(path.Q, axis=0)) > 1e-12, axis=1)]
+        Q = path.Q[moving] if path.reached else np.r_[path.Q[moving], self.goal[None]]
+        if Q.shape[0] >= 2:  # the strip shows where it goes (not updated meanwhile)
+            self.strip.reset(Q)
+        return True
 
     def holding(self) -> bool:
         """At a wait's point (within 2 cm), its release time not yet come."""
@@ -405,6 +441,18 @@ class StripExecutor:
                     self.time, "wait", f"the strip's path is free in {sched.arrival:.2f} s "
                     f"({len(sched.waits)} waits)"))
                 return
+        if self.spacetime is not None:
+            self.replans += 1
+            if self._plan_timed(strip.Q[0].copy(), obs):
+                self.state = "drive"
+                p = self.timed
+                self.log.events.append(ExecutionEvent(
+                    self.time, "timed", f"space-time path, {'at the goal' if p.reached else 'on the way'} "
+                    f"in {p.times[-1]:.2f} s, {p.waits:.2f} s waiting"))
+            else:
+                self.log.events.append(ExecutionEvent(self.time, "replan_failed",
+                                                      "no space-time path"))
+            return
         if self.planner is None:
             return
         start, goal = strip.Q[0].copy(), strip.Q[-1].copy()

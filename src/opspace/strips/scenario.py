@@ -43,6 +43,7 @@ from opspace.strips.hull import protective_hull_from_mujoco
 from opspace.strips.kinematics import BatchKinematics
 from opspace.strips.perception import ClearanceMonitor, Perception
 from opspace.strips.planner import RRTConnect, straight_line
+from opspace.strips.spacetime import SpaceTimePlanner
 from opspace.strips.strip import ElasticStrip, FrameTask, JointTask, StripParams
 
 __all__ = ["Mover", "Rates", "AvoidSpec", "AvoidanceSession", "Follower", "run_avoidance", "METHODS",
@@ -144,6 +145,7 @@ class AvoidSpec:
     plan_margin: float | None = 0.2  # clearance the global planner's paths keep (m)
     rates: Rates = field(default_factory=Rates)
     timing: Timing | None = None  # the strip waits for gaps (StripExecutor's timing)
+    spacetime: bool = False  # after a failure, space-time paths (SpaceTimePlanner), not RRT
 
 
 def platform_strip(model, start, goal, params: StripParams, kin=None):
@@ -169,6 +171,14 @@ def _planner(room, seed):
     scale = np.r_[1.0, 1.0, 0.4, np.zeros(6)]
     return RRTConnect(lo, hi, act, step=0.4, resolution=0.08, scale=scale, seed=seed,
                       max_iterations=1500)
+
+
+def _spacetime(kin, spec: AvoidSpec) -> SpaceTimePlanner:
+    """The space-time planner of the room (the base kept 0.3 m inside the walls' lines; the
+    walls themselves are obstacles it sees)."""
+    half = np.asarray(spec.room_size, float) / 2 - 0.3
+    return SpaceTimePlanner(kin, -half, half, speed=spec.speed,
+                            d_min_human=spec.params.d_min_human)
 
 
 class _Scripted:
@@ -354,11 +364,12 @@ class AvoidanceSession:
             strip, self._sensed, planner=_planner(spec.room_size, int(seed)), speed=spec.speed,
             accel=0.5, decel=1.0, update_every=self.every["strip"], dt=plant.dt,
             ssm=SpeedSeparation() if spec.ssm else None, start_delay=0.5,
-            plan_margin=spec.plan_margin, timing=spec.timing)
+            plan_margin=spec.plan_margin, timing=spec.timing,
+            spacetime=_spacetime(kin, spec) if spec.spacetime else None)
         self._ssm0 = executor.ssm
         self.modify = method == "strip"
         if not self.modify:  # baselines never modify the plan nor stop on its failures
-            executor.planner = executor.timing = None
+            executor.planner = executor.timing = executor.spacetime = None
         self.manip = spec.task == "manipulation"
         self.reflexes = Reflexes(model, platform_limits(model), plant.dt)  # opspace.safety
         self.ctl, self.base_task, self.avoid, self.nominal = avoidance_controller(

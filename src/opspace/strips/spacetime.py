@@ -1,0 +1,265 @@
+"""Planning in space-time: a holonomic base's way through moving obstacles as predicted, with
+waits — a path *and* its schedule.
+
+The base moves on a grid of its floor coordinates (x, y) (cell ``h`` m; its yaw and the arm held
+at the start's), in layers of time ``t_k = k Δt`` (s from now): in one layer it moves to any cell
+within ``v Δt`` (its speed v, m/s) or stays. Cell c is *free* at layer k when every control sphere
+of the robot's protective hull, the base on c, is at least ``margin + h/√2`` (m) from every
+obstacle where the obstacle will be at ``t_k`` (``h/√2``: the rounding of an obstacle's predicted
+position to the grid) — still obstacles (walls) checked once; a moving one's predicted position
+from :func:`~opspace.strips.clearance.predicted_shift` (its motion reflected at its learned
+turning points; an obstacle whose turning points are not learned on an axis it moves along is
+believed only ``trust`` s ahead and held where it will be then). The hull moves with the base by
+a translation, so the set of base positions too close to one obstacle is one window of cells,
+computed once per plan and placed where the obstacle will be at each layer; a cell counts free at
+layer k only if it is free at layers k − 1 … k + 1 (the robot's tracking lag, the layer's width).
+
+The reachable cells are propagated layer by layer (breadth first in time); the first layer that
+holds the goal's cell is the earliest arrival. Backwards from there each step goes to the
+reachable predecessor nearest the start: the robot waits early (in the pocket it is in, not among
+the obstacles) and then drives. When the goal is not reached within the horizon, the path leads
+to the reachable cell of the last layer nearest the goal (a safe pocket on the way), and the
+executor plans again as it goes.
+
+Clearance between layers: the distance of a control sphere to a (convex) obstacle changes at most
+at the relative speed ``v + v_o`` (m/s), so along the timed path it is at least
+``margin − (v + v_o) Δt / 2`` at every time after the first layer (``margin`` at the layers).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from opspace._validate import number
+from opspace.errors import ConfigError
+from opspace.strips.clearance import obstacle_bounds, predicted_shift
+from opspace.strips.geometry import Obstacles, distance_matrix
+from opspace.strips.timing import _believed, _subset
+
+__all__ = ["TimedPath", "SpaceTimePlanner"]
+
+
+@dataclass(frozen=True)
+class TimedPath:
+    """Configurations ``Q`` (m, nq) at ``times`` (m,) (s from the plan's start, increasing; equal
+    consecutive configurations are waits); ``reached``: it ends at the goal."""
+
+    times: np.ndarray
+    Q: np.ndarray
+    reached: bool
+
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(q (nq,), q̇ (nq,))`` at ``t`` (s from the plan's start): linear between the
+        configurations, held before the first and after the last (q̇ = 0)."""
+        T = self.times
+        if t <= T[0] or t >= T[-1]:
+            return (self.Q[0] if t <= T[0] else self.Q[-1]).copy(), np.zeros(self.Q.shape[1])
+        k = int(np.searchsorted(T, t, side="right")) - 1
+        qd = (self.Q[k + 1] - self.Q[k]) / (T[k + 1] - T[k])
+        return self.Q[k] + (t - T[k]) * qd, qd
+
+    @property
+    def waits(self) -> float:
+        """Total time (s) spent standing."""
+        same = np.all(np.abs(np.diff(self.Q, axis=0)) < 1e-12, axis=1)
+        return float(np.diff(self.times)[same].sum())
+
+
+class SpaceTimePlanner:
+    """Earliest arrival in (x, y, t) (see the module doc).
+
+    Args:
+        kin: the robot's batched kinematics (its protective hull).
+        lower, upper: (2,) corners of the floor area the base may use (m).
+        speed: the base's speed v (m/s).
+        cell: grid cell h (m). dt: layer Δt (s). horizon: layers up to this (s).
+        margin: clearance kept at the layers (m; ``d_min_human`` from people, if larger).
+        trust: an obstacle whose turning points are not learned is believed this far ahead (s).
+    """
+
+    def __init__(self, kin, lower, upper, *, speed: float, cell: float = 0.05, dt: float = 0.25,
+                 horizon: float = 30.0, margin: float = 0.15, trust: float = 4.0,
+                 d_min_human: float = 0.25):
+        self.kin = kin
+        self.lower = np.asarray(lower, float).reshape(2)
+        self.upper = np.asarray(upper, float).reshape(2)
+        if not np.all(np.isfinite(self.lower)) or not np.all(self.upper > self.lower):
+            raise ConfigError(f"SpaceTimePlanner needs finite bounds lower < upper, got "
+                              f"{lower!r}, {upper!r}")
+        self.speed = number(speed, "SpaceTimePlanner speed", 0.0, lo_open=True)
+        self.cell = number(cell, "SpaceTimePlanner cell", 0.0, lo_open=True)
+        self.dt = number(dt, "SpaceTimePlanner dt", 0.0, lo_open=True)
+        self.horizon = number(horizon, "SpaceTimePlanner horizon", 0.0, lo_open=True)
+        self.margin = number(margin, "SpaceTimePlanner margin", 0.0)
+        self.trust = number(trust, "SpaceTimePlanner trust", 0.0)
+        self.d_min_human = number(d_min_human, "SpaceTimePlanner d_min_human", 0.0)
+        self.shape = tuple(int(n) for n in np.floor((self.upper - self.lower) / self.cell) + 1)
+        r = self.speed * self.dt / self.cell + 1e-9  # moves of one layer, in cells
+        w = int(np.floor(r))
+        ij = np.array([(i, j) for i in range(-w, w + 1) for j in range(-w, w + 1)
+                       if i * i + j * j <= r * r])
+        self.moves = ij[np.argsort(np.abs(ij).sum(axis=1), kind="stable")]  # (0, 0) first
+        self._cache: dict = {}  # blocked cells of the still obstacles and windows, by geometry
+
+    # ------------------------------------------------------------------ occupancy
+    def _cells(self, xy) -> np.ndarray:
+        c = np.rint((np.asarray(xy, float) - self.lower) / self.cell).astype(int)
+        return np.clip(c, 0, np.array(self.shape) - 1)
+
+    def _blocked(self, pts0, obstacles: Obstacles, base_xy) -> np.ndarray:
+        """(K,) bool: the base at ``base_xy`` (K, 2) puts a control sphere closer than the
+        needed clearance to one of ``obstacles`` (as given)."""
+        X = pts0[None] + np.c_[base_xy, np.zeros(len(base_xy))][:, None, :]  # (K, P, 3)
+        D = distance_matrix(X.reshape(-1, 3), obstacles).reshape(obstacles.n, *X.shape[:2])
+        D -= self.kin.radii
+        need = np.where(obstacles.human, max(self.margin, self.d_min_human), self.margin)
+        need = need + self.cell / np.sqrt(2.0)
+        return np.any(D.min(axis=2) < need[:, None], axis=0)
+
+    def free(self, q_start, obstacles: Obstacles) -> np.ndarray:
+        """(T + 1, nx, ny) bool: cell free at layer k (see the module doc), the yaw and arm of
+        ``q_start``."""
+        q0 = np.asarray(q_start, float).copy()
+        q0[:2] = 0.0
+        pts0 = self.kin.points(q0[None])[0]  # (P, 3): the hull, the base at the origin
+        nx, ny = self.shape
+        T = int(np.ceil(self.horizon / self.dt))
+        occ = np.zeros((T + 1, nx, ny), dtype=bool)
+        if obstacles.n == 0:
+            return ~occ
+        gx, gy = np.meshgrid(self.lower[0] + self.cell * np.arange(nx),
+                             self.lower[1] + self.cell * np.arange(ny), indexing="ij")
+        still = ~np.any(obstacles.velocity != 0.0, axis=1)
+        if still.any():
+            so = _subset(obstacles, still)
+            occ |= self._cached(("still", pts0, so), lambda: self._blocked(
+                pts0, so, np.c_[gx.ravel(), gy.ravel()]).reshape(nx, ny))[None]
+        if still.all():
+            return ~occ
+        moving = _subset(obstacles, ~still)
+        known = _believed(moving)
+        t = self.dt * np.arange(T + 1)
+        c, r = obstacle_bounds(moving)
+        reach = float(np.max(np.linalg.norm(pts0[:, :2], axis=1) + self.kin.radii))
+        dyn = np.zeros_like(occ)
+        for n in range(moving.n):
+            one = np.zeros(moving.n, dtype=bool)
+            one[n] = True
+            on = _subset(moving, one)
+            need = max(self.margin, self.d_min_human) if on.human[0] else self.margin
+            w = int(np.ceil((r[n] + reach + need) / self.cell)) + 1
+            o = self.cell * np.arange(-w, w + 1)
+            ox, oy = np.meshgrid(o, o, indexing="ij")
+            # the window depends on the obstacle's shape about its centre, not on where it is
+            rel = _subset(_translated(moving, -c[n]), one)
+            win = self._cached(("window", pts0, rel), lambda rel=rel, ox=ox, oy=oy, w=w: (
+                self._blocked(pts0, rel, np.c_[ox.ravel(), oy.ravel()])
+                .reshape(2 * w + 1, 2 * w + 1)))
+            te = t if known[n] else np.minimum(t, self.trust)
+            centre = self._cells_unclipped(c[n, :2] + predicted_shift(moving, n, te)[:, :2])
+            for k in range(T + 1):
+                _paste(dyn[k], win, centre[k] - w)
+        # free at k only if free at k − 1 … k + 1
+        dil = dyn.copy()
+        dil[1:] |= dyn[:-1]
+        dil[:-1] |= dyn[1:]
+        return ~(occ | dil)
+
+    def _cached(self, key, compute):
+        """``compute()`` once per (kind, hull, obstacle geometry): the still obstacles and each
+        moving obstacle's shape about its centre rarely change between plans."""
+        kind, pts0, o = key
+        k = (kind, pts0.tobytes(), *(np.round(np.asarray(a, float), 6).tobytes() for a in (
+            o.sphere_centres, o.sphere_radii, o.capsule_a, o.capsule_b, o.capsule_radii,
+            o.box_centres, o.box_rotations, o.box_half_sizes, o.human)))
+        if k not in self._cache:
+            if len(self._cache) > 256:
+                self._cache.clear()
+            self._cache[k] = compute()
+        return self._cache[k]
+
+    def _cells_unclipped(self, xy) -> np.ndarray:
+        return np.rint((np.asarray(xy, float) - self.lower) / self.cell).astype(int)
+
+    # ------------------------------------------------------------------ the search
+    def plan(self, q_start, q_goal, obstacles: Obstacles) -> TimedPath | None:
+        """The earliest timed path from ``q_start`` to ``q_goal`` (nq,) through the obstacles
+        as predicted (or towards the goal, ``reached`` False); None when the robot cannot stay
+        free even for the first layer."""
+        qs, qg = np.asarray(q_start, float), np.asarray(q_goal, float)
+        free = self.free(qs, obstacles)
+        T = free.shape[0] - 1
+        s, g = self._cells(qs[:2]), self._cells(qg[:2])
+        R = np.zeros_like(free)
+        R[0, s[0], s[1]] = True
+        end, reached = 0, bool(np.all(s == g))
+        for k in range(1, T + 1):
+            if reached:
+                break
+            R[k] = _dilate(R[k - 1], self.moves) & free[k]
+            if not R[k].any():
+                break
+            end = k
+            reached = bool(R[k, g[0], g[1]])
+        if end == 0 and not reached:
+            return None
+        if reached:
+            cur = g
+        else:  # the reachable cell of the last layer nearest the goal
+            ii, jj = np.nonzero(R[end])
+            d = (ii - g[0]) ** 2 + (jj - g[1]) ** 2
+            k = int(np.argmin(d))
+            cur = np.array([ii[k], jj[k]])
+        cells = [cur]
+        nx, ny = self.shape
+        for k in range(end, 0, -1):  # to the reachable predecessor nearest the start
+            nb = cur - self.moves
+            ok = (nb[:, 0] >= 0) & (nb[:, 0] < nx) & (nb[:, 1] >= 0) & (nb[:, 1] < ny)
+            nb = nb[ok]
+            nb = nb[R[k - 1, nb[:, 0], nb[:, 1]]]
+            d = ((nb - s) ** 2).sum(axis=1)
+            cur = nb[int(np.argmin(d))]
+            cells.append(cur)
+        cells = np.array(cells[::-1])
+        xy = self.lower + self.cell * cells
+        xy[0] = qs[:2]
+        Q = np.repeat(qs[None], len(cells), axis=0)
+        Q[:, :2] = xy
+        if reached:
+            Q[-1] = qg
+        return TimedPath(self.dt * np.arange(len(cells)), Q, reached)
+
+
+def _translated(o: Obstacles, d) -> Obstacles:
+    """The obstacles moved by ``d`` (3,) m."""
+    d = np.asarray(d, float)
+    return Obstacles(
+        sphere_centres=o.sphere_centres + d, sphere_radii=o.sphere_radii,
+        capsule_a=o.capsule_a + d, capsule_b=o.capsule_b + d, capsule_radii=o.capsule_radii,
+        box_centres=o.box_centres + d, box_rotations=o.box_rotations,
+        box_half_sizes=o.box_half_sizes, human=o.human, velocity=o.velocity)
+
+
+def _dilate(A: np.ndarray, moves: np.ndarray) -> np.ndarray:
+    """Cells within one move of a True cell of A (2-D bool)."""
+    out = A.copy()
+    nx, ny = A.shape
+    for i, j in moves:
+        if i == 0 and j == 0:
+            continue
+        out[max(i, 0):nx + min(i, 0), max(j, 0):ny + min(j, 0)] |= \
+            A[max(-i, 0):nx + min(-i, 0), max(-j, 0):ny + min(-j, 0)]
+    return out
+
+
+def _paste(grid: np.ndarray, win: np.ndarray, corner) -> None:
+    """``grid[corner + (i, j)] |= win[i, j]`` where inside the grid."""
+    nx, ny = grid.shape
+    x0, y0 = int(corner[0]), int(corner[1])
+    a0, b0 = max(x0, 0), max(y0, 0)
+    a1, b1 = min(x0 + win.shape[0], nx), min(y0 + win.shape[1], ny)
+    if a1 <= a0 or b1 <= b0:
+        return
+    grid[a0:a1, b0:b1] |= win[a0 - x0:a1 - x0, b0 - y0:b1 - y0]

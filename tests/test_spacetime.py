@@ -1,0 +1,91 @@
+"""Space-time planning: a timed path through spheres crossing the robot's line keeps the stated
+clearance from where the spheres are at every time (checked independently, on the control
+spheres of the hull along the interpolated path, every 10 ms), never outruns the base's speed,
+and waits or detours where the straight drive would meet them."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from opspace import robots
+from opspace.errors import ConfigError
+from opspace.strips import Obstacles, protective_hull_from_mujoco
+from opspace.strips.kinematics import BatchKinematics
+from opspace.strips.spacetime import SpaceTimePlanner
+
+Q_ARM = robots.PUMA_POSTURES["qn"]
+
+
+@pytest.fixture(scope="module")
+def kin():
+    model = robots.stanford_platform()
+    return BatchKinematics(model, protective_hull_from_mujoco(
+        mujoco.MjModel.from_xml_path(str(model.mjcf_path))))
+
+
+def _sphere_clearance(kin, Q, centres, radii) -> np.ndarray:
+    """(K,) least surface distance (m) of the hull's control spheres at Q (K, nq) to spheres
+    centres (K, N, 3), radii (N,): ‖p_i − c_n‖ − ρ_i − r_n, minimised over i and n."""
+    p = kin.points(Q)  # (K, P, 3)
+    d = np.linalg.norm(p[:, :, None, :] - centres[:, None, :, :], axis=3)
+    return (d - kin.radii[None, :, None] - radii[None, None, :]).min(axis=(1, 2))
+
+
+def test_timed_path_keeps_clearance_from_crossing_spheres_at_every_time(kin):
+    v, dt, margin = 0.4, 0.25, 0.15
+    c0 = np.array([[-0.6, -1.6, 0.45], [0.8, 1.8, 0.95], [0.0, 2.0, 0.45]])
+    vel = np.array([[0.0, 0.3, 0.0], [0.0, -0.25, 0.0], [0.0, 0.0, 0.0]])  # the third stands
+    r = np.array([0.15, 0.15, 0.3])
+    obs = Obstacles(sphere_centres=c0, sphere_radii=r, velocity=vel)
+    pl = SpaceTimePlanner(kin, (-2.8, -2.4), (2.8, 2.4), speed=v, cell=0.05, dt=dt,
+                          horizon=30.0, margin=margin, trust=30.0)
+    qs, qg = np.r_[-2.2, 0.0, 0.0, Q_ARM], np.r_[2.2, 0.0, 0.0, Q_ARM]
+    path = pl.plan(qs, qg, obs)
+    assert path is not None and path.reached
+    assert np.allclose(path.Q[0], qs) and np.allclose(path.Q[-1], qg)
+    # never faster than v (the first step from the exact start to a cell centre, the last from
+    # the goal's cell to the goal: half a cell's diagonal more)
+    step = np.linalg.norm(np.diff(path.Q[:, :2], axis=0), axis=1)
+    assert np.all(step[1:-1] <= v * dt + 1e-9) and step.max() <= v * dt + 0.05 / np.sqrt(2) + 1e-9
+    # the clearance, every 10 ms after the first layer, from the spheres where they are
+    t = np.arange(dt, path.times[-1] + 1e-9, 0.01)
+    Q = np.array([path.at(ti)[0] for ti in t])
+    centres = c0[None] + vel[None] * t[:, None, None]
+    clear = _sphere_clearance(kin, Q, centres, r)
+    v_o = np.linalg.norm(vel, axis=1).max()
+    assert clear.min() >= margin - (v + v_o) * dt / 2 - 1e-9
+    # the straight drive at v meets the first sphere: the path had to wait or go round
+    t2 = np.arange(0.0, 4.4 / v, 0.01)
+    Qs = qs + np.minimum(v * t2 / 4.4, 1.0)[:, None] * (qg - qs)
+    assert _sphere_clearance(kin, Qs, c0[None] + vel[None] * t2[:, None, None], r).min() < 0.0
+    # and it arrives later than the straight drive, but not absurdly
+    assert 4.4 / v < path.times[-1] < 3 * 4.4 / v
+    # q̇ of the timed path is its slope
+    k = len(t) // 2
+    q1, qd = path.at(t[k])
+    q2, _ = path.at(t[k] + 1e-6)
+    assert np.allclose((q2 - q1) / 1e-6, qd, atol=1e-6)
+
+
+def test_towards_the_goal_when_it_is_not_reachable_in_the_horizon(kin):
+    """A wall of standing spheres across the room: no way to the goal; the path goes to the
+    reachable cell nearest it, free of the wall."""
+    ys = np.arange(-2.4, 2.41, 0.2)
+    c = np.c_[np.zeros_like(ys), ys, np.full_like(ys, 0.45)]
+    obs = Obstacles(sphere_centres=c, sphere_radii=np.full(ys.size, 0.15))
+    pl = SpaceTimePlanner(kin, (-2.8, -2.4), (2.8, 2.4), speed=0.4, horizon=8.0)
+    path = pl.plan(np.r_[-2.2, 0.0, 0.0, Q_ARM], np.r_[2.2, 0.0, 0.0, Q_ARM], obs)
+    assert path is not None and not path.reached
+    assert -2.2 + 0.5 < path.Q[-1, 0] < 0.0  # it went towards the wall, stopped before it
+    clear = _sphere_clearance(kin, path.Q, np.repeat(c[None], len(path.Q), 0),
+                              np.full(ys.size, 0.15))
+    assert clear[1:].min() >= 0.15
+
+
+def test_bad_bounds_are_named(kin):
+    with pytest.raises(ConfigError, match="lower < upper"):
+        SpaceTimePlanner(kin, (1.0, 0.0), (0.0, 1.0), speed=0.4)
+    with pytest.raises(ConfigError, match="speed"):
+        SpaceTimePlanner(kin, (0.0, 0.0), (1.0, 1.0), speed=0.0)
