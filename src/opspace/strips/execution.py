@@ -49,6 +49,9 @@ from opspace.tasks.base import Task, gains
 __all__ = ["SpeedSeparation", "StripExecutor", "ConfigurationTask", "JointPD", "STATES",
            "ExecutionEvent", "Timing"]
 
+#: m/s: a timed path is planned again at once when an obstacle's sensed velocity has changed by
+#: more than this since it was planned (it turned back where it was not known to)
+SURPRISE = 0.1
 #: executor states, with the integer code logged
 STATES = {"drive": 0, "stopping": 1, "stopped": 2, "done": 3}
 
@@ -343,7 +346,8 @@ class StripExecutor:
     def _step_timed(self) -> tuple[np.ndarray, np.ndarray]:
         """One servo cycle on the timed path (see the module doc), planned again every
         ``spacetime_period`` s from the reference then (kept when no new plan is found)."""
-        if self.state == "drive" and self.time >= self._next_timed:
+        if self.state == "drive" and (self.time >= self._next_timed or (
+                self.tick % self.update_every == 0 and self._surprised())):
             self._plan_timed(self.timed.at(self.time - self._timed_t0)[0], self.perceive())
         q, qd = self.timed.at(self.time - self._timed_t0)
         self.tick += 1
@@ -354,9 +358,17 @@ class StripExecutor:
         self.q_ref, self.qd_ref = q, qd
         return self.q_ref, self.qd_ref
 
+    def _surprised(self) -> bool:
+        """An obstacle's sensed velocity differs by more than :data:`SURPRISE` (m/s) from the
+        one the timed path was planned with (it turned back, started, stopped)."""
+        v = self.perceive().velocity
+        return v.shape != self._planned_v.shape or bool(
+            np.any(np.linalg.norm(v - self._planned_v, axis=1) > SURPRISE))
+
     def _plan_timed(self, q, obs) -> bool:
         """A space-time plan from ``q`` to the goal; followed if found. Returns whether."""
         self._next_timed = self.time + self.spacetime_period
+        self._planned_v = obs.velocity.copy()
         path = self.spacetime.plan(q, self.goal, obs)
         if path is None:
             return False

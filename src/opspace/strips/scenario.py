@@ -365,7 +365,7 @@ class AvoidanceSession:
             accel=0.5, decel=1.0, update_every=self.every["strip"], dt=plant.dt,
             ssm=SpeedSeparation() if spec.ssm else None, start_delay=0.5,
             plan_margin=spec.plan_margin, timing=spec.timing,
-            spacetime=_spacetime(kin, spec) if spec.spacetime else None)
+            spacetime=_spacetime(kin, spec) if spec.spacetime else None, spacetime_period=0.5)
         self._ssm0 = executor.ssm
         self.modify = method == "strip"
         if not self.modify:  # baselines never modify the plan nor stop on its failures

@@ -108,19 +108,20 @@ class SpaceTimePlanner:
         c = np.rint((np.asarray(xy, float) - self.lower) / self.cell).astype(int)
         return np.clip(c, 0, np.array(self.shape) - 1)
 
-    def _blocked(self, pts0, obstacles: Obstacles, base_xy) -> np.ndarray:
-        """(K,) bool: the base at ``base_xy`` (K, 2) puts a control sphere closer than the
-        needed clearance to one of ``obstacles`` (as given)."""
+    def _blocked(self, pts0, obstacles: Obstacles, base_xy, margin: float) -> np.ndarray:
+        """(K,) bool: the base at ``base_xy`` (K, 2) puts a control sphere closer than
+        ``margin`` (``d_min_human`` from people) + the rounding to one of ``obstacles``."""
         X = pts0[None] + np.c_[base_xy, np.zeros(len(base_xy))][:, None, :]  # (K, P, 3)
         D = distance_matrix(X.reshape(-1, 3), obstacles).reshape(obstacles.n, *X.shape[:2])
         D -= self.kin.radii
-        need = np.where(obstacles.human, max(self.margin, self.d_min_human), self.margin)
+        need = np.where(obstacles.human, max(margin, self.d_min_human), margin)
         need = need + self.cell / np.sqrt(2.0)
         return np.any(D.min(axis=2) < need[:, None], axis=0)
 
-    def free(self, q_start, obstacles: Obstacles) -> np.ndarray:
+    def free(self, q_start, obstacles: Obstacles, margin: float | None = None) -> np.ndarray:
         """(T + 1, nx, ny) bool: cell free at layer k (see the module doc), the yaw and arm of
-        ``q_start``."""
+        ``q_start``, ``margin`` (m; default the planner's)."""
+        margin = self.margin if margin is None else float(margin)
         q0 = np.asarray(q_start, float).copy()
         q0[:2] = 0.0
         pts0 = self.kin.points(q0[None])[0]  # (P, 3): the hull, the base at the origin
@@ -134,8 +135,8 @@ class SpaceTimePlanner:
         still = ~np.any(obstacles.velocity != 0.0, axis=1)
         if still.any():
             so = _subset(obstacles, still)
-            occ |= self._cached(("still", pts0, so), lambda: self._blocked(
-                pts0, so, np.c_[gx.ravel(), gy.ravel()]).reshape(nx, ny))[None]
+            occ |= self._cached(("still", margin, pts0, so), lambda: self._blocked(
+                pts0, so, np.c_[gx.ravel(), gy.ravel()], margin).reshape(nx, ny))[None]
         if still.all():
             return ~occ
         moving = _subset(obstacles, ~still)
@@ -148,14 +149,14 @@ class SpaceTimePlanner:
             one = np.zeros(moving.n, dtype=bool)
             one[n] = True
             on = _subset(moving, one)
-            need = max(self.margin, self.d_min_human) if on.human[0] else self.margin
+            need = max(margin, self.d_min_human) if on.human[0] else margin
             w = int(np.ceil((r[n] + reach + need) / self.cell)) + 1
             o = self.cell * np.arange(-w, w + 1)
             ox, oy = np.meshgrid(o, o, indexing="ij")
             # the window depends on the obstacle's shape about its centre, not on where it is
             rel = _subset(_translated(moving, -c[n]), one)
-            win = self._cached(("window", pts0, rel), lambda rel=rel, ox=ox, oy=oy, w=w: (
-                self._blocked(pts0, rel, np.c_[ox.ravel(), oy.ravel()])
+            win = self._cached(("window", margin, pts0, rel), lambda rel=rel, ox=ox, oy=oy, w=w: (
+                self._blocked(pts0, rel, np.c_[ox.ravel(), oy.ravel()], margin)
                 .reshape(2 * w + 1, 2 * w + 1)))
             te = t if known[n] else np.minimum(t, self.trust)
             centre = self._cells_unclipped(c[n, :2] + predicted_shift(moving, n, te)[:, :2])
@@ -170,8 +171,8 @@ class SpaceTimePlanner:
     def _cached(self, key, compute):
         """``compute()`` once per (kind, hull, obstacle geometry): the still obstacles and each
         moving obstacle's shape about its centre rarely change between plans."""
-        kind, pts0, o = key
-        k = (kind, pts0.tobytes(), *(np.round(np.asarray(a, float), 6).tobytes() for a in (
+        kind, margin, pts0, o = key
+        k = (kind, margin, pts0.tobytes(), *(np.round(np.asarray(a, float), 6).tobytes() for a in (
             o.sphere_centres, o.sphere_radii, o.capsule_a, o.capsule_b, o.capsule_radii,
             o.box_centres, o.box_rotations, o.box_half_sizes, o.human)))
         if k not in self._cache:
@@ -186,10 +187,18 @@ class SpaceTimePlanner:
     # ------------------------------------------------------------------ the search
     def plan(self, q_start, q_goal, obstacles: Obstacles) -> TimedPath | None:
         """The earliest timed path from ``q_start`` to ``q_goal`` (nq,) through the obstacles
-        as predicted (or towards the goal, ``reached`` False); None when the robot cannot stay
-        free even for the first layer."""
+        as predicted (or towards the goal, ``reached`` False), keeping ``margin``; where the
+        robot cannot keep it even for the first layer (an obstacle closer than predicted),
+        half of it, then none (the way out); None when not even that."""
+        for m in (self.margin, 0.5 * self.margin, 0.0):
+            path = self._plan(q_start, q_goal, obstacles, m)
+            if path is not None:
+                return path
+        return None
+
+    def _plan(self, q_start, q_goal, obstacles: Obstacles, margin: float) -> TimedPath | None:
         qs, qg = np.asarray(q_start, float), np.asarray(q_goal, float)
-        free = self.free(qs, obstacles)
+        free = self.free(qs, obstacles, margin)
         T = free.shape[0] - 1
         s, g = self._cells(qs[:2]), self._cells(qg[:2])
         R = np.zeros_like(free)
