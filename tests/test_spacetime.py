@@ -89,3 +89,50 @@ def test_bad_bounds_are_named(kin):
         SpaceTimePlanner(kin, (1.0, 0.0), (0.0, 1.0), speed=0.4)
     with pytest.raises(ConfigError, match="speed"):
         SpaceTimePlanner(kin, (0.0, 0.0), (1.0, 1.0), speed=0.0)
+
+
+def test_executor_follows_timed_paths_after_a_failure_and_keeps_clear(kin):
+    """A sphere stands on the strip's line and another sweeps back and forth across it (turning
+    points known): the strip's first update fails (the plan is in collision), the executor
+    stops and follows space-time paths, planned again every 0.5 s; its reference reaches the
+    goal and keeps more than half the margin from the spheres where they actually are."""
+    from opspace.strips.execution import StripExecutor
+    from opspace.strips.planner import straight_line
+    from opspace.strips.strip import ElasticStrip, JointTask, StripParams
+
+    model = robots.stanford_platform()
+    active = np.zeros(model.nv, bool)
+    active[:3] = True
+    strip = ElasticStrip(kin, straight_line(np.r_[-2.0, 0.0, 0.0, Q_ARM],
+                                            np.r_[2.0, 0.0, 0.0, Q_ARM]),
+                         StripParams(predict=4.0), task=JointTask(model, [f"joint{i}" for i in
+                                                                          range(1, 7)]),
+                         active=active)
+    y0, v, lo, hi = 0.0, 0.3, -1.2, 1.2
+    L = hi - lo
+    clock = {"t": 0.0}
+
+    def perceive():  # a triangle wave between lo and hi, at y0 going up at t = 0
+        u = (y0 - lo + v * clock["t"]) % (2 * L)
+        y, vy = (lo + u, v) if u < L else (hi - (u - L), -v)
+        return Obstacles(sphere_centres=[[-0.6, 0.0, 0.45], [0.9, y, 0.45]],
+                         sphere_radii=[0.2, 0.2], velocity=[[0.0, 0.0, 0.0], [0.0, vy, 0.0]],
+                         turn_lo=[[-np.inf] * 3, [-np.inf, lo, -np.inf]],
+                         turn_hi=[[np.inf] * 3, [np.inf, hi, np.inf]])
+
+    planner = SpaceTimePlanner(kin, (-2.7, -2.7), (2.7, 2.7), speed=0.4, horizon=20.0)
+    ex = StripExecutor(strip, perceive, speed=0.4, update_every=10, spacetime=planner,
+                       spacetime_period=0.5)
+    worst = np.inf
+    for _ in range(25000):
+        q, _ = ex.step()
+        clock["t"] = ex.time
+        if ex.tick % 10 == 0:
+            o = perceive()
+            worst = min(worst, float(_sphere_clearance(kin, q[None], o.sphere_centres[None],
+                                                       o.sphere_radii)[0]))
+        if ex.state == "done":
+            break
+    assert ex.failures >= 1 and ex.timed is not None and ex.state == "done"
+    assert np.allclose(ex.q_ref[:2], [2.0, 0.0], atol=1e-9)
+    assert worst > 0.5 * planner.margin
