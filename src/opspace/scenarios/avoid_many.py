@@ -20,7 +20,9 @@ DESCRIPTION = (
     "The strip is deformed by all of them at 100 Hz (perceived at 50 Hz), meeting each where it "
     "will be (its turning "
     "points learned as it is watched); configurations are inserted and removed to "
-    "keep the tunnel connected; a failure stops the robot and asks RRT-Connect for a new path.")
+    "keep the tunnel connected; a failure stops the robot, which then follows space-time paths: "
+    "the earliest way through the obstacles as predicted, waiting in free pockets, planned again "
+    "every 0.5 s and whenever an obstacle turns unexpectedly.")
 DURATION = 40.0
 KEY_METRICS = ("min_clearance_m", "contacts", "goal_reached", "time_to_goal_s")
 #: ``-o key=value`` options and their valid values (checked before a run)

@@ -19,6 +19,15 @@ strip on it; if none is found it stays stopped and asks again every ``replan_per
 planner keeps ``plan_margin`` of clearance (falling back to the strip's ``d_min`` when no path
 keeps it), so a new strip starts with room for its bubbles.
 
+Space-time paths (``spacetime``, a :class:`~opspace.strips.spacetime.SpaceTimePlanner`; off by
+default): after a failure, once stopped, the executor asks it instead of the global planner for
+the earliest timed path to the goal through the obstacles as predicted (waits included) and
+follows it: ``q_ref(t)``, ``q̇_ref(t)`` on the path, the strip not updated meanwhile (it is reset
+on the path, for display). It plans again from the reference every ``spacetime_period`` s, and at
+once when an obstacle's sensed velocity has changed by more than :data:`SURPRISE` since the last
+plan (a turn not yet learned); a plan that does not reach the goal within the horizon leads to
+the reachable pocket nearest it. No new plan: the current one is kept.
+
 Waiting for a gap (``timing``, :class:`Timing`; off by default): every ``Timing.period`` s while
 driving, and before any replanning, the strip's path is timed against the obstacles' predicted
 motion (:func:`opspace.strips.timing.time_path`): where the earliest schedule waits, the
@@ -228,6 +237,8 @@ class StripExecutor:
         replan_period: seconds between planner requests while stopped.
         plan_margin: clearance the planner's paths keep (m; None: the strip's d_min).
         timing: :class:`Timing` (wait for gaps) or None (off).
+        spacetime: a :class:`~opspace.strips.spacetime.SpaceTimePlanner` (timed paths after a
+            failure, instead of ``planner``) or None (off). spacetime_period: s between them.
     """
 
     def __init__(self, strip: ElasticStrip, perceive: Callable[[], Obstacles], *, planner=None,
