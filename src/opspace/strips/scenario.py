@@ -173,11 +173,17 @@ def _planner(room, seed):
                       max_iterations=1500)
 
 
+#: the space-time paths' speed limit, relative to the strip's nominal speed: 1.12 lets a layer's
+#: move on the 5 cm grid be (1, 2) cells (0.45 m/s at 0.4), not only (1, 1) (0.28 m/s), so that a
+#: path at any heading keeps near the nominal speed
+SPACETIME_SPEED = 1.12
+
+
 def _spacetime(kin, spec: AvoidSpec) -> SpaceTimePlanner:
     """The space-time planner of the room (the base kept 0.3 m inside the walls' lines; the
     walls themselves are obstacles it sees)."""
     half = np.asarray(spec.room_size, float) / 2 - 0.3
-    return SpaceTimePlanner(kin, -half, half, speed=spec.speed,
+    return SpaceTimePlanner(kin, -half, half, speed=SPACETIME_SPEED * spec.speed,
                             d_min_human=spec.params.d_min_human)
 
 
