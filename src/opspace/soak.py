@@ -144,9 +144,7 @@ class _AvoidManySoak:
         s, ex = self.s, self.s.executor
         goal = self.ends[self.laps % 2]
         q0 = ex.strip.Q[-1].copy()  # where it arrived
-        ex.strip.reset(straight_line(q0, np.r_[goal, Q_ARM]))
-        ex.seg = ex.strip.segment_lengths()
-        ex.state, ex.v = "drive", 0.0
+        ex.restart(straight_line(q0, np.r_[goal, Q_ARM]))
         s.plan_xy = np.array([q0[:2], goal[:2]])
 
     def window(self) -> dict:

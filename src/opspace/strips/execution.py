@@ -369,6 +369,14 @@ class StripExecutor:
         self.q_ref, self.qd_ref = q, qd
         return self.q_ref, self.qd_ref
 
+    def restart(self, plan) -> None:
+        """Drive a new plan (m, nq) from rest: the strip reset on it, its end the goal, a timed
+        path dropped."""
+        self.strip.reset(plan)
+        self.seg = self.strip.segment_lengths()
+        self.goal = self.strip.Q[-1].copy()
+        self.state, self.v, self.timed = "drive", 0.0, None
+
     def _surprised(self) -> bool:
         """An obstacle's sensed velocity differs by more than :data:`SURPRISE` (m/s) from the
         one the timed path was planned with (it turned back, started, stopped)."""
