@@ -680,16 +680,12 @@ class ElasticStrip:
             status.ahead = msg
         # structure: insert where a gap opens or the spacing grows (not into a segment shorter
         # than MIN_SPLIT spacings: its gap is an obstacle on it, which halving cannot close);
-        # remove one crowded configuration, also while inserting elsewhere
-        j_out = self._removable(ev) if n > 3 and ev.any_crowded else None
-        idx = np.zeros(0, dtype=np.intp)
+        # remove where crowded
         if ev.any_need:
             if near is None:
                 near = np.concatenate([[0.0], np.cumsum(seg)]) <= p.horizon
+            room = p.max_configs - n
             idx = np.flatnonzero(ev.need & (seg >= MIN_SPLIT * p.spacing))
-            if j_out is not None:  # segments j−1, j merge into j−1: split neither
-                idx = idx[(idx < j_out - 1) | (idx > j_out)]
-            room = p.max_configs - n + (j_out is not None)
             if room < idx.size:
                 if np.any(tun.broken & near[:-1]) and room <= 0:
                     j = int(np.flatnonzero(tun.broken)[0])
@@ -698,15 +694,21 @@ class ElasticStrip:
                                       f"{j} and {j + 1} and no room for more configurations")
                     return self._finish(status, t0, st, cl, tun)
                 idx = idx[:max(room, 0)]
-        if j_out is not None:
-            self._seg = None
-            self._remove(j_out)
-            status.removed = 1
-            idx = np.where(idx > j_out, idx - 1, idx)
-        if idx.size:
-            self._seg = None
-            self._insert(idx)
-            status.inserted = int(idx.size)
+            if idx.size:
+                self._seg = None
+                self._insert(idx)
+                status.inserted = int(idx.size)
+        elif n > 3 and ev.any_crowded:  # does skipping j keep j−1 and j+1 connected?
+            c = np.flatnonzero(ev.crowded)
+            dd = np.maximum(cl.distance, 0.0)
+            pts = st.points
+            gap_skip = np.linalg.norm(pts[c + 2] - pts[c], axis=2) - (dd[c + 2] + dd[c])
+            ok = np.all(gap_skip <= 0.0, axis=1)
+            if ok.any():
+                j = int(c[np.flatnonzero(ok)[0]]) + 1
+                self._seg = None
+                self._remove(j)
+                status.removed = 1
         # local minimum: held against an obstacle without moving, or an over-long detour
         if status.length > p.max_length_ratio * max(self.straight, 1e-6) and self.straight > 0.05:
             status.failure = "local_minimum"
@@ -721,16 +723,6 @@ class ElasticStrip:
         else:
             self._stall = 0
         return self._finish(status, t0, st, cl, tun)
-
-    def _removable(self, ev: StripEvaluation) -> int | None:
-        """The first crowded configuration j whose neighbours stay connected without it
-        (``‖p^{j+1} − p^{j−1}‖ ≤ d^{j−1} + d^{j+1}`` on every control point), or None."""
-        c = np.flatnonzero(ev.crowded)
-        dd = np.maximum(ev.cl.distance, 0.0)
-        pts = ev.st.points
-        gap_skip = np.linalg.norm(pts[c + 2] - pts[c], axis=2) - (dd[c + 2] + dd[c])
-        ok = np.flatnonzero(np.all(gap_skip <= 0.0, axis=1))
-        return int(c[ok[0]]) + 1 if ok.size else None
 
     def _straighten(self, ev: StripEvaluation, obstacles: Obstacles) -> float:
         """Move the configurations out of every influence zone (no repulsion on any of their
