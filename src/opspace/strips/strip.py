@@ -57,11 +57,6 @@ __all__ = ["StripParams", "StripStatus", "ElasticStrip", "JointTask", "FrameTask
 #: updates between two checks of a chord found blocked (StripParams.shortcut_margin): 0.1 s at
 #: the scenarios' 100 Hz strip
 CHORD_RECHECK = 10
-#: segments shorter than this many spacings are not split where their tunnel is broken: the gap
-#: is then an obstacle on the segment (its bubbles are less than a centimetre), which halving
-#: cannot close — inserting there filled the strip to ``max_configs`` with coincident
-#: configurations (``avoid-many``: median segment 1 cm at 160 configurations)
-MIN_SPLIT = 0.125
 
 
 @dataclass(frozen=True)
@@ -678,14 +673,12 @@ class ElasticStrip:
                 status.message = msg
                 return self._finish(status, t0, st, cl, tun)
             status.ahead = msg
-        # structure: insert where a gap opens or the spacing grows (not into a segment shorter
-        # than MIN_SPLIT spacings: its gap is an obstacle on it, which halving cannot close);
-        # remove where crowded
+        # structure: insert where a gap opens or the spacing grows; remove where crowded
         if ev.any_need:
             if near is None:
                 near = np.concatenate([[0.0], np.cumsum(seg)]) <= p.horizon
             room = p.max_configs - n
-            idx = np.flatnonzero(ev.need & (seg >= MIN_SPLIT * p.spacing))
+            idx = np.flatnonzero(ev.need)
             if room < idx.size:
                 if np.any(tun.broken & near[:-1]) and room <= 0:
                     j = int(np.flatnonzero(tun.broken)[0])
