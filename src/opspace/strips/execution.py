@@ -26,7 +26,10 @@ follows it: ``q_ref(t)``, ``q̇_ref(t)`` on the path, the strip not updated mean
 on the path, for display). It plans again from the reference every ``spacetime_period`` s, and at
 once when an obstacle's sensed velocity has changed by more than :data:`SURPRISE` since the last
 plan (a turn not yet learned); a plan that does not reach the goal within the horizon leads to
-the reachable pocket nearest it. No new plan: the current one is kept.
+the reachable pocket nearest it. A new plan replaces the path followed only when that one is no
+longer free (on the new plan's grid) or the new one arrives more than :data:`HYSTERESIS` s
+earlier (without this, plans flipped between routes as the predictions changed). No new plan:
+the current one is kept.
 
 Waiting for a gap (``timing``, :class:`Timing`; off by default): every ``Timing.period`` s while
 driving, and before any replanning, the strip's path is timed against the obstacles' predicted
@@ -61,6 +64,8 @@ __all__ = ["SpeedSeparation", "StripExecutor", "ConfigurationTask", "JointPD", "
 #: m/s: a timed path is planned again at once when an obstacle's sensed velocity has changed by
 #: more than this since it was planned (it turned back where it was not known to)
 SURPRISE = 0.1
+#: s: a new timed path replaces the one followed (still free) only if it arrives this much earlier
+HYSTERESIS = 2.0
 #: executor states, with the integer code logged
 STATES = {"drive": 0, "stopping": 1, "stopped": 2, "done": 3}
 
@@ -391,6 +396,12 @@ class StripExecutor:
         path = self.spacetime.plan(q, self.goal, obs)
         if path is None:
             return False
+        old = self.timed
+        if old is not None and old.reached:  # keep the path followed unless clearly better
+            t_on = self.time - self._timed_t0
+            if old.times[-1] - t_on <= path.times[-1] + HYSTERESIS and \
+                    self.spacetime.still_free(old, t_on):
+                return True
         self.timed, self._timed_t0 = path, self.time
         moving = np.r_[True, np.any(np.abs(np.diff(path.Q, axis=0)) > 1e-12, axis=1)]
         Q = path.Q[moving] if path.reached else np.r_[path.Q[moving], self.goal[None]]

@@ -168,6 +168,18 @@ class SpaceTimePlanner:
         dil[:-1] |= dyn[1:]
         return ~(occ | dil)
 
+    def still_free(self, path: TimedPath, t0: float) -> bool:
+        """The rest of ``path`` from ``t0`` (s on it), at every layer, on cells free in the
+        grid of the last plan (which started now)."""
+        free = getattr(self, "last_free", None)
+        if free is None:
+            return False
+        ks = np.arange(free.shape[0])
+        t = t0 + self.dt * ks
+        keep = t <= path.times[-1] + self.dt
+        c = self._cells(np.array([path.at(ti)[0][:2] for ti in t[keep]]))
+        return bool(np.all(free[ks[keep][1:], c[1:, 0], c[1:, 1]]))
+
     def _cached(self, key, compute):
         """``compute()`` once per (kind, hull, obstacle geometry): the still obstacles and each
         moving obstacle's shape about its centre rarely change between plans."""
@@ -199,6 +211,7 @@ class SpaceTimePlanner:
     def _plan(self, q_start, q_goal, obstacles: Obstacles, margin: float) -> TimedPath | None:
         qs, qg = np.asarray(q_start, float), np.asarray(q_goal, float)
         free = self.free(qs, obstacles, margin)
+        self.last_free = free
         T = free.shape[0] - 1
         s, g = self._cells(qs[:2]), self._cells(qg[:2])
         R = np.zeros_like(free)
