@@ -19,6 +19,18 @@ strip on it; if none is found it stays stopped and asks again every ``replan_per
 planner keeps ``plan_margin`` of clearance (falling back to the strip's ``d_min`` when no path
 keeps it), so a new strip starts with room for its bubbles.
 
+Space-time paths (``spacetime``, a :class:`~opspace.strips.spacetime.SpaceTimePlanner`; off by
+default): after a failure, once stopped, the executor asks it instead of the global planner for
+the earliest timed path to the goal through the obstacles as predicted (waits included) and
+follows it: ``q_ref(t)``, ``q̇_ref(t)`` on the path, the strip not updated meanwhile (it is reset
+on the path, for display). It plans again from the reference every ``spacetime_period`` s, and at
+once when an obstacle's sensed velocity has changed by more than :data:`SURPRISE` since the last
+plan (a turn not yet learned); a plan that does not reach the goal within the horizon leads to
+the reachable pocket nearest it. A new plan replaces the path followed only when that one is no
+longer free (on the new plan's grid) or the new one arrives more than :data:`HYSTERESIS` s
+earlier (without this, plans flipped between routes as the predictions changed). No new plan:
+the current one is kept.
+
 Waiting for a gap (``timing``, :class:`Timing`; off by default): every ``Timing.period`` s while
 driving, and before any replanning, the strip's path is timed against the obstacles' predicted
 motion (:func:`opspace.strips.timing.time_path`): where the earliest schedule waits, the
@@ -52,6 +64,11 @@ from opspace.tasks.base import Task, gain, gains
 __all__ = ["SpeedSeparation", "StripExecutor", "ConfigurationTask", "JointPD", "STATES",
            "ExecutionEvent", "Timing", "ARRIVAL_TOLERANCE", "ARRIVAL_SPEED"]
 
+#: m/s: a timed path is planned again at once when an obstacle's sensed velocity has changed by
+#: more than this since it was planned (it turned back where it was not known to)
+SURPRISE = 0.1
+#: s: a new timed path replaces the one followed (still free) only if it arrives this much earlier
+HYSTERESIS = 2.0
 #: executor states, with the integer code logged ("held": a reflex's protective stop holds the
 #: robot, :meth:`StripExecutor.protective_stop`)
 STATES = {"drive": 0, "stopping": 1, "stopped": 2, "done": 3, "held": 4}
@@ -241,13 +258,16 @@ class StripExecutor:
         replan_period: seconds between planner requests while stopped.
         plan_margin: clearance the planner's paths keep (m; None: the strip's d_min).
         timing: :class:`Timing` (wait for gaps) or None (off).
+        spacetime: a :class:`~opspace.strips.spacetime.SpaceTimePlanner` (timed paths after a
+            failure, instead of ``planner``) or None (off). spacetime_period: s between them.
     """
 
     def __init__(self, strip: ElasticStrip, perceive: Callable[[], Obstacles], *, planner=None,
                  speed: float = 0.5, accel: float = 0.5, decel: float = 1.0,
                  update_every: int = 5, dt: float = 0.001, ssm: SpeedSeparation | None = None,
                  replan_period: float = 1.0, start_delay: float = 0.0,
-                 plan_margin: float | None = None, timing: Timing | None = None):
+                 plan_margin: float | None = None, timing: Timing | None = None,
+                 spacetime=None, spacetime_period: float = 1.0):
         for name, v in (("speed", speed), ("accel", accel), ("decel", decel), ("dt", dt)):
             number(v, f"StripExecutor {name}", 0.0, lo_open=True)
         number(update_every, "StripExecutor update_every", 1, integer=True)
@@ -284,6 +304,12 @@ class StripExecutor:
         self.waits = 0  # schedules that wait
         self._next_timing = 0.0
         self._state_before_hold = "drive"  # the state a protective stop interrupted
+        self.spacetime = spacetime  # SpaceTimePlanner: after a failure, timed paths
+        self.spacetime_period = number(spacetime_period, "StripExecutor spacetime_period", 0.0,
+                                       lo_open=True)
+        self.timed = None  # the TimedPath followed (started at _timed_t0 s), None: the strip
+        self.goal = strip.Q[-1].copy()
+        self._timed_t0 = self._next_timed = 0.0
 
     # ------------------------------------------------------------------
     def remaining(self) -> float:
@@ -294,6 +320,8 @@ class StripExecutor:
         """One servo cycle: maybe update the strip, advance the reference. Returns
         (q_ref (nq,), q̇_ref (nv,)) for the controller: :attr:`q_ref` and :attr:`qd_ref`, the
         executor's own arrays, overwritten by the next cycle."""
+        if self.timed is not None:
+            return self._step_timed()
         strip = self.strip
         if self.state == "held" and q_measured is not None:  # the reference is the robot
             self._hold_at(q_measured)
@@ -370,6 +398,9 @@ class StripExecutor:
         updating. Recorded as a ``protective_stop`` event."""
         if self.state == "held":
             return
+        # a timed path is dropped: held on the strip (reset on that path when it was planned),
+        # the robot resumes along it, and a failure there plans timed paths again
+        self.timed = None
         self._state_before_hold, self.state, self.v = self.state, "held", 0.0
         self.qd_ref[:] = 0.0
         self.log.events.append(ExecutionEvent(
@@ -402,6 +433,61 @@ class StripExecutor:
             strip.drop_first()
         strip.set_start(q0)
         self.seg = strip.segment_lengths()
+
+    def _step_timed(self) -> tuple[np.ndarray, np.ndarray]:
+        """One servo cycle on the timed path (see the module doc), planned again every
+        ``spacetime_period`` s from the reference then (kept when no new plan is found)."""
+        if self.state == "drive" and (self.time >= self._next_timed or (
+                self.tick % self.update_every == 0 and self._surprised())):
+            self._plan_timed(self.timed.at(self.time - self._timed_t0)[0], self.perceive())
+        q, qd = self.timed.at(self.time - self._timed_t0)
+        self.tick += 1
+        self.time += self.dt
+        self.v = float(np.linalg.norm(qd[:2]))
+        self.q_ref[:] = q
+        self.qd_ref[:] = qd
+        if self.state == "drive" and self.timed.reached \
+                and self.time - self._timed_t0 >= self.timed.times[-1]:
+            self.state, self.v = "done", 0.0
+            self.qd_ref[:] = 0.0
+            self.log.events.append(ExecutionEvent(
+                self.time, "arrived", "the reference is at the timed path's end, at rest"))
+        return self.q_ref, self.qd_ref
+
+    def restart(self, plan) -> None:
+        """Drive a new plan (m, nq) from rest: the strip reset on it, its end the goal, a timed
+        path dropped."""
+        self.strip.reset(plan)
+        self.seg = self.strip.segment_lengths()
+        self.goal = self.strip.Q[-1].copy()
+        self.state, self.v, self.timed = "drive", 0.0, None
+
+    def _surprised(self) -> bool:
+        """An obstacle's sensed velocity differs by more than :data:`SURPRISE` (m/s) from the
+        one the timed path was planned with (it turned back, started, stopped)."""
+        v = self.perceive().velocity
+        return v.shape != self._planned_v.shape or bool(
+            np.any(np.linalg.norm(v - self._planned_v, axis=1) > SURPRISE))
+
+    def _plan_timed(self, q, obs) -> bool:
+        """A space-time plan from ``q`` to the goal; followed if found. Returns whether."""
+        self._next_timed = self.time + self.spacetime_period
+        self._planned_v = obs.velocity.copy()
+        path = self.spacetime.plan(q, self.goal, obs)
+        if path is None:
+            return False
+        old = self.timed
+        if old is not None and old.reached:  # keep the path followed unless clearly better
+            t_on = self.time - self._timed_t0
+            if old.times[-1] - t_on <= path.times[-1] + HYSTERESIS and \
+                    self.spacetime.still_free(old, t_on):
+                return True
+        self.timed, self._timed_t0 = path, self.time
+        moving = np.r_[True, np.any(np.abs(np.diff(path.Q, axis=0)) > 1e-12, axis=1)]
+        Q = path.Q[moving] if path.reached else np.r_[path.Q[moving], self.goal[None]]
+        if Q.shape[0] >= 2:  # the strip shows where it goes (not updated meanwhile)
+            self.strip.reset(Q)
+        return True
 
     def holding(self) -> bool:
         """At a wait's point (within 2 cm), its release time not yet come."""
@@ -477,6 +563,18 @@ class StripExecutor:
                     self.time, "wait", f"the strip's path is free in {sched.arrival:.2f} s "
                     f"({len(sched.waits)} waits)"))
                 return
+        if self.spacetime is not None:
+            self.replans += 1
+            if self._plan_timed(strip.Q[0].copy(), obs):
+                self.state = "drive"
+                p = self.timed
+                self.log.events.append(ExecutionEvent(
+                    self.time, "timed", f"space-time path, {'at the goal' if p.reached else 'on the way'} "
+                    f"in {p.times[-1]:.2f} s, {p.waits:.2f} s waiting"))
+            else:
+                self.log.events.append(ExecutionEvent(self.time, "replan_failed",
+                                                      "no space-time path"))
+            return
         if self.planner is None:
             return
         start, goal = strip.Q[0].copy(), strip.Q[-1].copy()
