@@ -36,7 +36,7 @@ from opspace._validate import number
 from opspace.errors import ConfigError
 from opspace.strips.clearance import obstacle_bounds, predicted_shift
 from opspace.strips.geometry import Obstacles, distance_matrix
-from opspace.strips.timing import _believed, _subset
+from opspace.strips.timing import believed, subset
 
 __all__ = ["TimedPath", "SpaceTimePlanner"]
 
@@ -134,13 +134,13 @@ class SpaceTimePlanner:
                              self.lower[1] + self.cell * np.arange(ny), indexing="ij")
         still = ~np.any(obstacles.velocity != 0.0, axis=1)
         if still.any():
-            so = _subset(obstacles, still)
+            so = subset(obstacles, still)
             occ |= self._cached(("still", margin, pts0, so), lambda: self._blocked(
                 pts0, so, np.c_[gx.ravel(), gy.ravel()], margin).reshape(nx, ny))[None]
         if still.all():
             return ~occ
-        moving = _subset(obstacles, ~still)
-        known = _believed(moving)
+        moving = subset(obstacles, ~still)
+        known = believed(moving)
         t = self.dt * np.arange(T + 1)
         c, r = obstacle_bounds(moving)
         reach = float(np.max(np.linalg.norm(pts0[:, :2], axis=1) + self.kin.radii))
@@ -148,13 +148,13 @@ class SpaceTimePlanner:
         for n in range(moving.n):
             one = np.zeros(moving.n, dtype=bool)
             one[n] = True
-            on = _subset(moving, one)
+            on = subset(moving, one)
             need = max(margin, self.d_min_human) if on.human[0] else margin
             w = int(np.ceil((r[n] + reach + need) / self.cell)) + 1
             o = self.cell * np.arange(-w, w + 1)
             ox, oy = np.meshgrid(o, o, indexing="ij")
             # the window depends on the obstacle's shape about its centre, not on where it is
-            rel = _subset(_translated(moving, -c[n]), one)
+            rel = subset(_translated(moving, -c[n]), one)
             win = self._cached(("window", margin, pts0, rel), lambda rel=rel, ox=ox, oy=oy, w=w: (
                 self._blocked(pts0, rel, np.c_[ox.ravel(), oy.ravel()], margin)
                 .reshape(2 * w + 1, 2 * w + 1)))

@@ -28,7 +28,7 @@ import numpy as np
 from opspace.strips.clearance import obstacle_bounds, predicted_shift
 from opspace.strips.geometry import Obstacles, distance_matrix, kind_ranges
 
-__all__ = ["Schedule", "sample_path", "free_grid", "earliest_schedule", "time_path"]
+__all__ = ["Schedule", "sample_path", "free_grid", "earliest_schedule", "time_path", "believed", "subset"]
 
 
 @dataclass(frozen=True)
@@ -56,7 +56,7 @@ def sample_path(kin, Q, ds: float) -> tuple[np.ndarray, np.ndarray]:
     return nodes, s
 
 
-def _believed(o: Obstacles, v_moving: float = 0.02) -> np.ndarray:
+def believed(o: Obstacles, v_moving: float = 0.02) -> np.ndarray:
     """(N,) bool: obstacles whose motion is known beyond a straight line: turning points on both
     sides of every axis it moves along (faster than ``v_moving`` m/s)."""
     moves = np.abs(o.velocity) > v_moving
@@ -65,7 +65,7 @@ def _believed(o: Obstacles, v_moving: float = 0.02) -> np.ndarray:
     return np.all(~moves | (np.isfinite(lo) & np.isfinite(hi)), axis=1)
 
 
-def _subset(o: Obstacles, mask: np.ndarray) -> Obstacles:
+def subset(o: Obstacles, mask: np.ndarray) -> Obstacles:
     """The obstacles ``mask`` (N,) selects, in the same order."""
     (_, s0, s1), (_, _, c1), (_, _, b1) = kind_ranges(o)
     ms, mc, mb = mask[s0:s1], mask[s1:c1], mask[c1:b1]
@@ -94,11 +94,11 @@ def free_grid(strip, nodes, obstacles: Obstacles, times, margin: float,
         return free
     still = ~np.any(obstacles.velocity != 0.0, axis=1)
     if still.any():
-        free &= strip.free_states(st, _subset(obstacles, still), margin)[:, None]
+        free &= strip.free_states(st, subset(obstacles, still), margin)[:, None]
     if still.all():
         return free
-    moving = _subset(obstacles, ~still)
-    known = _believed(moving)
+    moving = subset(obstacles, ~still)
+    known = believed(moving)
     te = np.where(known[:, None], times[None, :], np.minimum(times, trust)[None, :])  # (N, T)
     c0, r = obstacle_bounds(moving)
     c = c0[:, None, :] + predicted_shift(moving, np.arange(moving.n)[:, None], te)  # (N, T, 3)
@@ -113,7 +113,7 @@ def free_grid(strip, nodes, obstacles: Obstacles, times, margin: float,
         # exact: the control points moved back by the obstacle's displacement, against it as sensed
         one = np.zeros(moving.n, dtype=bool)
         one[n] = True
-        on = _subset(moving, one)
+        on = subset(moving, one)
         shift = c[n, k] - c0[n]  # (C, 3) its displacement from now to t_k
         x = st.points[i] - shift[:, None, :]  # (C, P, 3)
         d = distance_matrix(x.reshape(-1, 3), on)[0].reshape(x.shape[:2]) - radii
