@@ -227,7 +227,12 @@ class Obstacles:
         if self.turn_lo is not None and self.turn_hi is not None and \
                 any_true(self.turn_lo > self.turn_hi):
             raise ConfigError("turn_lo must be <= turn_hi")
-        ab = cb - ca
+        self._derive_capsule_geometry()
+
+    def _derive_capsule_geometry(self) -> None:
+        """The capsules' axes b − a (m), 1/|b − a|² (0 for a degenerate one) and a unit normal to
+        each axis, from ``capsule_a`` and ``capsule_b``: what the distance queries use."""
+        ab = self.capsule_b - self.capsule_a
         l2 = np.einsum("cj,cj->c", ab, ab)
         inv = np.divide(1.0, l2, out=np.zeros_like(l2), where=l2 > _TINY**2)
         object.__setattr__(self, "capsule_axis", _frozen(ab))
@@ -243,7 +248,7 @@ class Obstacles:
         turning points: ±inf allowed), rotations proper — without the constructor's checks: a
         sensor's per-period path (:class:`~opspace.strips.perception.Perception` reads them from
         the simulator, checks their finiteness once). The arrays become read-only; the derived
-        capsule arrays are computed as the constructor does."""
+        capsule arrays are computed as the constructor does (:meth:`_derive_capsule_geometry`)."""
         o = object.__new__(cls)
         set_ = object.__setattr__
         for name, v in (("sphere_centres", sphere_centres), ("sphere_radii", sphere_radii),
@@ -255,13 +260,7 @@ class Obstacles:
             if v is not None:
                 v.setflags(write=False)
             set_(o, name, v)
-        ab = capsule_b - capsule_a
-        l2 = np.einsum("cj,cj->c", ab, ab)
-        inv = np.divide(1.0, l2, out=np.zeros_like(l2), where=l2 > _TINY**2)
-        for name, v in (("capsule_axis", ab), ("capsule_inv_l2", inv),
-                        ("capsule_perp", _perpendicular(ab))):
-            v.setflags(write=False)
-            set_(o, name, v)
+        o._derive_capsule_geometry()
         return o
 
     # sizes -------------------------------------------------------------------------------
