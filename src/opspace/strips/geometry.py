@@ -95,6 +95,17 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
+def _derive_capsule_geometry(o: Obstacles) -> None:
+    """The capsules' axes b − a (m), 1/|b − a|² (0 for a degenerate one) and a unit normal to
+    each axis, from ``capsule_a`` and ``capsule_b``: what the distance queries use."""
+    ab = o.capsule_b - o.capsule_a
+    l2 = np.einsum("cj,cj->c", ab, ab)
+    inv = np.divide(1.0, l2, out=np.zeros_like(l2), where=l2 > _TINY**2)
+    object.__setattr__(o, "capsule_axis", _frozen(ab))
+    object.__setattr__(o, "capsule_inv_l2", _frozen(inv))
+    object.__setattr__(o, "capsule_perp", _frozen(_perpendicular(ab)))
+
+
 def _perpendicular(axis: np.ndarray) -> np.ndarray:
     """A unit vector perpendicular to each row of ``axis`` (K,3); +z for zero rows."""
     k = axis.shape[0]
@@ -227,17 +238,7 @@ class Obstacles:
         if self.turn_lo is not None and self.turn_hi is not None and \
                 any_true(self.turn_lo > self.turn_hi):
             raise ConfigError("turn_lo must be <= turn_hi")
-        self._derive_capsule_geometry()
-
-    def _derive_capsule_geometry(self) -> None:
-        """The capsules' axes b − a (m), 1/|b − a|² (0 for a degenerate one) and a unit normal to
-        each axis, from ``capsule_a`` and ``capsule_b``: what the distance queries use."""
-        ab = self.capsule_b - self.capsule_a
-        l2 = np.einsum("cj,cj->c", ab, ab)
-        inv = np.divide(1.0, l2, out=np.zeros_like(l2), where=l2 > _TINY**2)
-        object.__setattr__(self, "capsule_axis", _frozen(ab))
-        object.__setattr__(self, "capsule_inv_l2", _frozen(inv))
-        object.__setattr__(self, "capsule_perp", _frozen(_perpendicular(ab)))
+        _derive_capsule_geometry(self)
 
     @classmethod
     def trusted(cls, sphere_centres, sphere_radii, capsule_a, capsule_b, capsule_radii,
@@ -248,7 +249,7 @@ class Obstacles:
         turning points: ±inf allowed), rotations proper — without the constructor's checks: a
         sensor's per-period path (:class:`~opspace.strips.perception.Perception` reads them from
         the simulator, checks their finiteness once). The arrays become read-only; the derived
-        capsule arrays are computed as the constructor does (:meth:`_derive_capsule_geometry`)."""
+        capsule arrays are computed as the constructor does (:func:`_derive_capsule_geometry`)."""
         o = object.__new__(cls)
         set_ = object.__setattr__
         for name, v in (("sphere_centres", sphere_centres), ("sphere_radii", sphere_radii),
@@ -260,7 +261,7 @@ class Obstacles:
             if v is not None:
                 v.setflags(write=False)
             set_(o, name, v)
-        o._derive_capsule_geometry()
+        _derive_capsule_geometry(o)
         return o
 
     # sizes -------------------------------------------------------------------------------
