@@ -317,6 +317,54 @@ def test_shortcut_contracts_to_the_chord_when_it_keeps_the_margin(model, kin):
     assert out[0.2][1] >= 0.2
 
 
+def test_a_strip_straightens_fast_once_its_obstacle_has_left(model, kin):
+    """With ``avoid``'s gains (straighten, k_c, max_step, shortcut_margin; 100 Hz strip), a strip
+    bent ~0.4 m by a sphere on the line straightens once the sphere has left (moved 3 m away):
+    the largest distance of a configuration's base from the straight segment start → goal
+    (computed here) never increases (no overshoot, no oscillation) and is below 1 cm after 30
+    updates (0.3 s; the bend is undone at ``max_step`` per update, 2 m/s). With a second sphere
+    beside the line that it keeps seeing (0.33 m from the line: inside the influence zone,
+    beyond the margin) the strip comes as straight as that sphere's repulsion lets it (within
+    3 cm, its deviation never growing by more than 10 µm in an update, then still: no creep
+    beyond 1 mm) and never nearer it than the margin."""
+    from opspace.scenarios.avoid import GAINS
+
+    params = StripParams(**GAINS)
+    bend, side = [0.0, 0.7, 0.5], [1.2, -0.8, 0.5]
+    pts = kin.points
+    for others in ([], [side]):
+        obs = Obstacles(sphere_centres=[bend, *others], sphere_radii=[0.3] + [0.1] * len(others))
+        strip = transport_strip(model, kin, params)
+        a, b = strip.Q[0, :2].copy(), strip.Q[-1, :2].copy()
+
+        def deviation(Q, a=a, b=b):  # m: largest distance of a base from the segment a → b
+            t = np.clip((Q[:, :2] - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+            return float(np.linalg.norm(Q[:, :2] - (a + t[:, None] * (b - a)), axis=1).max())
+
+        for _ in range(300):
+            assert strip.update(obs).ok
+        dev = [deviation(strip.Q)]
+        assert dev[0] > 0.3  # bent away from the sphere on the line
+        left = Obstacles(sphere_centres=[[0.0, 3.7, 0.5], *others],
+                         sphere_radii=[0.3] + [0.1] * len(others))
+        worst = np.inf
+        for _ in range(60):
+            assert strip.update(left).ok
+            dev.append(deviation(strip.Q))
+            if others:  # the nearest control sphere to the side sphere
+                near = nearest_obstacle(pts(strip.Q).reshape(-1, 3), np.tile(kin.radii, strip.n),
+                                        Obstacles(sphere_centres=others, sphere_radii=[0.1]))
+                worst = min(worst, float(near.distance.min()))
+        dev = np.array(dev)
+        if not others:
+            assert np.all(np.diff(dev) <= 1e-9), np.round(np.diff(dev), 5)
+            assert dev[30] < 0.01
+        else:
+            assert np.all(np.diff(dev) <= 1e-5), np.round(np.diff(dev), 6)  # µm: settling
+            assert dev[30] < 0.03 and np.ptp(dev[30:]) < 1e-3
+            assert worst >= GAINS["shortcut_margin"]
+
+
 def test_strip_never_reaches_a_static_obstacle(model, kin):
     strip = transport_strip(model, kin)
     obs = Obstacles(sphere_centres=[[0.0, 0.75, 0.5]], sphere_radii=[0.3])
