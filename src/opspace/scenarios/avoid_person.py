@@ -26,6 +26,14 @@ OPTIONS = {"method": OneOf(*METHODS), "crossing_x": Num(-4.0, 4.0),
 #: s: the strip meets the person where she will be (walking straight across): over 6 randomised
 #: crossings the path ratio fell from 1.29–1.54 to 1.00–1.20 (StripParams.predict)
 PREDICT = 4.0
+#: the fraction of the way (per update, at the strip's 100 Hz) that configurations out of every
+#: influence zone move towards the chord between the held ones (StripParams.straighten). Seed 0:
+#: straightened_deviation_m 0.136 → 0.009 m, min clearance 0.946 → 0.941 m (human distance 0.934
+#: → 0.930), goal at 12.32 → 12.25 s. Not avoid's chord shortcut (shortcut_margin 0.25: 0.012 m
+#: but clearance 0.86 m; 0.5: 0.011 at 0.87 m): once the person has left, the straight segment
+#: from the robot keeps its clearance (benchmarks/bench_straighten.py: 0.946 m), so no shortcut
+#: through her influence zone is needed.
+STRAIGHTEN = 0.3
 
 
 def spec(seed: int = 0, *, crossing_x: float = 0.6, speed: float = 0.8, t_cross: float = 4.5,
@@ -36,7 +44,7 @@ def spec(seed: int = 0, *, crossing_x: float = 0.6, speed: float = 0.8, t_cross:
                    [[crossing_x, y0], [crossing_x, y1]])
     return AvoidSpec(NAME, DESCRIPTION, start=(-2.6, 0.0, 0.0), goal=(2.6, 0.0, 0.0),
                      duration=duration, people=[person], ssm=True,
-                     params=StripParams(predict=PREDICT))
+                     params=StripParams(predict=PREDICT, straighten=STRAIGHTEN))
 
 
 def _spec_of(cfg: RunConfig) -> AvoidSpec:
