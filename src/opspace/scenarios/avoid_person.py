@@ -17,7 +17,8 @@ DESCRIPTION = (
     "a clearance below d_min_human as a collision; the executed speed is scaled by speed and "
     "separation monitoring (ISO/TS 15066): the protective distance counts the person's 1.6 m/s "
     "over the robot's reaction and stopping time, the robot's reaction distance and its stopping "
-    "distance at its braking deceleration.")
+    "distance at its braking deceleration. Once she has passed, the configurations out of every "
+    "influence zone contract to the straight chord between the held ones.")
 DURATION = 24.0
 KEY_METRICS = ("min_human_distance_m", "speed_scale_min", "goal_reached", "time_to_goal_s")
 #: ``-o key=value`` options and their valid values (checked before a run)
