@@ -148,6 +148,7 @@ def _quintic_matrix(h: float) -> np.ndarray:
 STOP_HOLD = (400.0, 40.0)
 AT_SAMPLE = 1e-9  # s: a time this close to a sample's is that sample's (rounding of sums of dt)
 _D1 = np.arange(1.0, 6.0)[:, None]  # d/dτ of Σ c_k τ^k: coefficient k+1 times (k+1)
+_POWERS = np.arange(6.0)  # τ⁰ … τ⁵
 _D2 = (np.arange(2.0, 6.0) * np.arange(1.0, 5.0))[:, None]  # d²/dτ²: c_{k+2} (k+2)(k+1)
 
 
@@ -213,7 +214,7 @@ class CommandBuffer:
             K[:4, 12:] = k[2:] * _D2
             seg = self._seg = (c0, c1, K)
         tau = t - c0.t
-        pva = tau ** np.arange(6.0) @ seg[2]  # [x; φ | v | a] = [1 τ … τ⁵] K
+        pva = tau ** _POWERS @ seg[2]  # [x; φ | v | a] = [1 τ … τ⁵] K
         return pva[:3], pin.exp3(pva[3:6]) @ c0.R, pva[6:12], pva[12:], c0
 
 

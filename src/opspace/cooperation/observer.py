@@ -41,6 +41,7 @@ class DisturbanceObserver:
                         * number(dt, "observer dt (s)", 0.0, lo_open=True), 1.0)
         self.dt = dt
         self.limit = np.broadcast_to(np.asarray(limit, float), (nv,)).copy()
+        self._lo = -self.limit
         self.d = np.zeros(nv)
         # (A, b + g, J_f, Γ, q̇) of the last period, and whether they are set
         self._A, self._nle, self._J = np.zeros((nv, nv)), np.zeros(nv), np.zeros((6, nv))
@@ -53,12 +54,17 @@ class DisturbanceObserver:
         (6,) the sensor's reading now (world axes, N, N·m), within ``±limit`` of ``Γ_ctl``
         clipped to the torque limits by the caller (``data``, ``frame``: as :meth:`remember`)."""
         if self._held:
-            r = self._r
+            r, d = self._r, self.d
             np.subtract(v, self._v, out=r)
             r /= self.dt
-            r = self._A @ r + self._nle - self._tau + self._J.T @ wrench
-            self.d += self.w_dt * (r - self.d)
-            np.clip(self.d, -self.limit, self.limit, out=self.d)
+            r = self._A @ r  # A (q̇_k − q̇_{k−1}) / dt + (b + g) − Γ + J_fᵀ W, in place
+            r += self._nle
+            r -= self._tau
+            r += self._J.T @ wrench
+            r -= d  # d̂ += ω dt (r − d̂), within ±limit
+            r *= self.w_dt
+            d += r
+            np.minimum(np.maximum(d, self._lo, out=d), self.limit, out=d)
         return tau_ctl - self.d
 
     def remember(self, data, v, tau, frame: str) -> None:
@@ -75,7 +81,8 @@ class DisturbanceObserver:
     def observe(self, data, v, tau_ctl, wrench, frame: str, tau_limit) -> np.ndarray:
         """The torques to command this period: :meth:`torque` clipped to ``±tau_limit``,
         remembered for the next period's residual (:meth:`remember`)."""
-        tau = np.clip(self.torque(data, v, tau_ctl, wrench, frame), -tau_limit, tau_limit)
+        tau = self.torque(data, v, tau_ctl, wrench, frame)  # (a new array: clipped in place)
+        np.minimum(np.maximum(tau, -tau_limit, out=tau), tau_limit, out=tau)
         self.remember(data, v, tau, frame)
         return tau
 

@@ -291,7 +291,7 @@ class TeamSession:
             brakes[k] = Brakes(plant, ports[k])
             self.killed_at, self.killed_robot = t, k
         closed = grip.closed()
-        obs = [Observation(p.q().copy(), p.v().copy(), *grip.readings(k), bool(closed[k]))
+        obs = [Observation(p.q(), p.v(), *grip.readings(k), bool(closed[k]))  # (copies)
                for k, p in enumerate(ports)]
         taus = team.step(i, t, obs)
         for k, (p, tau) in enumerate(zip(ports, taus, strict=False)):
@@ -306,6 +306,7 @@ class TeamSession:
         # log this step (state before stepping)
         x, R, tw = object_state(plant, self._object)
         W = grip.wrenches()
+        loads = grip.loads(W)
         t_true, m_true = self.share.internal(R, W)
         tg = team_grasp_time(team)
         if ref is not None and tg is not None:
@@ -319,7 +320,7 @@ class TeamSession:
                          obj_rot_err=sqrt(e_rot @ e_rot), tension=t_true,
                          tension_d=ramp * mission.tensions,
                          internal_moment=sqrt(m_true @ m_true) if m_true.size else 0.0,
-                         grasp_force=np.linalg.norm(W[:, :3], axis=1), human_force=F_h,
+                         grasp_force=loads[:, 0], human_force=F_h,
                          human_force_est=est[:3],
                          human_target=person.target if person else np.zeros(3),
                          handle_pos=person.handle_state()[0] if person else np.zeros(3),
@@ -329,7 +330,7 @@ class TeamSession:
                          eq_active=plant.data.eq_active, eq_data=plant.model.eq_data)
         self.rec.record(**self.last)
         plant.step()
-        if grip.enforce_limits(W) and self.released_at is None:
+        if grip.enforce_limits(W, loads) and self.released_at is None:
             self.released_at = plant.time
         self.i = i + 1
 

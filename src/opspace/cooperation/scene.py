@@ -187,6 +187,9 @@ class Grippers:
                 mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"platform{k}/ft_torque"))
                for k in range(1, n + 1)]
         self._ft = [(int(m.sensor_adr[a]), int(m.sensor_adr[b])) for a, b in ids]
+        # sensordata indices (N, 2, 3) of every wrist's [force; torque]: one gather per cycle
+        self._ft_idx = np.array([[np.arange(fa, fa + 3), np.arange(ta, ta + 3)]
+                                 for fa, ta in self._ft])
 
     def close(self, k: int) -> None:
         """Close gripper ``k`` (0-based): weld at the current flange–load relative pose."""
@@ -218,13 +221,14 @@ class Grippers:
         """(N, 6) grasp wrenches on the load [f; m] (N, N·m), world axes, moment about each flange
         (from the wrist sensors: the plant's ground truth, for metrics)."""
         d = self.plant.data
-        out = np.zeros((self.n, 6))
-        sd = d.sensordata
-        for k, (fa, ta) in enumerate(self._ft):
-            R = d.site_xmat[self.site[k]].reshape(3, 3)
-            out[k, :3] = R @ sd[fa:fa + 3]
-            out[k, 3:] = R @ sd[ta:ta + 3]
-        return out
+        R = d.site_xmat[self.site].reshape(self.n, 1, 3, 3)  # each sensor's axes, world
+        return (R @ d.sensordata[self._ft_idx][..., None]).reshape(self.n, 6)  # [R f; R m]
+
+    @staticmethod
+    def loads(wrenches: np.ndarray) -> np.ndarray:
+        """(N, 2) ``[‖f_k‖, ‖m_k‖]`` of grasp wrenches (N, 6) [f; m] (N, N·m)."""
+        w = np.asarray(wrenches, float)
+        return np.sqrt(np.add.reduce(np.square(w).reshape(len(w), 2, 3), axis=2))
 
     def readings(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """Robot k's wrist sensor readings (ft_force, ft_torque), sensor axes (copies)."""
@@ -232,19 +236,23 @@ class Grippers:
         fa, ta = self._ft[k]
         return sd[fa:fa + 3].copy(), sd[ta:ta + 3].copy()
 
-    def enforce_limits(self, wrenches: np.ndarray | None = None) -> bool:
+    def enforce_limits(self, wrenches: np.ndarray | None = None,
+                       loads: np.ndarray | None = None) -> bool:
         """Release any grasp whose wrench has exceeded the grip limits for ``slip_time``; returns
-        True when a grasp let go at this call."""
-        w = self.wrenches() if wrenches is None else wrenches
-        closed = self.closed()
-        over = closed & ((np.linalg.norm(w[:, :3], axis=1) > self.force_limit)
-                         | (np.linalg.norm(w[:, 3:], axis=1) > self.moment_limit))
-        self._over = np.where(over, self._over + 1, 0)
+        True when a grasp let go at this call (``loads``: :meth:`loads` of ``wrenches``, when
+        the caller has them)."""
+        L = self.loads(self.wrenches() if wrenches is None else wrenches) if loads is None \
+            else loads
+        over = self.closed() & ((L[:, 0] > self.force_limit) | (L[:, 1] > self.moment_limit))
+        self._over += 1
+        self._over *= over  # steps over a limit in a row
         slip = self._over >= self.slip_steps
+        if not slip.any():
+            return False
         for k in np.flatnonzero(slip):
             self.open(int(k))
             self.released[k] = True
-        return bool(slip.any())
+        return True
 
 
 def object_state(plant: Plant, body: int | None = None) -> tuple[np.ndarray, np.ndarray,
