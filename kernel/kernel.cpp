@@ -356,6 +356,7 @@ public:
   const Vec & q() const { return q_; }
   const Vec & v() const { return v_; }
   const pin::Data::MatrixXs & M() const { return data_.M; } // A(q), both triangles
+  const pin::Data::VectorXs & nle() const { return data_.nle; } // b(q, q̇) + g(q)
 
   void check_frame(int fid) const
   {
@@ -2212,6 +2213,91 @@ void bind_reflexes(nb::module_ & m)
     .def("step", &ReflexSpec::step, nb::arg("q"), nb::arg("v"), nb::arg("tau"), nb::arg("err"));
 }
 // ------------------------------------------------------------------------------ end reflexes
+// ------------------------------------------------------------------------------ observer
+// One servo period of a carrying robot's disturbance observer (DisturbanceObserver.observe,
+// src/opspace/cooperation/observer.py, the readable definition): ObserverSpec views the
+// observer's own arrays (its estimate d̂ and the last period's A, b + g, J_f, Γ, q̇, held flag)
+// and its step() is that method, in one call, at the kernel's current state:
+//   r = A_{k−1} (q̇_k − q̇_{k−1}) / dt + (b + g)_{k−1} − Γ_{k−1} + J_{f,k−1}ᵀ W_k  (when held),
+//   d̂ ← clip(d̂ + ω dt (r − d̂), ±limit),  Γ = clip(Γ_ctl − d̂, ±tau_limit),
+// then this state's A, b + g, J_f (frame fid), Γ and q̇ are kept for the next period. It returns
+// Γ (a new array), or None when the reference must run instead (inputs that are not finite
+// float64 C-contiguous vectors of the right sizes: the reference converts or raises); on None
+// nothing was written.
+struct ObserverSpec
+{
+  Index nv = 0;
+  double w_dt = 0.0, dt = 0.0;
+  View limit, d, A, nle, J, tau, v, held; // held: (1,) 0/1
+
+  ObserverSpec(Index nv_, double w_dt_, double dt_, nb::handle limit_, nb::handle d_,
+               nb::handle A_, nb::handle nle_, nb::handle J_, nb::handle tau_, nb::handle v_,
+               nb::handle held_)
+  : nv(nv_)
+  , w_dt(w_dt_)
+  , dt(dt_)
+  {
+    limit = View(limit_, "limit", nv);
+    d = View(d_, "d", nv, true);
+    A = View(A_, "A", nv * nv, true);
+    nle = View(nle_, "nle", nv, true);
+    J = View(J_, "J", 6 * nv, true);
+    tau = View(tau_, "tau", nv, true);
+    v = View(v_, "v", nv, true);
+    held = View(held_, "held", 1, true);
+  }
+
+  nb::object step(Kernel & s, int fid, nb::handle v_now, nb::handle tau_ctl, nb::handle wrench,
+                  nb::handle tau_limit)
+  {
+    const double * pv = ReflexSpec::finite_input(v_now, nv);
+    const double * pt = ReflexSpec::finite_input(tau_ctl, nv);
+    const double * pw = ReflexSpec::finite_input(wrench, 6);
+    const double * pl = ReflexSpec::finite_input(tau_limit, nv);
+    if (!pv || !pt || !pw || !pl || s.nv() != nv)
+      return nb::none();
+    s.check_frame(fid);
+    using RowMap = Eigen::Map<RowMat>;
+    Eigen::Map<Vec> dh(d.p, nv);
+    const Eigen::Map<const Vec> vk(pv, nv);
+    if (held.p[0] != 0.0)
+    {
+      const Vec r = RowMap(A.p, nv, nv) * ((vk - v.vec()) / dt) + nle.vec() - tau.vec()
+                    + RowMap(J.p, 6, nv).transpose() * Eigen::Map<const Vec6>(pw);
+      dh += w_dt * (r - dh);
+      for (Index i = 0; i < nv; ++i)
+        dh[i] = std::min(std::max(dh[i], -limit[i]), limit[i]);
+    }
+    double * out_p;
+    nb::object out = np_empty(nv, -1, out_p);
+    for (Index i = 0; i < nv; ++i)
+      out_p[i] = std::min(std::max(pt[i] - dh[i], -pl[i]), pl[i]);
+    // this state's A (the bytes of the kernel's A: symmetric, so row- or column-major alike),
+    // b + g, J_f, the torques sent and q̇
+    State & st = s; // (Kernel's M(), nle() are the numpy views)
+    std::copy(st.M().data(), st.M().data() + nv * nv, A.p);
+    nle.vec() = st.nle();
+    RowMap(J.p, 6, nv) = st.jacobian(fid);
+    std::copy(out_p, out_p + nv, tau.p);
+    std::copy(pv, pv + nv, v.p);
+    held.p[0] = 1.0;
+    return out;
+  }
+};
+
+void bind_observer(nb::module_ & m)
+{
+  nb::class_<ObserverSpec>(m, "ObserverSpec",
+                           "a carrying robot's disturbance observer (opspace.cooperation.observer)")
+    .def(nb::init<Index, double, double, nb::handle, nb::handle, nb::handle, nb::handle,
+                  nb::handle, nb::handle, nb::handle, nb::handle>(),
+         nb::arg("nv"), nb::arg("w_dt"), nb::arg("dt"), nb::arg("limit"), nb::arg("d"),
+         nb::arg("A"), nb::arg("nle"), nb::arg("J"), nb::arg("tau"), nb::arg("v"),
+         nb::arg("held"))
+    .def("step", &ObserverSpec::step, nb::arg("kernel"), nb::arg("frame"), nb::arg("v"),
+         nb::arg("tau_ctl"), nb::arg("wrench"), nb::arg("tau_limit"));
+}
+// ------------------------------------------------------------------------------ end observer
 
 PyType_Slot level_slots[] = {{Py_tp_traverse, (void *)gc_traverse<TaskLevel>},
                              {Py_tp_clear, (void *)gc_clear<TaskLevel>},
@@ -2356,4 +2442,5 @@ NB_MODULE(_kernel, m)
     .def("capsule_distances", &Kernel::capsule_distances, nb::arg("spec"));
 
   bind_reflexes(m); // the reflexes' block (above)
+  bind_observer(m); // the disturbance observer's block (above)
 }

@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from opspace import robots
+from opspace import backend, robots
 from opspace.cooperation.observer import DisturbanceObserver
 from opspace.errors import ConfigError
 from opspace.sim import Plant
@@ -76,6 +76,52 @@ def test_observer_residual_is_the_model_error(heavy):
         expected = (data.M - Mp) @ a + data.nle - plant.data.qfrc_bias[port.vadr]
         plant.step()
     assert np.abs(expected).max() > 1.0  # a real model error, not a zero
+
+
+@pytest.mark.compiled
+@pytest.mark.skipif(not backend.available(), reason="the compiled kernel is not built")
+def test_compiled_observer_agrees_with_the_reference(heavy):
+    """The kernel's period (backend.spec.ObserverSpec, :meth:`observe`) and the numpy reference
+    (:meth:`observe_reference`) on the same states of the heavier plant, moving under arbitrary
+    torques, with a wrist wrench: the same torques and estimates to round-off, every period run
+    by the kernel; an observer of another bandwidth differs (the comparison can fail)."""
+    plant, _, port = heavy
+    plant.reset("home")
+    model = robots.stanford_platform(backend="compiled")
+    data = model.create_data()
+    lim = 0.3 * model.limits.tau
+    fast = DisturbanceObserver(model.nv, 40.0, plant.dt, lim, model=model)
+    ref = DisturbanceObserver(model.nv, 40.0, plant.dt, lim)
+    off = DisturbanceObserver(model.nv, 40.4, plant.dt, lim)
+    assert fast._compiled is not None and ref._compiled is None
+    calls = {"n": 0}
+    spec = fast._compiled
+
+    class Counting:  # the kernel's step, counted
+        def step(self, *a):
+            out = spec.step(*a)
+            calls["n"] += out is not None
+            return out
+
+    fast._compiled = Counting()
+    rng = np.random.default_rng(2)
+    worst_off = 0.0
+    for _ in range(60):
+        q, v = port.q(), port.v()
+        data.update(q, v)
+        tau = data.g + rng.normal(0.0, 5.0, model.nv)
+        W = rng.normal(0.0, 20.0, 6)
+        out = fast.observe(data, v, tau, W, "flange", model.limits.tau)
+        exp = ref.observe_reference(data, v, tau, W, "flange", model.limits.tau)
+        worst_off = max(worst_off, float(np.abs(off.observe(data, v, tau, W, "flange",
+                                                             model.limits.tau) - exp).max()))
+        np.testing.assert_allclose(out, exp, rtol=0, atol=1e-10 * np.abs(exp).max())
+        np.testing.assert_allclose(fast.d, ref.d, rtol=0, atol=1e-10 * max(np.abs(ref.d).max(), 1))
+        port.apply(out)
+        plant.step()
+    assert calls["n"] == 60
+    assert np.abs(ref.d).max() > 1.0  # the model error is estimated, not a zero
+    assert worst_off > 1e-4
 
 
 def test_observer_and_scaling_bad_input():

@@ -58,7 +58,7 @@ except ImportError:
     _strips = None
 
 __all__ = ["BACKENDS", "available", "default", "resolve", "use", "compile_model", "spec",
-           "reflex_spec", "strips_kernel"]
+           "reflex_spec", "observer_spec", "strips_kernel"]
 
 BACKENDS = ("compiled", "reference")
 HOW_TO_BUILD = ("build it with `make setup` (or `pip install -e .` with a C++17 compiler and "
@@ -72,7 +72,8 @@ _preferred: str | None = None  # set by use()
 #: ``HybridSpec`` with its ``WristSensorSpec``, ``ObjectSpec``) and of behaviours
 #: (``BehaviourSpec``: ``NominalSpec``, ``LimitsSpec``, ``CoordinationSpec``,
 #: ``SelfCollisionSpec``, ``UprightSpec``, ``GazeSpec``), ``PostureSpec``, the controller's
-#: ``TaskLevel`` and ``Plan``, and the reflexes' ``ReflexSpec`` (:func:`reflex_spec`).
+#: ``TaskLevel`` and ``Plan``, the reflexes' ``ReflexSpec`` (:func:`reflex_spec`) and the
+#: disturbance observer's ``ObserverSpec`` (:func:`observer_spec`).
 #: A task's ``compiled(data)`` builds its spec from these.
 spec = None if _kernel is None else SimpleNamespace(
     **{name: getattr(_kernel, name) for name in dir(_kernel) if name.endswith("Spec")},
@@ -189,6 +190,19 @@ def reflex_spec(model, tau_step, v_max, lo, hi, state, err_max):
     if model.backend != "compiled" or kind is None:
         return None
     return kind(model.nq, model.nv, tau_step, v_max, lo, hi, state, err_max)
+
+
+# ---------------------------------------------------------------------------------- observer
+def observer_spec(model, w_dt, dt, limit, d, A, nle, J, tau, v, held):
+    """The kernel's form of a :class:`~opspace.cooperation.observer.DisturbanceObserver` of
+    ``model`` (a ``_kernel.ObserverSpec`` viewing its arrays: ``limit`` (nv,); written: the
+    estimate ``d`` and the last period's ``A`` (nv × nv), ``nle``, ``J`` (6 × nv), ``tau``,
+    ``v`` and ``held`` (1,)), or None when ``model``'s backend is the reference (or the kernel,
+    built from an older kernel.cpp, has no ObserverSpec: ``make setup`` rebuilds it)."""
+    kind = getattr(_kernel, "ObserverSpec", None)
+    if model.backend != "compiled" or kind is None:
+        return None
+    return kind(model.nv, w_dt, dt, limit, d, A, nle, J, tau, v, held)
 
 
 # ---------------------------------------------------------------------------------- strips

@@ -16,12 +16,17 @@ controller's torques become ``Γ = Γ_ctl − d̂``: the model's error is cancel
 known external wrench (the load, through the sensor) is not a disturbance: it stays the
 controller's to compensate (its ``p`` of the load). Nothing here integrates: no wind-up; ``d̂``
 is bounded by ``limit`` (N·m, N per joint).
+
+The numpy code here is the definition (:meth:`DisturbanceObserver.observe_reference`); with the
+model's compiled backend one period runs in the kernel on the same arrays (``ObserverSpec``,
+kernel/kernel.cpp; the same torques to round-off, tests/test_cooperation.py).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from opspace import backend
 from opspace._validate import number
 
 __all__ = ["DisturbanceObserver", "WristTare", "observer_for"]
@@ -34,9 +39,10 @@ class DisturbanceObserver:
     """``d̂`` of the module docstring for one robot (``nv`` joints, servo period ``dt`` s).
 
     What the next period's residual needs (``A``, ``b + g``, ``J_f``, ``Γ``, ``q̇`` of this one)
-    is copied into buffers allocated once."""
+    is copied into buffers allocated once. ``model``: the robot's, for the compiled form of
+    :meth:`observe` (None: the numpy reference only)."""
 
-    def __init__(self, nv: int, bandwidth: float, dt: float, limit):
+    def __init__(self, nv: int, bandwidth: float, dt: float, limit, model=None):
         self.w_dt = min(number(bandwidth, "observer bandwidth (1/s)", 0.0, lo_open=True)
                         * number(dt, "observer dt (s)", 0.0, lo_open=True), 1.0)
         self.dt = dt
@@ -47,13 +53,16 @@ class DisturbanceObserver:
         self._A, self._nle, self._J = np.zeros((nv, nv)), np.zeros(nv), np.zeros((6, nv))
         self._tau, self._v = np.zeros(nv), np.zeros(nv)
         self._r = np.zeros(nv)
-        self._held = False
+        self._held = np.zeros(1)  # 1: the last period's buffers are set
+        self._compiled = None if model is None else backend.observer_spec(
+            model, self.w_dt, self.dt, self.limit, self.d, self._A, self._nle, self._J,
+            self._tau, self._v, self._held)
 
     def torque(self, data, v, tau_ctl, wrench, frame: str) -> np.ndarray:  # noqa: ARG002
         """``Γ_ctl − d̂`` for this period: ``v`` (nv,) the joint velocities, ``wrench``
         (6,) the sensor's reading now (world axes, N, N·m), within ``±limit`` of ``Γ_ctl``
         clipped to the torque limits by the caller (``data``, ``frame``: as :meth:`remember`)."""
-        if self._held:
+        if self._held[0]:
             r, d = self._r, self.d
             np.subtract(v, self._v, out=r)
             r /= self.dt
@@ -76,11 +85,21 @@ class DisturbanceObserver:
         np.copyto(self._J, data.jacobian(frame))
         np.copyto(self._tau, tau)
         np.copyto(self._v, v)
-        self._held = True
+        self._held[0] = 1.0
 
     def observe(self, data, v, tau_ctl, wrench, frame: str, tau_limit) -> np.ndarray:
-        """The torques to command this period: :meth:`torque` clipped to ``±tau_limit``,
-        remembered for the next period's residual (:meth:`remember`)."""
+        """The torques to command this period (:meth:`observe_reference`), in the kernel when
+        ``data`` is the compiled backend's and the inputs are finite float64 vectors."""
+        if self._compiled is not None and data.kernel is not None:
+            out = self._compiled.step(data.kernel, data.model.frame_id(frame), v, tau_ctl,
+                                      wrench, tau_limit)
+            if out is not None:
+                return out
+        return self.observe_reference(data, v, tau_ctl, wrench, frame, tau_limit)
+
+    def observe_reference(self, data, v, tau_ctl, wrench, frame: str, tau_limit) -> np.ndarray:
+        """:meth:`observe` in numpy: :meth:`torque` clipped to ``±tau_limit``, remembered for
+        the next period's residual (:meth:`remember`)."""
         tau = self.torque(data, v, tau_ctl, wrench, frame)  # (a new array: clipped in place)
         np.minimum(np.maximum(tau, -tau_limit, out=tau), tau_limit, out=tau)
         self.remember(data, v, tau, frame)
@@ -88,7 +107,7 @@ class DisturbanceObserver:
 
     def reset(self) -> None:
         self.d[:] = 0.0
-        self._held = False
+        self._held[0] = 0.0
 
 
 class WristTare:
@@ -127,4 +146,5 @@ def observer_for(model, gains, dt: float) -> DisturbanceObserver | None:
     None when 0), its estimate within OBSERVER_LIMIT of each of ``model``'s torque limits."""
     if gains.k_observer <= 0.0:
         return None
-    return DisturbanceObserver(model.nv, gains.k_observer, dt, OBSERVER_LIMIT * model.limits.tau)
+    return DisturbanceObserver(model.nv, gains.k_observer, dt, OBSERVER_LIMIT * model.limits.tau,
+                               model=model)
