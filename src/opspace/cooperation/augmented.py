@@ -80,7 +80,9 @@ class RigidLoad:
         self.mass = mass
         self.inertia = I.copy()
         self.gravity = finite_vector(gravity, 3, "gravity").copy()
-        for a in (self.inertia, self.gravity):
+        #: p_L = [−m g; 0] (6,): constant, made once
+        self._p = np.concatenate([-self.mass * self.gravity, np.zeros(3)])
+        for a in (self.inertia, self.gravity, self._p):
             a.flags.writeable = False
 
     @classmethod
@@ -98,8 +100,7 @@ class RigidLoad:
         Lam[3:, 3:] = I_w
         w = np.asarray(omega, float)
         mu = np.concatenate([np.zeros(3), cross3(w, I_w @ w)])
-        p = np.concatenate([-self.mass * self.gravity, np.zeros(3)])
-        return LoadDynamics(Lam, mu, p)
+        return LoadDynamics(Lam, mu, self._p)
 
     def to_dict(self) -> dict:
         return {"mass": self.mass, "inertia": self.inertia.tolist(), "gravity": self.gravity.tolist()}

@@ -15,6 +15,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from opspace._math import cross3
 from opspace.cooperation.reference import WaypointPath
 from opspace.errors import ConfigError
 from opspace.sim.plant import Plant
@@ -41,11 +42,15 @@ class SimulatedPerson:
         self._jac = np.zeros((3, m.nv))
         self.active = False
 
+    def handle_position(self) -> np.ndarray:
+        """The handle's position (3,), world (m; a copy)."""
+        return self.plant.data.site_xpos[self.site].copy()
+
     def handle_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """The handle's position (3,) and velocity (3,), world (m, m/s)."""
         m, d = self.plant.model, self.plant.data
-        p = d.site_xpos[self.site].copy()
         mujoco.mj_jacSite(m, d, self._jac, None, self.site)
-        return p, self._jac @ d.qvel
+        return self.handle_position(), self._jac @ d.qvel
 
     def apply(self, t: float) -> np.ndarray:
         """Compute and apply the person's force at time ``t`` (plant time, s); returns it (3,)."""
@@ -65,5 +70,5 @@ class SimulatedPerson:
         self.force = F
         c = d.xipos[self.body]
         d.xfrc_applied[self.body, :3] = F
-        d.xfrc_applied[self.body, 3:] = np.cross(p - c, F)
+        d.xfrc_applied[self.body, 3:] = cross3(p - c, F)
         return F

@@ -71,7 +71,8 @@ def integrate_error(z: np.ndarray, e: np.ndarray, ki: float, dt: float) -> None:
     error ``e`` (m), clamped so that the correction ``ki z`` stays within MAX_INTEGRAL_OFFSET
     (anti-windup). The servo then uses ``x − x_d + ki z`` as its position error."""
     z += e * dt
-    np.clip(z, -MAX_INTEGRAL_OFFSET / ki, MAX_INTEGRAL_OFFSET / ki, out=z)
+    bound = MAX_INTEGRAL_OFFSET / ki
+    np.minimum(np.maximum(z, -bound, out=z), bound, out=z)  # clip in place
 
 
 @dataclass

@@ -274,6 +274,7 @@ class TeamSession:
         self.i = 0
         self.last: dict = {}
         self._object = plant.body_id("object")
+        self._act = np.array([p.act for p in self.ports])  # (n, nv): the robots' actuators
 
     def step(self) -> None:
         plant, team, grip, mission, person = self.plant, self.team, self.grip, self.mission, \
@@ -323,10 +324,10 @@ class TeamSession:
                          grasp_force=loads[:, 0], human_force=F_h,
                          human_force_est=est[:3],
                          human_target=person.target if person else np.zeros(3),
-                         handle_pos=person.handle_state()[0] if person else np.zeros(3),
+                         handle_pos=person.handle_position() if person else np.zeros(3),
                          cmd_age_ms=1e3 * team.cmd_age(), mode=team.modes(),
                          obj_speed=sqrt(tw[:3] @ tw[:3]),
-                         tau=np.array([p.plant.data.ctrl[p.act] for p in ports]),
+                         tau=plant.data.ctrl[self._act],
                          eq_active=plant.data.eq_active, eq_data=plant.model.eq_data)
         self.rec.record(**self.last)
         plant.step()

@@ -180,6 +180,7 @@ class Grippers:
                               for k in range(1, n + 1)])
         self.obj = plant.body_id("object")
         self.force_limit, self.moment_limit = float(grip_force_limit), float(grip_moment_limit)
+        self._limits = np.array([self.force_limit, self.moment_limit])  # against loads() rows
         self.slip_steps = max(1, int(round(slip_time / plant.dt)))
         self._over = np.zeros(self.n, dtype=int)
         self.released = np.zeros(self.n, dtype=bool)
@@ -243,6 +244,9 @@ class Grippers:
         the caller has them)."""
         L = self.loads(self.wrenches() if wrenches is None else wrenches) if loads is None \
             else loads
+        if (L <= self._limits).all():  # every grasp within both limits (the usual cycle)
+            self._over[:] = 0
+            return False
         over = self.closed() & ((L[:, 0] > self.force_limit) | (L[:, 1] > self.moment_limit))
         self._over += 1
         self._over *= over  # steps over a limit in a row
