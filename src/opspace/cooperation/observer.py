@@ -19,7 +19,7 @@ is bounded by ``limit`` (N·m, N per joint).
 
 The numpy code here is the definition (:meth:`DisturbanceObserver.observe_reference`); with the
 model's compiled backend one period runs in the kernel on the same arrays (``ObserverSpec``,
-kernel/kernel.cpp; the same torques to round-off, tests/test_cooperation.py).
+kernel/kernel.cpp; the same torques to round-off, tests/test_carry_faults.py).
 """
 
 from __future__ import annotations
