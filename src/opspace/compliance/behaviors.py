@@ -13,12 +13,16 @@ along the path → lift off).
 from __future__ import annotations
 
 import bisect
+import math
 
 import numpy as np
 
+from opspace._validate import rotation_matrix
 from opspace.errors import ConfigError
 from opspace.tasks.force import ForceTask
 from opspace.trajectory import min_jerk
+
+_ZERO3 = (0.0, 0.0, 0.0)
 
 
 def _ramp_profile(L: float, v: float, t_acc: float, t: float) -> tuple[float, float, float]:
@@ -52,7 +56,9 @@ class SurfacePath:
         self.points = np.asarray(points, float)
         if self.points.ndim != 2 or self.points.shape[1] != 2 or len(self.points) < 2:
             raise ConfigError(f"path needs ≥ 2 planar points, got shape {self.points.shape}")
-        if not (speed > 0 and t_acc > 0):
+        if not np.isfinite(self.points).all():
+            raise ConfigError("path points must be finite")
+        if not (speed > 0 and t_acc > 0 and math.isfinite(speed) and math.isfinite(t_acc)):
             raise ConfigError(f"path speed and ramp time must be > 0, got {speed}, {t_acc}")
         self.speed, self.t_acc = float(speed), float(t_acc)
         d = np.diff(self.points, axis=0)
@@ -92,7 +98,10 @@ class SurfaceWork:
 
     def __init__(self, task: ForceTask, path: SurfacePath, R, *, n_hover: float,
                  lift: float = 0.08, lift_time: float = 1.0, dt: float = 0.001):
-        self.task, self.path, self.R = task, path, np.asarray(R, float)
+        self.task, self.path = task, path
+        self.R = rotation_matrix(R, "SurfaceWork: R").astype(float, copy=True)
+        if not math.isfinite(n_hover):
+            raise ConfigError(f"SurfaceWork: n_hover must be finite, got {n_hover}")
         self.n_hover, self.lift, self.lift_time, self.dt = float(n_hover), lift, lift_time, dt
         self.clock = 0.0
         self.phase = "approach"
@@ -113,9 +122,10 @@ class SurfaceWork:
             (x, y), (vx, vy), (ax, ay) = self.path.sample(self.clock)
             n = self.n_hover if self.phase == "approach" else float(task.x[2])
             self.target[:] = xyn = (x, y, n)
-            # the orientation target is set once (R_d=None keeps it): it never changes here
-            task.set_target(xyn, self.R if self._R_unset else None, (vx, vy, 0.0), None,
-                            (ax, ay, 0.0))
+            # the orientation target is set once (R_d=None keeps it): it never changes here;
+            # the targets are finite floats (a checked path, n_hover and the task's own x)
+            task.assign_target(xyn, self.R if self._R_unset else None, (vx, vy, 0.0), _ZERO3,
+                               (ax, ay, 0.0), _ZERO3)
             self._R_unset = False
             if self.phase == "work" and self.clock >= self.path.duration:
                 task.release()

@@ -112,15 +112,25 @@ class SurfaceFriction:
         self._c6 = np.zeros(6)
         self._vel = np.zeros(6)
         self._sel: dict[bytes, list] = {}  # contact geom pairs → the set's contacts in them
+        self._data = None  # the MjData of the views below (bound at the first apply)
 
-    def _select(self, geom: np.ndarray) -> list:
-        """``[(i, surface_geom, sign)]`` of the set's contacts among ``geom`` (ncon × 2), sign =
-        +1 when geom1 is the surface; memoised on the pairs (they change only at make/break)."""
+    def _bind(self, data: mujoco.MjData) -> None:
+        """Views of ``data``'s fixed-size rows of the tool body (its origin, centre of mass and
+        applied wrench), taken once: MuJoCo keeps these arrays where they are."""
+        b = self.body
+        self._data = data
+        self._xpos, self._xipos, self._xfrc = data.xpos[b], data.xipos[b], data.xfrc_applied[b]
+
+    def _select(self, con) -> list:
+        """``[(i, surface_geom, sign, condim)]`` of the set's contacts among the contacts ``con``
+        (``data.contact``), sign = +1 when geom1 is the surface; memoised on their geom pairs
+        (they change only at make/break; a pair's condim is the model's)."""
+        geom = con.geom
         key = geom.tobytes()
         sel = self._sel.get(key)
         if sel is None:
-            surface, tool = self.set.surface, self.set.tool
-            sel = [(i, g1, 1.0) if g1 in surface else (i, g2, -1.0)
+            surface, tool, dims = self.set.surface, self.set.tool, con.dim.tolist()
+            sel = [(i, g1, 1.0, dims[i]) if g1 in surface else (i, g2, -1.0, dims[i])
                    for i, (g1, g2) in enumerate(geom.tolist())
                    if (g1 in surface and g2 in tool) or (g2 in surface and g1 in tool)]
             if len(self._sel) > 256:  # bounded: a long run meets many contact sets
@@ -134,22 +144,26 @@ class SurfaceFriction:
         Per contact (a handful: 3-vectors), Python floats: the contacts' arrays are read once
         (``data.contact.*``), normal forces from ``efc_force`` for the frictionless (condim 1)
         pairs of the tool, ``mj_contactForce`` otherwise."""
+        if data is not self._data:
+            self._bind(data)
         m, b = self.model, self.body
-        con = data.contact
-        sel = self._select(con.geom)
+        sel = ()
+        if data.ncon:
+            con = data.contact
+            sel = self._select(con)
         Fx = Fy = Fz = Tx = Ty = Tz = 0.0
         fn_total = 0.0
         if sel:
-            dims, adrs = con.dim.tolist(), con.efc_address.tolist()
-            pos, frame, efc = con.pos.tolist(), con.frame.tolist(), data.efc_force
-            cx, cy, cz = data.xipos[b].tolist()
+            adrs, pos, frame = con.efc_address.tolist(), con.pos.tolist(), con.frame.tolist()
+            efc = data.efc_force
+            cx, cy, cz = self._xipos.tolist()
             # [ω; v] of the tool body at its origin, world axes
             _object_velocity(m, data, _BODY, b, self._vel, 0)
             wx, wy, wz, ux, uy, uz = self._vel.tolist()
-            ox, oy, oz = data.xpos[b].tolist()
+            ox, oy, oz = self._xpos.tolist()
             vs2 = self.v_s * self.v_s
-            for i, g, sign in sel:
-                if dims[i] == 1:
+            for i, g, sign, dim in sel:
+                if dim == 1:
                     fn = float(efc[adrs[i]]) if adrs[i] >= 0 else 0.0
                 else:
                     mujoco.mj_contactForce(m, data, i, self._c6)
@@ -170,6 +184,6 @@ class SurfaceFriction:
                 Fx, Fy, Fz = Fx + fx, Fy + fy, Fz + fz
                 rx, ry, rz = px - cx, py - cy, pz - cz
                 Tx, Ty, Tz = Tx + ry * fz - rz * fy, Ty + rz * fx - rx * fz, Tz + rx * fy - ry * fx
-        data.xfrc_applied[b] = (Fx, Fy, Fz, Tx, Ty, Tz)
-        self.last_force[:] = (Fx, Fy, Fz)
+        self._xfrc[:] = Fx, Fy, Fz, Tx, Ty, Tz
+        self.last_force[:] = Fx, Fy, Fz
         self.last_normal = fn_total

@@ -48,14 +48,16 @@ class FTSensorModel:
         self._data = port.plant.data
         a, b = self._adr
         self._contiguous = b == a + 3  # [force; torque] one slice of sensordata
+        # the reading's view (MuJoCo keeps sensordata in place), None when not one slice
+        self._reading = self._data.sensordata[a:a + 6] if self._contiguous else None
         self._offsets = np.zeros((0, 6))  # bias + noise of the coming readings
         self._k = 0
 
     def ideal(self) -> np.ndarray:
         """The plant's exact reading ``[f; τ]`` (the sensors ``ft_force``, ``ft_torque``)."""
+        if self._reading is not None:
+            return self._reading.copy()
         sd, (a, b) = self._data.sensordata, self._adr
-        if self._contiguous:
-            return sd[a:a + 6].copy()
         return np.concatenate([sd[a:a + 3], sd[b:b + 3]])
 
     def read(self) -> dict:
@@ -64,6 +66,6 @@ class FTSensorModel:
             self._offsets = self.rng.standard_normal((self.BLOCK, 6)) * self.noise + self.bias
             k = 0
         self._k = k + 1
-        sd, a = self._data.sensordata, self._adr[0]
-        w = (sd[a:a + 6] if self._contiguous else self.ideal()) + self._offsets[k]
+        reading = self._reading
+        w = (reading if reading is not None else self.ideal()) + self._offsets[k]
         return {"ft_force": w[:3], "ft_torque": w[3:]}

@@ -67,6 +67,8 @@ class SurfaceRun:
         self.has_base = "base_x" in model.dof_names
         self.arm_idx = np.array([model.dof_index(j) for j in ARM])
         self.site = self.plant.model.site(sc.prefix + sc.tool.tip_site).id
+        d = self.plant.data  # the tool tip's rows (views: MuJoCo keeps these arrays in place)
+        self._tip_xpos, self._tip_xmat = d.site_xpos[self.site], d.site_xmat[self.site]
         self.last: dict = {}
 
     def step(self) -> None:
@@ -74,23 +76,20 @@ class SurfaceRun:
         b.update()
         q, v, t = port.q(), port.v(), d.time
         tau = self.ctl.compute(q, v, self.ft.read())
-        err = math.hypot(task.x[0] - b.target[0], task.x[1] - b.target[1])  # in-plane (m)
+        x0, x1 = task.x[:2].tolist()
+        t0, t1 = b.target[:2].tolist()
+        err = math.hypot(x0 - t0, x1 - t1)  # in-plane tracking error (m)
         self.reflexes.resume_when_clear(t, v, err)
         tau = self.reflexes.apply(t, q, v, tau, err)
         port.apply(tau)
         self.friction.apply(d)
-        xm = d.site_xmat[self.site]  # row-major 3 × 3: yaw of the tool's x axis
+        xm = self._tip_xmat  # row-major 3 × 3: yaw of the tool's x axis
         tip_yaw = math.atan2(xm[3], xm[0])
-        if b.phase == "work":
-            x0, x1 = task.x[:2].tolist()
-            t0, t1 = b.target[:2].tolist()
-            path_err = math.hypot(x0 - t0, x1 - t1)
-        else:
-            path_err = 0.0
+        path_err = err if b.phase == "work" else 0.0
         a = task.normal_axis
-        fn_d = task.approach_dir * float(task.desired_force()[a]) if task.in_contact else 0.0
+        fn_d = task.approach_dir * float(task.cycle_force[a]) if task.in_contact else 0.0
         self.last = {
-            k["tip_pos"]: d.site_xpos[self.site], k["tip_target"]: b.target,
+            k["tip_pos"]: self._tip_xpos, k["tip_target"]: b.target,
             k["tip_yaw"]: tip_yaw, k["fn_plant"]: self.friction.last_normal,
             k["fn_sensed"]: task.approach_dir * float(task.wrench[a]), k["fn_desired"]: fn_d,
             k["state"]: task.state_index, k["phase"]: self.PHASES.index(b.phase),

@@ -67,14 +67,6 @@ def _positive(x, name: str, allow_zero: bool = False) -> float:
     return x
 
 
-def task_frame_rotation(R_t: np.ndarray) -> np.ndarray:
-    """``T6 = diag(R_t, R_t)`` (6 × 6): task-frame wrenches and twists ``[linear; angular]`` to
-    the world's."""
-    T6 = np.zeros((6, 6))
-    T6[:3, :3] = T6[3:, 3:] = R_t
-    return T6
-
-
 class WristForceSensor:
     """Wrist force/torque processing: tool gravity removed, bias removed (tare), low-pass filtered.
 
@@ -315,8 +307,9 @@ class HybridTask(Task):
                 sigma[int(a)] = 0.0
             self.integral[sigma != self.sigma] = 0.0
             self.sigma[:], self._axes = sigma, axes
-        self.T6[:] = task_frame_rotation(self.R_t)
-        self.Omega[:] = self.T6 @ np.diag(self.sigma) @ self.T6.T
+        T6 = self.T6
+        T6[:3, :3] = T6[3:, 3:] = self.R_t  # diag(R_t, R_t), in place (off-diagonal: 0)
+        np.matmul(T6 * self.sigma, T6.T, out=self.Omega)  # T6 diag(σ) T6ᵀ
 
     @property
     def force_axes(self) -> list[int]:
@@ -345,6 +338,16 @@ class HybridTask(Task):
             tgt = np.concatenate([_ZERO3 if v is None else finite_vector(v, 3, name)
                                   for v, name in zip(values, self._target_names, strict=True)])
         self._tgt[:] = tgt.ravel()
+
+    def assign_target(self, x_d, R_d, xd_d, w_d, xdd_d, wd_d) -> None:
+        """Servo-loop setter: the motion targets (world: m, rotation, m/s, rad/s, m/s², rad/s²)
+        copied in as they are, without :meth:`set_target`'s checks (``R_d`` None keeps the
+        orientation target). For a behaviour whose targets are finite by construction (3-vectors
+        of floats, ``R_d`` a rotation matrix), from inputs it validated once."""
+        tgt = self._tgt
+        tgt[0:3], tgt[3:6], tgt[6:9], tgt[9:12], tgt[12:15] = x_d, xd_d, w_d, xdd_d, wd_d
+        if R_d is not None:
+            self.R_d[...] = R_d  # the held array, in place (the kernel views it)
 
     def reset_integral(self) -> None:
         self.integral[:] = 0.0
@@ -541,6 +544,14 @@ class ForceTask(HybridTask):
     @property
     def state_index(self) -> int:
         return STATES.index(self.state)
+
+    @property
+    def cycle_force(self) -> np.ndarray:
+        """The desired wrench (6,) of the last cycle (task frame, N, N·m): what
+        :meth:`desired_force` gave the force law then (a read-only view; zero before the first)."""
+        view = self._Fd.view()
+        view.flags.writeable = False
+        return view
 
     def set_push(self, push: float) -> None:
         """Change the normal force to apply (N > 0); takes effect immediately."""
