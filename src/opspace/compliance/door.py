@@ -33,6 +33,7 @@ from opspace.tasks.force import HybridTask
 from opspace.trajectory import min_jerk
 
 PHASES = ("tare", "reach", "grasp", "unlatch", "open", "hold")
+_ZERO3 = (0.0, 0.0, 0.0)
 
 
 def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -88,6 +89,7 @@ class DoorOpening:
         self.is_grasped = False
         self.t_hat = self.n0.copy()  # estimated tangent of the handle's path (world, unit)
         self._t = (float(self.n0[0]), float(self.n0[1]))  # the same, (x, y) floats
+        self._t_set = None  # the t̂ of the task frame last set in open/hold
         self._R_unlatched = None
         self.s = 0.0  # arc length travelled along t̂ (m)
         self.s_d, self.sd_d = 0.0, 0.0  # its reference and reference speed
@@ -211,11 +213,15 @@ class DoorOpening:
         self.s_d += self.sd_d * dt
         if self.phase == "open" and self.stopping and self.sd_d == 0.0:
             self._enter("hold")
-        task.set_task_frame(_frame(self._t), (1, 2, 4, 5))
+        if self._t != self._t_set:  # the task frame follows t̂ (unchanged: nothing to redo)
+            task.set_task_frame(_frame(self._t), (1, 2, 4, 5))
+            self._t_set = self._t
         ds = self.s_d - self.s
         x0, x1, x2 = task.x.tolist()
         # keep the lever turned: the grasp orientation turned about the pull axis by the unlatch
         # angle (constant: self._R_unlatched) and with the door about −z by the hand's heading
         R_d = _rot_z(-self.angle_estimate) @ self._R_unlatched
-        task.set_target((x0 + tx * ds, x1 + ty * ds, x2), R_d,
-                        (tx * self.sd_d, ty * self.sd_d, 0.0), None, (tx * sdd, ty * sdd, 0.0))
+        # finite by construction (the task's own pose and twist, a product of rotations)
+        task.assign_target((x0 + tx * ds, x1 + ty * ds, x2), R_d,
+                           (tx * self.sd_d, ty * self.sd_d, 0.0), _ZERO3,
+                           (tx * sdd, ty * sdd, 0.0), _ZERO3)

@@ -115,6 +115,9 @@ class DoorSession:
         self.sid = m.site(prefix + "ft_site").id
         self.grasp_site = m.site("door_grasp").id
         self.tip_site = m.site(prefix + tool.tip_site).id
+        d = plant.data  # the rows the loop reads (views: MuJoCo keeps these arrays in place)
+        self._tip_pos, self._grasp_pos = d.site_xpos[self.tip_site], d.site_xpos[self.grasp_site]
+        self._ft_up = d.site_xmat[self.sid, 6:9]  # world up in sensor axes (R_sᵀ ẑ)
         self.last: dict = {}
 
     def step(self) -> None:
@@ -126,16 +129,16 @@ class DoorSession:
             behaviour.grasped()
         q, v, t = self.port.q(), self.port.v(), d.time
         tau = self.ctl.compute(q, v, ft.read())
-        e = d.site_xpos[self.tip_site] - task.x_d
+        e = self._tip_pos - task.x_d
         err = math.sqrt(e.dot(e))  # ‖x_tip − x_d‖ (m), as np.linalg.norm rounds it
         self.reflexes.resume_when_clear(t, v, err)
         tau = self.reflexes.apply(t, q, v, tau, err)
         self.port.apply(tau)
         r = behaviour.radius_estimate
-        self.last = dict(tip_pos=d.site_xpos[self.tip_site], tip_target=task.x_d,
+        self.last = dict(tip_pos=self._tip_pos, tip_target=task.x_d,
                          door_angle_est=behaviour.angle_estimate,
-                         ft_ideal=ft.ideal(), ft_up=d.site_xmat[self.sid, 6:9],
-                         grasp_pos=d.site_xpos[self.grasp_site], grasped=behaviour.is_grasped,
+                         ft_ideal=ft.ideal(), ft_up=self._ft_up,
+                         grasp_pos=self._grasp_pos, grasped=behaviour.is_grasped,
                          f_sensed=task.wrench, phase=PHASES.index(behaviour.phase),
                          radius_est=r if math.isfinite(r) else 0.0, saturated=self.ctl.saturated)
         self.rec.record(**self.last)

@@ -273,7 +273,9 @@ class HybridTask(Task):
         self.wrench = np.zeros(6)  # sensed wrench (filtered), task frame, moment at the op point
         self.force_command = np.zeros(6)  # F*_force, task frame (0 along motion directions)
         self._axes: tuple = ()  # force_axes as last given to set_task_frame
-        self._Fd = np.zeros(6)  # desired wrench of this cycle (ForceTask.desired_force)
+        #: the desired wrench (6,) of the last cycle (task frame, N, N·m) as
+        #: :meth:`ForceTask.desired_force` gave it to the force law (read it, do not write it)
+        self.cycle_force = np.zeros(6)
         self._p_s, self._R_s = np.zeros(3), np.eye(3)  # the sensor frame's pose (world)
         self._fid: int | None = None
         self._sid: int | None = None
@@ -545,13 +547,6 @@ class ForceTask(HybridTask):
     def state_index(self) -> int:
         return STATES.index(self.state)
 
-    @property
-    def cycle_force(self) -> np.ndarray:
-        """The desired wrench (6,) of the last cycle (task frame, N, N·m): what
-        :meth:`desired_force` gave the force law then (a read-only view; zero before the first)."""
-        view = self._Fd.view()
-        view.flags.writeable = False
-        return view
 
     def set_push(self, push: float) -> None:
         """Change the normal force to apply (N > 0); takes effect immediately."""
@@ -636,7 +631,9 @@ class ForceTask(HybridTask):
 
     def _update_mode(self, Fs: np.ndarray) -> None:
         self._step_state(Fs)
-        self._plan_normal()
+        # only the approach's reference moves with time (each state entered plans its own: _enter)
+        if self.state == "approach":
+            self._plan_normal()
 
     def _step_state(self, Fs: np.ndarray) -> None:
         self.time += self.dt
@@ -684,7 +681,7 @@ class ForceTask(HybridTask):
         return self.state == "contact" and self._t_state >= self.ramp_time
 
     def desired_force(self) -> np.ndarray:
-        Fd = self._Fd
+        Fd = self.cycle_force
         Fd[:] = self.F_d
         if self.state == "contact":
             a = self.normal_axis
