@@ -109,6 +109,31 @@ def test_bad_specification_raises():
         with pytest.raises(StateError):
             s.update(np.array(f, float), np.array(tq, float), np.eye(3))
     assert np.all(np.isfinite(s.update(np.zeros(3), np.zeros(3), np.eye(3))))
+    with pytest.raises(ConfigError):  # a behaviour assigns the path's samples unchecked
+        SurfacePath([[0.0, 0.0], [np.nan, 1.0]])
+
+
+def test_servo_loop_setters_equal_the_checked_ones_and_the_selection_its_definition():
+    r = np.random.default_rng(3)
+    R_t = pin.exp3(r.normal(size=3))
+    s = WristForceSensor(tool_mass=1.0)
+    checked, assigned = HybridTask("ee", s), HybridTask("ee", s)
+    values = [r.normal(size=3) for _ in range(5)]  # x_d, ẋ_d, ω_d, ẍ_d, ω̇_d
+    R_d = pin.exp3(r.normal(size=3))
+    x_d, xd_d, w_d, xdd_d, wd_d = values
+    checked.set_target(x_d, R_d, xd_d, w_d, xdd_d, wd_d)
+    assigned.assign_target(tuple(x_d), R_d, tuple(xd_d), w_d, tuple(xdd_d), wd_d)
+    for name in ("x_d", "xd_d", "w_d", "xdd_d", "wd_d", "R_d"):
+        np.testing.assert_array_equal(getattr(assigned, name), getattr(checked, name))
+    assigned.assign_target(x_d, None, xd_d, w_d, xdd_d, wd_d)  # None keeps the orientation
+    np.testing.assert_array_equal(assigned.R_d, R_d)
+    for axes in ((), (2,), (0, 4), (1, 2, 4, 5), tuple(range(6))):
+        checked.set_task_frame(R_t, axes)
+        T6 = np.kron(np.eye(2), R_t)  # diag(R_t, R_t)
+        sigma = np.array([0.0 if i in axes else 1.0 for i in range(6)])
+        np.testing.assert_array_equal(checked.T6, T6)
+        np.testing.assert_allclose(checked.Omega, T6 @ np.diag(sigma) @ T6.T, atol=1e-15)
+        np.testing.assert_allclose(checked.Omega @ checked.Omega, checked.Omega, atol=1e-14)
 
 
 def test_unified_law_maps_onto_the_controller_hook_exactly():
