@@ -819,6 +819,13 @@ struct WristSensorSpec
 // e_i = F_d,i − F_s,i, I_i ← clip(I_i + k_i dt e_i, ±i_max) when integrating,
 // F*_i = clip(F_d,i + k_f e_i + I_i − k_vf (T6ᵀ Λ T6)_ii (T6ᵀ [ẋ; ω])_i, ±f_max) (force_command;
 // 0 along the motion directions), and F += T6 (force_command + γ σ ⊙ F_s).
+// A steady contact cycle of ForceTask's state machine (tasks/force.py ForceTask.steady_cycle:
+// `life` = [steady, time, t_state, f_start, push, ramp_time, f_off, v_loss, approach_dir], or
+// None) runs here instead of the callback: when steady ≠ 0, f_n = d F_s,a ≥ f_off and
+// v_n = d n·ẋ ≤ v_loss (d = approach_dir, a = normal_axis: no dwell count starts), time and t_state
+// advance by dt and (F_d, integrating, γ) = (F_d with F_d,a = d (f_start + s (push − f_start)),
+// s = min(1, t_state / ramp_time) (1 when ramp_time = 0), t_state ≥ ramp_time, gains[9]),
+// written into `cycle_force`.
 struct HybridSpec : TaskSpec
 {
   int frame = -1, sensor_frame = -1, normal_axis = 0;
@@ -826,7 +833,7 @@ struct HybridSpec : TaskSpec
   nb::object key_f, key_t, sensor_obj, sense, step;
   const WristSensorSpec * sensor = nullptr;
   View targets, R_d, gains, T6, Omega, sigma, F_d, integral, normal;
-  View error, x, R, twist, p_s, R_s, wrench, force_command;
+  View error, x, R, twist, p_s, R_s, wrench, force_command, life, cycle_force;
 
   HybridSpec(std::string name_, int frame_, int sensor_frame_, std::string key_f_,
              std::string key_t_, nb::handle targets_, nb::handle R_d_, nb::handle gains_,
@@ -834,7 +841,8 @@ struct HybridSpec : TaskSpec
              nb::handle integral_, nb::handle sensor_, nb::handle sense_, nb::handle step_,
              nb::handle normal_, int normal_axis_, nb::handle error_, nb::handle x_,
              nb::handle R_, nb::handle twist_, nb::handle p_s_, nb::handle R_s_,
-             nb::handle wrench_, nb::handle force_command_)
+             nb::handle wrench_, nb::handle force_command_, nb::handle life_,
+             nb::handle cycle_force_)
   : TaskSpec(std::move(name_))
   , frame(frame_)
   , sensor_frame(sensor_frame_)
@@ -865,6 +873,14 @@ struct HybridSpec : TaskSpec
   {
     if (!normal_.is_none())
       normal = View(normal_, "normal", 3);
+    if (!life_.is_none())
+    {
+      if (step.is_none() || normal_.is_none())
+        throw std::invalid_argument(name + ": a steady cycle needs the state machine's step and "
+                                           "normal reference");
+      life = View(life_, "life", 9, true);
+      cycle_force = View(cycle_force_, "cycle_force", 6, true);
+    }
     check_axis(normal_axis);
     if (!PyCallable_Check(sense.ptr()) || !(step.is_none() || PyCallable_Check(step.ptr())))
       throw nb::type_error("sense must be callable and step callable or None");
@@ -961,7 +977,12 @@ struct HybridSpec : TaskSpec
     bool integrating = true;
     double gamma = gains[9];
     nb::object res, fd_ref; // keep step's result alive
-    if (!step.is_none())
+    if (steady_contact_cycle(T, Fs))
+    {
+      Fd = cycle_force.p;
+      integrating = life[2] >= life[5];
+    }
+    else if (!step.is_none())
     {
       res = step(wrench.ref);
       nb::sequence r = nb::borrow<nb::sequence>(res);
@@ -990,6 +1011,29 @@ struct HybridSpec : TaskSpec
       out[i] = force_command.p[i] + gamma * sigma[i] * Fs[i];
     }
     F.noalias() += T * out;
+  }
+
+  // The steady contact cycle (see above): true when it ran (time, t_state and cycle_force
+  // written), false when the cycle is the state machine's own.
+  template<class M, class V>
+  bool steady_contact_cycle(const M & T, const V & Fs) const
+  {
+    if (!life.p || life[0] == 0.0)
+      return false;
+    double * L = life.p;
+    const double d = L[8];
+    const Eigen::Vector3d n = T.template block<3, 1>(0, normal_axis);
+    const double f_n = d * Fs[normal_axis];
+    const double v_n = d * n.dot(Eigen::Map<const Eigen::Vector3d>(twist.p));
+    if (!(f_n >= L[6] && v_n <= L[7]))
+      return false;
+    L[1] += dt;
+    L[2] += dt;
+    const double s = L[5] == 0.0 ? 1.0 : std::min(1.0, L[2] / L[5]);
+    for (Index i = 0; i < 6; ++i)
+      cycle_force.p[i] = F_d[i];
+    cycle_force.p[normal_axis] = d * (L[3] + s * (L[4] - L[3]));
+    return true;
   }
 };
 
@@ -2273,14 +2317,15 @@ NB_MODULE(_kernel, m)
     .def(nb::init<std::string, int, int, std::string, std::string, nb::handle, nb::handle,
                   nb::handle, double, nb::handle, nb::handle, nb::handle, nb::handle, nb::handle,
                   nb::handle, nb::handle, nb::handle, nb::handle, int, nb::handle, nb::handle,
-                  nb::handle, nb::handle, nb::handle, nb::handle, nb::handle, nb::handle>(),
+                  nb::handle, nb::handle, nb::handle, nb::handle, nb::handle, nb::handle,
+                  nb::handle, nb::handle>(),
          nb::arg("name"), nb::arg("frame"), nb::arg("sensor_frame"), nb::arg("force_key"),
          nb::arg("torque_key"), nb::arg("targets"), nb::arg("R_d"), nb::arg("gains"),
          nb::arg("dt"), nb::arg("T6"), nb::arg("Omega"), nb::arg("sigma"), nb::arg("F_d"),
          nb::arg("integral"), nb::arg("sensor"), nb::arg("sense"), nb::arg("step").none(),
          nb::arg("normal").none(), nb::arg("normal_axis"), nb::arg("error"), nb::arg("x"),
          nb::arg("R"), nb::arg("twist"), nb::arg("p_s"), nb::arg("R_s"), nb::arg("wrench"),
-         nb::arg("force_command"));
+         nb::arg("force_command"), nb::arg("life").none(), nb::arg("cycle_force"));
   // ObjectTask (cooperation/grasp.py)
   nb::class_<ObjectSpec, TaskSpec>(m, "ObjectSpec", "a robot's task at the load it holds")
     .def(nb::init<std::string, int, nb::handle, nb::handle, nb::handle, nb::handle, nb::handle,

@@ -350,11 +350,20 @@ def _replay_on_both_backends(sc, build, steps, drive=None):
     """``build(scene)`` → ``(controller, task)`` on the scene's robot loaded with the reference
     backend drives the plant for ``steps`` cycles (``drive(task, i)`` sets targets first); the
     same controller on the compiled backend gets the same ``(q, v, sensors)`` every cycle. Returns
-    both per-step records ``[τ, error, wrench, force_command, integral, x_d, ẋ_d, twist]``, the
-    compiled controller and the ForceTask states visited."""
+    both per-step records ``[τ, error, wrench, force_command, integral, x_d, ẋ_d, twist,
+    cycle_force, time]``, the compiled controller, the ForceTask states visited and the number of
+    cycles in which the compiled controller called the state machine back (the others it ran
+    itself: steady contact cycles)."""
     path = sc.model.mjcf_path
     built = [build(dataclasses.replace(sc, model=RobotModel.from_mjcf(path, backend=b)))
              for b in ("reference", "compiled")]
+    compiled_task, callbacks = built[1][1], [0]
+    force_step = compiled_task.force_step
+
+    def counted(F_s):
+        callbacks[0] += 1
+        return force_step(F_s)
+    compiled_task.force_step = counted  # before the first cycle: the plan binds this one
     plant = Plant(sc.path)
     port = plant.port(built[0][0].model, sc.prefix)
     plant.reset("home")
@@ -370,19 +379,21 @@ def _replay_on_both_backends(sc, build, steps, drive=None):
                 drive(task, i)
             taus.append(ctl.compute(q, v, sensors))
             rec.append(np.concatenate([taus[-1], task.error, task.wrench, task.force_command,
-                                       task.integral, task.x_d, task.xd_d, task.twist]))
+                                       task.integral, task.x_d, task.xd_d, task.twist,
+                                       task.cycle_force, [getattr(task, "time", 0.0)]]))
         states.add(getattr(built[0][1], "state", None))
         port.apply(taus[0])  # the reference drives the plant
         plant.step()
-    return np.array(out[0]), np.array(out[1]), built[1][0], states
+    return np.array(out[0]), np.array(out[1]), built[1][0], states, callbacks[0]
 
 
 @pytest.mark.compiled
 @pytest.mark.parametrize("case", ["iron", "vacuum", "door"])
 def test_force_tasks_compiled_form_equals_the_numpy_reference(case):
     """The hybrid/force task's compiled form (motion law, wrist sensor, force law, the ForceTask
-    state machine called back) gives the numpy reference's torques, errors, sensed wrench, force
-    command, integral and shaped targets to round-off, cycle after cycle: an iron pushed on a
+    state machine called back, its steady contact cycles run in the kernel) gives the numpy
+    reference's torques, errors, sensed wrench, force command, integral, shaped targets, desired
+    force and clock to round-off, cycle after cycle: an iron pushed on a
     table (tare → approach → contact), a vacuum wand on the platform moving along a lane, a
     door-like grip (rotated task frame, force along four directions, friction feed-forward)."""
     if not backend.available():
@@ -427,9 +438,11 @@ def test_force_tasks_compiled_form_equals_the_numpy_reference(case):
                 task.set_force([0, 3.0, -2.0, 0, 0.1, 0])
                 task.reset_integral()
         steps, want = 300, {None}
-    ref, fast, ctl, states = _replay_on_both_backends(sc, build, steps, drive)
+    ref, fast, ctl, states, callbacks = _replay_on_both_backends(sc, build, steps, drive)
     assert isinstance(ctl.compiled_forms[0][0], backend.spec.HybridSpec)  # it ran compiled
     assert want <= states, states
+    if case != "door":  # the steady contact cycles ran in the kernel, the others called back
+        assert 50 < steps - callbacks < steps - 100, callbacks
     for i in range(steps):
         close(fast[i], ref[i], rtol=1e-9, what=f"{case}, cycle {i}")
     with pytest.raises(StateError):  # no readings: the reference's typed error

@@ -184,6 +184,11 @@ class ContactDetector:
     def reset(self, in_contact: bool = False) -> None:
         self.in_contact, self.event, self._count = bool(in_contact), None, 0
 
+    @property
+    def counting(self) -> bool:
+        """True while a change of the decision is being timed (its dwell count is running)."""
+        return self._count > 0
+
     def update(self, f_n: float) -> bool:
         self.event = None
         if self.in_contact:
@@ -397,11 +402,16 @@ class HybridTask(Task):
             self.gains, self.dt, self.T6, self.Omega, self.sigma, self.F_d, self.integral,
             sensor, self.sense, step, normal, self.normal_axis if normal is not None else 0,
             self.error, self.x, self.R, self.twist, self._p_s, self._R_s, self.wrench,
-            self.force_command)
+            self.force_command, self.steady_cycle(), self.cycle_force)
 
     def normal_reference(self) -> np.ndarray | None:
         """A subclass's array ``[mode, x_n, ẋ_n]`` that shapes the targets along its normal each
         cycle before the motion law (:class:`ForceTask`); None here."""
+        return None
+
+    def steady_cycle(self) -> np.ndarray | None:
+        """A subclass's array through which the compiled cycle runs its state machine's steady
+        cycles itself (:meth:`ForceTask.steady_cycle`); None here."""
         return None
 
     def sense(self, sensors) -> np.ndarray:
@@ -511,12 +521,18 @@ class ForceTask(HybridTask):
                  **kwargs):
         kwargs.setdefault("name", "force")
         super().__init__(frame, sensor, **kwargs)
+        #: what the compiled cycle reads and advances in a steady contact cycle (see
+        #: :meth:`steady_cycle`): [steady (1/0), time (s), time in the state (s), f_start (N),
+        #: push (N), ramp_time (s), the detector's f_off (N), v_loss (m/s), approach_dir]; the
+        #: parameters are copied in at each cycle the Python state machine runs (and by set_push)
+        self._life = np.zeros(9)
         if int(normal_axis) not in (0, 1, 2):
             raise ConfigError(f"{self.name}: normal_axis must be 0, 1 or 2, got {normal_axis}")
         if approach_dir not in (-1, 1):
             raise ConfigError(f"{self.name}: approach_dir must be ±1, got {approach_dir}")
         self.normal_axis, self.approach_dir = int(normal_axis), int(approach_dir)
         self.push = _positive(push, "push")
+        self._life[4] = self.push
         self.approach_speed = _positive(approach_speed, "approach_speed")
         self.search_travel = _positive(search_travel, "search_travel")
         self.ramp_time = _positive(ramp_time, "ramp_time", True)
@@ -539,6 +555,11 @@ class ForceTask(HybridTask):
         self.set_task_frame(None, ())
         self._plan_normal()
 
+    time = property(lambda self: float(self._life[1]),
+                    lambda self, t: self._life.__setitem__(1, t), doc="the task's clock (s)")
+    _t_state = property(lambda self: float(self._life[2]),
+                        lambda self, t: self._life.__setitem__(2, t), doc="time in the state (s)")
+
     @property
     def in_contact(self) -> bool:
         return self.state == "contact"
@@ -550,7 +571,7 @@ class ForceTask(HybridTask):
 
     def set_push(self, push: float) -> None:
         """Change the normal force to apply (N > 0); takes effect immediately."""
-        self.push = _positive(push, "push")
+        self.push = self._life[4] = _positive(push, "push")
 
     def start_approach(self) -> None:
         """Leave ``hold``/``free`` and approach the surface again from here."""
@@ -568,6 +589,7 @@ class ForceTask(HybridTask):
 
     def _enter(self, state: str) -> None:
         self.state, self._t_state = state, 0.0
+        self._life[0] = 0.0  # the next cycle is the state machine's own
         self._enter_state(state)
         self._plan_normal()
 
@@ -634,6 +656,26 @@ class ForceTask(HybridTask):
         # only the approach's reference moves with time (each state entered plans its own: _enter)
         if self.state == "approach":
             self._plan_normal()
+        det, life = self.detector, self._life
+        life[3:] = self._f_start, self.push, self.ramp_time, det.f_off, self.v_loss, \
+            self.approach_dir
+        life[0] = self.state == "contact" and not det.counting and det.event is None and \
+            self._n_fast == 0
+
+    def steady_cycle(self) -> np.ndarray:
+        """The array through which the compiled cycle runs a *steady contact cycle* itself: one
+        in contact, no dwell count running, none starting — the sensed push along the normal
+        ``f_n ≥ f_off`` and the speed into the surface ``v_n ≤ v_loss``. Such a cycle of
+        :meth:`_step_state` only advances ``time`` and the time in the state, and
+        :meth:`force_step` gives ``(desired_force(), t_state ≥ ramp_time, contact_ff)``; any other
+        cycle (``steady`` = 0, set after each cycle the state machine ran, cleared by ``_enter``,
+        or a count that would start) is the state machine's own (the callback). None when a
+        subclass redefined a part of that cycle (or the detector its ``update``)."""
+        cls = type(self)
+        own = all(getattr(cls, m) is getattr(ForceTask, m) for m in (
+            "force_step", "_update_mode", "_step_state", "desired_force", "_integrating",
+            "_contact_ff_gain")) and type(self.detector).update is ContactDetector.update
+        return self._life if own else None
 
     def _step_state(self, Fs: np.ndarray) -> None:
         self.time += self.dt
