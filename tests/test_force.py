@@ -134,6 +134,10 @@ def test_servo_loop_setters_equal_the_checked_ones_and_the_selection_its_definit
         np.testing.assert_array_equal(checked.T6, T6)
         np.testing.assert_allclose(checked.Omega, T6 @ np.diag(sigma) @ T6.T, atol=1e-15)
         np.testing.assert_allclose(checked.Omega @ checked.Omega, checked.Omega, atol=1e-14)
+        assigned.set_task_frame(None, axes)
+        assigned.assign_task_frame(R_t)  # the servo-loop setter keeps the force directions
+        for name in ("R_t", "T6", "sigma", "Omega"):
+            np.testing.assert_array_equal(getattr(assigned, name), getattr(checked, name))
 
 
 def test_unified_law_maps_onto_the_controller_hook_exactly():

@@ -214,7 +214,10 @@ class DoorOpening:
         if self.phase == "open" and self.stopping and self.sd_d == 0.0:
             self._enter("hold")
         if self._t != self._t_set:  # the task frame follows t̂ (unchanged: nothing to redo)
-            task.set_task_frame(_frame(self._t), (1, 2, 4, 5))
+            if self._t_set is None:  # entering open: its compliant directions
+                task.set_task_frame(_frame(self._t), (1, 2, 4, 5))
+            else:  # x = t̂, z = up: a rotation by construction
+                task.assign_task_frame(_frame(self._t))
             self._t_set = self._t
         ds = self.s_d - self.s
         x0, x1, x2 = task.x.tolist()

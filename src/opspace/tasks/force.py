@@ -314,9 +314,20 @@ class HybridTask(Task):
                 sigma[int(a)] = 0.0
             self.integral[sigma != self.sigma] = 0.0
             self.sigma[:], self._axes = sigma, axes
+        self._select()
+
+    def assign_task_frame(self, R_t) -> None:
+        """Servo-loop setter: the task frame's rotation ``R_t`` (world ← task) copied in as it
+        is, without :meth:`set_task_frame`'s check, the force directions kept. For a behaviour
+        whose ``R_t`` is a rotation by construction (a task frame that follows a direction)."""
+        self.R_t[:] = R_t
+        self._select()
+
+    def _select(self) -> None:
+        """``T6 = diag(R_t, R_t)`` and ``Ω = T6 diag(σ) T6ᵀ`` from ``R_t`` and ``σ``, in place."""
         T6 = self.T6
-        T6[:3, :3] = T6[3:, 3:] = self.R_t  # diag(R_t, R_t), in place (off-diagonal: 0)
-        np.matmul(T6 * self.sigma, T6.T, out=self.Omega)  # T6 diag(σ) T6ᵀ
+        T6[:3, :3] = T6[3:, 3:] = self.R_t  # off-diagonal blocks: 0
+        np.matmul(T6 * self.sigma, T6.T, out=self.Omega)
 
     @property
     def force_axes(self) -> list[int]:
