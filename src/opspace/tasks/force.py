@@ -67,14 +67,6 @@ def _positive(x, name: str, allow_zero: bool = False) -> float:
     return x
 
 
-def task_frame_rotation(R_t: np.ndarray) -> np.ndarray:
-    """``T6 = diag(R_t, R_t)`` (6 × 6): task-frame wrenches and twists ``[linear; angular]`` to
-    the world's."""
-    T6 = np.zeros((6, 6))
-    T6[:3, :3] = T6[3:, 3:] = R_t
-    return T6
-
-
 class WristForceSensor:
     """Wrist force/torque processing: tool gravity removed, bias removed (tare), low-pass filtered.
 
@@ -192,6 +184,11 @@ class ContactDetector:
     def reset(self, in_contact: bool = False) -> None:
         self.in_contact, self.event, self._count = bool(in_contact), None, 0
 
+    @property
+    def counting(self) -> bool:
+        """True while a change of the decision is being timed (its dwell count is running)."""
+        return self._count > 0
+
     def update(self, f_n: float) -> bool:
         self.event = None
         if self.in_contact:
@@ -281,7 +278,9 @@ class HybridTask(Task):
         self.wrench = np.zeros(6)  # sensed wrench (filtered), task frame, moment at the op point
         self.force_command = np.zeros(6)  # F*_force, task frame (0 along motion directions)
         self._axes: tuple = ()  # force_axes as last given to set_task_frame
-        self._Fd = np.zeros(6)  # desired wrench of this cycle (ForceTask.desired_force)
+        #: the desired wrench (6,) of the last cycle (task frame, N, N·m) as
+        #: :meth:`ForceTask.desired_force` gave it to the force law (read it, do not write it)
+        self.cycle_force = np.zeros(6)
         self._p_s, self._R_s = np.zeros(3), np.eye(3)  # the sensor frame's pose (world)
         self._fid: int | None = None
         self._sid: int | None = None
@@ -315,8 +314,20 @@ class HybridTask(Task):
                 sigma[int(a)] = 0.0
             self.integral[sigma != self.sigma] = 0.0
             self.sigma[:], self._axes = sigma, axes
-        self.T6[:] = task_frame_rotation(self.R_t)
-        self.Omega[:] = self.T6 @ np.diag(self.sigma) @ self.T6.T
+        self._select()
+
+    def assign_task_frame(self, R_t) -> None:
+        """Servo-loop setter: the task frame's rotation ``R_t`` (world ← task) copied in as it
+        is, without :meth:`set_task_frame`'s check, the force directions kept. For a behaviour
+        whose ``R_t`` is a rotation by construction (a task frame that follows a direction)."""
+        self.R_t[:] = R_t
+        self._select()
+
+    def _select(self) -> None:
+        """``T6 = diag(R_t, R_t)`` and ``Ω = T6 diag(σ) T6ᵀ`` from ``R_t`` and ``σ``, in place."""
+        T6 = self.T6
+        T6[:3, :3] = T6[3:, 3:] = self.R_t  # off-diagonal blocks: 0
+        np.matmul(T6 * self.sigma, T6.T, out=self.Omega)
 
     @property
     def force_axes(self) -> list[int]:
@@ -345,6 +356,16 @@ class HybridTask(Task):
             tgt = np.concatenate([_ZERO3 if v is None else finite_vector(v, 3, name)
                                   for v, name in zip(values, self._target_names, strict=True)])
         self._tgt[:] = tgt.ravel()
+
+    def assign_target(self, x_d, R_d, xd_d, w_d, xdd_d, wd_d) -> None:
+        """Servo-loop setter: the motion targets (world: m, rotation, m/s, rad/s, m/s², rad/s²)
+        copied in as they are, without :meth:`set_target`'s checks (``R_d`` None keeps the
+        orientation target). For a behaviour whose targets are finite by construction (3-vectors
+        of floats, ``R_d`` a rotation matrix), from inputs it validated once."""
+        tgt = self._tgt
+        tgt[0:3], tgt[3:6], tgt[6:9], tgt[9:12], tgt[12:15] = x_d, xd_d, w_d, xdd_d, wd_d
+        if R_d is not None:
+            self.R_d[...] = R_d  # the held array, in place (the kernel views it)
 
     def reset_integral(self) -> None:
         self.integral[:] = 0.0
@@ -392,11 +413,16 @@ class HybridTask(Task):
             self.gains, self.dt, self.T6, self.Omega, self.sigma, self.F_d, self.integral,
             sensor, self.sense, step, normal, self.normal_axis if normal is not None else 0,
             self.error, self.x, self.R, self.twist, self._p_s, self._R_s, self.wrench,
-            self.force_command)
+            self.force_command, self.steady_cycle(), self.cycle_force)
 
     def normal_reference(self) -> np.ndarray | None:
         """A subclass's array ``[mode, x_n, ẋ_n]`` that shapes the targets along its normal each
         cycle before the motion law (:class:`ForceTask`); None here."""
+        return None
+
+    def steady_cycle(self) -> np.ndarray | None:
+        """A subclass's array through which the compiled cycle runs its state machine's steady
+        cycles itself (:meth:`ForceTask.steady_cycle`); None here."""
         return None
 
     def sense(self, sensors) -> np.ndarray:
@@ -506,12 +532,18 @@ class ForceTask(HybridTask):
                  **kwargs):
         kwargs.setdefault("name", "force")
         super().__init__(frame, sensor, **kwargs)
+        #: what the compiled cycle reads and advances in a steady contact cycle (see
+        #: :meth:`steady_cycle`): [steady (1/0), time (s), time in the state (s), f_start (N),
+        #: push (N), ramp_time (s), the detector's f_off (N), v_loss (m/s), approach_dir]; the
+        #: parameters are copied in at each cycle the Python state machine runs (and by set_push)
+        self._life = np.zeros(9)
         if int(normal_axis) not in (0, 1, 2):
             raise ConfigError(f"{self.name}: normal_axis must be 0, 1 or 2, got {normal_axis}")
         if approach_dir not in (-1, 1):
             raise ConfigError(f"{self.name}: approach_dir must be ±1, got {approach_dir}")
         self.normal_axis, self.approach_dir = int(normal_axis), int(approach_dir)
         self.push = _positive(push, "push")
+        self._life[4] = self.push
         self.approach_speed = _positive(approach_speed, "approach_speed")
         self.search_travel = _positive(search_travel, "search_travel")
         self.ramp_time = _positive(ramp_time, "ramp_time", True)
@@ -534,6 +566,11 @@ class ForceTask(HybridTask):
         self.set_task_frame(None, ())
         self._plan_normal()
 
+    time = property(lambda self: float(self._life[1]),
+                    lambda self, t: self._life.__setitem__(1, t), doc="the task's clock (s)")
+    _t_state = property(lambda self: float(self._life[2]),
+                        lambda self, t: self._life.__setitem__(2, t), doc="time in the state (s)")
+
     @property
     def in_contact(self) -> bool:
         return self.state == "contact"
@@ -542,9 +579,10 @@ class ForceTask(HybridTask):
     def state_index(self) -> int:
         return STATES.index(self.state)
 
+
     def set_push(self, push: float) -> None:
         """Change the normal force to apply (N > 0); takes effect immediately."""
-        self.push = _positive(push, "push")
+        self.push = self._life[4] = _positive(push, "push")
 
     def start_approach(self) -> None:
         """Leave ``hold``/``free`` and approach the surface again from here."""
@@ -562,6 +600,7 @@ class ForceTask(HybridTask):
 
     def _enter(self, state: str) -> None:
         self.state, self._t_state = state, 0.0
+        self._life[0] = 0.0  # the next cycle is the state machine's own
         self._enter_state(state)
         self._plan_normal()
 
@@ -625,7 +664,29 @@ class ForceTask(HybridTask):
 
     def _update_mode(self, Fs: np.ndarray) -> None:
         self._step_state(Fs)
-        self._plan_normal()
+        # only the approach's reference moves with time (each state entered plans its own: _enter)
+        if self.state == "approach":
+            self._plan_normal()
+        det, life = self.detector, self._life
+        life[3:] = self._f_start, self.push, self.ramp_time, det.f_off, self.v_loss, \
+            self.approach_dir
+        life[0] = self.state == "contact" and not det.counting and det.event is None and \
+            self._n_fast == 0
+
+    def steady_cycle(self) -> np.ndarray:
+        """The array through which the compiled cycle runs a *steady contact cycle* itself: one
+        in contact, no dwell count running, none starting — the sensed push along the normal
+        ``f_n ≥ f_off`` and the speed into the surface ``v_n ≤ v_loss``. Such a cycle of
+        :meth:`_step_state` only advances ``time`` and the time in the state, and
+        :meth:`force_step` gives ``(desired_force(), t_state ≥ ramp_time, contact_ff)``; any other
+        cycle (``steady`` = 0, set after each cycle the state machine ran, cleared by ``_enter``,
+        or a count that would start) is the state machine's own (the callback). None when a
+        subclass redefined a part of that cycle (or the detector its ``update``)."""
+        cls = type(self)
+        own = all(getattr(cls, m) is getattr(ForceTask, m) for m in (
+            "force_step", "_update_mode", "_step_state", "desired_force", "_integrating",
+            "_contact_ff_gain")) and type(self.detector).update is ContactDetector.update
+        return self._life if own else None
 
     def _step_state(self, Fs: np.ndarray) -> None:
         self.time += self.dt
@@ -673,7 +734,7 @@ class ForceTask(HybridTask):
         return self.state == "contact" and self._t_state >= self.ramp_time
 
     def desired_force(self) -> np.ndarray:
-        Fd = self._Fd
+        Fd = self.cycle_force
         Fd[:] = self.F_d
         if self.state == "contact":
             a = self.normal_axis
