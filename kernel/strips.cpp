@@ -241,7 +241,7 @@ struct Strip
   std::vector<double> Winv, max_step, q_posture;
   std::vector<char> posture_on;
   // work buffers
-  std::vector<double> gc, F, W, bsph;
+  std::vector<double> gc, F, W, bsph, shifts;
 
   Strip(nb::handle parent_, nb::handle R_place, nb::handle t_place, nb::handle revolute_,
         nb::handle axis_local, nb::handle idx_q, int nq_, nb::handle point_elem,
@@ -446,25 +446,43 @@ struct Strip
     return x;
   }
 
-  // the query point p of configuration j against obstacle k: p − s_k(t_j), the shift
-  // velocity_k t_j (reflected at the turning points, if any); needs bsph (bounds)
-  const double * query(const Motion & mo, const double * p, npy_intp j, npy_intp k,
-                       double * q) const
+  // whether configuration j meets the obstacles displaced (moving, and t_j > 0)
+  static bool moving(const Motion & mo, npy_intp j) { return mo.vel && mo.tj[j] != 0.0; }
+
+  // the shift s (3,) of obstacle k as configuration j meets it: velocity_k t_j (reflected at the
+  // turning points, if any); needs bsph (bounds)
+  void shift(const Motion & mo, npy_intp j, npy_intp k, double * s) const
   {
-    if (!mo.vel || mo.tj[j] == 0.0)
-      return p;
     for (int u = 0; u < 3; ++u)
     {
-      double s = mo.vel[3 * k + u] * mo.tj[j];
+      s[u] = mo.vel[3 * k + u] * mo.tj[j];
       if (mo.tlo || mo.thi)
       {
         const double c = bsph[4 * k + u];
-        s = reflect(c + s, c, mo.tlo ? mo.tlo[3 * k + u] : -kInf,
-                    mo.thi ? mo.thi[3 * k + u] : kInf) - c;
+        s[u] = reflect(c + s[u], c, mo.tlo ? mo.tlo[3 * k + u] : -kInf,
+                       mo.thi ? mo.thi[3 * k + u] : kInf) - c;
       }
-      q[u] = p[u] - s;
     }
+  }
+
+  // the query point of p against an obstacle shifted by s: p − s (p itself when s is null)
+  static const double * shifted(const double * p, const double * s, double * q)
+  {
+    if (!s)
+      return p;
+    q[0] = p[0] - s[0], q[1] = p[1] - s[1], q[2] = p[2] - s[2];
     return q;
+  }
+
+  // the query point p of configuration j against obstacle k: p − s_k(t_j) (shift)
+  const double * query(const Motion & mo, const double * p, npy_intp j, npy_intp k,
+                       double * q) const
+  {
+    if (!moving(mo, j))
+      return p;
+    double s[3];
+    shift(mo, j, k, s);
+    return shifted(p, s, q);
   }
 
   // bounding spheres bsph (N, 4) of the obstacles (clearance.obstacle_bounds): a point x farther
@@ -536,15 +554,24 @@ struct Strip
         const double e0 = gj[3 * g] - cj[0], e1 = gj[3 * g + 1] - cj[1], e2 = gj[3 * g + 2] - cj[2];
         rj = std::max(rj, std::sqrt(e0 * e0 + e1 * e1 + e2 * e2) + grad[g]);
       }
+      // the obstacles' shifts as configuration j meets them: once per (j, k), not per point
+      const bool mv = moving(mo, j);
+      if (mv)
+      {
+        shifts.resize((size_t)(3 * N));
+        for (npy_intp k = 0; k < N; ++k)
+          shift(mo, j, k, &shifts[3 * k]);
+      }
       for (npy_intp k = 0; k < N; ++k)
       {
         double qb[3];
-        if (far(query(mo, cj, j, k, qb), k, rj + 1e-9, d_cap))
+        const double * sk = mv ? &shifts[3 * k] : nullptr;
+        if (far(shifted(cj, sk, qb), k, rj + 1e-9, d_cap))
           continue;
         for (int g = 0; g < G; ++g)
         {
           // broad phase: the group's bounding sphere comes within d_cap of the obstacle
-          const double * cg = query(mo, gj + 3 * g, j, k, qb);
+          const double * cg = shifted(gj + 3 * g, sk, qb);
           if (far(cg, k, grad[g], d_cap) || !(ob.distance(cg, k, nullptr) - grad[g] < d_cap))
             continue;
           const bool hk = ob.hu.b()[k];
@@ -552,7 +579,7 @@ struct Strip
           for (int i = glo[g]; i < ghi[g]; ++i)
           {
             const npy_intp pi = j * P + i;
-            const double * xq = query(mo, x + 3 * pi, j, k, qb);
+            const double * xq = shifted(x + 3 * pi, sk, qb);
             if (far(xq, k, rho[i], d_cap))
               continue;
             const double d = ob.distance(xq, k, nullptr) - rho[i];
