@@ -148,20 +148,21 @@ class SpaceTimePlanner:
         for n in range(moving.n):
             one = np.zeros(moving.n, dtype=bool)
             one[n] = True
-            on = subset(moving, one)
-            need = max(margin, self.d_min_human) if on.human[0] else margin
+            need = max(margin, self.d_min_human) if moving.human[n] else margin
             w = int(np.ceil((r[n] + reach + need) / self.cell)) + 1
             o = self.cell * np.arange(-w, w + 1)
             ox, oy = np.meshgrid(o, o, indexing="ij")
             # the window depends on the obstacle's shape about its centre, not on where it is
-            rel = subset(_translated(moving, -c[n]), one)
+            rel = _translated(subset(moving, one), -c[n])
             win = self._cached(("window", margin, pts0, rel), lambda rel=rel, ox=ox, oy=oy, w=w: (
                 self._blocked(pts0, rel, np.c_[ox.ravel(), oy.ravel()], margin)
                 .reshape(2 * w + 1, 2 * w + 1)))
             te = t if known[n] else np.minimum(t, self.trust)
             centre = self._cells_unclipped(c[n, :2] + predicted_shift(moving, n, te)[:, :2])
-            for k in range(T + 1):
-                _paste(dyn[k], win, centre[k] - w)
+            # once per run of layers with the obstacle on the same cell (held beyond ``trust``)
+            starts = np.r_[0, 1 + np.flatnonzero(np.any(np.diff(centre, axis=0) != 0, axis=1))]
+            for a, b in zip(starts, np.r_[starts[1:], T + 1], strict=True):
+                _paste(dyn[a:b], win, centre[a] - w)
         # free at k only if free at k − 1 … k + 1
         dil = dyn.copy()
         dil[1:] |= dyn[:-1]
@@ -217,10 +218,15 @@ class SpaceTimePlanner:
         R = np.zeros_like(free)
         R[0, s[0], s[1]] = True
         end, reached = 0, bool(np.all(s == g))
+        w = int(np.abs(self.moves).max())  # cells one layer's move reaches
         for k in range(1, T + 1):
             if reached:
                 break
-            R[k] = _dilate(R[k - 1], self.moves) & free[k]
+            # within k moves of the start: only that box of layer k can be reached
+            x0, y0 = np.maximum(s - k * w, 0)
+            x1, y1 = np.minimum(s + k * w + 1, self.shape)
+            R[k, x0:x1, y0:y1] = _dilate(R[k - 1, x0:x1, y0:y1], self.moves) \
+                & free[k, x0:x1, y0:y1]
             if not R[k].any():
                 break
             end = k
@@ -255,33 +261,45 @@ class SpaceTimePlanner:
 
 
 def _translated(o: Obstacles, d) -> Obstacles:
-    """The obstacles moved by ``d`` (3,) m."""
+    """The obstacles moved by ``d`` (3,) m (finite: checked obstacles stay checked)."""
     d = np.asarray(d, float)
-    return Obstacles(
-        sphere_centres=o.sphere_centres + d, sphere_radii=o.sphere_radii,
-        capsule_a=o.capsule_a + d, capsule_b=o.capsule_b + d, capsule_radii=o.capsule_radii,
-        box_centres=o.box_centres + d, box_rotations=o.box_rotations,
-        box_half_sizes=o.box_half_sizes, human=o.human, velocity=o.velocity)
+    return Obstacles.trusted(
+        o.sphere_centres + d, o.sphere_radii, o.capsule_a + d, o.capsule_b + d, o.capsule_radii,
+        o.box_centres + d, o.box_rotations, o.box_half_sizes, o.human, o.velocity)
 
 
 def _dilate(A: np.ndarray, moves: np.ndarray) -> np.ndarray:
-    """Cells within one move of a True cell of A (2-D bool)."""
-    out = A.copy()
+    """Cells within one move of a True cell of A (2-D bool). The moves (m, 2) are a disk's
+    cells: the moves ``(i, j)`` of a row ``i`` are ``|j| ≤ h_i``, so the dilation is, over the
+    rows i, A dilated by ``h_i`` along y, shifted by i along x (two passes of one shift each,
+    not one per move)."""
     nx, ny = A.shape
-    for i, j in moves:
-        if i == 0 and j == 0:
-            continue
-        out[max(i, 0):nx + min(i, 0), max(j, 0):ny + min(j, 0)] |= \
-            A[max(-i, 0):nx + min(-i, 0), max(-j, 0):ny + min(-j, 0)]
+    rows = {}
+    for i, j in moves.tolist():
+        rows[i] = max(rows.get(i, 0), abs(j))
+    along_y = [A]  # along_y[h]: A dilated by h along y
+    for h in range(1, max(rows.values()) + 1):
+        d = along_y[-1].copy()
+        if h < ny:
+            d[:, h:] |= A[:, :ny - h]
+            d[:, :ny - h] |= A[:, h:]
+        along_y.append(d)
+    out = along_y[rows[0]].copy()
+    for i, h in rows.items():
+        if 0 < i < nx:
+            out[i:] |= along_y[h][:nx - i]
+        elif -nx < i < 0:
+            out[:nx + i] |= along_y[h][-i:]
     return out
 
 
 def _paste(grid: np.ndarray, win: np.ndarray, corner) -> None:
-    """``grid[corner + (i, j)] |= win[i, j]`` where inside the grid."""
-    nx, ny = grid.shape
+    """``grid[..., corner + (i, j)] |= win[i, j]`` where inside the grid (2-D, or layers of it
+    (L, nx, ny): each layer)."""
+    nx, ny = grid.shape[-2:]
     x0, y0 = int(corner[0]), int(corner[1])
     a0, b0 = max(x0, 0), max(y0, 0)
     a1, b1 = min(x0 + win.shape[0], nx), min(y0 + win.shape[1], ny)
     if a1 <= a0 or b1 <= b0:
         return
-    grid[a0:a1, b0:b1] |= win[a0 - x0:a1 - x0, b0 - y0:b1 - y0]
+    grid[..., a0:a1, b0:b1] |= win[a0 - x0:a1 - x0, b0 - y0:b1 - y0]

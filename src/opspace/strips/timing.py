@@ -66,16 +66,15 @@ def believed(o: Obstacles, v_moving: float = 0.02) -> np.ndarray:
 
 
 def subset(o: Obstacles, mask: np.ndarray) -> Obstacles:
-    """The obstacles ``mask`` (N,) selects, in the same order."""
+    """The obstacles ``mask`` (N,) selects, in the same order (rows of checked obstacles: not
+    checked again)."""
     (_, s0, s1), (_, _, c1), (_, _, b1) = kind_ranges(o)
     ms, mc, mb = mask[s0:s1], mask[s1:c1], mask[c1:b1]
-    return Obstacles(
-        sphere_centres=o.sphere_centres[ms], sphere_radii=o.sphere_radii[ms],
-        capsule_a=o.capsule_a[mc], capsule_b=o.capsule_b[mc], capsule_radii=o.capsule_radii[mc],
-        box_centres=o.box_centres[mb], box_rotations=o.box_rotations[mb],
-        box_half_sizes=o.box_half_sizes[mb], human=o.human[mask], velocity=o.velocity[mask],
-        turn_lo=None if o.turn_lo is None else o.turn_lo[mask],
-        turn_hi=None if o.turn_hi is None else o.turn_hi[mask])
+    return Obstacles.trusted(
+        o.sphere_centres[ms], o.sphere_radii[ms], o.capsule_a[mc], o.capsule_b[mc],
+        o.capsule_radii[mc], o.box_centres[mb], o.box_rotations[mb], o.box_half_sizes[mb],
+        o.human[mask], o.velocity[mask], None if o.turn_lo is None else o.turn_lo[mask],
+        None if o.turn_hi is None else o.turn_hi[mask])
 
 
 def free_grid(strip, nodes, obstacles: Obstacles, times, margin: float,
