@@ -110,13 +110,30 @@ class SpaceTimePlanner:
 
     def _blocked(self, pts0, obstacles: Obstacles, base_xy, margin: float) -> np.ndarray:
         """(K,) bool: the base at ``base_xy`` (K, 2) puts a control sphere closer than
-        ``margin`` (``d_min_human`` from people) + the rounding to one of ``obstacles``."""
-        X = pts0[None] + np.c_[base_xy, np.zeros(len(base_xy))][:, None, :]  # (K, P, 3)
-        D = distance_matrix(X.reshape(-1, 3), obstacles).reshape(obstacles.n, *X.shape[:2])
-        D -= self.kin.radii
+        ``margin`` (``d_min_human`` from people) + the rounding to one of ``obstacles``.
+
+        Broad phase: every control sphere is within ``R = max_p (|p_p| + ρ_p)`` of the base
+        point (the hull ``pts0`` about it), and a signed distance changes at most as fast as
+        the point moves, so a base point farther than ``R + need`` (+ 1 µm) from an obstacle
+        keeps every sphere clear of it: each obstacle is evaluated at the other base positions
+        only."""
         need = np.where(obstacles.human, max(margin, self.d_min_human), margin)
         need = need + self.cell / np.sqrt(2.0)
-        return np.any(D.min(axis=2) < need[:, None], axis=0)
+        base = np.c_[base_xy, np.zeros(len(base_xy))]  # (K, 3)
+        reach = float(np.max(np.linalg.norm(pts0, axis=1) + self.kin.radii))
+        near = distance_matrix(base, obstacles) < need[:, None] + reach + 1e-6  # (N, K)
+        out = np.zeros(len(base_xy), dtype=bool)
+        for j in range(obstacles.n):
+            cand = np.flatnonzero(near[j])
+            if cand.size == 0:
+                continue
+            one = np.zeros(obstacles.n, dtype=bool)
+            one[j] = True
+            X = pts0[None] + base[cand][:, None, :]  # (k, P, 3)
+            D = distance_matrix(X.reshape(-1, 3), subset(obstacles, one)).reshape(X.shape[:2])
+            D -= self.kin.radii
+            out[cand] |= D.min(axis=1) < need[j]
+        return out
 
     def free(self, q_start, obstacles: Obstacles, margin: float | None = None) -> np.ndarray:
         """(T + 1, nx, ny) bool: cell free at layer k (see the module doc), the yaw and arm of
