@@ -144,24 +144,22 @@ class SpaceTimePlanner:
         pts0 = self.kin.points(q0[None])[0]  # (P, 3): the hull, the base at the origin
         nx, ny = self.shape
         T = int(np.ceil(self.horizon / self.dt))
-        occ = np.zeros((T + 1, nx, ny), dtype=bool)
-        if obstacles.n == 0:
-            return ~occ
+        occ = np.zeros((nx, ny), dtype=bool)  # by the still obstacles, at every layer
         gx, gy = np.meshgrid(self.lower[0] + self.cell * np.arange(nx),
                              self.lower[1] + self.cell * np.arange(ny), indexing="ij")
         still = ~np.any(obstacles.velocity != 0.0, axis=1)
         if still.any():
             so = subset(obstacles, still)
-            occ |= self._cached(("still", margin, pts0, so), lambda: self._blocked(
-                pts0, so, np.c_[gx.ravel(), gy.ravel()], margin).reshape(nx, ny))[None]
+            occ = self._cached(("still", margin, pts0, so), lambda: self._blocked(
+                pts0, so, np.c_[gx.ravel(), gy.ravel()], margin).reshape(nx, ny))
         if still.all():
-            return ~occ
+            return np.broadcast_to(~occ, (T + 1, nx, ny)).copy()
         moving = subset(obstacles, ~still)
         known = believed(moving)
         t = self.dt * np.arange(T + 1)
         c, r = obstacle_bounds(moving)
         reach = float(np.max(np.linalg.norm(pts0[:, :2], axis=1) + self.kin.radii))
-        dyn = np.zeros_like(occ)
+        dyn = np.zeros((T + 1, nx, ny), dtype=bool)
         for n in range(moving.n):
             one = np.zeros(moving.n, dtype=bool)
             one[n] = True
@@ -184,7 +182,8 @@ class SpaceTimePlanner:
         dil = dyn.copy()
         dil[1:] |= dyn[:-1]
         dil[:-1] |= dyn[1:]
-        return ~(occ | dil)
+        dil |= occ
+        return np.logical_not(dil, out=dil)
 
     def still_free(self, path: TimedPath, t0: float) -> bool:
         """The rest of ``path`` from ``t0`` (s on it), at every layer, on cells free in the
