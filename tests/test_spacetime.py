@@ -136,3 +136,53 @@ def test_executor_follows_timed_paths_after_a_failure_and_keeps_clear(kin):
     assert ex.failures >= 1 and ex.timed is not None and ex.state == "done"
     assert np.allclose(ex.q_ref[:2], [2.0, 0.0], atol=1e-9)
     assert worst > 0.5 * planner.margin
+
+
+def test_dilation_by_the_move_disk_is_the_union_of_the_moved_cells():
+    """_dilate (two shift passes over the disk's rows) against its definition: cell c is True
+    when c − (i, j) is a True cell for some move (i, j), on grids larger and smaller than the
+    disk."""
+    from opspace.strips.spacetime import _dilate, _disk_rows
+
+    rng = np.random.default_rng(3)
+    for r in (0.5, 1.0, 2.8, 3.3):
+        w = int(np.floor(r))
+        moves = np.array([(i, j) for i in range(-w, w + 1) for j in range(-w, w + 1)
+                          if i * i + j * j <= r * r])
+        for shape in ((23, 17), (2, 9), (1, 1), (4, 3)):
+            A = rng.random(shape) < 0.1
+            want = np.zeros_like(A)
+            for x, y in zip(*np.nonzero(A), strict=True):
+                for i, j in moves:
+                    if 0 <= x + i < shape[0] and 0 <= y + j < shape[1]:
+                        want[x + i, y + j] = True
+            assert np.array_equal(_dilate(A, _disk_rows(moves)), want), (r, shape)
+
+
+def test_blocked_cells_with_the_broad_phase_are_those_of_every_sphere_and_obstacle(kin):
+    """The cells the planner blocks (each obstacle evaluated only within the hull's reach of the
+    base) are those where some control sphere, the base on the cell, is closer than the margin
+    (+ the rounding) to some obstacle, every sphere against every obstacle (a box, spheres)."""
+    pl = SpaceTimePlanner(kin, (-2.0, -1.5), (2.0, 1.5), speed=0.4, cell=0.1)
+    obs = Obstacles(sphere_centres=[[0.5, 0.4, 0.5], [-1.2, -0.9, 1.2]], sphere_radii=[0.2, 0.1],
+                    box_centres=[[1.9, 0.0, 0.5]], box_half_sizes=[[0.05, 2.0, 0.5]],
+                    human=[False, True, False])
+    q = np.r_[0.0, 0.0, 0.3, Q_ARM]
+    q[:2] = 0.0
+    pts0 = kin.points(q[None])[0]
+    gx, gy = np.meshgrid(np.arange(-2.0, 2.01, 0.1), np.arange(-1.5, 1.51, 0.1), indexing="ij")
+    xy = np.c_[gx.ravel(), gy.ravel()]
+    for margin in (0.0, 0.15):
+        got = pl._blocked(pts0, obs, xy, margin)
+        need = np.where(obs.human, max(margin, pl.d_min_human), margin) + 0.1 / np.sqrt(2.0)
+        want = np.zeros(len(xy), dtype=bool)
+        for k, (x, y) in enumerate(xy):
+            p = pts0 + [x, y, 0.0]
+            ds = np.linalg.norm(p[:, None] - obs.sphere_centres[None], axis=2) \
+                - obs.sphere_radii - kin.radii[:, None]  # (P, 2)
+            lo = np.abs(p - obs.box_centres[0]) - obs.box_half_sizes[0]  # axis-aligned box
+            db = np.where(lo.max(axis=1) > 0, np.linalg.norm(np.maximum(lo, 0), axis=1),
+                          lo.max(axis=1)) - kin.radii
+            want[k] = bool(np.any(ds < need[:2]) or np.any(db < need[2]))
+        assert 0 < want.sum() < len(xy)  # some cells blocked, not all
+        assert np.array_equal(got, want)

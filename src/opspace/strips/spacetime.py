@@ -101,6 +101,7 @@ class SpaceTimePlanner:
         ij = np.array([(i, j) for i in range(-w, w + 1) for j in range(-w, w + 1)
                        if i * i + j * j <= r * r])
         self.moves = ij[np.argsort(np.abs(ij).sum(axis=1), kind="stable")]  # (0, 0) first
+        self._rows = _disk_rows(self.moves)
         self._cache: dict = {}  # blocked cells of the still obstacles and windows, by geometry
 
     # ------------------------------------------------------------------ occupancy
@@ -241,7 +242,7 @@ class SpaceTimePlanner:
             # within k moves of the start: only that box of layer k can be reached
             x0, y0 = np.maximum(s - k * w, 0)
             x1, y1 = np.minimum(s + k * w + 1, self.shape)
-            R[k, x0:x1, y0:y1] = _dilate(R[k - 1, x0:x1, y0:y1], self.moves) \
+            R[k, x0:x1, y0:y1] = _dilate(R[k - 1, x0:x1, y0:y1], self._rows) \
                 & free[k, x0:x1, y0:y1]
             if not R[k].any():
                 break
@@ -284,15 +285,20 @@ def _translated(o: Obstacles, d) -> Obstacles:
         o.box_centres + d, o.box_rotations, o.box_half_sizes, o.human, o.velocity)
 
 
-def _dilate(A: np.ndarray, moves: np.ndarray) -> np.ndarray:
-    """Cells within one move of a True cell of A (2-D bool). The moves (m, 2) are a disk's
-    cells: the moves ``(i, j)`` of a row ``i`` are ``|j| ≤ h_i``, so the dilation is, over the
-    rows i, A dilated by ``h_i`` along y, shifted by i along x (two passes of one shift each,
-    not one per move)."""
-    nx, ny = A.shape
-    rows = {}
+def _disk_rows(moves: np.ndarray) -> dict[int, int]:
+    """The moves (m, 2) of a disk row by row: ``{i: h_i}``, the moves ``(i, j)`` of row i being
+    ``|j| ≤ h_i``."""
+    rows: dict[int, int] = {}
     for i, j in moves.tolist():
         rows[i] = max(rows.get(i, 0), abs(j))
+    return rows
+
+
+def _dilate(A: np.ndarray, rows: dict[int, int]) -> np.ndarray:
+    """Cells within one move of a True cell of A (2-D bool), the moves a disk's given by its
+    rows (:func:`_disk_rows`): over the rows i, A dilated by ``h_i`` along y, shifted by i along
+    x (two passes of one shift each, not one per move)."""
+    nx, ny = A.shape
     along_y = [A]  # along_y[h]: A dilated by h along y
     for h in range(1, max(rows.values()) + 1):
         d = along_y[-1].copy()
