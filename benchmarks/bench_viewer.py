@@ -7,6 +7,12 @@ the page's own clock panel is read: simulated seconds played, wall seconds, thei
 (``played_realtime``), and the viewer's real-time verdict over its last window (``Real time
 kept`` / ``NOT real time``).  Prints one JSON line.
 
+Load-independent figures (a loaded machine distorts the real-time ratio, not these): the
+simulation thread's CPU seconds per simulated second (``sim_cpu_per_sim_s``, from the page's
+"busy" figure), the viewer process's (every thread: simulation, viser's sending) and the browser
+process tree's CPU seconds per wall second of play (``viewer_cpu_per_s``, ``browser_cpu_per_s``,
+from ``/proc``, between the first poll that shows the simulation playing and the last).
+
     python benchmarks/bench_viewer.py --scenario avoid --seconds 20 --busy
 
 Needs Debian's chromium and the playwright package (as the browser tests do).
@@ -16,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
 import socket
@@ -35,6 +42,35 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def _cpu_s(pid: int) -> float:
+    """user + system CPU seconds of process ``pid`` (all its threads), from /proc."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _descendants(pid: int) -> list[int]:
+    """Every live process whose ancestry includes ``pid`` (from /proc)."""
+    parent = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    parent[int(d)] = int(f.read().rsplit(")", 1)[1].split()[1])
+            except OSError:
+                continue
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        kids = [c for c, pp in parent.items() if pp == p]
+        out += kids
+        todo += kids
+    return out
 
 
 def main() -> int:
@@ -82,14 +118,27 @@ def main() -> int:
             page.goto(f"http://127.0.0.1:{port}/")
             end = time.time() + 30 * args.seconds + 120
             text = ""
+            t0 = t1 = None  # (wall, browser CPU, viewer CPU) at the first / last poll of play
+
+            def browser_cpu() -> float:
+                return sum(_cpu_s(p) for p in _descendants(os.getpid()) if p != viewer.pid)
+
             while time.time() < end:
                 text = page.inner_text("body")
+                sample = (time.perf_counter(), browser_cpu(), _cpu_s(viewer.pid))
+                if t0 is None and re.search(r"t = (?!0\.000)\d+\.\d+ s\*?\*? · playing", text):
+                    t0 = sample
                 if "paused at --duration" in text or "finished" in text:
                     break
+                t1 = sample
                 time.sleep(1.0)
             ctx.close()
         m = re.search(PLAYED, text)
         verdict = re.search(r"(Real time kept|NOT real time)[^\n]*", text)
+        busy = re.search(r"simulation thread busy (\d+) %", text)
+        if t0 is None or t1 is None or t1[0] <= t0[0]:
+            t0 = t1 = None
+        span = t1[0] - t0[0] if t0 is not None else math.nan
         print(json.dumps({
             "scenario": args.scenario, "core": args.core, "busy_other_cores": bool(args.busy),
             "load_average_1min": os.getloadavg()[0],
@@ -97,7 +146,12 @@ def main() -> int:
             "wall_s": float(m.group(2)) if m else None,
             "played_realtime": float(m.group(3)) if m else None,
             "verdict": verdict.group(0) if verdict else None,
-            "stdout_not_real_time_lines": sum("NOT real time" in ln for ln in lines)}))
+            "sim_cpu_per_sim_s": (float(busy.group(1)) / 100 * float(m.group(2)) / float(m.group(1))
+                                  if m and busy else None),
+            "viewer_cpu_per_s": (t1[2] - t0[2]) / span if t0 is not None else None,
+            "browser_cpu_per_s": (t1[1] - t0[1]) / span if t0 is not None else None,
+            "stdout_not_real_time_lines": sum("NOT real time" in ln for ln in lines),
+            "stdout": [ln.strip() for ln in lines if ln.startswith("opspace view:")]}))
         return 0 if m else 1
     finally:
         viewer.terminate()

@@ -312,20 +312,47 @@ def _band_viewer(tmp_path, session_cls, lines):
 
 
 @contextlib.contextmanager
-def _connect(v):
+def _connect(v, *, draws: bool = True):
     """What a browser does when it opens the viewer: a websocket connection and its camera
-    (viser counts a client as connected at its first ``ViewerCameraMessage``)."""
+    (viser counts a client as connected at its first ``ViewerCameraMessage``), then, if
+    ``draws``, an answer to every render request (a grey JPEG of the size asked).  Yields the
+    list of the render requests received."""
+    import imageio.v3 as iio
     import msgspec
+    import zstandard
+    from websockets.exceptions import ConnectionClosed
     from websockets.sync.client import connect
+
+    requests: list[dict] = []
+
+    def answer(ws) -> None:  # viser's wire format: sizes, zstd msgpack, binary buffers
+        try:
+            while True:
+                raw = ws.recv()
+                size, csize = (int.from_bytes(raw[i:i + 8], "little") for i in (0, 8))
+                inner = zstandard.ZstdDecompressor().decompress(raw[16:16 + csize],
+                                                                max_output_size=size)
+                for m in msgspec.msgpack.decode(inner)["messages"]:
+                    if m.get("type") != "GetRenderRequestMessage":
+                        continue
+                    requests.append(m)
+                    if draws:
+                        img = np.full((m["height"], m["width"], 3), 128, np.uint8)
+                        ws.send(msgspec.msgpack.encode({
+                            "type": "GetRenderResponseMessage", "render_uuid": m["render_uuid"],
+                            "payload": iio.imwrite("<bytes>", img, extension=".jpeg")}))
+        except ConnectionClosed:
+            return
 
     with connect(f"ws://127.0.0.1:{v.server.get_port()}",
                  subprotocols=[f"viser-v{viser.__version__}"], open_timeout=30) as ws:
+        threading.Thread(target=answer, args=(ws,), daemon=True).start()
         ws.send(msgspec.msgpack.encode({
             "type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0],
             "position": [0.0, -5.0, 5.0], "fov": 0.9, "near": 0.01, "far": 100.0,
             "image_height": 480, "image_width": 640, "look_at": [0.0, 0.0, 0.0],
             "up_direction": [0.0, 0.0, 1.0]}))
-        yield ws
+        yield requests
 
 
 def _wait(cond, what: str, timeout: float = 60.0) -> None:
@@ -344,12 +371,34 @@ def test_live_viewer_starts_when_the_first_browser_connects(tmp_path):
         _wait(lambda: "waiting for a browser" in v.clock_md.content, "no 'waiting' status")
         time.sleep(1.0)  # serving, drawing, but no browser: nothing simulated
         assert v.session.time == 0.0 and not v.started and v.steps == 0
-        with _connect(v):
+        with _connect(v) as requests:
             _wait(lambda: v.session.time > 0.2, "the simulation did not start on connect")
-            assert v.started and any("a browser connected" in x for x in lines), lines
+            assert len(requests) == 1, requests  # it asked the page for one frame, and got it
+            assert v.started and any("a browser connected (the page drew the scene" in x
+                                     for x in lines), lines
             # paced: never faster than real time (the catch-up allowance aside)
             _wait(lambda: v.realtime_ratio == v.realtime_ratio, "no real-time ratio measured")
             assert v.realtime_ratio <= 1.0 + 2 * 0.1 / 4.0, v.realtime_ratio
+    finally:
+        v.stop()
+        th.join(10)
+
+
+def test_live_viewer_waits_for_the_page_to_draw_or_for_its_timeout(tmp_path):
+    """A page that connects but draws nothing (still loading): nothing is simulated until it
+    draws or ``ready_timeout`` passes; then the simulation starts, and stdout says why."""
+    lines: list[str] = []
+    v = _band_viewer(tmp_path, _Band, lines)
+    v.ready_timeout = 2.0
+    th = threading.Thread(target=v.run, daemon=True)
+    try:
+        th.start()
+        with _connect(v, draws=False) as requests:
+            _wait(lambda: requests, "no render request")
+            time.sleep(0.5)
+            assert v.session.time == 0.0 and not v.started
+            _wait(lambda: v.session.time > 0.1, "the simulation did not start after the timeout")
+            assert any("did not draw a frame within 2 s" in x for x in lines), lines
     finally:
         v.stop()
         th.join(10)

@@ -6,7 +6,8 @@ elastic strip's configurations with their translucent hull spheres and the tunne
 and force arrows, gizmos to drag platform 2, obstacles and people (or, in ``reach``, the effector
 goal), play / pause / step / speed, live plots (task error, clearance, forces), and buttons that
 save a ``.viser`` recording and a self-contained HTML page.  The simulation starts when the first
-browser connects and is paced to real time; when the computer cannot keep up (simulated / wall
+browser has drawn the scene (its page load and WebGL start-up are not counted as lag) and is
+paced to real time; when the computer cannot keep up (simulated / wall
 seconds over the last 4 s of play below 0.9) the side panel says so in a warning line and stdout
 gets a line with the measured ratio; the panel also shows how far behind real time it is and
 what it achieved since play started (simulated / wall seconds, how busy the simulation thread was).

@@ -39,6 +39,9 @@ from opspace.viewer.scene import (
 )
 
 FPS = 30.0  # scene updates per second of wall time
+#: s of wall time between redraws of the live viewer's overlays (strips, hull and bubble
+#: spheres, polylines: many points, translucent); body poses, frames and arrows follow every frame
+OVERLAY_PERIOD = 0.1
 PLOT_PERIOD = 0.25  # s of wall time between plot refreshes
 STATUS_PERIOD = 0.2  # s of wall time between status-text refreshes
 MAX_CATCH_UP = 0.1  # s of lag the live loop may make up by running faster than real time
@@ -46,6 +49,9 @@ MAX_CATCH_UP = 0.1  # s of lag the live loop may make up by running faster than 
 #: simulation advanced less than REALTIME_OK × speed × that time; said on stdout at most every
 #: REALTIME_REPEAT s while it lasts, and once when real time is kept again
 REALTIME_WINDOW, REALTIME_OK, REALTIME_REPEAT = 4.0, 0.9, 30.0
+#: s the first browser gets to draw the scene before the simulation starts without it: its
+#: page load, WebGL set-up and shader compilation are not simulation lag
+READY_TIMEOUT = 20.0
 PLOT_COLORS = ["#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#555555"]
 
 
@@ -396,12 +402,14 @@ class _ViewerBase:
     file_stem = "view"
 
     # ---- drawing
-    def draw(self, data: mujoco.MjData, vis: Visuals) -> None:
-        if self.show_hulls:
+    def draw(self, data: mujoco.MjData, vis: Visuals, *, overlays: bool = True) -> None:
+        """Pose the bodies, draw the frames and arrows of ``vis`` and, if ``overlays``, its
+        strips, spheres (and the hulls when shown) and polylines, in one atomic message group."""
+        if self.show_hulls and overlays:
             vis.spheres = list(vis.spheres) + self.hulls.spheres(data)
         with self.server.atomic():
             self.scene.update(data)
-            self.layer.draw(vis)
+            self.layer.draw(vis, overlays=overlays)
 
     def stop(self) -> None:
         self.stop_event.set()
@@ -443,10 +451,13 @@ class LiveViewer(_ViewerBase):
     """A live session in the browser, paced to real time × speed.
 
     Pacing: while playing, the simulation should be at ``t_anchor + speed · (wall − wall_anchor)``;
-    each frame (1/30 s; 1/15 s while behind) steps the session until it is there or 80 % of the
-    frame is spent.  A lag of up to ``MAX_CATCH_UP`` is made up by stepping faster; beyond that
-    the excess is given up (the motion never plays faster than the speed asked for) and added to
-    the total shown as "behind real time by x s", beside the rate achieved over the last 0.5 s.
+    each frame (``1/FPS`` s; twice that while behind) steps the session until it is there or 80 %
+    of the frame is spent, then poses the bodies and draws frames and arrows; the overlays
+    (strips, spheres, polylines) are redrawn every ``OVERLAY_PERIOD`` s, and an array is resent
+    only when a point moved by more than ``scene.SEND_TOLERANCE``.  A lag of up to
+    ``MAX_CATCH_UP`` is made up by stepping faster; beyond that the excess is given up (the
+    motion never plays faster than the speed asked for) and added to the total shown as "behind
+    real time by x s", beside the rate achieved over the last 0.5 s.
     Pausing, stepping or changing the speed re-anchors the clock without resetting the total.
 
     Real time: the ratio simulated / wall seconds over the last ``REALTIME_WINDOW`` s of play
@@ -454,8 +465,11 @@ class LiveViewer(_ViewerBase):
     stdout gets one line (``opspace view: NOT real time: 0.62× …``), repeated every
     ``REALTIME_REPEAT`` s while it lasts, and one when real time is kept again.
 
-    ``wait_for_client``: the simulation starts when the first browser connects (until then
-    ``started`` is False and nothing is stepped), so what the person sees starts at t = 0.
+    ``wait_for_client``: the simulation starts when the first browser has drawn the scene (a
+    small render it returns; at most ``READY_TIMEOUT`` s after it connects; until then
+    ``started`` is False and nothing is stepped), so what the person sees starts at t = 0 and the
+    page's own start-up (loading, WebGL, shaders) is neither simulated through nor counted as
+    lag.
     ``log``: where the stdout lines go.
     """
 
@@ -496,7 +510,7 @@ class LiveViewer(_ViewerBase):
     def _setup(self) -> None:
         s = self.session
         self.build_scene(s.plant.model, s.plant.data)
-        self.server.on_client_connect(lambda _client: self.commands.put(("connected",)))
+        self.server.on_client_connect(self._when_drawn)
         vis = s.visuals()
         self.add_about(s.name, s.description, extras=bool(vis.strips or vis.spheres),
                        frames=bool(vis.frames), internal=any(a.kind == "internal"
@@ -562,15 +576,37 @@ class LiveViewer(_ViewerBase):
 
         self.gizmos[d.name] = h
 
+    def _when_drawn(self, client) -> None:
+        """A browser connected (viser: its first camera message): queue ``("connected", s,
+        how)`` once the page has drawn the scene — a small render (``get_render``) returned, so
+        the page has applied every scene message sent before it and compiled its shaders — or
+        after :attr:`ready_timeout` s without an answer (``s``: seconds it took).  Waits in its own
+        thread: viser's callback threads must not block."""
+
+        def wait() -> None:
+            t0 = time.perf_counter()
+            try:
+                client.get_render(48, 64, timeout=self.ready_timeout)
+                how = "the page drew the scene"
+            except TimeoutError:
+                how = f"the page did not draw a frame within {self.ready_timeout:.0f} s"
+            except Exception:  # it answered without a frame (capture failed), or it left
+                if client.client_id not in self.server.get_clients():
+                    return
+                how = "the page answered"
+            self.commands.put(("connected", time.perf_counter() - t0, how))
+
+        threading.Thread(target=wait, daemon=True, name="opspace-view-ready").start()
+
     # ---- commands
     def _apply(self, cmd) -> None:
         kind = cmd[0]
-        if kind == "connected":  # a browser connected: the first one starts the simulation
+        if kind == "connected":  # a browser has the scene: the first one starts the simulation
             if not self.started:
                 self.started = True
                 self._anchor()
-                self.log(f"opspace view: a browser connected; simulating {self.session.name} "
-                         "in real time")
+                self.log(f"opspace view: a browser connected ({cmd[2]} {cmd[1]:.1f} s after "
+                         f"connecting); simulating {self.session.name} in real time from now")
         elif kind == "play":  # ("play", True | False): play or pause
             if cmd[1] == self.playing:
                 return
@@ -651,6 +687,7 @@ class LiveViewer(_ViewerBase):
             self.duration_reached = True
 
     duration_reached = False
+    ready_timeout = READY_TIMEOUT
 
     def _sync_gizmos(self) -> None:
         now = time.time()  # gizmo update timestamps are time.time()
@@ -734,7 +771,7 @@ class LiveViewer(_ViewerBase):
         """Serve until :meth:`stop` (or Ctrl-C)."""
         next_frame = time.perf_counter()
         last_wall, last_sim = time.perf_counter(), self.session.time
-        last_status = 0.0
+        last_status = last_overlay = 0.0
         playing, w0, c0 = False, 0.0, 0.0
         vis = None
         self._anchor()
@@ -754,7 +791,10 @@ class LiveViewer(_ViewerBase):
                 self._advance(frame_end)
                 if changed or self.session.time != sim_before:  # else nothing to redraw
                     vis = self.session.visuals()
-                    self.draw(self.session.plant.data, vis)
+                    overlays = changed or time.perf_counter() - last_overlay >= OVERLAY_PERIOD
+                    self.draw(self.session.plant.data, vis, overlays=overlays)
+                    if overlays:
+                        last_overlay = time.perf_counter()
                     self._sync_gizmos()
                 now = time.perf_counter()
                 if playing:

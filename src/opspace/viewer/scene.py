@@ -319,13 +319,23 @@ def _finite_rows(a: np.ndarray) -> np.ndarray:
     return np.all(np.isfinite(a.reshape(a.shape[0], -1)), axis=1) if a.size else np.zeros(0, bool)
 
 
+#: m: an array of a drawn overlay is resent only when some point moved more than this (what a
+#: person can see of a room on a screen); the arrays last sent are kept to compare with
+SEND_TOLERANCE = 5e-4
+#: what :meth:`VisualsLayer.draw` with ``overlays=False`` leaves as it is: the strips, spheres
+#: and polylines, which the live viewer redraws at a lower rate than body poses and arrows
+OVERLAYS = ("/visuals/strip/", "/visuals/spheres/", "/visuals/lines/")
+
+
 class VisualsLayer:
     """Draws :class:`~opspace.viewer.live.Visuals` under ``/visuals``; reuses nodes whose
-    shape did not change (only the arrays are resent) and removes what is gone."""
+    shape did not change (their arrays are resent only when a point moved by more than
+    ``SEND_TOLERANCE``) and removes what is gone."""
 
     def __init__(self, server, roles: list[BodyRole]):
         self.server, self.roles = server, roles
         self._nodes: dict[str, tuple[tuple, object]] = {}
+        self._sent: dict[tuple[str, str], np.ndarray] = {}  # (node, field) -> array last sent
         self.show = {"strips": True, "bubbles": True, "spheres": True, "frames": True,
                      "arrows": True, "lines": True}
 
@@ -338,12 +348,26 @@ class VisualsLayer:
             cur[1].remove()
         h = make()
         self._nodes[name] = (sig, h)
+        for key in [k for k in self._sent if k[0] == name]:
+            del self._sent[key]
         return h, True
+
+    def _resend(self, name: str, field: str, h, value: np.ndarray) -> None:
+        """Set ``h.<field> = value`` (float32) unless it is within ``SEND_TOLERANCE`` of what
+        was last sent for it."""
+        value = np.asarray(value, np.float32)
+        last = self._sent.get((name, field))
+        if last is not None and last.shape == value.shape \
+                and float(np.max(np.abs(value - last), initial=0.0)) <= SEND_TOLERANCE:
+            return
+        setattr(h, field, value)
+        self._sent[(name, field)] = value
 
     def clear(self) -> None:
         for _, h in self._nodes.values():
             h.remove()
         self._nodes.clear()
+        self._sent.clear()
 
     def _spheres(self, name, centres, radii, color, opacity, detail: int = 1):
         ok = np.isfinite(radii) & np.all(np.isfinite(centres), axis=1) & (radii > 0)
@@ -362,8 +386,8 @@ class VisualsLayer:
 
         h, fresh = self._get(name, ("spheres", n, tuple(color), opacity), make)
         if not fresh:
-            h.batched_positions = centres.astype(np.float32)
-            h.batched_scales = radii.astype(np.float32)
+            self._resend(name, "batched_positions", h, centres)
+            self._resend(name, "batched_scales", h, radii)
         return h
 
     def _segments(self, name, seg, color, thickness):
@@ -376,21 +400,25 @@ class VisualsLayer:
 
         h, fresh = self._get(name, ("lines", len(seg), tuple(color), thickness), make)
         if not fresh:
-            h.points = seg.astype(np.float32)
+            self._resend(name, "points", h, seg)
         return h
 
     # drawing ----------------------------------------------------------------------------
-    def draw(self, vis: Visuals) -> None:
+    def draw(self, vis: Visuals, *, overlays: bool = True) -> None:
+        """Draw ``vis``; ``overlays=False``: only its frames and arrows, the strips, spheres and
+        polylines drawn before stay as they are (:data:`OVERLAYS`)."""
         seen: set[str] = set()
 
         def keep(h, name):
             if h is not None:
                 seen.add(name)
 
-        if self.show["strips"]:
+        if not overlays:
+            seen.update(n for n in self._nodes if n.startswith(OVERLAYS))
+        if self.show["strips"] and overlays:
             for s in vis.strips:
                 self._draw_strip(s, keep)
-        if self.show["spheres"]:
+        if self.show["spheres"] and overlays:
             for sp in vis.spheres:
                 col = sp.color or lighter(robot_color(self.roles, sp.robot), 0.3)
                 name = f"/visuals/spheres/{sp.name}"
@@ -402,7 +430,7 @@ class VisualsLayer:
         if self.show["arrows"]:
             for ar in vis.arrows:
                 self._draw_arrows(ar, keep)
-        if self.show["lines"]:
+        if self.show["lines"] and overlays:
             for pl in vis.lines:
                 p = np.asarray(pl.points, float).reshape(-1, 3)
                 if len(p) >= 2:
@@ -480,5 +508,5 @@ class VisualsLayer:
 
         h, fresh = self._get(name, ("arrows", len(pts), tuple(col)), make)
         if not fresh:
-            h.points = pts.astype(np.float32)
+            self._resend(name, "points", h, pts)
         keep(h, name)
