@@ -11,7 +11,8 @@ Load-independent figures (a loaded machine distorts the real-time ratio, not the
 simulation thread's CPU seconds per simulated second (``sim_cpu_per_sim_s``, from the page's
 "busy" figure), the viewer process's (every thread: simulation, viser's sending) and the browser
 process tree's CPU seconds per wall second of play (``viewer_cpu_per_s``, ``browser_cpu_per_s``,
-from ``/proc``, between the first poll that shows the simulation playing and the last).
+from ``/proc``, between the first poll that shows the simulation playing and the last), and the
+browser's over 3 s after the viewer paused (``browser_cpu_per_s_paused``: nothing arriving).
 
     python benchmarks/bench_viewer.py --scenario avoid --seconds 20 --busy
 
@@ -132,6 +133,10 @@ def main() -> int:
                     break
                 t1 = sample
                 time.sleep(1.0)
+            # the page with nothing arriving (paused): what the browser spends on its own
+            p0 = (time.perf_counter(), browser_cpu())
+            time.sleep(3.0)
+            idle = (browser_cpu() - p0[1]) / (time.perf_counter() - p0[0])
             ctx.close()
         m = re.search(PLAYED, text)
         verdict = re.search(r"(Real time kept|NOT real time)[^\n]*", text)
@@ -150,6 +155,7 @@ def main() -> int:
                                   if m and busy else None),
             "viewer_cpu_per_s": (t1[2] - t0[2]) / span if t0 is not None else None,
             "browser_cpu_per_s": (t1[1] - t0[1]) / span if t0 is not None else None,
+            "browser_cpu_per_s_paused": idle,
             "stdout_not_real_time_lines": sum("NOT real time" in ln for ln in lines),
             "stdout": [ln.strip() for ln in lines if ln.startswith("opspace view:")]}))
         return 0 if m else 1

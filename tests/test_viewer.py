@@ -374,7 +374,7 @@ def test_live_viewer_starts_when_the_first_browser_connects(tmp_path):
         with _connect(v) as requests:
             _wait(lambda: v.session.time > 0.2, "the simulation did not start on connect")
             assert len(requests) == 1, requests  # it asked the page for one frame, and got it
-            assert v.started and any("a browser connected (the page drew the scene" in x
+            assert v.started and any("a browser connected; the page drew the scene" in x
                                      for x in lines), lines
             # paced: never faster than real time (the catch-up allowance aside)
             _wait(lambda: v.realtime_ratio == v.realtime_ratio, "no real-time ratio measured")

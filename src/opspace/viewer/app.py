@@ -51,7 +51,7 @@ MAX_CATCH_UP = 0.1  # s of lag the live loop may make up by running faster than 
 REALTIME_WINDOW, REALTIME_OK, REALTIME_REPEAT = 4.0, 0.9, 30.0
 #: s the first browser gets to draw the scene before the simulation starts without it: its
 #: page load, WebGL set-up and shader compilation are not simulation lag
-READY_TIMEOUT = 20.0
+READY_TIMEOUT = 60.0
 PLOT_COLORS = ["#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#555555"]
 
 
@@ -605,8 +605,8 @@ class LiveViewer(_ViewerBase):
             if not self.started:
                 self.started = True
                 self._anchor()
-                self.log(f"opspace view: a browser connected ({cmd[2]} {cmd[1]:.1f} s after "
-                         f"connecting); simulating {self.session.name} in real time from now")
+                self.log(f"opspace view: a browser connected; {cmd[2]} {cmd[1]:.1f} s after it "
+                         f"connected; simulating {self.session.name} in real time from now")
         elif kind == "play":  # ("play", True | False): play or pause
             if cmd[1] == self.playing:
                 return
