@@ -141,6 +141,7 @@ def main() -> int:
         m = re.search(PLAYED, text)
         verdict = re.search(r"(Real time kept|NOT real time)[^\n]*", text)
         busy = re.search(r"simulation thread busy (\d+) %", text)
+        behind = re.search(r"behind real time by (\d+\.\d+) s", text)
         if t0 is None or t1 is None or t1[0] <= t0[0]:
             t0 = t1 = None
         span = t1[0] - t0[0] if t0 is not None else math.nan
@@ -151,6 +152,7 @@ def main() -> int:
             "wall_s": float(m.group(2)) if m else None,
             "played_realtime": float(m.group(3)) if m else None,
             "verdict": verdict.group(0) if verdict else None,
+            "behind_s": float(behind.group(1)) if behind else None,
             "sim_cpu_per_sim_s": (float(busy.group(1)) / 100 * float(m.group(2)) / float(m.group(1))
                                   if m and busy else None),
             "viewer_cpu_per_s": (t1[2] - t0[2]) / span if t0 is not None else None,

@@ -205,6 +205,7 @@ class LivePlots:
     def add(self, t: float, signals: dict[str, float]) -> None:
         if self.t and t < self.t[-1]:
             self.clear()
+        self._dirty = True
         self.t.append(t)
         for k, dq in self.values.items():
             v = signals.get(k, math.nan)
@@ -215,15 +216,20 @@ class LivePlots:
                 dq.popleft()
 
     def clear(self) -> None:
+        self._dirty = True
         self.t.clear()
         for dq in self.values.values():
             dq.clear()
 
+    _dirty = False  # samples added (or cleared) since the charts were last sent
+
     def refresh(self, force: bool = False) -> None:
+        """Send the charts' data, at most every ``PLOT_PERIOD`` s and only when samples were
+        added since (a paused viewer sends none)."""
         now = time.perf_counter()
-        if not force and now - self._last < PLOT_PERIOD:
+        if not force and (now - self._last < PLOT_PERIOD or not self._dirty):
             return
-        self._last = now
+        self._last, self._dirty = now, False
         if len(self.t) < 2:
             return
         t = np.asarray(self.t)
@@ -745,7 +751,7 @@ class LiveViewer(_ViewerBase):
             return
         self.realtime_ratio = (w[-1][1] - w[0][1]) / wall / self.speed
         busy = (w[-1][2] - w[0][2]) / wall
-        kept = self.realtime_ratio >= REALTIME_OK
+        kept = round(self.realtime_ratio, 2) >= REALTIME_OK  # as printed: "0.90×" is kept
         what = (f"{self.realtime_ratio:.2f}× real time over the last {wall:.0f} s of play "
                 f"(speed {self.speed:.2f}×; simulation thread busy {100 * busy:.0f} %)")
         if kept:
