@@ -125,7 +125,7 @@ def main() -> int:
                 return sum(_cpu_s(p) for p in _descendants(os.getpid()) if p != viewer.pid)
 
             while time.time() < end:
-                text = page.inner_text("body")
+                text = page.inner_text("body", timeout=120_000)  # a page drawing its first frame
                 sample = (time.perf_counter(), browser_cpu(), _cpu_s(viewer.pid))
                 if t0 is None and re.search(r"t = (?!0\.000)\d+\.\d+ s\*?\*? · playing", text):
                     t0 = sample

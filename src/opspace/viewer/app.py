@@ -49,6 +49,9 @@ MAX_CATCH_UP = 0.1  # s of lag the live loop may make up by running faster than 
 #: simulation advanced less than REALTIME_OK × speed × that time; said on stdout at most every
 #: REALTIME_REPEAT s while it lasts, and once when real time is kept again
 REALTIME_WINDOW, REALTIME_OK, REALTIME_REPEAT = 4.0, 0.9, 30.0
+#: s of play after the start (or a reset) that the verdict leaves out: the page's first seconds
+#: of play build its charts and first overlays; the totals ("played: …") include them
+REALTIME_GRACE = 2.0
 #: s the first browser gets to draw the scene before the simulation starts without it: its
 #: page load, WebGL set-up and shader compilation are not simulation lag
 READY_TIMEOUT = 60.0
@@ -467,12 +470,13 @@ class LiveViewer(_ViewerBase):
     Pausing, stepping or changing the speed re-anchors the clock without resetting the total.
 
     Real time: the ratio simulated / wall seconds over the last ``REALTIME_WINDOW`` s of play
-    (÷ speed) is measured; below ``REALTIME_OK`` the side panel says so in a warning line and
-    stdout gets one line (``opspace view: NOT real time: 0.62× …``), repeated every
-    ``REALTIME_REPEAT`` s while it lasts, and one when real time is kept again.
+    (÷ speed; the first ``REALTIME_GRACE`` s of play left out) is measured; below
+    ``REALTIME_OK`` the side panel says so in a warning line and stdout gets one line
+    (``opspace view: NOT real time: 0.62× …``), repeated every ``REALTIME_REPEAT`` s while it
+    lasts, and one when real time is kept again.
 
     ``wait_for_client``: the simulation starts when the first browser has drawn the scene (a
-    small render it returns; at most ``READY_TIMEOUT`` s after it connects; until then
+    small render it returns; at most ``ready_timeout`` s after it connects; until then
     ``started`` is False and nothing is stepped), so what the person sees starts at t = 0 and the
     page's own start-up (loading, WebGL, shaders) is neither simulated through nor counted as
     lag.
@@ -739,6 +743,8 @@ class LiveViewer(_ViewerBase):
     def _measure_realtime(self, now: float) -> None:
         """Update :attr:`realtime_ratio` over the last ``REALTIME_WINDOW`` s of play; say so
         (panel and stdout) when real time is not kept, and when it is kept again."""
+        if self.played_wall < REALTIME_GRACE:
+            return
         w = self._window
         w.append((self.played_wall, self.played_sim, self.played_cpu, self.speed))
         while len(w) > 2 and w[-1][0] - w[1][0] >= REALTIME_WINDOW:
