@@ -8,9 +8,10 @@ goal), play / pause / step / speed, live plots (task error, clearance, forces), 
 save a ``.viser`` recording and a self-contained HTML page.  The simulation starts when the first
 browser has drawn the scene (its page load and WebGL start-up are not counted as lag) and is
 paced to real time; when the computer cannot keep up (simulated / wall seconds over the last 4 s
-of play below 0.9, the first 2 s of play left out) the side panel says so in a warning line and
-stdout gets a line with the measured ratio; the panel also shows how far behind real time it is and
-what it achieved since play started (simulated / wall seconds, how busy the simulation thread was).
+of play below 0.9, the first 2 s of play left out; kept again at 0.95) the side panel says so
+in a warning line and stdout gets a line with the measured ratio; the panel also shows how far
+behind real time it is and what it achieved since play started (simulated / wall seconds, how
+busy the simulation thread was).
 Live: ``reach``, ``avoid`` (``-o task=manipulation``: the obstacle variant), ``avoid-person``,
 ``avoid-many``.
 

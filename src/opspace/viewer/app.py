@@ -49,6 +49,9 @@ MAX_CATCH_UP = 0.1  # s of lag the live loop may make up by running faster than 
 #: simulation advanced less than REALTIME_OK × speed × that time; said on stdout at most every
 #: REALTIME_REPEAT s while it lasts, and once when real time is kept again
 REALTIME_WINDOW, REALTIME_OK, REALTIME_REPEAT = 4.0, 0.9, 30.0
+#: once not kept, real time is "kept again" only at this ratio (hysteresis: a ratio hovering at
+#: 0.9 on a loaded machine does not flip the verdict every window)
+REALTIME_AGAIN = 0.95
 #: s of play after the start (or a reset) that the verdict leaves out: the page's first seconds
 #: of play build its charts and first overlays; the totals ("played: …") include them
 REALTIME_GRACE = 2.0
@@ -473,7 +476,7 @@ class LiveViewer(_ViewerBase):
     (÷ speed; the first ``REALTIME_GRACE`` s of play left out) is measured; below
     ``REALTIME_OK`` the side panel says so in a warning line and stdout gets one line
     (``opspace view: NOT real time: 0.62× …``), repeated every ``REALTIME_REPEAT`` s while it
-    lasts, and one when real time is kept again.
+    lasts, and one when real time is kept again (at ``REALTIME_AGAIN``).
 
     ``wait_for_client``: the simulation starts when the first browser has drawn the scene (a
     small render it returns; at most ``ready_timeout`` s after it connects; until then
@@ -757,7 +760,8 @@ class LiveViewer(_ViewerBase):
             return
         self.realtime_ratio = (w[-1][1] - w[0][1]) / wall / self.speed
         busy = (w[-1][2] - w[0][2]) / wall
-        kept = round(self.realtime_ratio, 2) >= REALTIME_OK  # as printed: "0.90×" is kept
+        ok = REALTIME_OK if self.realtime_kept else REALTIME_AGAIN
+        kept = round(self.realtime_ratio, 2) >= ok  # as printed: "0.90×" is 0.9
         what = (f"{self.realtime_ratio:.2f}× real time over the last {wall:.0f} s of play "
                 f"(speed {self.speed:.2f}×; simulation thread busy {100 * busy:.0f} %)")
         if kept:
