@@ -92,7 +92,7 @@ def serve(target: str, **kwargs) -> int:
     viewer = start(target, **kwargs)
     live = not hasattr(viewer, "rlog")
     print(f"opspace view: {'live:' if live else 'replay of'} {target} at {viewer.url}  "
-          f"(Ctrl-C to stop){'; the simulation starts when a browser connects' if live else ''}",
+          f"(Ctrl-C to stop){'; the simulation starts once a browser has drawn the scene' if live else ''}",
           flush=True)
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, lambda *_: viewer.stop())
