@@ -500,3 +500,35 @@ def test_robot_toggle_hides_exactly_that_robots_bodies(room):
         assert bodies("platform1/", True) == p1 and not bodies("", False)
     finally:
         server.stop()
+
+
+def test_visuals_layer_resends_only_visible_motion_and_keeps_overlays_between_redraws(room):
+    """An overlay's array is resent when a point moved more than SEND_TOLERANCE, not below;
+    ``overlays=False`` leaves the strip drawn as it was; a full draw without it removes it."""
+    from opspace.viewer.scene import SEND_TOLERANCE, VisualsLayer, body_roles
+
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        layer = VisualsLayer(server, body_roles(room.model))
+        P = np.random.default_rng(0).uniform(-1, 1, (3, 4, 3))
+
+        def configurations(P):  # each configuration's control points joined in order
+            return np.stack([P[:, :-1], P[:, 1:]], axis=2).reshape(-1, 2, 3)
+
+        def strip(P):
+            return Visuals(strips=[StripVisual("s", P, None, robot="platform1/")])
+
+        name = "/visuals/strip/s/configurations"
+        layer.draw(strip(P))
+        h = layer._nodes[name][1]
+        np.testing.assert_allclose(h.points, configurations(P), atol=1e-6)
+        layer.draw(strip(P + 0.2 * SEND_TOLERANCE))  # invisible: not resent
+        np.testing.assert_allclose(h.points, configurations(P), atol=1e-6)
+        layer.draw(strip(P + 20 * SEND_TOLERANCE))  # 1 cm: resent
+        np.testing.assert_allclose(h.points, configurations(P + 20 * SEND_TOLERANCE), atol=1e-6)
+        layer.draw(Visuals(), overlays=False)  # a poses-only frame: the strip stays
+        assert layer._nodes[name][1] is h and not h._impl.removed
+        layer.draw(Visuals())
+        assert name not in layer._nodes and h._impl.removed
+    finally:
+        server.stop()

@@ -384,10 +384,10 @@ class VisualsLayer:
                 batched_scales=radii, batched_colors=color, opacity=opacity, lod="off",
                 cast_shadow=False, receive_shadow=False, side="front")
 
-        h, fresh = self._get(name, ("spheres", n, tuple(color), opacity), make)
-        if not fresh:
-            self._resend(name, "batched_positions", h, centres)
-            self._resend(name, "batched_scales", h, radii)
+        h, _ = self._get(name, ("spheres", n, tuple(color), opacity), make)
+        # (a node just made has these already: viser sends no equal array, _sent learns them)
+        self._resend(name, "batched_positions", h, centres)
+        self._resend(name, "batched_scales", h, radii)
         return h
 
     def _segments(self, name, seg, color, thickness):
@@ -398,9 +398,8 @@ class VisualsLayer:
         def make():
             return self.server.scene.add_line_segments(name, seg, colors=color, thickness=thickness)
 
-        h, fresh = self._get(name, ("lines", len(seg), tuple(color), thickness), make)
-        if not fresh:
-            self._resend(name, "points", h, seg)
+        h, _ = self._get(name, ("lines", len(seg), tuple(color), thickness), make)
+        self._resend(name, "points", h, seg)
         return h
 
     # drawing ----------------------------------------------------------------------------
@@ -506,7 +505,6 @@ class VisualsLayer:
             return self.server.scene.add_arrows(name, pts, colors=col, shaft_radius=0.008,
                                                 head_radius=0.02, head_length=0.045)
 
-        h, fresh = self._get(name, ("arrows", len(pts), tuple(col)), make)
-        if not fresh:
-            self._resend(name, "points", h, pts)
+        h, _ = self._get(name, ("arrows", len(pts), tuple(col)), make)
+        self._resend(name, "points", h, pts)
         keep(h, name)
