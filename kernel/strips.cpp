@@ -23,6 +23,7 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <memory>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -240,6 +241,10 @@ struct Strip
   bool move_start = true, posture = false;
   std::vector<double> Winv, max_step, q_posture;
   std::vector<char> posture_on;
+  // the whole update's constants (configure_update)
+  double straighten = 0.0, shortcut_margin = 0.0, along_horizon = kInf;
+  long max_configs = 0;
+  std::vector<char> active;
   // work buffers
   std::vector<double> gc, F, W, bsph, shifts;
 
@@ -304,6 +309,7 @@ struct Strip
     gmid = copy_d(gm), grad = copy_d(gr);
     Winv.assign(nq, 0.0), max_step.assign(nq, 0.0), q_posture.assign(nq, 0.0);
     posture_on.assign(nq, 0);
+    active.assign(nq, 1);
   }
 
   // The strip's constant parameters (StripParams, the metric's W⁻¹ with inactive coordinates 0,
@@ -602,69 +608,105 @@ struct Strip
     return pairs;
   }
 
-  // One evaluation of the strip (see the module comment). Q (n, nq) configurations, rest (n−1, P)
-  // rest distances (rest[0] is set to the first segment's current lengths, as the reference).
-  // With task_cols (m,) and targets (n, m), the JointTask projection is applied to Δq
-  // (Δq[:, cols] = targets − Q[:, cols], Δq[-1] = 0, clamped to 4 max_step). With velocity
-  // (N, 3) and speed > 0, obstacle k is met by configuration j where it will be when the robot
-  // gets there: translated by velocity_k t_j, t_j = min(along_j / speed, horizon), along_j the
-  // path length of the fastest control point from the robot (strip_clearance's ``t``); with
-  // turn_lo / turn_hi (N, 3) the motion of obstacle k's reference point c_k (its bounding-sphere
-  // centre) reflects at its learned turning points (clearance.predicted_shift).
-  nb::tuple update(nb::handle Q_, nb::handle rest_, nb::handle sc, nb::handle sr, nb::handle ca,
-                   nb::handle cab, nb::handle cinv, nb::handle cr, nb::handle cperp, nb::handle bc,
-                   nb::handle bR, nb::handle bh, nb::handle hu, nb::handle task_cols,
-                   nb::handle targets, nb::handle velocity, double speed, double horizon,
-                   nb::handle turn_lo, nb::handle turn_hi)
+  // The per-obstacle arrays of the prediction (velocity (N, 3), learned turning points), read
+  // when a velocity is given with speed > 0 and there are obstacles (else at rest).
+  struct MotionIn
   {
-    In Qa(Q_, "Q", NPY_DOUBLE, {-1, nq});
-    const npy_intp n = Qa.n();
-    if (n < 2)
-      throw std::invalid_argument("a strip needs at least 2 configurations");
-    const double * Q = Qa.d();
+    nb::object vref, lref, href;
+    const double *vel = nullptr, *tlo = nullptr, *thi = nullptr;
+
+    MotionIn(nb::handle velocity, nb::handle turn_lo, nb::handle turn_hi, double speed, npy_intp N)
+    {
+      if (velocity.is_none() || !(speed > 0.0) || N <= 0)
+        return;
+      In v(velocity, "velocity", NPY_DOUBLE, {N, 3});
+      vref = v.ref, vel = v.d();
+      if (!turn_lo.is_none())
+      {
+        In a(turn_lo, "turn_lo", NPY_DOUBLE, {N, 3});
+        lref = a.ref, tlo = a.d();
+      }
+      if (!turn_hi.is_none())
+      {
+        In a(turn_hi, "turn_hi", NPY_DOUBLE, {N, 3});
+        href = a.ref, thi = a.d();
+      }
+    }
+  };
+
+  // One evaluation's results (n configurations), the buffers of evaluate(); the fields of
+  // StripEvaluation (strip.py), crowded[j] for configuration j + 1.
+  struct Evaluation
+  {
+    npy_intp n = 0;
+    std::vector<double> x, R, o, ax, dist, hdist, fext, pot, steps, gaps, seg, dq, Qn, tj, kbest;
+    std::vector<npy_bool> human, incol, broken, need, crowded;
+    std::vector<npy_intp> act;
+    long pairs = 0, n_broken = 0;
+    double min_clear = kInf, min_clear_h = kInf, length = 0.0, moved = 0.0;
+    bool any_col = false, any_need = false, any_crowded = false;
+  } ev;
+
+  static void check_q(const double * Q, npy_intp n, int nq)
+  {
     for (npy_intp k = 0; k < n * nq; ++k)
       if (!std::isfinite(Q[k]))
         throw std::invalid_argument("q has non-finite entries");
+  }
+
+  // rest (n−1, P): written in place (rest[0]), so it must be the strip's own array
+  static double * rest_of(nb::handle rest_, npy_intp n, int P)
+  {
     PyObject * ro = rest_.ptr();
     auto * ra = reinterpret_cast<PyArrayObject *>(ro);
     if (!PyArray_Check(ro) || PyArray_TYPE(ra) != NPY_DOUBLE || !PyArray_IS_C_CONTIGUOUS(ra)
         || !PyArray_ISWRITEABLE(ra) || PyArray_NDIM(ra) != 2 || PyArray_DIM(ra, 0) != n - 1
         || PyArray_DIM(ra, 1) != P)
       throw std::invalid_argument("rest must be a writeable C-contiguous float64 (n-1, P) array");
-    double * rest = static_cast<double *>(PyArray_DATA(ra));
-    Obs ob(sc, sr, ca, cab, cinv, cr, cperp, bc, bR, bh, hu);
+    return static_cast<double *>(PyArray_DATA(ra));
+  }
+
+  // One evaluation of the strip (see the module comment) into ev. Q (n, nq) configurations,
+  // rest (n−1, P) rest distances (rest[0] is set to the first segment's current lengths, as the
+  // reference). With cols (m,) and targets tg (n, m), the JointTask projection is applied to Δq
+  // (Δq[:, cols] = targets − Q[:, cols], Δq[-1] = 0, clamped to 4 max_step). With mi.vel (N, 3)
+  // (speed > 0), obstacle k is met by configuration j where it will be when the robot gets
+  // there: translated by velocity_k t_j, t_j = min(along_j / speed, horizon), along_j the path
+  // length of the fastest control point from the robot (strip_clearance's ``t``); with turning
+  // points (N, 3) the motion of obstacle k's reference point c_k (its bounding-sphere centre)
+  // reflects there (clearance.predicted_shift).
+  void evaluate(const double * Q, npy_intp n, double * rest, const Obs & ob, const MotionIn & mi,
+                double speed, double horizon, const int64_t * cols, npy_intp m, const double * tg)
+  {
+    Evaluation & e = ev;
+    e.n = n;
     const npy_intp N = ob.N;
     bool has_h = false;
     for (npy_intp k = 0; k < N; ++k)
       has_h = has_h || ob.hu.b()[k];
     const double d_cap = std::max(has_h ? d0_human : d0, 2.0 * spacing);
-
-    double *x, *Ro, *oo, *axo, *dist, *hdist, *fext, *pot, *steps, *gaps, *seg, *dq;
-    npy_bool *human, *incol, *broken;
-    nb::object a_x = out({n, P, 3}, NPY_DOUBLE, x);
-    nb::object a_R = out({n, nj + 1, 3, 3}, NPY_DOUBLE, Ro);
-    nb::object a_o = out({n, nj + 1, 3}, NPY_DOUBLE, oo);
-    nb::object a_ax = out({n, nj, 3}, NPY_DOUBLE, axo);
-    nb::object a_d = out({n, P}, NPY_DOUBLE, dist);
-    nb::object a_hd = out({n, P}, NPY_DOUBLE, hdist);
-    nb::object a_h = out({n, P}, NPY_BOOL, human);
-    nb::object a_f = out({n, P, 3}, NPY_DOUBLE, fext);
-    nb::object a_p = out({n, P}, NPY_DOUBLE, pot);
-    nb::object a_s = out({n - 1, P}, NPY_DOUBLE, steps);
-    nb::object a_g = out({n - 1, P}, NPY_DOUBLE, gaps);
-    nb::object a_ic = out({n}, NPY_BOOL, incol);
-    nb::object a_b = out({n - 1}, NPY_BOOL, broken);
-    nb::object a_seg = out({n - 1}, NPY_DOUBLE, seg);
-    nb::object a_dq = out({n, nq}, NPY_DOUBLE, dq);
+    e.x.resize((size_t)(n * P * 3)), e.R.resize((size_t)(n * (nj + 1) * 9));
+    e.o.resize((size_t)(n * (nj + 1) * 3)), e.ax.resize((size_t)(n * nj * 3));
+    e.dist.resize((size_t)(n * P)), e.hdist.resize((size_t)(n * P)), e.human.resize((size_t)(n * P));
+    e.fext.assign((size_t)(n * P * 3), 0.0), e.pot.assign((size_t)(n * P), 0.0);
+    e.steps.resize((size_t)((n - 1) * P)), e.gaps.resize((size_t)((n - 1) * P));
+    e.incol.resize((size_t)n), e.broken.resize((size_t)(n - 1)), e.seg.resize((size_t)(n - 1));
+    e.dq.resize((size_t)(n * nq)), e.Qn.resize((size_t)(n * nq));
+    e.need.resize((size_t)(n - 1)), e.crowded.resize((size_t)std::max<npy_intp>(n - 2, 0));
+    double *x = e.x.data(), *dist = e.dist.data(), *hdist = e.hdist.data();
+    double *fext = e.fext.data(), *pot = e.pot.data(), *steps = e.steps.data();
+    double *gaps = e.gaps.data(), *seg = e.seg.data(), *dq = e.dq.data();
+    npy_bool *human = e.human.data(), *incol = e.incol.data(), *broken = e.broken.data();
 
     // kinematics of every configuration
     gc.resize((size_t)(n * G * 3));
     for (npy_intp j = 0; j < n; ++j)
-      forward(Q + j * nq, Ro + j * 9 * (nj + 1), oo + j * 3 * (nj + 1), axo + j * 3 * nj,
+      forward(Q + j * nq, &e.R[j * 9 * (nj + 1)], &e.o[j * 3 * (nj + 1)], &e.ax[j * 3 * nj],
               x + j * 3 * P, &gc[j * 3 * G]);
 
     // segment lengths, the fastest control point's path length, arrival times
-    std::vector<double> total((size_t)P, 0.0), tj((size_t)n, 0.0);
+    std::vector<double> total((size_t)P, 0.0);
+    e.tj.assign((size_t)n, 0.0);
     for (npy_intp j = 0; j + 1 < n; ++j)
     {
       double sm = -kInf;
@@ -680,50 +722,30 @@ struct Strip
       }
       seg[j] = sm;
     }
-    const double * vel = nullptr;
-    nb::object vel_ref;
-    if (!velocity.is_none() && speed > 0.0 && N > 0)
+    if (mi.vel)
     {
-      In v(velocity, "velocity", NPY_DOUBLE, {N, 3});
-      vel_ref = v.ref;
-      vel = v.d();
       double along = 0.0;
       for (npy_intp j = 1; j < n; ++j)
-        along += seg[j - 1], tj[j] = std::min(along / speed, horizon);
+        along += seg[j - 1], e.tj[j] = std::min(along / speed, horizon);
     }
-    const double *tlo = nullptr, *thi = nullptr;
-    nb::object tlo_ref, thi_ref;
-    if (vel && !turn_lo.is_none())
-    {
-      In a(turn_lo, "turn_lo", NPY_DOUBLE, {N, 3});
-      tlo_ref = a.ref, tlo = a.d();
-    }
-    if (vel && !turn_hi.is_none())
-    {
-      In a(turn_hi, "turn_hi", NPY_DOUBLE, {N, 3});
-      thi_ref = a.ref, thi = a.d();
-    }
-    const Motion mo{vel, tlo, thi, tj.data()};
+    const Motion mo{mi.vel, mi.vel ? mi.tlo : nullptr, mi.vel ? mi.thi : nullptr, e.tj.data()};
 
     // clearance and repulsion (strip_clearance): broad phase on the groups' bounding spheres
-    for (npy_intp k = 0; k < n * P; ++k)
-      pot[k] = 0.0;
-    std::fill(fext, fext + n * P * 3, 0.0);
-    std::vector<double> kbest((size_t)(n * P), 0.0);
-    std::vector<npy_intp> act((size_t)(n * P), -1);
+    e.kbest.assign((size_t)(n * P), 0.0);
+    e.act.assign((size_t)(n * P), -1);
     std::vector<double> d0v((size_t)N, d0);
     if (has_h)
       for (npy_intp k = 0; k < N; ++k)
         if (ob.hu.b()[k])
           d0v[k] = d0_human;
-    const long pairs = clearance_pass(n, x, ob, mo, d_cap, d0v.data(), dist, hdist, human,
-                                      kbest.data(), act.data());
+    e.pairs = clearance_pass(n, x, ob, mo, d_cap, d0v.data(), dist, hdist, human, e.kbest.data(),
+                             e.act.data());
     for (npy_intp pi = 0; pi < n * P; ++pi)
-      if (act[pi] >= 0)
+      if (e.act[pi] >= 0)
       {
         double gr[3], qb[3];
-        ob.distance(query(mo, x + 3 * pi, pi / P, act[pi], qb), act[pi], gr);
-        const double pen = -kbest[pi];
+        ob.distance(query(mo, x + 3 * pi, pi / P, e.act[pi], qb), e.act[pi], gr);
+        const double pen = -e.kbest[pi];
         pot[pi] = 0.5 * k_r * pen * pen;
         const double s = k_r * pen;
         for (int c = 0; c < 3; ++c)
@@ -767,29 +789,27 @@ struct Strip
     // structure (ElasticStrip.update): segments that need a configuration inserted (a gap, or
     // longer than 1.5 spacing); interior configurations j + 1 whose two segments are together
     // shorter than 0.75 spacing (removal candidates; never the one next to the robot)
-    npy_bool *need, *crowded;
-    nb::object a_need = out({n - 1}, NPY_BOOL, need);
-    nb::object a_crowd = out({n - 2}, NPY_BOOL, crowded);
-    bool any_need = false, any_crowded = false, any_col = false;
-    long n_broken = 0;
+    e.any_need = e.any_crowded = e.any_col = false;
+    e.n_broken = 0;
     for (npy_intp j = 0; j + 1 < n; ++j)
     {
-      need[j] = broken[j] || seg[j] > 1.5 * spacing;
-      any_need = any_need || need[j];
-      n_broken += broken[j] ? 1 : 0;
+      e.need[j] = broken[j] || seg[j] > 1.5 * spacing;
+      e.any_need = e.any_need || e.need[j];
+      e.n_broken += broken[j] ? 1 : 0;
     }
     for (npy_intp j = 0; j + 2 < n; ++j)
     {
-      crowded[j] = j > 0 && seg[j] + seg[j + 1] < 0.75 * spacing;
-      any_crowded = any_crowded || crowded[j];
+      e.crowded[j] = j > 0 && seg[j] + seg[j + 1] < 0.75 * spacing;
+      e.any_crowded = e.any_crowded || e.crowded[j];
     }
     for (npy_intp j = 0; j < n; ++j)
-      any_col = any_col || incol[j];
+      e.any_col = e.any_col || incol[j];
     double length = 0.0;
     for (int i = 0; i < P; ++i)
       length = std::max(length, total[i]);
     for (int i = 0; i < P; ++i)  // the executor moves q^0 along the first segment
       rest[i] = std::max(steps[i], 1e-9);
+    e.min_clear = min_clear, e.min_clear_h = min_clear_h, e.length = length;
 
     // forces: internal contraction (interior configurations) + repulsion → Jᵀ F → Δq
     F.assign((size_t)(P * 3), 0.0);
@@ -815,7 +835,7 @@ struct Strip
       double * dqj = dq + j * nq;
       for (int k = 0; k < nq; ++k)
         dqj[k] = 0.0;
-      generalized_force(oo + j * 3 * (nj + 1), axo + j * 3 * nj, x + j * 3 * P, F.data(), dqj);
+      generalized_force(&e.o[j * 3 * (nj + 1)], &e.ax[j * 3 * nj], x + j * 3 * P, F.data(), dqj);
       const double * qj = Q + j * nq;
       for (int k = 0; k < nq; ++k)
       {
@@ -828,19 +848,13 @@ struct Strip
       }
     }
     // the joint task's projection, then the next configurations Q + Δq and max |Δq|
-    if (!task_cols.is_none())
+    if (cols)
     {
-      In cols(task_cols, "task_cols", NPY_INT64, {-1});
-      const npy_intp m = cols.n();
-      In tg(targets, "targets", NPY_DOUBLE, {n, m});
-      for (npy_intp c = 0; c < m; ++c)
-        if (cols.i()[c] < 0 || cols.i()[c] >= nq)
-          throw std::invalid_argument("task_cols out of range");
       for (npy_intp j = 0; j < n; ++j)
         for (npy_intp c = 0; c < m; ++c)
         {
-          const int64_t k = cols.i()[c];
-          dq[j * nq + k] = tg.d()[j * m + c] - Q[j * nq + k];
+          const int64_t k = cols[c];
+          dq[j * nq + k] = tg[j * m + c] - Q[j * nq + k];
         }
       for (int k = 0; k < nq; ++k)
         dq[(n - 1) * nq + k] = 0.0;
@@ -849,58 +863,140 @@ struct Strip
           dq[j * nq + k] = std::min(std::max(dq[j * nq + k], -4.0 * max_step[k]),
                                     4.0 * max_step[k]);
     }
-    double *Qn, moved = 0.0;
-    nb::object a_Qn = out({n, nq}, NPY_DOUBLE, Qn);
+    double moved = 0.0;
     for (npy_intp k = 0; k < n * nq; ++k)
     {
-      Qn[k] = Q[k] + dq[k];
+      e.Qn[k] = Q[k] + dq[k];
       moved = std::max(moved, std::abs(dq[k]));
     }
-    return nb::make_tuple(a_x, a_R, a_o, a_ax, a_d, a_hd, a_h, a_f, a_p, a_s, a_g, a_ic, a_b,
-                          a_seg, a_dq, pairs, min_clear, min_clear_h, length,
-                          !any_col && n_broken == 0, a_need, a_crowd, any_col, any_need,
-                          any_crowded, n_broken, a_Qn, moved);
+    e.moved = moved;
   }
 
-  // ElasticStrip.is_free's clearance (strip_clearance's distances, no forces): configurations Q
-  // (n, nq) against the obstacles, capped at d_cap (m). With start (nq,), speed > 0 and velocity
-  // (N, 3), configuration j meets obstacle k where it will be when the robot, leaving start
-  // now, gets there at the earliest, t_j = min(max_i |p_i(q_j) − p_i(start)| / speed, horizon)
-  // (reflected at turn_lo / turn_hi as in update). Returns (distance, human_distance), (n, P).
-  nb::tuple clearance(nb::handle Q_, nb::handle start_, double speed, double horizon,
-                      double d_cap, nb::handle sc, nb::handle sr, nb::handle ca, nb::handle cab,
-                      nb::handle cinv, nb::handle cr, nb::handle cperp, nb::handle bc,
-                      nb::handle bR, nb::handle bh, nb::handle hu, nb::handle velocity,
-                      nb::handle turn_lo, nb::handle turn_hi)
+  // the task columns (m,) of a JointTask and its targets (n, m), checked; null without a task
+  struct TaskIn
+  {
+    std::unique_ptr<In> cols, tg;
+    const int64_t * c = nullptr;
+    const double * t = nullptr;
+    npy_intp m = 0;
+
+    TaskIn(nb::handle task_cols, nb::handle targets, npy_intp n, int nq)
+    {
+      if (task_cols.is_none())
+        return;
+      cols = std::make_unique<In>(task_cols, "task_cols", NPY_INT64, std::initializer_list<npy_intp>{-1});
+      m = cols->n();
+      tg = std::make_unique<In>(targets, "targets", NPY_DOUBLE, std::initializer_list<npy_intp>{n, m});
+      for (npy_intp k = 0; k < m; ++k)
+        if (cols->i()[k] < 0 || cols->i()[k] >= nq)
+          throw std::invalid_argument("task_cols out of range");
+      c = cols->i(), t = tg->d();
+    }
+  };
+
+  template<class T>
+  static nb::object copy_out(std::initializer_list<npy_intp> shape, int type, const T * v)
+  {
+    T * d;
+    nb::object a = out(shape, type, d);
+    size_t count = 1;
+    for (npy_intp k : shape)
+      count *= (size_t)k;
+    std::copy(v, v + count, d);
+    return a;
+  }
+
+  // The evaluation of the strip (evaluate(), see there) as StripUpdate's arrays (compiled.py).
+  nb::tuple update(nb::handle Q_, nb::handle rest_, nb::handle sc, nb::handle sr, nb::handle ca,
+                   nb::handle cab, nb::handle cinv, nb::handle cr, nb::handle cperp, nb::handle bc,
+                   nb::handle bR, nb::handle bh, nb::handle hu, nb::handle task_cols,
+                   nb::handle targets, nb::handle velocity, double speed, double horizon,
+                   nb::handle turn_lo, nb::handle turn_hi)
   {
     In Qa(Q_, "Q", NPY_DOUBLE, {-1, nq});
     const npy_intp n = Qa.n();
-    const double * Q = Qa.d();
-    for (npy_intp k = 0; k < n * nq; ++k)
-      if (!std::isfinite(Q[k]))
-        throw std::invalid_argument("q has non-finite entries");
+    if (n < 2)
+      throw std::invalid_argument("a strip needs at least 2 configurations");
+    check_q(Qa.d(), n, nq);
+    double * rest = rest_of(rest_, n, P);
     Obs ob(sc, sr, ca, cab, cinv, cr, cperp, bc, bR, bh, hu);
-    const npy_intp N = ob.N;
-    double *dist, *hdist;
-    npy_bool * human;
-    nb::object a_d = out({n, P}, NPY_DOUBLE, dist);
-    nb::object a_hd = out({n, P}, NPY_DOUBLE, hdist);
-    nb::object a_h = out({n, P}, NPY_BOOL, human);
+    const MotionIn mi(velocity, turn_lo, turn_hi, speed, ob.N);
+    const TaskIn task(task_cols, targets, n, nq);
+    evaluate(Qa.d(), n, rest, ob, mi, speed, horizon, task.c, task.m, task.t);
+    const Evaluation & e = ev;
+    return nb::make_tuple(
+      copy_out({n, P, 3}, NPY_DOUBLE, e.x.data()),
+      copy_out({n, nj + 1, 3, 3}, NPY_DOUBLE, e.R.data()),
+      copy_out({n, nj + 1, 3}, NPY_DOUBLE, e.o.data()),
+      copy_out({n, nj, 3}, NPY_DOUBLE, e.ax.data()),
+      copy_out({n, P}, NPY_DOUBLE, e.dist.data()), copy_out({n, P}, NPY_DOUBLE, e.hdist.data()),
+      copy_out({n, P}, NPY_BOOL, e.human.data()), copy_out({n, P, 3}, NPY_DOUBLE, e.fext.data()),
+      copy_out({n, P}, NPY_DOUBLE, e.pot.data()), copy_out({n - 1, P}, NPY_DOUBLE, e.steps.data()),
+      copy_out({n - 1, P}, NPY_DOUBLE, e.gaps.data()), copy_out({n}, NPY_BOOL, e.incol.data()),
+      copy_out({n - 1}, NPY_BOOL, e.broken.data()), copy_out({n - 1}, NPY_DOUBLE, e.seg.data()),
+      copy_out({n, nq}, NPY_DOUBLE, e.dq.data()), e.pairs, e.min_clear, e.min_clear_h, e.length,
+      !e.any_col && e.n_broken == 0, copy_out({n - 1}, NPY_BOOL, e.need.data()),
+      copy_out({std::max<npy_intp>(n - 2, 0)}, NPY_BOOL, e.crowded.data()), e.any_col,
+      e.any_need, e.any_crowded, e.n_broken, copy_out({n, nq}, NPY_DOUBLE, e.Qn.data()), e.moved);
+  }
+
+  // chord_targets (strip.py): each free run of the n configurations Q on the chord between its
+  // anchors (anchored (n,); the ends always are), S^j = Σ_{i<j} max_P rest^i, into out (n, nq)
+  void chord_targets(const double * Q, npy_intp n, const double * rest, const char * anchored,
+                     double * out) const
+  {
+    std::vector<double> S((size_t)n, 0.0);
+    for (npy_intp j = 0; j + 1 < n; ++j)
+    {
+      double mx = -kInf;
+      for (int i = 0; i < P; ++i)
+        mx = std::max(mx, rest[j * P + i]);
+      S[j + 1] = S[j] + mx;
+    }
+    npy_intp lo = 0;
+    for (npy_intp j = 0; j < n; ++j)
+    {
+      const bool a = anchored[j] || j == 0 || j == n - 1;
+      if (a)
+        lo = j;
+      npy_intp hi = lo + 1;  // the next anchor after lo (lo itself after the last)
+      while (hi < n - 1 && !anchored[hi])
+        ++hi;
+      hi = std::min(hi, n - 1);
+      const double * ql = Q + lo * nq;
+      const double * qh = Q + hi * nq;
+      double * o = out + j * nq;
+      if (a)
+      {
+        std::copy(Q + j * nq, Q + (j + 1) * nq, o);
+        continue;
+      }
+      const double span = S[hi] - S[lo];
+      const double f = span > 1e-12 ? (S[j] - S[lo]) / span : 0.0;
+      for (int k = 0; k < nq; ++k)
+        o[k] = ql[k] + f * (qh[k] - ql[k]);
+    }
+  }
+
+  // strip_clearance's distances (no forces) of configurations Q (n, nq) against the obstacles,
+  // capped at d_cap (m), into dist, hdist, human (n, P). With start (nq,) and mi.vel,
+  // configuration j meets obstacle k where it will be when the robot, leaving start now, gets
+  // there at the earliest, t_j = min(max_i |p_i(q_j) − p_i(start)| / speed, horizon)
+  // (reflected at the turning points as in evaluate).
+  void clearance_of(const double * Q, npy_intp n, const double * start, const Obs & ob,
+                    const MotionIn & mi, double speed, double horizon, double d_cap,
+                    double * dist, double * hdist, npy_bool * human)
+  {
     std::vector<double> xs((size_t)(n * P * 3)), Rs((size_t)(9 * (nj + 1))),
       os((size_t)(3 * (nj + 1))), axs((size_t)(3 * nj)), tj((size_t)n, 0.0);
     gc.resize((size_t)(n * G * 3));
     for (npy_intp j = 0; j < n; ++j)
       forward(Q + j * nq, Rs.data(), os.data(), axs.data(), &xs[j * 3 * P], &gc[j * 3 * G]);
     Motion mo;
-    nb::object vel_ref, tlo_ref, thi_ref;
-    if (!start_.is_none() && !velocity.is_none() && speed > 0.0 && N > 0)
+    if (start && mi.vel)
     {
-      In st(start_, "start", NPY_DOUBLE, {nq});
-      for (int k = 0; k < nq; ++k)
-        if (!std::isfinite(st.d()[k]))
-          throw std::invalid_argument("start has non-finite entries");
       std::vector<double> p0((size_t)(3 * P)), g0((size_t)(3 * G));
-      forward(st.d(), Rs.data(), os.data(), axs.data(), p0.data(), g0.data());
+      forward(start, Rs.data(), os.data(), axs.data(), p0.data(), g0.data());
       for (npy_intp j = 0; j < n; ++j)
       {
         double far_ = -kInf;
@@ -912,21 +1008,284 @@ struct Strip
         }
         tj[j] = std::min(far_ / speed, horizon);
       }
-      In v(velocity, "velocity", NPY_DOUBLE, {N, 3});
-      vel_ref = v.ref, mo.vel = v.d();
-      if (!turn_lo.is_none())
-      {
-        In a(turn_lo, "turn_lo", NPY_DOUBLE, {N, 3});
-        tlo_ref = a.ref, mo.tlo = a.d();
-      }
-      if (!turn_hi.is_none())
-      {
-        In a(turn_hi, "turn_hi", NPY_DOUBLE, {N, 3});
-        thi_ref = a.ref, mo.thi = a.d();
-      }
-      mo.tj = tj.data();
+      mo.vel = mi.vel, mo.tlo = mi.tlo, mo.thi = mi.thi, mo.tj = tj.data();
     }
     clearance_pass(n, xs.data(), ob, mo, d_cap, nullptr, dist, hdist, human, nullptr, nullptr);
+  }
+
+  // ElasticStrip.is_free of every configuration of Q (n, nq) at margin m (m; d_min_human from
+  // people): all of them free (with start and mi.vel, met where the obstacles will be)
+  bool all_free(const double * Q, npy_intp n, const double * start, const Obs & ob,
+                const MotionIn & mi, double speed, double horizon, double m)
+  {
+    bool has_h = false;
+    for (npy_intp k = 0; k < ob.N; ++k)
+      has_h = has_h || ob.hu.b()[k];
+    const double cap = has_h ? std::max(m, d_min_human) : m;
+    std::vector<double> d((size_t)(n * P)), hd((size_t)(n * P));
+    std::vector<npy_bool> h((size_t)(n * P));
+    clearance_of(Q, n, start, ob, mi, speed, horizon, cap + 1e-9, d.data(), hd.data(), h.data());
+    const double mh = std::max(m, d_min_human);
+    for (npy_intp k = 0; k < n * P; ++k)
+      if (!(d[k] >= m) || (has_h && !(hd[k] >= mh)))
+        return false;
+    return true;
+  }
+
+  // The constants of the whole update (StripParams): straighten (fraction per update),
+  // shortcut_margin (m), max_configs, horizon (m, along the strip), active (nq,) bool.
+  void configure_update(double straighten_, double shortcut_margin_, long max_configs_,
+                        double horizon_, nb::handle active_)
+  {
+    straighten = straighten_, shortcut_margin = shortcut_margin_, max_configs = max_configs_;
+    along_horizon = horizon_;
+    In a(active_, "active", NPY_BOOL, {nq});
+    active.assign(a.b(), a.b() + nq);
+  }
+
+  // A whole ElasticStrip.update after the first (strip.py, the reference): evaluate(), then
+  // _straighten (with the chord check of _chord_free when check_chord), the failures
+  // "collision" and "tunnel_broken" (codes 1, 2) and the insertion or removal of configurations
+  // (_insert, _remove; JointTask targets interpolated at midpoints). Returns the next Q, rest and
+  // targets (new arrays when the structure changed) and what the status and messages need.
+  nb::tuple update_strip(nb::handle Q_, nb::handle rest_, nb::handle targets_, nb::handle sc,
+                         nb::handle sr, nb::handle ca, nb::handle cab, nb::handle cinv,
+                         nb::handle cr, nb::handle cperp, nb::handle bc, nb::handle bR,
+                         nb::handle bh, nb::handle hu, nb::handle task_cols,
+                         nb::handle velocity, double speed, double horizon, nb::handle turn_lo,
+                         nb::handle turn_hi, bool check_chord)
+  {
+    In Qa(Q_, "Q", NPY_DOUBLE, {-1, nq});
+    const npy_intp n = Qa.n();
+    if (n < 2)
+      throw std::invalid_argument("a strip needs at least 2 configurations");
+    check_q(Qa.d(), n, nq);
+    double * rest = rest_of(rest_, n, P);
+    Obs ob(sc, sr, ca, cab, cinv, cr, cperp, bc, bR, bh, hu);
+    const MotionIn mi(velocity, turn_lo, turn_hi, speed, ob.N);
+    const TaskIn task(task_cols, targets_, n, nq);
+    evaluate(Qa.d(), n, rest, ob, mi, speed, horizon, task.c, task.m, task.t);
+    Evaluation & e = ev;
+    double * Qn = e.Qn.data();
+    double moved = e.moved;
+
+    // _straighten: configurations out of every influence zone (all of them when the chord to
+    // the goal is free) move the fraction `straighten` towards the chord between the held ones
+    bool chord_checked = false, chord_free = false;
+    if (straighten > 0.0 && n >= 3)
+    {
+      std::vector<char> fr((size_t)n, 1);
+      bool inner_free = true;
+      for (npy_intp j = 0; j < n; ++j)
+      {
+        for (int i = 0; i < P; ++i)
+          if (e.pot[j * P + i] > 0.0)
+          {
+            fr[j] = 0;
+            break;
+          }
+        if (j > 0 && j + 1 < n)
+          inner_free = inner_free && fr[j];
+      }
+      if (shortcut_margin > 0.0 && !inner_free && check_chord)
+      {
+        std::vector<char> ends((size_t)n, 0);
+        std::vector<double> chord((size_t)(n * nq));
+        chord_targets(Qn, n, rest, ends.data(), chord.data());
+        chord_checked = true;
+        chord_free = all_free(chord.data(), n, Qn, ob, mi, speed, horizon, shortcut_margin);
+        if (chord_free)
+          std::fill(fr.begin(), fr.end(), 1);
+      }
+      fr[0] = fr[n - 1] = 0;
+      bool any_free = false;
+      for (npy_intp j = 0; j < n; ++j)
+        any_free = any_free || fr[j];
+      if (any_free)
+      {
+        std::vector<char> anchored((size_t)n), hold((size_t)nq, 0);
+        for (npy_intp j = 0; j < n; ++j)
+          anchored[j] = !fr[j];
+        for (int k = 0; k < nq; ++k)
+          hold[k] = !active[k];
+        for (npy_intp c = 0; c < task.m; ++c)
+          hold[task.c[c]] = 1;
+        std::vector<double> target((size_t)(n * nq));
+        chord_targets(Qn, n, rest, anchored.data(), target.data());
+        double most = 0.0;
+        for (npy_intp j = 0; j < n; ++j)
+          for (int k = 0; k < nq; ++k)
+          {
+            const npy_intp jk = j * nq + k;
+            const double c = (fr[j] && !hold[k]) ? straighten * (target[jk] - Qn[jk]) : 0.0;
+            const double d = e.dq[jk];
+            const double lim = std::max(max_step[k], std::abs(d));
+            const double tot = std::min(std::max(d + c, -lim), lim);
+            Qn[jk] = Qn[jk] + (tot - d);
+            most = std::max(most, std::abs(tot));
+          }
+        moved = std::max(moved, most);
+      }
+    }
+
+    // failures: a configuration too close within the horizon, a gap insertion cannot close
+    std::vector<double> along((size_t)n, 0.0);
+    for (npy_intp j = 1; j < n; ++j)
+      along[j] = along[j - 1] + e.seg[j - 1];
+    int failure = 0;
+    if (e.any_col)
+      for (npy_intp j = 0; j < n; ++j)
+        if (e.incol[j] && along[j] <= along_horizon)
+          failure = 1;
+    std::vector<npy_intp> idx;
+    npy_intp removed = -1;
+    if (!failure && e.any_need)
+    {
+      for (npy_intp j = 0; j + 1 < n; ++j)
+        if (e.need[j])
+          idx.push_back(j);
+      const npy_intp room = (npy_intp)max_configs - n;
+      if (room < (npy_intp)idx.size())
+      {
+        bool near_gap = false;
+        for (npy_intp j = 0; j + 1 < n; ++j)
+          near_gap = near_gap || (e.broken[j] && along[j] <= along_horizon);
+        if (near_gap && room <= 0)
+          failure = 2, idx.clear();
+        else
+          idx.resize((size_t)std::max<npy_intp>(room, 0));
+      }
+    }
+    else if (!failure && n > 3 && e.any_crowded)  // does skipping j keep j−1 and j+1 connected?
+      for (npy_intp c = 0; c + 2 < n && removed < 0; ++c)
+      {
+        if (!e.crowded[c])
+          continue;
+        bool ok = true;
+        for (int i = 0; i < P && ok; ++i)
+        {
+          const double * a = &e.x[3 * (c * P + i)];
+          const double * b = &e.x[3 * ((c + 2) * P + i)];
+          const double e0 = b[0] - a[0], e1 = b[1] - a[1], e2 = b[2] - a[2];
+          const double gap = std::sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+                             - (std::max(e.dist[(c + 2) * P + i], 0.0)
+                                + std::max(e.dist[c * P + i], 0.0));
+          ok = gap <= 0.0;
+        }
+        if (ok)
+          removed = c + 1;
+      }
+
+    // the next configurations, rest lengths and targets
+    nb::object a_Q, a_rest = nb::borrow(rest_), a_tg = nb::borrow(targets_);
+    const npy_intp m = task.m;
+    if (!idx.empty())  // _insert: the midpoint of each segment in idx, its rest length halved
+    {
+      const npy_intp n2 = n + (npy_intp)idx.size();
+      double *q2, *r2, *t2 = nullptr;
+      a_Q = out({n2, nq}, NPY_DOUBLE, q2);
+      a_rest = out({n2 - 1, P}, NPY_DOUBLE, r2);
+      if (task.c)
+        a_tg = out({n2, m}, NPY_DOUBLE, t2);
+      size_t s = 0;
+      for (npy_intp j = 0; j < n; ++j)
+      {
+        std::copy(Qn + j * nq, Qn + (j + 1) * nq, q2);
+        q2 += nq;
+        if (t2)
+          std::copy(task.t + j * m, task.t + (j + 1) * m, t2), t2 += m;
+        if (j + 1 == n)
+          break;
+        const bool split = s < idx.size() && idx[s] == j;
+        if (!split)
+        {
+          std::copy(rest + j * P, rest + (j + 1) * P, r2);
+          r2 += P;
+          continue;
+        }
+        ++s;
+        for (int k = 0; k < nq; ++k)
+          q2[k] = 0.5 * (Qn[j * nq + k] + Qn[(j + 1) * nq + k]);
+        q2 += nq;
+        if (t2)
+        {
+          for (npy_intp c = 0; c < m; ++c)
+            t2[c] = 0.5 * (task.t[j * m + c] + task.t[(j + 1) * m + c]);
+          t2 += m;
+        }
+        for (int i = 0; i < P; ++i)
+          r2[i] = r2[P + i] = 0.5 * rest[j * P + i];
+        r2 += 2 * P;
+      }
+    }
+    else if (removed > 0)  // _remove: configuration j goes, its two rest lengths are added
+    {
+      const npy_intp j = removed;
+      double *q2, *r2, *t2 = nullptr;
+      a_Q = out({n - 1, nq}, NPY_DOUBLE, q2);
+      a_rest = out({n - 2, P}, NPY_DOUBLE, r2);
+      if (task.c)
+        a_tg = out({n - 1, m}, NPY_DOUBLE, t2);
+      for (npy_intp r = 0, w = 0; r < n; ++r)
+        if (r != j)
+        {
+          std::copy(Qn + r * nq, Qn + (r + 1) * nq, q2 + w * nq);
+          if (t2)
+            std::copy(task.t + r * m, task.t + (r + 1) * m, t2 + w * m);
+          ++w;
+        }
+      for (npy_intp s = 0, w = 0; s + 1 < n; ++s)
+      {
+        if (s == j)
+          continue;
+        for (int i = 0; i < P; ++i)
+          r2[w * P + i] = s == j - 1 ? rest[s * P + i] + rest[(s + 1) * P + i] : rest[s * P + i];
+        ++w;
+      }
+    }
+    else
+      a_Q = copy_out({n, nq}, NPY_DOUBLE, Qn);
+    return nb::make_tuple(
+      a_Q, a_rest, a_tg, copy_out({n, P}, NPY_DOUBLE, e.dist.data()),
+      copy_out({n, P, 3}, NPY_DOUBLE, e.fext.data()), copy_out({n, P}, NPY_DOUBLE, e.pot.data()),
+      copy_out({n, P}, NPY_BOOL, e.human.data()), copy_out({n, P}, NPY_DOUBLE, e.hdist.data()),
+      e.pairs, copy_out({n - 1, P}, NPY_DOUBLE, e.gaps.data()),
+      copy_out({n}, NPY_BOOL, e.incol.data()), copy_out({n - 1}, NPY_BOOL, e.broken.data()),
+      copy_out({n - 1}, NPY_DOUBLE, e.seg.data()), e.min_clear, e.min_clear_h, e.length,
+      e.n_broken, moved, e.any_col, failure, (long)idx.size(), removed > 0 ? 1L : 0L,
+      chord_checked, chord_free);
+  }
+
+  // ElasticStrip.is_free's clearance (strip_clearance's distances, no forces): configurations Q
+  // (n, nq) against the obstacles, capped at d_cap (m); with start (nq,), speed > 0 and velocity
+  // (N, 3), met where the obstacles will be (clearance_of). Returns (distance, human_distance),
+  // (n, P).
+  nb::tuple clearance(nb::handle Q_, nb::handle start_, double speed, double horizon,
+                      double d_cap, nb::handle sc, nb::handle sr, nb::handle ca, nb::handle cab,
+                      nb::handle cinv, nb::handle cr, nb::handle cperp, nb::handle bc,
+                      nb::handle bR, nb::handle bh, nb::handle hu, nb::handle velocity,
+                      nb::handle turn_lo, nb::handle turn_hi)
+  {
+    In Qa(Q_, "Q", NPY_DOUBLE, {-1, nq});
+    const npy_intp n = Qa.n();
+    check_q(Qa.d(), n, nq);
+    Obs ob(sc, sr, ca, cab, cinv, cr, cperp, bc, bR, bh, hu);
+    const MotionIn mi(start_.is_none() ? nb::none() : velocity, turn_lo, turn_hi, speed, ob.N);
+    std::unique_ptr<In> st;
+    if (mi.vel)
+    {
+      st = std::make_unique<In>(start_, "start", NPY_DOUBLE, std::initializer_list<npy_intp>{nq});
+      for (int k = 0; k < nq; ++k)
+        if (!std::isfinite(st->d()[k]))
+          throw std::invalid_argument("start has non-finite entries");
+    }
+    double *dist, *hdist;
+    npy_bool * human;
+    nb::object a_d = out({n, P}, NPY_DOUBLE, dist);
+    nb::object a_hd = out({n, P}, NPY_DOUBLE, hdist);
+    nb::object a_h = out({n, P}, NPY_BOOL, human);
+    clearance_of(Qa.d(), n, st ? st->d() : nullptr, ob, mi, speed, horizon, d_cap, dist, hdist,
+                 human);
     return nb::make_tuple(a_d, a_hd);
   }
 };
@@ -957,6 +1316,17 @@ NB_MODULE(_strips, m)
          nb::arg("human"), nb::arg("task_cols").none(), nb::arg("targets").none(),
          nb::arg("velocity").none(), nb::arg("speed"), nb::arg("horizon"),
          nb::arg("turn_lo").none() = nb::none(), nb::arg("turn_hi").none() = nb::none())
+    .def("configure_update", &Strip::configure_update, nb::arg("straighten"),
+         nb::arg("shortcut_margin"), nb::arg("max_configs"), nb::arg("horizon"),
+         nb::arg("active"))
+    .def("update_strip", &Strip::update_strip, nb::arg("Q"), nb::arg("rest"),
+         nb::arg("targets").none(), nb::arg("sphere_centres"), nb::arg("sphere_radii"),
+         nb::arg("capsule_a"), nb::arg("capsule_axis"), nb::arg("capsule_inv_l2"),
+         nb::arg("capsule_radii"), nb::arg("capsule_perp"), nb::arg("box_centres"),
+         nb::arg("box_rotations"), nb::arg("box_half_sizes"), nb::arg("human"),
+         nb::arg("task_cols").none(), nb::arg("velocity").none(), nb::arg("speed"),
+         nb::arg("horizon"), nb::arg("turn_lo").none(), nb::arg("turn_hi").none(),
+         nb::arg("check_chord"))
     .def("clearance", &Strip::clearance, nb::arg("Q"), nb::arg("start").none(),
          nb::arg("speed"), nb::arg("horizon"), nb::arg("d_cap"), nb::arg("sphere_centres"),
          nb::arg("sphere_radii"), nb::arg("capsule_a"), nb::arg("capsule_axis"),

@@ -4,6 +4,8 @@ random configurations and obstacles of every kind (spheres, capsules, boxes, peo
 
 from __future__ import annotations
 
+import functools
+
 import mujoco
 import numpy as np
 import pytest
@@ -21,9 +23,10 @@ pytestmark = [pytest.mark.compiled,
 TOL = dict(rtol=1e-12, atol=1e-12)
 
 
+@functools.cache
 def _kin(which, backend_name=None):
     """(model, its batched kinematics) of ``which`` loaded with the backend ``backend_name``: the
-    strips made on them follow that backend."""
+    strips made on them follow that backend (made once per session: strips only read them)."""
     if which == "platform":
         model = robots.stanford_platform(backend=backend_name)
         mj = mujoco.MjModel.from_xml_path(str(model.mjcf_path))
@@ -268,3 +271,76 @@ def test_obstacle_avoidance_behaviour_kernel_equals_reference(robot, d0_human):
         np.testing.assert_allclose([Vf, df], [Vr, dr], rtol=1e-11, atol=1e-12)
         active += bool(np.any(gr))
     assert active >= 15  # the obstacles really act
+
+
+def _bent_run(*strips, updates=70):
+    """``updates`` whole updates of the strips against a sphere crossing them (its velocity
+    sensed, m/s, so a strip meets it where it will be) and a person standing aside, the robot
+    advancing along each strip as the executor moves it; yields their statuses after each."""
+    for t in range(updates):
+        y = -1.0 + 0.025 * t
+        obs = Obstacles(sphere_centres=[[0.1, y, 0.5]], sphere_radii=[0.3],
+                        capsule_a=[[0.8, -1.1, 0.0]], capsule_b=[[0.8, -1.1, 1.6]],
+                        capsule_radii=[0.2], human=[False, True],
+                        velocity=[[0.0, 1.25, 0.0], [0.0, 0.0, 0.0]])
+        yield [s.update(obs) for s in strips]
+        for s in strips:
+            s.advance_start(0.3)
+            if t % 15 == 14:
+                s.drop_first()
+
+
+def test_whole_compiled_update_equals_numpy_reference():
+    """The whole update as one kernel call (compiled.update_strip: evaluation, straightening
+    towards the chord with the shortcut's check, failures, insertion and removal) against the
+    numpy reference on a transport strip bent by a crossing obstacle that then leaves: the same
+    configurations, rest lengths, targets and status after every update, to ~1e-12. A reference
+    with the straightening perturbed by 1e-6 parts leaves that tolerance: the comparison sees
+    the straightening."""
+    from dataclasses import replace
+
+    model, kin = _kin("platform", "compiled")
+    ref_kin = _kin("platform", "reference")[1]
+    arm = [f"joint{i}" for i in range(1, 7)]
+    q0 = np.r_[-1.6, 0.0, 0.0, robots.PUMA_POSTURES["qn"]]
+    q1 = np.r_[1.6, 0.0, 0.0, robots.PUMA_POSTURES["qn"]]
+    active = np.zeros(model.nv, bool)
+    active[:3] = True
+    params = StripParams(predict=0.5, straighten=0.3, shortcut_margin=0.25, k_c=55.0,
+                         max_step=0.02, spacing=0.2)
+    kw = dict(task=JointTask(model, arm), active=active)
+    fast, ref = _pair(kin, ref_kin, np.array([q0, q1]), params, **kw)
+    off = ElasticStrip(ref_kin, np.array([q0, q1]), replace(params, straighten=0.3 * (1 + 1e-6)),
+                       **kw)
+    for s in (fast, ref, off):
+        s.speed = 0.4
+    checks = {"free": 0, "blocked": 0}
+    chord_free = ref._chord_free
+
+    def counted(obs):  # the reference's shortcut checks, counted
+        free = chord_free(obs)
+        checks["free" if free else "blocked"] += 1
+        return free
+
+    ref._chord_free = counted
+    events, bend, worst_off = 0, 0.0, 0.0
+    for sa, sb, _ in _bent_run(fast, ref, off):
+        assert (sa.failure, sa.n, sa.inserted, sa.removed, sa.gaps, sa.pairs, sa.message,
+                sa.ahead) == (sb.failure, sb.n, sb.inserted, sb.removed, sb.gaps, sb.pairs,
+                              sb.message, sb.ahead)
+        for x, y in [(sa.moved, sb.moved), (sa.min_clearance, sb.min_clearance),
+                     (sa.min_clearance_human, sb.min_clearance_human), (sa.length, sb.length)]:
+            assert x == pytest.approx(y, rel=1e-12, abs=1e-12)
+        for x, y in [(fast.Q, ref.Q), (fast.rest, ref.rest), (fast.targets, ref.targets),
+                     (fast.segment_lengths(), ref.segment_lengths())]:
+            np.testing.assert_allclose(x, y, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fast.last_clearance().distance,
+                                   ref.last_clearance().distance, rtol=0, atol=1e-12)
+        events += sa.inserted + sa.removed
+        bend = max(bend, float(np.abs(ref.Q[:, 1]).max()))
+        if off.n == ref.n:
+            worst_off = max(worst_off, float(np.abs(off.Q - ref.Q).max()))
+    # the run bent the strip, changed its structure and checked the shortcut both ways
+    assert bend > 0.1 and events > 0 and checks["free"] > 0 and checks["blocked"] > 0
+    assert worst_off > 1e-9  # the perturbed reference is seen (1000× the tolerance)
+

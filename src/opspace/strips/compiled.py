@@ -28,7 +28,8 @@ if TYPE_CHECKING:
     from opspace.strips.geometry import Obstacles
     from opspace.strips.kinematics import BatchKinematics
 
-__all__ = ["enabled", "KernelParams", "StripUpdate", "strip_kernel", "evaluate", "clearance"]
+__all__ = ["enabled", "KernelParams", "StripUpdate", "WholeUpdate", "strip_kernel",
+           "configure_update", "evaluate", "update_strip", "clearance"]
 
 
 @dataclass(frozen=True)
@@ -95,6 +96,46 @@ class StripUpdate(NamedTuple):
     moved: float
 
 
+class WholeUpdate(NamedTuple):
+    """What ``k.update_strip`` returns, by name: a whole strip update (n configurations before
+    it, P control points). Q, rest, targets: the strip's next configurations (n', nq), rest
+    lengths (n'−1, P) and task targets (None without a task) — new arrays when configurations
+    were inserted or removed, else ``rest`` and ``targets`` are the ones given (``rest[0]``
+    updated in place); distance, force, potential, human, human_distance, pairs: the
+    clearance of the configurations as evaluated (:class:`~opspace.strips.clearance.StripClearance`);
+    gaps (n−1, P), in_collision (n,), broken (n−1,) the tunnel; seg (n−1,) the segments'
+    largest control-point displacements (m); min_clearance, min_clearance_human, length (m);
+    n_broken; moved the largest change of a coordinate (m or rad); collision: a configuration
+    in collision somewhere; failure 0, 1 ("collision") or 2 ("tunnel_broken"); inserted,
+    removed: configurations; chord_checked, chord_free: the shortcut's chord was checked, and
+    found free."""
+
+    Q: np.ndarray
+    rest: np.ndarray
+    targets: np.ndarray | None
+    distance: np.ndarray
+    force: np.ndarray
+    potential: np.ndarray
+    human: np.ndarray
+    human_distance: np.ndarray
+    pairs: int
+    gaps: np.ndarray
+    in_collision: np.ndarray
+    broken: np.ndarray
+    seg: np.ndarray
+    min_clearance: float
+    min_clearance_human: float
+    length: float
+    n_broken: int
+    moved: float
+    collision: bool
+    failure: int
+    inserted: int
+    removed: int
+    chord_checked: bool
+    chord_free: bool
+
+
 def enabled() -> bool:
     """True when ``opspace._strips`` is built and the default backend is compiled."""
     return backend.strips_kernel() is not None
@@ -122,6 +163,33 @@ def strip_kernel(kin: BatchKinematics, params: KernelParams, Winv, max_step,
                 np.asarray(Winv, float), np.asarray(max_step, float), float(c_posture),
                 q_posture, posture_mask)
     return k
+
+
+def configure_update(k, straighten: float, shortcut_margin: float, max_configs: int,
+                     horizon: float, active) -> None:
+    """The constants of :func:`update_strip` (the :class:`~opspace.strips.strip.StripParams`
+    fields of these names; ``straighten`` 0 when the strip does not straighten; ``active`` (nv,)
+    bool, the coordinates the strip may change)."""
+    k.configure_update(float(straighten), float(shortcut_margin), int(max_configs),
+                       float(horizon), np.asarray(active, dtype=bool))
+
+
+def update_strip(k, Q: np.ndarray, rest: np.ndarray, targets, o: Obstacles, task_cols=None,
+                 velocity=None, speed: float = 0.0, horizon: float = 0.0,
+                 check_chord: bool = True) -> WholeUpdate:
+    """``k.update_strip``: a whole :meth:`ElasticStrip.update
+    <opspace.strips.strip.ElasticStrip.update>` after its first (:class:`WholeUpdate`) — the
+    evaluation of :func:`evaluate` (same arguments), then the straightening towards the chord
+    (with the shortcut's chord checked when ``check_chord``), the failures "collision" and
+    "tunnel_broken", and the insertion or removal of configurations."""
+    try:
+        return WholeUpdate(*k.update_strip(
+            Q, rest, targets, o.sphere_centres, o.sphere_radii, o.capsule_a, o.capsule_axis,
+            o.capsule_inv_l2, o.capsule_radii, o.capsule_perp, o.box_centres, o.box_rotations,
+            o.box_half_sizes, o.human, task_cols, velocity, speed, horizon, o.turn_lo, o.turn_hi,
+            check_chord))
+    except ValueError as e:  # shapes or non-finite configurations: the reference's error type
+        raise StateError(str(e)) from None
 
 
 def evaluate(k, Q: np.ndarray, rest: np.ndarray, o: Obstacles, task_cols=None,

@@ -450,6 +450,10 @@ class ElasticStrip:
         self._kernel = compiled.strip_kernel(
             kin, self.params, self.Winv, self.max_step, self.params.step * self.params.k_posture,
             None if mask is None else np.where(mask, self.q_posture, 0.0), mask)
+        if self._kernel is not None:  # the whole update (update_strip); no FrameTask there
+            compiled.configure_update(self._kernel, self.params.straighten,
+                                      self.params.shortcut_margin, self.params.max_configs,
+                                      self.params.horizon, self.active)
         self.reset(plan)
 
     # ------------------------------------------------------------------ state
@@ -647,8 +651,14 @@ class ElasticStrip:
         return ev if self.task is None else self._project(ev)
 
     def update(self, obstacles: Obstacles) -> StripStatus:
-        """One strip update against the obstacles as perceived now (see the module doc)."""
+        """One strip update against the obstacles as perceived now (see the module doc). After
+        the first (which checks the plan as given), with the kernel on and no
+        :class:`FrameTask`, the whole update is one compiled call (:meth:`_update_compiled`);
+        what follows here is its reference."""
         t0 = time.perf_counter()
+        if self._kernel is not None and self.initial_checked \
+                and not isinstance(self.task, FrameTask):
+            return self._update_compiled(obstacles, t0)
         p = self.params
         n = self.n
         ev = self.evaluate(obstacles)
@@ -676,9 +686,7 @@ class ElasticStrip:
         if ev.collision:
             along = np.concatenate([[0.0], np.cumsum(seg)])
             near = along <= p.horizon
-            j = int(np.flatnonzero(tun.in_collision)[0])
-            msg = (f"configuration {j} of {n} ({along[j]:.2f} m ahead) is "
-                   f"{cl.distance[j].min():.3f} m from an obstacle (< d_min): the tunnel is closed")
+            msg = self._collision_message(tun, cl, along)
             if np.any(tun.in_collision & near):
                 status.failure = "collision"
                 status.message = msg
@@ -692,10 +700,8 @@ class ElasticStrip:
             idx = np.flatnonzero(ev.need)
             if room < idx.size:
                 if np.any(tun.broken & near[:-1]) and room <= 0:
-                    j = int(np.flatnonzero(tun.broken)[0])
                     status.failure = "tunnel_broken"
-                    status.message = (f"gap of {tun.gaps[j].max():.3f} m between configurations "
-                                      f"{j} and {j + 1} and no room for more configurations")
+                    status.message = self._gap_message(tun)
                     return self._finish(status, t0, st, cl, tun)
                 idx = idx[:max(room, 0)]
             if idx.size:
@@ -713,7 +719,62 @@ class ElasticStrip:
                 self._seg = None
                 self._remove(j)
                 status.removed = 1
-        # local minimum: held against an obstacle without moving, or an over-long detour
+        self._progress(status)
+        return self._finish(status, t0, st, cl, tun)
+
+    def _update_compiled(self, obstacles: Obstacles, t0: float) -> StripStatus:
+        """:meth:`update` after the first as one call of the kernel (:func:`compiled.update_strip
+        <opspace.strips.compiled.update_strip>`: evaluation, :meth:`_straighten`, the failures,
+        :meth:`_insert` / :meth:`_remove`); here only its status and messages."""
+        p = self.params
+        n = self.n
+        pred = self._predicting(obstacles)
+        joint = self.task is not None
+        u = compiled.update_strip(
+            self._kernel, self.Q, self.rest, self.targets if joint else None, obstacles,
+            self.task.index64 if joint else None, obstacles.velocity if pred else None,
+            self.speed if pred else 0.0, p.predict,
+            check_chord=self.updates >= self._chord_blocked_until)
+        self.Q, self.rest = u.Q, u.rest
+        if joint:
+            self.targets = u.targets
+        if u.chord_checked and not u.chord_free:
+            self._chord_blocked_until = self.updates + CHORD_RECHECK
+        cl = StripClearance(u.distance, u.force, u.potential, u.human, u.human_distance, u.pairs)
+        tun = Tunnel(u.gaps, u.broken, u.in_collision, not u.collision and u.n_broken == 0)
+        status = StripStatus(n=n, pairs=u.pairs, min_clearance=u.min_clearance,
+                             min_clearance_human=u.min_clearance_human, length=u.length,
+                             gaps=u.n_broken, moved=u.moved, inserted=u.inserted,
+                             removed=u.removed)
+        self._seg = None if u.inserted or u.removed else u.seg
+        if u.collision:
+            msg = self._collision_message(tun, cl, np.concatenate([[0.0], np.cumsum(u.seg)]))
+            if u.failure == 1:
+                status.failure, status.message = "collision", msg
+                return self._finish(status, t0, None, cl, tun)
+            status.ahead = msg
+        if u.failure == 2:
+            status.failure, status.message = "tunnel_broken", self._gap_message(tun)
+            return self._finish(status, t0, None, cl, tun)
+        self._progress(status)
+        return self._finish(status, t0, None, cl, tun)
+
+    def _collision_message(self, tun: Tunnel, cl: StripClearance, along) -> str:
+        """The first configuration in collision, ``along`` (n,) m from the robot."""
+        j = int(np.flatnonzero(tun.in_collision)[0])
+        return (f"configuration {j} of {tun.in_collision.size} ({along[j]:.2f} m ahead) is "
+                f"{cl.distance[j].min():.3f} m from an obstacle (< d_min): the tunnel is closed")
+
+    @staticmethod
+    def _gap_message(tun: Tunnel) -> str:
+        j = int(np.flatnonzero(tun.broken)[0])
+        return (f"gap of {tun.gaps[j].max():.3f} m between configurations {j} and {j + 1} and "
+                f"no room for more configurations")
+
+    def _progress(self, status: StripStatus) -> None:
+        """The local minimum (a failure of ``status``): held against an obstacle without moving
+        (``stall_updates`` in a row), or a detour over ``max_length_ratio``."""
+        p = self.params
         if status.length > p.max_length_ratio * max(self.straight, 1e-6) and self.straight > 0.05:
             status.failure = "local_minimum"
             status.message = (f"detour {status.length:.2f} m > {p.max_length_ratio}× the straight "
@@ -726,7 +787,6 @@ class ElasticStrip:
                                   f"for {self._stall} updates")
         else:
             self._stall = 0
-        return self._finish(status, t0, st, cl, tun)
 
     def _straighten(self, ev: StripEvaluation, obstacles: Obstacles) -> float:
         """Move the configurations out of every influence zone (no repulsion on any of their
