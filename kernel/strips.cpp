@@ -7,7 +7,9 @@
 // tunnel check (check_tunnel), internal contraction forces (internal_forces), Jᵀ F by wrench
 // accumulation (BatchKinematics.generalized_force) and the configuration change
 // Δq = clip(α W⁻¹ Σ Jᵀ F − α k_posture (q − q_posture)). Same formulas in the same order; the numpy
-// code stays the reference (tests/test_strips_kernel.py compares the two). Python side:
+// code stays the reference (tests/test_strips_kernel.py compares the two). update_strip is a
+// whole ElasticStrip.update after the first: the evaluation, then _straighten (chord_targets,
+// the shortcut's is_free check), the failures and _insert / _remove. Python side:
 // src/opspace/strips/compiled.py.
 //
 // The kinematic tree is passed as arrays (the constants of BatchKinematics, read from the

@@ -5,7 +5,12 @@ control points, broad-phase clearance and repulsion against every obstacle (sphe
 robots' hulls among them —, capsules, boxes), the tunnel check, the internal contraction forces,
 ``Σ_i J_iᵀ F_i`` and the clamped configuration change ``Δq`` — the numpy reference
 :meth:`ElasticStrip._evaluate_numpy <opspace.strips.strip.ElasticStrip>` transcribed, same formulas
-in the same order (``tests/test_strips_kernel.py`` compares the two to ~1e-12).
+in the same order (``tests/test_strips_kernel.py`` compares the two to ~1e-12). After a strip's
+first update (which checks the plan as given), :func:`update_strip` is the whole
+:meth:`ElasticStrip.update <opspace.strips.strip.ElasticStrip.update>` in that one call: the
+evaluation, the straightening towards the chord (``_straighten``, with the shortcut's check of
+``_chord_free``), the failures and the insertion or removal of configurations — Python keeps
+only the status and its messages (compared update by update with the reference, same test).
 
 The kernel gets the kinematic tree as the constant arrays of :class:`BatchKinematics` (read from
 the controller's Pinocchio model): no Pinocchio object crosses to nanobind, and both agree exactly.
