@@ -5,7 +5,12 @@ control points, broad-phase clearance and repulsion against every obstacle (sphe
 robots' hulls among them —, capsules, boxes), the tunnel check, the internal contraction forces,
 ``Σ_i J_iᵀ F_i`` and the clamped configuration change ``Δq`` — the numpy reference
 :meth:`ElasticStrip._evaluate_numpy <opspace.strips.strip.ElasticStrip>` transcribed, same formulas
-in the same order (``tests/test_strips_kernel.py`` compares the two to ~1e-12).
+in the same order (``tests/test_strips_kernel.py`` compares the two to ~1e-12). After a strip's
+first update (which checks the plan as given), :func:`update_strip` is the whole
+:meth:`ElasticStrip.update <opspace.strips.strip.ElasticStrip.update>` in that one call: the
+evaluation, the straightening towards the chord (``_straighten``, with the shortcut's check of
+``_chord_free``), the failures and the insertion or removal of configurations — Python keeps
+only the status and its messages (compared update by update with the reference, same test).
 
 The kernel gets the kinematic tree as the constant arrays of :class:`BatchKinematics` (read from
 the controller's Pinocchio model): no Pinocchio object crosses to nanobind, and both agree exactly.
@@ -28,7 +33,8 @@ if TYPE_CHECKING:
     from opspace.strips.geometry import Obstacles
     from opspace.strips.kinematics import BatchKinematics
 
-__all__ = ["enabled", "KernelParams", "StripUpdate", "strip_kernel", "evaluate", "clearance"]
+__all__ = ["enabled", "KernelParams", "StripUpdate", "WholeUpdate", "strip_kernel",
+           "configure_update", "evaluate", "update_strip", "clearance"]
 
 
 @dataclass(frozen=True)
@@ -95,6 +101,46 @@ class StripUpdate(NamedTuple):
     moved: float
 
 
+class WholeUpdate(NamedTuple):
+    """What ``k.update_strip`` returns, by name: a whole strip update (n configurations before
+    it, P control points). Q, rest, targets: the strip's next configurations (n', nq), rest
+    lengths (n'−1, P) and task targets (None without a task) — new arrays when configurations
+    were inserted or removed, else ``rest`` and ``targets`` are the ones given (``rest[0]``
+    updated in place); distance, force, potential, human, human_distance, pairs: the
+    clearance of the configurations as evaluated (:class:`~opspace.strips.clearance.StripClearance`);
+    gaps (n−1, P), in_collision (n,), broken (n−1,) the tunnel; seg (n−1,) the segments'
+    largest control-point displacements (m); min_clearance, min_clearance_human, length (m);
+    n_broken; moved the largest change of a coordinate (m or rad); collision: a configuration
+    in collision somewhere; failure 0, 1 ("collision") or 2 ("tunnel_broken"); inserted,
+    removed: configurations; chord_checked, chord_free: the shortcut's chord was checked, and
+    found free."""
+
+    Q: np.ndarray
+    rest: np.ndarray
+    targets: np.ndarray | None
+    distance: np.ndarray
+    force: np.ndarray
+    potential: np.ndarray
+    human: np.ndarray
+    human_distance: np.ndarray
+    pairs: int
+    gaps: np.ndarray
+    in_collision: np.ndarray
+    broken: np.ndarray
+    seg: np.ndarray
+    min_clearance: float
+    min_clearance_human: float
+    length: float
+    n_broken: int
+    moved: float
+    collision: bool
+    failure: int
+    inserted: int
+    removed: int
+    chord_checked: bool
+    chord_free: bool
+
+
 def enabled() -> bool:
     """True when ``opspace._strips`` is built and the default backend is compiled."""
     return backend.strips_kernel() is not None
@@ -122,6 +168,33 @@ def strip_kernel(kin: BatchKinematics, params: KernelParams, Winv, max_step,
                 np.asarray(Winv, float), np.asarray(max_step, float), float(c_posture),
                 q_posture, posture_mask)
     return k
+
+
+def configure_update(k, straighten: float, shortcut_margin: float, max_configs: int,
+                     horizon: float, active) -> None:
+    """The constants of :func:`update_strip` (the :class:`~opspace.strips.strip.StripParams`
+    fields of these names; ``straighten`` 0 when the strip does not straighten; ``active`` (nv,)
+    bool, the coordinates the strip may change)."""
+    k.configure_update(float(straighten), float(shortcut_margin), int(max_configs),
+                       float(horizon), np.asarray(active, dtype=bool))
+
+
+def update_strip(k, Q: np.ndarray, rest: np.ndarray, targets, o: Obstacles, task_cols=None,
+                 velocity=None, speed: float = 0.0, horizon: float = 0.0,
+                 check_chord: bool = True) -> WholeUpdate:
+    """``k.update_strip``: a whole :meth:`ElasticStrip.update
+    <opspace.strips.strip.ElasticStrip.update>` after its first (:class:`WholeUpdate`) — the
+    evaluation of :func:`evaluate` (same arguments), then the straightening towards the chord
+    (with the shortcut's chord checked when ``check_chord``), the failures "collision" and
+    "tunnel_broken", and the insertion or removal of configurations."""
+    try:
+        return WholeUpdate(*k.update_strip(
+            Q, rest, targets, o.sphere_centres, o.sphere_radii, o.capsule_a, o.capsule_axis,
+            o.capsule_inv_l2, o.capsule_radii, o.capsule_perp, o.box_centres, o.box_rotations,
+            o.box_half_sizes, o.human, task_cols, velocity, speed, horizon, o.turn_lo, o.turn_hi,
+            check_chord))
+    except ValueError as e:  # shapes or non-finite configurations: the reference's error type
+        raise StateError(str(e)) from None
 
 
 def evaluate(k, Q: np.ndarray, rest: np.ndarray, o: Obstacles, task_cols=None,
