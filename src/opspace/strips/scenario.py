@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import bisect
 import json
+import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -389,10 +390,19 @@ class AvoidanceSession:
 
         self.duration = float(duration or spec.duration)
         self.steps = int(round(self.duration / plant.dt))
+        # the log's CHANNELS: step i writes its sample into row i in place (_log_step); without
+        # a log, into one row, overwritten (the latest sample, :attr:`last`)
         self.rec = Recorder(plant, self.steps) if record else None
+        shapes = [(name, (model.nv,) if shape == "nv" else shape) for name, shape in CHANNELS]
         if self.rec is not None:
-            for name, shape in CHANNELS:
-                self.rec.channel(name, (model.nv,) if shape == "nv" else shape)
+            for name, shape in shapes:
+                self.rec.channel(name, shape)
+            self._log = {name: self.rec.arrays[name] for name, _ in shapes}
+        else:
+            self._log = {name: np.zeros((1, *shape)) for name, shape in shapes}
+        self._rows = len(self._log["tau"])
+        if not self.modify:  # the channels that keep one value (the others: written each step)
+            self._log["strip_clearance"][:] = np.nan
         self.i = 0
         self.snapshots: list[np.ndarray] = []
         self.snap_every = max(1, int(round(self.duration / 6 / plant.dt)))
@@ -405,7 +415,6 @@ class AvoidanceSession:
                         model.frame_pose(np.r_[spec.goal, Q_ARM], "ee")[0])
         # the potential-field baseline: base displaced to the balance of attraction and repulsion
         self.K_att = 2.0 * params.k_r / max(kin.P, 1)
-        self.last: dict = {}
 
     # ---------------------------------------------------------------- the world
     def _perceive(self):
@@ -482,7 +491,7 @@ class AvoidanceSession:
     # ---------------------------------------------------------------- one servo period
     def step(self) -> None:
         """One servo period: world, strip, controller, record, ``plant.step()``."""
-        plant, ex, kin, model, i = self.plant, self.executor, self.kin, self.model, self.i
+        plant, ex, kin, i = self.plant, self.executor, self.kin, self.i
         t = plant.time
         self._move_world(t)
         if self.p2 is not None:
@@ -523,7 +532,8 @@ class AvoidanceSession:
         else:
             self.base_task.set_target(q_ref[:3], qd_ref[:3])
         tau_ctl = self.ctl.compute(q, v)
-        base_err = float(np.linalg.norm(q[:2] - q_ref[:2]))  # m
+        e = q[:2] - q_ref[:2]
+        base_err = math.sqrt(e @ e)  # m
         rf = self.reflexes  # a protective stop holds the executor and resumes once clear
         if rf.stopped and rf.resume_when_clear(t, v, base_err):
             ex.resume()
@@ -539,25 +549,49 @@ class AvoidanceSession:
             self.clear_now = self.monitor.distance(d)
         if self.rec is not None and i % self.snap_every == 0 and self.modify:
             self.snapshots.append(self.strip.Q.copy())
-        st = ex.status
         if self.reached_t is None and ex.state == "done":
             self.reached_t = t
-        self.last = dict(
-            base_xy=q[:2], ref_xy=q_ref[:2], clearance=self.clear_now,
-            strip_clearance=st.min_clearance if self.modify else np.nan,
-            speed=ex.v, speed_scale=ex.scale, state=STATES[ex.state], strip_n=self.strip.n,
-            human_distance=min(ex.human_distance, 5.0),
-            arm_dev=float(np.abs(q[3:9] - Q_ARM).max()),
-            contact=self.monitor.contacts(d), tau=tau,
-            base_err=base_err,
-            ee_line_dev=_line_dev(model, q, self.ee_line) if self.manip else 0.0)
-        if self.rec is not None:
-            self.rec.record(**self.last)
+        self._log_step(q, q_ref, tau, base_err)
         plant.step()
         self.i += 1
 
+    def _log_step(self, q, q_ref, tau, base_err: float) -> None:
+        """This step's sample of the :data:`CHANNELS`, written into its row of the log (no log:
+        the one row, overwritten) with the plant's state (``Recorder.record``). A full log
+        records no more (as ``Recorder.record``)."""
+        r = 0 if self.rec is None else self.i
+        if r >= self._rows:
+            return
+        log, ex = self._log, self.executor
+        log["base_xy"][r] = q[:2]
+        log["ref_xy"][r] = q_ref[:2]
+        log["clearance"][r] = self.clear_now
+        if self.modify:
+            log["strip_clearance"][r] = ex.status.min_clearance
+        log["speed"][r] = ex.v
+        log["speed_scale"][r] = ex.scale
+        log["state"][r] = STATES[ex.state]
+        log["strip_n"][r] = self.strip.n
+        log["human_distance"][r] = min(ex.human_distance, 5.0)
+        log["arm_dev"][r] = np.abs(q[3:9] - Q_ARM).max()
+        log["contact"][r] = self.monitor.contacts(self.plant.data)
+        log["tau"][r] = tau
+        log["base_err"][r] = base_err
+        if self.manip:
+            log["ee_line_dev"][r] = _line_dev(self.model, q, self.ee_line)
+        if self.rec is not None:
+            self.rec.record()
+
+    @property
+    def last(self) -> dict:
+        """The latest sample: channel → value ({} before the first step); without a log, copies
+        (the one row is overwritten by the next step)."""
+        if self.rec is not None:
+            return self.rec.sample(self._log)
+        return {k: a[0].copy() for k, a in self._log.items()} if self.i else {}
+
     def record(self) -> dict:
-        return self.last if self.rec is None else self.rec.sample(self.last)
+        return self.last
 
     def _potential_field(self, q_ref) -> None:
         obs = self.obstacles
