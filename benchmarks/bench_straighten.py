@@ -52,7 +52,7 @@ def run(spec, straight_at: float | None = None) -> tuple[dict, dict]:
             ex.seg = strip.segment_lengths()
             ex.update_every = 10**9
         s.step()
-    return s.metrics(), s.rec.log()
+    return s.metrics(), s.log()
 
 
 def trial(spec, d0: float) -> dict:

@@ -558,12 +558,14 @@ class AvoidanceSession:
     def _log_step(self, q, q_ref, tau, base_err: float) -> None:
         """This step's sample of the :data:`CHANNELS`, written into its row of the log (no log:
         the one row, overwritten) with the plant's state (``Recorder.record``). A full log
-        records no more (as ``Recorder.record``)."""
+        records no more (as ``Recorder.record``). The :data:`DERIVED` channels follow from the
+        logged states: :meth:`log` fills them in whole arrays."""
         r = 0 if self.rec is None else self.i
         if r >= self._rows:
             return
         log, ex = self._log, self.executor
-        log["base_xy"][r] = q[:2]
+        if self.rec is None:  # (with a log: from its plant states, by log())
+            self._derive(q, r)
         log["ref_xy"][r] = q_ref[:2]
         log["clearance"][r] = self.clear_now
         if self.modify:
@@ -573,7 +575,6 @@ class AvoidanceSession:
         log["state"][r] = STATES[ex.state]
         log["strip_n"][r] = self.strip.n
         log["human_distance"][r] = min(ex.human_distance, 5.0)
-        log["arm_dev"][r] = np.abs(q[3:9] - Q_ARM).max()
         log["contact"][r] = self.monitor.contacts(self.plant.data)
         log["tau"][r] = tau
         log["base_err"][r] = base_err
@@ -582,13 +583,31 @@ class AvoidanceSession:
         if self.rec is not None:
             self.rec.record()
 
+    def _derive(self, q, rows) -> None:
+        """The :data:`DERIVED` channels of the robot's configurations ``q`` (n, nq) into the log's
+        ``rows``: ``base_xy`` (m) and ``arm_dev`` = max_j |q_arm,j − q_arm,nominal,j| (rad)."""
+        self._log["base_xy"][rows] = q[..., :2]
+        self._log["arm_dev"][rows] = np.abs(q[..., 3:9] - Q_ARM).max(axis=-1)
+
+    def log(self) -> dict[str, np.ndarray]:
+        """The recorded log (``Recorder.log``) with its :data:`DERIVED` channels filled in from
+        the logged plant states (in ``rec.arrays`` too, so that they are saved)."""
+        rec = self.rec
+        if rec is None:
+            raise StateError("no per-step log: build the session with record=True")
+        self._derive(rec.arrays["qpos"][:rec.n][:, self.port.qadr], slice(0, rec.n))
+        return rec.log()
+
     @property
     def last(self) -> dict:
         """The latest sample: channel → value ({} before the first step); without a log, copies
         (the one row is overwritten by the next step)."""
-        if self.rec is not None:
-            return self.rec.sample(self._log)
-        return {k: a[0].copy() for k, a in self._log.items()} if self.i else {}
+        rec = self.rec
+        if rec is None:
+            return {k: a[0].copy() for k, a in self._log.items()} if self.i else {}
+        if rec.n:
+            self._derive(rec.arrays["qpos"][rec.n - 1, self.port.qadr], rec.n - 1)
+        return rec.sample(self._log)
 
     def record(self) -> dict:
         return self.last
@@ -611,11 +630,11 @@ class AvoidanceSession:
     def metrics(self) -> dict:
         if self.rec is None:
             raise StateError("metrics need the per-step log: build the session with record=True")
-        m = _metrics(self.rec.log(), self.spec, self.executor, self.update_ms, self.reached_t,
+        m = _metrics(self.log(), self.spec, self.executor, self.update_ms, self.reached_t,
                      self.params, self.monitor, self.plant.data)
         m.update(self.reflexes.metrics())
         if self.spec.people:
-            log, qadr = self.rec.log(), self.port.qadr
+            log, qadr = self.log(), self.port.qadr
             m.update(person_contact_metrics(
                 log, self.plant.dt, [self.movers[p.name][0] for p in self.spec.people],
                 points=lambda rows: self.kin.points(log["qpos"][rows][:, qadr]),
@@ -644,7 +663,7 @@ class AvoidanceSession:
         rec.arrays["hull_centres"] = hull.local_centres  # (P, 3) m, in that body's frame
         rec.arrays["hull_radii"] = hull.radii  # (P,) m
         rec.arrays["strip_qpos_adr"] = self.port.qadr  # where a strip configuration goes in qpos
-        plots = _plots(rec.log(), spec, snaps, self.plan_xy, params, self.modify)
+        plots = _plots(self.log(), spec, snaps, self.plan_xy, params, self.modify)
         if self.update_ms and cfg.report:
             _timing_plot(out, np.asarray(self.update_ms))
         events = [{"time_s": round(e.time, 4), "kind": e.kind, "message": e.message}
@@ -665,6 +684,8 @@ CHANNELS = [("base_xy", (2,)), ("ref_xy", (2,)), ("clearance", ()), ("strip_clea
             ("speed", ()), ("speed_scale", ()), ("state", ()), ("strip_n", ()),
             ("human_distance", ()), ("arm_dev", ()), ("contact", ()), ("tau", "nv"),
             ("base_err", ()), ("ee_line_dev", ())]
+#: the channels that follow from the logged plant states (:meth:`AvoidanceSession.log`)
+DERIVED = ("base_xy", "arm_dev")
 
 
 def run_avoidance(cfg: RunConfig, spec: AvoidSpec, method: str = "strip", *,
