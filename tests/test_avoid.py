@@ -146,7 +146,7 @@ def test_a_protective_stop_resumes_once_clear():
     ev = {e.kind: e.time for e in s.reflexes.events if e.kind != "torque_rate_limited"}
     assert list(ev) == ["velocity_limit", "resumed"]
     assert [e.kind for e in s.executor.log.events] == ["protective_stop", "resumed"]
-    log = s.rec.log()
+    log = s.log()  # (with the channels derived from the plant states)
     t, qvel = log["time"], log["qvel"][:, s.port.vadr]
     rest = (t > ev["resumed"] - REST_TIME + 1e-9) & (t < ev["resumed"] - 1e-9)
     assert np.abs(qvel[rest]).max() <= REST_SPEED  # it resumed from rest
