@@ -156,6 +156,31 @@ def test_a_protective_stop_resumes_once_clear():
     assert s.metrics()["protective_stop"] is False and log["contact"].max() == 0
 
 
+def test_the_log_is_the_live_sample_step_by_step():
+    """The per-step sample a live session (no log) computes from the robot it sees is, step by
+    step, the row of the recorded log — its derived channels (base position, arm posture
+    deviation) filled in afterwards from the logged plant states, in whole arrays."""
+    from opspace.recipes import Q_ARM
+    from opspace.scenarios import avoid
+    from opspace.strips.scenario import CHANNELS, AvoidanceSession
+
+    spec = avoid.spec(0)
+    rec, live = (AvoidanceSession(spec, duration=0.06, record=r) for r in (True, False))
+    rows = []
+    for _ in range(rec.steps):
+        q = live.port.q()
+        rec.step()
+        live.step()
+        rows.append((live.last, q))
+    log = rec.log()
+    assert sorted(live.last) == sorted(name for name, _ in CHANNELS)
+    for i, (sample, q) in enumerate(rows):
+        assert sample["arm_dev"] == np.abs(q[3:9] - Q_ARM).max()  # the robot it saw then
+        np.testing.assert_array_equal(sample["base_xy"], q[:2])
+        for k, v in sample.items():
+            np.testing.assert_array_equal(log[k][i], v, err_msg=f"{k} at step {i}")
+
+
 def test_rates_must_divide_the_servo_rate():
     from opspace.strips.scenario import Rates
 
