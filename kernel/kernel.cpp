@@ -29,9 +29,9 @@
 #include <pinocchio/parsers/urdf.hpp>
 
 #include <pinocchio/algorithm/cholesky.hpp>
-#include <pinocchio/algorithm/compute-all-terms.hpp>
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
+#include <pinocchio/multibody/visitor.hpp>
 #include <pinocchio/spatial/explog.hpp>
 
 #include <Eigen/Cholesky>
@@ -336,6 +336,97 @@ struct KernelModel
     return names;
   }
 };
+
+// ------------------------------------------------------------------------ the state update
+// The terms of pinocchio::computeAllTerms that the cycle reads, computed as it computes them
+// (its CATForwardStep / CATBackwardStep, same operations in the same order, so A, b + g, J,
+// oMi, v, a are bit-identical), without what nothing here reads: the centroidal momentum
+// matrix and its derivative (Ag's angular correction, dAg, dJ, doYcrb, hg, dhg), the centre of
+// mass (com, vcom, Jcom) and the mechanical energy.
+//
+// Forward pass, joint i with parent λ(i): ⁱMᵢ = placement · M_joint(q), ᵒMᵢ = ᵒM_λ · ⁱMᵢ,
+// vᵢ = ⁱX_λ v_λ + S q̇ᵢ, J(:, i) = ᵒMᵢ S (world axes), ᵒYᵢ = ᵒMᵢ · Iᵢ (world inertia),
+// aᵢ = ⁱX_λ a_λ + c + vᵢ × S q̇ᵢ (q̈ = 0, no gravity: J̇ q̇ of any frame of body i),
+// fᵢ = Iᵢ a_gf,ᵢ + vᵢ ×* Iᵢ vᵢ (a_gf with −g at the root: the body's force at q̈ = 0).
+namespace {
+
+struct StateForward : pin::fusion::JointUnaryVisitorBase<StateForward>
+{
+  typedef boost::fusion::vector<const pin::Model &, pin::Data &, const Vec &, const Vec &>
+    ArgsType;
+
+  template<typename JointModel>
+  static void algo(const pin::JointModelBase<JointModel> & jmodel,
+                   pin::JointDataBase<typename JointModel::JointDataDerived> & jdata,
+                   const pin::Model & model, pin::Data & data, const Vec & q, const Vec & v)
+  {
+    typedef typename pin::SizeDepType<JointModel::NV>::template ColsReturn<
+      pin::Data::Matrix6x>::Type ColsBlock;
+    const pin::JointIndex i = jmodel.id(), parent = model.parents[i];
+    jmodel.calc(jdata.derived(), q, v);
+    data.liMi[i] = model.jointPlacements[i] * jdata.M();
+    data.v[i] = jdata.v();
+    if (parent > 0)
+    {
+      data.oMi[i] = data.oMi[parent] * data.liMi[i];
+      data.v[i] += data.liMi[i].actInv(data.v[parent]);
+    }
+    else
+      data.oMi[i] = data.liMi[i];
+    data.oYcrb[i] = data.oMi[i].act(model.inertias[i]);
+    ColsBlock J_cols = jmodel.jointCols(data.J);
+    J_cols = data.oMi[i].act(jdata.S());
+    data.a_gf[i] = data.a[i] = jdata.c() + (data.v[i] ^ jdata.v());
+    if (parent > 0)
+      data.a[i] += data.liMi[i].actInv(data.a[parent]);
+    data.a_gf[i] += data.liMi[i].actInv(data.a_gf[parent]);
+    const pin::Force h = model.inertias[i] * data.v[i];
+    data.f[i] = model.inertias[i] * data.a_gf[i] + data.v[i].cross(h);
+  }
+};
+
+// Backward pass (leaves to root): ᵒYᵢ becomes the composite inertia of the subtree of i,
+// A(i, subtree) = J(:, i)ᵀ ᵒYᵢ J(:, subtree) (the upper triangle), (b + g)ᵢ = Sᵀ fᵢ, and
+// ᵒY_λ += ᵒYᵢ, f_λ += ⁱX_λ* fᵢ.
+struct StateBackward : pin::fusion::JointUnaryVisitorBase<StateBackward>
+{
+  typedef boost::fusion::vector<const pin::Model &, pin::Data &> ArgsType;
+
+  template<typename JointModel>
+  static void algo(const pin::JointModelBase<JointModel> & jmodel,
+                   pin::JointDataBase<typename JointModel::JointDataDerived> & jdata,
+                   const pin::Model & model, pin::Data & data)
+  {
+    typedef typename pin::SizeDepType<JointModel::NV>::template ColsReturn<
+      pin::Data::Matrix6x>::Type ColsBlock;
+    const pin::JointIndex i = jmodel.id(), parent = model.parents[i];
+    ColsBlock J_cols = jmodel.jointCols(data.J);
+    ColsBlock Ag_cols = jmodel.jointCols(data.Ag);
+    pin::motionSet::inertiaAction(data.oYcrb[i], J_cols, Ag_cols);
+    data.M.block(jmodel.idx_v(), jmodel.idx_v(), jmodel.nv(), data.nvSubtree[i]).noalias() =
+      J_cols.transpose() * data.Ag.middleCols(jmodel.idx_v(), data.nvSubtree[i]);
+    jmodel.jointVelocitySelector(data.nle) = jdata.S().transpose() * data.f[i];
+    data.oYcrb[parent] += data.oYcrb[i];
+    data.f[parent] += data.liMi[i].act(data.f[i]);
+  }
+};
+
+// Both passes at (q, v), then the armature on A's diagonal.
+void update_state(const pin::Model & model, pin::Data & data, const Vec & q, const Vec & v)
+{
+  data.v[0].setZero();
+  data.a[0].setZero();
+  data.a_gf[0] = -model.gravity;
+  data.oYcrb[0].setZero();
+  for (pin::JointIndex i = 1; i < (pin::JointIndex)model.njoints; ++i)
+    StateForward::run(model.joints[i], data.joints[i],
+                      StateForward::ArgsType(model, data, q, v));
+  for (pin::JointIndex i = (pin::JointIndex)(model.njoints - 1); i > 0; --i)
+    StateBackward::run(model.joints[i], data.joints[i], StateBackward::ArgsType(model, data));
+  data.M.diagonal() += model.armature;
+}
+
+} // namespace
 
 // ------------------------------------------------------------------------------ the state
 // What a compiled task or behaviour may read: the kernel's quantities at its current (q, v).
@@ -2030,10 +2121,10 @@ private:
   // Everything that depends on (q_, v_).
   void compute()
   {
-    // One pass: A (upper triangle), b + g, world joint Jacobians (data.J), placements (oMi),
-    // composite inertias (oYcrb) and data.a = the spatial accelerations at q̈ = 0 without
-    // gravity, so J̇ q̇ needs no second kinematics pass.
-    pin::computeAllTerms(model_, data_, q_, v_);
+    // One pass each way (update_state): A (upper triangle), b + g, world joint Jacobians
+    // (data.J), placements (oMi), composite inertias (oYcrb) and data.a = the spatial
+    // accelerations at q̈ = 0 without gravity, so J̇ q̇ needs no second kinematics pass.
+    update_state(model_, data_, q_, v_);
     data_.M.triangularView<Eigen::StrictlyLower>() = data_.M.transpose();
     // g = Σ_i S_iᵀ (oYcrb_i (−gravity)): computeGeneralizedGravity without its extra pass.
     const pin::Motion minus_gravity = -model_.gravity;
