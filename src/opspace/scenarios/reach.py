@@ -82,11 +82,11 @@ class ReachSession:
             for name, shape in CHANNELS:
                 self.rec.channel(name, (model.nv,) if shape == "nv" else shape)
         self.target = target
-        if target is None:  # the line sampled once on the servo grid, then held at its end
-            t = np.arange(int(round(MOVE_TIME / plant.dt)) + 1) * plant.dt
-            self._line = self.line(t)
-            self._zero = np.zeros(3)
-            self._k = -1  # the line sample last assigned
+        if target is None:  # the line sampled once on the servo grid, then held at its end:
+            t = np.arange(int(round(MOVE_TIME / plant.dt)) + 1) * plant.dt  # the position
+            self._line = list(zip(*self.line(t), strict=True))  # targets (x_d, ẋ_d, ẍ_d) of
+            self._k = -1  # each period; the line sample last assigned
+            self.task.orientation.set_target(self.R0)  # the orientation held (ω_d = ω̇_d = 0)
         self.last: dict = {}
         self._q = None  # the configuration of the last period
 
@@ -99,12 +99,11 @@ class ReachSession:
     def step(self) -> None:
         plant, task, port = self.plant, self.task, self.port
         if self.target is None:  # the scenario's line, checked once: assigned as it is
-            k = min(int(round(plant.time / plant.dt)), len(self._line[0]) - 1)
-            x_d = self._line[0][k]
+            k = min(int(round(plant.time / plant.dt)), len(self._line) - 1)
             if k != self._k:  # (held at its end after MOVE_TIME: nothing new to assign)
-                task.assign_target(x_d, self.R0, self._line[1][k], self._zero,
-                                   self._line[2][k], self._zero)
+                task.position.assign_target(*self._line[k])
                 self._k = k
+            x_d = self._line[k][0]
         else:
             x_d, xd_d, xdd_d = self.target(plant.time)
             task.set_target(x_d, self.R0, xd_d, None, xdd_d)

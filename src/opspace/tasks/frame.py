@@ -47,6 +47,12 @@ class PositionTask(Task):
         self.xdd_d = np.zeros(3) if xdd_d is None else xdd_d
         self.target_set = True
 
+    def assign_target(self, x_d, xd_d, xdd_d) -> None:
+        """Servo-loop setter: the target (m, m/s, m/s²; world) copied in as it is, without
+        :meth:`set_target`'s checks (float64 3-vectors validated once before the loop)."""
+        self.x_d[...], self.xd_d[...], self.xdd_d[...] = x_d, xd_d, xdd_d
+        self.target_set = True
+
     def hold(self, data: RobotData) -> None:
         if not self.target_set:
             self.set_target(data.frame_pose(self.frame_id(data))[0].copy())
@@ -153,11 +159,10 @@ class PoseTask(Task):
         (m/s, rad/s; m/s², rad/s²) copied in as they are, without :meth:`set_target`'s checks.
         For trajectories validated once before the loop (float64 arrays of the right shapes,
         finite, ``R_d`` rotation matrices)."""
-        pos, ori = self.position, self.orientation
-        for held, value in ((pos.x_d, x_d), (pos.xd_d, xd_d), (pos.xdd_d, xdd_d),
-                            (ori.R_d, R_d), (ori.w_d, w_d), (ori.wd_d, wd_d)):
-            held[...] = value
-        pos.target_set = ori.target_set = True
+        self.position.assign_target(x_d, xd_d, xdd_d)
+        ori = self.orientation
+        ori.R_d[...], ori.w_d[...], ori.wd_d[...] = R_d, w_d, wd_d
+        ori.target_set = True
 
     def compute(self, data: RobotData):
         pos, ori = self.position, self.orientation
