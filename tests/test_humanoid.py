@@ -380,10 +380,11 @@ def test_scenario_runs_and_is_deterministic(tmp_path):
 
 
 def test_fast_setters_equal_the_checked_ones_and_the_plan_is_checked(model):
-    """``assign_target`` / ``assign_point`` (unchecked, for plans checked once) give the same
-    command terms as ``set_target``; the plan check rejects non-finite entries and non-rotations."""
+    """``assign_target`` (pose, position) / ``assign_point`` (unchecked, for plans checked once)
+    give the same command terms as ``set_target``; the plan check rejects non-finite entries and
+    non-rotations."""
     from opspace.errors import StateError
-    from opspace.tasks import PoseTask
+    from opspace.tasks import PoseTask, PositionTask
 
     rng = np.random.default_rng(5)
     data = model.create_data().update(random_q(model, rng), rng.uniform(-1, 1, model.nv))
@@ -394,10 +395,13 @@ def test_fast_setters_equal_the_checked_ones_and_the_plan_is_checked(model):
     checked, fast = PoseTask(hm.LEFT_HAND), PoseTask(hm.LEFT_HAND)
     checked.set_target(x[1], R[1], xd[1], w[1], xdd[1], wd[1])
     fast.assign_target(x[1], R[1], xd[1], w[1], xdd[1], wd[1])
+    pos_checked, pos_fast = PositionTask(hm.LEFT_HAND), PositionTask(hm.LEFT_HAND)
+    pos_checked.set_target(x[1], xd[1], xdd[1])
+    pos_fast.assign_target(x[1], xd[1], xdd[1])
     gaze_checked, gaze_fast = PointingTask(hm.HEAD), PointingTask(hm.HEAD)
     gaze_checked.set_target(point=g_p[1], velocity=g_v[1])
     gaze_fast.assign_point(g_p[1], g_v[1])
-    for a, b in ((checked, fast), (gaze_checked, gaze_fast)):
+    for a, b in ((checked, fast), (pos_checked, pos_fast), (gaze_checked, gaze_fast)):
         for u, v in zip(a.compute(data), b.compute(data), strict=True):
             np.testing.assert_array_equal(u, v)
     c, _, _, Rb, _, _ = plan.box(t)
