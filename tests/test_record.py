@@ -3,7 +3,6 @@ that step (time, qpos, qvel, ctrl, mocap poses) plus the channels, and log.npz h
 
 from __future__ import annotations
 
-import mujoco
 import numpy as np
 import pytest
 
@@ -48,30 +47,3 @@ def test_samples_are_the_plant_state_of_their_step(scene, tmp_path):
     for k, v in log.items():
         np.testing.assert_array_equal(saved[k], v)
         assert saved[k].shape == v.shape
-
-
-def test_disabled_sensors_leave_the_dynamics_unchanged():
-    """A plant whose sensors are disabled steps to bit-identical states under the same controls
-    (sensors only read the state), while the other one's wrist force sensor reads a 5 N push on
-    its body; reading a sensor of the disabled plant raises ConfigError."""
-    from opspace.errors import ConfigError
-
-    xml = robots.platform_room(poses=[(0.0, 0.0, 0.0)])
-    on, off = Plant(xml), Plant(xml)
-    for p in (on, off):
-        p.reset("home")
-    off.disable_sensors()
-    m = on.model
-    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, "platform1/ft_force")
-    wrist = m.site_bodyid[m.sensor_objid[sid]]
-    rng = np.random.default_rng(3)
-    for _ in range(30):
-        on.data.ctrl[:] = off.data.ctrl[:] = rng.uniform(-1.0, 1.0, on.model.nu)
-        on.data.xfrc_applied[wrist, :3] = off.data.xfrc_applied[wrist, :3] = (0.0, 0.0, 5.0)
-        on.step()
-        off.step()
-    assert np.array_equal(on.data.qpos, off.data.qpos)
-    assert np.array_equal(on.data.qvel, off.data.qvel)
-    assert np.linalg.norm(on.sensor("platform1/ft_force")) > 1.0  # the 5 N push, at least
-    with pytest.raises(ConfigError, match="disabled"):
-        off.sensor("platform1/ft_force")

@@ -61,7 +61,6 @@ class ReachSession:
             self.plant = plant = Plant(robots.platform_room(poses=[(-1.5, -0.6, 0.0)]))
             self.port = plant.port(model, "platform1/")
             plant.reset("home")
-            plant.disable_sensors()  # the wrist force/torque sensor: reach reads no sensor
             self.ctl, self.task = reach_controller(model)
             self.arm_idx = np.array([model.dof_index(j) for j in ARM])
             self.q_arm, self.move = Q_ARM, MOVE

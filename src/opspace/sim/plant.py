@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 from opspace._validate import finite_vector, number
-from opspace.errors import ConfigError, FrameNotFoundError, ModelLoadError
+from opspace.errors import FrameNotFoundError, ModelLoadError
 from opspace.model import RobotModel
 
 
@@ -123,21 +123,11 @@ class Plant:
         """The interface a controller of ``robot`` gets to the plant (joints named prefix+name)."""
         return RobotPort(self, robot, prefix)
 
-    def disable_sensors(self) -> None:
-        """Stop computing MuJoCo's sensors (``mjDSBL_SENSOR``), for a run that reads none: a
-        wrist force/torque sensor makes every step run MuJoCo's post-constraint force recursion
-        for its reading. The dynamics are the same (sensors only read the state); :meth:`sensor`
-        then raises ConfigError."""
-        self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
-
     def sensor(self, name: str) -> np.ndarray:
         """Reading of the MuJoCo sensor ``name`` (a copy)."""
         sid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SENSOR, name)
         if sid < 0:
             raise FrameNotFoundError(f"sensor {name!r} not in the scene")
-        if self.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_SENSOR):
-            raise ConfigError(f"sensor {name!r}: this plant's sensors are disabled "
-                              "(Plant.disable_sensors)")
         a, n = self.model.sensor_adr[sid], self.model.sensor_dim[sid]
         return self.data.sensordata[a:a + n].copy()
 
