@@ -28,6 +28,7 @@ import numpy as np
 
 from opspace import backend
 from opspace.errors import StateError
+from opspace.strips.clearance import StripClearance
 
 if TYPE_CHECKING:
     from opspace.strips.geometry import Obstacles
@@ -106,8 +107,8 @@ class WholeUpdate(NamedTuple):
     it, P control points). Q, rest, targets: the strip's next configurations (n', nq), rest
     lengths (n'−1, P) and task targets (None without a task) — new arrays when configurations
     were inserted or removed, else ``rest`` and ``targets`` are the ones given (``rest[0]``
-    updated in place); distance, force, potential, human, human_distance, pairs: the
-    clearance of the configurations as evaluated (:class:`~opspace.strips.clearance.StripClearance`);
+    updated in place); clearance: the configurations' clearance as evaluated
+    (:class:`~opspace.strips.clearance.StripClearance`);
     gaps (n−1, P), in_collision (n,), broken (n−1,) the tunnel; seg (n−1,) the segments'
     largest control-point displacements (m); min_clearance, min_clearance_human, length (m);
     n_broken; moved the largest change of a coordinate (m or rad); collision: a configuration
@@ -118,12 +119,7 @@ class WholeUpdate(NamedTuple):
     Q: np.ndarray
     rest: np.ndarray
     targets: np.ndarray | None
-    distance: np.ndarray
-    force: np.ndarray
-    potential: np.ndarray
-    human: np.ndarray
-    human_distance: np.ndarray
-    pairs: int
+    clearance: StripClearance
     gaps: np.ndarray
     in_collision: np.ndarray
     broken: np.ndarray
@@ -188,13 +184,14 @@ def update_strip(k, Q: np.ndarray, rest: np.ndarray, targets, o: Obstacles, task
     (with the shortcut's chord checked when ``check_chord``), the failures "collision" and
     "tunnel_broken", and the insertion or removal of configurations."""
     try:
-        return WholeUpdate(*k.update_strip(
+        r = k.update_strip(
             Q, rest, targets, o.sphere_centres, o.sphere_radii, o.capsule_a, o.capsule_axis,
             o.capsule_inv_l2, o.capsule_radii, o.capsule_perp, o.box_centres, o.box_rotations,
             o.box_half_sizes, o.human, task_cols, velocity, speed, horizon, o.turn_lo, o.turn_hi,
-            check_chord))
+            check_chord)
     except ValueError as e:  # shapes or non-finite configurations: the reference's error type
         raise StateError(str(e)) from None
+    return WholeUpdate(*r[:3], StripClearance(*r[3:9]), *r[9:])
 
 
 def evaluate(k, Q: np.ndarray, rest: np.ndarray, o: Obstacles, task_cols=None,

@@ -740,9 +740,9 @@ class ElasticStrip:
             self.targets = u.targets
         if u.chord_checked and not u.chord_free:
             self._chord_blocked_until = self.updates + CHORD_RECHECK
-        cl = StripClearance(u.distance, u.force, u.potential, u.human, u.human_distance, u.pairs)
+        cl = u.clearance
         tun = Tunnel(u.gaps, u.broken, u.in_collision, not u.collision and u.n_broken == 0)
-        status = StripStatus(n=n, pairs=u.pairs, min_clearance=u.min_clearance,
+        status = StripStatus(n=n, pairs=cl.pairs, min_clearance=u.min_clearance,
                              min_clearance_human=u.min_clearance_human, length=u.length,
                              gaps=u.n_broken, moved=u.moved, inserted=u.inserted,
                              removed=u.removed)
