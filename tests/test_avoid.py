@@ -117,7 +117,7 @@ def test_the_loop_runs_at_its_declared_rates(avoid_run):
     metrics = json.loads((out / "metrics.json").read_text())
     sp = avoid.spec(0)
     assert metrics["servo_rate_hz"] == pytest.approx(1000.0)
-    for k in ("strip", "perception", "clearance"):
+    for k in ("reference", "strip", "perception", "platform2", "clearance"):
         assert metrics[f"{k}_rate_hz"] == pytest.approx(getattr(sp.rates, k))
     s = AvoidanceSession(sp, duration=0.5)
     sensed = []
@@ -184,10 +184,45 @@ def test_the_log_is_the_live_sample_step_by_step():
 def test_rates_must_divide_the_servo_rate():
     from opspace.strips.scenario import Rates
 
-    assert Rates(strip=250.0).periods(0.001)["strip"] == 4
+    assert Rates(reference=500.0, strip=250.0).periods(0.001)["strip"] == 4
     for bad in (300.0, 2000.0, 0.0, float("nan")):
         with pytest.raises(ConfigError, match="Rates.strip"):
-            Rates(strip=bad).periods(0.001)
+            Rates(reference=1000.0, strip=bad).periods(0.001)
+    with pytest.raises(ConfigError, match="reference rate"):  # an update between two references
+        Rates(reference=100.0, strip=250.0).periods(0.001)
+
+
+def test_the_interpolated_reference_follows_the_executors_path():
+    """The executor at 100 Hz, the servo interpolating its reference in between, drives the robot
+    along the path the executor stepped at the servo rate (1 kHz) drives it on: the same strip
+    update rate, bases within 1 cm of each other throughout (platform 2 passes 0.45 m from
+    platform 1; 1 cm is 20 ms at 0.5 m/s: the executor integrates its speed profile per 10 ms
+    instead of per 1 ms), and the servo's reference is continuous: its largest change from one
+    servo period to the next, where a new executor period begins, is within 20 % of the largest
+    change inside a period (the reference's own motion at up to 0.5 m/s)."""
+    from dataclasses import replace
+
+    from opspace.scenarios import avoid
+    from opspace.strips.scenario import AvoidanceSession, Rates
+
+    sp = replace(avoid.spec(0), duration=12.0)
+    runs = {}
+    for hz in (1000.0, 100.0):
+        s = AvoidanceSession(replace(sp, rates=replace(sp.rates, reference=hz)), duration=12.0)
+        ref = []
+        for _ in range(s.steps):
+            s.step()
+            ref.append(s.base_task.q_d[:2].copy())
+        runs[hz] = s.log()["base_xy"], np.array(ref), s
+    xy_fast, _, fast = runs[1000.0]
+    xy, ref, slow = runs[100.0]
+    assert len(slow.executor.log.update_s) == len(fast.executor.log.update_s)
+    assert np.abs(xy[:, 1]).max() > 0.5  # it did bend around platform 2
+    assert np.linalg.norm(xy - xy_fast, axis=1).max() < 0.01
+    n = slow.every["reference"]
+    step = np.linalg.norm(np.diff(ref, axis=0), axis=1)  # step[i]: from servo period i to i + 1
+    new_period = np.arange(step.size) % n == n - 1
+    assert step[new_period].max() < 1.2 * step[~new_period].max()
 
 
 def test_mover_is_the_piecewise_linear_interpolation_and_its_slope():

@@ -193,6 +193,12 @@ class ConfigurationTask(Task):
         self.qdd_d = self._zero if qdd_d is None else qdd_d
         self.target_set = True
 
+    def assign_target(self, q_d, qd_d) -> None:
+        """Servo-loop setter: the target (rad, m; rad/s, m/s) copied in as it is, ``q̈_d = 0``,
+        without :meth:`set_target`'s checks (for a reference checked finite where it is made)."""
+        self.q_d[...], self.qd_d[...], self.qdd_d[...] = q_d, qd_d, 0.0
+        self.target_set = True
+
     def hold(self, data: RobotData) -> None:
         if not self.target_set:
             self.set_target(data.q[self.index])

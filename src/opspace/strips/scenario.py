@@ -31,6 +31,7 @@ import mujoco
 import numpy as np
 
 from opspace import robots
+from opspace._validate import all_finite
 from opspace.behaviors.base import Behavior
 from opspace.errors import ConfigError, FrameNotFoundError, StateError
 from opspace.recipes import ARM, Q_ARM, avoidance_controller
@@ -94,31 +95,45 @@ class Mover:
 @dataclass(frozen=True)
 class Rates:
     """How often each part of an avoidance run runs (Hz). The servo — the whole-body controller,
-    the other platform's servo, the world's movers and the plant — runs at the plant's rate
-    (1 kHz); the others every ``servo / rate`` periods, holding their last result in between:
+    the world's movers and the plant — runs at the plant's rate (1 kHz); the others every
+    ``servo / rate`` periods, holding their last result in between:
 
-    - ``strip``: the elastic strip's update (the executor advances the robot's reference along
-      it every servo period);
+    - ``reference``: the strip executor (:class:`StripExecutor`, stepped with this period,
+      ``n`` servo periods) advances the robot's reference ``q_ref,k``, ``q̇_ref,k`` along the
+      strip; the servo interpolates it from the last one, ``q_ref = q_ref,k−1 + (j + 1)/n
+      (q_ref,k − q_ref,k−1)`` in the period's servo period ``j`` = 0 … n−1, ``q̇_ref = q̇_ref,k``
+      (a trajectory generator below the servo rate, as robot controllers interpolate their
+      host's set-points; at constant speed on a line, the reference of an executor stepped
+      every servo period);
+    - ``strip``: the elastic strip's update, at most the reference rate (every
+      ``reference / strip`` reference periods);
     - ``perception``: the robot senses the obstacles (:class:`Perception`); the strip and the
       arm's obstacle potential use the latest sensing, at most ``1 / perception`` s old;
+    - ``platform2``: the crossing platform's own joint servo (:class:`JointPD`, its torques held
+      in between: the other robot's controller, not the one under test);
     - ``clearance``: the run's own measurement of the robot–obstacle clearance from MuJoCo
       geometry (:class:`ClearanceMonitor`; a metric, not seen by the robot). Contacts are
       counted every servo period."""
 
+    reference: float = 100.0
     strip: float = 100.0
     perception: float = 50.0
+    platform2: float = 250.0
     clearance: float = 100.0
 
     def periods(self, dt: float) -> dict[str, int]:
         """Servo periods per period of each rate, for the servo period ``dt`` (s)."""
         out = {}
-        for name in ("strip", "perception", "clearance"):
+        for name in ("reference", "strip", "perception", "platform2", "clearance"):
             hz = getattr(self, name)
             k = 1.0 / (hz * dt) if np.isfinite(hz) and hz > 0 else 0.0
             if k < 1.0 - 1e-9 or abs(k - round(k)) > 1e-6:
                 raise ConfigError(f"Rates.{name} must divide the servo rate {1 / dt:g} Hz into "
                                   f"whole periods, got {hz!r} Hz")
             out[name] = int(round(k))
+        if out["strip"] % out["reference"]:
+            raise ConfigError(f"Rates.strip ({self.strip!r} Hz) must divide the reference rate "
+                              f"({self.reference!r} Hz) into whole periods")
         return out
 
     def hz(self, dt: float) -> dict[str, float]:
@@ -369,7 +384,8 @@ class AvoidanceSession:
 
         self.executor = executor = StripExecutor(
             strip, self._sensed, planner=_planner(spec.room_size, int(seed)), speed=spec.speed,
-            accel=0.5, decel=1.0, update_every=self.every["strip"], dt=plant.dt,
+            accel=0.5, decel=1.0, update_every=self.every["strip"] // self.every["reference"],
+            dt=self.every["reference"] * plant.dt,
             ssm=SpeedSeparation() if spec.ssm else None, start_delay=0.5,
             plan_margin=spec.plan_margin, timing=spec.timing,
             spacetime=_spacetime(kin, spec) if spec.spacetime else None, spacetime_period=0.5)
@@ -404,6 +420,9 @@ class AvoidanceSession:
         if not self.modify:  # the channels that keep one value (the others: written each step)
             self._log["strip_clearance"][:] = np.nan
         self.i = 0
+        # the servo's reference, interpolated between the executor's last two (Rates.reference)
+        self._q_ref, self._q_prev = executor.q_ref.copy(), executor.q_ref.copy()
+        self._dq = np.zeros_like(self._q_ref)
         self.snapshots: list[np.ndarray] = []
         self.snap_every = max(1, int(round(self.duration / 6 / plant.dt)))
         self.pf_offset = np.zeros(3)
@@ -494,14 +513,14 @@ class AvoidanceSession:
         plant, ex, kin, i = self.plant, self.executor, self.kin, self.i
         t = plant.time
         self._move_world(t)
-        if self.p2 is not None:
+        if self.p2 is not None and i % self.every["platform2"] == 0:  # the other robot's servo
             f = self.drags.get("platform2")
             qd2, vd2 = self._qd2, self._vd2  # (x, y, yaw, arm posture), (ẋ, ẏ, 0, 0…)
             if f is None:
                 qd2[:3] = self._script2.at(t)[0]
                 vd2[:3] = self._script2.v[0]
             else:
-                f.advance(plant.dt)
+                f.advance(self.every["platform2"] * plant.dt)
                 qd2[:3] = (f.x[0], f.x[1], self._yaw2)
                 vd2[:3] = (f.v[0], f.v[1], 0.0)
             self.port2.apply(self.p2.compute(self.port2.q(), self.port2.v(), qd2, vd2))
@@ -511,17 +530,28 @@ class AvoidanceSession:
         if sense:
             self.obstacles = self._perceive()
         q, v = self.port.q(), self.port.v()
-        if self.modify:
-            q_ref, qd_ref = ex.step(q)
-            if ex.tick % ex.update_every == 1 and ex.log.update_s:
-                self.update_ms.append(ex.log.update_s[-1] * 1e3)
-        else:
-            q_ref, qd_ref = _drive_plan(ex, q)
-            if self.method == "potential" and ex.tick % ex.update_every == 1:
-                self._potential_field(q_ref)
-            if self.method == "potential":
-                q_ref = q_ref.copy()
-                q_ref[:3] += self.pf_offset
+        n_ref = self.every["reference"]
+        j = i % n_ref
+        if j == 0:  # the executor's period: its next reference
+            self._q_prev[:] = ex.q_ref
+            if self.modify:
+                n = len(ex.log.update_s)
+                ex.step(q)
+                if len(ex.log.update_s) > n:  # the strip was updated
+                    self.update_ms.append(ex.log.update_s[-1] * 1e3)
+            else:
+                _drive_plan(ex, q)
+                if self.method == "potential" and i % self.every["strip"] == 0:
+                    self._potential_field(ex.q_ref)
+            if not (all_finite(ex.q_ref) and all_finite(ex.qd_ref)):  # (then so is q_ref(t))
+                raise StateError(f"the strip executor's reference is not finite at t = {t:.3f} s")
+            np.subtract(ex.q_ref, self._q_prev, out=self._dq)
+        # the servo interpolates the period: q_ref = q_ref,k−1 + (j + 1)/n (q_ref,k − q_ref,k−1)
+        q_ref, qd_ref = self._q_ref, ex.qd_ref
+        np.multiply(self._dq, (j + 1) / n_ref, out=q_ref)
+        q_ref += self._q_prev
+        if self.method == "potential":
+            q_ref[:3] += self.pf_offset
         if self.manip:
             stq = kin.forward(q_ref)
             x_d, R_d = kin.frame_poses(stq, "ee")
@@ -530,7 +560,7 @@ class AvoidanceSession:
             self.base_task.set_target(x_d[0], R_d[0], tw[:3], tw[3:])
             self.nominal.q_nominal = q_ref.copy()  # V_posture = ½ Σ k m (q − q_strip)²
         else:
-            self.base_task.set_target(q_ref[:3], qd_ref[:3])
+            self.base_task.assign_target(q_ref[:3], qd_ref[:3])  # (checked: see above)
         tau_ctl = self.ctl.compute(q, v)
         e = q[:2] - q_ref[:2]
         base_err = math.sqrt(e @ e)  # m
