@@ -743,6 +743,23 @@ def _left_index(clearance, d0: float) -> int:
     return int(min(max(int(np.argmin(c)), near[-1] + 1 if near.size else 0), c.size - 1))
 
 
+def _free_straightening(log, xy, goal, d0: float) -> dict:
+    """How straight the robot drives to the goal once its strip is free: from the step after the
+    closest approach from which no configuration of the strip is within the influence distance
+    ``d0`` (m) of an obstacle, as the strip sees them (protective hull, obstacles where they will
+    be: the logged ``strip_clearance``, capped at ``d0``) for good, the largest distance (m) of
+    the base from the segment from where it is then to the goal (``straightened_free_deviation_m``,
+    at ``strip_free_s``). MuJoCo's clearance reaches ``d0`` earlier (``obstacle_left_s``): the hull
+    is larger than the links, so the strip still bends away from an obstacle then. NaN for the
+    baselines (no strip)."""
+    c = np.asarray(log["strip_clearance"], float)
+    if not np.isfinite(c).all():
+        return {"straightened_free_deviation_m": float("nan"), "strip_free_s": float("nan")}
+    k = _left_index(c, d0 - 1e-6)
+    return {"straightened_free_deviation_m": float(_line_distance(xy[k:], xy[k], goal).max()),
+            "strip_free_s": float(log["time"][k])}
+
+
 def _line_distance(xy, a, b) -> np.ndarray:
     """(n,) distances (m) of the points xy (n, d) from the segment a → b."""
     ab = b - a
@@ -840,6 +857,7 @@ def _metrics(log, spec, ex, update_ms, reached_t, params, monitor, d) -> dict:
         "final_deviation_m": float(lat[k:].max()),
         "straightened_deviation_m": float(_line_distance(xy[k:], xy[k], b).max()),
         "obstacle_left_s": float(log["time"][k]),
+        **_free_straightening(log, xy, b, params.d0_human if spec.people else params.d0),
         "max_deviation_m": float(lat.max()),
         "strip_update_ms_p50": float(np.percentile(ms, 50)),
         "strip_update_ms_p99": float(np.percentile(ms, 99)),
