@@ -175,6 +175,44 @@ def test_kernel_is_free_equals_numpy_reference(robot, turns):
                                               ref.is_free(Q, obs, margin=m, start=st))
 
 
+def test_human_distance_is_the_hulls_least_distance_to_people(robot):
+    """``ElasticStrip.human_distance`` (the speed and separation monitoring's distance), compiled
+    and numpy, against brute force: for every control sphere and every person (spheres and
+    capsules, here), the distance of its centre to her surface less its radius, the point-to-
+    segment distance written out (boxes: the reference's distances), the least of them; capped
+    at ``d_cap``; +inf without people."""
+    from dataclasses import replace
+
+    from opspace.strips.geometry import distance_matrix
+
+    model, kin, ref_kin = robot
+    rng = np.random.default_rng(5)
+    fast, ref = _pair(kin, ref_kin, np.zeros((2, model.nq)), StripParams())
+    for _ in range(4):
+        q = rng.uniform(-1.5, 1.5, model.nq)
+        pts = kin.points(q[None])[0]
+        obs = _obstacles(rng, pts, n_each=4)
+        obs = replace(obs, human=np.arange(obs.n) % 2 == 1)  # people of every kind, and not
+        sph = obs.human[:obs.n_spheres]
+        cap = obs.human[obs.n_spheres:obs.n_spheres + obs.n_capsules]
+        d = [np.linalg.norm(pts - c, axis=1) - r
+             for c, r in zip(obs.sphere_centres[sph], obs.sphere_radii[sph], strict=True)]
+        for a, b, r in zip(obs.capsule_a[cap], obs.capsule_b[cap], obs.capsule_radii[cap],
+                           strict=True):
+            u = np.clip((pts - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+            d.append(np.linalg.norm(pts - (a + u[:, None] * (b - a)), axis=1) - r)
+        box = obs.human[obs.n_spheres + obs.n_capsules:]
+        d += list(distance_matrix(pts, obs)[obs.n_spheres + obs.n_capsules:][box])
+        want = float((np.array(d) - kin.radii).min())
+        for cap_m in (10.0, 0.5 * want if want > 0 else 10.0):
+            assert fast.human_distance(q, obs, d_cap=cap_m) == pytest.approx(min(want, cap_m),
+                                                                              abs=1e-12)
+            assert ref.human_distance(q, obs, d_cap=cap_m) == pytest.approx(min(want, cap_m),
+                                                                             abs=1e-12)
+    nobody = _obstacles(rng, pts, human=False)
+    assert fast.human_distance(q, nobody) == ref.human_distance(q, nobody) == np.inf
+
+
 def test_kernel_generalized_force_is_the_jacobian_transpose(robot):
     """``Δq`` of the kernel with only repulsion on one configuration equals α W⁻¹ Jᵀ F from the
     explicit point Jacobians (an independent computation of Σ Jᵀ F)."""

@@ -56,9 +56,9 @@ from opspace import backend
 from opspace._validate import HeldArray, number
 from opspace.errors import ConfigError
 from opspace.model import RobotData, RobotModel
-from opspace.strips.geometry import Obstacles, distance_matrix
+from opspace.strips.geometry import Obstacles
 from opspace.strips.strip import ElasticStrip, StripStatus
-from opspace.strips.timing import Schedule, subset, time_path
+from opspace.strips.timing import Schedule, time_path
 from opspace.tasks.base import Task, gain, gains
 
 __all__ = ["SpeedSeparation", "StripExecutor", "ConfigurationTask", "JointPD", "STATES",
@@ -539,10 +539,8 @@ class StripExecutor:
         self.seg = strip.segment_lengths()
         if self.ssm is not None and obs.n and np.any(obs.human):
             q = strip.Q[0] if q_measured is None else q_measured
-            pts = strip.kin.points(np.atleast_2d(q))[0]
-            # min over the hull's spheres p and the people j of |x_p − person_j| − ρ_p (uncapped)
-            D = distance_matrix(pts, subset(obs, obs.human))  # (people's obstacles, P)
-            self.human_distance = float((D.min(axis=0) - strip.kin.radii).min())
+            # min over the hull's spheres p and the people j of |x_p − person_j| − ρ_p
+            self.human_distance = strip.human_distance(q, obs)
             self.human_speed = float(np.linalg.norm(obs.velocity[obs.human], axis=1).max())
             v = self.ssm.allowed_speed(self.human_distance, v_human=self.human_speed)
             self.scale = float(np.clip(v / self.v_nom, 0.0, 1.0))

@@ -471,14 +471,16 @@ def kind_ranges(o: Obstacles):
     return (("sphere", 0, s1), ("capsule", s1, c1), ("box", c1, o.n))
 
 
-def distance_matrix(x: np.ndarray, o: Obstacles) -> np.ndarray:
-    """(N, P) point-to-obstacle signed distances, obstacle-major (no gradients)."""
+def distance_matrix(x: np.ndarray, o: Obstacles, select: np.ndarray | None = None) -> np.ndarray:
+    """(N, P) point-to-obstacle signed distances, obstacle-major (no gradients); with ``select``
+    (N,) bool, only the rows of the obstacles it selects (M, P), in their order (the kinds with
+    none selected are not evaluated)."""
     D = np.empty((o.n, x.shape[0]))
     X = coordinate_rows(x)
     for kind, lo, hi in kind_ranges(o):
-        if hi > lo:
+        if hi > lo and (select is None or select[lo:hi].any()):
             D[lo:hi] = kind_distances(kind, o, X, None, False)[0]
-    return D
+    return D if select is None else D[select]
 
 
 def _gradient_at(x: np.ndarray, o: Obstacles, index: np.ndarray) -> np.ndarray:

@@ -46,7 +46,7 @@ from opspace.errors import ConfigError, StateError
 from opspace.model import RobotModel
 from opspace.strips import compiled
 from opspace.strips.clearance import StripClearance, strip_clearance
-from opspace.strips.geometry import Obstacles
+from opspace.strips.geometry import Obstacles, distance_matrix
 from opspace.strips.kinematics import BatchKinematics, KinematicState
 from opspace.strips.tunnel import Tunnel, check_tunnel
 
@@ -533,6 +533,21 @@ class ElasticStrip:
         return strip_clearance(st.points, st.group_centres, self.kin.group_lo, self.kin.group_hi,
                                self.kin.group_radius, self.kin.radii, obstacles, d_cap=d_cap,
                                d0=p.d0, k_r=p.k_r, d0_human=p.d0_human if has_h else None, t=t)
+
+    def human_distance(self, q, obstacles: Obstacles, d_cap: float = 10.0) -> float:
+        """Least distance (m) between the protective hull at ``q`` (nq,) and the people among
+        ``obstacles`` (``min_p min_j d_j(x_p) − ρ_p``, sphere surfaces to people's surfaces, the
+        obstacles as given), capped at ``d_cap`` (m); +inf without people. The compiled
+        clearance when the kernel is on (:meth:`is_free`'s), else the numpy distances."""
+        if not (obstacles.n and np.any(obstacles.human)):
+            return np.inf
+        Q = np.asarray(q, dtype=float).reshape(1, -1)
+        if self._kernel is not None:
+            _, hd = compiled.clearance(self._kernel, np.ascontiguousarray(Q), obstacles,
+                                       d_cap=d_cap)
+            return float(hd.min())
+        D = distance_matrix(self.kin.points(Q)[0], obstacles, select=obstacles.human)
+        return float(min((D.min(axis=0) - self.kin.radii).min(), d_cap))
 
     def _predicting(self, obstacles: Obstacles) -> bool:
         return bool(self.speed) and self.params.predict > 0 and obstacles.n > 0 \
