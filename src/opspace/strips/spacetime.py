@@ -35,7 +35,7 @@ import numpy as np
 from opspace._validate import number
 from opspace.errors import ConfigError
 from opspace.strips.clearance import obstacle_bounds, predicted_shift
-from opspace.strips.geometry import Obstacles, distance_matrix
+from opspace.strips.geometry import Obstacles, distance_matrix, kind_ranges
 from opspace.strips.timing import believed, subset
 
 __all__ = ["TimedPath", "SpaceTimePlanner"]
@@ -151,8 +151,9 @@ class SpaceTimePlanner:
         still = ~np.any(obstacles.velocity != 0.0, axis=1)
         if still.any():
             so = subset(obstacles, still)
-            occ = self._cached(("still", margin, pts0, so), lambda: self._blocked(
-                pts0, so, np.c_[gx.ravel(), gy.ravel()], margin).reshape(nx, ny))
+            occ = self._cached(("still", margin, pts0.tobytes(), _geometry_key(so)),
+                               lambda: self._blocked(pts0, so, np.c_[gx.ravel(), gy.ravel()],
+                                                     margin).reshape(nx, ny))
         if still.all():
             return np.broadcast_to(~occ, (T + 1, nx, ny)).copy()
         moving = subset(obstacles, ~still)
@@ -162,17 +163,11 @@ class SpaceTimePlanner:
         reach = float(np.max(np.linalg.norm(pts0[:, :2], axis=1) + self.kin.radii))
         dyn = np.zeros((T + 1, nx, ny), dtype=bool)
         for n in range(moving.n):
-            one = np.zeros(moving.n, dtype=bool)
-            one[n] = True
             need = max(margin, self.d_min_human) if moving.human[n] else margin
             w = int(np.ceil((r[n] + reach + need) / self.cell)) + 1
-            o = self.cell * np.arange(-w, w + 1)
-            ox, oy = np.meshgrid(o, o, indexing="ij")
             # the window depends on the obstacle's shape about its centre, not on where it is
-            rel = _translated(subset(moving, one), -c[n])
-            win = self._cached(("window", margin, pts0, rel), lambda rel=rel, ox=ox, oy=oy, w=w: (
-                self._blocked(pts0, rel, np.c_[ox.ravel(), oy.ravel()], margin)
-                .reshape(2 * w + 1, 2 * w + 1)))
+            win = self._cached(("window", margin, pts0.tobytes(), w, _shape_about(moving, n, c[n])),
+                               lambda n=n, w=w: self._window(pts0, moving, n, c[n], w, margin))
             te = t if known[n] else np.minimum(t, self.trust)
             centre = self._cells_unclipped(c[n, :2] + predicted_shift(moving, n, te)[:, :2])
             # once per run of layers with the obstacle on the same cell (held beyond ``trust``)
@@ -198,18 +193,26 @@ class SpaceTimePlanner:
         c = self._cells(np.array([path.at(ti)[0][:2] for ti in t[keep]]))
         return bool(np.all(free[ks[keep][1:], c[1:, 0], c[1:, 1]]))
 
+    def _window(self, pts0, moving: Obstacles, n: int, centre, w: int, margin: float):
+        """(2w + 1, 2w + 1) bool: the base offsets (cells, −w … w each way) from the centre of
+        the moving obstacle ``n`` that put the hull ``pts0`` too close to it."""
+        one = np.zeros(moving.n, dtype=bool)
+        one[n] = True
+        o = self.cell * np.arange(-w, w + 1)
+        ox, oy = np.meshgrid(o, o, indexing="ij")
+        rel = _translated(subset(moving, one), -centre)
+        return self._blocked(pts0, rel, np.c_[ox.ravel(), oy.ravel()], margin).reshape(
+            2 * w + 1, 2 * w + 1)
+
     def _cached(self, key, compute):
-        """``compute()`` once per (kind, hull, obstacle geometry): the still obstacles and each
-        moving obstacle's shape about its centre rarely change between plans."""
-        kind, margin, pts0, o = key
-        k = (kind, margin, pts0.tobytes(), *(np.round(np.asarray(a, float), 6).tobytes() for a in (
-            o.sphere_centres, o.sphere_radii, o.capsule_a, o.capsule_b, o.capsule_radii,
-            o.box_centres, o.box_rotations, o.box_half_sizes, o.human)))
-        if k not in self._cache:
+        """``compute()`` once per ``key`` (kind, margin, hull, obstacle geometry: the still
+        obstacles and each moving obstacle's shape about its centre rarely change between
+        plans)."""
+        if key not in self._cache:
             if len(self._cache) > 256:
                 self._cache.clear()
-            self._cache[k] = compute()
-        return self._cache[k]
+            self._cache[key] = compute()
+        return self._cache[key]
 
     def _cells_unclipped(self, xy) -> np.ndarray:
         return np.rint((np.asarray(xy, float) - self.lower) / self.cell).astype(int)
@@ -275,6 +278,30 @@ class SpaceTimePlanner:
         if reached:
             Q[-1] = qg
         return TimedPath(self.dt * np.arange(len(cells)), Q, reached)
+
+
+def _geometry_key(o: Obstacles) -> tuple:
+    """The obstacles' geometry (and people's tags), rounded to 1 µm, as bytes: a cache key."""
+    return tuple(np.round(np.asarray(a, float), 6).tobytes() for a in (
+        o.sphere_centres, o.sphere_radii, o.capsule_a, o.capsule_b, o.capsule_radii,
+        o.box_centres, o.box_rotations, o.box_half_sizes, o.human))
+
+
+def _shape_about(o: Obstacles, n: int, c) -> tuple:
+    """Obstacle ``n``'s shape about the point ``c`` (3,) — its kind, offsets from c, sizes,
+    rotation and people's tag, rounded to 1 µm — as bytes: what its blocked window depends on
+    (a cache key read from its own rows, no obstacle built)."""
+    (_, _, s1), (_, _, c1), _ = kind_ranges(o)
+    if n < s1:
+        rows = ("sphere", o.sphere_centres[n] - c, o.sphere_radii[n])
+    elif n < c1:
+        i = n - s1
+        rows = ("capsule", o.capsule_a[i] - c, o.capsule_b[i] - c, o.capsule_radii[i])
+    else:
+        i = n - c1
+        rows = ("box", o.box_centres[i] - c, o.box_rotations[i], o.box_half_sizes[i])
+    return (rows[0], bool(o.human[n]),
+            *(np.round(np.asarray(a, float), 6).tobytes() for a in rows[1:]))
 
 
 def _translated(o: Obstacles, d) -> Obstacles:
