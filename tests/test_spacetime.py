@@ -186,3 +186,45 @@ def test_blocked_cells_with_the_broad_phase_are_those_of_every_sphere_and_obstac
             want[k] = bool(np.any(ds < need[:2]) or np.any(db < need[2]))
         assert 0 < want.sum() < len(xy)  # some cells blocked, not all
         assert np.array_equal(got, want)
+
+
+def test_a_surprise_plans_again_once_the_gap_after_the_last_plan_has_passed(kin):
+    """On a timed path, a sphere turns back 30 ms after a plan where no turning point is known
+    (its sensed velocity flips: a surprise). The executor does not plan again at once: its next
+    plan comes SURPRISE_GAP s after the last one, at the first strip update from then (every
+    10 ms), well before the periodic one (0.5 s); without a surprise the plans come every 0.5 s."""
+    from opspace.strips.execution import SURPRISE_GAP, StripExecutor
+    from opspace.strips.planner import straight_line
+    from opspace.strips.strip import ElasticStrip, JointTask, StripParams
+
+    model = robots.stanford_platform()
+    active = np.zeros(model.nv, bool)
+    active[:3] = True
+    strip = ElasticStrip(kin, straight_line(np.r_[-2.0, 0.0, 0.0, Q_ARM],
+                                            np.r_[2.0, 0.0, 0.0, Q_ARM]),
+                         StripParams(predict=4.0), task=JointTask(model, [f"joint{i}" for i in
+                                                                          range(1, 7)]),
+                         active=active)
+    clock, plans, turn = {"t": 0.0}, [], {}
+
+    def perceive():  # a sphere on the line (the failure), another going up, then back down
+        t, t1 = clock["t"], turn.get("at", np.inf)
+        y, vy = (-1.5 + 0.3 * t, 0.3) if t < t1 else (-1.5 + 0.3 * t1 - 0.3 * (t - t1), -0.3)
+        return Obstacles(sphere_centres=[[-0.6, 0.0, 0.45], [1.2, y, 0.45]],
+                         sphere_radii=[0.2, 0.2], velocity=[[0.0, 0.0, 0.0], [0.0, vy, 0.0]])
+
+    planner = SpaceTimePlanner(kin, (-2.7, -2.7), (2.7, 2.7), speed=0.4, horizon=20.0)
+    plan = planner.plan
+    planner.plan = lambda *a: plans.append(round(clock["t"], 6)) or plan(*a)
+    ex = StripExecutor(strip, perceive, speed=0.4, update_every=10, spacetime=planner,
+                       spacetime_period=0.5)
+    while len(plans) < 5 and ex.tick < 20000:
+        ex.step()
+        clock["t"] = ex.time
+        if len(plans) == 3 and "at" not in turn:
+            turn["at"] = plans[2] + 0.03
+    assert ex.timed is not None
+    tick = 0.001  # (the clock read by perceive is the executor's of the step before)
+    assert np.allclose(np.diff(plans[:3]), 0.5, atol=tick + 1e-9)  # periodic before it
+    assert plans[2] + SURPRISE_GAP - tick - 1e-9 <= plans[3] <= plans[2] + SURPRISE_GAP + 0.011
+    assert plans[4] == pytest.approx(plans[3] + 0.5, abs=tick + 1e-9)  # periodic again after

@@ -25,7 +25,7 @@ the earliest timed path to the goal through the obstacles as predicted (waits in
 follows it: ``q_ref(t)``, ``q̇_ref(t)`` on the path, the strip not updated meanwhile (it is reset
 on the path, for display). It plans again from the reference every ``spacetime_period`` s, and at
 once when an obstacle's sensed velocity has changed by more than :data:`SURPRISE` since the last
-plan (a turn not yet learned); a plan that does not reach the goal within the horizon leads to
+plan (a turn not yet learned), but not within :data:`SURPRISE_GAP` s of that plan; a plan that does not reach the goal within the horizon leads to
 the reachable pocket nearest it. A new plan replaces the path followed only when that one is no
 longer free (on the new plan's grid) or the new one arrives more than :data:`HYSTERESIS` s
 earlier (without this, plans flipped between routes as the predictions changed). No new plan:
@@ -67,6 +67,9 @@ __all__ = ["SpeedSeparation", "StripExecutor", "ConfigurationTask", "JointPD", "
 #: m/s: a timed path is planned again at once when an obstacle's sensed velocity has changed by
 #: more than this since it was planned (it turned back where it was not known to)
 SURPRISE = 0.1
+#: s: at least this long after a plan before a surprise plans again (several obstacles turning
+#: back within it make one new plan)
+SURPRISE_GAP = 0.1
 #: s: a new timed path replaces the one followed (still free) only if it arrives this much earlier
 HYSTERESIS = 2.0
 #: executor states, with the integer code logged ("held": a reflex's protective stop holds the
@@ -444,7 +447,9 @@ class StripExecutor:
         """One servo cycle on the timed path (see the module doc), planned again every
         ``spacetime_period`` s from the reference then (kept when no new plan is found)."""
         if self.state == "drive" and (self.time >= self._next_timed or (
-                self.tick % self.update_every == 0 and self._surprised())):
+                self.tick % self.update_every == 0
+                and self.time >= self._next_timed - self.spacetime_period + SURPRISE_GAP
+                and self._surprised())):
             self._plan_timed(self.timed.at(self.time - self._timed_t0)[0], self.perceive())
         q, qd = self.timed.at(self.time - self._timed_t0)
         self.tick += 1
