@@ -409,7 +409,8 @@ class AvoidanceSession:
         # the log's CHANNELS: step i writes its sample into row i in place (_log_step); without
         # a log, into one row, overwritten (the latest sample, :attr:`last`)
         self.rec = Recorder(plant, self.steps) if record else None
-        shapes = [(name, (model.nv,) if shape == "nv" else shape) for name, shape in CHANNELS]
+        shapes = [(name, (model.nv,) if shape == "nv" else shape) for name, shape in CHANNELS
+                  if name not in SCALARS]
         if self.rec is not None:
             for name, shape in shapes:
                 self.rec.channel(name, shape)
@@ -417,8 +418,12 @@ class AvoidanceSession:
         else:
             self._log = {name: np.zeros((1, *shape)) for name, shape in shapes}
         self._rows = len(self._log["tau"])
-        if not self.modify:  # the channels that keep one value (the others: written each step)
-            self._log["strip_clearance"][:] = np.nan
+        # the SCALARS channels: the columns of one block, a step's values written as its row
+        self._scalars = np.zeros((self._rows, len(SCALARS)))
+        for k, name in enumerate(SCALARS):
+            self._log[name] = self._scalars[:, k]
+            if self.rec is not None:
+                self.rec.arrays[name] = self._scalars[:, k]
         self.i = 0
         # the servo's reference, interpolated between the executor's last two (Rates.reference)
         self._q_ref, self._q_prev = executor.q_ref.copy(), executor.q_ref.copy()
@@ -562,8 +567,7 @@ class AvoidanceSession:
         else:
             self.base_task.assign_target(q_ref[:3], qd_ref[:3])  # (checked: see above)
         tau_ctl = self.ctl.compute(q, v)
-        e = q[:2] - q_ref[:2]
-        base_err = math.sqrt(e @ e)  # m
+        base_err = math.hypot(q[0] - q_ref[0], q[1] - q_ref[1])  # m
         rf = self.reflexes  # a protective stop holds the executor and resumes once clear
         if rf.stopped and rf.resume_when_clear(t, v, base_err):
             ex.resume()
@@ -597,17 +601,11 @@ class AvoidanceSession:
         if self.rec is None:  # (with a log: from its plant states, by log())
             self._derive(q, r)
         log["ref_xy"][r] = q_ref[:2]
-        log["clearance"][r] = self.clear_now
-        if self.modify:
-            log["strip_clearance"][r] = ex.status.min_clearance
-        log["speed"][r] = ex.v
-        log["speed_scale"][r] = ex.scale
-        log["state"][r] = STATES[ex.state]
-        log["strip_n"][r] = self.strip.n
-        log["human_distance"][r] = min(ex.human_distance, 5.0)
-        log["contact"][r] = self.monitor.contacts(self.plant.data)
         log["tau"][r] = tau
-        log["base_err"][r] = base_err
+        self._scalars[r] = (  # SCALARS, in their order (the baselines have no strip: NaN)
+            self.clear_now, ex.status.min_clearance if self.modify else np.nan, ex.v, ex.scale,
+            STATES[ex.state], self.strip.n, min(ex.human_distance, 5.0),
+            self.monitor.contacts(self.plant.data), base_err)
         if self.manip:
             log["ee_line_dev"][r] = _line_dev(self.model, q, self.ee_line)
         if self.rec is not None:
@@ -716,6 +714,10 @@ CHANNELS = [("base_xy", (2,)), ("ref_xy", (2,)), ("clearance", ()), ("strip_clea
             ("base_err", ()), ("ee_line_dev", ())]
 #: the channels that follow from the logged plant states (:meth:`AvoidanceSession.log`)
 DERIVED = ("base_xy", "arm_dev")
+#: the scalar channels written each step, as one row of a block (:meth:`AvoidanceSession.
+#: _log_step`): the log's arrays of these names are its columns
+SCALARS = ("clearance", "strip_clearance", "speed", "speed_scale", "state", "strip_n",
+           "human_distance", "contact", "base_err")
 
 
 def run_avoidance(cfg: RunConfig, spec: AvoidSpec, method: str = "strip", *,
