@@ -203,7 +203,7 @@ def test_the_interpolated_reference_follows_the_executors_path():
     from dataclasses import replace
 
     from opspace.scenarios import avoid
-    from opspace.strips.scenario import AvoidanceSession, Rates
+    from opspace.strips.scenario import AvoidanceSession
 
     sp = replace(avoid.spec(0), duration=12.0)
     runs = {}

@@ -25,11 +25,11 @@ the earliest timed path to the goal through the obstacles as predicted (waits in
 follows it: ``q_ref(t)``, ``q̇_ref(t)`` on the path, the strip not updated meanwhile (it is reset
 on the path, for display). It plans again from the reference every ``spacetime_period`` s, and at
 once when an obstacle's sensed velocity has changed by more than :data:`SURPRISE` since the last
-plan (a turn not yet learned), but not within :data:`SURPRISE_GAP` s of that plan; a plan that does not reach the goal within the horizon leads to
-the reachable pocket nearest it. A new plan replaces the path followed only when that one is no
-longer free (on the new plan's grid) or the new one arrives more than :data:`HYSTERESIS` s
-earlier (without this, plans flipped between routes as the predictions changed). No new plan:
-the current one is kept.
+plan (a turn not yet learned), but not within :data:`SURPRISE_GAP` s of that plan; a plan that
+does not reach the goal within the horizon leads to the reachable pocket nearest it. A new plan
+replaces the path followed only when that one is no longer free (on the new plan's grid) or the
+new one arrives more than :data:`HYSTERESIS` s earlier (without this, plans flipped between
+routes as the predictions changed). No new plan: the current one is kept.
 
 Waiting for a gap (``timing``, :class:`Timing`; off by default): every ``Timing.period`` s while
 driving, and before any replanning, the strip's path is timed against the obstacles' predicted
