@@ -292,7 +292,7 @@ def test_free_straightening_is_measured_from_when_the_strip_is_free():
     from where it is then to the goal. A base on a square's two sides (0, 0) → (1, 0) → (1, 1),
     the strip free at (1, 0) → 0; free at (0.5, 0) instead → the corner's distance from the
     segment (0.5, 0) → (1, 1), 0.5 / √1.25 = 1/√5 m (by hand: |(0.5, 0) × (0.5, 1)| / ‖(0.5, 1)‖)."""
-    from opspace.strips.scenario import _free_straightening
+    from opspace.strips.scenario import STATES, _free_straightening
 
     s = np.linspace(0.0, 1.0, 101)
     xy = np.r_[np.c_[s, 0 * s], np.c_[1 + 0 * s[1:], s[1:]]]  # 201 samples, corner at 100
@@ -301,9 +301,15 @@ def test_free_straightening_is_measured_from_when_the_strip_is_free():
         c = np.full(len(xy), 0.45)
         c[:free_at] = np.linspace(0.2, 0.44, free_at)  # the strip within d0 until then
         c[10] = 0.1  # the closest approach
-        got = _free_straightening({"strip_clearance": c, "time": t}, xy, np.array([1.0, 1.0]), 0.45)
+        state = np.zeros(len(xy))
+        got = _free_straightening({"strip_clearance": c, "time": t, "state": state}, xy,
+                                  np.array([1.0, 1.0]), 0.45)
         assert got["strip_free_s"] == pytest.approx(t[free_at])
         assert got["straightened_free_deviation_m"] == pytest.approx(want, abs=1e-12)
-    nan = _free_straightening({"strip_clearance": np.full(len(xy), np.nan), "time": t}, xy,
-                              np.array([1.0, 1.0]), 0.45)
+        state[free_at:] = STATES["done"]  # arrived when it would have been free: never free
+        late = _free_straightening({"strip_clearance": c, "time": t, "state": state}, xy,
+                                   np.array([1.0, 1.0]), 0.45)
+        assert np.isnan(late["straightened_free_deviation_m"]) and np.isnan(late["strip_free_s"])
+    nan = _free_straightening({"strip_clearance": np.full(len(xy), np.nan), "time": t,
+                               "state": np.zeros(len(xy))}, xy, np.array([1.0, 1.0]), 0.45)
     assert np.isnan(nan["straightened_free_deviation_m"])  # a baseline: no strip

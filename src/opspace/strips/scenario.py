@@ -752,12 +752,18 @@ def _free_straightening(log, xy, goal, d0: float) -> dict:
     be: the logged ``strip_clearance``, capped at ``d0``) for good, the largest distance (m) of
     the base from the segment from where it is then to the goal (``straightened_free_deviation_m``,
     at ``strip_free_s``). MuJoCo's clearance reaches ``d0`` earlier (``obstacle_left_s``): the hull
-    is larger than the links, so the strip still bends away from an obstacle then. NaN for the
-    baselines (no strip)."""
+    is larger than the links, so the strip still bends away from an obstacle then. Only the
+    samples before the reference arrives count (the strip is not updated after): NaN when the
+    strip is not free before then, and for the baselines (no strip)."""
+    nan = {"straightened_free_deviation_m": float("nan"), "strip_free_s": float("nan")}
     c = np.asarray(log["strip_clearance"], float)
-    if not np.isfinite(c).all():
-        return {"straightened_free_deviation_m": float("nan"), "strip_free_s": float("nan")}
+    done = np.flatnonzero(np.asarray(log["state"]) == STATES["done"])
+    c = c[:done[0] if done.size else c.size]
+    if not (c.size and np.isfinite(c).all()):
+        return nan
     k = _left_index(c, d0 - 1e-6)
+    if c[k] < d0 - 1e-6:  # within d0 up to the arrival
+        return nan
     return {"straightened_free_deviation_m": float(_line_distance(xy[k:], xy[k], goal).max()),
             "strip_free_s": float(log["time"][k])}
 
