@@ -15,11 +15,10 @@ elastic strip:
    cost: where it falls well below the run's own, the bend after "left" is what keeps platform
    2 (which is still crossing the robot's way to the goal) at bay, not a slow contraction.
 
-Also printed: ``strip_free_s``, the time from which no configuration of the strip is within
-``d0`` of platform 2 where it will be (the strip's own clearance, logged as
-``strip_clearance``), and the base's deviation from then (``deviation_after_strip_free_m``,
-same definition as the metric with that instant) — how straight the robot drives once nothing
-holds the strip. A diagnostic, not a metric of the scenario.
+Also printed, from the run's metrics: ``strip_free_s``, the time from which no configuration of
+the strip is within ``d0`` of an obstacle where it will be (the strip's own clearance), and
+``straightened_free_deviation_m``, the base's deviation from then — how straight the robot
+drives once nothing holds the strip.
 
     .venv/bin/python benchmarks/bench_straighten.py [--trials 8] [--seed 0]
 """
@@ -30,13 +29,6 @@ import argparse
 import json
 
 import numpy as np
-
-
-def _segment_distance(xy, a, b) -> np.ndarray:
-    """(n,) distances (m) of the points xy (n, 2) from the segment a → b."""
-    ab = b - a
-    t = np.clip((xy - a) @ ab / max(float(ab @ ab), 1e-12), 0.0, 1.0)
-    return np.linalg.norm(xy - (a + t[:, None] * ab), axis=1)
 
 
 def run(spec, straight_at: float | None = None) -> tuple[dict, dict]:
@@ -55,24 +47,17 @@ def run(spec, straight_at: float | None = None) -> tuple[dict, dict]:
     return s.metrics(), s.log()
 
 
-def trial(spec, d0: float) -> dict:
-    m, log = run(spec)
-    t, xy, goal = log["time"], log["base_xy"], np.asarray(spec.goal[:2], float)
-    k = int(np.searchsorted(t, m["obstacle_left_s"] - 1e-9))
+def trial(spec) -> dict:
+    m, _ = run(spec)
     m2, log2 = run(spec, straight_at=m["obstacle_left_s"])
     after = log2["time"] >= m["obstacle_left_s"]
-    out = {"straightened_deviation_m": round(m["straightened_deviation_m"], 3),
+    return {"straightened_deviation_m": round(m["straightened_deviation_m"], 3),
             "min_clearance_m": round(m["min_clearance_m"], 3),
             "obstacle_left_s": round(m["obstacle_left_s"], 2),
             "straight_clearance_m": round(float(log2["clearance"][after].min()), 3),
-            "straight_contacts": int(m2["contacts"])}
-    if not spec.people:  # (the strip's logged clearance is from the non-human obstacles)
-        held = np.flatnonzero(log["strip_clearance"][k:] < d0 - 1e-9)
-        kf = min(k + (int(held[-1]) + 1 if held.size else 0), t.size - 1)
-        out["strip_free_s"] = round(float(t[kf]), 2)
-        out["deviation_after_strip_free_m"] = round(float(
-            _segment_distance(xy[kf:], xy[kf], goal).max()), 3)
-    return out
+            "straight_contacts": int(m2["contacts"]),
+            "strip_free_s": round(m["strip_free_s"], 2),
+            "straightened_free_deviation_m": round(m["straightened_free_deviation_m"], 3)}
 
 
 def main() -> None:
@@ -88,7 +73,7 @@ def main() -> None:
         for i in range(args.trials)]
     rows = []
     for name, sp in specs:
-        r = {"run": name, **trial(sp, sp.params.d0_human if sp.people else sp.params.d0)}
+        r = {"run": name, **trial(sp)}
         rows.append(r)
         print(json.dumps(r), flush=True)
     ev = rows[2:]
@@ -96,8 +81,8 @@ def main() -> None:
         print(json.dumps({
             "eval_mean_straightened_deviation_m": round(float(np.mean(
                 [r["straightened_deviation_m"] for r in ev])), 3),
-            "eval_mean_deviation_after_strip_free_m": round(float(np.mean(
-                [r["deviation_after_strip_free_m"] for r in ev])), 3),
+            "eval_mean_straightened_free_deviation_m": round(float(np.nanmean(
+                [r["straightened_free_deviation_m"] for r in ev])), 3),
             "eval_worst_straight_clearance_m": min(r["straight_clearance_m"] for r in ev)}))
 
 
