@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 from opspace.errors import ConfigError, FrameNotFoundError, StateError
 from opspace.strips.geometry import (
     Obstacles,
+    distance_matrix,
     nearest_obstacle,
     nearest_sphere,
     point_box_distances,
@@ -589,3 +590,32 @@ def test_empty_queries_and_shapes():
     merged = Obstacles.concatenate(obs, Obstacles.from_spheres([[1, 0, 0]], 0.2, human=True),
                                    Obstacles(box_centres=[[0, 3, 0]], box_half_sizes=[[1, 1, 1]]))
     assert merged.n == 3 and merged.human.tolist() == [False, True, False]
+
+
+def test_trusted_obstacles_share_the_derived_capsule_geometry_only_of_the_same_axes():
+    """``Obstacles.trusted(..., like=)`` (a sensor's capsules that only translated): the derived
+    axis arrays are the earlier obstacles' own when every axis is the same, and the distances
+    are those of obstacles derived afresh; a changed axis (a capsule tilted) is derived again:
+    its distances are a freshly built capsule's, not the old one's."""
+    rng = np.random.default_rng(4)
+    a = rng.integers(-8, 8, (3, 3)) / 4.0  # quarters: the translated axes come out exact
+    b = a + rng.integers(1, 8, (3, 3)) / 4.0
+    z3, z = np.zeros((0, 3)), np.zeros(0)
+
+    def make(a, b, like=None):
+        return Obstacles.trusted(z3, z, a.copy(), b.copy(), np.full(3, 0.1), z3,
+                                 np.zeros((0, 3, 3)), z3, np.zeros(3, bool), np.zeros((3, 3)),
+                                 like=like)
+
+    first = make(a, b)
+    x = rng.normal(size=(50, 3))
+    moved = make(a + 0.25, b + 0.25, like=first)  # translated: the same axes
+    assert moved.capsule_perp is first.capsule_perp and moved.capsule_axis is first.capsule_axis
+    np.testing.assert_array_equal(distance_matrix(x, moved),
+                                  distance_matrix(x, make(a + 0.25, b + 0.25)))
+    b2 = b.copy()
+    b2[1] += 0.2  # one capsule tilted
+    tilted = make(a, b2, like=first)
+    assert tilted.capsule_perp is not first.capsule_perp
+    np.testing.assert_array_equal(distance_matrix(x, tilted), distance_matrix(x, make(a, b2)))
+    assert not np.array_equal(distance_matrix(x, tilted), distance_matrix(x, first))

@@ -95,10 +95,16 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def _derive_capsule_geometry(o: Obstacles) -> None:
+def _derive_capsule_geometry(o: Obstacles, like: Obstacles | None = None) -> None:
     """The capsules' axes b − a (m), 1/|b − a|² (0 for a degenerate one) and a unit normal to
-    each axis, from ``capsule_a`` and ``capsule_b``: what the distance queries use."""
+    each axis, from ``capsule_a`` and ``capsule_b``: what the distance queries use. When the
+    obstacles ``like`` have the very same axes (capsules that only translated), their derived
+    arrays (read-only) are shared instead."""
     ab = o.capsule_b - o.capsule_a
+    if like is not None and like.capsule_axis.shape == ab.shape and (like.capsule_axis == ab).all():
+        for name in ("capsule_axis", "capsule_inv_l2", "capsule_perp"):
+            object.__setattr__(o, name, getattr(like, name))
+        return
     l2 = np.einsum("cj,cj->c", ab, ab)
     inv = np.divide(1.0, l2, out=np.zeros_like(l2), where=l2 > _TINY**2)
     object.__setattr__(o, "capsule_axis", _frozen(ab))
@@ -243,13 +249,15 @@ class Obstacles:
     @classmethod
     def trusted(cls, sphere_centres, sphere_radii, capsule_a, capsule_b, capsule_radii,
                 box_centres, box_rotations, box_half_sizes, human, velocity, turn_lo=None,
-                turn_hi=None) -> Obstacles:
+                turn_hi=None, like: Obstacles | None = None) -> Obstacles:
         """Obstacles from arrays their caller has checked — float64 (bool ``human``), the shapes
         of the attributes above (empty groups as (0, 3), (0,), (0, 3, 3) arrays), finite (the
         turning points: ±inf allowed), rotations proper — without the constructor's checks: a
         sensor's per-period path (:class:`~opspace.strips.perception.Perception` reads them from
         the simulator, checks their finiteness once). The arrays become read-only; the derived
-        capsule arrays are computed as the constructor does (:func:`_derive_capsule_geometry`)."""
+        capsule arrays are computed as the constructor does (:func:`_derive_capsule_geometry`),
+        or taken from the obstacles ``like`` (the sensor's previous ones) where their capsules
+        have the same axes."""
         o = object.__new__(cls)
         set_ = object.__setattr__
         for name, v in (("sphere_centres", sphere_centres), ("sphere_radii", sphere_radii),
@@ -261,7 +269,7 @@ class Obstacles:
             if v is not None:
                 v.setflags(write=False)
             set_(o, name, v)
-        _derive_capsule_geometry(o)
+        _derive_capsule_geometry(o, like)
         return o
 
     # sizes -------------------------------------------------------------------------------

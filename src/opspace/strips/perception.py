@@ -74,6 +74,7 @@ class Perception:
         self._turns: tuple | None = None  # (direction, extreme, turn_lo, turn_hi), each (N, 3)
         self._ref: tuple[float, np.ndarray] | None = None  # (time, reference points) last sample
         self._vel: np.ndarray | None = None
+        self._last: Obstacles | None = None  # the last sensing (its capsules' derived geometry)
         self.hulls: list[ProtectiveHull] = [
             protective_hull_from_mujoco(m, prefix=p, max_overshoot=max_overshoot)
             for p in other_robots]
@@ -129,10 +130,12 @@ class Perception:
         if vel is None:
             vel = np.zeros((self.human.size, 3))
         turns = self._turns is not None and self.window > 0
-        return Obstacles.trusted(
+        self._last = Obstacles.trusted(
             sc, self._sr, kw["capsule_a"], kw["capsule_b"], self._cr, bc,
             d.geom_xmat[self._bg].reshape(-1, 3, 3), self._bh, self.human, vel,
-            self._turns[2] if turns else None, self._turns[3] if turns else None)
+            self._turns[2] if turns else None, self._turns[3] if turns else None,
+            like=self._last)  # (people walk upright: their capsules' geometry is the last one's)
+        return self._last
 
     def _velocity(self, t: float, sc, ca, cb, bc) -> np.ndarray | None:
         """Finite-difference velocity (N, 3) of the obstacles' reference points (m/s): sphere
