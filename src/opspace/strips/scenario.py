@@ -301,9 +301,10 @@ class AvoidanceSession:
     batch run, the live viewer and ``opspace eval`` share it).
 
     :meth:`step` is one servo period: move the world (scripted movers, or what a person drags),
-    advance the strip executor (which perceives the obstacles and updates the strip every
-    ``update_every`` cycles), set the whole-body controller's targets, apply its torques, record,
-    then ``plant.step()``.  :func:`run_avoidance` drives it through
+    step the crossing platform's servo and the robot's perception at their rates, step the strip
+    executor at the reference rate (it updates the strip) and interpolate its reference (see
+    :class:`Rates`), set the whole-body controller's targets, apply its torques, record, then
+    ``plant.step()``.  :func:`run_avoidance` drives it through
     :func:`~opspace.session.servo_loop` and writes the run folder; ``opspace view avoid`` drives
     it paced to real time.
 
