@@ -91,6 +91,17 @@ def test_wilson_interval_matches_scipy(k, n):
     assert wilson_interval(k, n) == pytest.approx((ci.low, ci.high), abs=1e-12)
 
 
+def test_wilson_interval_holds_the_observed_rate():
+    """lo ≤ k/n ≤ hi for every k of n up to 60, and the interval of 0 (or n) successes starts (or
+    ends) exactly at 0 (or 1): the rounding of the formula put the lower end of 0/12 at 2.8e-17
+    and made the comparison plot's error bar negative (matplotlib refuses it)."""
+    for n in range(1, 61):
+        for k in range(n + 1):
+            lo, hi = wilson_interval(k, n)
+            assert 0.0 <= lo <= k / n <= hi <= 1.0, (k, n)
+        assert wilson_interval(0, n)[0] == 0.0 and wilson_interval(n, n)[1] == 1.0
+
+
 def test_bad_arguments(tmp_path, capsys):
     with pytest.raises(ConfigError, match="successes"):
         wilson_interval(3, 2)

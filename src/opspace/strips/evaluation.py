@@ -268,14 +268,16 @@ def evaluate(scenario: str, trials: int, seed: int, out: Path, duration: float |
 
 def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
     """Wilson score interval of a binomial proportion (95 % for the default ``z``):
-    ``(p̂ + z²/2n ± z √(p̂(1−p̂)/n + z²/4n²)) / (1 + z²/n)``."""
+    ``(p̂ + z²/2n ± z √(p̂(1−p̂)/n + z²/4n²)) / (1 + z²/n)``, which holds ``p̂``: its ends are
+    clamped to ``[0, p̂]`` and ``[p̂, 1]`` (at ``p̂`` = 0 or 1 the rounding of the formula would
+    put an end ~1e-17 beyond ``p̂``, and a plot's error bar below zero)."""
     if n <= 0 or not 0 <= successes <= n:
         raise ConfigError(f"need 0 <= successes <= n, n > 0; got {successes}/{n}")
     p = successes / n
     den = 1.0 + z * z / n
     centre = (p + z * z / (2 * n)) / den
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return max(0.0, centre - half), min(1.0, centre + half)
+    return max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half))
 
 
 def summarise(rows: list[dict]) -> dict:
