@@ -25,6 +25,21 @@ def kin():
         mujoco.MjModel.from_xml_path(str(model.mjcf_path))))
 
 
+def _base_strip(kin):
+    """The platform's strip along y = 0 from x = −2 to 2 m, its base coordinates free (the arm
+    held by a joint task), obstacles met where they will be 4 s ahead."""
+    from opspace.strips.planner import straight_line
+    from opspace.strips.strip import ElasticStrip, JointTask, StripParams
+
+    model = robots.stanford_platform()
+    active = np.zeros(model.nv, bool)
+    active[:3] = True
+    return ElasticStrip(kin, straight_line(np.r_[-2.0, 0.0, 0.0, Q_ARM],
+                                           np.r_[2.0, 0.0, 0.0, Q_ARM]),
+                        StripParams(predict=4.0),
+                        task=JointTask(model, [f"joint{i}" for i in range(1, 7)]), active=active)
+
+
 def _sphere_clearance(kin, Q, centres, radii) -> np.ndarray:
     """(K,) least surface distance (m) of the hull's control spheres at Q (K, nq) to spheres
     centres (K, N, 3), radii (N,): ‖p_i − c_n‖ − ρ_i − r_n, minimised over i and n."""
@@ -97,17 +112,8 @@ def test_executor_follows_timed_paths_after_a_failure_and_keeps_clear(kin):
     stops and follows space-time paths, planned again every 0.5 s; its reference reaches the
     goal and keeps more than half the margin from the spheres where they actually are."""
     from opspace.strips.execution import StripExecutor
-    from opspace.strips.planner import straight_line
-    from opspace.strips.strip import ElasticStrip, JointTask, StripParams
 
-    model = robots.stanford_platform()
-    active = np.zeros(model.nv, bool)
-    active[:3] = True
-    strip = ElasticStrip(kin, straight_line(np.r_[-2.0, 0.0, 0.0, Q_ARM],
-                                            np.r_[2.0, 0.0, 0.0, Q_ARM]),
-                         StripParams(predict=4.0), task=JointTask(model, [f"joint{i}" for i in
-                                                                          range(1, 7)]),
-                         active=active)
+    strip = _base_strip(kin)
     y0, v, lo, hi = 0.0, 0.3, -1.2, 1.2
     L = hi - lo
     clock = {"t": 0.0}
@@ -194,17 +200,8 @@ def test_a_surprise_plans_again_once_the_gap_after_the_last_plan_has_passed(kin)
     plan comes SURPRISE_GAP s after the last one, at the first strip update from then (every
     10 ms), well before the periodic one (0.5 s); without a surprise the plans come every 0.5 s."""
     from opspace.strips.execution import SURPRISE_GAP, StripExecutor
-    from opspace.strips.planner import straight_line
-    from opspace.strips.strip import ElasticStrip, JointTask, StripParams
 
-    model = robots.stanford_platform()
-    active = np.zeros(model.nv, bool)
-    active[:3] = True
-    strip = ElasticStrip(kin, straight_line(np.r_[-2.0, 0.0, 0.0, Q_ARM],
-                                            np.r_[2.0, 0.0, 0.0, Q_ARM]),
-                         StripParams(predict=4.0), task=JointTask(model, [f"joint{i}" for i in
-                                                                          range(1, 7)]),
-                         active=active)
+    strip = _base_strip(kin)
     clock, plans, turn = {"t": 0.0}, [], {}
 
     def perceive():  # a sphere on the line (the failure), another going up, then back down

@@ -211,6 +211,16 @@ def test_human_distance_is_the_hulls_least_distance_to_people(robot):
                                                                              abs=1e-12)
     nobody = _obstacles(rng, pts, human=False)
     assert fast.human_distance(q, nobody) == ref.human_distance(q, nobody) == np.inf
+    from opspace.errors import ConfigError
+    for strip in (fast, ref):  # bad input: named, never a NaN distance
+        with pytest.raises(StateError, match="human_distance q"):
+            strip.human_distance(np.full(model.nq, np.nan), obs)
+        with pytest.raises(StateError, match="human_distance q"):
+            strip.human_distance(q[:-1], obs)
+        with pytest.raises(ConfigError, match="d_cap"):
+            strip.human_distance(q, obs, d_cap=0.0)
+    with pytest.raises(StateError, match="select"):
+        distance_matrix(pts, obs, select=np.ones(obs.n - 1, bool))
 
 
 def test_kernel_generalized_force_is_the_jacobian_transpose(robot):

@@ -483,6 +483,11 @@ def distance_matrix(x: np.ndarray, o: Obstacles, select: np.ndarray | None = Non
     """(N, P) point-to-obstacle signed distances, obstacle-major (no gradients); with ``select``
     (N,) bool, only the rows of the obstacles it selects (M, P), in their order (the kinds with
     none selected are not evaluated)."""
+    if select is not None:
+        select = np.asarray(select)
+        if select.dtype != bool or select.shape != (o.n,):
+            raise StateError(f"distance_matrix select must be a bool array of shape ({o.n},), "
+                             f"got {select.dtype} {select.shape}")
     D = np.empty((o.n, x.shape[0]))
     X = coordinate_rows(x)
     for kind, lo, hi in kind_ranges(o):

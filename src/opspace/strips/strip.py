@@ -41,7 +41,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from opspace._validate import number
+from opspace._validate import finite_vector, number
 from opspace.errors import ConfigError, StateError
 from opspace.model import RobotModel
 from opspace.strips import compiled
@@ -539,9 +539,11 @@ class ElasticStrip:
         ``obstacles`` (``min_p min_j d_j(x_p) − ρ_p``, sphere surfaces to people's surfaces, the
         obstacles as given), capped at ``d_cap`` (m); +inf without people. The compiled
         clearance when the kernel is on (:meth:`is_free`'s), else the numpy distances."""
+        q = finite_vector(q, self.kin.nq, "ElasticStrip.human_distance q")
+        d_cap = number(d_cap, "ElasticStrip.human_distance d_cap (m)", 0.0, lo_open=True)
         if not (obstacles.n and np.any(obstacles.human)):
             return np.inf
-        Q = np.asarray(q, dtype=float).reshape(1, -1)
+        Q = q.reshape(1, -1)
         if self._kernel is not None:
             _, hd = compiled.clearance(self._kernel, np.ascontiguousarray(Q), obstacles,
                                        d_cap=d_cap)
